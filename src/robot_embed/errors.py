@@ -1,0 +1,11 @@
+"""The one exception type for bad user input.
+
+Everything that a user can get wrong (a flag value, a URDF, a dataset directory, a run
+directory) raises :class:`InputError` with a message that names the problem and the fix.
+It subclasses :class:`ValueError`, so library callers can catch either; the CLI turns it
+into one line on stderr and exit code 2.
+"""
+
+
+class InputError(ValueError):
+    """Bad input from the user: the message names the problem and the fix."""

@@ -1,0 +1,1 @@
+"""Metrics, embeddings, figures and reports."""

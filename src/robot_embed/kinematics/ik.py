@@ -1,0 +1,221 @@
+"""Inverse kinematics of the primary end effector, batched over many robots and targets.
+
+Two backends on one interface, :func:`solve_ik`:
+
+- ``native``: Levenberg–Marquardt in torch over a whole :class:`TreeGroup` at once. Each
+  sample keeps its own damping λ (shrunk after a step that lowers the error, grown after
+  one that does not), so an unequal 2-link arm that makes fixed-damping DLS oscillate
+  still converges. Joint limits are enforced by projection (clamp; wrap for unlimited
+  joints), and samples that stall are restarted from a fresh random pose. Hand-written
+  because no library solves IK for thousands of different planar arms in one batch.
+- ``pybullet``: ``calculateInverseKinematics`` on the exported URDF, as the paper did,
+  with the traps measured on these arms avoided (see :mod:`.pybullet_ik`).
+
+A planar EE task is 2-D, so the LM system ``(J Jᵀ + λI) y = e`` is 2×2 and solved in
+closed form; the step is ``Δq = Jᵀ y`` (equal to ``(JᵀJ + λI)⁻¹ Jᵀ e``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from robot_embed.errors import InputError
+from robot_embed.kinematics.fk import TreeGroup, forward_kinematics_xy, wrap_angle
+
+BACKENDS = ("native", "pybullet")
+_MAX_DAMPING = 1e4
+
+
+@dataclass(frozen=True)
+class IKSettings:
+    """Solver settings shared by both backends.
+
+    ``tolerance`` is the acceptance bound on |FK(q) − target| in metres; the native solver
+    iterates to a thousandth of it.
+    """
+
+    tolerance: float = 1e-6
+    max_iterations: int = 40
+    restarts: int = 6
+    initial_damping: float = 1e-3
+
+    def __post_init__(self) -> None:
+        if self.tolerance <= 0:
+            raise InputError(f"expected an IK tolerance > 0 (got {self.tolerance})")
+        if self.max_iterations < 1 or self.restarts < 0:
+            raise InputError("expected max_iterations >= 1 and restarts >= 0")
+
+
+@dataclass
+class IKResult:
+    """Shapes: joint_angles (B, J) wrapped to (-π, π]; residual (B,) metres (our FK)."""
+
+    joint_angles: Tensor
+    residual: Tensor
+
+
+def random_node_angles(group: TreeGroup, robot: Tensor, generator: torch.Generator) -> Tensor:
+    """(B, N) node angles uniform within each joint's limits (0 at the leaves)."""
+    lower, upper = group.lower[robot], group.upper[robot]
+    u = torch.rand(lower.shape, generator=generator, dtype=lower.dtype)
+    return lower + (upper - lower) * u
+
+
+def levenberg_marquardt(
+    group: TreeGroup,
+    robot: Tensor,
+    targets: Tensor,
+    q: Tensor,
+    settings: IKSettings,
+) -> tuple[Tensor, Tensor]:
+    """Refine node angles ``q`` (B, N) towards ``targets`` (B, 2).
+
+    Returns the best node angles (B, N) and their EE errors (B,) in metres.
+    """
+    ee, solve_tol = group.ee, settings.tolerance * 1e-3
+    mask = group.ee_path_joints.to(q.dtype)  # (N,)
+    out_q, out_err = q.clone(), torch.empty(q.shape[0], dtype=q.dtype)
+    alive = torch.arange(q.shape[0])
+    lengths, angles = group.link_lengths[robot], group.link_angles[robot]
+    lower, upper, unlimited = group.lower[robot], group.upper[robot], group.unlimited[robot]
+    tx, ty = targets[:, 0], targets[:, 1]
+
+    def fk(q: Tensor) -> tuple[Tensor, Tensor]:
+        return forward_kinematics_xy(q, lengths, angles, group.parents, group.levels, group.chain)
+
+    x, y = fk(q)
+    ex, ey = tx - x[:, ee], ty - y[:, ee]
+    err = torch.hypot(ex, ey)
+    damping = torch.full_like(err, settings.initial_damping)
+    for iteration in range(settings.max_iterations):
+        # Jacobian of the EE for revolute joints about z: ẑ × (p_ee − p_joint).
+        jx = -(y[:, ee : ee + 1] - y) * mask  # (B, N)
+        jy = (x[:, ee : ee + 1] - x) * mask
+        a = (jx * jx).sum(-1) + damping
+        b = (jx * jy).sum(-1)
+        c = (jy * jy).sum(-1) + damping
+        det = a * c - b * b
+        y0, y1 = (c * ex - b * ey) / det, (a * ey - b * ex) / det
+        q_new = q + jx * y0[:, None] + jy * y1[:, None]
+        q_new = torch.where(unlimited, wrap_angle(q_new), torch.clamp(q_new, lower, upper))
+        x_new, y_new = fk(q_new)
+        ex_new, ey_new = tx - x_new[:, ee], ty - y_new[:, ee]
+        err_new = torch.hypot(ex_new, ey_new)
+        better = err_new < err
+        keep = better[:, None]
+        q, x, y = torch.where(keep, q_new, q), torch.where(keep, x_new, x), torch.where(keep, y_new, y)
+        ex, ey, err = torch.where(better, ex_new, ex), torch.where(better, ey_new, ey), torch.where(better, err_new, err)
+        damping = torch.where(better, damping * 0.3, damping * 4.0).clamp(1e-12, _MAX_DAMPING)
+        finished = (err <= solve_tol) | (damping >= _MAX_DAMPING)
+        last = iteration == settings.max_iterations - 1
+        if last or bool(finished.any()):
+            out_q[alive], out_err[alive] = q, err
+            if last:
+                break
+            go = ~finished
+            alive, q, x, y, ex, ey, err, damping = (
+                t[go] for t in (alive, q, x, y, ex, ey, err, damping)
+            )
+            lengths, angles, lower, upper, unlimited = (
+                t[go] for t in (lengths, angles, lower, upper, unlimited)
+            )
+            tx, ty = tx[go], ty[go]
+            if alive.numel() == 0:
+                break
+    return out_q, out_err
+
+
+def _solve_native(
+    group: TreeGroup,
+    robot: Tensor,
+    targets: Tensor,
+    generator: torch.Generator,
+    settings: IKSettings,
+) -> Tensor:
+    q, err = levenberg_marquardt(
+        group, robot, targets, random_node_angles(group, robot, generator), settings
+    )
+    for _ in range(settings.restarts):
+        failed = torch.nonzero(err > settings.tolerance).squeeze(-1)
+        if failed.numel() == 0:
+            break
+        sub = robot[failed]
+        q_try, err_try = levenberg_marquardt(
+            group, sub, targets[failed], random_node_angles(group, sub, generator), settings
+        )
+        improved = err_try < err[failed]
+        q[failed[improved]], err[failed[improved]] = q_try[improved], err_try[improved]
+    return q[:, group.joint_nodes]
+
+
+def solve_ik(
+    group: TreeGroup,
+    robot: Tensor,
+    targets: Tensor,
+    generator: torch.Generator,
+    settings: IKSettings | None = None,
+    backend: str = "native",
+) -> IKResult:
+    """Joint angles that put each sample's primary EE on its target.
+
+    Shapes:
+        robot: (B,) index into ``group.trees``; targets: (B, 2) metres.
+        returns joint angles (B, J) wrapped to (-π, π] and the residual |FK − target| (B,).
+    """
+    settings = settings or IKSettings()
+    targets = targets.to(group.link_lengths.dtype)
+    if backend == "native":
+        joint_angles = _solve_native(group, robot, targets, generator, settings)
+    elif backend == "pybullet":
+        from robot_embed.kinematics.pybullet_ik import solve_pybullet
+
+        joint_angles = solve_pybullet(group, robot, targets, generator, settings)
+    else:
+        raise InputError(f"unknown IK backend {backend!r}; expected one of {', '.join(BACKENDS)}")
+    joint_angles = wrap_angle(joint_angles)
+    positions = group.positions(robot, joint_angles)
+    residual = torch.linalg.vector_norm(positions[:, group.ee] - targets, dim=-1)
+    return IKResult(joint_angles=joint_angles, residual=residual)
+
+
+def workspace_radii(
+    group: TreeGroup, generator: torch.Generator, starts: int = 16
+) -> tuple[Tensor, Tensor]:
+    """Inner and outer radius of each robot's primary-EE workspace, (R,) each.
+
+    Found by LM from ``starts`` random poses towards the origin (closest approach) and
+    towards a far point (farthest reach). With an unlimited base joint the workspace is
+    the annulus between them.
+    """
+    count = len(group.trees)
+    robot = torch.arange(count).repeat_interleave(starts)
+    settings = IKSettings(max_iterations=60, restarts=0)
+    radii = []
+    for far in (0.0, 1e3):
+        targets = torch.zeros(robot.shape[0], 2, dtype=group.link_lengths.dtype)
+        targets[:, 0] = far
+        q, _ = levenberg_marquardt(
+            group, robot, targets, random_node_angles(group, robot, generator), settings
+        )
+        x, y = group.positions_xy(robot, q)
+        radii.append(torch.hypot(x[:, group.ee], y[:, group.ee]).reshape(count, starts))
+    return radii[0].min(dim=1).values, radii[1].max(dim=1).values
+
+
+def sample_targets(
+    r_min: Tensor, r_max: Tensor, generator: torch.Generator, margin: float = 1e-3
+) -> Tensor:
+    """One target per entry, uniform by area over the annulus r_min..r_max (widened by
+    ``margin`` so the edges are not missed; unreachable targets fail IK and are dropped).
+
+    Shapes: r_min, r_max (B,) → (B, 2).
+    """
+    inner = (r_min - margin).clamp(min=0.0)
+    outer = r_max + margin
+    u = torch.rand(r_min.shape, generator=generator, dtype=r_min.dtype)
+    radius = torch.sqrt(inner**2 + u * (outer**2 - inner**2))
+    phi = (torch.rand(r_min.shape, generator=generator, dtype=r_min.dtype) * 2 - 1) * torch.pi
+    return torch.stack([radius * torch.cos(phi), radius * torch.sin(phi)], dim=-1)
