@@ -25,7 +25,9 @@ def _parse_joints(text: str) -> tuple[int, ...]:
         else:
             values = tuple(int(v) for v in text.split(","))
     except ValueError:
-        raise InputError(f"--joints: expected a range like 2-4 or a list like 2,3,4 (got {text!r})") from None
+        raise InputError(
+            f"--joints: expected a range like 2-4 or a list like 2,3,4 (got {text!r})"
+        ) from None
     if not values or min(values) < 1:
         raise InputError(f"--joints: expected joint counts >= 1 (got {text!r})")
     return values
@@ -35,7 +37,9 @@ def _parse_range(text: str, flag: str) -> tuple[float, float]:
     try:
         low, high = (float(v) for v in text.split(":"))
     except ValueError:
-        raise InputError(f"{flag}: expected LOW:HIGH in metres, like 0.1:0.4 (got {text!r})") from None
+        raise InputError(
+            f"{flag}: expected LOW:HIGH in metres, like 0.1:0.4 (got {text!r})"
+        ) from None
     return low, high
 
 
@@ -51,37 +55,108 @@ def cli() -> None:
 
 
 @cli.command()
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True,
-              help="Dataset directory to create (or to finish, after an interrupted run).")
-@click.option("--preset", type=click.Choice(["quick", "paper"]), default="quick", show_default=True,
-              help="quick: 200 robots per joint count x 500 poses; paper: 1000 x 10,000.")
-@click.option("--joints", default="2-4", show_default=True,
-              help="Joint counts: a range (2-4) or a list (2,3,4).")
-@click.option("--robots-per-joint", type=int, default=None,
-              help="Robots per joint count [default: from --preset].")
-@click.option("--poses-per-robot", type=int, default=None,
-              help="Kept poses per robot [default: from --preset].")
-@click.option("--link-length", default="0.1:0.4", show_default=True,
-              help="Link lengths are drawn from U(LOW, HIGH) metres.")
-@click.option("--joint-limit", type=float, default=170.0, show_default=True,
-              help="Limit of every joint but the base (unlimited), in +/- degrees.")
-@click.option("--ik", type=click.Choice(["native", "pybullet"]), default="native", show_default=True,
-              help="IK backend: batched Levenberg-Marquardt, or PyBullet as in the paper.")
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Dataset directory to create (or to finish, after an interrupted run).",
+)
+@click.option(
+    "--preset",
+    type=click.Choice(["quick", "paper"]),
+    default="quick",
+    show_default=True,
+    help="quick: 200 robots per joint count x 500 poses; paper: 1000 x 10,000.",
+)
+@click.option(
+    "--joints",
+    default="2-4",
+    show_default=True,
+    help="Joint counts: a range (2-4) or a list (2,3,4).",
+)
+@click.option(
+    "--robots-per-joint",
+    type=int,
+    default=None,
+    help="Robots per joint count [default: from --preset].",
+)
+@click.option(
+    "--poses-per-robot",
+    type=int,
+    default=None,
+    help="Kept poses per robot [default: from --preset].",
+)
+@click.option(
+    "--link-length",
+    default="0.1:0.4",
+    show_default=True,
+    help="Link lengths are drawn from U(LOW, HIGH) metres.",
+)
+@click.option(
+    "--joint-limit",
+    type=float,
+    default=170.0,
+    show_default=True,
+    help="Limit of every joint but the base (unlimited), in +/- degrees.",
+)
+@click.option(
+    "--ik",
+    type=click.Choice(["native", "pybullet"]),
+    default="native",
+    show_default=True,
+    help="IK backend: batched Levenberg-Marquardt, or PyBullet as in the paper.",
+)
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of everything random.")
-@click.option("--workers", type=int, default=None,
-              help="Processes; the data are byte-identical for any value [default: CPU count].")
-@click.option("--test-fraction", type=float, default=0.2, show_default=True,
-              help="Fraction of each robot's poses in the test split (the paper's 8:2).")
-@click.option("--heldout-robot-fraction", type=float, default=0.1, show_default=True,
-              help="Fraction of robots held out of training entirely (split_structure=test).")
-@click.option("--tolerance", type=float, default=1e-6, show_default=True,
-              help="Keep a pose only if |FK(q) - target| is within this many metres.")
-@click.option("--capsule-radius", type=float, default=0.01, show_default=True,
-              help="Radius of the link capsules for the self-collision filter, metres.")
-def generate(out: Path, preset: str, joints: str, robots_per_joint: int | None,
-             poses_per_robot: int | None, link_length: str, joint_limit: float, ik: str,
-             seed: int, workers: int | None, test_fraction: float,
-             heldout_robot_fraction: float, tolerance: float, capsule_radius: float) -> None:
+@click.option(
+    "--workers",
+    type=int,
+    default=None,
+    help="Processes; the data are byte-identical for any value [default: CPU count].",
+)
+@click.option(
+    "--test-fraction",
+    type=float,
+    default=0.2,
+    show_default=True,
+    help="Fraction of each robot's poses in the test split (the paper's 8:2).",
+)
+@click.option(
+    "--heldout-robot-fraction",
+    type=float,
+    default=0.1,
+    show_default=True,
+    help="Fraction of robots held out of training entirely (split_structure=test).",
+)
+@click.option(
+    "--tolerance",
+    type=float,
+    default=1e-6,
+    show_default=True,
+    help="Keep a pose only if |FK(q) - target| is within this many metres.",
+)
+@click.option(
+    "--capsule-radius",
+    type=float,
+    default=0.01,
+    show_default=True,
+    help="Radius of the link capsules for the self-collision filter, metres.",
+)
+def generate(
+    out: Path,
+    preset: str,
+    joints: str,
+    robots_per_joint: int | None,
+    poses_per_robot: int | None,
+    link_length: str,
+    joint_limit: float,
+    ik: str,
+    seed: int,
+    workers: int | None,
+    test_fraction: float,
+    heldout_robot_fraction: float,
+    tolerance: float,
+    capsule_radius: float,
+) -> None:
     """Generate planar reacher arms and their IK poses (paper §IV-A).
 
     Targets are uniform by area over each arm's workspace; a pose is kept only if its FK
@@ -93,6 +168,7 @@ def generate(out: Path, preset: str, joints: str, robots_per_joint: int | None,
     from robot_embed.data.generate import (
         PRESETS,
         GenerateConfig,
+        check_output_dir,
         cpu_count,
         generate_dataset,
         plan_shards,
@@ -112,6 +188,7 @@ def generate(out: Path, preset: str, joints: str, robots_per_joint: int | None,
         tolerance=tolerance,
         capsule_radius=capsule_radius,
     )
+    check_output_dir(out, config)  # refuse before any progress is drawn
     with tqdm(total=len(plan_shards(config)), desc="generate", unit="shard") as bar:
         poses = 0
 
@@ -149,8 +226,11 @@ def inspect(urdf: Path) -> None:
         elif tree.joint_lower[i] <= -math.pi and tree.joint_upper[i] >= math.pi:
             limits = "unlimited"
         else:
-            limits = f"{math.degrees(tree.joint_lower[i]):+.1f}..{math.degrees(tree.joint_upper[i]):+.1f}"
-        click.echo(f"{tree.joint_name(i):<10} {parent:<10} {tree.link_lengths[i]:>9.4f} {limits:>18}")
+            low, high = math.degrees(tree.joint_lower[i]), math.degrees(tree.joint_upper[i])
+            limits = f"{low:+.1f}..{high:+.1f}"
+        click.echo(
+            f"{tree.joint_name(i):<10} {parent:<10} {tree.link_lengths[i]:>9.4f} {limits:>18}"
+        )
     r_min, r_max = workspace_radii(TreeGroup.from_trees([tree]), torch.Generator().manual_seed(0))
     click.echo(f"reach: {float(r_min[0]):.4f} .. {float(r_max[0]):.4f} m from the base")
 
@@ -161,12 +241,26 @@ def visualize() -> None:
 
 
 @visualize.command("data")
-@click.option("--data", "data_dir", type=click.Path(path_type=Path), required=True,
-              help="Dataset directory made by `robot-embed generate`.")
-@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True,
-              help="PNG file to write.")
-@click.option("--max-points", type=int, default=20_000, show_default=True,
-              help="Poses drawn at most (a random subset).")
+@click.option(
+    "--data",
+    "data_dir",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="Dataset directory made by `robot-embed generate`.",
+)
+@click.option(
+    "--out",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="PNG file to write.",
+)
+@click.option(
+    "--max-points",
+    type=int,
+    default=20_000,
+    show_default=True,
+    help="Poses drawn at most (a random subset).",
+)
 def visualize_data(data_dir: Path, out: Path, max_points: int) -> None:
     """The data-distribution figure: first vs second node feature, by joint count."""
     from robot_embed.data import load_dataset
@@ -194,4 +288,3 @@ def main(argv: list[str] | None = None) -> None:
         click.echo("robot-embed: interrupted; run the same command again to resume", err=True)
         sys.exit(130)
     sys.exit(code if isinstance(code, int) else 0)
-

@@ -102,6 +102,11 @@ def _list_column(table: pa.Table, name: str) -> tuple[np.ndarray, np.ndarray]:
     return offsets - offsets[0], column.flatten().to_numpy()
 
 
+def _tensor(array: np.ndarray) -> Tensor:
+    """Arrow hands out read-only buffers; torch wants writable memory."""
+    return torch.from_numpy(np.require(array, requirements="W"))
+
+
 def _is_test(column: pa.ChunkedArray) -> np.ndarray:
     return pc.equal(column, "test").to_numpy(zero_copy_only=False).astype(bool)
 
@@ -150,11 +155,13 @@ def load_dataset(
         if not file.is_file():
             raise InputError(f"{root}: {name} is missing; {_REGENERATE}")
         if verify and sha256_file(file) != digest:
-            raise InputError(f"{root}: {name} was truncated or edited (sha256 mismatch); {_REGENERATE}")
+            raise InputError(
+                f"{root}: {name} was truncated or edited (sha256 mismatch); {_REGENERATE}"
+            )
     structures = _read_table(root / "structures.parquet", STRUCTURE_SCHEMA, root)
     trees = _trees_from_table(structures)
     n_joints = torch.tensor(structures.column("n_joints").to_numpy())
-    structure_test = torch.from_numpy(_is_test(structures.column("split_structure")))
+    structure_test = _tensor(_is_test(structures.column("split_structure")))
     shard_names = sorted(name for name in files if name.startswith("poses/"))
     sizes = [pq.read_metadata(root / name).num_rows for name in shard_names]
     total, max_joints = sum(sizes), int(n_joints.max())
@@ -169,7 +176,7 @@ def load_dataset(
         sid = table.column("structure_id").to_numpy()
         if sid.size and (sid.min() < 0 or sid.max() >= len(trees)):
             raise InputError(f"{root / name}: structure ids outside 0..{len(trees) - 1}")
-        pose_structure[rows] = torch.from_numpy(sid)
+        pose_structure[rows] = _tensor(sid)
         offsets, values = _list_column(table, "joint_angles")
         lengths = np.diff(offsets)
         if not np.array_equal(lengths, n_joints.numpy()[sid]):
@@ -177,11 +184,11 @@ def load_dataset(
         row = np.repeat(np.arange(size), lengths)
         col = np.arange(values.shape[0]) - np.repeat(offsets[:-1], lengths)
         block = torch.zeros(size, max_joints, dtype=torch.float64)
-        block[torch.from_numpy(row), torch.from_numpy(col)] = torch.from_numpy(values)
+        block[_tensor(row), _tensor(col)] = _tensor(values)
         joint_angles[rows] = block.to(dtype)
-        ee[rows, 0] = torch.from_numpy(table.column("ee_x").to_numpy()).to(dtype)
-        ee[rows, 1] = torch.from_numpy(table.column("ee_y").to_numpy()).to(dtype)
-        pose_test[rows] = torch.from_numpy(_is_test(table.column("split")))
+        ee[rows, 0] = _tensor(table.column("ee_x").to_numpy()).to(dtype)
+        ee[rows, 1] = _tensor(table.column("ee_y").to_numpy()).to(dtype)
+        pose_test[rows] = _tensor(_is_test(table.column("split")))
         start += size
     return RobotDataset(
         path=root,

@@ -34,7 +34,13 @@ from robot_embed.errors import InputError
 from robot_embed.io import atomic_write, atomic_write_json, sha256_file
 from robot_embed.kinematics.collision import self_collides
 from robot_embed.kinematics.fk import TreeGroup
-from robot_embed.kinematics.ik import BACKENDS, IKSettings, sample_targets, solve_ik, workspace_radii
+from robot_embed.kinematics.ik import (
+    BACKENDS,
+    IKSettings,
+    sample_targets,
+    solve_ik,
+    workspace_radii,
+)
 from robot_embed.robots.tree import KinematicTree, reacher
 from robot_embed.robots.urdf import write_urdf
 
@@ -94,9 +100,13 @@ class GenerateConfig:
             raise InputError("expected --robots-per-joint and --poses-per-robot >= 1")
         low, high = self.link_length
         if not 0 < low <= high:
-            raise InputError(f"expected --link-length LOW:HIGH with 0 < LOW <= HIGH (got {low}:{high})")
+            raise InputError(
+                f"expected --link-length LOW:HIGH with 0 < LOW <= HIGH (got {low}:{high})"
+            )
         if not 0 < self.joint_limit_deg <= 180:
-            raise InputError(f"expected a joint limit in (0, 180] degrees (got {self.joint_limit_deg})")
+            raise InputError(
+                f"expected a joint limit in (0, 180] degrees (got {self.joint_limit_deg})"
+            )
         if self.ik not in BACKENDS:
             raise InputError(f"unknown --ik {self.ik!r}; expected one of {', '.join(BACKENDS)}")
         for name in ("test_fraction", "heldout_robot_fraction"):
@@ -138,7 +148,8 @@ def make_structures(config: GenerateConfig) -> tuple[list[KinematicTree], np.nda
     for n in config.joints:
         lengths = rng.uniform(*config.link_length, size=(config.robots_per_joint, n))
         trees += [
-            reacher(row, limit, name=f"reacher{n}_{len(trees) + k}") for k, row in enumerate(lengths)
+            reacher(row, limit, name=f"reacher{n}_{len(trees) + k}")
+            for k, row in enumerate(lengths)
         ]
     heldout = rng.random(len(trees)) < config.heldout_robot_fraction
     return trees, np.where(heldout, "test", "train")
@@ -257,7 +268,7 @@ def _run_shard(args: tuple[GenerateConfig, Shard, str]) -> tuple[int, int]:
     return shard.index, table.num_rows
 
 
-def _check_existing(out: Path, config: GenerateConfig) -> None:
+def check_output_dir(out: Path, config: GenerateConfig) -> None:
     manifest_path = out / "manifest.json"
     if manifest_path.exists():
         from robot_embed.data.dataset import read_manifest
@@ -293,7 +304,7 @@ def generate_dataset(
     out = Path(out)
     if workers < 1:
         raise InputError(f"expected --workers >= 1 (got {workers})")
-    _check_existing(out, config)
+    check_output_dir(out, config)
     trees, split = make_structures(config)
     shards = plan_shards(config)
     manifest = {

@@ -7,13 +7,13 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+from matplotlib.figure import Figure
 
-from robot_embed.data.dataset import RobotDataset  # noqa: E402
-from robot_embed.io import atomic_write  # noqa: E402
+from robot_embed.data.dataset import RobotDataset
+from robot_embed.io import atomic_write
 
 JOINT_COLOURS = {2: "tab:blue", 3: "tab:orange", 4: "tab:green", 5: "tab:red", 6: "tab:purple"}
 
@@ -29,8 +29,15 @@ def save_figure(figure: Figure, out: str | Path) -> Path:
 def _scatter_by_joints(ax: plt.Axes, x: np.ndarray, y: np.ndarray, joints: np.ndarray) -> None:
     for n in np.unique(joints):
         mask = joints == n
-        ax.scatter(x[mask], y[mask], s=2, alpha=0.4, color=JOINT_COLOURS.get(int(n)),
-                   label=f"{n} joints", rasterized=True)
+        ax.scatter(
+            x[mask],
+            y[mask],
+            s=2,
+            alpha=0.4,
+            color=JOINT_COLOURS.get(int(n)),
+            label=f"{n} joints",
+            rasterized=True,
+        )
     ax.legend(markerscale=5, fontsize=8)
 
 

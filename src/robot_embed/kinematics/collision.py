@@ -71,10 +71,13 @@ def min_link_distance(positions: Tensor, parents: np.ndarray) -> Tensor:
     pairs = nonadjacent_link_pairs(parents)
     if pairs.shape[0] == 0:
         return positions.new_full(positions.shape[:1], float("inf"))
-    first, second = torch.as_tensor(pairs[:, 0]), torch.as_tensor(pairs[:, 1])
-    par = torch.as_tensor(parents)
+    first, second = torch.tensor(pairs[:, 0]), torch.tensor(pairs[:, 1])
+    par = torch.tensor(parents)
     distance = segment_distance(
-        positions[:, par[first]], positions[:, first], positions[:, par[second]], positions[:, second]
+        positions[:, par[first]],
+        positions[:, first],
+        positions[:, par[second]],
+        positions[:, second],
     )  # (B, P)
     return distance.min(dim=-1).values
 

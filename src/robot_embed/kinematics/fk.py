@@ -137,7 +137,7 @@ class TreeGroup:
 
     def node_angles(self, joint_angles: Tensor) -> Tensor:
         """(B, J) joint angles → (B, N) node angles, 0 at the leaves."""
-        q = joint_angles.new_zeros(joint_angles.shape[:-1] + (self.n_nodes,))
+        q = joint_angles.new_zeros((*joint_angles.shape[:-1], self.n_nodes))
         q[..., self.joint_nodes] = joint_angles
         return q
 

@@ -106,8 +106,16 @@ def levenberg_marquardt(
         err_new = torch.hypot(ex_new, ey_new)
         better = err_new < err
         keep = better[:, None]
-        q, x, y = torch.where(keep, q_new, q), torch.where(keep, x_new, x), torch.where(keep, y_new, y)
-        ex, ey, err = torch.where(better, ex_new, ex), torch.where(better, ey_new, ey), torch.where(better, err_new, err)
+        q, x, y = (
+            torch.where(keep, q_new, q),
+            torch.where(keep, x_new, x),
+            torch.where(keep, y_new, y),
+        )
+        ex, ey, err = (
+            torch.where(better, ex_new, ex),
+            torch.where(better, ey_new, ey),
+            torch.where(better, err_new, err),
+        )
         damping = torch.where(better, damping * 0.3, damping * 4.0).clamp(1e-12, _MAX_DAMPING)
         finished = (err <= solve_tol) | (damping >= _MAX_DAMPING)
         last = iteration == settings.max_iterations - 1

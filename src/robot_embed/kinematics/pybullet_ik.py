@@ -95,7 +95,7 @@ def solve_pybullet(
                             pybullet.resetJointState(body, node, angle, physicsClientId=client)
                         reached = pybullet.getLinkState(
                             body, group.ee, computeForwardKinematics=True, physicsClientId=client
-                        )[4]
+                        )[0]  # the inertial frame: double precision, at the link origin
                         err = math.hypot(reached[0] - target[0], reached[1] - target[1])
                         q = torch.tensor(solution, dtype=targets.dtype)
                         if err < best_err:

@@ -40,7 +40,7 @@ def _f(value: float) -> str:
 
 def to_urdf(tree: KinematicTree, capsule_radius: float = DEFAULT_CAPSULE_RADIUS) -> str:
     """The URDF text of ``tree`` (PyBullet loads it with ``useFixedBase=True``)."""
-    r = _f(capsule_radius)
+    r, half_pi = _f(capsule_radius), _f(math.pi / 2)  # capsules lie along z: pitch them onto x
     lines = [
         '<?xml version="1.0"?>',
         f"<robot name={quoteattr(tree.name)}>",
@@ -60,7 +60,7 @@ def to_urdf(tree: KinematicTree, capsule_radius: float = DEFAULT_CAPSULE_RADIUS)
             cx, cy = 0.5 * length * math.cos(alpha), 0.5 * length * math.sin(alpha)
             geoms.append(
                 "    <collision>\n"
-                f'      <origin xyz="{_f(cx)} {_f(cy)} 0.0" rpy="0.0 {_f(math.pi / 2)} {_f(alpha)}"/>\n'
+                f'      <origin xyz="{_f(cx)} {_f(cy)} 0.0" rpy="0.0 {half_pi} {_f(alpha)}"/>\n'
                 f'      <geometry><capsule radius="{r}" length="{_f(length)}"/></geometry>\n'
                 "    </collision>"
             )
@@ -87,11 +87,8 @@ def to_urdf(tree: KinematicTree, capsule_radius: float = DEFAULT_CAPSULE_RADIUS)
         lower, upper = tree.joint_lower[i], tree.joint_upper[i]
         unlimited = lower <= -UNLIMITED and upper >= UNLIMITED
         kind = "continuous" if unlimited else "revolute"
-        limit = (
-            '    <limit effort="10.0" velocity="10.0"/>'
-            if unlimited
-            else f'    <limit lower="{_f(lower)}" upper="{_f(upper)}" effort="10.0" velocity="10.0"/>'
-        )
+        bounds = "" if unlimited else f'lower="{_f(lower)}" upper="{_f(upper)}" '
+        limit = f'    <limit {bounds}effort="10.0" velocity="10.0"/>'
         lines += [
             f'  <joint name="{tree.joint_name(i)}" type="{kind}">',
             origin,
@@ -146,8 +143,7 @@ def parse_urdf(text: str | bytes, source: str = "URDF") -> KinematicTree:
         kind = joint.get("type")
         if kind not in {"revolute", "continuous", "fixed"}:
             raise InputError(
-                f"{where}: unsupported joint type {kind!r} "
-                "(expected revolute, continuous or fixed)"
+                f"{where}: unsupported joint type {kind!r} (expected revolute, continuous or fixed)"
             )
         parent_el, child_el = joint.find("parent"), joint.find("child")
         parent = None if parent_el is None else parent_el.get("link")
@@ -204,9 +200,7 @@ def _assemble(name: str, links: set[str], joints: dict[str, dict], source: str) 
         by_parent.setdefault(joint["parent"], []).append(child)
     base_children = by_parent.get(roots[0], [])
     if len(base_children) != 1 or joints[base_children[0]]["kind"] == "fixed":
-        raise InputError(
-            f"{source}: expected one movable root joint on the base link {roots[0]!r}"
-        )
+        raise InputError(f"{source}: expected one movable root joint on the base link {roots[0]!r}")
     parents: list[int] = []
     lengths: list[float] = []
     angles: list[float] = []
