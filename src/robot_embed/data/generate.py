@@ -28,6 +28,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
+from torch import Tensor
 
 from robot_embed import __version__
 from robot_embed.errors import InputError
@@ -184,6 +185,26 @@ def structures_table(trees: list[KinematicTree], split: np.ndarray) -> pa.Table:
     )
 
 
+def accept_poses(
+    group: TreeGroup, robot: Tensor, targets: Tensor, joint_angles: Tensor, config: GenerateConfig
+) -> tuple[Tensor, Tensor]:
+    """The acceptance rule: FK within tolerance of the target, inside the joint limits (the
+    angles already wrapped), and no two non-adjacent links in collision.
+
+    Returns (kept (B,) bool, EE (B, 2) = FK of ``joint_angles``).
+    """
+    positions = group.positions(robot, joint_angles)
+    ee = positions[:, group.ee]
+    q_nodes = group.node_angles(joint_angles)
+    within = ((q_nodes >= group.lower[robot]) & (q_nodes <= group.upper[robot])).all(-1)
+    kept = (
+        (torch.linalg.vector_norm(ee - targets, dim=-1) <= config.tolerance)
+        & within
+        & ~self_collides(positions, group.trees[0].parents, config.capsule_radius)
+    )
+    return kept, ee
+
+
 def generate_poses(
     trees: list[KinematicTree], config: GenerateConfig, shard_index: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -205,15 +226,8 @@ def generate_poses(
         robot = torch.repeat_interleave(torch.arange(len(trees)), torch.as_tensor(counts))
         targets = sample_targets(r_min[robot], r_max[robot], generator)
         result = solve_ik(group, robot, targets, generator, settings, backend=config.ik)
-        positions = group.positions(robot, result.joint_angles)  # FK of the stored angles
-        ee = positions[:, group.ee]
-        q_nodes = group.node_angles(result.joint_angles)
-        within = ((q_nodes >= group.lower[robot]) & (q_nodes <= group.upper[robot])).all(-1)
-        ok = (
-            (torch.linalg.vector_norm(ee - targets, dim=-1) <= config.tolerance)
-            & within
-            & ~self_collides(positions, trees[0].parents, config.capsule_radius)
-        ).numpy()
+        ok_t, ee = accept_poses(group, robot, targets, result.joint_angles, config)
+        ok = ok_t.numpy()
         robot_np = robot.numpy()
         # Keep the first `need[r]` good poses of each robot, in sampling order.
         ok_before = np.concatenate([[0], np.cumsum(ok)])

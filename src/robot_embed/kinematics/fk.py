@@ -46,8 +46,31 @@ def tree_prefix_sum(
         return values.cumsum(-1)
     out = values.clone()
     for nodes in levels[1:]:
-        out[..., nodes] = out[..., nodes] + out[..., parents[nodes]]
+        out[..., nodes] = out.index_select(-1, nodes) + out.index_select(-1, parents[nodes])
     return out
+
+
+def forward_kinematics_frames(
+    q: Tensor,
+    link_lengths: Tensor,
+    link_angles: Tensor,
+    parents: Tensor,
+    levels: Sequence[Tensor],
+    chain: bool = False,
+) -> tuple[Tensor, Tensor, Tensor]:
+    """Joint-frame headings and node positions of planar trees.
+
+    Shapes:
+        q, link_lengths, link_angles: (..., N), broadcastable; leaves have q = 0.
+        returns heading, x, y: (..., N); radians, and metres with the root at the origin.
+    """
+    heading = tree_prefix_sum(q + link_angles, parents, levels, chain)
+    # Root: any value will do, its link length is 0. (index_select: far faster than [...])
+    parent_heading = heading.index_select(-1, parents.clamp(min=0))
+    phi = parent_heading + link_angles
+    x = tree_prefix_sum(link_lengths * torch.cos(phi), parents, levels, chain)
+    y = tree_prefix_sum(link_lengths * torch.sin(phi), parents, levels, chain)
+    return heading, x, y
 
 
 def forward_kinematics_xy(
@@ -58,17 +81,9 @@ def forward_kinematics_xy(
     levels: Sequence[Tensor],
     chain: bool = False,
 ) -> tuple[Tensor, Tensor]:
-    """Node positions of planar trees.
-
-    Shapes:
-        q, link_lengths, link_angles: (..., N), broadcastable; leaves have q = 0.
-        returns x, y: (..., N), metres; the root sits at the origin.
-    """
-    heading = tree_prefix_sum(q + link_angles, parents, levels, chain)
-    parent_heading = heading[..., parents.clamp(min=0)]  # root: any value, its length is 0
-    phi = parent_heading + link_angles
-    x = tree_prefix_sum(link_lengths * torch.cos(phi), parents, levels, chain)
-    y = tree_prefix_sum(link_lengths * torch.sin(phi), parents, levels, chain)
+    """Node positions (x, y), each (..., N): :func:`forward_kinematics_frames` without
+    the headings."""
+    _, x, y = forward_kinematics_frames(q, link_lengths, link_angles, parents, levels, chain)
     return x, y
 
 
@@ -143,10 +158,15 @@ class TreeGroup:
 
     def positions_xy(self, robot: Tensor, q: Tensor) -> tuple[Tensor, Tensor]:
         """Node positions for (robot index (B,), node angles (B, N))."""
-        return forward_kinematics_xy(
+        _, x, y = self.frames(robot, q)
+        return x, y
+
+    def frames(self, robot: Tensor, q: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Headings and positions for (robot index (B,), node angles (B, N))."""
+        return forward_kinematics_frames(
             q,
-            self.link_lengths[robot],
-            self.link_angles[robot],
+            self.link_lengths.index_select(0, robot),
+            self.link_angles.index_select(0, robot),
             self.parents,
             self.levels,
             self.chain,

@@ -59,9 +59,57 @@ class IKResult:
 
 def random_node_angles(group: TreeGroup, robot: Tensor, generator: torch.Generator) -> Tensor:
     """(B, N) node angles uniform within each joint's limits (0 at the leaves)."""
-    lower, upper = group.lower[robot], group.upper[robot]
+    lower, upper = group.lower.index_select(0, robot), group.upper.index_select(0, robot)
     u = torch.rand(lower.shape, generator=generator, dtype=lower.dtype)
     return lower + (upper - lower) * u
+
+
+def initial_guess(
+    group: TreeGroup,
+    robot: Tensor,
+    targets: Tensor,
+    generator: torch.Generator,
+    candidates: int = 2,
+) -> Tensor:
+    """(B, N) random starting poses, most of them already on the target.
+
+    For each of ``candidates`` random poses, the joint J that carries the EE's link is
+    turned so the EE lies at the target's distance from the base (law of cosines, either
+    elbow at random), then the unlimited base joint turns the EE onto the target. The
+    joints above J stay random, so redundant arms still get random solutions. Where no
+    candidate can (J's limits, distance out of range), the one closest in distance is
+    kept and LM does the rest.
+    """
+    count = robot.shape[0]
+    many = robot.repeat_interleave(candidates)
+    q = random_node_angles(group, many, generator)
+    heading, x, y = group.frames(many, q)
+    ee, joint = group.ee, int(group.parents[group.ee])
+    radius = torch.linalg.vector_norm(targets, dim=-1).repeat_interleave(candidates)
+    length = group.link_lengths.index_select(0, many)[:, ee]
+    jx, jy = x[:, joint], y[:, joint]
+    j_norm = torch.hypot(jx, jy)
+    cosine = (radius**2 - j_norm**2 - length**2) / (2 * length * j_norm)
+    elbow = torch.where(torch.rand(radius.shape, generator=generator) < 0.5, 1.0, -1.0)
+    link_heading = torch.atan2(jy, jx) + elbow * torch.acos(cosine.clamp(-1, 1))
+    heading_in = heading[:, joint] - q[:, joint]  # J's frame before its own rotation
+    q_joint = wrap_angle(link_heading - group.link_angles.index_select(0, many)[:, ee] - heading_in)
+    lower, upper = group.lower.index_select(0, many), group.upper.index_select(0, many)
+    unlimited_joint = group.unlimited.index_select(0, many)[:, joint]
+    exact = (cosine.abs() <= 1) & (
+        unlimited_joint | ((q_joint >= lower[:, joint]) & (q_joint <= upper[:, joint]))
+    )
+    q[:, joint] = torch.where(exact, q_joint, q[:, joint])
+    x_ee, y_ee = group.positions_xy(many, q)
+    ex, ey = x_ee[:, ee].view(count, candidates), y_ee[:, ee].view(count, candidates)
+    gap = (torch.hypot(ex, ey) - radius.view(count, candidates)).abs()
+    best = gap.argmin(dim=1)
+    rows = torch.arange(count)
+    q = q.view(count, candidates, -1)[rows, best]
+    turn = torch.atan2(targets[:, 1], targets[:, 0]) - torch.atan2(ey[rows, best], ex[rows, best])
+    base_free = group.unlimited.index_select(0, robot)[:, 0]
+    q[:, 0] = torch.where(base_free, wrap_angle(q[:, 0] + turn), q[:, 0])
+    return q
 
 
 def levenberg_marquardt(
@@ -79,8 +127,15 @@ def levenberg_marquardt(
     mask = group.ee_path_joints.to(q.dtype)  # (N,)
     out_q, out_err = q.clone(), torch.empty(q.shape[0], dtype=q.dtype)
     alive = torch.arange(q.shape[0])
-    lengths, angles = group.link_lengths[robot], group.link_angles[robot]
-    lower, upper, unlimited = group.lower[robot], group.upper[robot], group.unlimited[robot]
+    lengths, angles = (
+        group.link_lengths.index_select(0, robot),
+        group.link_angles.index_select(0, robot),
+    )
+    lower, upper, unlimited = (
+        group.lower.index_select(0, robot),
+        group.upper.index_select(0, robot),
+        group.unlimited.index_select(0, robot),
+    )
     tx, ty = targets[:, 0], targets[:, 1]
 
     def fk(q: Tensor) -> tuple[Tensor, Tensor]:
@@ -119,7 +174,8 @@ def levenberg_marquardt(
         damping = torch.where(better, damping * 0.3, damping * 4.0).clamp(1e-12, _MAX_DAMPING)
         finished = (err <= solve_tol) | (damping >= _MAX_DAMPING)
         last = iteration == settings.max_iterations - 1
-        if last or bool(finished.any()):
+        # Compact once enough samples are done: gathers cost as much as a step.
+        if last or int(finished.sum()) * 8 > alive.numel():
             out_q[alive], out_err[alive] = q, err
             if last:
                 break
@@ -144,16 +200,15 @@ def _solve_native(
     settings: IKSettings,
 ) -> Tensor:
     q, err = levenberg_marquardt(
-        group, robot, targets, random_node_angles(group, robot, generator), settings
+        group, robot, targets, initial_guess(group, robot, targets, generator), settings
     )
     for _ in range(settings.restarts):
         failed = torch.nonzero(err > settings.tolerance).squeeze(-1)
         if failed.numel() == 0:
             break
         sub = robot[failed]
-        q_try, err_try = levenberg_marquardt(
-            group, sub, targets[failed], random_node_angles(group, sub, generator), settings
-        )
+        start = initial_guess(group, sub, targets[failed], generator)
+        q_try, err_try = levenberg_marquardt(group, sub, targets[failed], start, settings)
         improved = err_try < err[failed]
         q[failed[improved]], err[failed[improved]] = q_try[improved], err_try[improved]
     return q[:, group.joint_nodes]
@@ -216,13 +271,16 @@ def workspace_radii(
 def sample_targets(
     r_min: Tensor, r_max: Tensor, generator: torch.Generator, margin: float = 1e-3
 ) -> Tensor:
-    """One target per entry, uniform by area over the annulus r_min..r_max (widened by
-    ``margin`` so the edges are not missed; unreachable targets fail IK and are dropped).
+    """One target per entry, uniform by area over the annulus r_min..r_max.
+
+    The inner edge is widened by ``margin`` (LM's closest approach may stop a little
+    short of the true one; unreachable targets fail IK and are dropped). The outer edge
+    needs none: the farthest reach is found exactly, with the path stretched out.
 
     Shapes: r_min, r_max (B,) → (B, 2).
     """
     inner = (r_min - margin).clamp(min=0.0)
-    outer = r_max + margin
+    outer = r_max
     u = torch.rand(r_min.shape, generator=generator, dtype=r_min.dtype)
     radius = torch.sqrt(inner**2 + u * (outer**2 - inner**2))
     phi = (torch.rand(r_min.shape, generator=generator, dtype=r_min.dtype) * 2 - 1) * torch.pi
