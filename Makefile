@@ -22,12 +22,13 @@ lint: setup
 test: lint
 	$(BIN)/pytest -q
 
+# Until `robot-embed reproduce` lands (issue 4), the stages that exist: data and its figure.
 reproduce: setup
-	$(BIN)/robot-embed reproduce --preset quick --out $(QUICK_OUT)
+	$(BIN)/robot-embed generate --preset quick --out $(QUICK_OUT)/data
+	$(BIN)/robot-embed visualize data --data $(QUICK_OUT)/data --out $(QUICK_OUT)/data_distribution.png
 
 bench: setup
 	$(BIN)/python benchmarks/bench_generate.py
-	$(BIN)/python benchmarks/bench_train.py
 
 clean:
 	rm -rf $(VENV) runs

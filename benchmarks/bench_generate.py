@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import argparse
 import resource
+import subprocess
+import sys
 import tempfile
 import time
 
@@ -23,6 +25,16 @@ from robot_embed.data.generate import PRESETS, GenerateConfig, accept_poses, gen
 from robot_embed.kinematics import TreeGroup, solve_ik, workspace_radii
 from robot_embed.kinematics.ik import sample_targets
 from robot_embed.robots import sample_reachers
+
+LOAD_SNIPPET = """
+import resource, sys, time
+from robot_embed.data import load_dataset
+start = time.perf_counter()
+data = load_dataset(sys.argv[1])
+seconds = time.perf_counter() - start
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
+print(f"load_dataset: {data.n_poses:,} poses in {seconds:.1f} s, peak RSS {peak:.2f} GiB")
+"""
 
 
 def residual_stats(residual: torch.Tensor) -> str:
@@ -70,6 +82,9 @@ def paper_scale(workers: int) -> None:
         start = time.perf_counter()
         manifest = generate_dataset(out, config, workers=workers)
         seconds = time.perf_counter() - start
+        load = subprocess.run(
+            [sys.executable, "-c", LOAD_SNIPPET, out], capture_output=True, text=True, check=True
+        )
     peak_children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024**2
     peak_self = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
     print(
@@ -77,6 +92,7 @@ def paper_scale(workers: int) -> None:
         f"{seconds:.1f} s with {workers} workers ({manifest['n_poses'] / seconds:,.0f} poses/s); "
         f"peak RSS {max(peak_children, peak_self):.2f} GiB per process"
     )
+    print(f"paper scale: {load.stdout.strip()}")
 
 
 def main() -> None:

@@ -7,6 +7,8 @@ import pytest
 
 from robot_embed.robots import reacher, to_urdf
 
+SMALL = ("--joints", "2,3", "--robots-per-joint", "3", "--poses-per-robot", "20")
+
 
 def run(*args, cwd=None):
     return subprocess.run(
@@ -47,38 +49,14 @@ def test_generate_help_explains_every_flag():
 
 def test_generate_and_visualize(tmp_path):
     out = tmp_path / "d"
-    result = run(
-        "generate",
-        "--out",
-        str(out),
-        "--joints",
-        "2,3",
-        "--robots-per-joint",
-        "3",
-        "--poses-per-robot",
-        "20",
-        "--workers",
-        "1",
-    )
+    result = run("generate", "--out", str(out), *SMALL, "--workers", "1")
     assert result.returncode == 0, result.stderr
     assert "wrote 120 poses of 6 robots" in result.stdout
     png = tmp_path / "data.png"
     result = run("visualize", "data", "--data", str(out), "--out", str(png))
     assert result.returncode == 0, result.stderr
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    again = run(
-        "generate",
-        "--out",
-        str(out),
-        "--joints",
-        "2,3",
-        "--robots-per-joint",
-        "3",
-        "--poses-per-robot",
-        "20",
-        "--seed",
-        "9",
-    )
+    again = run("generate", "--out", str(out), *SMALL, "--seed", "9")
     assert_one_line_error(again, "differs in: seed")
 
 
