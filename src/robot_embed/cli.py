@@ -8,12 +8,17 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from robot_embed import __version__
 from robot_embed.errors import InputError
+
+if TYPE_CHECKING:
+    from robot_embed.models.encoders import EncoderConfig
 
 
 def _parse_joints(text: str) -> tuple[int, ...]:
@@ -268,6 +273,330 @@ def visualize_data(data_dir: Path, out: Path, max_points: int) -> None:
 
     plot_data_distribution(load_dataset(data_dir), out, max_points=max_points)
     click.echo(f"wrote {out}")
+
+
+def _options(*decorators: Callable) -> Callable:
+    """Apply a shared list of click options (one definition for several commands)."""
+
+    def apply(function: Callable) -> Callable:
+        for decorator in reversed(decorators):
+            function = decorator(function)
+        return function
+
+    return apply
+
+
+_RUN_OPTIONS = _options(
+    click.option(
+        "--data",
+        "data_dir",
+        type=click.Path(path_type=Path),
+        required=True,
+        help="Dataset directory made by `robot-embed generate`.",
+    ),
+    click.option(
+        "--out",
+        type=click.Path(file_okay=False, path_type=Path),
+        required=True,
+        help="Run directory to create (config, checkpoint, logs).",
+    ),
+    click.option(
+        "--encoder",
+        type=click.Choice(["tree", "mlp"]),
+        default="tree",
+        show_default=True,
+        help="Tree message passing, or the paper's MLP baseline.",
+    ),
+    click.option(
+        "--embedding-dim",
+        type=int,
+        default=8,
+        show_default=True,
+        help="Size of the embeddings (paper: 8).",
+    ),
+    click.option(
+        "--hidden-dim",
+        type=int,
+        default=8,
+        show_default=True,
+        help="Width of every hidden layer (paper: 8).",
+    ),
+    click.option(
+        "--rounds",
+        type=int,
+        default=2,
+        show_default=True,
+        help="Down-up round trips of message passing (paper: 2).",
+    ),
+    click.option(
+        "--schedule",
+        type=click.Choice(["down-up", "down"]),
+        default="down-up",
+        show_default=True,
+        help="down-up x rounds, or one downward pass only.",
+    ),
+    click.option(
+        "--aggregation",
+        type=click.Choice(["sum", "mean", "max", "gru"]),
+        default="mean",
+        show_default=True,
+        help="How a parent reduces its children.",
+    ),
+    click.option(
+        "--update",
+        type=click.Choice(["mlp", "gru"]),
+        default="mlp",
+        show_default=True,
+        help="Node update U: residual MLP or GRU cell.",
+    ),
+    click.option(
+        "--readout",
+        type=click.Choice(["root", "mean"]),
+        default="root",
+        show_default=True,
+        help="Embedding from the root state or the mean of nodes.",
+    ),
+    click.option(
+        "--raw-angles",
+        is_flag=True,
+        help="Pose features are raw angles instead of [sin, cos] (the paper's form).",
+    ),
+    click.option(
+        "--lr",
+        type=float,
+        default=1e-4,
+        show_default=True,
+        help="Adam learning rate (paper: 1e-4).",
+    ),
+    click.option(
+        "--batch-size",
+        type=int,
+        default=4096,
+        show_default=True,
+        help="Samples per step (all ranks together under torchrun).",
+    ),
+    click.option(
+        "--epochs",
+        type=int,
+        default=10,
+        show_default=True,
+        help="Passes over the training samples (ignored with --steps).",
+    ),
+    click.option("--steps", type=int, default=None, help="Train for this many steps instead."),
+    click.option(
+        "--seed", type=int, default=0, show_default=True, help="Seed of everything random."
+    ),
+    click.option(
+        "--eval-samples",
+        type=int,
+        default=20_000,
+        show_default=True,
+        help="Test samples scored at the end of each epoch.",
+    ),
+    click.option(
+        "--checkpoint-every",
+        type=int,
+        default=500,
+        show_default=True,
+        help="Steps between checkpoints (also at each epoch's end).",
+    ),
+    click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint."),
+)
+
+
+def _encoder_config(kind: str, target: str, data_dir: Path, options: dict) -> EncoderConfig:
+    from robot_embed.data.dataset import read_manifest
+    from robot_embed.models.encoders import EncoderConfig
+
+    joints = read_manifest(data_dir).get("config", {}).get("joints", [4])
+    return EncoderConfig(
+        kind=kind,
+        target=target,
+        embedding_dim=options["embedding_dim"],
+        hidden_dim=options["hidden_dim"],
+        rounds=options["rounds"],
+        schedule=options["schedule"],
+        aggregation=options["aggregation"],
+        update=options["update"],
+        readout=options["readout"],
+        max_nodes=max(joints) + 1,
+    )
+
+
+def _training_fields(options: dict) -> dict:
+    keys = ("lr", "batch_size", "epochs", "steps", "seed", "eval_samples", "checkpoint_every")
+    return {key: options[key] for key in keys}
+
+
+def _report(metrics: dict) -> None:
+    shown = ", ".join(f"{k}={v:.4g}" for k, v in metrics.items())
+    click.echo(f"final test metrics: {shown}")
+
+
+@cli.command()
+@_RUN_OPTIONS
+@click.option(
+    "--target",
+    type=click.Choice(["structure", "pose"]),
+    required=True,
+    help="Pretrain the structure encoder or the pose encoder.",
+)
+@click.option(
+    "--task",
+    type=click.Choice(["ed", "fb"]),
+    default="ed",
+    show_default=True,
+    help="Encoder-decoder reconstruction, or fill-in-the-blank.",
+)
+def pretrain(
+    data_dir: Path,
+    out: Path,
+    encoder: str,
+    target: str,
+    task: str,
+    raw_angles: bool,
+    resume: bool,
+    **options: object,
+) -> None:
+    """Pretrain one encoder by reconstruction (paper §III-B): ED or FB."""
+    from robot_embed.training import RunConfig, train
+
+    feature = "structure" if target == "structure" else ("pose_raw" if raw_angles else "pose")
+    config_encoder = _encoder_config(encoder, feature, data_dir, options)
+    config = RunConfig(
+        stage="pretrain",
+        data=str(data_dir),
+        structure=config_encoder if target == "structure" else None,
+        pose=None if target == "structure" else config_encoder,
+        task=task,
+        **_training_fields(options),
+    )
+    _report(train(config, out, resume=resume))
+
+
+@cli.command("train")
+@_RUN_OPTIONS
+@click.option(
+    "--structure-encoder",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Start the structure encoder from this pretraining run (its architecture).",
+)
+@click.option(
+    "--pose-encoder",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Start the pose encoder (and, from ED, the pose decoder) from this run.",
+)
+@click.option("--freeze-encoders", is_flag=True, help="Keep both encoders fixed.")
+@click.option("--w-fk", type=float, default=5.0, show_default=True, help="Weight of the FK loss.")
+@click.option("--w-ik", type=float, default=0.5, show_default=True, help="Weight of the IK loss.")
+@click.option(
+    "--loss-weights",
+    type=click.Choice(["paper", "initial"]),
+    default="paper",
+    show_default=True,
+    help="--w-fk/--w-ik as given, or 1 / each initial loss.",
+)
+@click.option(
+    "--ik-loss",
+    type=click.Choice(["angles", "ee", "both"]),
+    default="angles",
+    show_default=True,
+    help="IK loss on the angles (paper), on the EE via FK, or both.",
+)
+def train_command(
+    data_dir: Path,
+    out: Path,
+    encoder: str,
+    raw_angles: bool,
+    resume: bool,
+    structure_encoder: Path | None,
+    pose_encoder: Path | None,
+    freeze_encoders: bool,
+    w_fk: float,
+    w_ik: float,
+    loss_weights: str,
+    ik_loss: str,
+    **options: object,
+) -> None:
+    """Multi-task training of FK and IK on structure and pose embeddings (paper §III-C)."""
+    from robot_embed.training import RunConfig, read_run_config, train
+
+    def encoder_for(which: str, run: Path | None) -> EncoderConfig:
+        if run is not None:
+            return read_run_config(run).encoder
+        target = which if which == "structure" else ("pose_raw" if raw_angles else "pose")
+        return _encoder_config(encoder, target, data_dir, options)
+
+    config = RunConfig(
+        stage="train",
+        data=str(data_dir),
+        structure=encoder_for("structure", structure_encoder),
+        pose=encoder_for("pose", pose_encoder),
+        structure_encoder_run=None if structure_encoder is None else str(structure_encoder),
+        pose_encoder_run=None if pose_encoder is None else str(pose_encoder),
+        freeze_encoders=freeze_encoders,
+        loss_weights=loss_weights,
+        w_fk=w_fk,
+        w_ik=w_ik,
+        ik_loss=ik_loss,
+        **_training_fields(options),
+    )
+    _report(train(config, out, resume=resume))
+
+
+@cli.command()
+@click.option(
+    "--run",
+    "run_dir",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="Run directory made by `pretrain` or `train`.",
+)
+@click.option(
+    "--data",
+    "data_dir",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="Dataset to score it on.",
+)
+@click.option(
+    "--split",
+    type=click.Choice(["test", "train", "all"]),
+    default="test",
+    show_default=True,
+    help="Which poses (the 8:2 split).",
+)
+@click.option(
+    "--structures",
+    type=click.Choice(["train", "test", "all"]),
+    default="train",
+    show_default=True,
+    help="Robots seen in training, held-out robots, or all (for a dataset of new robots).",
+)
+@click.option(
+    "--out",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Metrics file [default: RUN/metrics.json].",
+)
+def evaluate(run_dir: Path, data_dir: Path, split: str, structures: str, out: Path | None) -> None:
+    """Score a run: FK/IK errors in mm (overall and per joint count) or reconstruction MAE."""
+    from robot_embed.evaluation.metrics import evaluate_run
+
+    metrics = evaluate_run(run_dir, data_dir, split, structures, out)
+    if "fk_ee_error_mm" in metrics:
+        fk, ik = metrics["fk_ee_error_mm"]["overall"], metrics["ik_ee_error_mm"]["overall"]
+        click.echo(
+            f"FK EE error: median {fk['median']:.2f} mm, p90 {fk['p90']:.2f} mm; "
+            f"IK EE error: median {ik['median']:.2f} mm, p90 {ik['p90']:.2f} mm "
+            f"({metrics['n_samples']:,} poses)"
+        )
+    else:
+        shown = ", ".join(f"{k} {v:.4g}" for k, v in metrics["reconstruction_mae"].items())
+        click.echo(f"reconstruction MAE: {shown} ({metrics['n_samples']:,} samples)")
+    click.echo(f"wrote {out or run_dir / 'metrics.json'}")
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -1,0 +1,113 @@
+"""`robot-embed evaluate`: errors in millimetres, per joint count, into ``RUN/metrics.json``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from torch import Tensor
+
+from robot_embed.batching.tree_batch import StructureTable
+from robot_embed.data.dataset import RobotDataset, load_dataset
+from robot_embed.errors import InputError
+from robot_embed.io import atomic_write_json
+from robot_embed.kinematics.fk import wrap_angle
+from robot_embed.models.objectives import batch_end_effector
+from robot_embed.runs import LoadedRun, load_run
+from robot_embed.training.loop import Samples, evaluate_samples
+
+
+def summary(values: Tensor) -> dict[str, float]:
+    """{median, p90, mean} of a 1-D tensor."""
+    v = values.double()
+    return {
+        "median": float(v.median()),
+        "p90": float(torch.quantile(v, 0.9)),
+        "mean": float(v.mean()),
+    }
+
+
+def _grouped(values: Tensor, joints: Tensor, reduce: str = "summary") -> dict:
+    def one(v: Tensor) -> dict[str, float] | float:
+        return summary(v) if reduce == "summary" else float(v.double().mean())
+
+    return {
+        "overall": one(values),
+        "by_joints": {str(int(n)): one(values[joints == n]) for n in torch.unique(joints)},
+    }
+
+
+def kinematics_errors(
+    run: LoadedRun, data: RobotDataset, index: Tensor, table: StructureTable | None = None
+) -> dict:
+    """FK and IK errors of a multi-task run on the poses ``index`` of ``data``.
+
+    ``ik_ee_error_mm`` is |FK(predicted angles) − target|, with the exact FK of the robot.
+    """
+    table = table or StructureTable(data.trees)
+    structure = data.pose_structure[index]
+    angles, ee = data.joint_angles[index], data.ee[index]
+    joints = data.n_joints[structure]
+    fk = torch.linalg.vector_norm(run.fk_table(table, structure, angles) - ee, dim=-1) * 1e3
+    predicted = run.ik_table(table, structure, ee, data.max_joints)
+    reached = []
+    for start in range(0, index.numel(), 65536):
+        rows = slice(start, start + 65536)
+        batch = table.batch(structure[rows], "structure", dtype=torch.float64)
+        node_angles = batch.node_angles(predicted[rows].double())
+        reached.append(batch_end_effector(batch, node_angles))
+    ik = torch.linalg.vector_norm(torch.cat(reached) - ee.double(), dim=-1) * 1e3
+    columns = torch.arange(data.max_joints)[None, :] < joints[:, None]
+    angle_error = wrap_angle(predicted - angles).abs()
+    per_pose = (angle_error * columns).sum(-1) / joints
+    return {
+        "n_samples": int(index.numel()),
+        "fk_ee_error_mm": _grouped(fk, joints),
+        "ik_ee_error_mm": _grouped(ik, joints),
+        "ik_angle_mae_rad": _grouped(per_pose, joints, reduce="mean"),
+    }
+
+
+def evaluate_run(
+    run_dir: str | Path,
+    data_dir: str | Path,
+    split: str = "test",
+    structures: str = "train",
+    out: str | Path | None = None,
+) -> dict:
+    """Evaluate ``run_dir`` on ``data_dir`` and write the metrics (``RUN/metrics.json``).
+
+    ``structures`` picks the robots: ``train`` (seen in training), ``test`` (held out),
+    ``all`` (for a dataset of robots the run never saw, e.g. other joint counts).
+    """
+    run = load_run(run_dir, device="cpu")
+    data = load_dataset(data_dir)
+    index = data.pose_indices(split, structures)
+    if index.numel() == 0:
+        raise InputError(f"{data_dir} has no poses with split={split} and structures={structures}")
+    metrics: dict = {
+        "run": str(run_dir),
+        "data": str(data_dir),
+        "stage": run.config.stage,
+        "split": split,
+        "structures": structures,
+    }
+    if run.config.stage == "train":
+        metrics.update(kinematics_errors(run, data, index))
+    else:
+        samples = Samples(run.config, data, StructureTable(data.trees))
+        if samples.by_structure:  # structure runs are scored on robots, not poses
+            chosen = {
+                "train": ~data.structure_test,
+                "test": data.structure_test,
+                "all": torch.ones_like(data.structure_test),
+            }[structures]
+            index = torch.nonzero(chosen).squeeze(-1)
+        result = evaluate_samples(run.model, samples, index, 8192, torch.device("cpu"))
+        metrics["n_samples"] = int(index.numel())
+        metrics["reconstruction_mae"] = {
+            k[4:]: v for k, v in result.items() if k.startswith("mae_")
+        }
+    target = Path(out) if out is not None else Path(run_dir) / "metrics.json"
+    atomic_write_json(target, metrics)
+    return metrics

@@ -1,0 +1,196 @@
+"""Encoders from trees to embeddings and decoders back, tree-based and the MLP baseline."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import Tensor, nn
+
+from robot_embed.batching.tree_batch import FEATURES, TreeBatch
+from robot_embed.errors import InputError
+from robot_embed.models.message_passing import (
+    AGGREGATIONS,
+    SCHEDULES,
+    UPDATES,
+    TreeSchedule,
+    check_choice,
+    mlp,
+)
+
+ENCODERS = ("tree", "mlp")
+READOUTS = ("root", "mean")
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    """One encoder (and its decoder): saved with the weights, validated on creation.
+
+    ``max_nodes`` is the MLP baseline's input width (the largest robot it takes); tree
+    models take any tree and ignore it.
+    """
+
+    kind: str = "tree"
+    target: str = "structure"
+    embedding_dim: int = 8
+    hidden_dim: int = 8
+    rounds: int = 2
+    schedule: str = "down-up"
+    aggregation: str = "mean"
+    update: str = "mlp"
+    readout: str = "root"
+    max_nodes: int = 5
+
+    def __post_init__(self) -> None:
+        check_choice("encoder", self.kind, ENCODERS)
+        check_choice("target", self.target, tuple(FEATURES))
+        check_choice("schedule", self.schedule, SCHEDULES)
+        check_choice("aggregation", self.aggregation, AGGREGATIONS)
+        check_choice("update", self.update, UPDATES)
+        check_choice("readout", self.readout, READOUTS)
+        for name in ("embedding_dim", "hidden_dim", "rounds", "max_nodes"):
+            if getattr(self, name) < 1:
+                raise InputError(f"expected --{name.replace('_', '-')} >= 1")
+        if self.kind == "tree" and self.schedule == "down" and self.readout == "root":
+            raise InputError(
+                "a downward-only schedule never brings information to the root; "
+                "use --readout mean with --schedule down"
+            )
+
+    @property
+    def features(self) -> int:
+        return len(FEATURES[self.target])
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def _graph_mean(h: Tensor, batch: TreeBatch) -> Tensor:
+    out = h.new_zeros((batch.num_graphs, h.shape[-1]))
+    index = batch.graph[:, None].expand_as(h)
+    return out.scatter_reduce(0, index, h, reduce="mean", include_self=False)
+
+
+class TreeEncoder(nn.Module):
+    """Node features → input projection → message-passing schedule → readout → embedding.
+
+    For fill-in-the-blank, ``blank`` (N,) marks nodes whose features are hidden: their
+    input is a learned mask vector instead.
+
+    Shapes: batch.x (N, F) → (B, D).
+    """
+
+    def __init__(self, config: EncoderConfig) -> None:
+        super().__init__()
+        self.config = config
+        hidden = config.hidden_dim
+        self.project = nn.Linear(config.features, hidden)
+        self.mask_token = nn.Parameter(torch.zeros(hidden))
+        self.schedule = TreeSchedule(
+            hidden, config.schedule, config.rounds, config.aggregation, config.update
+        )
+        self.readout = nn.Linear(hidden, config.embedding_dim)
+
+    def forward(self, batch: TreeBatch, blank: Tensor | None = None) -> Tensor:
+        h = self.project(batch.x)  # (N, H)
+        if blank is not None:
+            h = torch.where(blank[:, None], self.mask_token.expand_as(h), h)
+        h = self.schedule(h, batch)
+        pooled = h[batch.root] if self.config.readout == "root" else _graph_mean(h, batch)
+        return self.readout(pooled)  # (B, D)
+
+
+class TreeDecoder(nn.Module):
+    """Embedding → broadcast over a tree of known topology → message passing → features.
+
+    Each node starts from [z, is_EE, is_root, depth / 8]: the topology is given, the
+    features are reconstructed in the batch's node order (pre-order within each tree).
+
+    Shapes: z (B, D) → (N, F_out).
+    """
+
+    def __init__(self, config: EncoderConfig, out_features: int) -> None:
+        super().__init__()
+        hidden = config.hidden_dim
+        self.project = nn.Linear(config.embedding_dim + 3, hidden)
+        self.schedule = TreeSchedule(
+            hidden, "down-up", config.rounds, config.aggregation, config.update
+        )
+        self.out = nn.Linear(hidden, out_features)
+
+    def forward(self, z: Tensor, batch: TreeBatch) -> Tensor:
+        is_root = (batch.parent < 0).to(z.dtype)
+        position = torch.stack(
+            [batch.is_end_effector.to(z.dtype), is_root, batch.depth.to(z.dtype) / 8.0], -1
+        )
+        h = self.project(torch.cat([z[batch.graph], position], dim=-1))
+        return self.out(self.schedule(h, batch))
+
+
+def _check_width(batch: TreeBatch, max_nodes: int) -> None:
+    largest = int(batch.local.max()) + 1 if batch.num_nodes else 0
+    if largest > max_nodes:
+        raise InputError(
+            f"the MLP baseline was built for robots of up to {max_nodes} nodes "
+            f"({max_nodes - 1} joints on a chain); this batch has one with {largest}: "
+            "use a tree model for larger robots"
+        )
+
+
+def _padded(values: Tensor, batch: TreeBatch, width: int) -> Tensor:
+    out = values.new_zeros((batch.num_graphs, width, values.shape[-1]))
+    out[batch.graph, batch.local] = values
+    return out
+
+
+class MLPEncoder(nn.Module):
+    """The paper's baseline: node features zero-padded to ``max_nodes``, flattened, MLP.
+
+    Each node slot also carries a presence flag and a blank flag (for fill-in-the-blank).
+
+    Shapes: batch.x (N, F) → (B, D).
+    """
+
+    def __init__(self, config: EncoderConfig) -> None:
+        super().__init__()
+        self.config = config
+        width = config.max_nodes * (config.features + 2)
+        self.net = mlp([width, config.hidden_dim, config.hidden_dim, config.embedding_dim])
+
+    def forward(self, batch: TreeBatch, blank: Tensor | None = None) -> Tensor:
+        _check_width(batch, self.config.max_nodes)
+        x = batch.x
+        flag = torch.zeros_like(x[:, :1]) if blank is None else blank[:, None].to(x.dtype)
+        x = torch.where(flag > 0, torch.zeros_like(x), x)
+        nodes = torch.cat([x, torch.ones_like(flag), flag], dim=-1)
+        return self.net(_padded(nodes, batch, self.config.max_nodes).flatten(1))
+
+
+class MLPDecoder(nn.Module):
+    """Embedding → MLP → features of every padded node slot. Shapes: (B, D) → (N, F_out)."""
+
+    def __init__(self, config: EncoderConfig, out_features: int) -> None:
+        super().__init__()
+        self.max_nodes, self.out_features = config.max_nodes, out_features
+        self.net = mlp(
+            [
+                config.embedding_dim,
+                config.hidden_dim,
+                config.hidden_dim,
+                config.max_nodes * out_features,
+            ]
+        )
+
+    def forward(self, z: Tensor, batch: TreeBatch) -> Tensor:
+        _check_width(batch, self.max_nodes)
+        padded = self.net(z).view(-1, self.max_nodes, self.out_features)
+        return padded[batch.graph, batch.local]
+
+
+def build_encoder(config: EncoderConfig) -> nn.Module:
+    return TreeEncoder(config) if config.kind == "tree" else MLPEncoder(config)
+
+
+def build_decoder(config: EncoderConfig, out_features: int | None = None) -> nn.Module:
+    features = out_features or config.features
+    return TreeDecoder(config, features) if config.kind == "tree" else MLPDecoder(config, features)

@@ -1,0 +1,150 @@
+"""Tree message passing (paper §III-A), one batched op per depth level.
+
+Hand-written because it is the project's own method: PyTorch Geometric's
+``MessagePassing`` updates every node at once, while a tree pass must visit the levels
+in order (root to leaves, or leaves to root) so that a message can travel the whole
+tree in one pass.
+"""
+
+from __future__ import annotations
+
+from itertools import pairwise
+
+import torch
+from torch import Tensor, nn
+
+from robot_embed.batching.tree_batch import TreeBatch
+from robot_embed.errors import InputError
+
+DIRECTIONS = ("down", "up")
+AGGREGATIONS = ("sum", "mean", "max", "gru")
+UPDATES = ("mlp", "gru")
+_REDUCE = {"sum": "sum", "mean": "mean", "max": "amax"}
+
+
+def mlp(sizes: list[int], final_activation: bool = False) -> nn.Sequential:
+    """Linear layers with SiLU between them (non-saturating: embeddings must not collapse)."""
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(pairwise(sizes)):
+        layers.append(nn.Linear(a, b))
+        if i < len(sizes) - 2 or final_activation:
+            layers.append(nn.SiLU())
+    return nn.Sequential(*layers)
+
+
+def check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise InputError(f"unknown {name} {value!r}; expected one of {', '.join(choices)}")
+
+
+class TreeMessagePassing(nn.Module):
+    r"""One pass of messages over every tree of a batch, in one direction.
+
+    For a receiver r and its senders S (paper equations (1)–(3)):
+
+    .. math::
+        m_s = M_{dir}(h_s, e_{sr}), \qquad
+        m = A_{dir}(\{m_s : s \in S\}), \qquad
+        h_r \leftarrow U_{dir}(h_r, m)
+
+    Edge features are folded into the child's node features, so ``M`` reads ``h_s``.
+
+    - ``down``: levels 1..D in order; each node receives from its parent, so ``A`` is the
+      identity. A message from the root reaches every leaf in one pass.
+    - ``up``: levels D..1 in order; each parent receives from its children, reduced by
+      ``sum``, ``mean``, ``max`` (scatter-reduce) or ``gru`` (a GRU over the children in
+      sibling order).
+
+    ``U`` is a residual MLP on ``[h_r, m]`` (``update="mlp"``) or a GRU cell.
+
+    Shapes:
+        h: (N, H) node states of a :class:`TreeBatch` → (N, H).
+    """
+
+    def __init__(
+        self, hidden: int, direction: str, aggregation: str = "mean", update: str = "mlp"
+    ) -> None:
+        super().__init__()
+        check_choice("direction", direction, DIRECTIONS)
+        check_choice("aggregation", aggregation, AGGREGATIONS)
+        check_choice("update", update, UPDATES)
+        self.direction, self.aggregation, self.update_kind = direction, aggregation, update
+        self.message = mlp([hidden, hidden, hidden])
+        self.update = (
+            mlp([2 * hidden, hidden, hidden]) if update == "mlp" else nn.GRUCell(hidden, hidden)
+        )
+        self.child_gru = (
+            nn.GRU(hidden, hidden, batch_first=True)
+            if direction == "up" and aggregation == "gru"
+            else None
+        )
+
+    def extra_repr(self) -> str:
+        return f"direction={self.direction}, aggregation={self.aggregation}"
+
+    def _update(self, h: Tensor, m: Tensor) -> Tensor:
+        if self.update_kind == "mlp":
+            return h + self.update(torch.cat([h, m], dim=-1))
+        return self.update(m, h)
+
+    def _aggregate(self, messages: Tensor, slot: Tensor, rank: Tensor, receivers: int) -> Tensor:
+        """Reduce (n, H) messages into (receivers, H) by ``slot``."""
+        if self.child_gru is not None:
+            width = int(rank.max()) + 1
+            sequence = messages.new_zeros((receivers, width, messages.shape[-1]))
+            sequence[slot, rank] = messages
+            lengths = torch.bincount(slot, minlength=receivers)
+            outputs, _ = self.child_gru(sequence)  # (R, width, H)
+            return outputs[torch.arange(receivers), lengths - 1]
+        index = slot[:, None].expand_as(messages)
+        empty = messages.new_zeros((receivers, messages.shape[-1]))
+        return empty.scatter_reduce(
+            0, index, messages, reduce=_REDUCE[self.aggregation], include_self=False
+        )
+
+    def forward(self, h: Tensor, batch: TreeBatch) -> Tensor:
+        depth = len(batch.levels)
+        if self.direction == "down":
+            for d in range(1, depth):
+                nodes = batch.levels[d]
+                m = self.message(h[batch.parent[nodes]])
+                h = h.index_copy(0, nodes, self._update(h[nodes], m))
+            return h
+        for d in range(depth - 1, 0, -1):
+            nodes, receivers = batch.levels[d], batch.up_receivers[d]
+            m = self._aggregate(
+                self.message(h[nodes]), batch.up_slot[d], batch.up_rank[d], receivers.shape[0]
+            )
+            h = h.index_copy(0, receivers, self._update(h[receivers], m))
+        return h
+
+
+SCHEDULES = ("down", "down-up")
+
+
+def schedule_steps(schedule: str, rounds: int) -> list[str]:
+    """The directions of a schedule: ``down`` once, or ``down-up`` × ``rounds``."""
+    check_choice("schedule", schedule, SCHEDULES)
+    if schedule == "down":
+        return ["down"]
+    if rounds < 1:
+        raise InputError(f"expected --rounds >= 1 (got {rounds})")
+    return ["down", "up"] * rounds
+
+
+class TreeSchedule(nn.Module):
+    """A sequence of :class:`TreeMessagePassing` steps, each with its own weights."""
+
+    def __init__(
+        self, hidden: int, schedule: str, rounds: int, aggregation: str, update: str = "mlp"
+    ) -> None:
+        super().__init__()
+        self.steps = nn.ModuleList(
+            TreeMessagePassing(hidden, direction, aggregation, update)
+            for direction in schedule_steps(schedule, rounds)
+        )
+
+    def forward(self, h: Tensor, batch: TreeBatch) -> Tensor:
+        for step in self.steps:
+            h = step(h, batch)
+        return h

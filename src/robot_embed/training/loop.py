@@ -1,0 +1,337 @@
+"""One training loop for every objective: config → data → model → loop (nanoGPT's order).
+
+The data order is a permutation drawn per epoch from the seed, and the FB blanks are drawn
+from a generator seeded by the step, so a run resumed from its checkpoint at step k sees
+exactly the batches it would have seen: it ends with the same weights as a run that was
+never stopped. Under ``torchrun`` each rank takes its slice of every global batch and
+DDP averages the gradients; rank 0 alone writes.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+import torch.distributed as dist
+from torch import Tensor, nn
+from tqdm import tqdm
+
+from robot_embed.batching.tree_batch import StructureTable
+from robot_embed.data.dataset import RobotDataset, load_dataset
+from robot_embed.errors import InputError
+from robot_embed.io import atomic_write, atomic_write_json
+from robot_embed.models.multitask import MultiTaskModel
+from robot_embed.models.objectives import pick_blanks
+from robot_embed.models.pretraining import ReconstructionModel
+from robot_embed.training.checkpoint import (
+    has_checkpoint,
+    load_training_state,
+    load_weights,
+    save_checkpoint,
+)
+from robot_embed.training.config import RunConfig, read_run_config
+
+METRICS_CSV = "metrics.csv"
+
+
+def default_device() -> torch.device:
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def build_model(config: RunConfig) -> nn.Module:
+    """The model of ``config``, freshly initialised (seeded by the config's seed)."""
+    torch.manual_seed(config.seed)
+    if config.stage == "pretrain":
+        return ReconstructionModel(config.encoder, config.task)
+    assert config.structure is not None and config.pose is not None
+    return MultiTaskModel(config.structure, config.pose, (config.w_fk, config.w_ik), config.ik_loss)
+
+
+def load_pretrained(model: MultiTaskModel, config: RunConfig) -> None:
+    """Initialise the encoders (and, from a pose ED run, the pose decoder) from runs."""
+    for which, run in (
+        ("structure", config.structure_encoder_run),
+        ("pose", config.pose_encoder_run),
+    ):
+        if run is None:
+            continue
+        pre = read_run_config(run)
+        wanted = getattr(config, which)
+        if pre.stage != "pretrain" or pre.encoder != wanted:
+            raise InputError(
+                f"{run} is not a pretraining run of this {which} encoder "
+                f"(it has {pre.encoder if pre.stage == 'pretrain' else pre.stage}); "
+                f"pass a `robot-embed pretrain --target {wanted.target}` run"
+            )
+        source = ReconstructionModel(pre.encoder, pre.task)
+        load_weights(Path(run), source)
+        getattr(model, f"{which}_encoder").load_state_dict(source.encoder.state_dict())
+        if which == "pose" and pre.task == "ed":
+            model.pose_decoder.load_state_dict(source.decoder.state_dict())
+    if config.freeze_encoders:
+        for encoder in (model.structure_encoder, model.pose_encoder):
+            encoder.requires_grad_(False)
+
+
+class Samples:
+    """What a run trains and evaluates on, and how indices become model inputs.
+
+    Structure pretraining samples robots (held-out robots are its test set); pose
+    pretraining and multi-task training sample poses of the robots seen in training (the
+    8:2 pose split is their test set). Robots held out entirely are for evaluation.
+    """
+
+    def __init__(self, config: RunConfig, data: RobotDataset, table: StructureTable) -> None:
+        self.config, self.data, self.table = config, data, table
+        self.by_structure = config.stage == "pretrain" and config.encoder.target == "structure"
+        if self.by_structure:
+            train = torch.nonzero(~data.structure_test).squeeze(-1)
+            test = torch.nonzero(data.structure_test).squeeze(-1)
+            self.test = test if test.numel() else train
+        else:
+            train = data.pose_indices("train", "train")
+            test = data.pose_indices("test", "train")
+            pick = torch.randperm(
+                test.numel(), generator=torch.Generator().manual_seed(config.seed)
+            )
+            self.test = test[pick[: config.eval_samples]]
+        if train.numel() == 0:
+            raise InputError(f"{data.path} has no training samples for this run")
+        self.train = train
+
+    def inputs(self, index: Tensor, step: int, device: torch.device) -> tuple:
+        """The arguments of ``model(...)`` for the samples ``index``."""
+        config, table, data = self.config, self.table, self.data
+        if self.by_structure:
+            batch = table.batch(index, "structure").to(device)
+            return (batch, self._blanks(batch, "structure", step))
+        structure = data.pose_structure[index]
+        angles = data.joint_angles[index]
+        if config.stage == "pretrain":
+            target = config.encoder.target
+            batch = table.batch(structure, target, angles).to(device)
+            return (batch, self._blanks(batch, target, step))
+        assert config.pose is not None
+        unique, inverse = torch.unique(structure, return_inverse=True)
+        structures = table.batch(unique, "structure").to(device)
+        poses = table.batch(structure, config.pose.target, angles)
+        true_angles = poses.node_angles(angles)
+        return (
+            structures,
+            inverse.to(device),
+            poses.to(device),
+            true_angles.to(device),
+            data.ee[index].to(device),
+        )
+
+    def _blanks(self, batch: object, target: str, step: int) -> Tensor | None:
+        if self.config.task != "fb":
+            return None
+        generator = torch.Generator().manual_seed(self.config.seed * 1_000_003 + step)
+        return pick_blanks(batch.to("cpu"), target, generator).to(batch.x.device)  # type: ignore[attr-defined]
+
+
+def epoch_order(n: int, seed: int, epoch: int) -> Tensor:
+    return torch.randperm(n, generator=torch.Generator().manual_seed(seed * 7919 + epoch))
+
+
+@torch.no_grad()
+def evaluate_samples(
+    model: nn.Module, samples: Samples, index: Tensor, batch_size: int, device: torch.device
+) -> dict[str, float]:
+    """Sample-weighted mean of each metric over ``index``."""
+    model.eval()
+    totals: dict[str, float] = {}
+    for start in range(0, index.numel(), batch_size):
+        chunk = index[start : start + batch_size]
+        _, metrics = model(*samples.inputs(chunk, 0, device))
+        for key, value in metrics.items():
+            totals[key] = totals.get(key, 0.0) + value * chunk.numel()
+    model.train()
+    return {key: value / index.numel() for key, value in totals.items()}
+
+
+class MetricLog:
+    """``RUN/metrics.csv`` (long format) and TensorBoard, trimmed to the checkpoint on resume."""
+
+    def __init__(self, run: Path, start_step: int, enabled: bool) -> None:
+        self.enabled = enabled
+        if not enabled:
+            return
+        path = run / METRICS_CSV
+        rows: list[list[str]] = []
+        if path.exists():
+            with path.open() as handle:
+                rows = [r for r in csv.reader(handle)][1:]
+        kept = [r for r in rows if int(r[0]) <= start_step]
+
+        def write(tmp: Path) -> None:
+            with tmp.open("w", newline="") as handle:
+                writer = csv.writer(handle)
+                writer.writerow(["step", "epoch", "split", "metric", "value"])
+                writer.writerows(kept)
+
+        atomic_write(path, write)
+        self.handle = path.open("a", newline="")
+        self.writer = csv.writer(self.handle)
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.board = SummaryWriter(str(run / "tensorboard"), purge_step=start_step or None)
+
+    def log(self, step: int, epoch: int, split: str, metrics: dict[str, float]) -> None:
+        if not self.enabled:
+            return
+        for key, value in metrics.items():
+            self.writer.writerow([step, epoch, split, key, f"{value:.8g}"])
+            self.board.add_scalar(f"{split}/{key}", value, step)
+        self.handle.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.handle.close()
+            self.board.close()
+
+
+def _distributed() -> tuple[int, int]:
+    """(rank, world size); starts the process group under torchrun."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    return (dist.get_rank(), world) if world > 1 else (0, 1)
+
+
+def prepare_run(out: Path, config: RunConfig, resume: bool) -> None:
+    """Refuse to overwrite another run; check that a resumed run has the same config."""
+    if (out / "config.json").exists():
+        saved = read_run_config(out)
+        if not resume:
+            raise InputError(
+                f"{out} already holds a run; pass --resume to continue it or choose another --out"
+            )
+        if saved != config:
+            mine, theirs = config.to_json(), saved.to_json()
+            differ = sorted(k for k in mine if mine[k] != theirs.get(k))
+            raise InputError(
+                f"{out} was started with other settings (differs in: {', '.join(differ)}); "
+                "resume with the same flags or choose another --out"
+            )
+    elif out.exists() and any(out.iterdir()):
+        raise InputError(f"{out} exists and is not a robot-embed run; choose another --out")
+
+
+def train(
+    config: RunConfig,
+    out: str | Path,
+    resume: bool = False,
+    device: torch.device | None = None,
+    stop_after: int | None = None,
+    progress: bool = True,
+    data: RobotDataset | None = None,
+    on_step: Callable[[int, dict[str, float]], None] | None = None,
+) -> dict:
+    """Train ``config`` into run directory ``out``; returns the final test metrics.
+
+    ``stop_after`` ends this call after that many steps with a checkpoint, as an
+    interruption would (resume with ``resume=True``).
+    """
+    out = Path(out)
+    rank, world = _distributed()
+    writer = rank == 0
+    device = device or default_device()
+    if writer:
+        prepare_run(out, config, resume)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(out / "config.json", config.to_json())
+    data = data or load_dataset(config.data)
+    table = StructureTable(data.trees)
+    samples = Samples(config, data, table)
+    model = build_model(config)
+    state = {"step": 0, "weights": [config.w_fk, config.w_ik], "wall_seconds": 0.0}
+    fresh = not (resume and has_checkpoint(out))
+    if fresh and isinstance(model, MultiTaskModel):
+        load_pretrained(model, config)
+    elif not fresh:
+        state = load_weights(out, model)
+    model.to(device)
+    parameters = [p for p in model.parameters() if p.requires_grad]
+    optimizer = torch.optim.Adam(parameters, lr=config.lr, foreach=True)
+    if not fresh:
+        load_training_state(out, optimizer)
+    if isinstance(model, MultiTaskModel):
+        if fresh and config.loss_weights == "initial":
+            state["weights"] = _initial_weights(model, samples, device)
+        model.weights = tuple(state["weights"])
+    net: nn.Module = model
+    if world > 1:
+        net = nn.parallel.DistributedDataParallel(model)
+    per_epoch = math.ceil(samples.train.numel() / config.batch_size)
+    total = config.steps or config.epochs * per_epoch
+    start = int(state["step"])
+    end = total if stop_after is None else min(total, start + stop_after)
+    log = MetricLog(out, start, writer)
+    began = time.perf_counter() - float(state.get("wall_seconds", 0.0))
+    bar = tqdm(
+        total=total,
+        initial=start,
+        desc=f"{config.stage} {_label(config)}",
+        disable=not (progress and writer),
+        unit="step",
+    )
+    last: dict[str, float] = {}
+    order, order_epoch = None, -1
+    for step in range(start, end):
+        epoch, position = divmod(step, per_epoch)
+        if epoch != order_epoch:
+            order, order_epoch = epoch_order(samples.train.numel(), config.seed, epoch), epoch
+        assert order is not None
+        index = samples.train[
+            order[position * config.batch_size : (position + 1) * config.batch_size]
+        ]
+        index = index[rank::world]
+        loss, metrics = net(*samples.inputs(index, step, device))
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        bar.update(1)
+        bar.set_postfix(loss=f"{metrics['loss']:.4g}")
+        if on_step is not None:
+            on_step(step, metrics)
+        done = step + 1
+        epoch_end = done % per_epoch == 0 or done == total
+        if done % 10 == 0 or epoch_end:
+            log.log(done, epoch, "train", metrics)
+        if epoch_end:
+            last = evaluate_samples(model, samples, samples.test, config.batch_size, device)
+            log.log(done, epoch, "test", last)
+        if writer and (epoch_end or done % config.checkpoint_every == 0 or done == end):
+            state.update(step=done, wall_seconds=time.perf_counter() - began)
+            save_checkpoint(out, model, optimizer, state)
+    bar.close()
+    log.close()
+    if world > 1:
+        dist.barrier()
+    if not last:
+        last = evaluate_samples(model, samples, samples.test, config.batch_size, device)
+    return last
+
+
+def _label(config: RunConfig) -> str:
+    if config.stage == "pretrain":
+        return f"{config.encoder.kind} {config.encoder.target} {config.task}"
+    assert config.structure is not None
+    return config.structure.kind
+
+
+def _initial_weights(model: MultiTaskModel, samples: Samples, device: torch.device) -> list[float]:
+    """w = 1 / initial loss of each task (the paper's "based on initial loss")."""
+    index = samples.train[: samples.config.batch_size]
+    with torch.no_grad():
+        _, metrics = model(*samples.inputs(index, 0, device))
+    ik_key = {"angles": "ik_angle_mae_rad", "ee": "ik_ee_mae_m"}.get(model.ik_loss)
+    ik = metrics[ik_key] if ik_key else metrics["ik_angle_mae_rad"] + metrics["ik_ee_mae_m"]
+    return [1.0 / max(metrics["fk_mae_m"], 1e-8), 1.0 / max(ik, 1e-8)]

@@ -1,0 +1,35 @@
+import torch
+
+from robot_embed.batching import StructureTable
+from robot_embed.robots import reacher
+
+
+def test_exact_batched_indices(fork):
+    chain = reacher([0.3, 0.2])  # 3 nodes
+    table = StructureTable([chain, fork])  # fork: 5 nodes
+    batch = table.batch(torch.tensor([1, 0, 1]))
+    assert batch.num_graphs == 3 and batch.num_nodes == 13
+    assert batch.graph.tolist() == [0] * 5 + [1] * 3 + [2] * 5
+    assert batch.root.tolist() == [0, 5, 8]
+    assert batch.local.tolist() == [0, 1, 2, 3, 4, 0, 1, 2, 0, 1, 2, 3, 4]
+    assert batch.parent.tolist() == [-1, 0, 1, 2, 1, -1, 5, 6, -1, 8, 9, 10, 9]
+    assert [lvl.tolist() for lvl in batch.levels] == [[0, 5, 8], [1, 6, 9], [2, 4, 7, 10, 12], [3, 11]]
+    assert [r.tolist() for r in batch.up_receivers] == [[], [0, 5, 8], [1, 6, 9], [2, 10]]
+    assert batch.up_slot[2].tolist() == [0, 0, 1, 2, 2]
+    assert batch.up_rank[2].tolist() == [0, 1, 0, 0, 1]
+    assert batch.primary_ee.tolist() == [3, 7, 11]
+    assert batch.joint_column.tolist() == [0, 1, 2, -1, -1, 0, 1, -1, 0, 1, 2, -1, -1]
+    assert batch.x.shape == (13, 2)
+    assert batch.x[:5, 1].tolist() == [0, 0, 0, 1, 1]  # is_EE
+
+
+def test_pose_features_and_padding(fork):
+    table = StructureTable([reacher([0.3, 0.2]), fork])
+    angles = torch.tensor([[0.5, -0.25, 0.0], [1.0, 2.0, 3.0]])
+    batch = table.batch(torch.tensor([0, 1]), "pose", angles)
+    q = torch.atan2(batch.x[:, 0], batch.x[:, 1])
+    torch.testing.assert_close(q, torch.tensor([0.5, -0.25, 0.0, 1.0, 2.0, 3.0, 0.0, 0.0]))
+    padded = batch.to_padded(batch.x)
+    assert padded.shape == (2, 5, 2) and torch.all(padded[0, 3:] == 0)
+    assert torch.equal(batch.from_padded(padded), batch.x)
+    torch.testing.assert_close(batch.joint_angles(q, 3), angles)
