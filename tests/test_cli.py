@@ -99,3 +99,75 @@ def test_inspect_bad_urdf(tmp_path, text, needle):
     path = tmp_path / "bad.urdf"
     path.write_text(text)
     assert_one_line_error(run("inspect", str(path)), needle)
+
+
+def test_pretrain_train_evaluate_end_to_end(tmp_path, tiny_dataset):
+    data = str(tiny_dataset)
+    common = ("--steps", "3", "--batch-size", "32", "--eval-samples", "50")
+    pre = tmp_path / "pre"
+    result = run(
+        "pretrain", "--data", data, "--out", str(pre), "--target", "pose", "--task", "ed", *common
+    )
+    assert result.returncode == 0, result.stderr
+    assert "final test metrics: loss=" in result.stdout
+    mtl = tmp_path / "mtl"
+    result = run(
+        "train",
+        "--data",
+        data,
+        "--out",
+        str(mtl),
+        "--pose-encoder",
+        str(pre),
+        "--ik-loss",
+        "both",
+        *common,
+    )
+    assert result.returncode == 0, result.stderr
+    result = run("evaluate", "--run", str(mtl), "--data", data)
+    assert result.returncode == 0, result.stderr
+    assert "FK EE error: median" in result.stdout and (mtl / "metrics.json").exists()
+    result = run("evaluate", "--run", str(pre), "--data", data)
+    assert "reconstruction MAE: sin_angle" in result.stdout
+    assert_one_line_error(run("evaluate", "--run", data, "--data", data), "not a robot-embed run")
+    again = run("train", "--data", data, "--out", str(mtl), *common)
+    assert_one_line_error(again, "pass --resume")
+    foreign = run("train", "--data", str(tmp_path), "--out", str(tmp_path / "x"), *common)
+    assert_one_line_error(foreign, "not a robot-embed dataset")
+
+
+def test_torchrun_ddp_two_processes(tmp_path, tiny_dataset):
+    torchrun = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--nproc-per-node",
+        "2",
+        "--master-port",
+        "29533",
+    ]
+    out = tmp_path / "ddp"
+    result = subprocess.run(
+        [
+            *torchrun,
+            "-m",
+            "robot_embed",
+            "train",
+            "--data",
+            str(tiny_dataset),
+            "--out",
+            str(out),
+            "--steps",
+            "4",
+            "--batch-size",
+            "64",
+            "--eval-samples",
+            "50",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert (out / "checkpoint" / "model.safetensors").exists()
+    assert result.stdout.count("final test metrics") == 2  # each rank reports

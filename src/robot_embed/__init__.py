@@ -9,4 +9,13 @@ try:
 except PackageNotFoundError:  # running from a source tree without installation
     __version__ = "0.0.0"
 
-__all__ = ["InputError", "__version__"]
+__all__ = ["InputError", "__version__", "load_run"]
+
+
+def __getattr__(name: str) -> object:
+    """``robot_embed.load_run`` without importing torch for ``robot-embed --help``."""
+    if name == "load_run":
+        from robot_embed.runs import load_run
+
+        return load_run
+    raise AttributeError(f"module 'robot_embed' has no attribute {name!r}")

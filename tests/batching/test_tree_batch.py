@@ -13,7 +13,12 @@ def test_exact_batched_indices(fork):
     assert batch.root.tolist() == [0, 5, 8]
     assert batch.local.tolist() == [0, 1, 2, 3, 4, 0, 1, 2, 0, 1, 2, 3, 4]
     assert batch.parent.tolist() == [-1, 0, 1, 2, 1, -1, 5, 6, -1, 8, 9, 10, 9]
-    assert [lvl.tolist() for lvl in batch.levels] == [[0, 5, 8], [1, 6, 9], [2, 4, 7, 10, 12], [3, 11]]
+    assert [lvl.tolist() for lvl in batch.levels] == [
+        [0, 5, 8],
+        [1, 6, 9],
+        [2, 4, 7, 10, 12],
+        [3, 11],
+    ]
     assert [r.tolist() for r in batch.up_receivers] == [[], [0, 5, 8], [1, 6, 9], [2, 10]]
     assert batch.up_slot[2].tolist() == [0, 0, 1, 2, 2]
     assert batch.up_rank[2].tolist() == [0, 1, 0, 0, 1]

@@ -70,11 +70,13 @@ def test_gradcheck_float64(fork):
         layer = TreeMessagePassing(3, "up", aggregation).double()
         down = TreeMessagePassing(3, "down").double()
         h = torch.randn(batch.num_nodes, 3, dtype=torch.float64, requires_grad=True)
-        assert torch.autograd.gradcheck(lambda x: layer(down(x, batch), batch), (h,))
+        assert torch.autograd.gradcheck(lambda x, up=layer, dn=down: up(dn(x, batch), batch), (h,))
 
 
 def test_unknown_aggregation_lists_choices():
-    with pytest.raises(ValueError, match="unknown aggregation 'median'; expected one of sum, mean, max, gru"):
+    with pytest.raises(
+        ValueError, match="unknown aggregation 'median'; expected one of sum, mean, max, gru"
+    ):
         TreeMessagePassing(4, "up", "median")
 
 

@@ -240,6 +240,7 @@ def train(
     interruption would (resume with ``resume=True``).
     """
     out = Path(out)
+    torch.set_flush_denormal(True)  # Adam's tiny second moments crawl as CPU denormals
     rank, world = _distributed()
     writer = rank == 0
     device = device or default_device()
@@ -268,7 +269,8 @@ def train(
         model.weights = tuple(state["weights"])
     net: nn.Module = model
     if world > 1:
-        net = nn.parallel.DistributedDataParallel(model)
+        # The encoders' FB mask vector takes no part in multi-task losses.
+        net = nn.parallel.DistributedDataParallel(model, find_unused_parameters=True)
     per_epoch = math.ceil(samples.train.numel() / config.batch_size)
     total = config.steps or config.epochs * per_epoch
     start = int(state["step"])

@@ -1,0 +1,207 @@
+"""Training throughput of the paper's multi-task model, three ways, in one run.
+
+(a) this implementation: level-by-level tree message passing on a flat `TreeBatch`;
+(b) the same model with each pass written on PyTorch Geometric's `MessagePassing` over the
+    batched graph (one `propagate` per level over that level's edges);
+(c) a batch-size-1 loop over edges, as the earlier public code for the paper did.
+
+All three share the weights, so (a) and (b) are first checked to give the same loss.
+The model: tree structure and pose encoders, 2 round trips, hidden 8, embedding 8, the IK
+decoder; batch 4096 for (a) and (b). Optionally also one epoch at paper scale.
+
+    python benchmarks/bench_train.py --data data/quick
+    python benchmarks/bench_train.py --data data/quick --paper-data data/paper
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import time
+from pathlib import Path
+
+import torch
+from torch import Tensor, nn
+from torch_geometric.nn import MessagePassing
+
+from robot_embed.batching import StructureTable
+from robot_embed.batching.tree_batch import TreeBatch
+from robot_embed.data import GenerateConfig, generate_dataset, load_dataset
+from robot_embed.data.generate import PRESETS
+from robot_embed.models import EncoderConfig, TreeMessagePassing
+from robot_embed.training import RunConfig, train
+from robot_embed.training.loop import Samples, build_model
+
+
+class PyGTreeMessagePassing(MessagePassing):
+    """A `TreeMessagePassing` step on PyG: per level, propagate over that level's edges,
+    then update the receivers (the usual PyG form: full-graph buffers per call)."""
+
+    def __init__(self, source: TreeMessagePassing) -> None:
+        super().__init__(aggr="mean" if source.aggregation == "mean" else source.aggregation)
+        self.source = source
+
+    def message(self, h_j: Tensor) -> Tensor:
+        return self.source.message(h_j)
+
+    def forward(self, h: Tensor, batch: TreeBatch) -> Tensor:  # type: ignore[override]
+        levels = range(1, len(batch.levels))
+        if self.source.direction == "up":
+            levels = reversed(levels)
+        for d in levels:
+            nodes = batch.levels[d]
+            parents = batch.parent[nodes]
+            if self.source.direction == "down":
+                edges, receivers = torch.stack([parents, nodes]), nodes
+            else:
+                edges, receivers = torch.stack([nodes, parents]), batch.up_receivers[d]
+            aggregated = self.propagate(edges, h=h)  # (N, H), zero where nothing arrives
+            h = h.index_copy(0, receivers, self.source._update(h[receivers], aggregated[receivers]))
+        return h
+
+
+def to_pyg(model: nn.Module) -> nn.Module:
+    twin = copy.deepcopy(model)
+    for module in twin.modules():
+        steps = getattr(module, "steps", None)
+        if isinstance(steps, nn.ModuleList):
+            for i, step in enumerate(steps):
+                steps[i] = PyGTreeMessagePassing(step)
+    return twin
+
+
+def edge_loop_forward(model: nn.Module, samples: Samples, index: int) -> Tensor:
+    """The loss of one sample, with a Python loop over the edges of each tree."""
+    structure, inverse, poses, true_angles, ee = samples.inputs(
+        torch.tensor([index]), 0, torch.device("cpu")
+    )
+
+    def run_schedule(schedule: nn.Module, h: Tensor, batch: TreeBatch) -> Tensor:
+        rows = list(h.unbind(0))
+        parents = batch.parent.tolist()
+        for step in schedule.steps:
+            if step.direction == "down":
+                for node in range(1, len(rows)):
+                    m = step.message(rows[parents[node]][None])
+                    rows[node] = step._update(rows[node][None], m)[0]
+            else:
+                for node in range(len(rows) - 1, 0, -1):
+                    parent = parents[node]
+                    children = [c for c in range(len(rows)) if parents[c] == parent]
+                    if node != max(children):
+                        continue
+                    m = torch.stack([step.message(rows[c][None])[0] for c in children]).mean(0)
+                    rows[parent] = step._update(rows[parent][None], m[None])[0]
+        return torch.stack(rows)
+
+    def encode(encoder: nn.Module, batch: TreeBatch) -> Tensor:
+        h = run_schedule(encoder.schedule, encoder.project(batch.x), batch)
+        return encoder.readout(h[batch.root])
+
+    z_s = encode(model.structure_encoder, structure)[inverse]
+    ee_pred = model.fk_head(torch.cat([z_s, encode(model.pose_encoder, poses)], -1))
+    decoder = model.pose_decoder
+    z_p = model.ik_head(torch.cat([z_s, ee], -1))
+    is_root = (poses.parent < 0).float()
+    position = torch.stack([poses.is_end_effector.float(), is_root, poses.depth.float() / 8], -1)
+    h = decoder.project(torch.cat([z_p[poses.graph], position], -1))
+    features = decoder.out(run_schedule(decoder.schedule, h, poses))
+    predicted = torch.atan2(features[:, 0], features[:, 1])
+    joints = poses.joint_column >= 0
+    ik = torch.remainder(predicted - true_angles + torch.pi, 2 * torch.pi) - torch.pi
+    return 5.0 * (ee_pred - ee).abs().mean() + 0.5 * ik[joints].abs().mean()
+
+
+def time_batched(model: nn.Module, samples: Samples, batch: int, steps: int) -> float:
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-4, foreach=True)
+    index = samples.train[:batch]
+    for i in range(steps + 3):
+        if i == 3:
+            start = time.perf_counter()
+        loss, _ = model(*samples.inputs(index, i, torch.device("cpu")))
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+    return steps * batch / (time.perf_counter() - start)
+
+
+def time_edge_loop(model: nn.Module, samples: Samples, count: int) -> float:
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
+    start = time.perf_counter()
+    for i in range(count):
+        loss = edge_loop_forward(model, samples, int(samples.train[i]))
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+    return count / (time.perf_counter() - start)
+
+
+def paper_epoch(path: Path) -> None:
+    if not (path / "manifest.json").exists():
+        print(f"generating the paper-scale dataset into {path} ...")
+        generate_dataset(path, GenerateConfig(**PRESETS["paper"]), workers=2)
+    data = load_dataset(path)
+    config = RunConfig(
+        stage="train",
+        data=str(path),
+        structure=EncoderConfig(),
+        pose=EncoderConfig(target="pose"),
+        epochs=1,
+        batch_size=4096,
+        checkpoint_every=10**9,
+    )
+    with __import__("tempfile").TemporaryDirectory() as out:
+        start = time.perf_counter()
+        train(config, Path(out) / "run", data=data, progress=True)
+        seconds = time.perf_counter() - start
+    n = int(data.pose_indices("train", "train").numel())
+    print(
+        f"paper scale: one epoch of {n:,} poses in {seconds:.0f} s ({n / seconds:,.0f} samples/s)"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=Path("data/quick"))
+    parser.add_argument("--batch-size", type=int, default=4096)
+    parser.add_argument("--steps", type=int, default=20)
+    parser.add_argument("--loop-samples", type=int, default=30)
+    parser.add_argument(
+        "--paper-data",
+        type=Path,
+        default=None,
+        help="also time one paper-scale epoch (generated here if missing)",
+    )
+    args = parser.parse_args()
+    torch.set_flush_denormal(True)
+    data = load_dataset(args.data)
+    config = RunConfig(
+        stage="train",
+        data=str(args.data),
+        structure=EncoderConfig(),
+        pose=EncoderConfig(target="pose"),
+        batch_size=args.batch_size,
+    )
+    samples = Samples(config, data, StructureTable(data.trees))
+    model = build_model(config)
+    pyg = to_pyg(model)
+    probe = samples.inputs(samples.train[:256], 0, torch.device("cpu"))
+    ours_loss, pyg_loss = model(*probe)[0], pyg(*probe)[0]
+    loop_loss = edge_loop_forward(model, samples, int(samples.train[0]))
+    single = model(*samples.inputs(samples.train[:1], 0, torch.device("cpu")))[0]
+    torch.testing.assert_close(pyg_loss, ours_loss)
+    torch.testing.assert_close(loop_loss, single)
+    print(f"check: (a) and (b) losses agree ({ours_loss.item():.6f}); (c) agrees on one sample")
+    a = time_batched(model, samples, args.batch_size, args.steps)
+    b = time_batched(pyg, samples, args.batch_size, args.steps)
+    c = time_edge_loop(model, samples, args.loop_samples)
+    print(f"(a) robot-embed       : {a:12,.0f} samples/s (batch {args.batch_size})")
+    print(f"(b) PyG MessagePassing: {b:12,.0f} samples/s (batch {args.batch_size})")
+    print(f"(c) batch-1 edge loop : {c:12,.0f} samples/s")
+    print(f"a/b = {a / b:.1f}x, a/c = {a / c:.0f}x  ({torch.get_num_threads()} threads)")
+    if args.paper_data is not None:
+        paper_epoch(args.paper_data)
+
+
+if __name__ == "__main__":
+    main()

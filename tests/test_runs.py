@@ -1,0 +1,90 @@
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from robot_embed import load_run
+from robot_embed.kinematics import forward_kinematics
+from robot_embed.models import EncoderConfig
+from robot_embed.robots import reacher, sample_reachers
+from robot_embed.training import RunConfig, train
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory, tiny_dataset):
+    root = tmp_path_factory.mktemp("runs")
+    base = RunConfig(
+        stage="train",
+        data=str(tiny_dataset),
+        structure=EncoderConfig(),
+        pose=EncoderConfig(target="pose"),
+        steps=5,
+        batch_size=64,
+        eval_samples=64,
+    )
+    train(base, root / "tree", progress=False)
+    mlp = dataclasses.replace(
+        base,
+        structure=EncoderConfig(kind="mlp", max_nodes=4),
+        pose=EncoderConfig(kind="mlp", target="pose", max_nodes=4),
+    )
+    train(mlp, root / "mlp", progress=False)
+    pre = RunConfig(stage="pretrain", data=str(tiny_dataset), structure=EncoderConfig(), steps=3)
+    train(pre, root / "pre", progress=False)
+    return root
+
+
+def test_tree_model_takes_unseen_robots_of_any_size(runs, fork):
+    run = load_run(runs / "tree")
+    robots = [*sample_reachers(5, 2, np.random.default_rng(0)), reacher([0.2]), fork]
+    z = run.embed_structure(robots)
+    assert z.shape == (4, 8) and torch.isfinite(z).all()
+    angles = torch.rand(4, 5)
+    assert run.embed_pose(robots, angles).shape == (4, 8)
+    assert run.forward_kinematics(robots, angles).shape == (4, 2)
+    q = run.inverse_kinematics(robots, torch.rand(4, 2) * 0.3)
+    assert q.shape == (4, 5)
+    assert torch.all(q[2, 1:] == 0)  # the 1-joint robot's padding
+
+
+def test_mlp_refuses_larger_robots(runs):
+    run = load_run(runs / "mlp")
+    assert run.embed_structure([reacher([0.2, 0.3, 0.1])]).shape == (1, 8)
+    with pytest.raises(ValueError, match="use a tree model"):
+        run.embed_structure([reacher([0.1] * 5)])
+
+
+def test_pretraining_run_has_only_its_encoder(runs):
+    run = load_run(runs / "pre")
+    assert run.embed_structure([reacher([0.2, 0.2])]).shape == (1, 8)
+    with pytest.raises(ValueError, match="needs a `robot-embed train` run"):
+        run.forward_kinematics([reacher([0.2, 0.2])], torch.zeros(1, 2))
+    with pytest.raises(ValueError, match="no pose encoder"):
+        run.embed_pose([reacher([0.2, 0.2])], torch.zeros(1, 2))
+
+
+def test_bad_angle_shape(runs):
+    with pytest.raises(ValueError, match="expected angles of shape"):
+        load_run(runs / "tree").forward_kinematics([reacher([0.2, 0.2, 0.2])], torch.zeros(1, 2))
+
+
+def test_ik_error_is_measured_with_exact_fk(runs, tiny_dataset):
+    """evaluate's IK error is |FK(predicted q) − target|, recomputed here by hand."""
+    from robot_embed.data import load_dataset
+    from robot_embed.evaluation.metrics import evaluate_run
+
+    metrics = evaluate_run(runs / "tree", tiny_dataset, out=runs / "m.json")
+    data = load_dataset(tiny_dataset)
+    run = load_run(runs / "tree")
+    index = data.pose_indices("test", "train")
+    errors = []
+    for i in index.tolist():
+        tree = data.trees[int(data.pose_structure[i])]
+        q = run.inverse_kinematics([tree], data.ee[i : i + 1])[:, : tree.n_joints]
+        reached = forward_kinematics(tree, q.double())[0, tree.primary_end_effector]
+        errors.append(torch.linalg.vector_norm(reached - data.ee[i].double()).item() * 1e3)
+    assert metrics["ik_ee_error_mm"]["overall"]["median"] == pytest.approx(
+        np.median(errors), rel=1e-4
+    )
+    assert set(metrics["fk_ee_error_mm"]["by_joints"]) == {"2", "3"}

@@ -1,0 +1,116 @@
+import csv
+import dataclasses
+import json
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from robot_embed.models import EncoderConfig
+from robot_embed.training import RunConfig, train
+
+
+def _pretrain(data, **changes):
+    config = RunConfig(
+        stage="pretrain",
+        data=str(data),
+        pose=EncoderConfig(target="pose"),
+        task="fb",
+        steps=12,
+        batch_size=32,
+        lr=1e-3,
+        checkpoint_every=5,
+        eval_samples=64,
+    )
+    return dataclasses.replace(config, **changes)
+
+
+def _mtl(data, **changes):
+    config = RunConfig(
+        stage="train",
+        data=str(data),
+        structure=EncoderConfig(),
+        pose=EncoderConfig(target="pose"),
+        steps=10,
+        batch_size=32,
+        lr=1e-3,
+        eval_samples=64,
+        ik_loss="both",
+    )
+    return dataclasses.replace(config, **changes)
+
+
+def _weights(run):
+    return load_file(str(run / "checkpoint" / "model.safetensors"))
+
+
+@pytest.mark.parametrize("make", [_pretrain, _mtl])
+def test_interrupted_run_resumes_to_the_same_weights(tmp_path, tiny_dataset, make):
+    config = make(tiny_dataset)
+    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
+    train(config, straight, progress=False)
+    train(config, resumed, progress=False, stop_after=7)
+    state = json.loads((resumed / "checkpoint" / "state.json").read_text())
+    assert state["step"] == 7
+    train(config, resumed, resume=True, progress=False)
+    a, b = _weights(straight), _weights(resumed)
+    assert a.keys() == b.keys()
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], atol=1e-6, rtol=0)
+    with (resumed / "metrics.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    train_steps = [int(r["step"]) for r in rows if r["split"] == "train" and r["metric"] == "loss"]
+    assert train_steps == sorted(set(train_steps))  # nothing logged twice
+
+
+def test_existing_run_needs_resume_and_same_flags(tmp_path, tiny_dataset):
+    config = _pretrain(tiny_dataset, steps=2)
+    train(config, tmp_path / "r", progress=False)
+    with pytest.raises(ValueError, match="pass --resume"):
+        train(config, tmp_path / "r", progress=False)
+    with pytest.raises(ValueError, match="differs in: lr"):
+        train(dataclasses.replace(config, lr=0.5), tmp_path / "r", resume=True, progress=False)
+
+
+def test_checkpoint_of_another_model_is_refused(tmp_path, tiny_dataset):
+    from robot_embed import load_run
+
+    run = tmp_path / "r"
+    train(_pretrain(tiny_dataset, steps=2), run, progress=False)
+    saved = json.loads((run / "config.json").read_text())
+    saved["pose"]["hidden_dim"] = 16
+    (run / "config.json").write_text(json.dumps(saved))
+    with pytest.raises(ValueError, match="does not match the model"):
+        load_run(run)
+
+
+def test_pretrained_encoders_initialise_multitask(tmp_path, tiny_dataset):
+    pre = tmp_path / "pre"
+    train(_pretrain(tiny_dataset, task="ed", steps=3), pre, progress=False)
+    config = _mtl(tiny_dataset, pose_encoder_run=str(pre), freeze_encoders=True, steps=3)
+    train(config, tmp_path / "mtl", progress=False)
+    before, after = _weights(pre), _weights(tmp_path / "mtl")
+    for key, value in before.items():
+        if key.startswith("encoder."):
+            torch.testing.assert_close(after["pose_encoder." + key[len("encoder.") :]], value)
+        if key.startswith("decoder."):  # ED's decoder seeds the IK pose decoder
+            assert ("pose_decoder." + key[len("decoder.") :]) in after
+    wrong = _mtl(tiny_dataset, structure_encoder_run=str(pre))
+    with pytest.raises(ValueError, match="not a pretraining run of this structure encoder"):
+        train(wrong, tmp_path / "bad", progress=False)
+
+
+def test_initial_loss_weights(tmp_path, tiny_dataset):
+    train(_mtl(tiny_dataset, loss_weights="initial", steps=2), tmp_path / "r", progress=False)
+    state = json.loads((tmp_path / "r" / "checkpoint" / "state.json").read_text())
+    assert state["weights"] != [5.0, 0.5] and all(w > 0 for w in state["weights"])
+
+
+def test_logs_and_tensorboard(tmp_path, tiny_dataset):
+    train(_pretrain(tiny_dataset, steps=20, checkpoint_every=100), tmp_path / "r", progress=False)
+    with (tmp_path / "r" / "metrics.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert {r["split"] for r in rows} == {"train", "test"}
+    assert any(
+        p.name.startswith("events.out.tfevents") for p in (tmp_path / "r" / "tensorboard").iterdir()
+    )
