@@ -31,3 +31,13 @@ def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("data") / "tiny"
     generate_dataset(out, TINY, workers=1)
     return out
+
+
+@pytest.fixture(scope="session")
+def toy_reproduce(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The whole pipeline at its smallest preset, run once for the session."""
+    from robot_embed.reproduce import reproduce
+
+    out = tmp_path_factory.mktemp("reproduce") / "toy"
+    reproduce("toy", out, seed=0, workers=1)
+    return out

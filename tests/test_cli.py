@@ -171,3 +171,56 @@ def test_torchrun_ddp_two_processes(tmp_path, tiny_dataset):
     assert result.returncode == 0, result.stderr[-2000:]
     assert (out / "checkpoint" / "model.safetensors").exists()
     assert result.stdout.count("final test metrics") == 2  # each rank reports
+
+
+def test_visualize_from_existing_runs(tmp_path, toy_reproduce):
+    runs, data = toy_reproduce / "runs", str(toy_reproduce / "data")
+    curves = tmp_path / "curves.png"
+    result = run(
+        "visualize",
+        "curves",
+        "--run",
+        f"tree={runs / 'train-tree'}",
+        "--run",
+        f"mlp={runs / 'train-mlp'}",
+        "--metric",
+        "fk_mae_m",
+        "--out",
+        str(curves),
+    )
+    assert result.returncode == 0, result.stderr
+    tsne = tmp_path / "ablation.png"
+    result = run(
+        "visualize",
+        "tsne",
+        "--run",
+        str(runs / "ablation-down-1"),
+        "--run",
+        str(runs / "pretrain-structure-tree-fb"),
+        "--data",
+        data,
+        "--points",
+        "30",
+        "--out",
+        str(tsne),
+    )
+    assert result.returncode == 0, result.stderr
+    assert "knn_accuracy_joints" in result.stdout
+    poses = tmp_path / "poses.png"
+    result = run(
+        "visualize",
+        "poses",
+        "--run",
+        str(runs / "train-tree"),
+        "--data",
+        data,
+        "--points",
+        "40",
+        "--out",
+        str(poses),
+    )
+    assert result.returncode == 0, result.stderr
+    for png in (curves, tsne, poses):
+        assert png.read_bytes()[:4] == b"\x89PNG"
+    bad = run("visualize", "curves", "--run", "nolabel", "--out", str(curves))
+    assert_one_line_error(bad, "LABEL=RUN")

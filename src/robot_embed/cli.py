@@ -275,6 +275,129 @@ def visualize_data(data_dir: Path, out: Path, max_points: int) -> None:
     click.echo(f"wrote {out}")
 
 
+@visualize.command("curves")
+@click.option(
+    "--run",
+    "runs",
+    multiple=True,
+    required=True,
+    metavar="LABEL=RUN",
+    help="A run to draw, with its legend label (repeat the option).",
+)
+@click.option(
+    "--metric",
+    default="loss",
+    show_default=True,
+    help="Metric of metrics.csv (loss, fk_mae_m, ik_angle_mae_rad, ...).",
+)
+@click.option("--split", type=click.Choice(["test", "train"]), default="test", show_default=True)
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True)
+def visualize_curves(runs: tuple[str, ...], metric: str, split: str, out: Path) -> None:
+    """Learning curves of runs on one axis (the paper's Fig. 6 panels)."""
+    from robot_embed.evaluation.figures import plot_learning_curves
+
+    labelled = {}
+    for item in runs:
+        label, sep, path = item.partition("=")
+        if not sep or not Path(path, "metrics.csv").is_file():
+            raise InputError(f"--run expects LABEL=RUN with a run directory (got {item!r})")
+        labelled[label] = Path(path)
+    plot_learning_curves([(metric, metric, labelled)], out, split)
+    click.echo(f"wrote {out}")
+
+
+@visualize.command("tsne")
+@click.option(
+    "--run",
+    "runs",
+    multiple=True,
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Run whose embeddings to map; repeat for side-by-side columns (ED vs FB, ablations).",
+)
+@click.option("--data", "data_dir", type=click.Path(path_type=Path), required=True)
+@click.option(
+    "--which",
+    type=click.Choice(["structure", "pose"]),
+    default="structure",
+    show_default=True,
+    help="Structure or pose embeddings.",
+)
+@click.option("--points", type=int, default=2000, show_default=True, help="Points per map.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True)
+def visualize_tsne(
+    runs: tuple[Path, ...], data_dir: Path, which: str, points: int, seed: int, out: Path
+) -> None:
+    """t-SNE (openTSNE) of embeddings, by joint count and by the first node's feature."""
+    from robot_embed.batching import StructureTable
+    from robot_embed.data import load_dataset
+    from robot_embed.evaluation.embeddings import study
+    from robot_embed.evaluation.figures import plot_tsne_grid
+    from robot_embed.runs import load_run
+
+    data = load_dataset(data_dir)
+    table = StructureTable(data.trees)
+    feature = "first link length (m)" if which == "structure" else "first joint angle (rad)"
+    columns = []
+    for run_dir in runs:
+        scores, m = study(load_run(run_dir, "cpu"), data, table, which, seed, points, points)
+        columns.append((run_dir.name, m.points, m.joints, m.first_feature, feature))
+        shown = ", ".join(f"{k} {v:.3f}" for k, v in scores.items())
+        click.echo(f"{run_dir}: {shown}")
+    plot_tsne_grid(columns, out)
+    click.echo(f"wrote {out}")
+
+
+@visualize.command("poses")
+@click.option("--run", "run_dir", type=click.Path(path_type=Path), required=True)
+@click.option("--data", "data_dir", type=click.Path(path_type=Path), required=True)
+@click.option("--points", type=int, default=2000, show_default=True, help="Poses mapped.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True)
+def visualize_poses(run_dir: Path, data_dir: Path, points: int, seed: int, out: Path) -> None:
+    """Arms sampled from both ends of the pose-embedding cluster (paper Fig. 8)."""
+    from robot_embed.batching import StructureTable
+    from robot_embed.data import load_dataset
+    from robot_embed.evaluation.embeddings import probe_poses, study
+    from robot_embed.evaluation.figures import cluster_ends, plot_sampled_poses
+    from robot_embed.runs import load_run
+
+    data = load_dataset(data_dir)
+    _, m = study(
+        load_run(run_dir, "cpu"), data, StructureTable(data.trees), "pose", seed, points, points
+    )
+    plot_sampled_poses(cluster_ends(m, data, probe_poses(data, points, seed)[0]), out)
+    click.echo(f"wrote {out}")
+
+
+@cli.command("reproduce")
+@click.option(
+    "--preset",
+    type=click.Choice(["toy", "quick", "paper"]),
+    default="quick",
+    show_default=True,
+    help="toy: a one-minute check; quick: minutes on a laptop; paper: the paper's scale.",
+)
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Directory for data, runs, figures and the report (resumed if it exists).",
+)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option(
+    "--workers", type=int, default=2, show_default=True, help="Processes for data generation."
+)
+def reproduce_command(preset: str, out: Path, seed: int, workers: int) -> None:
+    """Run every experiment of the paper and write DIR/report.{md,html,json}."""
+    from robot_embed.reproduce import reproduce
+
+    report = reproduce(preset, out, seed, workers)
+    minutes = sum(report["wall_seconds"].values()) / 60
+    click.echo(f"wrote {out / 'report.md'} and {out / 'report.html'} ({minutes:.1f} min in all)")
+
+
 def _options(*decorators: Callable) -> Callable:
     """Apply a shared list of click options (one definition for several commands)."""
 

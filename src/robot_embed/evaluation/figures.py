@@ -13,7 +13,9 @@ import torch
 from matplotlib.figure import Figure
 
 from robot_embed.data.dataset import RobotDataset
+from robot_embed.evaluation.embeddings import TsneMap
 from robot_embed.io import atomic_write
+from robot_embed.kinematics.fk import forward_kinematics
 
 JOINT_COLOURS = {2: "tab:blue", 3: "tab:orange", 4: "tab:green", 5: "tab:red", 6: "tab:purple"}
 
@@ -61,3 +63,121 @@ def plot_data_distribution(
         f"{len(dataset.trees):,} robots, {dataset.n_poses:,} poses ({len(pick):,} drawn)"
     )
     return save_figure(figure, out)
+
+
+def read_curve(run: str | Path, metric: str, split: str = "test") -> tuple[np.ndarray, np.ndarray]:
+    """(steps, values) of ``metric`` in a run's metrics.csv."""
+    import csv
+
+    steps, values = [], []
+    with (Path(run) / "metrics.csv").open() as handle:
+        for row in csv.DictReader(handle):
+            if row["split"] == split and row["metric"] == metric:
+                steps.append(int(row["step"]))
+                values.append(float(row["value"]))
+    return np.asarray(steps), np.asarray(values)
+
+
+def plot_learning_curves(
+    panels: list[tuple[str, str, dict[str, str | Path]]], out: str | Path, split: str = "test"
+) -> Path:
+    """One panel per (title, metric, {label: run}); the paper's Fig. 6 is four of them."""
+    columns = 2
+    rows = (len(panels) + 1) // columns
+    figure, axes = plt.subplots(rows, columns, figsize=(10, 3.6 * rows), squeeze=False)
+    for ax, (title, metric, runs) in zip(axes.flat, panels, strict=False):
+        for label, run in runs.items():
+            steps, values = read_curve(run, metric, split)
+            if steps.size:
+                ax.plot(steps, values, marker="o", markersize=2, label=label)
+        ax.set(title=title, xlabel="step", ylabel=f"{split} {metric}")
+        ax.set_yscale("log")
+        ax.legend(fontsize=8)
+    for ax in list(axes.flat)[len(panels) :]:
+        ax.axis("off")
+    figure.tight_layout()
+    return save_figure(figure, out)
+
+
+def scatter_panel(
+    ax: plt.Axes, points: np.ndarray, colour: np.ndarray, title: str, categorical: bool
+) -> None:
+    """One t-SNE panel: categorical colours (joint counts) or a colour bar."""
+    if categorical:
+        _scatter_by_joints(ax, points[:, 0], points[:, 1], colour)
+    else:
+        image = ax.scatter(
+            points[:, 0], points[:, 1], c=colour, s=2, cmap="viridis", rasterized=True
+        )
+        plt.colorbar(image, ax=ax, fraction=0.046, pad=0.02)
+    ax.set_title(title, fontsize=9)
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def plot_tsne_grid(
+    columns: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, str]], out: str | Path
+) -> Path:
+    """Each column (title, 2-D points, joint counts, first feature, feature name) is drawn
+    twice: coloured by joint count (top) and by the first node's feature (bottom)."""
+    figure, axes = plt.subplots(2, len(columns), figsize=(3.6 * len(columns), 6.8), squeeze=False)
+    for i, (title, points, joints, feature, name) in enumerate(columns):
+        scatter_panel(axes[0, i], points, joints, f"{title}\nby joint count", categorical=True)
+        scatter_panel(axes[1, i], points, feature, f"{title}\nby {name}", categorical=False)
+    figure.tight_layout()
+    return save_figure(figure, out)
+
+
+def draw_arm(ax: plt.Axes, positions: np.ndarray, parents: np.ndarray, colour: str) -> None:
+    """A planar tree as links (lines) and joints (dots). positions: (N, 2)."""
+    for i in range(1, positions.shape[0]):
+        p = parents[i]
+        ax.plot(positions[[p, i], 0], positions[[p, i], 1], color=colour, linewidth=2)
+    ax.scatter(positions[:-1, 0], positions[:-1, 1], s=10, color="black", zorder=3)
+    ax.scatter(positions[-1:, 0], positions[-1:, 1], s=25, color="red", marker="*", zorder=4)
+
+
+def plot_sampled_poses(
+    ends: list[tuple[str, list[tuple[np.ndarray, np.ndarray]]]], out: str | Path
+) -> Path:
+    """Poses drawn as arms, one row per end of the pose-embedding cluster (paper Fig. 8).
+
+    ``ends``: (title, [(node positions (N, 2), parents (N,)), ...]) per row.
+    """
+    count = max(len(arms) for _, arms in ends)
+    figure, axes = plt.subplots(
+        len(ends), count, figsize=(2.4 * count, 2.6 * len(ends)), squeeze=False
+    )
+    for row, (title, arms) in enumerate(ends):
+        for col in range(count):
+            ax = axes[row, col]
+            ax.set_aspect("equal")
+            ax.set_xlim(-1.2, 1.2)
+            ax.set_ylim(-1.2, 1.2)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if col < len(arms):
+                positions, parents = arms[col]
+                draw_arm(ax, positions, parents, "tab:blue" if row == 0 else "tab:orange")
+                ax.set_title(f"{title}: {positions.shape[0] - 1} joints", fontsize=8)
+    figure.tight_layout()
+    return save_figure(figure, out)
+
+
+def cluster_ends(
+    pose_map: TsneMap, data: RobotDataset, pose_index: torch.Tensor, count: int = 4
+) -> list[tuple[str, list[tuple[np.ndarray, np.ndarray]]]]:
+    """The poses at both ends of a pose map's long (first principal) axis, as arms."""
+    centred = pose_map.points - pose_map.points.mean(axis=0)
+    axis = np.linalg.svd(centred, full_matrices=False)[2][0]
+    order = np.argsort(centred @ axis)
+    chosen = pose_index[torch.as_tensor(pose_map.rows)]
+    ends = []
+    for title, picks in (("(a) one end", order[:count]), ("(b) other end", order[-count:])):
+        arms = []
+        for i in picks.tolist():
+            tree = data.trees[int(data.pose_structure[chosen[i]])]
+            q = data.joint_angles[chosen[i], : tree.n_joints].double()[None]
+            arms.append((forward_kinematics(tree, q)[0].numpy(), tree.parents))
+        ends.append((title, arms))
+    return ends

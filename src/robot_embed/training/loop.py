@@ -273,6 +273,8 @@ def train(
         net = nn.parallel.DistributedDataParallel(model, find_unused_parameters=True)
     per_epoch = math.ceil(samples.train.numel() / config.batch_size)
     total = config.steps or config.epochs * per_epoch
+    # Score the test set at each epoch's end, and often enough for a learning curve.
+    eval_every = min(per_epoch, max(1, total // 20))
     start = int(state["step"])
     end = total if stop_after is None else min(total, start + stop_after)
     log = MetricLog(out, start, writer)
@@ -307,7 +309,7 @@ def train(
         epoch_end = done % per_epoch == 0 or done == total
         if done % 10 == 0 or epoch_end:
             log.log(done, epoch, "train", metrics)
-        if epoch_end:
+        if epoch_end or done % eval_every == 0:
             last = evaluate_samples(model, samples, samples.test, config.batch_size, device)
             log.log(done, epoch, "test", last)
         if writer and (epoch_end or done % config.checkpoint_every == 0 or done == end):

@@ -1,0 +1,63 @@
+import json
+
+import pytest
+
+from robot_embed.reproduce import PRESETS, reproduce
+
+FIGURES = [
+    "data_distribution.png",
+    "learning_curves.png",
+    "tsne_embeddings.png",
+    "sampled_poses.png",
+    "ed_vs_fb.png",
+    "ablation.png",
+]
+
+
+def test_every_figure_table_and_number(toy_reproduce):
+    for name in FIGURES:
+        assert (toy_reproduce / name).read_bytes()[:4] == b"\x89PNG"
+    report = json.loads((toy_reproduce / "report.json").read_text())
+    evaluation = report["evaluation"]
+    assert set(evaluation) == {"train-tree", "train-mlp", "train-tree-large"}
+    tree = evaluation["train-tree"]
+    assert set(tree["unseen_joint_counts"]["fk_ee_error_mm"]["by_joints"]) == {"5", "6"}
+    assert "not_applicable" in evaluation["train-mlp"]["unseen_joint_counts"]
+    assert tree["heldout_robots"]["structures"] == "test"
+    scores = report["embeddings"]
+    for key in (
+        "structure/train-tree",
+        "structure/pretrain-tree-ed",
+        "ablation/down",
+        "ablation/3 round trips",
+    ):
+        assert 0.0 <= scores[key]["knn_accuracy_joints"] <= 1.0
+        assert 0.0 <= scores[key]["tsne_trustworthiness"] <= 1.0
+    assert "r2_ee_position" in scores["pose/train-mlp"]
+    assert set(report["wall_seconds"]) >= {"generate", "train-tree", "embeddings and t-SNE"}
+    assert report["versions"]["torch"].startswith("2.13")
+    markdown = (toy_reproduce / "report.md").read_text()
+    html = (toy_reproduce / "report.html").read_text()
+    for name in FIGURES:
+        assert f"({name})" in markdown and f'src="{name}"' in html
+    assert "| train-tree | unseen joint counts (5, 6) |" in markdown
+    assert html.startswith("<!DOCTYPE html>") and "<table>" in html
+
+
+def test_rerun_skips_finished_stages(toy_reproduce, capsys):
+    stages = json.loads((toy_reproduce / "stages.json").read_text())
+    assert all(entry["done"] for entry in stages["stages"].values())
+    reproduce("toy", toy_reproduce, seed=0, workers=1)
+    out = capsys.readouterr().out
+    assert "train-tree: done" in out and "skipped" in out
+
+
+def test_other_flags_refused(toy_reproduce):
+    with pytest.raises(ValueError, match="preset toy and seed 0"):
+        reproduce("toy", toy_reproduce, seed=1)
+
+
+def test_presets_scale():
+    quick, paper = PRESETS["quick"], PRESETS["paper"]
+    assert (quick.robots_per_joint, quick.poses_per_robot) == (200, 500)
+    assert (paper.robots_per_joint, paper.poses_per_robot, paper.lr) == (1000, 10_000, 1e-4)
