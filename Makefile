@@ -22,13 +22,14 @@ lint: setup
 test: lint
 	$(BIN)/pytest -q
 
-# Until `robot-embed reproduce` lands (issue 4), the stages that exist: data and its figure.
+# The paper's pipeline at the quick scale: data, runs, figures, report.{md,html,json}.
 reproduce: setup
-	$(BIN)/robot-embed generate --preset quick --out $(QUICK_OUT)/data
-	$(BIN)/robot-embed visualize data --data $(QUICK_OUT)/data --out $(QUICK_OUT)/data_distribution.png
+	$(BIN)/robot-embed reproduce --preset quick --out $(QUICK_OUT)
 
+# Slower measurements, not part of `make test`.
 bench: setup
-	$(BIN)/python benchmarks/bench_generate.py
+	$(BIN)/python benchmarks/bench_generate.py --robots 50 --targets-per-robot 2000
+	$(BIN)/python benchmarks/bench_train.py --data $(QUICK_OUT)/data
 
 clean:
 	rm -rf $(VENV) runs

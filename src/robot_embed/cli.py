@@ -492,6 +492,13 @@ _RUN_OPTIONS = _options(
         help="Adam learning rate (paper: 1e-4).",
     ),
     click.option(
+        "--lr-schedule",
+        type=click.Choice(["constant", "cosine"]),
+        default="constant",
+        show_default=True,
+        help="Constant (the paper) or cosine decay to 0 over the run.",
+    ),
+    click.option(
         "--batch-size",
         type=int,
         default=4096,
@@ -547,7 +554,16 @@ def _encoder_config(kind: str, target: str, data_dir: Path, options: dict) -> En
 
 
 def _training_fields(options: dict) -> dict:
-    keys = ("lr", "batch_size", "epochs", "steps", "seed", "eval_samples", "checkpoint_every")
+    keys = (
+        "lr",
+        "lr_schedule",
+        "batch_size",
+        "epochs",
+        "steps",
+        "seed",
+        "eval_samples",
+        "checkpoint_every",
+    )
     return {key: options[key] for key in keys}
 
 

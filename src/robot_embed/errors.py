@@ -9,3 +9,8 @@ into one line on stderr and exit code 2.
 
 class InputError(ValueError):
     """Bad input from the user: the message names the problem and the fix."""
+
+
+def differing_settings(mine: dict, theirs: dict) -> str:
+    """The keys whose values differ, for "was made with other settings (differs in: …)"."""
+    return ", ".join(sorted(k for k in mine if mine[k] != theirs.get(k)))

@@ -68,7 +68,7 @@ PRESETS = {
         "toy", 12, 60, 4, 30, 20, 16, 20, 128, 30, 128, 1e-3, 20, tsne_points=300, probe_poses=200
     ),
     # Minutes on a laptop; lr 1e-3 makes up for the few steps (the paper used 1e-4).
-    "quick": Preset("quick", 200, 500, 40, 250, 300, 64, 400, 1024, 2500, 1024, 1e-3, 2500),
+    "quick": Preset("quick", 200, 500, 40, 250, 300, 64, 400, 1024, 2500, 1024, 1e-3, 4500),
     # The paper's scale: 3 x 1000 robots x 10,000 poses, Adam at 1e-4, batch 4096.
     "paper": Preset(
         "paper",
@@ -88,6 +88,7 @@ PRESETS = {
         probe_poses=10_000,
     ),
 }
+LINK, ANGLE = "first link length (m)", "first joint angle (rad)"
 ABLATION = {
     "down": ("down", 1),
     "1 round trip": ("down-up", 1),
@@ -197,6 +198,7 @@ def plan_runs(preset: Preset, data: Path, runs: Path, seed: int) -> dict[str, Ru
         w_fk=1.0,
         w_ik=1.0,
         lr=preset.lr,
+        lr_schedule="cosine",
         steps=preset.large_steps,
         batch_size=preset.mtl_batch,
         seed=seed,
@@ -266,25 +268,25 @@ def _embedding_study(out: Path, runs: Path, data: RobotDataset, seed: int, prese
 
     figures.plot_tsne_grid(
         [
-            column("structure/train-tree", "(a-1) structure, tree", "first link length (m)"),
-            column("structure/train-mlp", "(a-2) structure, MLP", "first link length (m)"),
-            column("pose/train-tree", "(b-1) pose, tree", "first joint angle (rad)"),
-            column("pose/train-mlp", "(b-2) pose, MLP", "first joint angle (rad)"),
+            column("structure/train-tree", "(a-1) structure, tree", LINK),
+            column("structure/train-mlp", "(a-2) structure, MLP", LINK),
+            column("pose/train-tree", "(b-1) pose, tree", ANGLE),
+            column("pose/train-mlp", "(b-2) pose, MLP", ANGLE),
         ],
         out / "tsne_embeddings.png",
     )
     figures.plot_tsne_grid(
         [
-            column("structure/pretrain-tree-ed", "(a) ED, structure", "first link length (m)"),
-            column("structure/pretrain-tree-fb", "(b) FB, structure", "first link length (m)"),
-            column("pose/pretrain-tree-ed", "(c) ED, pose", "first joint angle (rad)"),
-            column("pose/pretrain-tree-fb", "(d) FB, pose", "first joint angle (rad)"),
+            column("structure/pretrain-tree-ed", "(a) ED, structure", LINK),
+            column("structure/pretrain-tree-fb", "(b) FB, structure", LINK),
+            column("pose/pretrain-tree-ed", "(c) ED, pose", ANGLE),
+            column("pose/pretrain-tree-fb", "(d) FB, pose", ANGLE),
         ],
         out / "ed_vs_fb.png",
     )
     figures.plot_tsne_grid(
         [
-            column(f"ablation/{label}", f"({chr(97 + i)}) {label}", "first link length (m)")
+            column(f"ablation/{label}", f"({chr(97 + i)}) {label}", LINK)
             for i, label in enumerate(ABLATION)
         ],
         out / "ablation.png",

@@ -44,7 +44,11 @@ def _weights(run):
     return load_file(str(run / "checkpoint" / "model.safetensors"))
 
 
-@pytest.mark.parametrize("make", [_pretrain, _mtl])
+def _cosine(data):
+    return _mtl(data, lr_schedule="cosine")
+
+
+@pytest.mark.parametrize("make", [_pretrain, _mtl, _cosine])
 def test_interrupted_run_resumes_to_the_same_weights(tmp_path, tiny_dataset, make):
     config = make(tiny_dataset)
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
@@ -114,3 +118,13 @@ def test_logs_and_tensorboard(tmp_path, tiny_dataset):
     assert any(
         p.name.startswith("events.out.tfevents") for p in (tmp_path / "r" / "tensorboard").iterdir()
     )
+
+
+def test_cosine_schedule():
+    from robot_embed.training.loop import learning_rate
+
+    config = _mtl("unused", lr_schedule="cosine", lr=1e-3)
+    assert learning_rate(config, 0, 100) == 1e-3
+    assert learning_rate(config, 50, 100) == pytest.approx(5e-4)
+    assert learning_rate(config, 100, 100) == pytest.approx(0.0)
+    assert learning_rate(_mtl("unused"), 50, 100) == 1e-3

@@ -31,7 +31,7 @@ import torch
 from torch import Tensor
 
 from robot_embed import __version__
-from robot_embed.errors import InputError
+from robot_embed.errors import InputError, differing_settings
 from robot_embed.io import atomic_write, atomic_write_json, sha256_file
 from robot_embed.kinematics.collision import self_collides
 from robot_embed.kinematics.fk import TreeGroup
@@ -296,9 +296,9 @@ def check_output_dir(out: Path, config: GenerateConfig) -> None:
             ) from None
         if previous != config:
             mine, theirs = config.to_json(), previous.to_json()
-            differ = sorted(k for k in mine if mine[k] != theirs.get(k))
             raise InputError(
-                f"{out} was generated with other settings (differs in: {', '.join(differ)}); "
+                f"{out} was generated with other settings "
+                f"(differs in: {differing_settings(mine, theirs)}); "
                 "choose another --out or delete it"
             )
     elif out.exists() and any(out.iterdir()):

@@ -14,6 +14,7 @@ from robot_embed.models.pretraining import TASKS
 
 STAGES = ("pretrain", "train")
 LOSS_WEIGHTS = ("paper", "initial")
+LR_SCHEDULES = ("constant", "cosine")
 RUN_FORMAT = 1
 
 
@@ -38,6 +39,7 @@ class RunConfig:
     w_ik: float = 0.5
     ik_loss: str = "angles"
     lr: float = 1e-4
+    lr_schedule: str = "constant"
     batch_size: int = 4096
     epochs: int = 10
     steps: int | None = None
@@ -51,6 +53,7 @@ class RunConfig:
         check_choice("task", self.task, TASKS)
         check_choice("loss weights", self.loss_weights, LOSS_WEIGHTS)
         check_choice("--ik-loss", self.ik_loss, IK_LOSSES)
+        check_choice("--lr-schedule", self.lr_schedule, LR_SCHEDULES)
         if self.stage == "pretrain" and (self.structure is None) == (self.pose is None):
             raise InputError("a pretraining run needs exactly one encoder")
         if self.stage == "train" and (self.structure is None or self.pose is None):

@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from robot_embed.batching.tree_batch import StructureTable
 from robot_embed.data.dataset import RobotDataset, load_dataset
-from robot_embed.errors import InputError
+from robot_embed.errors import InputError, differing_settings
 from robot_embed.io import atomic_write, atomic_write_json
 from robot_embed.models.multitask import MultiTaskModel
 from robot_embed.models.objectives import pick_blanks
@@ -215,9 +215,9 @@ def prepare_run(out: Path, config: RunConfig, resume: bool) -> None:
             )
         if saved != config:
             mine, theirs = config.to_json(), saved.to_json()
-            differ = sorted(k for k in mine if mine[k] != theirs.get(k))
             raise InputError(
-                f"{out} was started with other settings (differs in: {', '.join(differ)}); "
+                f"{out} was started with other settings "
+                f"(differs in: {differing_settings(mine, theirs)}); "
                 "resume with the same flags or choose another --out"
             )
     elif out.exists() and any(out.iterdir()):
@@ -297,6 +297,8 @@ def train(
             order[position * config.batch_size : (position + 1) * config.batch_size]
         ]
         index = index[rank::world]
+        for group in optimizer.param_groups:  # a function of the step: resumes exactly
+            group["lr"] = learning_rate(config, step, total)
         loss, metrics = net(*samples.inputs(index, step, device))
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -322,6 +324,13 @@ def train(
     if not last:
         last = evaluate_samples(model, samples, samples.test, config.batch_size, device)
     return last
+
+
+def learning_rate(config: RunConfig, step: int, total: int) -> float:
+    """Constant (the paper), or cosine decay from ``lr`` to 0 over the run."""
+    if config.lr_schedule == "constant":
+        return config.lr
+    return 0.5 * config.lr * (1.0 + math.cos(math.pi * step / total))
 
 
 def _label(config: RunConfig) -> str:
