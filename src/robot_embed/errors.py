@@ -14,3 +14,10 @@ class InputError(ValueError):
 def differing_settings(mine: dict, theirs: dict) -> str:
     """The keys whose values differ, for "was made with other settings (differs in: …)"."""
     return ", ".join(sorted(k for k in mine if mine[k] != theirs.get(k)))
+
+
+def check_same_settings(where: object, mine: dict, theirs: dict, made: str, fix: str) -> None:
+    """Refuse to continue ``where`` (a dataset or run) made with other settings."""
+    differ = differing_settings(mine, theirs)
+    if differ:
+        raise InputError(f"{where} was {made} with other settings (differs in: {differ}); {fix}")

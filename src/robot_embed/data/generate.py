@@ -31,7 +31,7 @@ import torch
 from torch import Tensor
 
 from robot_embed import __version__
-from robot_embed.errors import InputError, differing_settings
+from robot_embed.errors import InputError, check_same_settings
 from robot_embed.io import atomic_write, atomic_write_json, sha256_file
 from robot_embed.kinematics.collision import self_collides
 from robot_embed.kinematics.fk import TreeGroup
@@ -294,13 +294,13 @@ def check_output_dir(out: Path, config: GenerateConfig) -> None:
             raise InputError(
                 f"{out} holds a dataset this version cannot read; choose another --out"
             ) from None
-        if previous != config:
-            mine, theirs = config.to_json(), previous.to_json()
-            raise InputError(
-                f"{out} was generated with other settings "
-                f"(differs in: {differing_settings(mine, theirs)}); "
-                "choose another --out or delete it"
-            )
+        check_same_settings(
+            out,
+            config.to_json(),
+            previous.to_json(),
+            "generated",
+            "choose another --out or delete it",
+        )
     elif out.exists() and any(out.iterdir()):
         raise InputError(f"{out} exists and is not a robot-embed dataset; choose another --out")
 

@@ -73,20 +73,6 @@ def forward_kinematics_frames(
     return heading, x, y
 
 
-def forward_kinematics_xy(
-    q: Tensor,
-    link_lengths: Tensor,
-    link_angles: Tensor,
-    parents: Tensor,
-    levels: Sequence[Tensor],
-    chain: bool = False,
-) -> tuple[Tensor, Tensor]:
-    """Node positions (x, y), each (..., N): :func:`forward_kinematics_frames` without
-    the headings."""
-    _, x, y = forward_kinematics_frames(q, link_lengths, link_angles, parents, levels, chain)
-    return x, y
-
-
 def wrap_angle(q: Tensor) -> Tensor:
     """Wrap radians to (-π, π]."""
     return torch.pi - torch.remainder(torch.pi - q, 2 * torch.pi)

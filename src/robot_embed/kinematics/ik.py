@@ -23,7 +23,7 @@ import torch
 from torch import Tensor
 
 from robot_embed.errors import InputError
-from robot_embed.kinematics.fk import TreeGroup, forward_kinematics_xy, wrap_angle
+from robot_embed.kinematics.fk import TreeGroup, forward_kinematics_frames, wrap_angle
 
 BACKENDS = ("native", "pybullet")
 _MAX_DAMPING = 1e4
@@ -139,7 +139,10 @@ def levenberg_marquardt(
     tx, ty = targets[:, 0], targets[:, 1]
 
     def fk(q: Tensor) -> tuple[Tensor, Tensor]:
-        return forward_kinematics_xy(q, lengths, angles, group.parents, group.levels, group.chain)
+        _, x, y = forward_kinematics_frames(
+            q, lengths, angles, group.parents, group.levels, group.chain
+        )
+        return x, y
 
     x, y = fk(q)
     ex, ey = tx - x[:, ee], ty - y[:, ee]

@@ -13,7 +13,7 @@ import torch
 from torch import Tensor
 
 from robot_embed.batching.tree_batch import FEATURES, TreeBatch
-from robot_embed.kinematics.fk import forward_kinematics_xy, wrap_angle
+from robot_embed.kinematics.fk import forward_kinematics_frames, wrap_angle
 
 IK_LOSSES = ("angles", "ee", "both")
 
@@ -76,7 +76,9 @@ def features_to_angles(features: Tensor, target: str) -> Tensor:
 def batch_end_effector(batch: TreeBatch, node_angles: Tensor) -> Tensor:
     """FK of the primary EE of every tree: node angles (N,) → (B, 2), differentiable."""
     q = torch.where(batch.joint_column >= 0, node_angles, torch.zeros_like(node_angles))
-    x, y = forward_kinematics_xy(q, batch.link_length, batch.link_angle, batch.parent, batch.levels)
+    _, x, y = forward_kinematics_frames(
+        q, batch.link_length, batch.link_angle, batch.parent, batch.levels
+    )
     return torch.stack([x[batch.primary_ee], y[batch.primary_ee]], dim=-1)
 
 

@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from robot_embed.batching.tree_batch import StructureTable
 from robot_embed.data.dataset import RobotDataset, load_dataset
-from robot_embed.errors import InputError, differing_settings
+from robot_embed.errors import InputError, check_same_settings
 from robot_embed.io import atomic_write, atomic_write_json
 from robot_embed.models.multitask import MultiTaskModel
 from robot_embed.models.objectives import pick_blanks
@@ -213,13 +213,13 @@ def prepare_run(out: Path, config: RunConfig, resume: bool) -> None:
             raise InputError(
                 f"{out} already holds a run; pass --resume to continue it or choose another --out"
             )
-        if saved != config:
-            mine, theirs = config.to_json(), saved.to_json()
-            raise InputError(
-                f"{out} was started with other settings "
-                f"(differs in: {differing_settings(mine, theirs)}); "
-                "resume with the same flags or choose another --out"
-            )
+        check_same_settings(
+            out,
+            config.to_json(),
+            saved.to_json(),
+            "started",
+            "resume with the same flags or choose another --out",
+        )
     elif out.exists() and any(out.iterdir()):
         raise InputError(f"{out} exists and is not a robot-embed run; choose another --out")
 
