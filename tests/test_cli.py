@@ -134,6 +134,19 @@ def test_pretrain_train_evaluate_end_to_end(tmp_path, tiny_dataset):
     assert_one_line_error(again, "pass --resume")
     foreign = run("train", "--data", str(tmp_path), "--out", str(tmp_path / "x"), *common)
     assert_one_line_error(foreign, "not a robot-embed dataset")
+    assert not (tmp_path / "x").exists()  # nothing half-written
+    wrong = run(
+        "train",
+        "--data",
+        data,
+        "--out",
+        str(tmp_path / "y"),
+        "--structure-encoder",
+        str(pre),
+        *common,
+    )
+    assert_one_line_error(wrong, "is a pose run; pass a `robot-embed pretrain --target structure`")
+    assert not (tmp_path / "y").exists()
 
 
 def test_torchrun_ddp_two_processes(tmp_path, tiny_dataset):

@@ -664,7 +664,14 @@ def train_command(
 
     def encoder_for(which: str, run: Path | None) -> EncoderConfig:
         if run is not None:
-            return read_run_config(run).encoder
+            pre = read_run_config(run)
+            found = pre.encoder.target if pre.stage == "pretrain" else "training"
+            if (found == "structure") != (which == "structure") or pre.stage != "pretrain":
+                raise InputError(
+                    f"--{which}-encoder: {run} is a {found} run; pass a "
+                    f"`robot-embed pretrain --target {which}` run"
+                )
+            return pre.encoder
         target = which if which == "structure" else ("pose_raw" if raw_angles else "pose")
         return _encoder_config(encoder, target, data_dir, options)
 

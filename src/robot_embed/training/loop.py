@@ -246,8 +246,7 @@ def train(
     device = device or default_device()
     if writer:
         prepare_run(out, config, resume)
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / "config.json", config.to_json())
+    # Everything that can refuse the input runs before the run directory is written.
     data = data or load_dataset(config.data)
     table = StructureTable(data.trees)
     samples = Samples(config, data, table)
@@ -258,6 +257,9 @@ def train(
         load_pretrained(model, config)
     elif not fresh:
         state = load_weights(out, model)
+    if writer:
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(out / "config.json", config.to_json())
     model.to(device)
     parameters = [p for p in model.parameters() if p.requires_grad]
     optimizer = torch.optim.Adam(parameters, lr=config.lr, foreach=True)
