@@ -237,3 +237,36 @@ def test_visualize_from_existing_runs(tmp_path, toy_reproduce):
         assert png.read_bytes()[:4] == b"\x89PNG"
     bad = run("visualize", "curves", "--run", "nolabel", "--out", str(curves))
     assert_one_line_error(bad, "LABEL=RUN")
+
+
+def test_generate_with_pybullet_backend(tmp_path):
+    out = tmp_path / "pb"
+    result = run(
+        "generate",
+        "--out",
+        str(out),
+        "--joints",
+        "3",
+        "--robots-per-joint",
+        "2",
+        "--poses-per-robot",
+        "15",
+        "--ik",
+        "pybullet",
+        "--workers",
+        "1",
+    )
+    assert result.returncode == 0, result.stderr
+    manifest = __import__("json").loads((out / "manifest.json").read_text())
+    assert manifest["config"]["ik"] == "pybullet" and manifest["n_poses"] == 30
+
+
+def test_inspect_branching_tree(tmp_path):
+    from tests.conftest import branching_tree
+
+    path = tmp_path / "fork.urdf"
+    path.write_text(to_urdf(branching_tree()))
+    result = run("inspect", str(path))
+    assert result.returncode == 0, result.stderr
+    assert "3 joints, 2 end effector(s), tree" in result.stdout
+    assert "ee_4       joint_1" in result.stdout
