@@ -17,7 +17,7 @@ Arrays, not object graphs: everything downstream (kinematics, batching, storage)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
@@ -44,7 +44,7 @@ class KinematicTree:
     link_lengths: np.ndarray
     joint_lower: np.ndarray
     joint_upper: np.ndarray
-    link_angles: np.ndarray = field(default=None)  # type: ignore[assignment]
+    link_angles: np.ndarray | None = None
     name: str = "robot"
 
     def __post_init__(self) -> None:

@@ -21,7 +21,7 @@ import torch.distributed as dist
 from torch import Tensor, nn
 from tqdm import tqdm
 
-from robot_embed.batching.tree_batch import StructureTable
+from robot_embed.batching.tree_batch import StructureTable, TreeBatch
 from robot_embed.data.dataset import RobotDataset, load_dataset
 from robot_embed.errors import InputError, check_same_settings
 from robot_embed.io import atomic_write, atomic_write_json
@@ -129,11 +129,12 @@ class Samples:
             data.ee[index].to(device),
         )
 
-    def _blanks(self, batch: object, target: str, step: int) -> Tensor | None:
+    def _blanks(self, batch: TreeBatch, target: str, step: int) -> Tensor | None:
+        """FB's hidden node per tree, drawn from a generator seeded by the step."""
         if self.config.task != "fb":
             return None
         generator = torch.Generator().manual_seed(self.config.seed * 1_000_003 + step)
-        return pick_blanks(batch.to("cpu"), target, generator).to(batch.x.device)  # type: ignore[attr-defined]
+        return pick_blanks(batch.to("cpu"), target, generator).to(batch.x.device)
 
 
 def epoch_order(n: int, seed: int, epoch: int) -> Tensor:
