@@ -82,9 +82,9 @@ class TreeBatch:
             moved[key] = [t.to(device) for t in getattr(self, key)]
         return TreeBatch(**moved)
 
-    def to_padded(self, values: Tensor) -> Tensor:
-        """(N, F) → (B, max_nodes, F), zeros where a tree has fewer nodes."""
-        out = values.new_zeros((self.num_graphs, self.max_nodes, values.shape[-1]))
+    def to_padded(self, values: Tensor, width: int | None = None) -> Tensor:
+        """(N, F) → (B, width, F), zeros where a tree has fewer nodes (width: max_nodes)."""
+        out = values.new_zeros((self.num_graphs, width or self.max_nodes, values.shape[-1]))
         out[self.graph, self.local] = values
         return out
 
@@ -109,15 +109,14 @@ class TreeBatch:
 class StructureTable:
     """All structures flattened once; :meth:`batch` gathers a :class:`TreeBatch`.
 
-    ``max_nodes`` is the padding width of :meth:`TreeBatch.to_padded` (the MLP baseline's
-    input size); by default the largest robot in ``trees``.
+    ``max_nodes`` (the largest robot) is the default width of :meth:`TreeBatch.to_padded`.
     """
 
-    def __init__(self, trees: Sequence[KinematicTree], max_nodes: int | None = None) -> None:
+    def __init__(self, trees: Sequence[KinematicTree]) -> None:
         if not trees:
             raise InputError("expected at least one robot")
         sizes = np.asarray([t.n_nodes for t in trees], dtype=np.int64)
-        self.max_nodes = int(max_nodes or sizes.max())
+        self.max_nodes = int(sizes.max())
         self.n_nodes = torch.from_numpy(sizes)
         self.offset = torch.from_numpy(np.concatenate([[0], np.cumsum(sizes)[:-1]]))
         self.parent = torch.from_numpy(np.concatenate([t.parents for t in trees]))

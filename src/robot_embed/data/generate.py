@@ -272,12 +272,11 @@ def _write_table(table: pa.Table, path: Path) -> None:
     atomic_write(path, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
 
 
-def _run_shard(args: tuple[GenerateConfig, Shard, str]) -> tuple[int, int]:
+def _run_shard(args: tuple[GenerateConfig, Shard, list[KinematicTree], str]) -> tuple[int, int]:
     """Worker entry point: build one shard and write it atomically."""
-    config, shard, out = args
+    config, shard, trees, out = args
     torch.set_num_threads(1)  # bytes must not depend on thread count
-    trees, _ = make_structures(config)
-    table = build_shard(config, shard, [trees[i] for i in shard.structure_ids])
+    table = build_shard(config, shard, trees)
     _write_table(table, Path(out) / shard.filename)
     return shard.index, table.num_rows
 
@@ -340,7 +339,7 @@ def generate_dataset(
     if progress is not None:
         for _ in range(len(shards) - len(todo)):
             progress(1, 0)
-    jobs = [(config, shard, str(out)) for shard in todo]
+    jobs = [(config, shard, [trees[i] for i in shard.structure_ids], str(out)) for shard in todo]
     if workers == 1 or len(jobs) <= 1:
         threads = torch.get_num_threads()
         try:

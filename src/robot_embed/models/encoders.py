@@ -137,12 +137,6 @@ def _check_width(batch: TreeBatch, max_nodes: int) -> None:
         )
 
 
-def _padded(values: Tensor, batch: TreeBatch, width: int) -> Tensor:
-    out = values.new_zeros((batch.num_graphs, width, values.shape[-1]))
-    out[batch.graph, batch.local] = values
-    return out
-
-
 class MLPEncoder(nn.Module):
     """The paper's baseline: node features zero-padded to ``max_nodes``, flattened, MLP.
 
@@ -163,7 +157,7 @@ class MLPEncoder(nn.Module):
         flag = torch.zeros_like(x[:, :1]) if blank is None else blank[:, None].to(x.dtype)
         x = torch.where(flag > 0, torch.zeros_like(x), x)
         nodes = torch.cat([x, torch.ones_like(flag), flag], dim=-1)
-        return self.net(_padded(nodes, batch, self.config.max_nodes).flatten(1))
+        return self.net(batch.to_padded(nodes, self.config.max_nodes).flatten(1))
 
 
 class MLPDecoder(nn.Module):
@@ -184,7 +178,7 @@ class MLPDecoder(nn.Module):
     def forward(self, z: Tensor, batch: TreeBatch) -> Tensor:
         _check_width(batch, self.max_nodes)
         padded = self.net(z).view(-1, self.max_nodes, self.out_features)
-        return padded[batch.graph, batch.local]
+        return batch.from_padded(padded)
 
 
 def build_encoder(config: EncoderConfig) -> nn.Module:

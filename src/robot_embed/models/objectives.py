@@ -46,7 +46,7 @@ def pick_blanks(batch: TreeBatch, target: str, generator: torch.Generator) -> Te
     candidates = torch.nonzero(reconstruction_nodes(batch, target)).squeeze(-1)
     counts = torch.bincount(batch.graph[candidates], minlength=batch.num_graphs)
     first = torch.cumsum(counts, 0) - counts
-    u = torch.rand(batch.num_graphs, generator=generator)
+    u = torch.rand(batch.num_graphs, generator=generator).to(counts.device)
     return candidates[first + (u * counts).long().clamp(max=counts - 1)]
 
 

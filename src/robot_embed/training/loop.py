@@ -134,7 +134,7 @@ class Samples:
         if self.config.task != "fb":
             return None
         generator = torch.Generator().manual_seed(self.config.seed * 1_000_003 + step)
-        return pick_blanks(batch.to("cpu"), target, generator).to(batch.x.device)
+        return pick_blanks(batch, target, generator)
 
 
 def epoch_order(n: int, seed: int, epoch: int) -> Tensor:
