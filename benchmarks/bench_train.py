@@ -28,9 +28,9 @@ from robot_embed.batching import StructureTable
 from robot_embed.batching.tree_batch import TreeBatch
 from robot_embed.data import GenerateConfig, generate_dataset, load_dataset
 from robot_embed.data.generate import PRESETS
-from robot_embed.models import EncoderConfig, TreeMessagePassing
+from robot_embed.models import EncoderConfig, TreeMessagePassing, TreeSchedule
 from robot_embed.training import RunConfig, train
-from robot_embed.training.loop import Samples, build_model
+from robot_embed.training.loop import Samples, build_model, epoch_order
 
 
 class PyGTreeMessagePassing(MessagePassing):
@@ -54,19 +54,32 @@ class PyGTreeMessagePassing(MessagePassing):
             if self.source.direction == "down":
                 edges, receivers = torch.stack([parents, nodes]), nodes
             else:
-                edges, receivers = torch.stack([nodes, parents]), batch.up_receivers[d]
+                edges = torch.stack([nodes, parents])
+                receivers = batch.levels[d - 1][batch.up_receivers[d]]
             aggregated = self.propagate(edges, h=h)  # (N, H), zero where nothing arrives
             h = h.index_copy(0, receivers, self.source._update(h[receivers], aggregated[receivers]))
         return h
 
 
+class PyGSchedule(nn.Module):
+    """A `TreeSchedule` of PyG steps on node states in node order, the PyG layout."""
+
+    def __init__(self, source: nn.Module) -> None:
+        super().__init__()
+        self.steps = nn.ModuleList(PyGTreeMessagePassing(step) for step in source.steps)
+
+    def forward(self, levels: list[Tensor], batch: TreeBatch) -> list[Tensor]:
+        h = batch.merge_levels(levels)
+        for step in self.steps:
+            h = step(h, batch)
+        return batch.split_levels(h)
+
+
 def to_pyg(model: nn.Module) -> nn.Module:
     twin = copy.deepcopy(model)
-    for module in twin.modules():
-        steps = getattr(module, "steps", None)
-        if isinstance(steps, nn.ModuleList):
-            for i, step in enumerate(steps):
-                steps[i] = PyGTreeMessagePassing(step)
+    owners = [m for m in twin.modules() if isinstance(getattr(m, "schedule", None), TreeSchedule)]
+    for module in owners:
+        module.schedule = PyGSchedule(module.schedule)
     return twin
 
 
@@ -113,11 +126,14 @@ def edge_loop_forward(model: nn.Module, samples: Samples, index: int) -> Tensor:
 
 
 def time_batched(model: nn.Module, samples: Samples, batch: int, steps: int) -> float:
+    """Samples/s over ``steps`` shuffled batches (mixed robots and joint counts, as in
+    training), after 3 warm-up steps; every model sees the same batches."""
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-4, foreach=True)
-    index = samples.train[:batch]
+    order = samples.train[epoch_order(samples.train.numel(), seed=0, epoch=0)]
     for i in range(steps + 3):
         if i == 3:
             start = time.perf_counter()
+        index = order[i * batch : (i + 1) * batch]
         loss, _ = model(*samples.inputs(index, i, torch.device("cpu")))
         optimizer.zero_grad(set_to_none=True)
         loss.backward()

@@ -7,25 +7,58 @@ from robot_embed.models.message_passing import AGGREGATIONS
 from robot_embed.robots import KinematicTree, reacher
 
 
+def _run(layer, h, batch):
+    """A layer on node states in node order."""
+    return batch.merge_levels(layer(batch.split_levels(h), batch))
+
+
 def _trees(fork):
     return [reacher([0.3, 0.2]), fork, reacher([0.1, 0.2, 0.3, 0.4])]
+
+
+def _reference(layer, h, parents):
+    """The same pass, one node at a time in pre-order (down) or reverse pre-order (up)."""
+    rows = list(h)
+    if layer.direction == "down":
+        for node, parent in enumerate(parents):
+            if parent >= 0:
+                rows[node] = layer._update(rows[node][None], layer.message(rows[parent][None]))[0]
+        return torch.stack(rows)
+    for node in reversed(range(len(rows))):
+        children = [c for c, p in enumerate(parents) if p == node]
+        if not children:
+            continue
+        messages = torch.stack([layer.message(rows[c][None])[0] for c in children])
+        if layer.aggregation == "gru":
+            m = layer.child_gru(messages[None])[0][0, -1]
+        else:
+            m = {"sum": messages.sum(0), "mean": messages.mean(0), "max": messages.amax(0)}[
+                layer.aggregation
+            ]
+        rows[node] = layer._update(rows[node][None], m[None])[0]
+    return torch.stack(rows)
 
 
 @pytest.mark.parametrize("aggregation", AGGREGATIONS)
 @pytest.mark.parametrize("direction", ["down", "up"])
 def test_batched_equals_tree_by_tree(fork, aggregation, direction):
+    """A batch mixing chains (sliced levels) and a branching tree (gathered levels) gives
+    what a node-by-node pass over each tree gives."""
     torch.manual_seed(0)
     trees = _trees(fork)
     layer = TreeMessagePassing(6, direction, aggregation)
     table = StructureTable(trees)
     order = torch.tensor([2, 0, 1, 1])
     batch = table.batch(order)
+    assert batch.level_chain[1] and not batch.level_chain[2]
     h = torch.randn(batch.num_nodes, 6)
-    out = layer(h, batch)
+    out = _run(layer, h, batch)
     for b, s in enumerate(order.tolist()):
-        single = table.batch(torch.tensor([s]))
         rows = batch.graph == b
-        torch.testing.assert_close(out[rows], layer(h[rows], single), atol=1e-6, rtol=1e-5)
+        expected = _reference(layer, h[rows], trees[s].parents.tolist())
+        torch.testing.assert_close(out[rows], expected, atol=1e-6, rtol=1e-5)
+        single = table.batch(torch.tensor([s]))
+        torch.testing.assert_close(_run(layer, h[rows], single), expected, atol=1e-6, rtol=1e-5)
 
 
 def test_messages_travel_the_whole_tree_in_one_pass(fork):
@@ -37,11 +70,11 @@ def test_messages_travel_the_whole_tree_in_one_pass(fork):
     bumped = h.clone()
     bumped[3] += 10.0
     up = TreeMessagePassing(4, "up", "sum")
-    assert not torch.equal(up(h, batch)[0], up(bumped, batch)[0])
+    assert not torch.equal(_run(up, h, batch)[0], _run(up, bumped, batch)[0])
     down = TreeMessagePassing(4, "down")
     rooted = h.clone()
     rooted[0] += 10.0
-    assert not torch.equal(down(h, batch)[3], down(rooted, batch)[3])
+    assert not torch.equal(_run(down, h, batch)[3], _run(down, rooted, batch)[3])
 
 
 @pytest.mark.parametrize("aggregation", ["sum", "mean", "max"])
@@ -70,7 +103,9 @@ def test_gradcheck_float64(fork):
         layer = TreeMessagePassing(3, "up", aggregation).double()
         down = TreeMessagePassing(3, "down").double()
         h = torch.randn(batch.num_nodes, 3, dtype=torch.float64, requires_grad=True)
-        assert torch.autograd.gradcheck(lambda x, up=layer, dn=down: up(dn(x, batch), batch), (h,))
+        assert torch.autograd.gradcheck(
+            lambda x, up=layer, dn=down: _run(up, _run(dn, x, batch), batch), (h,)
+        )
 
 
 def test_unknown_aggregation_lists_choices():

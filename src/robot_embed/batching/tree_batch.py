@@ -2,8 +2,10 @@
 
 Every structure of a dataset is flattened once into a :class:`StructureTable`; a batch of
 samples gathers its structures' rows with a handful of vectorised ops (no Python loop
-over samples or nodes). The table also precomputes, per depth level, what the upward
-pass needs: the parents that receive messages and each child's slot among them.
+over samples or nodes). The batch also lays its nodes out level by level for message
+passing: trees ordered by height, each level ordered by its parents' rows in the level
+above. A serial chain's level ``d`` then sits exactly on the first rows of level ``d - 1``,
+so passing messages along chains needs slices, not gathers.
 """
 
 from __future__ import annotations
@@ -26,6 +28,29 @@ FEATURES = {
 }
 
 
+_LEVEL_LISTS = ("levels", "level_parent", "level_children", "up_receivers", "up_slot", "up_rank")
+
+
+class _PermuteRows(torch.autograd.Function):
+    """``x[index]`` for a permutation ``index``, whose gradient is ``grad[inverse]``:
+    a gather both ways (autograd would scatter-add the gradient of a general gather)."""
+
+    @staticmethod
+    def forward(x: Tensor, index: Tensor, inverse: Tensor) -> Tensor:
+        return x.index_select(0, index)
+
+    @staticmethod
+    def setup_context(
+        ctx: torch.autograd.function.FunctionCtx, inputs: tuple, output: Tensor
+    ) -> None:
+        ctx.inverse_pair = inputs[1:]
+
+    @staticmethod
+    def backward(ctx: torch.autograd.function.FunctionCtx, grad: Tensor) -> tuple:
+        index, inverse = ctx.inverse_pair
+        return _PermuteRows.apply(grad, inverse, index), None, None
+
+
 @dataclass
 class TreeBatch:
     """B trees, N nodes, batch-first and flat.
@@ -34,10 +59,16 @@ class TreeBatch:
         x: (N, F) node features; parent: (N,) global index, -1 at roots;
         graph: (N,) tree of each node; root: (B,) global index of each root;
         local: (N,) pre-order index inside its tree; depth: (N,);
-        levels: node indices by depth, ``levels[0]`` are the roots;
-        up_receivers[d]: (R_d,) parents of the nodes in ``levels[d]`` (sorted, unique);
-        up_slot[d]: (|levels[d]|,) each node's receiver in ``up_receivers[d]``;
-        up_rank[d]: (|levels[d]|,) each node's rank among its siblings;
+        levels: node indices by depth, ``levels[0]`` the roots; level ``d`` in *level
+            order*: trees by descending height, then by the parent's row in level ``d - 1``,
+            then sibling order;
+        position: (N,) row of each node in ``torch.cat(levels)``;
+        level_parent[d]: (K_d,) row in level ``d - 1`` of each node's parent;
+        level_chain[d]: whether ``level_parent[d]`` is ``arange(K_d)`` (chains: always);
+        level_children[d]: (K_d, 1) number of children of each node of level ``d``;
+        up_receivers[d]: (R_d,) rows of level ``d - 1`` with children (sorted, unique);
+        up_slot[d]: (K_d,) each node's receiver in ``up_receivers[d]``;
+        up_rank[d]: (K_d,) each node's rank among its siblings;
         is_end_effector, link_length, link_angle: (N,); joint_column: (N,), -1 at leaves;
         structure: (B,) structure index of each tree;
         primary_ee: (B,) global index of each tree's primary end effector.
@@ -50,6 +81,10 @@ class TreeBatch:
     local: Tensor
     depth: Tensor
     levels: list[Tensor]
+    position: Tensor
+    level_parent: list[Tensor]
+    level_chain: list[bool]
+    level_children: list[Tensor]
     up_receivers: list[Tensor]
     up_slot: list[Tensor]
     up_rank: list[Tensor]
@@ -78,9 +113,26 @@ class TreeBatch:
             key: (value.to(device) if isinstance(value, Tensor) else value)
             for key, value in self.__dict__.items()
         }
-        for key in ("levels", "up_receivers", "up_slot", "up_rank"):
+        for key in _LEVEL_LISTS:
             moved[key] = [t.to(device) for t in getattr(self, key)]
         return TreeBatch(**moved)
+
+    @property
+    def level_sizes(self) -> list[int]:
+        return [int(nodes.shape[0]) for nodes in self.levels]
+
+    def split_levels(self, h: Tensor) -> list[Tensor]:
+        """(N, ...) rows in node order → one (K_d, ...) tensor per level, in level order."""
+        order = torch.cat(self.levels)
+        return list(_PermuteRows.apply(h, order, self.position).split(self.level_sizes))
+
+    def merge_levels(self, levels: list[Tensor]) -> Tensor:
+        """The inverse of :meth:`split_levels`."""
+        return _PermuteRows.apply(torch.cat(levels), self.position, torch.cat(self.levels))
+
+    def merge_roots(self, roots: Tensor) -> Tensor:
+        """(B, ...) rows of level 0 (level order) → (B, ...) in tree order."""
+        return _PermuteRows.apply(roots, self.position[self.root], self.graph[self.levels[0]])
 
     def to_padded(self, values: Tensor, width: int | None = None) -> Tensor:
         """(N, F) → (B, width, F), zeros where a tree has fewer nodes (width: max_nodes)."""
@@ -132,6 +184,7 @@ class StructureTable:
         self.joint_column = torch.from_numpy(np.concatenate(columns))
         self.n_joints = torch.as_tensor([t.n_joints for t in trees])
         self.primary_ee = torch.as_tensor([t.primary_end_effector for t in trees])
+        self.height = torch.as_tensor([int(t.depth.max()) for t in trees])
 
     def __len__(self) -> int:
         return int(self.n_nodes.shape[0])
@@ -160,20 +213,7 @@ class StructureTable:
         local_parent = self.parent[source]
         parent = torch.where(local_parent >= 0, local_parent + starts[graph], local_parent)
         depth = self.depth[source]
-        order = torch.argsort(depth, stable=True)
-        counts = torch.bincount(depth).tolist()
-        levels = list(order.split(counts))
-        up_receivers, up_slot, up_rank = [torch.empty(0, dtype=torch.long)], [], []
-        up_slot.append(torch.empty(0, dtype=torch.long))
-        up_rank.append(torch.empty(0, dtype=torch.long))
-        for nodes in levels[1:]:
-            receivers, slot, per_slot = torch.unique_consecutive(
-                parent[nodes], return_inverse=True, return_counts=True
-            )
-            first = torch.cumsum(per_slot, 0) - per_slot
-            up_receivers.append(receivers)
-            up_slot.append(slot)
-            up_rank.append(torch.arange(nodes.shape[0]) - first[slot])
+        layout = _level_layout(parent, depth, starts, self.height[structure])
         batch = TreeBatch(
             x=torch.empty(0),
             parent=parent,
@@ -181,10 +221,7 @@ class StructureTable:
             root=starts,
             local=local,
             depth=depth,
-            levels=levels,
-            up_receivers=up_receivers,
-            up_slot=up_slot,
-            up_rank=up_rank,
+            **layout,
             is_end_effector=self.is_end_effector[source],
             link_length=self.link_length[source].to(dtype),
             link_angle=self.link_angle[source].to(dtype),
@@ -194,6 +231,49 @@ class StructureTable:
             max_nodes=self.max_nodes,
         )
         return batch.with_x(node_features(batch, target, joint_angles, dtype))
+
+
+def _level_layout(parent: Tensor, depth: Tensor, roots: Tensor, height: Tensor) -> dict:
+    """The level-order fields of a :class:`TreeBatch` (see its docstring)."""
+    n, empty = parent.shape[0], torch.empty(0, dtype=torch.long)
+    position = torch.empty(n, dtype=torch.long)
+    levels = [roots[torch.argsort(height, descending=True, stable=True)]]
+    position[levels[0]] = torch.arange(levels[0].shape[0])
+    by_depth = torch.argsort(depth, stable=True).split(torch.bincount(depth).tolist())
+    level_parent, up_receivers, up_slot, up_rank = [empty], [empty], [empty], [empty]
+    for nodes in by_depth[1:]:
+        # Stable: siblings keep their pre-order, and nodes of one parent become contiguous.
+        rows = position[parent[nodes]]
+        order = torch.argsort(rows, stable=True)
+        nodes, rows = nodes[order], rows[order]
+        position[nodes] = torch.arange(nodes.shape[0])
+        receivers, slot, per_slot = torch.unique_consecutive(
+            rows, return_inverse=True, return_counts=True
+        )
+        levels.append(nodes)
+        level_parent.append(rows)
+        up_receivers.append(receivers)
+        up_slot.append(slot)
+        up_rank.append(torch.arange(nodes.shape[0]) - (torch.cumsum(per_slot, 0) - per_slot)[slot])
+    level_children = [
+        torch.bincount(rows, minlength=above.shape[0])[:, None]
+        for above, rows in zip(levels, [*level_parent[1:], empty], strict=True)
+    ]
+    offsets = torch.cumsum(torch.tensor([0] + [level.shape[0] for level in levels[:-1]]), 0)
+    for nodes, offset in zip(levels, offsets.tolist(), strict=True):
+        position[nodes] += offset
+    return {
+        "levels": levels,
+        "position": position,
+        "level_parent": level_parent,
+        "level_chain": [
+            bool(torch.equal(rows, torch.arange(rows.shape[0]))) for rows in level_parent
+        ],
+        "level_children": level_children,
+        "up_receivers": up_receivers,
+        "up_slot": up_slot,
+        "up_rank": up_rank,
+    }
 
 
 def node_features(

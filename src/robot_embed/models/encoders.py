@@ -95,9 +95,10 @@ class TreeEncoder(nn.Module):
         h = self.project(batch.x)  # (N, H)
         if blank is not None:
             h = torch.where(blank[:, None], self.mask_token.expand_as(h), h)
-        h = self.schedule(h, batch)
-        pooled = h[batch.root] if self.config.readout == "root" else _graph_mean(h, batch)
-        return self.readout(pooled)  # (B, D)
+        levels = self.schedule(batch.split_levels(h), batch)
+        if self.config.readout == "root":
+            return batch.merge_roots(self.readout(levels[0]))  # (B, D)
+        return self.readout(_graph_mean(batch.merge_levels(levels), batch))
 
 
 class TreeDecoder(nn.Module):
@@ -124,7 +125,7 @@ class TreeDecoder(nn.Module):
             [batch.is_end_effector.to(z.dtype), is_root, batch.depth.to(z.dtype) / 8.0], -1
         )
         h = self.project(torch.cat([z[batch.graph], position], dim=-1))
-        return self.out(self.schedule(h, batch))
+        return self.out(batch.merge_levels(self.schedule(batch.split_levels(h), batch)))
 
 
 def _check_width(batch: TreeBatch, max_nodes: int) -> None:

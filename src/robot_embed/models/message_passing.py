@@ -19,7 +19,6 @@ from robot_embed.errors import InputError
 DIRECTIONS = ("down", "up")
 AGGREGATIONS = ("sum", "mean", "max", "gru")
 UPDATES = ("mlp", "gru")
-_REDUCE = {"sum": "sum", "mean": "mean", "max": "amax"}
 
 
 def mlp(sizes: list[int], final_activation: bool = False) -> nn.Sequential:
@@ -57,8 +56,12 @@ class TreeMessagePassing(nn.Module):
 
     ``U`` is a residual MLP on ``[h_r, m]`` (``update="mlp"``) or a GRU cell.
 
+    Node states travel split by level (:meth:`TreeBatch.split_levels`), so that a level
+    reads the one above (or below) without touching the rest of the batch; along serial
+    chains both directions are slices (:attr:`TreeBatch.level_chain`).
+
     Shapes:
-        h: (N, H) node states of a :class:`TreeBatch` → (N, H).
+        levels: one (K_d, H) tensor per depth level of a :class:`TreeBatch` → the same.
     """
 
     def __init__(
@@ -87,36 +90,50 @@ class TreeMessagePassing(nn.Module):
             return h + self.update(torch.cat([h, m], dim=-1))
         return self.update(m, h)
 
-    def _aggregate(self, messages: Tensor, slot: Tensor, rank: Tensor, receivers: int) -> Tensor:
-        """Reduce (n, H) messages into (receivers, H) by ``slot``."""
+    def _aggregate(self, messages: Tensor, batch: TreeBatch, d: int) -> Tensor:
+        """Reduce the (K_d, H) messages of level ``d`` into (K_{d-1}, H), zero where a
+        node of level ``d - 1`` has no children."""
+        rows = batch.level_parent[d]
+        empty = messages.new_zeros((batch.levels[d - 1].shape[0], messages.shape[-1]))
         if self.child_gru is not None:
-            width = int(rank.max()) + 1
-            sequence = messages.new_zeros((receivers, width, messages.shape[-1]))
-            sequence[slot, rank] = messages
-            lengths = torch.bincount(slot, minlength=receivers)
-            outputs, _ = self.child_gru(sequence)  # (R, width, H)
-            return outputs[torch.arange(receivers), lengths - 1]
-        index = slot[:, None].expand_as(messages)
-        empty = messages.new_zeros((receivers, messages.shape[-1]))
-        return empty.scatter_reduce(
-            0, index, messages, reduce=_REDUCE[self.aggregation], include_self=False
-        )
-
-    def forward(self, h: Tensor, batch: TreeBatch) -> Tensor:
-        depth = len(batch.levels)
-        if self.direction == "down":
-            for d in range(1, depth):
-                nodes = batch.levels[d]
-                m = self.message(h[batch.parent[nodes]])
-                h = h.index_copy(0, nodes, self._update(h[nodes], m))
-            return h
-        for d in range(depth - 1, 0, -1):
-            nodes, receivers = batch.levels[d], batch.up_receivers[d]
-            m = self._aggregate(
-                self.message(h[nodes]), batch.up_slot[d], batch.up_rank[d], receivers.shape[0]
+            receivers, slot, rank = batch.up_receivers[d], batch.up_slot[d], batch.up_rank[d]
+            sequence = messages.new_zeros(
+                (receivers.shape[0], int(rank.max()) + 1, messages.shape[-1])
             )
-            h = h.index_copy(0, receivers, self._update(h[receivers], m))
-        return h
+            sequence[slot, rank] = messages
+            outputs, _ = self.child_gru(sequence)  # (R, width, H)
+            last = torch.bincount(slot, minlength=receivers.shape[0]) - 1
+            return empty.index_copy(0, receivers, outputs[torch.arange(receivers.shape[0]), last])
+        if self.aggregation == "max":
+            index = rows[:, None].expand_as(messages)
+            return empty.scatter_reduce(0, index, messages, reduce="amax", include_self=False)
+        total = empty.index_add(0, rows, messages)
+        if self.aggregation == "sum":
+            return total
+        return total / batch.level_children[d - 1].clamp(min=1)
+
+    def forward(self, levels: list[Tensor], batch: TreeBatch) -> list[Tensor]:
+        """One pass over node states split by level (:meth:`TreeBatch.split_levels`)."""
+        out = list(levels)
+        if self.direction == "down":
+            for d in range(1, len(out)):
+                above = out[d - 1]
+                if batch.level_chain[d]:  # the parents are the first rows of the level above
+                    senders = above[: out[d].shape[0]]
+                else:
+                    senders = above.index_select(0, batch.level_parent[d])
+                out[d] = self._update(out[d], self.message(senders))
+            return out
+        for d in range(len(out) - 1, 0, -1):
+            m, above = self.message(out[d]), out[d - 1]
+            if batch.level_chain[d] and self.child_gru is None:
+                # One child each, on the first rows: any symmetric reduction is the identity.
+                k = m.shape[0]
+                out[d - 1] = torch.cat([self._update(above[:k], m), above[k:]])
+            else:
+                updated = self._update(above, self._aggregate(m, batch, d))
+                out[d - 1] = torch.where(batch.level_children[d - 1] > 0, updated, above)
+        return out
 
 
 SCHEDULES = ("down", "down-up")
@@ -144,7 +161,7 @@ class TreeSchedule(nn.Module):
             for direction in schedule_steps(schedule, rounds)
         )
 
-    def forward(self, h: Tensor, batch: TreeBatch) -> Tensor:
+    def forward(self, levels: list[Tensor], batch: TreeBatch) -> list[Tensor]:
         for step in self.steps:
-            h = step(h, batch)
-        return h
+            levels = step(levels, batch)
+        return levels

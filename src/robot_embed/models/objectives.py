@@ -97,7 +97,8 @@ def mtl_objective(
     joints = pose_batch.joint_column >= 0
     predicted = features_to_angles(ik_features, target)
     ik_angles = wrap_angle(predicted - true_angles)[joints].abs().mean()
-    ik_ee = (batch_end_effector(pose_batch, predicted) - ee).abs().mean()
+    with torch.set_grad_enabled(torch.is_grad_enabled() and ik_loss != "angles"):
+        ik_ee = (batch_end_effector(pose_batch, predicted) - ee).abs().mean()  # else a metric
     ik = {"angles": ik_angles, "ee": ik_ee, "both": ik_angles + ik_ee}[ik_loss]
     w_fk, w_ik = weights
     loss = w_fk * fk + w_ik * ik
