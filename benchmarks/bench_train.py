@@ -1,13 +1,15 @@
 """Training throughput of the paper's multi-task model, three ways, in one run.
 
-(a) this implementation: level-by-level tree message passing on a flat `TreeBatch`;
+(a) this implementation: level-by-level tree message passing on per-level node states;
 (b) the same model with each pass written on PyTorch Geometric's `MessagePassing` over the
     batched graph (one `propagate` per level over that level's edges);
 (c) a batch-size-1 loop over edges, as the earlier public code for the paper did.
 
 All three share the weights, so (a) and (b) are first checked to give the same loss.
 The model: tree structure and pose encoders, 2 round trips, hidden 8, embedding 8, the IK
-decoder; batch 4096 for (a) and (b). Optionally also one epoch at paper scale.
+decoder; global batch 4096 of shuffled training poses. (a) and (b) each run eager and
+under `torch.compile`, in one process and as 2 DDP ranks of one thread each (gloo), so
+every ratio compares like with like. Optionally also one epoch at paper scale.
 
     python benchmarks/bench_train.py --data data/quick
     python benchmarks/bench_train.py --data data/quick --paper-data data/paper
@@ -17,10 +19,12 @@ from __future__ import annotations
 
 import argparse
 import copy
+import os
 import time
 from pathlib import Path
 
 import torch
+import torch.distributed as dist
 from torch import Tensor, nn
 from torch_geometric.nn import MessagePassing
 
@@ -125,20 +129,78 @@ def edge_loop_forward(model: nn.Module, samples: Samples, index: int) -> Tensor:
     return 5.0 * (ee_pred - ee).abs().mean() + 0.5 * ik[joints].abs().mean()
 
 
-def time_batched(model: nn.Module, samples: Samples, batch: int, steps: int) -> float:
-    """Samples/s over ``steps`` shuffled batches (mixed robots and joint counts, as in
-    training), after 3 warm-up steps; every model sees the same batches."""
+def time_batched(
+    model: nn.Module, samples: Samples, batch: int, steps: int, rank: int = 0, world: int = 1
+) -> tuple[float, float]:
+    """(samples/s over ``steps`` shuffled batches after 3 warm-up steps, warm-up seconds).
+
+    Batches mix robots and joint counts, as in training; every variant sees the same ones.
+    Under DDP each of ``world`` ranks takes its slice of each global batch of ``batch``.
+    """
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-4, foreach=True)
     order = samples.train[epoch_order(samples.train.numel(), seed=0, epoch=0)]
+    began = time.perf_counter()
     for i in range(steps + 3):
         if i == 3:
             start = time.perf_counter()
-        index = order[i * batch : (i + 1) * batch]
+        index = order[i * batch : (i + 1) * batch][rank::world]
         loss, _ = model(*samples.inputs(index, i, torch.device("cpu")))
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
-    return steps * batch / (time.perf_counter() - start)
+    return steps * batch / (time.perf_counter() - start), start - began
+
+
+def setup(data_path: Path, batch_size: int) -> tuple[Samples, nn.Module]:
+    data = load_dataset(data_path)
+    config = RunConfig(
+        stage="train",
+        data=str(data_path),
+        structure=EncoderConfig(),
+        pose=EncoderConfig(target="pose"),
+        batch_size=batch_size,
+    )
+    return Samples(config, data, StructureTable(data.trees)), build_model(config)
+
+
+def variant(model: nn.Module, name: str, compiled: bool) -> nn.Module:
+    net = to_pyg(model) if name == "pyg" else model
+    return torch.compile(net, dynamic=True) if compiled else net
+
+
+def ddp_rank(
+    rank: int,
+    world: int,
+    args: argparse.Namespace,
+    name: str,
+    compiled: bool,
+    result: torch.multiprocessing.SimpleQueue,
+) -> None:
+    """One DDP rank on one thread: the way to use both cores for small-op training."""
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(args.port))
+    torch.set_num_threads(1)
+    torch.set_flush_denormal(True)
+    dist.init_process_group("gloo", rank=rank, world_size=world)
+    samples, model = setup(args.data, args.batch_size)
+    net = nn.parallel.DistributedDataParallel(variant(model, name, False))
+    net = torch.compile(net, dynamic=True) if compiled else net
+    speed, warmup = time_batched(net, samples, args.batch_size, args.steps, rank, world)
+    if rank == 0:
+        result.put((speed, warmup))
+    # Let gloo's worker threads retire their last work before DDP's reducer goes: freeing
+    # it with work in flight can deadlock on the GIL at exit.
+    dist.barrier()
+    del net
+    dist.destroy_process_group()
+
+
+def time_ddp(args: argparse.Namespace, name: str, compiled: bool) -> tuple[float, float]:
+    context = torch.multiprocessing.get_context("spawn")
+    result = context.SimpleQueue()
+    torch.multiprocessing.start_processes(
+        ddp_rank, args=(2, args, name, compiled, result), nprocs=2, start_method="spawn"
+    )
+    return result.get()
 
 
 def time_edge_loop(model: nn.Module, samples: Samples, count: int) -> float:
@@ -182,6 +244,7 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=4096)
     parser.add_argument("--steps", type=int, default=20)
     parser.add_argument("--loop-samples", type=int, default=30)
+    parser.add_argument("--port", type=int, default=29517, help="for the 2-rank DDP rows")
     parser.add_argument(
         "--paper-data",
         type=Path,
@@ -190,16 +253,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     torch.set_flush_denormal(True)
-    data = load_dataset(args.data)
-    config = RunConfig(
-        stage="train",
-        data=str(args.data),
-        structure=EncoderConfig(),
-        pose=EncoderConfig(target="pose"),
-        batch_size=args.batch_size,
-    )
-    samples = Samples(config, data, StructureTable(data.trees))
-    model = build_model(config)
+    samples, model = setup(args.data, args.batch_size)
     pyg = to_pyg(model)
     probe = samples.inputs(samples.train[:256], 0, torch.device("cpu"))
     ours_loss, pyg_loss = model(*probe)[0], pyg(*probe)[0]
@@ -208,13 +262,32 @@ def main() -> None:
     torch.testing.assert_close(pyg_loss, ours_loss)
     torch.testing.assert_close(loop_loss, single)
     print(f"check: (a) and (b) losses agree ({ours_loss.item():.6f}); (c) agrees on one sample")
-    a = time_batched(model, samples, args.batch_size, args.steps)
-    b = time_batched(pyg, samples, args.batch_size, args.steps)
+    threads = torch.get_num_threads()
+    rows: dict[str, tuple[float, float]] = {}
+    for name, label in (("ours", "(a) robot-embed"), ("pyg", "(b) PyG MessagePassing")):
+        for compiled in (False, True):
+            mode = "compiled" if compiled else "eager"
+            fresh = setup(args.data, args.batch_size)[1]
+            one = f"{label}, {mode}, 1 process x {threads} threads"
+            rows[one] = time_batched(
+                variant(fresh, name, compiled), samples, args.batch_size, args.steps
+            )
+            print(f"{one}: {rows[one][0]:,.0f} samples/s", flush=True)
+            two = f"{label}, {mode}, 2 DDP ranks x 1 thread"
+            rows[two] = time_ddp(args, name, compiled)
+            print(f"{two}: {rows[two][0]:,.0f} samples/s", flush=True)
     c = time_edge_loop(model, samples, args.loop_samples)
-    print(f"(a) robot-embed       : {a:12,.0f} samples/s (batch {args.batch_size})")
-    print(f"(b) PyG MessagePassing: {b:12,.0f} samples/s (batch {args.batch_size})")
-    print(f"(c) batch-1 edge loop : {c:12,.0f} samples/s")
-    print(f"a/b = {a / b:.1f}x, a/c = {a / c:.0f}x  ({torch.get_num_threads()} threads)")
+    print(f"batch {args.batch_size}, {args.steps} timed steps; warm-up in brackets")
+    for label, (speed, warmup) in rows.items():
+        print(f"{label:56s}: {speed:10,.0f} samples/s  [{warmup:5.1f} s]")
+    print(f"{'(c) batch-1 edge loop':56s}: {c:10,.0f} samples/s")
+    keys = list(rows)
+    for ours, theirs in zip(keys[:4], keys[4:], strict=True):
+        suffix = ours.removeprefix("(a) robot-embed, ")
+        print(f"a/b ({suffix}): {rows[ours][0] / rows[theirs][0]:.1f}x")
+    best = max(speed for key, (speed, _) in rows.items() if key.startswith("(a)"))
+    best_pyg = max(speed for key, (speed, _) in rows.items() if key.startswith("(b)"))
+    print(f"best a / best b = {best / best_pyg:.1f}x; best a / c = {best / c:.0f}x")
     if args.paper_data is not None:
         paper_epoch(args.paper_data)
 

@@ -531,6 +531,13 @@ _RUN_OPTIONS = _options(
         help="Steps between checkpoints (also at each epoch's end).",
     ),
     click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint."),
+    click.option(
+        "--compile",
+        "compile_steps",
+        is_flag=True,
+        help="Fuse the training steps with torch.compile: about 1.4x the samples/s after "
+        "a warm-up of about 40 s (2 CPU cores); needs a C++ compiler (CPU) or Triton (CUDA).",
+    ),
 )
 
 
@@ -595,6 +602,7 @@ def pretrain(
     task: str,
     raw_angles: bool,
     resume: bool,
+    compile_steps: bool,
     **options: object,
 ) -> None:
     """Pretrain one encoder by reconstruction (paper §III-B): ED or FB."""
@@ -610,7 +618,7 @@ def pretrain(
         task=task,
         **_training_fields(options),
     )
-    _report(train(config, out, resume=resume))
+    _report(train(config, out, resume=resume, compile=compile_steps))
 
 
 @cli.command("train")
@@ -650,6 +658,7 @@ def train_command(
     encoder: str,
     raw_angles: bool,
     resume: bool,
+    compile_steps: bool,
     structure_encoder: Path | None,
     pose_encoder: Path | None,
     freeze_encoders: bool,
@@ -689,7 +698,7 @@ def train_command(
         ik_loss=ik_loss,
         **_training_fields(options),
     )
-    _report(train(config, out, resume=resume))
+    _report(train(config, out, resume=resume, compile=compile_steps))
 
 
 @cli.command()

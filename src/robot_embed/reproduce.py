@@ -98,8 +98,7 @@ PRESETS = {
         large_steps=4500,
     ),
     # The paper's scale (3 x 1000 robots x 10,000 poses), Adam at 1e-4, batch 4096; about
-    # 4 epochs of multi-task training. Estimated from stage rates at 1 h 45 min on 2 cores;
-    # not yet run end to end.
+    # 4 epochs of multi-task training. 74.1 min end to end on 2 cores (see the README).
     "paper": Preset(
         name="paper",
         robots_per_joint=1000,

@@ -128,3 +128,21 @@ def test_cosine_schedule():
     assert learning_rate(config, 50, 100) == pytest.approx(5e-4)
     assert learning_rate(config, 100, 100) == pytest.approx(0.0)
     assert learning_rate(_mtl("unused"), 50, 100) == 1e-3
+
+
+def test_compiled_steps_train_the_same_model(tmp_path, tiny_dataset):
+    """torch.compile changes the speed, not the result (up to float reassociation)."""
+    config = _mtl(tiny_dataset, steps=4)
+    train(config, tmp_path / "eager", progress=False)
+    train(config, tmp_path / "compiled", progress=False, compile=True)
+    eager, compiled = _weights(tmp_path / "eager"), _weights(tmp_path / "compiled")
+    assert eager.keys() == compiled.keys()
+    for key in eager:
+        torch.testing.assert_close(compiled[key], eager[key], atol=1e-5, rtol=1e-4)
+    assert not torch.equal(eager["fk_head.0.weight"], _weights_at_init(config)["fk_head.0.weight"])
+
+
+def _weights_at_init(config):
+    from robot_embed.training.loop import build_model
+
+    return build_model(config).state_dict()

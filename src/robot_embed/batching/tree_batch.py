@@ -213,7 +213,7 @@ class StructureTable:
         local_parent = self.parent[source]
         parent = torch.where(local_parent >= 0, local_parent + starts[graph], local_parent)
         depth = self.depth[source]
-        layout = _level_layout(parent, depth, starts, self.height[structure])
+        layout = _level_layout(parent, depth, graph, local, self.height[structure])
         batch = TreeBatch(
             x=torch.empty(0),
             parent=parent,
@@ -233,35 +233,39 @@ class StructureTable:
         return batch.with_x(node_features(batch, target, joint_angles, dtype))
 
 
-def _level_layout(parent: Tensor, depth: Tensor, roots: Tensor, height: Tensor) -> dict:
-    """The level-order fields of a :class:`TreeBatch` (see its docstring)."""
-    n, empty = parent.shape[0], torch.empty(0, dtype=torch.long)
+def _level_layout(
+    parent: Tensor, depth: Tensor, graph: Tensor, local: Tensor, height: Tensor
+) -> dict:
+    """The level-order fields of a :class:`TreeBatch` (see its docstring).
+
+    One sort by (depth, tree rank by height, pre-order index) gives every level in order:
+    in pre-order, the children of an earlier node of a level come before those of a later
+    one, so each level is already sorted by its parents' rows in the level above.
+    """
+    n, trees, empty = parent.shape[0], height.shape[0], torch.empty(0, dtype=torch.long)
+    rank = torch.empty(trees, dtype=torch.long)
+    rank[torch.argsort(height, descending=True, stable=True)] = torch.arange(trees)
+    width = int(local.max()) + 1 if n else 1
+    order = torch.argsort((depth * trees + rank[graph]) * width + local)
+    sizes = torch.bincount(depth).tolist()
+    levels = list(order.split(sizes))
     position = torch.empty(n, dtype=torch.long)
-    levels = [roots[torch.argsort(height, descending=True, stable=True)]]
-    position[levels[0]] = torch.arange(levels[0].shape[0])
-    by_depth = torch.argsort(depth, stable=True).split(torch.bincount(depth).tolist())
+    position[order] = torch.arange(n)
+    starts = [0, *torch.tensor(sizes).cumsum(0).tolist()]
     level_parent, up_receivers, up_slot, up_rank = [empty], [empty], [empty], [empty]
-    for nodes in by_depth[1:]:
-        # Stable: siblings keep their pre-order, and nodes of one parent become contiguous.
-        rows = position[parent[nodes]]
-        order = torch.argsort(rows, stable=True)
-        nodes, rows = nodes[order], rows[order]
-        position[nodes] = torch.arange(nodes.shape[0])
+    for d in range(1, len(levels)):
+        rows = position[parent[levels[d]]] - starts[d - 1]
         receivers, slot, per_slot = torch.unique_consecutive(
             rows, return_inverse=True, return_counts=True
         )
-        levels.append(nodes)
         level_parent.append(rows)
         up_receivers.append(receivers)
         up_slot.append(slot)
-        up_rank.append(torch.arange(nodes.shape[0]) - (torch.cumsum(per_slot, 0) - per_slot)[slot])
+        up_rank.append(torch.arange(rows.shape[0]) - (torch.cumsum(per_slot, 0) - per_slot)[slot])
     level_children = [
         torch.bincount(rows, minlength=above.shape[0])[:, None]
         for above, rows in zip(levels, [*level_parent[1:], empty], strict=True)
     ]
-    offsets = torch.cumsum(torch.tensor([0] + [level.shape[0] for level in levels[:-1]]), 0)
-    for nodes, offset in zip(levels, offsets.tolist(), strict=True):
-        position[nodes] += offset
     return {
         "levels": levels,
         "position": position,

@@ -85,7 +85,9 @@ class TreeEncoder(nn.Module):
         self.config = config
         hidden = config.hidden_dim
         self.project = nn.Linear(config.features, hidden)
-        self.mask_token = nn.Parameter(torch.zeros(hidden))
+        # Learned by fill-in-the-blank alone (which turns it on): frozen elsewhere, every
+        # trainable parameter gets a gradient, as DDP expects.
+        self.mask_token = nn.Parameter(torch.zeros(hidden), requires_grad=False)
         self.schedule = TreeSchedule(
             hidden, config.schedule, config.rounds, config.aggregation, config.update
         )

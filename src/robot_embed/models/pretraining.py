@@ -6,7 +6,12 @@ import torch
 from torch import Tensor, nn
 
 from robot_embed.batching.tree_batch import TreeBatch
-from robot_embed.models.encoders import EncoderConfig, build_decoder, build_encoder
+from robot_embed.models.encoders import (
+    EncoderConfig,
+    TreeEncoder,
+    build_decoder,
+    build_encoder,
+)
 from robot_embed.models.message_passing import check_choice, mlp
 from robot_embed.models.objectives import ed_objective, fb_objective
 
@@ -28,6 +33,8 @@ class ReconstructionModel(nn.Module):
         if task == "ed":
             self.decoder = build_decoder(config)
         else:
+            if isinstance(self.encoder, TreeEncoder):
+                self.encoder.mask_token.requires_grad_(True)
             width = config.hidden_dim
             self.blank_head = mlp([2 * config.embedding_dim, width, width, config.features])
 

@@ -234,8 +234,13 @@ def train(
     progress: bool = True,
     data: RobotDataset | None = None,
     on_step: Callable[[int, dict[str, float]], None] | None = None,
+    compile: bool = False,
 ) -> dict:
     """Train ``config`` into run directory ``out``; returns the final test metrics.
+
+    ``compile`` runs the training steps through ``torch.compile`` (TorchInductor fuses
+    the small per-level ops; a C++ compiler is needed and the first steps take about
+    40 s on 2 cores), evaluation stays eager. It changes speed, not the run's config.
 
     ``stop_after`` ends this call after that many steps with a checkpoint, as an
     interruption would (resume with ``resume=True``).
@@ -272,8 +277,9 @@ def train(
         model.weights = tuple(state["weights"])
     net: nn.Module = model
     if world > 1:
-        # The encoders' FB mask vector takes no part in multi-task losses.
-        net = nn.parallel.DistributedDataParallel(model, find_unused_parameters=True)
+        net = nn.parallel.DistributedDataParallel(model)
+    if compile:
+        net = torch.compile(net, dynamic=True)
     per_epoch = math.ceil(samples.train.numel() / config.batch_size)
     total = config.steps or config.epochs * per_epoch
     # Score the test set at each epoch's end, and often enough for a learning curve.
