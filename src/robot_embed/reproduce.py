@@ -81,7 +81,7 @@ PRESETS = {
         tsne_points=300,
         probe_poses=200,
     ),
-    # About 10 minutes on 2 cores; lr 1e-3 makes up for the few steps (the paper: 1e-4).
+    # About 7 minutes on 2 cores; lr 1e-3 makes up for the few steps (the paper: 1e-4).
     "quick": Preset(
         name="quick",
         robots_per_joint=200,
