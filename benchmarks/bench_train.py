@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import copy
 import os
+import tempfile
 import time
 from pathlib import Path
 
@@ -151,15 +152,21 @@ def time_batched(
     return steps * batch / (time.perf_counter() - start), start - began
 
 
-def setup(data_path: Path, batch_size: int) -> tuple[Samples, nn.Module]:
-    data = load_dataset(data_path)
-    config = RunConfig(
+def paper_model(data_path: Path, batch_size: int, **changes: object) -> RunConfig:
+    """The paper's multi-task model: both tree encoders at their defaults."""
+    return RunConfig(
         stage="train",
         data=str(data_path),
         structure=EncoderConfig(),
         pose=EncoderConfig(target="pose"),
         batch_size=batch_size,
+        **changes,
     )
+
+
+def setup(data_path: Path, batch_size: int) -> tuple[Samples, nn.Module]:
+    data = load_dataset(data_path)
+    config = paper_model(data_path, batch_size)
     return Samples(config, data, StructureTable(data.trees)), build_model(config)
 
 
@@ -219,16 +226,8 @@ def paper_epoch(path: Path) -> None:
         print(f"generating the paper-scale dataset into {path} ...")
         generate_dataset(path, GenerateConfig(**PRESETS["paper"]), workers=2)
     data = load_dataset(path)
-    config = RunConfig(
-        stage="train",
-        data=str(path),
-        structure=EncoderConfig(),
-        pose=EncoderConfig(target="pose"),
-        epochs=1,
-        batch_size=4096,
-        checkpoint_every=10**9,
-    )
-    with __import__("tempfile").TemporaryDirectory() as out:
+    config = paper_model(path, 4096, epochs=1, checkpoint_every=10**9)
+    with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
         train(config, Path(out) / "run", data=data, progress=True)
         seconds = time.perf_counter() - start
