@@ -82,7 +82,7 @@ def test_ik_error_is_measured_with_exact_fk(runs, tiny_dataset):
     for i in index.tolist():
         tree = data.trees[int(data.pose_structure[i])]
         q = run.inverse_kinematics([tree], data.ee[i : i + 1])[:, : tree.n_joints]
-        reached = forward_kinematics(tree, q.double())[0, tree.primary_end_effector]
+        reached = forward_kinematics(tree, q.double()).position[0, tree.primary_end_effector, :2]
         errors.append(torch.linalg.vector_norm(reached - data.ee[i].double()).item() * 1e3)
     assert metrics["ik_ee_error_mm"]["overall"]["median"] == pytest.approx(
         np.median(errors), rel=1e-4

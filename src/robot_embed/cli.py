@@ -1,62 +1,123 @@
 """`robot-embed`: a thin command-line layer over the Python API.
 
+Options are built from the config dataclasses of :mod:`robot_embed.configs` (their
+defaults, choices, bounds and help), so the CLI and the API accept the same values.
 Bad input never shows a traceback: it is one line on stderr naming the problem and the
-fix, and exit code 2.
+fix, and exit code 2. Ctrl-C and SIGTERM print the command that resumes the work.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import shlex
+import signal
 import sys
 from collections.abc import Callable
+from dataclasses import fields
 from pathlib import Path
-from typing import TYPE_CHECKING
+from types import FrameType
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from robot_embed import __version__
+from robot_embed.configs import (
+    PRESETS,
+    EncoderConfig,
+    GenerateConfig,
+    RunConfig,
+    field_spec,
+    flag_name,
+    with_preset,
+)
 from robot_embed.errors import InputError
 
 if TYPE_CHECKING:
-    from robot_embed.models.encoders import EncoderConfig
+    from robot_embed.robots.tree import KinematicTree
 
 
-def _parse_joints(text: str) -> tuple[int, ...]:
-    """'2-4' → (2, 3, 4); '2,4' → (2, 4); '3' → (3,)."""
-    try:
-        if "-" in text:
-            low, high = (int(v) for v in text.split("-", 1))
-            values = tuple(range(low, high + 1))
-        else:
-            values = tuple(int(v) for v in text.split(","))
-    except ValueError:
-        raise InputError(
-            f"--joints: expected a range like 2-4 or a list like 2,3,4 (got {text!r})"
-        ) from None
-    if not values or min(values) < 1:
-        raise InputError(f"--joints: expected joint counts >= 1 (got {text!r})")
-    return values
+# ---------------------------------------------------------------------- options from configs
+def _option(cls: type, name: str, flag: str | None = None, **overrides: Any) -> Callable:
+    """A click option for field ``name`` of config class ``cls``: its type, default,
+    choices and help come from the field's :class:`~robot_embed.configs.Spec`."""
+    spec, default = field_spec(cls, name)
+    annotation = str(next(f.type for f in fields(cls) if f.name == name))
+    flag = flag or flag_name(name)
+    kwargs: dict[str, Any] = {"help": spec.help, "default": default, "show_default": True}
+    if annotation.startswith("bool"):
+        return click.option(flag, name, is_flag=True, help=spec.help)
+    if annotation.startswith("tuple[str"):
+        kwargs.update(multiple=True, default=(), show_default=False, metavar="VALUE")
+    elif spec.choices is not None:
+        kwargs["type"] = click.Choice(spec.choices)
+    elif spec.parse is not None:
+
+        def parse(ctx: click.Context, param: click.Parameter, value: str | None) -> Any:
+            if value is None:
+                return None
+            try:
+                return spec.parse(value)  # type: ignore[misc]
+            except InputError as error:
+                raise InputError(f"{flag}: {error}") from None
+
+        kwargs.update(type=str, callback=parse, default=None, show_default=False)
+    elif annotation.startswith("int"):
+        kwargs["type"] = int
+    elif annotation.startswith("float"):
+        kwargs["type"] = float
+    if kwargs.get("default") is None:
+        kwargs["show_default"] = False
+    kwargs.update(overrides)
+    return click.option(flag, name, **kwargs)
 
 
-def _parse_range(text: str, flag: str) -> tuple[float, float]:
-    try:
-        low, high = (float(v) for v in text.split(":"))
-    except ValueError:
-        raise InputError(
-            f"{flag}: expected LOW:HIGH in metres, like 0.1:0.4 (got {text!r})"
-        ) from None
-    return low, high
+def _options(*decorators: Callable) -> Callable:
+    """Apply a list of click options (one definition for several commands)."""
+
+    def apply(function: Callable) -> Callable:
+        for decorator in reversed(decorators):
+            function = decorator(function)
+        return function
+
+    return apply
 
 
+def _pick(options: dict, cls: type, *names: str) -> dict:
+    """The entries of ``options`` that are fields of ``cls`` (all of them, or ``names``)."""
+    wanted = names or tuple(f.name for f in fields(cls))
+    return {k: options[k] for k in wanted if k in options}
+
+
+# ---------------------------------------------------------------------- the group
 @click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
 @click.version_option(__version__, prog_name="robot-embed")
 def cli() -> None:
     """Learn embeddings of robot kinematic structures and motions with tree GNNs.
 
-    The pipeline: `generate` a dataset of planar arms, `pretrain` structure and pose
-    encoders, `train` them on forward and inverse kinematics, `evaluate` and `visualize`
-    the runs; `reproduce` runs all of it and writes a report.
+    The pipeline: `generate` a dataset (planar arms, spatial arms, hands, legged robots,
+    or your own URDFs), `pretrain` structure and pose encoders, `train` them on forward and
+    inverse kinematics, `evaluate` and `visualize` the runs; `reproduce` runs all of it and
+    writes a report. `inspect` prints a URDF's kinematic tree.
     """
+
+
+_GENERATE_FIELDS = (
+    "family",
+    "joints",
+    "chains",
+    "link_length",
+    "joint_limit_deg",
+    "poses",
+    "ik",
+    "seed",
+    "test_fraction",
+    "heldout_robot_fraction",
+    "tolerance",
+    "capsule_radius",
+    "urdf",
+    "ee",
+)
 
 
 @cli.command()
@@ -64,204 +125,203 @@ def cli() -> None:
     "--out",
     type=click.Path(file_okay=False, path_type=Path),
     required=True,
-    help="Dataset directory to create (or to finish, after an interrupted run).",
+    help="Dataset directory to create, or to finish or repair (alone, it reuses the "
+    "dataset's own settings).",
 )
 @click.option(
     "--preset",
-    type=click.Choice(["quick", "paper"]),
+    type=click.Choice(tuple(PRESETS)),
     default="quick",
     show_default=True,
-    help="quick: 200 robots per joint count x 500 poses; paper: 1000 x 10,000.",
+    help="Sizes: "
+    + "; ".join(f"{p.name} {p.robots_per_joint} x {p.poses_per_robot:,}" for p in PRESETS.values())
+    + " (robots per size x poses per robot).",
 )
-@click.option(
-    "--joints",
-    default="2-4",
-    show_default=True,
-    help="Joint counts: a range (2-4) or a list (2,3,4).",
+@_options(
+    _option(
+        GenerateConfig,
+        "family",
+        default=None,
+        show_default=False,
+        help="Robot family [default: reacher, the paper's; urdf with --urdf].",
+    ),
+    _option(GenerateConfig, "joints"),
+    _option(GenerateConfig, "chains"),
+    _option(
+        GenerateConfig,
+        "robots_per_joint",
+        default=None,
+        help="Robots per joint count "
+        "(per chain count for hand and legged) [default: from --preset].",
+    ),
+    _option(
+        GenerateConfig,
+        "poses_per_robot",
+        default=None,
+        help="Kept poses per robot [default: from --preset].",
+    ),
+    _option(GenerateConfig, "link_length"),
+    _option(GenerateConfig, "joint_limit_deg", "--joint-limit", default=None),
+    _option(GenerateConfig, "poses", default=None),
+    _option(GenerateConfig, "ik"),
+    _option(GenerateConfig, "seed"),
+    _option(GenerateConfig, "test_fraction"),
+    _option(GenerateConfig, "heldout_robot_fraction"),
+    _option(GenerateConfig, "tolerance"),
+    _option(GenerateConfig, "capsule_radius"),
+    _option(GenerateConfig, "urdf", type=click.Path(dir_okay=False), metavar="FILE"),
+    _option(GenerateConfig, "ee", metavar="LINK"),
 )
-@click.option(
-    "--robots-per-joint",
-    type=int,
-    default=None,
-    help="Robots per joint count [default: from --preset].",
-)
-@click.option(
-    "--poses-per-robot",
-    type=int,
-    default=None,
-    help="Kept poses per robot [default: from --preset].",
-)
-@click.option(
-    "--link-length",
-    default="0.1:0.4",
-    show_default=True,
-    help="Link lengths are drawn from U(LOW, HIGH) metres.",
-)
-@click.option(
-    "--joint-limit",
-    type=float,
-    default=170.0,
-    show_default=True,
-    help="Limit of every joint but the base (unlimited), in +/- degrees.",
-)
-@click.option(
-    "--ik",
-    type=click.Choice(["native", "pybullet"]),
-    default="native",
-    show_default=True,
-    help="IK backend: batched Levenberg-Marquardt, or PyBullet as in the paper.",
-)
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of everything random.")
 @click.option(
     "--workers",
-    type=int,
+    type=click.IntRange(min=1),
     default=None,
     help="Processes; the data are byte-identical for any value [default: CPU count].",
 )
-@click.option(
-    "--test-fraction",
-    type=float,
-    default=0.2,
-    show_default=True,
-    help="Fraction of each robot's poses in the test split (the paper's 8:2).",
-)
-@click.option(
-    "--heldout-robot-fraction",
-    type=float,
-    default=0.1,
-    show_default=True,
-    help="Fraction of robots held out of training entirely (split_structure=test).",
-)
-@click.option(
-    "--tolerance",
-    type=float,
-    default=1e-6,
-    show_default=True,
-    help="Keep a pose only if |FK(q) - target| is within this many metres.",
-)
-@click.option(
-    "--capsule-radius",
-    type=float,
-    default=0.01,
-    show_default=True,
-    help="Radius of the link capsules for the self-collision filter, metres.",
-)
-def generate(
-    out: Path,
-    preset: str,
-    joints: str,
-    robots_per_joint: int | None,
-    poses_per_robot: int | None,
-    link_length: str,
-    joint_limit: float,
-    ik: str,
-    seed: int,
-    workers: int | None,
-    test_fraction: float,
-    heldout_robot_fraction: float,
-    tolerance: float,
-    capsule_radius: float,
-) -> None:
-    """Generate planar reacher arms and their IK poses (paper §IV-A).
+@click.pass_context
+def generate(ctx: click.Context, out: Path, preset: str, workers: int | None, **given: Any) -> None:
+    """Generate robots and their poses (the paper's §IV-A, and spatial families).
 
-    Targets are uniform by area over each arm's workspace; a pose is kept only if its FK
-    is within --tolerance of the target, it respects the joint limits and no two
-    non-adjacent links collide. Run it again with the same flags to resume.
+    Poses come from IK on targets spread over each robot's workspace (the paper's way,
+    the reacher default) or uniformly from joint space (the spatial default). A pose is
+    kept only if its FK is within --tolerance of the target, it respects the joint limits
+    and no two non-adjacent links collide. Run it again to resume; `--out DIR` alone
+    finishes or repairs a dataset with its own settings.
     """
     from tqdm import tqdm
 
     from robot_embed.data.generate import (
-        PRESETS,
-        GenerateConfig,
         check_output_dir,
         cpu_count,
         generate_dataset,
         plan_shards,
+        stored_config,
     )
 
-    sizes = PRESETS[preset]
-    config = GenerateConfig(
-        joints=_parse_joints(joints),
-        robots_per_joint=robots_per_joint or sizes["robots_per_joint"],
-        poses_per_robot=poses_per_robot or sizes["poses_per_robot"],
-        link_length=_parse_range(link_length, "--link-length"),
-        joint_limit_deg=joint_limit,
-        ik=ik,
-        seed=seed,
-        test_fraction=test_fraction,
-        heldout_robot_fraction=heldout_robot_fraction,
-        tolerance=tolerance,
-        capsule_radius=capsule_radius,
-    )
-    check_output_dir(out, config)  # refuse before any progress is drawn
-    with tqdm(total=len(plan_shards(config)), desc="generate", unit="shard") as bar:
-        poses = 0
+    explicit = [
+        name
+        for name in (*_GENERATE_FIELDS, "preset", "robots_per_joint", "poses_per_robot")
+        if ctx.get_parameter_source(name) is not click.core.ParameterSource.DEFAULT
+    ]
+    if not explicit and (out / "manifest.json").exists():
+        config = stored_config(out)
+        click.echo(f"{out}: finishing the dataset with its own settings")
+    else:
+        sized = ("robots_per_joint", "poses_per_robot")
+        values = {k: v for k, v in given.items() if k in (*_GENERATE_FIELDS, *sized)}
+        values = {
+            k: tuple(v) if isinstance(v, tuple) else v
+            for k, v in values.items()
+            if v not in (None, ())
+        }
+        config = GenerateConfig(**with_preset(values, preset))
+    check_output_dir(out, config)
+    bar: tqdm | None = None  # drawn once the work starts: a refusal is one line alone
+    poses = 0
 
-        def progress(shards: int, rows: int) -> None:
-            nonlocal poses
-            poses += rows
-            bar.update(shards)
-            bar.set_postfix(poses=poses)
+    def progress(shards: int, rows: int) -> None:
+        nonlocal bar, poses
+        if bar is None:
+            # disable=None: drawn on a terminal only, so a log holds one line per error
+            bar = tqdm(total=len(plan_shards(config)), desc="generate", unit="shard", disable=None)
+        poses += rows
+        bar.update(shards)
+        bar.set_postfix(poses=poses)
 
+    try:
         manifest = generate_dataset(out, config, workers or cpu_count(), progress)
+    finally:
+        if bar is not None:
+            bar.close()
     click.echo(
         f"wrote {manifest['n_poses']:,} poses of {manifest['n_structures']:,} robots to {out}"
     )
 
 
-@cli.command()
-@click.argument("urdf", type=click.Path(dir_okay=False, path_type=Path))
-def inspect(urdf: Path) -> None:
-    """Print a robot's tree (one line per joint) and its reach."""
-    import torch
-
-    from robot_embed.kinematics import TreeGroup, workspace_radii
+def _read_robot(urdf: Path, ee: tuple[str, ...]) -> KinematicTree:
     from robot_embed.robots import read_urdf
 
-    tree = read_urdf(urdf)
-    kind = "chain" if tree.is_chain else "tree"
+    return read_urdf(urdf, ee)
+
+
+@cli.command()
+@click.argument("urdf", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--ee",
+    multiple=True,
+    metavar="LINK",
+    help="End-effector link (repeatable) [default: the leaf links after merging fixed joints].",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead.")
+def inspect(urdf: Path, ee: tuple[str, ...], as_json: bool) -> None:
+    """Print a robot's kinematic tree: joints, end effectors, DOF and reach.
+
+    Fixed joints are merged; each movable joint is listed with its type, the joint above
+    it, its axis and its limits (degrees for revolute joints, metres for prismatic ones).
+    """
+    from robot_embed.robots.tree import describe, printable
+
+    summary = describe(_read_robot(urdf, ee))
+    if as_json:
+        click.echo(json.dumps(summary, allow_nan=False))
+        return
+    name = printable(summary["name"])
     click.echo(
-        f"{tree.name}: {tree.n_joints} joints, {len(tree.end_effectors)} end effector(s), {kind}"
+        f"{name}: {summary['dof']} DOF, {len(summary['end_effectors'])} end effector(s), "
+        f"{summary['shape']}{', planar' if summary['planar'] else ''}"
     )
-    click.echo(f"{'node':<10} {'parent':<10} {'link (m)':>9} {'limits (deg)':>18}")
-    for i in range(tree.n_nodes):
-        parent = "-" if i == 0 else tree.joint_name(int(tree.parents[i]))
-        if tree.is_end_effector[i]:
-            limits = "end effector"
-        elif tree.joint_lower[i] <= -math.pi and tree.joint_upper[i] >= math.pi:
+    click.echo(f"{'joint':<28} {'type':<10} {'parent':<28} {'axis':<21} {'limits':>22}")
+    rows = [(j, "") for j in summary["joints"]] + [
+        (j, f" = {j['multiplier']:g} x {printable(j['follows'])} {j['offset']:+g}")
+        for j in summary["mimic_joints"]
+    ]
+    for joint, mimic in rows:
+        axis = " ".join(f"{v:+.3f}" for v in joint["axis"])
+        scale, unit = (1.0, "m") if joint["type"] == "prismatic" else (180 / math.pi, "deg")
+        if joint["lower"] is None and joint["upper"] is None:
             limits = "unlimited"
         else:
-            low, high = math.degrees(tree.joint_lower[i]), math.degrees(tree.joint_upper[i])
-            limits = f"{low:+.1f}..{high:+.1f}"
+            low = "-inf" if joint["lower"] is None else f"{joint['lower'] * scale:+.1f}"
+            high = "inf" if joint["upper"] is None else f"{joint['upper'] * scale:+.1f}"
+            limits = f"{low}..{high} {unit}"
+        parent = printable(joint["parent"]) if joint["parent"] is not None else "-"
         click.echo(
-            f"{tree.joint_name(i):<10} {parent:<10} {tree.link_lengths[i]:>9.4f} {limits:>18}"
+            f"{printable(joint['name']):<28} {joint['type']:<10} {parent:<28} {axis:<21} "
+            f"{limits:>22}{mimic}"
         )
-    r_min, r_max = workspace_radii(TreeGroup.from_trees([tree]), torch.Generator().manual_seed(0))
-    click.echo(f"reach: {float(r_min[0]):.4f} .. {float(r_max[0]):.4f} m from the base")
+    click.echo("end effectors: " + ", ".join(printable(e) for e in summary["end_effectors"]))
+    reach = summary["reach_m"]
+    shown = "unbounded (a prismatic joint without limits)" if reach is None else f"{reach:.4f} m"
+    click.echo(f"reach: {shown} (longest root-to-EE path)")
 
 
+# ---------------------------------------------------------------------- visualize
 @cli.group()
 def visualize() -> None:
     """Draw the paper's figures from a dataset or from runs."""
 
 
-@visualize.command("data")
-@click.option(
+_OUT_PNG = click.option(
+    "--out",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="PNG file to write.",
+)
+_DATA = click.option(
     "--data",
     "data_dir",
     type=click.Path(path_type=Path),
     required=True,
     help="Dataset directory made by `robot-embed generate`.",
 )
-@click.option(
-    "--out",
-    type=click.Path(dir_okay=False, path_type=Path),
-    required=True,
-    help="PNG file to write.",
-)
+
+
+@visualize.command("data")
+@_DATA
+@_OUT_PNG
 @click.option(
     "--max-points",
-    type=int,
+    type=click.IntRange(min=1),
     default=20_000,
     show_default=True,
     help="Poses drawn at most (a random subset).",
@@ -291,7 +351,7 @@ def visualize_data(data_dir: Path, out: Path, max_points: int) -> None:
     help="Metric of metrics.csv (loss, fk_mae_m, ik_angle_mae_rad, ...).",
 )
 @click.option("--split", type=click.Choice(["test", "train"]), default="test", show_default=True)
-@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@_OUT_PNG
 def visualize_curves(runs: tuple[str, ...], metric: str, split: str, out: Path) -> None:
     """Learning curves of runs on one axis (the paper's Fig. 6 panels)."""
     from robot_embed.evaluation.figures import plot_learning_curves
@@ -315,7 +375,7 @@ def visualize_curves(runs: tuple[str, ...], metric: str, split: str, out: Path) 
     type=click.Path(path_type=Path),
     help="Run whose embeddings to map; repeat for side-by-side columns (ED vs FB, ablations).",
 )
-@click.option("--data", "data_dir", type=click.Path(path_type=Path), required=True)
+@_DATA
 @click.option(
     "--which",
     type=click.Choice(["structure", "pose"]),
@@ -323,9 +383,11 @@ def visualize_curves(runs: tuple[str, ...], metric: str, split: str, out: Path) 
     show_default=True,
     help="Structure or pose embeddings.",
 )
-@click.option("--points", type=int, default=2000, show_default=True, help="Points per map.")
-@click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@click.option(
+    "--points", type=click.IntRange(min=4), default=2000, show_default=True, help="Points per map."
+)
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
+@_OUT_PNG
 def visualize_tsne(
     runs: tuple[Path, ...], data_dir: Path, which: str, points: int, seed: int, out: Path
 ) -> None:
@@ -351,10 +413,12 @@ def visualize_tsne(
 
 @visualize.command("poses")
 @click.option("--run", "run_dir", type=click.Path(path_type=Path), required=True)
-@click.option("--data", "data_dir", type=click.Path(path_type=Path), required=True)
-@click.option("--points", type=int, default=2000, show_default=True, help="Poses mapped.")
-@click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@_DATA
+@click.option(
+    "--points", type=click.IntRange(min=4), default=2000, show_default=True, help="Poses mapped."
+)
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
+@_OUT_PNG
 def visualize_poses(run_dir: Path, data_dir: Path, points: int, seed: int, out: Path) -> None:
     """Arms sampled from both ends of the pose-embedding cluster (paper Fig. 8)."""
     from robot_embed.batching import StructureTable
@@ -374,7 +438,7 @@ def visualize_poses(run_dir: Path, data_dir: Path, points: int, seed: int, out: 
 @cli.command("reproduce")
 @click.option(
     "--preset",
-    type=click.Choice(["toy", "quick", "paper"]),
+    type=click.Choice(tuple(PRESETS)),
     default="quick",
     show_default=True,
     help="toy: a one-minute check; quick: minutes on a laptop; paper: the paper's scale.",
@@ -385,9 +449,13 @@ def visualize_poses(run_dir: Path, data_dir: Path, points: int, seed: int, out: 
     required=True,
     help="Directory for data, runs, figures and the report (resumed if it exists).",
 )
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=click.IntRange(min=0, max=2**31 - 1), default=0, show_default=True)
 @click.option(
-    "--workers", type=int, default=2, show_default=True, help="Processes for data generation."
+    "--workers",
+    type=click.IntRange(min=1),
+    default=2,
+    show_default=True,
+    help="Processes for data generation.",
 )
 def reproduce_command(preset: str, out: Path, seed: int, workers: int) -> None:
     """Run every experiment of the paper and write DIR/report.{md,html,json}."""
@@ -398,138 +466,44 @@ def reproduce_command(preset: str, out: Path, seed: int, workers: int) -> None:
     click.echo(f"wrote {out / 'report.md'} and {out / 'report.html'} ({minutes:.1f} min in all)")
 
 
-def _options(*decorators: Callable) -> Callable:
-    """Apply a shared list of click options (one definition for several commands)."""
-
-    def apply(function: Callable) -> Callable:
-        for decorator in reversed(decorators):
-            function = decorator(function)
-        return function
-
-    return apply
-
+# ---------------------------------------------------------------------- training
+_ENCODER_FIELDS = (
+    "kind",
+    "embedding_dim",
+    "hidden_dim",
+    "rounds",
+    "schedule",
+    "aggregation",
+    "update",
+    "readout",
+)
+_TRAINING_FIELDS = (
+    "lr",
+    "lr_schedule",
+    "batch_size",
+    "epochs",
+    "steps",
+    "seed",
+    "eval_samples",
+    "checkpoint_every",
+)
 
 _RUN_OPTIONS = _options(
-    click.option(
-        "--data",
-        "data_dir",
-        type=click.Path(path_type=Path),
-        required=True,
-        help="Dataset directory made by `robot-embed generate`.",
-    ),
+    _DATA,
     click.option(
         "--out",
         type=click.Path(file_okay=False, path_type=Path),
         required=True,
         help="Run directory to create (config, checkpoint, logs).",
     ),
-    click.option(
-        "--encoder",
-        type=click.Choice(["tree", "mlp"]),
-        default="tree",
-        show_default=True,
-        help="Tree message passing, or the paper's MLP baseline.",
-    ),
-    click.option(
-        "--embedding-dim",
-        type=int,
-        default=8,
-        show_default=True,
-        help="Size of the embeddings (paper: 8).",
-    ),
-    click.option(
-        "--hidden-dim",
-        type=int,
-        default=8,
-        show_default=True,
-        help="Width of every hidden layer (paper: 8).",
-    ),
-    click.option(
-        "--rounds",
-        type=int,
-        default=2,
-        show_default=True,
-        help="Down-up round trips of message passing (paper: 2).",
-    ),
-    click.option(
-        "--schedule",
-        type=click.Choice(["down-up", "down"]),
-        default="down-up",
-        show_default=True,
-        help="down-up x rounds, or one downward pass only.",
-    ),
-    click.option(
-        "--aggregation",
-        type=click.Choice(["sum", "mean", "max", "gru"]),
-        default="mean",
-        show_default=True,
-        help="How a parent reduces its children.",
-    ),
-    click.option(
-        "--update",
-        type=click.Choice(["mlp", "gru"]),
-        default="mlp",
-        show_default=True,
-        help="Node update U: residual MLP or GRU cell.",
-    ),
-    click.option(
-        "--readout",
-        type=click.Choice(["root", "mean"]),
-        default="root",
-        show_default=True,
-        help="Embedding from the root state or the mean of nodes.",
-    ),
+    _option(EncoderConfig, "kind", "--encoder"),
+    *(_option(EncoderConfig, name) for name in _ENCODER_FIELDS[1:]),
     click.option(
         "--raw-angles",
         is_flag=True,
         help="Pose features are raw angles instead of [sin, cos] (the paper's form).",
     ),
-    click.option(
-        "--lr",
-        type=float,
-        default=1e-4,
-        show_default=True,
-        help="Adam learning rate (paper: 1e-4).",
-    ),
-    click.option(
-        "--lr-schedule",
-        type=click.Choice(["constant", "cosine"]),
-        default="constant",
-        show_default=True,
-        help="Constant (the paper) or cosine decay to 0 over the run.",
-    ),
-    click.option(
-        "--batch-size",
-        type=int,
-        default=4096,
-        show_default=True,
-        help="Samples per step (all ranks together under torchrun).",
-    ),
-    click.option(
-        "--epochs",
-        type=int,
-        default=10,
-        show_default=True,
-        help="Passes over the training samples (ignored with --steps).",
-    ),
-    click.option("--steps", type=int, default=None, help="Train for this many steps instead."),
-    click.option(
-        "--seed", type=int, default=0, show_default=True, help="Seed of everything random."
-    ),
-    click.option(
-        "--eval-samples",
-        type=int,
-        default=20_000,
-        show_default=True,
-        help="Test samples scored at the end of each epoch.",
-    ),
-    click.option(
-        "--checkpoint-every",
-        type=int,
-        default=500,
-        show_default=True,
-        help="Steps between checkpoints (also at each epoch's end).",
-    ),
+    *(_option(RunConfig, name) for name in _TRAINING_FIELDS),
     click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint."),
     click.option(
         "--compile",
@@ -541,37 +515,13 @@ _RUN_OPTIONS = _options(
 )
 
 
-def _encoder_config(kind: str, target: str, data_dir: Path, options: dict) -> EncoderConfig:
-    from robot_embed.data.dataset import read_manifest
-    from robot_embed.models.encoders import EncoderConfig
+def _encoder_config(target: str, data_dir: Path, options: dict) -> EncoderConfig:
+    from robot_embed.data.schema import read_manifest
 
-    joints = read_manifest(data_dir).get("config", {}).get("joints", [4])
+    largest = int(read_manifest(data_dir).get("max_nodes", 1))
     return EncoderConfig(
-        kind=kind,
-        target=target,
-        embedding_dim=options["embedding_dim"],
-        hidden_dim=options["hidden_dim"],
-        rounds=options["rounds"],
-        schedule=options["schedule"],
-        aggregation=options["aggregation"],
-        update=options["update"],
-        readout=options["readout"],
-        max_nodes=max(joints) + 1,
+        target=target, max_nodes=largest, **_pick(options, EncoderConfig, *_ENCODER_FIELDS)
     )
-
-
-def _training_fields(options: dict) -> dict:
-    keys = (
-        "lr",
-        "lr_schedule",
-        "batch_size",
-        "epochs",
-        "steps",
-        "seed",
-        "eval_samples",
-        "checkpoint_every",
-    )
-    return {key: options[key] for key in keys}
 
 
 def _report(metrics: dict) -> None:
@@ -587,36 +537,28 @@ def _report(metrics: dict) -> None:
     required=True,
     help="Pretrain the structure encoder or the pose encoder.",
 )
-@click.option(
-    "--task",
-    type=click.Choice(["ed", "fb"]),
-    default="ed",
-    show_default=True,
-    help="Encoder-decoder reconstruction, or fill-in-the-blank.",
-)
+@_option(RunConfig, "task")
 def pretrain(
     data_dir: Path,
     out: Path,
-    encoder: str,
     target: str,
-    task: str,
     raw_angles: bool,
     resume: bool,
     compile_steps: bool,
-    **options: object,
+    **options: Any,
 ) -> None:
     """Pretrain one encoder by reconstruction (paper §III-B): ED or FB."""
-    from robot_embed.training import RunConfig, train
+    from robot_embed.training import train
 
     feature = "structure" if target == "structure" else ("pose_raw" if raw_angles else "pose")
-    config_encoder = _encoder_config(encoder, feature, data_dir, options)
+    encoder = _encoder_config(feature, data_dir, options)
     config = RunConfig(
         stage="pretrain",
         data=str(data_dir),
-        structure=config_encoder if target == "structure" else None,
-        pose=None if target == "structure" else config_encoder,
-        task=task,
-        **_training_fields(options),
+        structure=encoder if target == "structure" else None,
+        pose=None if target == "structure" else encoder,
+        task=options["task"],
+        **_pick(options, RunConfig, *_TRAINING_FIELDS),
     )
     _report(train(config, out, resume=resume, compile=compile_steps))
 
@@ -635,41 +577,23 @@ def pretrain(
     default=None,
     help="Start the pose encoder (and, from ED, the pose decoder) from this run.",
 )
-@click.option("--freeze-encoders", is_flag=True, help="Keep both encoders fixed.")
-@click.option("--w-fk", type=float, default=5.0, show_default=True, help="Weight of the FK loss.")
-@click.option("--w-ik", type=float, default=0.5, show_default=True, help="Weight of the IK loss.")
-@click.option(
-    "--loss-weights",
-    type=click.Choice(["paper", "initial"]),
-    default="paper",
-    show_default=True,
-    help="--w-fk/--w-ik as given, or 1 / each initial loss.",
-)
-@click.option(
-    "--ik-loss",
-    type=click.Choice(["angles", "ee", "both"]),
-    default="angles",
-    show_default=True,
-    help="IK loss on the angles (paper), on the EE via FK, or both.",
-)
+@_option(RunConfig, "freeze_encoders")
+@_option(RunConfig, "w_fk")
+@_option(RunConfig, "w_ik")
+@_option(RunConfig, "loss_weights")
+@_option(RunConfig, "ik_loss")
 def train_command(
     data_dir: Path,
     out: Path,
-    encoder: str,
     raw_angles: bool,
     resume: bool,
     compile_steps: bool,
     structure_encoder: Path | None,
     pose_encoder: Path | None,
-    freeze_encoders: bool,
-    w_fk: float,
-    w_ik: float,
-    loss_weights: str,
-    ik_loss: str,
-    **options: object,
+    **options: Any,
 ) -> None:
     """Multi-task training of FK and IK on structure and pose embeddings (paper §III-C)."""
-    from robot_embed.training import RunConfig, read_run_config, train
+    from robot_embed.training import read_run_config, train
 
     def encoder_for(which: str, run: Path | None) -> EncoderConfig:
         if run is not None:
@@ -682,7 +606,7 @@ def train_command(
                 )
             return pre.encoder
         target = which if which == "structure" else ("pose_raw" if raw_angles else "pose")
-        return _encoder_config(encoder, target, data_dir, options)
+        return _encoder_config(target, data_dir, options)
 
     config = RunConfig(
         stage="train",
@@ -691,12 +615,8 @@ def train_command(
         pose=encoder_for("pose", pose_encoder),
         structure_encoder_run=None if structure_encoder is None else str(structure_encoder),
         pose_encoder_run=None if pose_encoder is None else str(pose_encoder),
-        freeze_encoders=freeze_encoders,
-        loss_weights=loss_weights,
-        w_fk=w_fk,
-        w_ik=w_ik,
-        ik_loss=ik_loss,
-        **_training_fields(options),
+        **_pick(options, RunConfig, "freeze_encoders", "w_fk", "w_ik", "loss_weights", "ik_loss"),
+        **_pick(options, RunConfig, *_TRAINING_FIELDS),
     )
     _report(train(config, out, resume=resume, compile=compile_steps))
 
@@ -741,6 +661,8 @@ def evaluate(run_dir: Path, data_dir: Path, split: str, structures: str, out: Pa
     from robot_embed.evaluation.metrics import evaluate_run
 
     metrics = evaluate_run(run_dir, data_dir, split, structures, out)
+    if not metrics["trained_on_this_dataset"]:
+        click.echo(f"note: {run_dir} was trained on another dataset; every robot here is unseen")
     if "fk_ee_error_mm" in metrics:
         fk, ik = metrics["fk_ee_error_mm"]["overall"], metrics["ik_ee_error_mm"]["overall"]
         click.echo(
@@ -754,8 +676,25 @@ def evaluate(run_dir: Path, data_dir: Path, split: str, structures: str, out: Pa
     click.echo(f"wrote {out or run_dir / 'metrics.json'}")
 
 
+# ---------------------------------------------------------------------- entry point
+def _resume_command(argv: list[str]) -> str:
+    """The command that resumes an interrupted ``argv``: training runs need ``--resume``."""
+    command = list(argv)
+    if command and command[0] in ("train", "pretrain") and "--resume" not in command:
+        command.append("--resume")
+    return shlex.join(["robot-embed", *command])
+
+
+def _terminate(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: errors become one line on stderr and exit code 2."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    signal.signal(signal.SIGTERM, _terminate)  # like Ctrl-C: one line, the resume command
+    if hasattr(signal, "SIGXFSZ"):  # a file-size limit is an OSError, not a kill
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     try:
         code = cli.main(args=argv, prog_name="robot-embed", standalone_mode=False)
     except click.exceptions.NoArgsIsHelpError as error:
@@ -768,7 +707,19 @@ def main(argv: list[str] | None = None) -> None:
     except InputError as error:
         click.echo(f"robot-embed: error: {error}", err=True)
         sys.exit(2)
-    except (click.Abort, KeyboardInterrupt):
-        click.echo("robot-embed: interrupted; run the same command again to resume", err=True)
+    except OSError as error:
+        where = f" {error.filename}" if error.filename else ""
+        click.echo(
+            f"robot-embed: error: cannot write or read{where}: {error.strerror or error}; "
+            "check the folder's permissions and free space, then run the same command again",
+            err=True,
+        )
+        sys.exit(2)
+    except (click.Abort, KeyboardInterrupt) as interrupt:
+        cause = interrupt.__cause__ if isinstance(interrupt, click.Abort) else interrupt
+        detail = f" {cause}" if cause is not None and str(cause) else ""
+        click.echo(
+            f"robot-embed: interrupted{detail}; resume with: {_resume_command(argv)}", err=True
+        )
         sys.exit(130)
     sys.exit(code if isinstance(code, int) else 0)

@@ -15,7 +15,7 @@ import json
 import platform
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from importlib.metadata import version
 from pathlib import Path
 
@@ -23,100 +23,18 @@ import torch
 
 from robot_embed import __version__
 from robot_embed.batching.tree_batch import StructureTable
+from robot_embed.configs import PRESETS, EncoderConfig, GenerateConfig, Preset, RunConfig
 from robot_embed.data.dataset import RobotDataset, load_dataset, read_manifest
-from robot_embed.data.generate import GenerateConfig, generate_dataset
+from robot_embed.data.generate import generate_dataset
 from robot_embed.errors import InputError
 from robot_embed.evaluation import embeddings as emb
 from robot_embed.evaluation import figures
 from robot_embed.evaluation.metrics import evaluate_run
 from robot_embed.evaluation.report import write_report
 from robot_embed.io import atomic_write_json
-from robot_embed.models.encoders import EncoderConfig
 from robot_embed.runs import load_run
-from robot_embed.training.config import RunConfig
 from robot_embed.training.loop import train
 
-
-@dataclass(frozen=True)
-class Preset:
-    """Sizes and schedules of one scale of the pipeline."""
-
-    name: str
-    robots_per_joint: int
-    poses_per_robot: int
-    unseen_robots: int
-    unseen_poses: int
-    structure_steps: int
-    structure_batch: int
-    pose_steps: int
-    pose_batch: int
-    mtl_steps: int
-    mtl_batch: int
-    lr: float
-    large_steps: int
-    large_hidden: int = 64
-    large_embedding: int = 16
-    tsne_points: int = 2000
-    probe_poses: int = 3000
-    joints: tuple[int, ...] = (2, 3, 4)
-    unseen_joints: tuple[int, ...] = (5, 6)
-
-
-PRESETS = {
-    # A one-minute check that every stage runs (not a result).
-    "toy": Preset(
-        name="toy",
-        robots_per_joint=12,
-        poses_per_robot=60,
-        unseen_robots=4,
-        unseen_poses=30,
-        structure_steps=20,
-        structure_batch=16,
-        pose_steps=20,
-        pose_batch=128,
-        mtl_steps=30,
-        mtl_batch=128,
-        lr=1e-3,
-        large_steps=20,
-        tsne_points=300,
-        probe_poses=200,
-    ),
-    # About 7 minutes on 2 cores; lr 1e-3 makes up for the few steps (the paper: 1e-4).
-    "quick": Preset(
-        name="quick",
-        robots_per_joint=200,
-        poses_per_robot=500,
-        unseen_robots=40,
-        unseen_poses=250,
-        structure_steps=300,
-        structure_batch=64,
-        pose_steps=400,
-        pose_batch=1024,
-        mtl_steps=2500,
-        mtl_batch=1024,
-        lr=1e-3,
-        large_steps=4500,
-    ),
-    # The paper's scale (3 x 1000 robots x 10,000 poses), Adam at 1e-4, batch 4096; about
-    # 4 epochs of multi-task training. 74.1 min end to end on 2 cores (see the README).
-    "paper": Preset(
-        name="paper",
-        robots_per_joint=1000,
-        poses_per_robot=10_000,
-        unseen_robots=200,
-        unseen_poses=1000,
-        structure_steps=4000,
-        structure_batch=256,
-        pose_steps=5000,
-        pose_batch=4096,
-        mtl_steps=20_000,
-        mtl_batch=4096,
-        lr=1e-4,
-        large_steps=10_000,
-        tsne_points=5000,
-        probe_poses=10_000,
-    ),
-}
 LINK, ANGLE = "first link length (m)", "first joint angle (rad)"
 ABLATION = {
     "down": ("down", 1),
@@ -133,7 +51,14 @@ class Stages:
         self.path = out / "stages.json"
         self.state: dict = {"preset": preset, "seed": seed, "stages": {}}
         if self.path.exists():
-            saved = json.loads(self.path.read_text())
+            try:
+                saved = json.loads(self.path.read_text())
+            except (json.JSONDecodeError, UnicodeDecodeError):
+                raise InputError(
+                    f"{self.path} is damaged (not JSON); choose another --out"
+                ) from None
+            if not isinstance(saved, dict) or not isinstance(saved.get("stages"), dict):
+                raise InputError(f"{self.path} is not a reproduce record; choose another --out")
             if (saved.get("preset"), saved.get("seed")) != (preset, seed):
                 raise InputError(
                     f"{out} holds a reproduce run with preset {saved.get('preset')} and seed "
@@ -370,6 +295,12 @@ def reproduce(preset_name: str, out: str | Path, seed: int = 0, workers: int = 2
     if preset_name not in PRESETS:
         raise InputError(f"unknown preset {preset_name!r}; expected one of {', '.join(PRESETS)}")
     preset, out = PRESETS[preset_name], Path(out)
+    if out.exists() and (
+        not out.is_dir() or (any(out.iterdir()) and not (out / "stages.json").is_file())
+    ):
+        raise InputError(
+            f"{out} exists and is not a reproduce folder (no stages.json); choose another --out"
+        )
     out.mkdir(parents=True, exist_ok=True)
     data_dir, unseen_dir, runs = out / "data", out / "data_unseen", out / "runs"
     stages = Stages(out, preset_name, seed)

@@ -14,26 +14,31 @@ def test_exact_batched_indices(fork):
     assert batch.local.tolist() == [0, 1, 2, 3, 4, 0, 1, 2, 0, 1, 2, 3, 4]
     assert batch.parent.tolist() == [-1, 0, 1, 2, 1, -1, 5, 6, -1, 8, 9, 10, 9]
     # Level order: trees by height (forks first), then by the parent's row above.
-    assert [lvl.tolist() for lvl in batch.levels] == [
+    assert [lvl.nodes.tolist() for lvl in batch.levels] == [
         [0, 8, 5],
         [1, 9, 6],
         [2, 4, 10, 12, 7],
         [3, 11],
     ]
-    assert batch.position.tolist() == [0, 3, 6, 11, 7, 2, 5, 10, 1, 4, 8, 12, 9]
-    assert [r.tolist() for r in batch.level_parent] == [[], [0, 1, 2], [0, 0, 1, 1, 2], [0, 2]]
-    assert batch.level_chain == [True, True, False, False]
-    assert [c.flatten().tolist() for c in batch.level_children] == [
+    assert batch.flat.layout.position.tolist() == [0, 3, 6, 11, 7, 2, 5, 10, 1, 4, 8, 12, 9]
+    assert [lvl.parent_row.tolist() for lvl in batch.levels] == [
+        [],
+        [0, 1, 2],
+        [0, 0, 1, 1, 2],
+        [0, 2],
+    ]
+    assert [lvl.chain for lvl in batch.levels] == [False, True, False, False]
+    assert [lvl.n_children.flatten().tolist() for lvl in batch.levels] == [
         [1, 1, 1],
         [2, 2, 1],
         [1, 0, 1, 0, 0],
         [0, 0],
     ]
-    assert [r.tolist() for r in batch.up_receivers] == [[], [0, 1, 2], [0, 1, 2], [0, 2]]
-    assert batch.up_slot[2].tolist() == [0, 0, 1, 1, 2]
-    assert batch.up_rank[2].tolist() == [0, 1, 0, 1, 0]
+    assert [lvl.receivers.tolist() for lvl in batch.levels] == [[], [0, 1, 2], [0, 1, 2], [0, 2]]
+    assert batch.levels[2].slot.tolist() == [0, 0, 1, 1, 2]
+    assert batch.levels[2].rank.tolist() == [0, 1, 0, 1, 0]
     levels = batch.split_levels(batch.x)
-    assert torch.equal(levels[2], batch.x[batch.levels[2]])
+    assert torch.equal(levels[2], batch.x[batch.levels[2].nodes])
     assert torch.equal(batch.merge_levels(levels), batch.x)
     roots = batch.merge_roots(levels[0])
     assert torch.equal(roots, batch.x[batch.root])

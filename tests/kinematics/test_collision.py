@@ -2,31 +2,69 @@ import numpy as np
 import pybullet
 import torch
 
-from robot_embed.kinematics import forward_kinematics, min_link_distance, self_collides
-from robot_embed.kinematics.collision import nonadjacent_link_pairs, segment_distance
-from robot_embed.robots import reacher, sample_reachers, to_urdf
+from robot_embed.kinematics import forward_kinematics
+from robot_embed.kinematics.collision import (
+    CollisionPairs,
+    min_link_distance,
+    segment_distance,
+    self_collides,
+)
+from robot_embed.robots import reacher, read_urdf, sample_reachers, to_urdf
+from tests.conftest import pybullet_data_path
+
+
+def _pairs(tree):
+    pairs = CollisionPairs.from_trees([tree])
+    first, second = pairs.first_end - 1, pairs.second_end - 1
+    return [[int(a), int(b)] for a, b, ok in zip(first, second, pairs.valid[0], strict=True) if ok]
+
+
+def _collides(tree, q, radius):
+    positions = forward_kinematics(tree, q).position
+    return self_collides(
+        positions,
+        CollisionPairs.from_trees([tree]),
+        torch.zeros(q.shape[0], dtype=torch.long),
+        radius,
+    )
 
 
 def test_segment_distance_cases():
     t = lambda *v: torch.tensor(v, dtype=torch.float64)  # noqa: E731
-    assert segment_distance(t(0, 0), t(1, 0), t(0, 1), t(1, 1)) == 1.0
-    assert segment_distance(t(0, 0), t(1, 1), t(0, 1), t(1, 0)) == 0.0  # crossing
-    assert segment_distance(t(0, 0), t(1, 0), t(2, 0), t(3, 0)) == 1.0  # collinear
-    assert torch.isclose(segment_distance(t(0, 0), t(1, 0), t(0.5, 0.3), t(0.5, 2)), t(0.3))
+    assert segment_distance(t(0, 0, 0), t(1, 0, 0), t(0, 1, 0), t(1, 1, 0)) == 1.0
+    assert segment_distance(t(0, 0, 0), t(1, 1, 0), t(0, 1, 0), t(1, 0, 0)) < 1e-15  # crossing
+    assert segment_distance(t(0, 0, 0), t(1, 0, 0), t(2, 0, 0), t(3, 0, 0)) == 1.0  # collinear
+    assert torch.isclose(
+        segment_distance(t(0, 0, 0), t(1, 0, 0), t(0.5, 0.3, 0), t(0.5, 2, 0)), t(0.3)
+    )
+    # Skew lines in 3-D: x axis and a line along y at height 0.5.
+    assert torch.isclose(
+        segment_distance(t(-1, 0, 0), t(1, 0, 0), t(0, -1, 0.5), t(0, 1, 0.5)), t(0.5)
+    )
+    # A point (zero-length segment) against a segment.
+    assert torch.isclose(segment_distance(t(0, 0, 1), t(0, 0, 1), t(-1, 0, 0), t(1, 0, 0)), t(1.0))
 
 
 def test_nonadjacent_pairs_of_chain_and_fork(fork):
-    assert nonadjacent_link_pairs(reacher([0.1, 0.1]).parents).shape == (0, 2)
-    assert nonadjacent_link_pairs(reacher([0.1] * 4).parents).tolist() == [[1, 3], [1, 4], [2, 4]]
+    assert _pairs(reacher([0.1, 0.1])) == []
+    assert _pairs(reacher([0.1] * 4)) == [[1, 3], [1, 4], [2, 4]]
     # fork links: 1 (0→1), 2 (1→2), 3 (2→3), 4 (1→4); 2 and 4 are siblings (adjacent).
-    assert nonadjacent_link_pairs(fork.parents).tolist() == [[1, 3], [3, 4]]
+    assert _pairs(fork) == [[1, 3], [3, 4]]
+
+
+def test_links_meeting_at_coincident_joints_are_adjacent():
+    """Panda's joints 5 and 6 share a point: the links on either side never collide there."""
+    panda = read_urdf(pybullet_data_path() / "franka_panda/panda.urdf", ["panda_hand"])
+    q = torch.zeros(1, panda.n_joints, dtype=torch.float64)
+    q[0, 3] = -1.5  # a natural, bent elbow
+    assert not _collides(panda, q, 0.01).item()
 
 
 def test_folded_arm_collides_and_straight_does_not():
     tree = reacher([0.3, 0.3, 0.3], joint_limit=np.pi)
     q = torch.tensor([[0.0, 0.0, 0.0], [0.0, np.pi - 0.01, np.pi - 0.01]], dtype=torch.float64)
-    collide = self_collides(forward_kinematics(tree, q), tree.parents, radius=0.01)
-    assert collide.tolist() == [False, True]
+    assert _collides(tree, q, 0.01).tolist() == [False, True]
+    assert _collides(tree, q, 0.0).tolist() == [False, False]  # radius 0: no filter
 
 
 def test_capsule_distance_matches_pybullet_closest_points(tmp_path):
@@ -39,13 +77,17 @@ def test_capsule_distance_matches_pybullet_closest_points(tmp_path):
             path = tmp_path / f"{i}.urdf"
             path.write_text(to_urdf(tree, radius))
             body = pybullet.loadURDF(str(path), useFixedBase=True, physicsClientId=client)
-            pairs = nonadjacent_link_pairs(tree.parents)
+            pairs = _pairs(tree)
+            collision = CollisionPairs.from_trees([tree])
             for _ in range(25):
                 q = rng.uniform(tree.joint_lower[:4], tree.joint_upper[:4])
                 for node in range(4):
                     pybullet.resetJointState(body, node, float(q[node]), physicsClientId=client)
-                pos = forward_kinematics(tree, torch.tensor(q[None]))
-                ours = min_link_distance(pos, tree.parents).item() - 2 * radius
+                pos = forward_kinematics(tree, torch.tensor(q[None])).position
+                ours = (
+                    min_link_distance(pos, collision, torch.zeros(1, dtype=torch.long)).item()
+                    - 2 * radius
+                )
                 theirs = min(
                     min(
                         (
@@ -68,3 +110,47 @@ def test_capsule_distance_matches_pybullet_closest_points(tmp_path):
     finally:
         pybullet.disconnect(client)
     assert compared == 100
+
+
+def test_spatial_capsules_match_pybullet(tmp_path):
+    """3-D capsules of an exported spatial arm against PyBullet's closest points."""
+    from robot_embed.robots import sample_family
+
+    rng = np.random.default_rng(5)
+    radius = 0.02
+    client = pybullet.connect(pybullet.DIRECT)
+    try:
+        for i, tree in enumerate(sample_family("arm", 6, 3, rng)):
+            path = tmp_path / f"{i}.urdf"
+            path.write_text(to_urdf(tree, radius))
+            body = pybullet.loadURDF(str(path), useFixedBase=True, physicsClientId=client)
+            collision = CollisionPairs.from_trees([tree])
+            links = [(a, b) for a, b in _pairs(tree)]
+            for _ in range(10):
+                lower = tree.joint_lower[tree.joint_nodes]
+                upper = tree.joint_upper[tree.joint_nodes]
+                q = rng.uniform(lower, upper)
+                for node, value in zip(tree.joint_nodes, q, strict=True):
+                    pybullet.resetJointState(body, int(node), float(value), physicsClientId=client)
+                pos = forward_kinematics(tree, torch.tensor(q[None])).position
+                ours = min_link_distance(pos, collision, torch.zeros(1, dtype=torch.long)).item()
+                # Capsule of link n hangs on its parent body: PyBullet link index parents[n].
+                theirs = min(
+                    (
+                        c[8]
+                        for a, b in links
+                        for c in pybullet.getClosestPoints(
+                            body,
+                            body,
+                            10.0,
+                            int(tree.parents[a]),
+                            int(tree.parents[b]),
+                            physicsClientId=client,
+                        )
+                    ),
+                    default=np.inf,
+                )
+                if np.isfinite(theirs):
+                    assert abs((ours - 2 * radius) - theirs) < 1e-5, (ours, theirs)
+    finally:
+        pybullet.disconnect(client)

@@ -4,9 +4,19 @@ import numpy as np
 import pytest
 import torch
 
-from robot_embed.kinematics import IKSettings, TreeGroup, solve_ik, workspace_radii
-from robot_embed.kinematics.ik import levenberg_marquardt, sample_targets
-from robot_embed.robots import reacher, sample_reachers
+from robot_embed.kinematics import TreeGroup
+from robot_embed.kinematics.fk import group_trees
+from robot_embed.kinematics.ik import solve_ik
+from robot_embed.kinematics.ik_setup import (
+    IKSettings,
+    IKTargets,
+    random_joint_positions,
+    rotation_error,
+)
+from robot_embed.kinematics.planar_ik import levenberg_marquardt, sample_targets, workspace_radii
+from robot_embed.kinematics.spatial_ik import cholesky_solve
+from robot_embed.robots import reacher, read_urdf, sample_family, sample_reachers
+from tests.conftest import pybullet_data_path
 
 
 def _targets_for(group: TreeGroup, robot: torch.Tensor, seed: int = 0) -> torch.Tensor:
@@ -15,7 +25,16 @@ def _targets_for(group: TreeGroup, robot: torch.Tensor, seed: int = 0) -> torch.
     return sample_targets(r_min[robot], r_max[robot], generator, margin=-2e-3)
 
 
-def test_native_solves_reachable_targets_within_tolerance():
+def _reachable(
+    group: TreeGroup, robot: torch.Tensor, orientation: bool, seed: int = 0
+) -> IKTargets:
+    """Targets from FK of random joint positions inside the limits (reachable)."""
+    q = random_joint_positions(group, robot, torch.Generator().manual_seed(seed))
+    frames = group.fk(robot, q)[group.end_effectors]
+    return IKTargets(frames.position, group.end_effectors, frames.rotation if orientation else None)
+
+
+def test_native_solves_reachable_planar_targets_within_tolerance():
     trees = sample_reachers(3, 8, np.random.default_rng(0))
     group = TreeGroup.from_trees(trees)
     robot = torch.arange(8).repeat_interleave(64)
@@ -24,8 +43,7 @@ def test_native_solves_reachable_targets_within_tolerance():
     assert (result.residual <= 1e-6).float().mean() >= 0.995
     q = result.joint_angles
     assert torch.all(q > -math.pi) and torch.all(q <= math.pi)
-    limit = math.radians(170) + 1e-12
-    assert torch.all(q[:, 1:].abs() <= limit)
+    assert torch.all(q[:, 1:].abs() <= math.radians(170) + 1e-12)
 
 
 def test_unequal_two_link_arm_converges_with_adaptive_damping():
@@ -42,17 +60,73 @@ def test_unequal_two_link_arm_converges_with_adaptive_damping():
     assert err.max() <= 1e-6
 
 
-def test_fixed_damping_would_not_have_converged():
-    """The same case with damping pinned (the failure the adaptive rule avoids)."""
-    tree = reacher([0.4, 0.1], joint_limit=math.pi)
+def test_one_link_reacher_targets_lie_on_its_circle():
+    group = TreeGroup.from_trees([reacher([0.25])])
+    robot = torch.zeros(64, dtype=torch.long)
+    generator = torch.Generator().manual_seed(0)
+    r_min, r_max = workspace_radii(group, generator)
+    targets = sample_targets(r_min[robot], r_max[robot], generator)
+    np.testing.assert_allclose(torch.linalg.vector_norm(targets, dim=-1), 0.25, atol=1e-9)
+    result = solve_ik(group, robot, targets, torch.Generator().manual_seed(0))
+    assert (result.residual <= 1e-6).all()
+
+
+@pytest.mark.parametrize("orientation", [False, True])
+def test_spatial_ik_on_kuka_respects_limits(orientation):
+    tree = read_urdf(pybullet_data_path() / "kuka_iiwa/model.urdf")
     group = TreeGroup.from_trees([tree])
-    targets = torch.tensor([[0.3005, 0.0]], dtype=torch.float64)
-    q0 = torch.tensor([[0.0, 2.5, 0.0]], dtype=torch.float64)
-    settings = IKSettings(restarts=0, max_iterations=40)
-    _, adaptive = levenberg_marquardt(
-        group, torch.zeros(1, dtype=torch.long), targets, q0, settings
-    )
-    assert adaptive.item() <= 1e-6
+    robot = torch.zeros(256, dtype=torch.long)
+    targets = _reachable(group, robot, orientation)
+    settings = IKSettings()
+    result = solve_ik(group, robot, targets, torch.Generator().manual_seed(1), settings)
+    assert result.solved(settings).double().mean() >= 0.99
+    q = result.joint_positions
+    lower, upper = group.lower[0, group.joint_nodes], group.upper[0, group.joint_nodes]
+    assert torch.all(q >= lower) and torch.all(q <= upper)
+    # The residuals are this library's FK of the answer, not the solver's own numbers.
+    frames = group.fk(robot, q)[group.end_effectors]
+    error = torch.linalg.vector_norm(frames.position - targets.position, dim=-1).amax(-1)
+    torch.testing.assert_close(error, result.residual)
+    if orientation:
+        _, angle = rotation_error(targets.rotation, frames.rotation)
+        torch.testing.assert_close(angle.amax(-1), result.angle_residual)
+
+
+def test_several_robots_and_end_effectors_in_one_batch():
+    rng = np.random.default_rng(0)
+    for trees in (sample_family("arm", 5, 4, rng), sample_family("legged", 4, 3, rng)):
+        for members in group_trees(trees):
+            group = TreeGroup.from_trees([trees[i] for i in members])
+            robot = torch.arange(len(members)).repeat_interleave(32)
+            targets = _reachable(group, robot, orientation=False)
+            settings = IKSettings(restarts=10)
+            result = solve_ik(group, robot, targets, torch.Generator().manual_seed(2), settings)
+            assert result.solved(settings).double().mean() >= 0.95
+
+
+def test_mimic_joints_follow_their_source():
+    panda = read_urdf(pybullet_data_path() / "franka_panda/panda.urdf")
+    group = TreeGroup.from_trees([panda])
+    robot = torch.zeros(64, dtype=torch.long)
+    targets = _reachable(group, robot, orientation=False)
+    settings = IKSettings(restarts=10)
+    result = solve_ik(group, robot, targets, torch.Generator().manual_seed(3), settings)
+    assert result.solved(settings).double().mean() >= 0.9
+
+
+def test_learned_seeds_are_refined_and_an_exact_seed_takes_no_step():
+    tree = read_urdf(pybullet_data_path() / "kuka_iiwa/model.urdf")
+    group = TreeGroup.from_trees([tree])
+    robot = torch.zeros(32, dtype=torch.long)
+    truth = random_joint_positions(group, robot, torch.Generator().manual_seed(0))
+    frames = group.fk(robot, truth)[group.end_effectors]
+    targets = IKTargets(frames.position, group.end_effectors, frames.rotation)
+    exact = solve_ik(group, robot, targets, torch.Generator(), seed=truth)
+    assert torch.all(exact.iterations == 0) and torch.equal(exact.joint_positions, truth)
+    near = solve_ik(group, robot, targets, torch.Generator(), seed=truth + 0.05)
+    assert near.solved(IKSettings()).all() and near.iterations.double().mean() < 10
+    with pytest.raises(ValueError, match="seeds of shape"):
+        solve_ik(group, robot, targets, torch.Generator(), seed=truth[:, :3])
 
 
 def test_pybullet_backend_same_interface():
@@ -63,18 +137,33 @@ def test_pybullet_backend_same_interface():
     result = solve_ik(group, robot, targets, torch.Generator().manual_seed(0), backend="pybullet")
     assert result.joint_angles.shape == (12, 3)
     assert torch.median(result.residual) <= 1e-6
+    kuka = TreeGroup.from_trees([read_urdf(pybullet_data_path() / "kuka_iiwa/model.urdf")])
+    robot = torch.zeros(8, dtype=torch.long)
+    spatial = _reachable(kuka, robot, orientation=True)
+    result = solve_ik(kuka, robot, spatial, torch.Generator().manual_seed(0), backend="pybullet")
+    assert torch.median(result.residual) <= 1e-6 and torch.median(result.angle_residual) <= 1e-6
 
 
-def test_unknown_backend():
-    group = TreeGroup.from_trees([reacher([0.2, 0.2])])
-    with pytest.raises(ValueError, match="unknown IK backend 'ikfast'"):
+def test_pybullet_backend_refuses_what_it_cannot_do():
+    panda = TreeGroup.from_trees([read_urdf(pybullet_data_path() / "franka_panda/panda.urdf")])
+    robot = torch.zeros(2, dtype=torch.long)
+    with pytest.raises(ValueError, match="mimic"):
         solve_ik(
-            group,
-            torch.zeros(1, dtype=torch.long),
-            torch.zeros(1, 2),
-            torch.Generator(),
-            backend="ikfast",
+            panda, robot, _reachable(panda, robot, False), torch.Generator(), backend="pybullet"
         )
+
+
+def test_unknown_backend_and_bad_targets():
+    group = TreeGroup.from_trees([reacher([0.2, 0.2])])
+    robot = torch.zeros(1, dtype=torch.long)
+    with pytest.raises(ValueError, match="unknown IK backend 'ikfast'"):
+        solve_ik(group, robot, torch.zeros(1, 2), torch.Generator(), backend="ikfast")
+    with pytest.raises(ValueError, match="planar targets of shape"):
+        solve_ik(group, robot, torch.zeros(1, 3), torch.Generator())
+    with pytest.raises(ValueError, match="finite IK targets"):
+        IKTargets(torch.full((1, 1, 3), math.nan), torch.tensor([2]))
+    with pytest.raises(ValueError, match="tolerance > 0"):
+        IKSettings(tolerance=math.nan)
 
 
 def test_workspace_radii_of_two_link_arm():
@@ -105,3 +194,24 @@ def test_branching_tree_ik_reaches_primary(fork):
     targets = _targets_for(group, robot)
     result = solve_ik(group, robot, targets, torch.Generator().manual_seed(0))
     assert (result.residual <= 1e-6).float().mean() >= 0.95
+
+
+def test_rotation_error_at_every_angle():
+    axis = torch.nn.functional.normalize(torch.randn(64, 3, dtype=torch.float64), dim=-1)
+    angle = torch.linspace(0.0, math.pi, 64, dtype=torch.float64)
+    from scipy.spatial.transform import Rotation
+
+    turned = torch.tensor(Rotation.from_rotvec((axis * angle[:, None]).numpy()).as_matrix())
+    omega, measured = rotation_error(turned, torch.eye(3, dtype=torch.float64).expand(64, 3, 3))
+    torch.testing.assert_close(measured, angle, atol=1e-7, rtol=0)
+    # Away from π the vector is the axis times the angle (at π either sign is right).
+    torch.testing.assert_close(omega[:-1], axis[:-1] * angle[:-1, None], atol=1e-6, rtol=0)
+
+
+def test_elementwise_cholesky_solves():
+    a = torch.randn(6, 6, 5, dtype=torch.float64)
+    spd = torch.einsum("ikb,jkb->ijb", a, a) + 0.1 * torch.eye(6, dtype=torch.float64)[..., None]
+    b = torch.randn(6, 5, dtype=torch.float64)
+    x = cholesky_solve(spd, b)
+    expected = torch.linalg.solve(spd.permute(2, 0, 1), b.T[..., None])[..., 0].T
+    torch.testing.assert_close(x, expected, atol=1e-10, rtol=0)

@@ -2,9 +2,9 @@ import pytest
 import torch
 
 from robot_embed.batching import StructureTable
+from robot_embed.configs import AGGREGATIONS
 from robot_embed.models import EncoderConfig, TreeEncoder, TreeMessagePassing
-from robot_embed.models.message_passing import AGGREGATIONS
-from robot_embed.robots import KinematicTree, reacher
+from robot_embed.robots import planar_tree, reacher
 
 
 def _run(layer, h, batch):
@@ -50,7 +50,7 @@ def test_batched_equals_tree_by_tree(fork, aggregation, direction):
     table = StructureTable(trees)
     order = torch.tensor([2, 0, 1, 1])
     batch = table.batch(order)
-    assert batch.level_chain[1] and not batch.level_chain[2]
+    assert batch.levels[1].chain and not batch.levels[2].chain
     h = torch.randn(batch.num_nodes, 6)
     out = _run(layer, h, batch)
     for b, s in enumerate(order.tolist()):
@@ -80,7 +80,7 @@ def test_messages_travel_the_whole_tree_in_one_pass(fork):
 @pytest.mark.parametrize("aggregation", ["sum", "mean", "max"])
 def test_sibling_order_does_not_change_symmetric_aggregation(aggregation):
     def star(lengths):
-        return KinematicTree(
+        return planar_tree(
             parents=torch.tensor([-1, 0, 0, 0]).numpy(),
             link_lengths=torch.tensor([0.0, *lengths], dtype=torch.float64).numpy(),
             joint_lower=torch.zeros(4).numpy(),

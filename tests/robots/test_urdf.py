@@ -1,11 +1,40 @@
+import math
+import os
+import re
+import threading
+
 import numpy as np
 import pybullet
 import pytest
+import torch
 
-from robot_embed.robots import parse_urdf, reacher, read_urdf, to_urdf, write_urdf
-from robot_embed.robots.urdf import MAX_URDF_BYTES
+from robot_embed.kinematics import forward_kinematics
+from robot_embed.robots import parse_urdf, reacher, read_urdf, sample_family, to_urdf, write_urdf
+from robot_embed.robots.tree import PRISMATIC
+from robot_embed.robots.urdf import MAX_URDF_BYTES, matrix_to_rpy, rpy_to_matrix
+from tests.conftest import ALL_REAL_ROBOTS, REAL_ROBOTS, REFUSED_ROBOTS, pybullet_data_path
 
 GOOD = to_urdf(reacher([0.3, 0.2]))
+
+
+def _replace(old: str, new: str) -> str:
+    assert old in GOOD
+    return GOOD.replace(old, new, 1)
+
+
+def _robot(joints: str, links: str = "") -> str:
+    """A robot of ``joints`` with every link they name (all four when there are none)."""
+    names = set(re.findall(r'link="([^"]+)"', joints)) or {"base", "a", "b", "c"}
+    body = "".join(f'<link name="{n}"/>' for n in sorted(names)) + links
+    return f'<?xml version="1.0"?><robot name="r">{body}{joints}</robot>'
+
+
+def _joint(name: str, parent: str, child: str, kind: str = "revolute", extra: str = "") -> str:
+    limit = '<limit lower="-1" upper="1"/>' if kind in ("revolute", "prismatic") else ""
+    return (
+        f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
+        f"{limit}{extra}</joint>"
+    )
 
 
 def test_round_trip_chain_is_exact(tmp_path):
@@ -13,40 +42,90 @@ def test_round_trip_chain_is_exact(tmp_path):
     path = tmp_path / "r.urdf"
     write_urdf(tree, path, 0.01)
     back = read_urdf(path)
-    assert back == tree
-    assert back.link_lengths.tobytes() == tree.link_lengths.tobytes()
+    assert back.parents.tolist() == tree.parents.tolist()
+    assert back.origin_xyz.tobytes() == tree.origin_xyz.tobytes()
+    assert np.array_equal(back.joint_lower, tree.joint_lower)
 
 
 def test_round_trip_branching(fork):
     back = parse_urdf(to_urdf(fork))
     assert back.parents.tolist() == fork.parents.tolist()
-    np.testing.assert_array_equal(back.link_angles, fork.link_angles)
+    np.testing.assert_allclose(back.frame_yaw, fork.frame_yaw, atol=1e-15)
     np.testing.assert_allclose(back.link_lengths, fork.link_lengths, rtol=0, atol=1e-15)
     np.testing.assert_array_equal(back.joint_lower, fork.joint_lower)
 
 
-def test_pybullet_loads_export(tmp_path, fork):
+@pytest.mark.parametrize("path", ALL_REAL_ROBOTS)
+def test_every_real_robot_loads(path):
+    tree = read_urdf(pybullet_data_path() / path)
+    assert tree.n_joints >= 1 and len(tree.end_effectors) >= 1
+    assert np.allclose(np.linalg.norm(tree.axis[tree.movable], axis=1), 1.0)
+
+
+@pytest.mark.parametrize(("path", "word"), REFUSED_ROBOTS.items())
+def test_files_it_cannot_represent_are_refused(path, word):
+    with pytest.raises(ValueError, match=word):
+        read_urdf(pybullet_data_path() / path)
+
+
+def test_real_robot_structure():
+    kuka = read_urdf(pybullet_data_path() / REAL_ROBOTS["arm"][0])
+    assert kuka.n_joints == 7 and kuka.is_chain and kuka.ee_links == ("lbr_iiwa_link_7",)
+    panda = read_urdf(pybullet_data_path() / "franka_panda/panda.urdf")
+    # The second finger mimics the first: 7 arm joints + 1 finger DOF.
+    assert panda.n_joints == 8 and int((panda.mimic_source >= 0).sum()) == 1
+    assert set(panda.ee_links) == {"panda_leftfinger", "panda_rightfinger", "panda_grasptarget"}
+    a1 = read_urdf(pybullet_data_path() / "a1/a1.urdf")
+    assert a1.n_joints == 12 and a1.joint_types[0] == 0  # a branching base is a `none` root
+
+
+def test_end_effectors_chosen_by_name_prune_the_rest():
+    panda_path = pybullet_data_path() / "franka_panda/panda.urdf"
+    hand = read_urdf(panda_path, ["panda_hand"])
+    assert hand.n_joints == 7 and hand.ee_links == ("panda_hand",) and hand.is_chain
+    full = read_urdf(panda_path)
+    q = torch.rand(4, 7, dtype=torch.float64)
+    q_full = torch.cat([q, torch.zeros(4, 1, dtype=torch.float64)], 1)
+    node = int(full.end_effectors[full.ee_links.index("panda_grasptarget")])
+    grasp = forward_kinematics(full, q_full).position[:, node]
+    hand_pose = forward_kinematics(hand, q).position[:, -1]
+    # The grasp target is fixed 0.105 m from the hand (panda_grasptarget_hand).
+    torch.testing.assert_close(
+        torch.linalg.vector_norm(grasp - hand_pose, dim=-1),
+        torch.full((4,), 0.105, dtype=torch.float64),
+    )
+    with pytest.raises(ValueError, match="not a link"):
+        read_urdf(panda_path, ["no_such_link"])
+    with pytest.raises(ValueError, match="fixed base"):
+        read_urdf(panda_path, ["panda_link0"])
+
+
+def test_offsets_off_the_x_axis_are_kept_exactly():
+    """A joint offset along y (once re-read as a link along x) gives PyBullet's FK."""
+    text = _robot(
+        _joint("j0", "base", "a", "continuous", '<axis xyz="0 0 1"/>')
+        + _joint("j1", "a", "b", "revolute", '<origin xyz="0 0.1 0"/><axis xyz="0 0 1"/>')
+        + _joint("j2", "b", "c", "revolute", '<origin xyz="0.2 0.05 0"/><axis xyz="0 0 1"/>')
+        + '<joint name="e" type="fixed"><parent link="c"/><child link="tip"/>'
+        '<origin xyz="0.1 0 0"/></joint>'
+    )
+    tree = parse_urdf(text)
+    q = torch.tensor([[0.3, -0.5, 0.7]], dtype=torch.float64)
+    ee = forward_kinematics(tree, q).position[0, tree.primary_end_effector]
     client = pybullet.connect(pybullet.DIRECT)
     try:
-        for i, tree in enumerate([reacher([0.3, 0.2, 0.1]), fork]):
-            path = tmp_path / f"{i}.urdf"
-            path.write_text(to_urdf(tree))
-            body = pybullet.loadURDF(str(path), useFixedBase=True, physicsClientId=client)
-            assert pybullet.getNumJoints(body, physicsClientId=client) == tree.n_nodes
-            movable = [
-                j
-                for j in range(tree.n_nodes)
-                if pybullet.getJointInfo(body, j, physicsClientId=client)[2]
-                == pybullet.JOINT_REVOLUTE
-            ]
-            assert movable == tree.joint_nodes.tolist()
+        path = f"/tmp/offset_{os.getpid()}.urdf"
+        with open(path, "w") as handle:
+            handle.write(text)
+        body = pybullet.loadURDF(path, useFixedBase=True, physicsClientId=client)
+        for j, value in enumerate(q[0].tolist()):
+            pybullet.resetJointState(body, j, value, physicsClientId=client)
+        state = pybullet.getLinkState(
+            body, 3, computeForwardKinematics=True, physicsClientId=client
+        )
+        np.testing.assert_allclose(ee.numpy(), state[4], atol=1e-6)
     finally:
         pybullet.disconnect(client)
-
-
-def _replace(old: str, new: str) -> str:
-    assert old in GOOD
-    return GOOD.replace(old, new, 1)
 
 
 @pytest.mark.parametrize(
@@ -63,14 +142,41 @@ def _replace(old: str, new: str) -> str:
             "DTDs and entities",
         ),
         ("<model/>", "expected a <robot>"),
-        (_replace('type="revolute"', 'type="prismatic"'), "unsupported joint type 'prismatic'"),
+        ("<robot>\x00</robot>", "NUL byte"),
+        (_replace('type="revolute"', 'type="floating"'), "unsupported joint type 'floating'"),
+        (_replace('type="revolute"', 'type="planar"'), "unsupported joint type 'planar'"),
         (
             _replace('<parent link="body_0"/>', '<parent link="ghost"/>'),
             "'ghost', which is not defined",
         ),
-        (_replace('<axis xyz="0 0 1"/>', '<axis xyz="1 0 0"/>'), "about z"),
-        (_replace('rpy="0.0 0.0 0.0"', 'rpy="0.3 0.0 0.0"'), "planar"),
+        (_replace('<axis xyz="0 0 1"/>', '<axis xyz="0 0 0"/>'), "nonzero <axis"),
         (_replace('xyz="0.3 0.0 0.0"', 'xyz="0.3 zero 0.0"'), "expected numbers"),
+        (_replace('xyz="0.3 0.0 0.0"', 'xyz="0.3 0.0"'), "expected 3 numbers"),
+        (_replace('xyz="0.3 0.0 0.0"', 'xyz="0.3 inf 0.0"'), "finite"),
+        (_replace('xyz="0.3 0.0 0.0"', 'xyz="3e9 0.0 0.0"'), "not a robot"),
+        (_replace('xyz="0.3 0.0 0.0"', 'xyz="$(arg x) 0 0"'), "xacro"),
+        (_replace('<link name="body_1">', '<link name="body_0">'), "two <link> elements"),
+        (_replace('name="joint_1"', 'name="joint_0"'), "two <joint> elements"),
+        (_replace('<link name="body_1">', "<link>"), "needs a name"),
+        (
+            '<robot name="r"><link name="base"/><link name="a"/><joint name="f" type="fixed">'
+            '<parent link="base"/><child link="a"/></joint></robot>',
+            "no movable joint",
+        ),
+        (_robot(""), "expected one root link, found 4"),
+        (
+            _robot(_joint("j0", "base", "a") + _joint("j1", "b", "c") + _joint("j2", "c", "b")),
+            "not connected to the base",
+        ),
+        (_robot(_joint("j0", "base", "a") + _joint("j1", "base", "a")), "two parent joints"),
+        (
+            _robot(
+                _joint("j0", "base", "a")
+                + _joint("j1", "a", "b", extra='<mimic joint="nope"/>')
+                + _joint("j2", "b", "c")
+            ),
+            "follows 'nope'",
+        ),
     ],
 )
 def test_bad_urdf_is_refused(text, message):
@@ -78,14 +184,29 @@ def test_bad_urdf_is_refused(text, message):
         parse_urdf(text)
 
 
-def test_closed_loop_is_refused():
-    loop = GOOD.replace(
-        "</robot>",
-        '  <joint name="loop" type="fixed"><parent link="ee_link_2"/>'
-        '<child link="body_0"/></joint>\n</robot>',
+def test_fixed_joints_merge_and_tolerate_a_zero_axis():
+    text = _robot(
+        _joint("j0", "base", "a", extra='<origin xyz="0 0 0.1"/><axis xyz="0 -1 6e-17"/>')
+        + '<joint name="f" type="fixed"><parent link="a"/><child link="b"/>'
+        '<origin xyz="0.2 0 0" rpy="0 0 1.5707963267948966"/><axis xyz="0 0 0"/></joint>'
+        + _joint("j1", "b", "c", "prismatic", '<origin xyz="0.1 0 0"/><axis xyz="1 0 0"/>')
     )
-    with pytest.raises(ValueError, match="closed loop"):
-        parse_urdf(loop)
+    tree = parse_urdf(text)
+    assert tree.n_joints == 2 and tree.joint_types[1] == PRISMATIC
+    np.testing.assert_allclose(np.linalg.norm(tree.axis[0]), 1.0, rtol=0, atol=1e-15)
+    # The fixed joint's translation and turn are folded into j1's origin.
+    np.testing.assert_allclose(tree.origin_xyz[1], [0.2, 0.1, 0.0], atol=1e-15)
+
+
+def test_pybullet_no_limit_convention():
+    text = _robot(
+        _joint("j0", "base", "a", "prismatic").replace(
+            'lower="-1" upper="1"', 'lower="1" upper="-1"'
+        )
+        + _joint("j1", "a", "b").replace('lower="-1" upper="1"', 'lower="1" upper="-1"')
+    )
+    tree = parse_urdf(text)
+    assert math.isinf(tree.joint_upper[0]) and tree.joint_types[1] == 2  # continuous
 
 
 def test_oversized_file_is_refused(tmp_path):
@@ -93,3 +214,83 @@ def test_oversized_file_is_refused(tmp_path):
     path.write_bytes(b" " * (MAX_URDF_BYTES + 1))
     with pytest.raises(ValueError, match="larger than"):
         read_urdf(path)
+
+
+def test_devices_and_pipes_are_read_to_the_cap_only(tmp_path):
+    with pytest.raises(ValueError, match="larger than"):
+        read_urdf("/dev/zero")
+    fifo = tmp_path / "pipe.urdf"
+    os.mkfifo(fifo)
+
+    def feed() -> None:
+        with open(fifo, "wb") as handle:
+            try:
+                while True:
+                    handle.write(b"x" * 65536)
+            except BrokenPipeError:
+                pass
+
+    writer = threading.Thread(target=feed, daemon=True)
+    writer.start()
+    with pytest.raises(ValueError, match="larger than"):
+        read_urdf(fifo)
+    with pytest.raises(ValueError, match="directory"):
+        read_urdf(tmp_path)
+
+
+def test_rpy_round_trip():
+    rng = np.random.default_rng(0)
+    for roll, pitch, yaw in rng.uniform(-1.5, 1.5, size=(50, 3)):
+        back = matrix_to_rpy(rpy_to_matrix(roll, pitch, yaw))
+        np.testing.assert_allclose(
+            rpy_to_matrix(*back), rpy_to_matrix(roll, pitch, yaw), atol=1e-14
+        )
+
+
+@pytest.mark.parametrize("family", ["arm", "hand", "legged"])
+def test_export_of_spatial_trees_loads_with_the_same_fk(tmp_path, family):
+    """An exported spatial tree gives our FK in PyBullet (single precision) and Pinocchio."""
+    import pinocchio
+
+    tree = sample_family(family, 3, 1, np.random.default_rng(1))[0]
+    path = tmp_path / "robot.urdf"
+    write_urdf(tree, path, 0.01)
+    back = read_urdf(path)
+    np.testing.assert_allclose(back.origin_xyz, tree.origin_xyz, atol=1e-15)
+    np.testing.assert_allclose(back.origin_rotation, tree.origin_rotation, atol=1e-15)
+    q = torch.rand(3, tree.n_joints, dtype=torch.float64) * 0.5
+    ours = forward_kinematics(tree, q)
+    model = pinocchio.buildModelFromUrdf(str(path))
+    data = model.createData()
+    client = pybullet.connect(pybullet.DIRECT)
+    try:
+        body = pybullet.loadURDF(str(path), useFixedBase=True, physicsClientId=client)
+        for b in range(3):
+            qp = pinocchio.neutral(model)
+            for k, node in enumerate(tree.joint_nodes):
+                joint = model.joints[model.getJointId(f"joint_{node}")]
+                qp[joint.idx_q] = q[b, k]
+                pybullet.resetJointState(body, int(node), float(q[b, k]), physicsClientId=client)
+            pinocchio.forwardKinematics(model, data, qp)
+            pinocchio.updateFramePlacements(model, data)
+            for node in range(tree.n_nodes):
+                link = f"ee_link_{node}" if tree.is_end_effector[node] else f"body_{node}"
+                frame = data.oMf[model.getFrameId(link, pinocchio.BODY)]
+                np.testing.assert_allclose(frame.translation, ours.position[b, node], atol=1e-12)
+                np.testing.assert_allclose(frame.rotation, ours.rotation[b, node], atol=1e-12)
+                state = pybullet.getLinkState(
+                    body, node, computeForwardKinematics=True, physicsClientId=client
+                )
+                np.testing.assert_allclose(state[4], ours.position[b, node], atol=1e-6)
+    finally:
+        pybullet.disconnect(client)
+
+
+def test_reacher_export_is_byte_identical_to_the_planar_pipelines():
+    """The planar datasets' URDF files keep the bytes they had before trees were spatial
+    (sha256 of this export, as written by robot-embed 0.1.0's planar exporter)."""
+    import hashlib
+
+    text = to_urdf(reacher([0.3, 0.2, 0.25]))
+    digest = hashlib.sha256(text.encode()).hexdigest()
+    assert digest == "0e57a3ecbe57d0aca3d62a3f305f3007547678cf9d444162b38e99a6cf768baf"

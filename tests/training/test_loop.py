@@ -6,8 +6,8 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from robot_embed.models import EncoderConfig
-from robot_embed.training import RunConfig, train
+from robot_embed.configs import EncoderConfig, RunConfig
+from robot_embed.training import train
 
 
 def _pretrain(data, **changes):
@@ -60,7 +60,7 @@ def test_interrupted_run_resumes_to_the_same_weights(tmp_path, tiny_dataset, mak
     a, b = _weights(straight), _weights(resumed)
     assert a.keys() == b.keys()
     for key in a:
-        torch.testing.assert_close(a[key], b[key], atol=1e-6, rtol=0)
+        assert torch.equal(a[key], b[key]), key  # bit-identical, not merely close
     with (resumed / "metrics.csv").open() as handle:
         rows = list(csv.DictReader(handle))
     train_steps = [int(r["step"]) for r in rows if r["split"] == "train" and r["metric"] == "loss"]
@@ -74,6 +74,8 @@ def test_existing_run_needs_resume_and_same_flags(tmp_path, tiny_dataset):
         train(config, tmp_path / "r", progress=False)
     with pytest.raises(ValueError, match="differs in: lr"):
         train(dataclasses.replace(config, lr=0.5), tmp_path / "r", resume=True, progress=False)
+    saved = json.loads((tmp_path / "r" / "config.json").read_text())
+    assert len(saved["data_id"]) == 64  # the run knows its data: the manifest's sha256
 
 
 def test_checkpoint_of_another_model_is_refused(tmp_path, tiny_dataset):
@@ -146,3 +148,28 @@ def _weights_at_init(config):
     from robot_embed.training.loop import build_model
 
     return build_model(config).state_dict()
+
+
+def test_optimizer_state_is_safetensors_and_json(tmp_path, tiny_dataset):
+    run = tmp_path / "r"
+    train(_mtl(tiny_dataset, steps=2), run, progress=False)
+    names = sorted(p.name for p in (run / "checkpoint").iterdir())
+    assert names == ["model.safetensors", "optimizer.json", "optimizer.safetensors", "state.json"]
+    tensors = load_file(str(run / "checkpoint" / "optimizer.safetensors"))
+    assert "rng.torch" in tensors and any(k.endswith(".exp_avg") for k in tensors)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        ("lr", float("nan"), "--lr"),
+        ("lr", float("inf"), "--lr"),
+        ("w_fk", float("nan"), "--w-fk"),
+        ("w_ik", -1.0, "--w-ik"),
+        ("batch_size", 0, "--batch-size"),
+        ("steps", 0, "--steps"),
+    ],
+)
+def test_run_config_validation(tiny_dataset, field, value, message):
+    with pytest.raises(ValueError, match=message):
+        dataclasses.replace(_mtl(tiny_dataset), **{field: value})

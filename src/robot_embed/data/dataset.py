@@ -1,8 +1,14 @@
-"""Loading a generated dataset into contiguous tensors, after checking every file."""
+"""Loading a generated dataset into contiguous tensors, after checking every file.
+
+Both layouts (:mod:`.schema`) load into one :class:`RobotDataset`. Nothing is trusted
+unread: the manifest's sha256 of every file, the generation named in every shard, the
+schema, and the values themselves (finite joint positions and EEs, joint counts that
+match the robots, non-empty tables) are checked, and any failure is one
+:class:`InputError` that names the file and the fix.
+"""
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -13,55 +19,55 @@ import pyarrow.parquet as pq
 import torch
 from torch import Tensor
 
-from robot_embed.data.generate import POSE_SCHEMA, SCHEMA_VERSION, STRUCTURE_SCHEMA
+from robot_embed.data.schema import GENERATION_KEY, SCHEMAS, read_manifest, regenerate
 from robot_embed.errors import InputError
 from robot_embed.io import sha256_file
-from robot_embed.robots.tree import KinematicTree
+from robot_embed.robots.tree import JOINT_TYPES, KinematicTree, planar_tree
 
-_REGENERATE = "regenerate it with `robot-embed generate --out DIR`"
-
-
-def read_manifest(path: str | Path) -> dict:
-    """The manifest of dataset directory ``path``, or a clear :class:`InputError`."""
-    path = Path(path)
-    manifest_path = path / "manifest.json"
-    if not path.is_dir():
-        raise InputError(f"{path}: no such dataset directory; {_REGENERATE}")
-    if not manifest_path.is_file():
-        raise InputError(f"{path} is not a robot-embed dataset (no manifest.json); {_REGENERATE}")
-    try:
-        manifest = json.loads(manifest_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        raise InputError(f"{manifest_path} is not valid JSON; {_REGENERATE}") from None
-    if not isinstance(manifest, dict) or "schema_version" not in manifest:
-        raise InputError(f"{path} is not a robot-embed dataset (foreign manifest); {_REGENERATE}")
-    if manifest["schema_version"] != SCHEMA_VERSION:
-        raise InputError(
-            f"{path} has dataset schema {manifest['schema_version']}, this robot-embed reads "
-            f"{SCHEMA_VERSION}; {_REGENERATE}"
-        )
-    return manifest
+read_manifest = read_manifest  # re-exported: the dataset API reads manifests too
 
 
 @dataclass
 class RobotDataset:
     """A dataset in memory.
 
-    Shapes (S structures, P poses, J = the largest joint count):
-        n_joints: (S,) int64; structure_test: (S,) bool, robots held out of training;
-        pose_structure: (P,) int64 index into ``trees``; joint_angles: (P, J), zero-padded;
-        ee: (P, 2) metres, the FK of the stored angles; pose_test: (P,) bool (8:2 split).
+    Shapes (S structures, P poses, J = the largest joint count, K = the most EEs):
+        n_joints, n_ee: (S,) int64; structure_test: (S,) bool, robots held out of training;
+        pose_structure: (P,) int64 index into ``trees``; joint_positions: (P, J),
+        zero-padded (radians or metres); ee_position: (P, K, 3) metres, the FK of the
+        stored joint positions, zero-padded (planar: K = 1, z = 0); ee_quaternion:
+        (P, K, 4) (w, x, y, z), ``None`` for planar data; pose_test: (P,) bool (8:2 split).
     """
 
     path: Path
     manifest: dict
     trees: list[KinematicTree]
     n_joints: Tensor
+    n_ee: Tensor
     structure_test: Tensor
     pose_structure: Tensor
-    joint_angles: Tensor
-    ee: Tensor
+    joint_positions: Tensor
+    ee_position: Tensor
+    ee_quaternion: Tensor | None
     pose_test: Tensor
+
+    @property
+    def layout(self) -> str:
+        return str(self.manifest["layout"])
+
+    @property
+    def spatial(self) -> bool:
+        return self.layout == "spatial"
+
+    @property
+    def joint_angles(self) -> Tensor:
+        """The planar pipeline's name for ``joint_positions``."""
+        return self.joint_positions
+
+    @property
+    def ee(self) -> Tensor:
+        """(P, 2): the primary EE in the plane (planar data)."""
+        return self.ee_position[:, 0, :2]
 
     @property
     def n_poses(self) -> int:
@@ -69,7 +75,7 @@ class RobotDataset:
 
     @property
     def max_joints(self) -> int:
-        return int(self.joint_angles.shape[1])
+        return int(self.joint_positions.shape[1])
 
     def pose_indices(self, split: str = "train", structures: str = "train") -> Tensor:
         """Indices of poses in ``split`` (train|test|all) of robots in ``structures``
@@ -85,13 +91,19 @@ class RobotDataset:
         return torch.nonzero(keep).squeeze(-1)
 
 
-def _read_table(path: Path, schema: pa.Schema, root: Path) -> pa.Table:
+def _read_table(path: Path, schema: pa.Schema, root: Path, generation: str | None) -> pa.Table:
     try:
         table = pq.read_table(path)
     except (pa.ArrowException, OSError) as error:
-        raise InputError(f"{path} cannot be read ({error}); {_REGENERATE}") from None
+        raise InputError(f"{path} cannot be read ({error}); {regenerate(root)}") from None
     if not table.schema.equals(schema, check_metadata=False):
-        raise InputError(f"{path} has an unexpected schema; {_REGENERATE}")
+        raise InputError(f"{path} has an unexpected schema; {regenerate(root)}")
+    if generation is not None:
+        found = (table.schema.metadata or {}).get(GENERATION_KEY)
+        if found != generation.encode():
+            raise InputError(f"{path} was made by another generation; {regenerate(root)}")
+    if table.num_rows == 0:
+        raise InputError(f"{path} is empty; {regenerate(root)}")
     return table
 
 
@@ -100,6 +112,23 @@ def _list_column(table: pa.Table, name: str) -> tuple[np.ndarray, np.ndarray]:
     column = table.column(name).combine_chunks()
     offsets = column.offsets.to_numpy()
     return offsets - offsets[0], column.flatten().to_numpy()
+
+
+def _padded(table: pa.Table, name: str, expected: np.ndarray, width: int, where: Path) -> Tensor:
+    """A ragged list<double> column as a zero-padded (R, width) float64 tensor, each row
+    checked to hold ``expected[r]`` finite values."""
+    offsets, values = _list_column(table, name)
+    lengths = np.diff(offsets)
+    if not np.array_equal(lengths, expected):
+        raise InputError(f"{where}: {name} counts do not match the robots")
+    if not np.all(np.isfinite(values)):
+        raise InputError(f"{where}: {name} holds NaN or infinite values")
+    rows = lengths.shape[0]
+    row = np.repeat(np.arange(rows), lengths)
+    col = np.arange(values.shape[0]) - np.repeat(offsets[:-1], lengths)
+    block = torch.zeros(rows, width, dtype=torch.float64)
+    block[_tensor(row), _tensor(col)] = _tensor(values)
+    return block
 
 
 def _tensor(array: np.ndarray) -> Tensor:
@@ -111,22 +140,43 @@ def _is_test(column: pa.ChunkedArray) -> np.ndarray:
     return pc.equal(column, "test").to_numpy(zero_copy_only=False).astype(bool)
 
 
-def _trees_from_table(table: pa.Table) -> list[KinematicTree]:
-    columns = {name: table.column(name).to_pylist() for name in STRUCTURE_SCHEMA.names}
+def _trees(table: pa.Table, layout: str, where: Path) -> list[KinematicTree]:
+    columns = {name: table.column(name).to_pylist() for name in table.column_names}
     trees = []
     for i, sid in enumerate(columns["structure_id"]):
         if sid != i:
-            raise InputError("structures.parquet: expected structure ids 0..S-1 in order")
-        trees.append(
-            KinematicTree(
-                parents=np.asarray(columns["parents"][i]),
-                link_lengths=np.asarray(columns["link_lengths"][i]),
-                joint_lower=np.asarray(columns["joint_lower"][i]),
-                joint_upper=np.asarray(columns["joint_upper"][i]),
-                link_angles=np.asarray(columns["link_angles"][i]),
+            raise InputError(f"{where}: expected structure ids 0..S-1 in order")
+        if layout == "planar":
+            tree = planar_tree(
+                parents=columns["parents"][i],
+                link_lengths=columns["link_lengths"][i],
+                joint_lower=columns["joint_lower"][i],
+                joint_upper=columns["joint_upper"][i],
+                link_angles=columns["link_angles"][i],
                 name=f"robot_{sid}",
             )
-        )
+        else:
+            types = columns["joint_types"][i]
+            if any(t not in JOINT_TYPES for t in types):
+                raise InputError(f"{where}: unknown joint type in robot {sid}")
+            tree = KinematicTree(
+                parents=np.asarray(columns["parents"][i]),
+                joint_types=np.asarray([JOINT_TYPES.index(t) for t in types]),
+                origin_xyz=np.asarray(columns["origin_xyz"][i]),
+                origin_rotation=np.asarray(columns["origin_rotation"][i]),
+                axis=np.asarray(columns["axis"][i]),
+                joint_lower=np.asarray(columns["joint_lower"][i]),
+                joint_upper=np.asarray(columns["joint_upper"][i]),
+                mimic_source=np.asarray(columns["mimic_source"][i]),
+                mimic_multiplier=np.asarray(columns["mimic_multiplier"][i]),
+                mimic_offset=np.asarray(columns["mimic_offset"][i]),
+                joint_names=tuple(columns["node_joint_names"][i]),
+                link_names=tuple(columns["node_link_names"][i]),
+                name=columns["name"][i],
+            )
+        if tree.n_joints != columns["n_joints"][i]:
+            raise InputError(f"{where}: robot {sid} has {tree.n_joints} joints, not n_joints")
+        trees.append(tree)
     return trees
 
 
@@ -135,9 +185,10 @@ def load_dataset(
 ) -> RobotDataset:
     """Load the dataset at ``path`` into contiguous tensors.
 
-    Checks the schema version, that generation completed, and (``verify``) each file's
-    sha256 against the manifest. Shards are copied one at a time into preallocated
-    tensors, so the paper-scale set (30M poses) loads in well under 2 GB.
+    Checks the schema version, that generation completed, each file's sha256 against the
+    manifest (``verify``), each shard's generation, and every value. Shards are copied
+    one at a time into preallocated tensors, so the paper-scale set (30M poses) loads in
+    well under 2 GB.
 
     Raises:
         InputError: missing, incomplete, truncated, edited or foreign directories.
@@ -146,48 +197,66 @@ def load_dataset(
     manifest = read_manifest(root)
     if not manifest.get("complete"):
         raise InputError(
-            f"{root}: generation did not finish; run the same `robot-embed generate` "
-            "command again to complete it"
+            f"{root}: generation did not finish; run `robot-embed generate --out {root}` "
+            "to complete it"
         )
-    files = manifest.get("files", {})
+    files, layout, generation = manifest["files"], manifest["layout"], manifest["generation"]
     for name, digest in files.items():
         file = root / name
         if not file.is_file():
-            raise InputError(f"{root}: {name} is missing; {_REGENERATE}")
+            raise InputError(f"{root}: {name} is missing; {regenerate(root)}")
         if verify and sha256_file(file) != digest:
             raise InputError(
-                f"{root}: {name} was truncated or edited (sha256 mismatch); {_REGENERATE}"
+                f"{root}: {name} was truncated or edited (sha256 mismatch); {regenerate(root)}"
             )
-    structures = _read_table(root / "structures.parquet", STRUCTURE_SCHEMA, root)
-    trees = _trees_from_table(structures)
-    n_joints = torch.tensor(structures.column("n_joints").to_numpy())
+    structures_schema, poses_schema = SCHEMAS[layout]
+    structures = _read_table(root / "structures.parquet", structures_schema, root, None)
+    try:
+        trees = _trees(structures, layout, root / "structures.parquet")
+    except InputError as error:
+        raise InputError(f"{error}; {regenerate(root)}") from None
+    n_joints = torch.as_tensor([t.n_joints for t in trees])
+    n_ee = torch.as_tensor([len(t.end_effectors) for t in trees])
     structure_test = _tensor(_is_test(structures.column("split_structure")))
     shard_names = sorted(name for name in files if name.startswith("poses/"))
+    if not shard_names:
+        raise InputError(f"{root}: the manifest lists no pose shards; {regenerate(root)}")
     sizes = [pq.read_metadata(root / name).num_rows for name in shard_names]
-    total, max_joints = sum(sizes), int(n_joints.max())
+    total, width, ees = sum(sizes), int(n_joints.max()), int(n_ee.max())
     pose_structure = torch.empty(total, dtype=torch.int64)
-    joint_angles = torch.zeros(total, max_joints, dtype=dtype)
-    ee = torch.empty(total, 2, dtype=dtype)
+    joint_positions = torch.zeros(total, width, dtype=dtype)
+    ee_position = torch.zeros(total, ees, 3, dtype=dtype)
+    ee_quaternion = torch.zeros(total, ees, 4, dtype=dtype) if layout == "spatial" else None
     pose_test = torch.empty(total, dtype=torch.bool)
     start = 0
     for name, size in zip(shard_names, sizes, strict=True):
-        table = _read_table(root / name, POSE_SCHEMA, root)
+        where = root / name
+        table = _read_table(where, poses_schema, root, generation)
         rows = slice(start, start + size)
         sid = table.column("structure_id").to_numpy()
-        if sid.size and (sid.min() < 0 or sid.max() >= len(trees)):
-            raise InputError(f"{root / name}: structure ids outside 0..{len(trees) - 1}")
+        if sid.min() < 0 or sid.max() >= len(trees):
+            raise InputError(
+                f"{where}: structure ids outside 0..{len(trees) - 1}; {regenerate(root)}"
+            )
         pose_structure[rows] = _tensor(sid)
-        offsets, values = _list_column(table, "joint_angles")
-        lengths = np.diff(offsets)
-        if not np.array_equal(lengths, n_joints.numpy()[sid]):
-            raise InputError(f"{root / name}: joint-angle counts do not match the robots")
-        row = np.repeat(np.arange(size), lengths)
-        col = np.arange(values.shape[0]) - np.repeat(offsets[:-1], lengths)
-        block = torch.zeros(size, max_joints, dtype=torch.float64)
-        block[_tensor(row), _tensor(col)] = _tensor(values)
-        joint_angles[rows] = block.to(dtype)
-        ee[rows, 0] = _tensor(table.column("ee_x").to_numpy()).to(dtype)
-        ee[rows, 1] = _tensor(table.column("ee_y").to_numpy()).to(dtype)
+        joints, counts = n_joints.numpy()[sid], n_ee.numpy()[sid]
+        if layout == "planar":
+            joint_positions[rows] = _padded(table, "joint_angles", joints, width, where).to(dtype)
+            xy = np.stack([table.column("ee_x").to_numpy(), table.column("ee_y").to_numpy()], -1)
+            if not np.all(np.isfinite(xy)):
+                raise InputError(
+                    f"{where}: EE positions hold NaN or infinite values; {regenerate(root)}"
+                )
+            ee_position[rows, 0, :2] = _tensor(xy).to(dtype)
+        else:
+            assert ee_quaternion is not None
+            joint_positions[rows] = _padded(table, "joint_positions", joints, width, where).to(
+                dtype
+            )
+            xyz = _padded(table, "ee_xyz", 3 * counts, 3 * ees, where)
+            ee_position[rows] = xyz.view(size, ees, 3).to(dtype)
+            quat = _padded(table, "ee_quat_wxyz", 4 * counts, 4 * ees, where)
+            ee_quaternion[rows] = quat.view(size, ees, 4).to(dtype)
         pose_test[rows] = _tensor(_is_test(table.column("split")))
         start += size
     return RobotDataset(
@@ -195,9 +264,11 @@ def load_dataset(
         manifest=manifest,
         trees=trees,
         n_joints=n_joints,
+        n_ee=n_ee,
         structure_test=structure_test,
         pose_structure=pose_structure,
-        joint_angles=joint_angles,
-        ee=ee,
+        joint_positions=joint_positions,
+        ee_position=ee_position,
+        ee_quaternion=ee_quaternion,
         pose_test=pose_test,
     )

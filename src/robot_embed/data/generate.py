@@ -1,139 +1,68 @@
-"""`robot-embed generate`: the paper's reacher dataset, exact and reproducible.
+"""`robot-embed generate`: datasets of robots and their poses, exact and reproducible.
 
-Layout of a dataset directory (DESIGN.md, "Dataset on disk"):
+Layout of a dataset directory (see :mod:`.schema`)::
 
-    manifest.json            schema version, generator config, counts, sha256 per file
+    manifest.json            schema, generator config, generation id, sha256 per file
     structures.parquet       one row per robot
-    poses/part-NNNNN.parquet one row per pose; a shard holds whole robots of one joint count
-    urdf/<structure_id>.urdf every robot, loadable by PyBullet
+    poses/part-NNNNN.parquet one row per pose; a shard holds whole robots of one size
+    urdf/<structure_id>.urdf every robot, loadable by PyBullet and Pinocchio
 
 Every shard depends only on the config and its own index (its own seeds, one torch
-thread), so the bytes are the same whatever ``workers`` is, and a killed run resumes by
-computing the shards that are missing. Each file is written to a temporary name and
-renamed into place; ``manifest.json`` says ``complete: true`` only after every shard and
-its hash are in.
+thread), so the bytes are the same whatever ``workers`` is. The manifest is a journal:
+each shard's sha256 enters it as the shard lands, and a rerun trusts a shard only if its
+bytes hash to the journal's entry and its metadata names this generation; anything else
+(a truncated, edited or foreign shard, a URDF edited by hand) is made again. So a killed
+run resumes without losing or duplicating work, and a damaged dataset is repaired to the
+same bytes as a clean run. Every write is a temporary file renamed into place, and
+``complete: true`` appears only once every file is in and verified.
 """
 
 from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
-from multiprocessing import get_context
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
-from torch import Tensor
 
 from robot_embed import __version__
-from robot_embed.errors import InputError, check_same_settings
-from robot_embed.io import atomic_write, atomic_write_json, sha256_file
-from robot_embed.kinematics.collision import self_collides
-from robot_embed.kinematics.fk import TreeGroup
-from robot_embed.kinematics.ik import (
-    BACKENDS,
-    IKSettings,
-    sample_targets,
-    solve_ik,
-    workspace_radii,
+from robot_embed.configs import PRESETS, GenerateConfig
+from robot_embed.data.poses import Poses, acceptance_rate, generate_poses
+from robot_embed.data.schema import (
+    GENERATION_KEY,
+    MANIFEST,
+    SCHEMA_VERSION,
+    SCHEMAS,
+    generation_id,
+    read_manifest,
 )
-from robot_embed.robots.tree import KinematicTree, reacher
-from robot_embed.robots.urdf import write_urdf
+from robot_embed.data.workers import run_parallel
+from robot_embed.errors import InputError, check_same_settings
+from robot_embed.io import atomic_write, atomic_write_bytes, atomic_write_json, sha256_file
+from robot_embed.kinematics.fk import TreeGroup, group_trees
+from robot_embed.robots.families import sample_family, sample_reachers
+from robot_embed.robots.tree import JOINT_TYPES, KinematicTree
+from robot_embed.robots.urdf import read_urdf, read_urdf_bytes, to_urdf
+from robot_embed.seeds import mixed_seed, stream_seed
 
-SCHEMA_VERSION = 1
 #: About this many poses go into one shard.
 POSES_PER_SHARD = 250_000
+#: A request whose pilot keeps fewer poses than this is refused before any work.
+MIN_ACCEPTANCE = 0.005
+_ATTEMPTS = 3
 
-PRESETS: dict[str, dict[str, int]] = {
-    "quick": {"robots_per_joint": 200, "poses_per_robot": 500},
-    "paper": {"robots_per_joint": 1000, "poses_per_robot": 10_000},
-}
-
-STRUCTURE_SCHEMA = pa.schema(
-    [
-        ("structure_id", pa.int64()),
-        ("n_joints", pa.int64()),
-        ("parents", pa.list_(pa.int64())),
-        ("link_lengths", pa.list_(pa.float64())),
-        ("link_angles", pa.list_(pa.float64())),
-        ("joint_lower", pa.list_(pa.float64())),
-        ("joint_upper", pa.list_(pa.float64())),
-        ("split_structure", pa.string()),
-    ]
-)
-POSE_SCHEMA = pa.schema(
-    [
-        ("structure_id", pa.int64()),
-        ("joint_angles", pa.list_(pa.float64())),
-        ("ee_x", pa.float64()),
-        ("ee_y", pa.float64()),
-        ("split", pa.string()),
-    ]
-)
-
-
-@dataclass(frozen=True)
-class GenerateConfig:
-    """Everything that determines a dataset's bytes (``workers`` does not)."""
-
-    joints: tuple[int, ...] = (2, 3, 4)
-    robots_per_joint: int = 200
-    poses_per_robot: int = 500
-    link_length: tuple[float, float] = (0.1, 0.4)
-    joint_limit_deg: float = 170.0
-    ik: str = "native"
-    seed: int = 0
-    test_fraction: float = 0.2
-    heldout_robot_fraction: float = 0.1
-    tolerance: float = 1e-6
-    capsule_radius: float = 0.01
-    schema_version: int = field(default=SCHEMA_VERSION)
-
-    def __post_init__(self) -> None:
-        if not self.joints or min(self.joints) < 1:
-            raise InputError(f"expected joint counts >= 1 (got {list(self.joints)})")
-        if self.robots_per_joint < 1 or self.poses_per_robot < 1:
-            raise InputError("expected --robots-per-joint and --poses-per-robot >= 1")
-        low, high = self.link_length
-        if not 0 < low <= high:
-            raise InputError(
-                f"expected --link-length LOW:HIGH with 0 < LOW <= HIGH (got {low}:{high})"
-            )
-        if not 0 < self.joint_limit_deg <= 180:
-            raise InputError(
-                f"expected a joint limit in (0, 180] degrees (got {self.joint_limit_deg})"
-            )
-        if self.ik not in BACKENDS:
-            raise InputError(f"unknown --ik {self.ik!r}; expected one of {', '.join(BACKENDS)}")
-        for name in ("test_fraction", "heldout_robot_fraction"):
-            if not 0 <= getattr(self, name) < 1:
-                raise InputError(f"expected --{name.replace('_', '-')} in [0, 1)")
-        if self.tolerance <= 0 or self.capsule_radius < 0:
-            raise InputError("expected a tolerance > 0 and a capsule radius >= 0")
-
-    def to_json(self) -> dict:
-        payload = asdict(self)
-        payload["joints"] = list(self.joints)
-        payload["link_length"] = list(self.link_length)
-        return payload
-
-    @classmethod
-    def from_json(cls, payload: dict) -> GenerateConfig:
-        data = dict(payload)
-        data["joints"] = tuple(data["joints"])
-        data["link_length"] = tuple(data["link_length"])
-        return cls(**data)
+__all__ = ["PRESETS", "GenerateConfig", "generate_dataset"]
 
 
 @dataclass(frozen=True)
 class Shard:
     index: int
-    n_joints: int
+    size: int
     structure_ids: tuple[int, ...]
 
     @property
@@ -141,151 +70,228 @@ class Shard:
         return f"poses/part-{self.index:05d}.parquet"
 
 
-def make_structures(config: GenerateConfig) -> tuple[list[KinematicTree], np.ndarray]:
-    """The robots (ids 0..S-1, joint counts in order) and their ``split_structure``."""
+# ---------------------------------------------------------------------- robots
+def urdf_sources(config: GenerateConfig) -> dict[str, str]:
+    """sha256 of each of the user's URDF files (they are part of the generation)."""
+    import hashlib
+
+    return {path: hashlib.sha256(read_urdf_bytes(path)).hexdigest() for path in config.urdf}
+
+
+def make_structures(config: GenerateConfig) -> tuple[list[KinematicTree], np.ndarray, list[int]]:
+    """The robots (ids 0..S-1, sizes in order), their ``split_structure`` and sizes."""
     rng = np.random.default_rng([config.seed, 0])
-    limit = math.radians(config.joint_limit_deg)
     trees: list[KinematicTree] = []
-    for n in config.joints:
-        lengths = rng.uniform(*config.link_length, size=(config.robots_per_joint, n))
-        trees += [
-            reacher(row, limit, name=f"reacher{n}_{len(trees) + k}")
-            for k, row in enumerate(lengths)
-        ]
+    sizes: list[int] = []
+    if config.family == "urdf":
+        trees = [read_urdf(path, config.ee) for path in config.urdf]
+        sizes = [1] * len(trees)
+    for size in config.sizes if config.family != "urdf" else ():
+        count = config.robots_per_joint
+        if config.family == "reacher":
+            assert config.link_length is not None and config.joint_limit_deg is not None
+            limit = math.radians(config.joint_limit_deg)
+            trees += sample_reachers(size, count, rng, config.link_length, limit, len(trees))
+        else:
+            trees += sample_family(config.family, size, count, rng, len(trees))
+        sizes += [size] * count
     heldout = rng.random(len(trees)) < config.heldout_robot_fraction
-    return trees, np.where(heldout, "test", "train")
+    return trees, np.where(heldout, "test", "train"), sizes
 
 
-def plan_shards(config: GenerateConfig) -> list[Shard]:
+def plan_shards(config: GenerateConfig, sizes: list[int] | None = None) -> list[Shard]:
+    """Shards of whole robots of one size each, about :data:`POSES_PER_SHARD` poses."""
+    if sizes is None:
+        sizes = (
+            [1] * len(config.urdf)
+            if config.family == "urdf"
+            else [s for s in config.sizes for _ in range(config.robots_per_joint)]
+        )
     per_shard = max(1, POSES_PER_SHARD // config.poses_per_robot)
     shards: list[Shard] = []
     start = 0
-    for n in config.joints:
-        ids = range(start, start + config.robots_per_joint)
-        for offset in range(0, config.robots_per_joint, per_shard):
-            chunk = tuple(ids[offset : offset + per_shard])
-            shards.append(Shard(len(shards), n, chunk))
-        start += config.robots_per_joint
+    while start < len(sizes):
+        end = start
+        while end < len(sizes) and sizes[end] == sizes[start] and end - start < per_shard:
+            end += 1
+        shards.append(Shard(len(shards), sizes[start], tuple(range(start, end))))
+        start = end
     return shards
 
 
-def structures_table(trees: list[KinematicTree], split: np.ndarray) -> pa.Table:
-    return pa.table(
-        {
-            "structure_id": np.arange(len(trees), dtype=np.int64),
-            "n_joints": np.asarray([t.n_joints for t in trees], dtype=np.int64),
+def structures_table(
+    trees: list[KinematicTree], split: np.ndarray, config: GenerateConfig
+) -> pa.Table:
+    ids = np.arange(len(trees), dtype=np.int64)
+    joints = np.asarray([t.n_joints for t in trees], dtype=np.int64)
+    if not config.spatial:
+        structures, _ = SCHEMAS["planar"]
+        columns: dict = {
+            "structure_id": ids,
+            "n_joints": joints,
             "parents": [t.parents.tolist() for t in trees],
             "link_lengths": [t.link_lengths.tolist() for t in trees],
-            "link_angles": [t.link_angles.tolist() for t in trees],
+            "link_angles": [t.frame_yaw.tolist() for t in trees],
             "joint_lower": [t.joint_lower.tolist() for t in trees],
             "joint_upper": [t.joint_upper.tolist() for t in trees],
             "split_structure": split.tolist(),
-        },
-        schema=STRUCTURE_SCHEMA,
-    )
+        }
+        return pa.table(columns, schema=structures)
+    structures, _ = SCHEMAS["spatial"]
+    columns = {
+        "structure_id": ids,
+        "name": [t.name for t in trees],
+        "family": [config.family] * len(trees),
+        "n_joints": joints,
+        "parents": [t.parents.tolist() for t in trees],
+        "joint_types": [[JOINT_TYPES[k] for k in t.joint_types] for t in trees],
+        "node_joint_names": [list(t.joint_names) for t in trees],
+        "node_link_names": [list(t.link_names) for t in trees],
+        "joint_names": [list(t.dof_names) for t in trees],
+        "ee_links": [list(t.ee_links) for t in trees],
+        "origin_xyz": [t.origin_xyz.reshape(-1).tolist() for t in trees],
+        "origin_rotation": [t.origin_rotation.reshape(-1).tolist() for t in trees],
+        "axis": [t.axis.reshape(-1).tolist() for t in trees],
+        "joint_lower": [t.joint_lower.tolist() for t in trees],
+        "joint_upper": [t.joint_upper.tolist() for t in trees],
+        "mimic_source": [t.mimic_source.tolist() for t in trees],
+        "mimic_multiplier": [t.mimic_multiplier.tolist() for t in trees],
+        "mimic_offset": [t.mimic_offset.tolist() for t in trees],
+        "split_structure": split.tolist(),
+    }
+    return pa.table(columns, schema=structures)
 
 
-def accept_poses(
-    group: TreeGroup, robot: Tensor, targets: Tensor, joint_angles: Tensor, config: GenerateConfig
-) -> tuple[Tensor, Tensor]:
-    """The acceptance rule: FK within tolerance of the target, inside the joint limits (the
-    angles already wrapped), and no two non-adjacent links in collision.
-
-    Returns (kept (B,) bool, EE (B, 2) = FK of ``joint_angles``).
-    """
-    positions = group.positions(robot, joint_angles)
-    ee = positions[:, group.ee]
-    q_nodes = group.node_angles(joint_angles)
-    within = ((q_nodes >= group.lower[robot]) & (q_nodes <= group.upper[robot])).all(-1)
-    kept = (
-        (torch.linalg.vector_norm(ee - targets, dim=-1) <= config.tolerance)
-        & within
-        & ~self_collides(positions, group.trees[0].parents, config.capsule_radius)
-    )
-    return kept, ee
+# ---------------------------------------------------------------------- shards
+def _list_array(values: np.ndarray) -> pa.ListArray:
+    """(R, W) → a list<double> column of R rows of W values."""
+    flat = values.reshape(values.shape[0], -1)
+    offsets = np.arange(0, flat.size + 1, max(flat.shape[1], 1), dtype=np.int32)
+    return pa.ListArray.from_arrays(pa.array(offsets), pa.array(flat.reshape(-1)))
 
 
-def generate_poses(
-    trees: list[KinematicTree], config: GenerateConfig, shard_index: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Exactly ``poses_per_robot`` kept poses for each tree (all of one topology).
-
-    Returns (robot index (P,), joint angles (P, J), EE (P, 2)), robots in order.
-    """
-    group = TreeGroup.from_trees(trees)
-    generator = torch.Generator().manual_seed(config.seed * 1_000_003 + shard_index)
-    settings = IKSettings(tolerance=config.tolerance)
-    r_min, r_max = workspace_radii(group, generator)
-    need = np.full(len(trees), config.poses_per_robot)
-    kept: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    oversample = 1.15
-    for _ in range(100):
-        if not need.any():
-            break
-        counts = np.ceil(need * oversample).astype(np.int64) + (need > 0)
-        robot = torch.repeat_interleave(torch.arange(len(trees)), torch.as_tensor(counts))
-        targets = sample_targets(r_min[robot], r_max[robot], generator)
-        result = solve_ik(group, robot, targets, generator, settings, backend=config.ik)
-        ok_t, ee = accept_poses(group, robot, targets, result.joint_angles, config)
-        ok = ok_t.numpy()
-        robot_np = robot.numpy()
-        # Keep the first `need[r]` good poses of each robot, in sampling order.
-        ok_before = np.concatenate([[0], np.cumsum(ok)])
-        block_start = np.concatenate([[0], np.cumsum(counts)[:-1]])
-        rank = ok_before[:-1] - ok_before[block_start][robot_np]  # good poses before, per robot
-        take = ok & (rank < need[robot_np])
-        kept.append((robot_np[take], result.joint_angles.numpy()[take], ee.numpy()[take]))
-        need -= np.bincount(robot_np[take], minlength=len(trees))
-        oversample = min(4.0, oversample * 1.5)
-    if need.any():
-        bad = int(np.flatnonzero(need)[0])
-        raise RuntimeError(f"IK could not fill robot {trees[bad].name}; is its workspace empty?")
-    robot = np.concatenate([k[0] for k in kept])
+def shard_poses(config: GenerateConfig, shard: Shard, trees: list[KinematicTree]) -> Poses:
+    """The kept poses of a shard's robots: one group per topology, each with its own
+    generator, results in robot order."""
+    groups = group_trees(trees)
+    parts: list[tuple[np.ndarray, Poses]] = []
+    for g, members in enumerate(groups):
+        group = TreeGroup.from_trees([trees[i] for i in members])
+        if len(groups) == 1 and not config.spatial:  # the planar shards' own formula
+            seed = stream_seed(config.seed, "shard", shard.index)
+        else:
+            seed = mixed_seed(config.seed, 2, shard.index, g)
+        generator = torch.Generator().manual_seed(seed)
+        parts.append((np.asarray(members), generate_poses(group, config, generator)))
+    robot = np.concatenate([members[p.robot] for members, p in parts])
     order = np.argsort(robot, kind="stable")
-    return (
+    width = max(p.joint_positions.shape[1] for _, p in parts)
+    ees = max(p.ee_position.shape[1] for _, p in parts)
+    if len(parts) == 1:
+        return Poses(
+            robot, parts[0][1].joint_positions, parts[0][1].ee_position, parts[0][1].ee_quaternion
+        )
+
+    def padded(key: str, shape: tuple[int, ...]) -> np.ndarray:
+        blocks = []
+        for _, p in parts:
+            value = getattr(p, key)
+            block = np.full((value.shape[0], *shape), np.nan)
+            block[(slice(None), *(slice(0, s) for s in value.shape[1:]))] = value
+            blocks.append(block)
+        return np.concatenate(blocks)[order]
+
+    return Poses(
         robot[order],
-        np.concatenate([k[1] for k in kept])[order],
-        np.concatenate([k[2] for k in kept])[order],
+        padded("joint_positions", (width,)),
+        padded("ee_position", (ees, 3)),
+        padded("ee_quaternion", (ees, 4)),
     )
 
 
-def build_shard(config: GenerateConfig, shard: Shard, trees: list[KinematicTree]) -> pa.Table:
-    robot, angles, ee = generate_poses(trees, config, shard.index)
+def build_shard(
+    config: GenerateConfig, shard: Shard, trees: list[KinematicTree], generation: str
+) -> pa.Table:
+    poses = shard_poses(config, shard, trees)
     split_rng = np.random.default_rng([config.seed, 1, shard.index])
-    split = np.where(split_rng.random(robot.shape[0]) < config.test_fraction, "test", "train")
-    ids = np.asarray(shard.structure_ids, dtype=np.int64)[robot]
-    offsets = np.arange(0, angles.size + 1, angles.shape[1], dtype=np.int32)
-    joint_angles = pa.ListArray.from_arrays(pa.array(offsets), pa.array(angles.reshape(-1)))
-    return pa.table(
-        {
+    split = np.where(split_rng.random(poses.robot.shape[0]) < config.test_fraction, "test", "train")
+    ids = np.asarray(shard.structure_ids, dtype=np.int64)[poses.robot]
+    metadata = {GENERATION_KEY: generation.encode()}
+    if not config.spatial:
+        _, schema = SCHEMAS["planar"]
+        columns: dict = {
             "structure_id": ids,
-            "joint_angles": joint_angles,
-            "ee_x": ee[:, 0],
-            "ee_y": ee[:, 1],
+            "joint_angles": _list_array(poses.joint_positions),
+            "ee_x": poses.ee_position[:, 0, 0],
+            "ee_y": poses.ee_position[:, 0, 1],
             "split": split.tolist(),
-        },
-        schema=POSE_SCHEMA,
-    )
+        }
+        return pa.table(columns, schema=schema.with_metadata(metadata))
+    _, schema = SCHEMAS["spatial"]
+    joints = [trees[i].n_joints for i in range(len(trees))]
+    ees = [len(trees[i].end_effectors) for i in range(len(trees))]
+    local = poses.robot
+    columns = {
+        "structure_id": ids,
+        "joint_positions": _ragged(poses.joint_positions, np.asarray(joints)[local], 1),
+        "ee_xyz": _ragged(poses.ee_position, np.asarray(ees)[local], 3),
+        "ee_quat_wxyz": _ragged(poses.ee_quaternion, np.asarray(ees)[local], 4),
+        "split": split.tolist(),
+    }
+    return pa.table(columns, schema=schema.with_metadata(metadata))
 
 
-def _write_table(table: pa.Table, path: Path) -> None:
-    atomic_write(path, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
+def _ragged(values: np.ndarray | None, counts: np.ndarray, width: int) -> pa.ListArray:
+    """Rows of ``values`` (R, C[, width]) cut to ``counts[r]`` entries each, as list<double>."""
+    assert values is not None
+    flat = values.reshape(values.shape[0], -1)
+    if np.all(counts * width == flat.shape[1]):
+        return _list_array(flat)
+    keep = np.arange(flat.shape[1])[None, :] < (counts * width)[:, None]
+    offsets = np.concatenate([[0], np.cumsum(counts * width)]).astype(np.int32)
+    return pa.ListArray.from_arrays(pa.array(offsets), pa.array(flat[keep]))
 
 
-def _run_shard(args: tuple[GenerateConfig, Shard, list[KinematicTree], str]) -> tuple[int, int]:
-    """Worker entry point: build one shard and write it atomically."""
-    config, shard, trees, out = args
+def _write_table(table: pa.Table, path: Path) -> str:
+    """Write ``table`` atomically; returns the sha256 of the bytes written."""
+    digest = {}
+
+    def write(tmp: Path) -> None:
+        pq.write_table(table, tmp, compression="zstd")
+        digest["sha256"] = sha256_file(tmp)
+
+    atomic_write(path, write)
+    return digest["sha256"]
+
+
+def _run_shard(
+    args: tuple[GenerateConfig, Shard, list[KinematicTree], str, str],
+) -> tuple[int, int, str]:
+    """Worker entry point: build one shard and write it atomically; (index, rows, sha256)."""
+    config, shard, trees, out, generation = args
     torch.set_num_threads(1)  # bytes must not depend on thread count
-    table = build_shard(config, shard, trees)
-    _write_table(table, Path(out) / shard.filename)
-    return shard.index, table.num_rows
+    table = build_shard(config, shard, trees, generation)
+    return shard.index, table.num_rows, _write_table(table, Path(out) / shard.filename)
 
 
-def check_output_dir(out: Path, config: GenerateConfig) -> None:
-    manifest_path = out / "manifest.json"
-    if manifest_path.exists():
-        from robot_embed.data.dataset import read_manifest
+def shard_is_good(path: Path, digest: str | None, generation: str) -> bool:
+    """The shard's bytes hash to the journal's ``digest`` and it names ``generation``."""
+    if digest is None or not path.is_file():
+        return False
+    try:
+        if sha256_file(path) != digest:
+            return False
+        metadata = pq.read_metadata(path).metadata or {}
+    except (OSError, pa.ArrowException):
+        return False
+    return metadata.get(GENERATION_KEY) == generation.encode()
 
+
+# ---------------------------------------------------------------------- the directory
+def check_output_dir(out: Path, config: GenerateConfig) -> dict | None:
+    """The manifest of a dataset at ``out`` made with the same settings (``None`` for a new
+    folder); refuses a folder of another kind or another generation."""
+    if (out / MANIFEST).exists():
         manifest = read_manifest(out)
         try:
             previous = GenerateConfig.from_json(manifest["config"])
@@ -298,81 +304,158 @@ def check_output_dir(out: Path, config: GenerateConfig) -> None:
             config.to_json(),
             previous.to_json(),
             "generated",
-            "choose another --out or delete it",
+            "choose another --out, or rerun with only --out to repair it with its own settings",
         )
-    elif out.exists() and any(out.iterdir()):
+        return manifest
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise InputError(f"{out} exists and is not a robot-embed dataset; choose another --out")
+    return None
+
+
+def stored_config(out: Path) -> GenerateConfig:
+    """The config a dataset at ``out`` was generated with (to repair or finish it)."""
+    manifest = read_manifest(out)
+    try:
+        return GenerateConfig.from_json(manifest["config"])
+    except (KeyError, TypeError, InputError):
+        raise InputError(f"{out} holds a dataset this version cannot read") from None
+
+
+def check_feasible(config: GenerateConfig, trees: list[KinematicTree], sizes: list[int]) -> None:
+    """Refuse, before any write, a request whose poses the acceptance rule cannot fill:
+    a pilot of 256 candidates on up to 4 robots of each size (its own generator)."""
+    generator = torch.Generator().manual_seed(mixed_seed(config.seed, 3))
+    for size in sorted(set(sizes)):
+        members = [i for i, s in enumerate(sizes) if s == size][:4]
+        for group_members in group_trees([trees[i] for i in members]):
+            group = TreeGroup.from_trees([trees[members[i]] for i in group_members])
+            rate = acceptance_rate(group, config, generator)
+            if rate < MIN_ACCEPTANCE:
+                what = group.trees[0].name
+                raise InputError(
+                    f"{what}: only {100 * rate:.2f}% of candidate poses pass the acceptance "
+                    f"rule (IK within {config.tolerance:g} m, joint limits, no self-collision "
+                    f"at capsule radius {config.capsule_radius:g} m); use fewer joints or a "
+                    "smaller --capsule-radius"
+                )
 
 
 def generate_dataset(
     out: str | Path,
-    config: GenerateConfig,
+    config: GenerateConfig | None = None,
     workers: int = 1,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict:
-    """Generate (or finish) the dataset at ``out``; returns the manifest.
+    """Generate, finish or repair the dataset at ``out``; returns the manifest.
 
+    ``config=None`` reuses the settings of the dataset already at ``out``.
     ``progress(shards_done, poses_in_shard)`` is called as shards complete.
     """
     out = Path(out)
-    if workers < 1:
+    if not isinstance(workers, int) or workers < 1:
         raise InputError(f"expected --workers >= 1 (got {workers})")
-    check_output_dir(out, config)
-    trees, split = make_structures(config)
-    shards = plan_shards(config)
+    config = config or stored_config(out)
+    previous = check_output_dir(out, config)
+    sources = urdf_sources(config)
+    generation = generation_id(config.to_json(), sources)
+    trees, split, sizes = make_structures(config)
+    shards = plan_shards(config, sizes)
+    if previous is None:
+        check_feasible(config, trees, sizes)  # an impossible request writes nothing
+    journal: dict[str, str] = dict(previous["files"]) if previous else {}
     manifest = {
         "schema_version": SCHEMA_VERSION,
         "package_version": __version__,
         "config": config.to_json(),
+        "layout": "spatial" if config.spatial else "planar",
+        "generation": generation,
+        "sources": sources,
         "complete": False,
         "n_structures": len(trees),
         "n_shards": len(shards),
+        "max_nodes": max(t.n_nodes for t in trees),
+        "max_joints": max(t.n_joints for t in trees),
+        "max_end_effectors": max(len(t.end_effectors) for t in trees),
+        "files": journal,
     }
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out / "manifest.json", manifest)
-    _write_table(structures_table(trees, split), out / "structures.parquet")
-    for i, tree in enumerate(trees):
-        path = out / "urdf" / f"{i}.urdf"
-        if not path.exists():
-            write_urdf(tree, path, config.capsule_radius)
-    todo = [s for s in shards if not (out / s.filename).exists()]
+    atomic_write_json(out / MANIFEST, manifest)
+    static = {"structures.parquet": _table_bytes(structures_table(trees, split, config))}
+    static.update(
+        {f"urdf/{i}.urdf": to_urdf(t, config.capsule_radius).encode() for i, t in enumerate(trees)}
+    )
+    for name, data in static.items():
+        path = out / name
+        if not (path.is_file() and path.stat().st_size == len(data) and path.read_bytes() == data):
+            atomic_write_bytes(path, data)
+        journal[name] = _sha256(data)
+    todo = [
+        s
+        for s in shards
+        if not shard_is_good(out / s.filename, journal.get(s.filename), generation)
+    ]
     if progress is not None:
-        for _ in range(len(shards) - len(todo)):
-            progress(1, 0)
-    jobs = [(config, shard, [trees[i] for i in shard.structure_ids], str(out)) for shard in todo]
+        progress(len(shards) - len(todo), 0)
+    for attempt in range(_ATTEMPTS + 1):
+        if not todo:
+            break
+        if attempt == _ATTEMPTS:
+            raise InputError(
+                f"{out}: shards keep changing while generating; is another generate writing here?"
+            )
+        for shard in todo:
+            journal.pop(shard.filename, None)
+        jobs = [
+            (config, s, [trees[i] for i in s.structure_ids], str(out), generation) for s in todo
+        ]
+        for index, rows, digest in _run(jobs, workers):
+            journal[shards[index].filename] = digest
+            atomic_write_json(out / MANIFEST, manifest)
+            if progress is not None and attempt == 0:
+                progress(1, rows)
+        # A shard replaced behind our back (an orphan of another run) fails this check.
+        todo = [
+            s
+            for s in todo
+            if not shard_is_good(out / s.filename, journal.get(s.filename), generation)
+        ]
+    counts: dict[str, int] = {}
+    for shard in shards:
+        rows = pq.read_metadata(out / shard.filename).num_rows
+        counts[str(shard.size)] = counts.get(str(shard.size), 0) + rows
+    manifest.update(
+        complete=True,
+        poses_per_size=counts,
+        n_poses=sum(counts.values()),
+        robots_per_size={str(s): sizes.count(s) for s in sorted(set(sizes))},
+        heldout_structures=int((split == "test").sum()),
+    )
+    atomic_write_json(out / MANIFEST, manifest)
+    return manifest
+
+
+def _run(jobs: list, workers: int) -> Iterator[tuple[int, int, str]]:
     if workers == 1 or len(jobs) <= 1:
         threads = torch.get_num_threads()
         try:
             for job in jobs:
-                _, rows = _run_shard(job)
-                if progress is not None:
-                    progress(1, rows)
+                yield _run_shard(job)
         finally:
             torch.set_num_threads(threads)
-    else:
-        context = get_context("spawn")
-        with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=context) as pool:
-            for _, rows in pool.map(_run_shard, jobs):
-                if progress is not None:
-                    progress(1, rows)
-    counts: dict[str, int] = {}
-    files = {"structures.parquet": sha256_file(out / "structures.parquet")}
-    for shard in shards:
-        files[shard.filename] = sha256_file(out / shard.filename)
-        rows = pq.read_metadata(out / shard.filename).num_rows
-        counts[str(shard.n_joints)] = counts.get(str(shard.n_joints), 0) + rows
-    for i in range(len(trees)):
-        files[f"urdf/{i}.urdf"] = sha256_file(out / "urdf" / f"{i}.urdf")
-    manifest.update(
-        complete=True,
-        files=files,
-        poses_per_joint_count=counts,
-        n_poses=sum(counts.values()),
-        robots_per_joint_count={str(n): config.robots_per_joint for n in config.joints},
-        heldout_structures=int((split == "test").sum()),
-    )
-    atomic_write_json(out / "manifest.json", manifest)
-    return manifest
+        return
+    yield from run_parallel(_run_shard, jobs, min(workers, len(jobs)))
+
+
+def _table_bytes(table: pa.Table) -> bytes:
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink, compression="zstd")
+    return sink.getvalue().to_pybytes()
+
+
+def _sha256(data: bytes) -> str:
+    import hashlib
+
+    return hashlib.sha256(data).hexdigest()
 
 
 def cpu_count() -> int:

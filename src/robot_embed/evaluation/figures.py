@@ -178,6 +178,6 @@ def cluster_ends(
         for i in picks.tolist():
             tree = data.trees[int(data.pose_structure[chosen[i]])]
             q = data.joint_angles[chosen[i], : tree.n_joints].double()[None]
-            arms.append((forward_kinematics(tree, q)[0].numpy(), tree.parents))
+            arms.append((forward_kinematics(tree, q).position[0, :, :2].numpy(), tree.parents))
         ends.append((title, arms))
     return ends

@@ -9,6 +9,7 @@ from torch import Tensor
 
 from robot_embed.batching.tree_batch import StructureTable
 from robot_embed.data.dataset import RobotDataset, load_dataset
+from robot_embed.data.schema import manifest_id
 from robot_embed.errors import InputError
 from robot_embed.io import atomic_write_json
 from robot_embed.kinematics.fk import wrap_angle
@@ -82,6 +83,13 @@ def evaluate_run(
     """
     run = load_run(run_dir, device="cpu")
     data = load_dataset(data_dir)
+    seen = run.config.data_id == manifest_id(data.path)
+    if not seen and structures != "all":
+        raise InputError(
+            f"{run_dir} was trained on another dataset than {data_dir} (manifest sha256 "
+            f"{str(run.config.data_id)[:12]}…): its seen/held-out robot split does not apply "
+            "here; pass --structures all to score it on these robots as unseen ones"
+        )
     index = data.pose_indices(split, structures)
     if index.numel() == 0:
         raise InputError(f"{data_dir} has no poses with split={split} and structures={structures}")
@@ -91,6 +99,7 @@ def evaluate_run(
         "stage": run.config.stage,
         "split": split,
         "structures": structures,
+        "trained_on_this_dataset": seen,
     }
     if run.config.stage == "train":
         metrics.update(kinematics_errors(run, data, index))

@@ -1,17 +1,14 @@
 """Batched forward and inverse kinematics, workspaces and self-collision."""
 
-from robot_embed.kinematics.collision import min_link_distance, self_collides
-from robot_embed.kinematics.fk import TreeGroup, forward_kinematics, wrap_angle
-from robot_embed.kinematics.ik import IKResult, IKSettings, solve_ik, workspace_radii
+from robot_embed.kinematics.fk import Frames, TreeGroup, forward_kinematics, wrap_angle
+from robot_embed.kinematics.table import FlatTrees, RobotTable, flat_forward_kinematics
 
 __all__ = [
-    "IKResult",
-    "IKSettings",
+    "FlatTrees",
+    "Frames",
+    "RobotTable",
     "TreeGroup",
+    "flat_forward_kinematics",
     "forward_kinematics",
-    "min_link_distance",
-    "self_collides",
-    "solve_ik",
-    "workspace_radii",
     "wrap_angle",
 ]

@@ -1,87 +1,148 @@
-"""Self-collision of planar trees: links as capsules, checked between non-adjacent links.
+"""Self-collision of kinematic trees: links as 3-D capsules, checked between non-adjacent links.
 
-Link ``i`` (for each non-root node ``i``) is the segment from its parent's position to its
-own, swept by a disc of radius ``r``. Two links collide when their segments come closer
-than ``2r``. Links that share a node (parent-child or siblings) are adjacent and never
-checked, as in PyBullet's default self-collision filter.
+Link ``i`` (for each node ``i`` whose incoming offset is not zero) is the segment from its
+parent's position to its own (the root's from the base origin), swept by a ball of radius
+``r``. Two links collide when their segments come closer than ``2r``. Links that share a
+node are adjacent and never checked, as in PyBullet's default self-collision filter; a
+node reached through zero-length offsets (coincident joint frames, as in spherical wrists)
+counts as the node it coincides with, so links meeting there are adjacent too. Planar trees
+are the special case z = 0.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 from torch import Tensor
 
+from robot_embed.robots.tree import KinematicTree
 
-def nonadjacent_link_pairs(parents: np.ndarray) -> np.ndarray:
-    """(P, 2) node indices of link pairs that share no node."""
-    n = parents.shape[0]
-    pairs = [
-        (i, j)
-        for i in range(1, n)
-        for j in range(i + 1, n)
-        if parents[i] != parents[j] and parents[j] != i and parents[i] != j
-    ]
-    return np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+#: Random poses per robot that decide which pairs are "always in collision".
+_ALWAYS_SAMPLES = 64
 
 
-def _cross(ax: Tensor, ay: Tensor, bx: Tensor, by: Tensor) -> Tensor:
-    return ax * by - ay * bx
+@dataclass
+class CollisionPairs:
+    """The link pairs to check for robots of one topology (their zero-length offsets may
+    differ, so each robot has its own subset).
 
-
-def _point_segment_distance(
-    px: Tensor, py: Tensor, ax: Tensor, ay: Tensor, bx: Tensor, by: Tensor
-) -> Tensor:
-    dx, dy = bx - ax, by - ay
-    length2 = (dx * dx + dy * dy).clamp(min=1e-30)
-    t = (((px - ax) * dx + (py - ay) * dy) / length2).clamp(0.0, 1.0)
-    return torch.hypot(px - (ax + t * dx), py - (ay + t * dy))
-
-
-def segment_distance(a0: Tensor, a1: Tensor, b0: Tensor, b1: Tensor) -> Tensor:
-    """Distance between 2-D segments ``a0a1`` and ``b0b1``.
-
-    Shapes: each (..., 2); returns (...,).
+    Each link runs from its parent's position (the base origin for the root) to its own.
+    Shapes: first_start, first_end, second_start, second_end (P,): rows of
+    ``[base origin, node positions...]`` that each pair's two links run between;
+    valid (R, P) bool: the pair is two non-adjacent links of robot r;
+    always (R,) the fraction of robot r's pairs dropped as "always in collision".
     """
-    ax0, ay0, ax1, ay1 = a0[..., 0], a0[..., 1], a1[..., 0], a1[..., 1]
-    bx0, by0, bx1, by1 = b0[..., 0], b0[..., 1], b1[..., 0], b1[..., 1]
-    o1 = _cross(ax1 - ax0, ay1 - ay0, bx0 - ax0, by0 - ay0)
-    o2 = _cross(ax1 - ax0, ay1 - ay0, bx1 - ax0, by1 - ay0)
-    o3 = _cross(bx1 - bx0, by1 - by0, ax0 - bx0, ay0 - by0)
-    o4 = _cross(bx1 - bx0, by1 - by0, ax1 - bx0, ay1 - by0)
-    crossing = (o1 * o2 < 0) & (o3 * o4 < 0)
-    distance = torch.minimum(
-        torch.minimum(
-            _point_segment_distance(ax0, ay0, bx0, by0, bx1, by1),
-            _point_segment_distance(ax1, ay1, bx0, by0, bx1, by1),
-        ),
-        torch.minimum(
-            _point_segment_distance(bx0, by0, ax0, ay0, ax1, ay1),
-            _point_segment_distance(bx1, by1, ax0, ay0, ax1, ay1),
-        ),
-    )
-    return torch.where(crossing, torch.zeros_like(distance), distance)
+
+    first_start: Tensor
+    first_end: Tensor
+    second_start: Tensor
+    second_end: Tensor
+    valid: Tensor
+    always: Tensor
+
+    @classmethod
+    def from_trees(cls, trees: Sequence[KinematicTree], radius: float = 0.0) -> CollisionPairs:
+        """The pairs of robots of one topology; with ``radius`` > 0, pairs that collide in at
+        least 95% of random poses are dropped, as MoveIt's setup assistant disables pairs
+        "always in collision" (decorative links of real robots touching their neighbours,
+        like the A1's shoulder rotors; a flange folded back onto its own arm)."""
+        pairs = cls._structural(trees)
+        if radius <= 0 or pairs.valid.shape[1] == 0:
+            return pairs
+        from robot_embed.kinematics.fk import TreeGroup
+        from robot_embed.kinematics.ik_setup import random_joint_positions
+
+        group = TreeGroup.from_trees(trees)
+        robot = torch.arange(len(trees)).repeat_interleave(_ALWAYS_SAMPLES)
+        q = random_joint_positions(group, robot, torch.Generator().manual_seed(0))
+        distance = pairs.distances(group.positions(robot, q))
+        touching = (distance < 2 * radius).view(len(trees), _ALWAYS_SAMPLES, -1).double().mean(1)
+        dropped = pairs.valid & (touching >= 0.95)
+        pairs.always = dropped.sum(1) / pairs.valid.sum(1).clamp(min=1)
+        pairs.valid &= ~dropped
+        return pairs
+
+    def distances(self, positions: Tensor) -> Tensor:
+        """(B, P) distances between the pairs' segments for node positions (B, N, 3)."""
+        padded = torch.cat([positions.new_zeros(positions.shape[0], 1, 3), positions], 1)
+        return segment_distance(
+            padded[:, self.first_start],
+            padded[:, self.first_end],
+            padded[:, self.second_start],
+            padded[:, self.second_end],
+        )
+
+    @classmethod
+    def _structural(cls, trees: Sequence[KinematicTree]) -> CollisionPairs:
+        parents = trees[0].parents
+        n = parents.shape[0]
+        lengths = np.stack([t.link_lengths for t in trees])  # (R, N)
+        rep = np.empty_like(lengths, dtype=np.int64)  # the node each coincides with; -1 base
+        for i in range(n):
+            up = np.full(len(trees), -1) if parents[i] < 0 else rep[:, parents[i]]
+            rep[:, i] = np.where(lengths[:, i] == 0.0, up, i)
+        start = np.where(parents < 0, -1, rep[:, np.maximum(parents, 0)])  # (R, N)
+        first, second = np.triu_indices(n, k=1)
+        share = (
+            (start[:, first] == start[:, second])
+            | (start[:, first] == second)
+            | (start[:, second] == first)
+        )
+        valid = (lengths[:, first] > 0) & (lengths[:, second] > 0) & ~share
+        used = valid.any(0)
+        first, second = first[used], second[used]
+        row = parents + 1  # row 0 is the base origin
+        return cls(
+            first_start=torch.as_tensor(row[first]),
+            first_end=torch.as_tensor(first + 1),
+            second_start=torch.as_tensor(row[second]),
+            second_end=torch.as_tensor(second + 1),
+            valid=torch.as_tensor(valid[:, used]),
+            always=torch.zeros(len(trees), dtype=torch.float64),
+        )
 
 
-def min_link_distance(positions: Tensor, parents: np.ndarray) -> Tensor:
+def segment_distance(p1: Tensor, q1: Tensor, p2: Tensor, q2: Tensor) -> Tensor:
+    """Distance between segments ``p1q1`` and ``p2q2`` (closest points, Ericson §5.1.9).
+
+    Shapes: each (..., 3); returns (...,).
+    """
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a, e = (d1 * d1).sum(-1), (d2 * d2).sum(-1)
+    b, c, f = (d1 * d2).sum(-1), (d1 * r).sum(-1), (d2 * r).sum(-1)
+    tiny = 1e-30
+    denom = a * e - b * b
+    s = torch.where(denom > tiny, ((b * f - c * e) / denom.clamp(min=tiny)).clamp(0, 1), 0.0)
+    t = torch.where(e > tiny, (b * s + f) / e.clamp(min=tiny), 0.0)
+    s_low = torch.where(a > tiny, (-c / a.clamp(min=tiny)).clamp(0, 1), 0.0)
+    s_high = torch.where(a > tiny, ((b - c) / a.clamp(min=tiny)).clamp(0, 1), 0.0)
+    s = torch.where(t < 0, s_low, torch.where(t > 1, s_high, s))
+    t = t.clamp(0, 1)
+    gap = (p1 + d1 * s[..., None]) - (p2 + d2 * t[..., None])
+    return torch.linalg.vector_norm(gap, dim=-1)
+
+
+def min_link_distance(positions: Tensor, pairs: CollisionPairs, robot: Tensor) -> Tensor:
     """Smallest distance between non-adjacent link segments (inf if there are none).
 
-    Shapes: positions (B, N, 2) → (B,).
+    Shapes: positions (B, N, 3) (or (B, N, 2) for planar trees); robot (B,) rows of
+    ``pairs.valid`` → (B,).
     """
-    pairs = nonadjacent_link_pairs(parents)
-    if pairs.shape[0] == 0:
+    if positions.shape[-1] == 2:
+        positions = torch.cat([positions, torch.zeros_like(positions[..., :1])], -1)
+    if pairs.valid.shape[1] == 0:
         return positions.new_full(positions.shape[:1], float("inf"))
-    first, second = torch.tensor(pairs[:, 0]), torch.tensor(pairs[:, 1])
-    par = torch.tensor(parents)
-    distance = segment_distance(
-        positions[:, par[first]],
-        positions[:, first],
-        positions[:, par[second]],
-        positions[:, second],
-    )  # (B, P)
+    distance = pairs.distances(positions)  # (B, P)
+    distance = torch.where(pairs.valid.index_select(0, robot), distance, torch.inf)
     return distance.min(dim=-1).values
 
 
-def self_collides(positions: Tensor, parents: np.ndarray, radius: float) -> Tensor:
-    """(B,) bool: some pair of non-adjacent capsules of ``radius`` overlaps."""
-    return min_link_distance(positions, parents) < 2.0 * radius
+def self_collides(positions: Tensor, pairs: CollisionPairs, robot: Tensor, radius: float) -> Tensor:
+    """(B,) bool: some pair of non-adjacent capsules of ``radius`` overlaps (never with
+    ``radius`` 0)."""
+    if radius <= 0:
+        return torch.zeros(positions.shape[0], dtype=torch.bool)
+    return min_link_distance(positions, pairs, robot) < 2.0 * radius

@@ -1,76 +1,127 @@
-"""Batched, differentiable forward kinematics of planar kinematic trees.
+"""Batched, differentiable forward kinematics of kinematic trees, in torch.
 
-Hand-written because it is the project's own core: PyBullet computes one robot at a time
-on the CPU and pytorch_kinematics has no planar-tree model with per-sample link lengths.
+Hand-written because it is the project's own core: PyBullet computes one robot at a time,
+and pytorch_kinematics and Pinocchio hold one robot per model, while datasets and models
+here need thousands of different robots in one batch.
 
-FK is two prefix sums over the tree (one batched op per depth level):
+SE(3) FK composes one rigid transform per depth level (pytorch_kinematics' ``chain.py``
+and Pinocchio's model/data split are the models): each node's local transform
+``X_i · J_i(q_i)`` is computed for all nodes at once, then level ``d`` reads its parents'
+frames from level ``d - 1``::
 
-    heading_i = heading_parent(i) + link_angle_i + q_i          (joint frame of node i)
-    p_i       = p_parent(i) + l_i · (cos φ_i, sin φ_i),   φ_i = heading_parent(i) + link_angle_i
+    R_i = R_parent(i) · R0_i · Rot(a_i, θ_i)          θ_i = q_i for revolute joints
+    p_i = p_parent(i) + R_parent(i) · (t0_i + R0_i · a_i · s_i)    s_i = q_i for prismatic
 
-Every function works on the last axis as the node axis, so the same code serves a dense
-batch of one topology (``(B, N)`` tensors, shared ``parents``) and a flat batch of mixed
-trees (``(N_total,)`` tensors, global ``parents``).
+Planar trees (every axis z, offsets in the plane) take a fast path of two prefix sums
+over the tree, measured faster (``benchmarks/bench_kinematics.py``) and bit-identical to
+the planar pipeline's data::
+
+    heading_i = heading_parent(i) + yaw_i + q_i
+    p_i       = p_parent(i) + l_i · (cos φ_i, sin φ_i),   φ_i = heading_parent(i) + β_i
+
+Every function works on a node axis (the last for scalars, then -2 for vectors and -3 for
+matrices), so the same code serves a dense batch of one topology (``(B, N)``) and a flat
+batch of mixed trees (``(N_total,)``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
 from torch import Tensor
 
 from robot_embed.errors import InputError
-from robot_embed.robots.tree import UNLIMITED, KinematicTree
+from robot_embed.kinematics.levels import LevelLayout, level_layout
+from robot_embed.robots.tree import CONTINUOUS, PRISMATIC, REVOLUTE, KinematicTree
 
 
-def depth_levels(parents: np.ndarray) -> list[np.ndarray]:
-    """Node indices grouped by depth, root level first (``parents[i] < i`` assumed)."""
-    depth = np.zeros(parents.shape[0], dtype=np.int64)
-    for i in range(parents.shape[0]):
-        depth[i] = 0 if parents[i] < 0 else depth[parents[i]] + 1
-    return [np.flatnonzero(depth == d) for d in range(int(depth.max()) + 1)]
+@dataclass
+class Frames:
+    """Poses of every node. Shapes: rotation (..., N, 3, 3); position (..., N, 3) metres."""
+
+    rotation: Tensor
+    position: Tensor
+
+    def __getitem__(self, nodes: Tensor | int | slice) -> Frames:
+        """The frames of some nodes (indexing the node axis)."""
+        return Frames(self.rotation[..., nodes, :, :], self.position[..., nodes, :])
 
 
-def tree_prefix_sum(
-    values: Tensor, parents: Tensor, levels: Sequence[Tensor], chain: bool = False
-) -> Tensor:
-    """``out[..., i] = values[..., i] + out[..., parents[i]]`` (roots: ``values``).
+def matrix_to_quaternion(rotation: Tensor) -> Tensor:
+    """Rotation matrices (..., 3, 3) → unit quaternions (..., 4) as (w, x, y, z), w >= 0.
 
-    Shapes:
-        values: (..., N); parents: (N,) with -1 at roots; levels: index tensors by depth.
+    Shepperd's method: each row uses the largest of 1 + trace and the diagonal terms, so
+    it is accurate at every angle.
     """
-    if chain:  # a serial chain in order: the same sums, in the same order, in one kernel
-        return values.cumsum(-1)
-    out = values.clone()
-    for nodes in levels[1:]:
-        out[..., nodes] = out.index_select(-1, nodes) + out.index_select(-1, parents[nodes])
-    return out
+    r = rotation
+    m00, m11, m22 = r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]
+    candidates = torch.stack(
+        [
+            torch.stack(
+                [
+                    1 + m00 + m11 + m22,
+                    r[..., 2, 1] - r[..., 1, 2],
+                    r[..., 0, 2] - r[..., 2, 0],
+                    r[..., 1, 0] - r[..., 0, 1],
+                ],
+                -1,
+            ),
+            torch.stack(
+                [
+                    r[..., 2, 1] - r[..., 1, 2],
+                    1 + m00 - m11 - m22,
+                    r[..., 0, 1] + r[..., 1, 0],
+                    r[..., 0, 2] + r[..., 2, 0],
+                ],
+                -1,
+            ),
+            torch.stack(
+                [
+                    r[..., 0, 2] - r[..., 2, 0],
+                    r[..., 0, 1] + r[..., 1, 0],
+                    1 - m00 + m11 - m22,
+                    r[..., 1, 2] + r[..., 2, 1],
+                ],
+                -1,
+            ),
+            torch.stack(
+                [
+                    r[..., 1, 0] - r[..., 0, 1],
+                    r[..., 0, 2] + r[..., 2, 0],
+                    r[..., 1, 2] + r[..., 2, 1],
+                    1 - m00 - m11 + m22,
+                ],
+                -1,
+            ),
+        ],
+        -2,
+    )  # (..., 4, 4): row k is 4 q_k q
+    best = torch.stack(
+        [1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1
+    ).argmax(-1)
+    q = torch.take_along_dim(candidates, best[..., None, None].expand(*best.shape, 1, 4), -2)[
+        ..., 0, :
+    ]
+    q = q / torch.linalg.vector_norm(q, dim=-1, keepdim=True)
+    return torch.where(q[..., :1] < 0, -q, q)
 
 
-def forward_kinematics_frames(
-    q: Tensor,
-    link_lengths: Tensor,
-    link_angles: Tensor,
-    parents: Tensor,
-    levels: Sequence[Tensor],
-    chain: bool = False,
-) -> tuple[Tensor, Tensor, Tensor]:
-    """Joint-frame headings and node positions of planar trees.
-
-    Shapes:
-        q, link_lengths, link_angles: (..., N), broadcastable; leaves have q = 0.
-        returns heading, x, y: (..., N); radians, and metres with the root at the origin.
-    """
-    heading = tree_prefix_sum(q + link_angles, parents, levels, chain)
-    # Root: any value will do, its link length is 0. (index_select: far faster than [...])
-    parent_heading = heading.index_select(-1, parents.clamp(min=0))
-    phi = parent_heading + link_angles
-    x = tree_prefix_sum(link_lengths * torch.cos(phi), parents, levels, chain)
-    y = tree_prefix_sum(link_lengths * torch.sin(phi), parents, levels, chain)
-    return heading, x, y
+def quaternion_to_matrix(quaternion: Tensor) -> Tensor:
+    """Unit quaternions (..., 4) as (w, x, y, z) → rotation matrices (..., 3, 3)."""
+    w, x, y, z = (quaternion / torch.linalg.vector_norm(quaternion, dim=-1, keepdim=True)).unbind(
+        -1
+    )
+    return torch.stack(
+        [
+            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+        ],
+        -1,
+    ).unflatten(-1, (3, 3))  # fmt: skip
 
 
 def wrap_angle(q: Tensor) -> Tensor:
@@ -78,27 +129,232 @@ def wrap_angle(q: Tensor) -> Tensor:
     return torch.pi - torch.remainder(torch.pi - q, 2 * torch.pi)
 
 
+# ---------------------------------------------------------------------- SE(3)
+# Internally frames are "structure of arrays": rotations (3, 3, N, ...) and positions
+# (3, N, ...) with the node axis third and second and the batch last, so that composing
+# 3×3 transforms is a few elementwise ops over the batch (batched 3×3 matmuls and 4×4
+# homogeneous products are several times slower in torch on the CPU).
+
+
+@dataclass
+class JointConstants:
+    """The fixed parts of every node's local transform ``X_i · J_i(q)``.
+
+    With Rodrigues, ``R0 · Rot(a, θ) = C + cos θ · (R0 − C) + sin θ · R0 [a]×`` where
+    ``C = R0 a aᵀ``, and ``t = t0 + s · R0 a`` for a prismatic stroke ``s``.
+
+    Shapes (N nodes, trailing robot axis R, possibly 1 to broadcast):
+        fixed, cosine, sine: (3, 3, N, R); offset, direction: (3, N, R);
+        axis: (3, N, R); rotates, slides: (N, R) float masks.
+    """
+
+    fixed: Tensor
+    cosine: Tensor
+    sine: Tensor
+    offset: Tensor
+    direction: Tensor
+    axis: Tensor
+    rotates: Tensor
+    slides: Tensor
+
+    @classmethod
+    def from_arrays(
+        cls,
+        origin_rotation: Tensor,
+        origin_xyz: Tensor,
+        axis: Tensor,
+        rotates: Tensor,
+        slides: Tensor,
+    ) -> JointConstants:
+        """From batch-first arrays (R, N, 3, 3), (R, N, 3), (R, N, 3), (R, N), (R, N), or
+        the same without the leading R (one flat set of nodes)."""
+        x, y, z = axis.unbind(-1)
+        zero = torch.zeros_like(x)
+        skew = torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], -1).unflatten(-1, (3, 3))
+        direction = (origin_rotation @ axis[..., None])[..., 0]
+        fixed = direction[..., :, None] * axis[..., None, :]  # R0 a aᵀ
+
+        def matrices(t: Tensor) -> Tensor:
+            return (
+                torch.movedim(t, (-2, -1), (0, 1)).movedim(2, -1)
+                if t.ndim == 4
+                else (torch.movedim(t, (-2, -1), (0, 1)))
+            )
+
+        def vectors(t: Tensor) -> Tensor:
+            return (
+                torch.movedim(t, -1, 0).movedim(1, -1) if t.ndim == 3 else torch.movedim(t, -1, 0)
+            )
+
+        def scalars(t: Tensor) -> Tensor:
+            return t.T if t.ndim == 2 else t
+
+        return cls(
+            fixed=matrices(fixed).contiguous(),
+            cosine=matrices(origin_rotation - fixed).contiguous(),
+            sine=matrices(origin_rotation @ skew).contiguous(),
+            offset=vectors(origin_xyz).contiguous(),
+            direction=vectors(direction).contiguous(),
+            axis=vectors(axis).contiguous(),
+            rotates=scalars(rotates).contiguous(),
+            slides=scalars(slides).contiguous(),
+        )
+
+    def take(self, robot: Tensor) -> JointConstants:
+        """The constants of robots ``robot`` (B,) along the trailing axis."""
+        return JointConstants(
+            *(getattr(self, f.name).index_select(-1, robot) for f in fields(self))
+        )
+
+    def to(
+        self, device: torch.device | str | None = None, dtype: torch.dtype | None = None
+    ) -> JointConstants:
+        return JointConstants(
+            *(getattr(self, f.name).to(device=device, dtype=dtype) for f in fields(self))
+        )
+
+    def keep(self, rows: Tensor) -> JointConstants:
+        """Rows of the trailing axis, unless it broadcasts (size 1)."""
+        if self.rotates.shape[-1] == 1:
+            return self
+        return self.take(rows)
+
+    def local(self, q: Tensor) -> tuple[Tensor, Tensor]:
+        """Local transforms for node positions ``q`` (N, B): ((3, 3, N, B), (3, N, B))."""
+        turn = q * self.rotates
+        rotation = torch.addcmul(self.fixed, self.cosine, torch.cos(turn))
+        rotation = rotation.addcmul_(self.sine, torch.sin(turn))
+        position = torch.addcmul(self.offset, self.direction, q * self.slides)
+        return rotation, position
+
+
+def compose(rotation: Tensor, position: Tensor, layout: LevelLayout) -> tuple[Tensor, Tensor]:
+    """World frames from local transforms, one composition per depth level.
+
+    Shapes: rotation (3, 3, N, ...), position (3, N, ...) → the same, in node order.
+    """
+    rotations: list[Tensor] = []
+    positions: list[Tensor] = []
+    for d, level in enumerate(layout.levels):
+        r_local, p_local = level.take(rotation, 2), level.take(position, 1)
+        if d == 0:
+            rotations.append(r_local)
+            positions.append(p_local)
+            continue
+        r_up, p_up = level.parents_of(rotations[-1], 2), level.parents_of(positions[-1], 1)
+        r = r_up[:, 0, None] * r_local[None, 0]
+        r = r.addcmul_(r_up[:, 1, None], r_local[None, 1]).addcmul_(
+            r_up[:, 2, None], r_local[None, 2]
+        )
+        p = torch.addcmul(p_up, r_up[:, 0], p_local[0])
+        p = p.addcmul_(r_up[:, 1], p_local[1]).addcmul_(r_up[:, 2], p_local[2])
+        rotations.append(r)
+        positions.append(p)
+    return layout.to_nodes(rotations, 2), layout.to_nodes(positions, 1)
+
+
+def batch_first(rotation: Tensor, position: Tensor) -> Frames:
+    """Structure-of-arrays frames ((3, 3, N, B), (3, N, B)) or ((3, 3, N), (3, N)) as
+    batch-first :class:`Frames` (views, no copy)."""
+    if rotation.ndim == 4:
+        return Frames(rotation.permute(3, 2, 0, 1), position.permute(2, 1, 0))
+    return Frames(rotation.permute(2, 0, 1), position.permute(1, 0))
+
+
+# ---------------------------------------------------------------------- planar
+def tree_prefix_sum(values: Tensor, parents: Tensor, layout: LevelLayout, chain: bool) -> Tensor:
+    """``out[..., i] = values[..., i] + out[..., parents[i]]`` (roots: ``values``).
+
+    Shapes: values (..., N); parents (N,) with -1 at roots.
+    """
+    if chain:  # a serial chain in order: the same sums, in the same order, in one kernel
+        return values.cumsum(-1)
+    out = values.clone()
+    for level in layout.levels[1:]:
+        nodes = level.nodes
+        out[..., nodes] = out.index_select(-1, nodes) + out.index_select(-1, parents[nodes])
+    return out
+
+
+def planar_frames(
+    q: Tensor,
+    link_lengths: Tensor,
+    frame_yaw: Tensor,
+    link_direction: Tensor,
+    parents: Tensor,
+    layout: LevelLayout,
+    chain: bool,
+) -> tuple[Tensor, Tensor, Tensor]:
+    """Joint-frame headings and node positions of planar trees.
+
+    Shapes: q, link_lengths, frame_yaw, link_direction (..., N), broadcastable; leaves have
+    q = 0. Returns heading, x, y (..., N): radians, and metres from the base.
+    """
+    heading = tree_prefix_sum(q + frame_yaw, parents, layout, chain)
+    # Root: any value will do, its link length is 0. (index_select: far faster than [...])
+    phi = heading.index_select(-1, parents.clamp(min=0)) + link_direction
+    x = tree_prefix_sum(link_lengths * torch.cos(phi), parents, layout, chain)
+    y = tree_prefix_sum(link_lengths * torch.sin(phi), parents, layout, chain)
+    return heading, x, y
+
+
+def planar_to_frames(heading: Tensor, x: Tensor, y: Tensor) -> Frames:
+    c, s = torch.cos(heading), torch.sin(heading)
+    zero, one = torch.zeros_like(c), torch.ones_like(c)
+    rotation = torch.stack([c, -s, zero, s, c, zero, zero, zero, one], -1).unflatten(-1, (3, 3))
+    return Frames(rotation, torch.stack([x, y, zero], -1))
+
+
+# ---------------------------------------------------------------------- robots as tensors
+def tree_layout(tree: KinematicTree) -> LevelLayout:
+    """The level layout of one tree's nodes (levels in pre-order)."""
+    return level_layout(
+        torch.tensor(tree.parents), torch.tensor(tree.depth), torch.arange(tree.n_nodes)
+    )
+
+
+def group_key(tree: KinematicTree) -> tuple:
+    """Trees with equal keys batch densely in one :class:`TreeGroup`: the same parents, the
+    same DOF nodes and the same mimic sources (joint types and geometry may differ)."""
+    return (tree.topology_key, tuple(tree.joint_nodes.tolist()), tuple(tree.mimic_source.tolist()))
+
+
 @dataclass
 class TreeGroup:
-    """Trees of one topology as dense tensors: the unit that IK and FK batch over.
+    """Trees of one :func:`group_key` as dense tensors: the unit that IK and FK batch over.
 
-    Shapes (R robots, N nodes, J joints):
-        link_lengths, link_angles, lower, upper: (R, N); parents: (N,);
-        joint_nodes: (J,); ee_path_joints: (N,) bool, joints that move the primary EE.
+    Shapes (R robots, N nodes, J joints, K end effectors):
+        constants: :class:`JointConstants` with the robot axis last;
+        origin_xyz, axis: (R, N, 3); origin_rotation: (R, N, 3, 3);
+        rotates, slides, wraps: (R, N) masks of revolute+continuous, prismatic and
+            continuous nodes; lower, upper: (R, N); mimic_multiplier, mimic_offset: (R, N);
+        parents, mimic_source: (N,); joint_nodes: (J,); end_effectors: (K,);
+        link_lengths, frame_yaw, link_direction: (R, N), for the planar fast path.
     """
 
     trees: list[KinematicTree]
     parents: Tensor
-    levels: list[Tensor]
+    layout: LevelLayout
     chain: bool
-    link_lengths: Tensor
-    link_angles: Tensor
+    planar: bool
+    constants: JointConstants
+    origin_xyz: Tensor
+    origin_rotation: Tensor
+    axis: Tensor
+    rotates: Tensor
+    slides: Tensor
+    wraps: Tensor
     lower: Tensor
     upper: Tensor
-    unlimited: Tensor
+    mimic_source: Tensor
+    mimic_multiplier: Tensor
+    mimic_offset: Tensor
     joint_nodes: Tensor
-    ee: int
-    ee_path_joints: Tensor
+    end_effectors: Tensor
+    ancestors: Tensor
+    link_lengths: Tensor
+    frame_yaw: Tensor
+    link_direction: Tensor
 
     @classmethod
     def from_trees(
@@ -107,74 +363,140 @@ class TreeGroup:
         if not trees:
             raise InputError("expected at least one robot")
         first = trees[0]
-        if any(t.topology_key != first.topology_key for t in trees):
+        if any(group_key(t) != group_key(first) for t in trees):
             raise InputError("expected robots of one topology in a TreeGroup; group them first")
 
         def stack(key: str) -> Tensor:
             return torch.as_tensor(np.stack([getattr(t, key) for t in trees]), dtype=dtype)
 
-        lower, upper = stack("joint_lower"), stack("joint_upper")
-        path_mask = np.zeros(first.n_nodes, dtype=bool)
-        path_mask[first.path_to_primary] = True
-        path_mask &= ~first.is_end_effector
+        types = np.stack([t.joint_types for t in trees])
+        rotates = torch.as_tensor((types == REVOLUTE) | (types == CONTINUOUS), dtype=dtype)
+        slides = torch.as_tensor(types == PRISMATIC, dtype=dtype)
+        origin_xyz, origin_rotation = stack("origin_xyz"), stack("origin_rotation")
+        axis = stack("axis")
         return cls(
             trees=list(trees),
             parents=torch.tensor(first.parents),
-            levels=[torch.as_tensor(level) for level in depth_levels(first.parents)],
+            layout=tree_layout(first),
             chain=first.is_chain,
-            link_lengths=stack("link_lengths"),
-            link_angles=stack("link_angles"),
-            lower=lower,
-            upper=upper,
-            unlimited=(lower <= -UNLIMITED) & (upper >= UNLIMITED),
+            planar=all(t.is_planar for t in trees),
+            constants=JointConstants.from_arrays(
+                origin_rotation, origin_xyz, axis, rotates, slides
+            ),
+            origin_xyz=origin_xyz,
+            origin_rotation=origin_rotation,
+            axis=axis,
+            rotates=rotates,
+            slides=slides,
+            wraps=torch.as_tensor(types == CONTINUOUS),
+            lower=stack("joint_lower"),
+            upper=stack("joint_upper"),
+            mimic_source=torch.tensor(first.mimic_source),
+            mimic_multiplier=stack("mimic_multiplier"),
+            mimic_offset=stack("mimic_offset"),
             joint_nodes=torch.tensor(first.joint_nodes),
-            ee=first.primary_end_effector,
-            ee_path_joints=torch.as_tensor(path_mask),
+            end_effectors=torch.tensor(first.end_effectors),
+            ancestors=torch.tensor(first.ancestor_matrix),
+            link_lengths=stack("link_lengths"),
+            frame_yaw=stack("frame_yaw"),
+            link_direction=stack("link_direction"),
         )
 
     @property
     def n_nodes(self) -> int:
         return int(self.parents.shape[0])
 
-    def node_angles(self, joint_angles: Tensor) -> Tensor:
-        """(B, J) joint angles → (B, N) node angles, 0 at the leaves."""
-        q = joint_angles.new_zeros((*joint_angles.shape[:-1], self.n_nodes))
-        q[..., self.joint_nodes] = joint_angles
+    @property
+    def n_joints(self) -> int:
+        return int(self.joint_nodes.shape[0])
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self.origin_xyz.dtype
+
+    @property
+    def ee(self) -> int:
+        """The primary EE (planar datasets and planar IK)."""
+        return int(self.end_effectors[0])
+
+    @property
+    def has_mimic(self) -> bool:
+        return bool((self.mimic_source >= 0).any())
+
+    def node_positions(self, robot: Tensor, joint_positions: Tensor) -> Tensor:
+        """(B, J) joint positions → (B, N) node positions: mimic joints follow their
+        source, ``none`` nodes are 0."""
+        q = joint_positions.new_zeros((*joint_positions.shape[:-1], self.n_nodes))
+        q[..., self.joint_nodes] = joint_positions
+        if self.has_mimic:
+            mimic = self.mimic_source >= 0
+            driven = q[..., self.mimic_source.clamp(min=0)] * self.mimic_multiplier[robot]
+            q = torch.where(mimic, driven + self.mimic_offset[robot], q)
         return q
 
-    def positions_xy(self, robot: Tensor, q: Tensor) -> tuple[Tensor, Tensor]:
-        """Node positions for (robot index (B,), node angles (B, N))."""
-        _, x, y = self.frames(robot, q)
-        return x, y
+    def sample_constants(self, robot: Tensor) -> JointConstants:
+        """The joint constants of each sample's robot (broadcast for a one-robot group)."""
+        return self.constants if len(self.trees) == 1 else self.constants.take(robot)
 
-    def frames(self, robot: Tensor, q: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """Headings and positions for (robot index (B,), node angles (B, N))."""
-        return forward_kinematics_frames(
+    def frames(self, robot: Tensor, q: Tensor) -> Frames:
+        """Every node's frame for (robot index (B,), node positions (B, N))."""
+        if self.planar:
+            return planar_to_frames(*self.planar_frames(robot, q))
+        rotation, position = self.sample_constants(robot).local(q.T.contiguous())
+        return batch_first(*compose(rotation, position, self.layout))
+
+    def planar_frames(self, robot: Tensor, q: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Headings and positions (B, N) each, for planar groups."""
+        return planar_frames(
             q,
             self.link_lengths.index_select(0, robot),
-            self.link_angles.index_select(0, robot),
+            self.frame_yaw.index_select(0, robot),
+            self.link_direction.index_select(0, robot),
             self.parents,
-            self.levels,
+            self.layout,
             self.chain,
         )
 
-    def positions(self, robot: Tensor, joint_angles: Tensor) -> Tensor:
-        """(B, N, 2) node positions for joint angles (B, J)."""
-        x, y = self.positions_xy(robot, self.node_angles(joint_angles))
-        return torch.stack([x, y], dim=-1)
+    def fk(self, robot: Tensor, joint_positions: Tensor) -> Frames:
+        """(B, N) frames for joint positions (B, J)."""
+        return self.frames(robot, self.node_positions(robot, joint_positions))
+
+    def positions(self, robot: Tensor, joint_positions: Tensor) -> Tensor:
+        """(B, N, 3) node positions for joint positions (B, J)."""
+        q = self.node_positions(robot, joint_positions)
+        if self.planar:  # positions only: no rotation matrices
+            _, x, y = self.planar_frames(robot, q)
+            return torch.stack([x, y, torch.zeros_like(x)], -1)
+        return self.frames(robot, q).position
+
+    def within_limits(self, robot: Tensor, q_nodes: Tensor) -> Tensor:
+        """(B,) bool: every node position inside its limits (continuous joints: any)."""
+        lower, upper = self.lower.index_select(0, robot), self.upper.index_select(0, robot)
+        return ((q_nodes >= lower) & (q_nodes <= upper)).all(-1)
 
 
-def forward_kinematics(tree: KinematicTree, joint_angles: Tensor) -> Tensor:
-    """Positions of every node of ``tree`` for a batch of joint angles.
+def forward_kinematics(tree: KinematicTree, joint_positions: Tensor) -> Frames:
+    """Frames of every node of ``tree`` for a batch of joint positions.
 
     Shapes:
-        joint_angles: (B, J) radians, joints in pre-order (``tree.joint_nodes``).
-        returns: (B, N, 2) metres; ``[:, tree.primary_end_effector]`` is the EE.
+        joint_positions: (B, J), radians or metres, joints in pre-order (``tree.joint_nodes``;
+            ``tree.dof_names`` names them).
+        returns: rotation (B, N, 3, 3), position (B, N, 3) metres in the base frame;
+            ``[:, tree.end_effectors]`` are the EEs.
     """
-    if joint_angles.shape[-1] != tree.n_joints:
+    if joint_positions.ndim != 2 or joint_positions.shape[-1] != tree.n_joints:
         raise InputError(
-            f"expected {tree.n_joints} joint angles per pose, got {joint_angles.shape[-1]}"
+            f"expected joint positions of shape (B, {tree.n_joints}), "
+            f"got {tuple(joint_positions.shape)}"
         )
-    group = TreeGroup.from_trees([tree], dtype=joint_angles.dtype)
-    robot = torch.zeros(joint_angles.shape[0], dtype=torch.long)
-    return group.positions(robot, joint_angles)
+    group = TreeGroup.from_trees([tree], dtype=joint_positions.dtype)
+    robot = torch.zeros(joint_positions.shape[0], dtype=torch.long)
+    return group.fk(robot, joint_positions)
+
+
+def group_trees(trees: Sequence[KinematicTree]) -> list[list[int]]:
+    """Indices of ``trees`` grouped by :func:`group_key`, groups in first-seen order."""
+    groups: dict[tuple, list[int]] = {}
+    for i, tree in enumerate(trees):
+        groups.setdefault(group_key(tree), []).append(i)
+    return list(groups.values())

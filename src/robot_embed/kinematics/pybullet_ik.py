@@ -1,31 +1,45 @@
 """PyBullet's ``calculateInverseKinematics`` behind the :func:`solve_ik` interface.
 
-Traps measured on these arms and avoided here:
+It runs at the fastest settings that reach the native solver's acceptance (measured in
+``benchmarks/bench_generate.py`` and ``benchmarks/bench_kinematics.py``): each try starts
+from a fresh random pose passed as ``currentPositions`` (no ``resetJointState``), runs at
+most 100 iterations, and all tries of a round are checked with one batched FK of this
+library instead of a ``getLinkState`` per try; the unsolved go to the next round.
+
+Traps measured on these robots and avoided here:
 
 - default joint damping (0.5) leaves a median error of 50–130 mm: pass ``jointDamping`` 1e-6;
 - PyBullet caches a URDF by file name: every robot gets a file of its own;
 - IK state goes stale after ``removeBody``: ``resetSimulation`` for every robot;
 - ``IK_SDLS`` segfaults in 3.2.7: the default solver (DLS) is used;
-- URDF joint limits are ignored: the caller checks limits after wrapping;
-- each solve starts from a fresh random pose, never from the previous sample's state.
+- URDF joint limits are ignored by its IK: the caller's acceptance rule checks them;
+- PyBullet has no mimic joints, and orientation targets for one EE only: both refused.
 """
 
 from __future__ import annotations
 
-import math
 import tempfile
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
 import torch
 from torch import Tensor
 
+from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import TreeGroup
-from robot_embed.kinematics.ik import IKSettings, random_node_angles
+from robot_embed.kinematics.ik_setup import (
+    IKSettings,
+    IKTargets,
+    random_joint_positions,
+    residuals,
+)
 from robot_embed.robots.tree import KinematicTree
 from robot_embed.robots.urdf import to_urdf
+
+MAX_ITERATIONS = 100
 
 
 @contextmanager
@@ -55,52 +69,75 @@ def pybullet_client() -> Iterator[tuple[int, Path]]:
         pybullet.disconnect(physicsClientId=client)
 
 
+def _xyzw(rotation: np.ndarray) -> list[float]:
+    """A rotation matrix as PyBullet's quaternion (x, y, z, w)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(rotation).as_quat().tolist()
+
+
 def solve_pybullet(
     group: TreeGroup,
     robot: Tensor,
-    targets: Tensor,
+    targets: IKTargets,
     generator: torch.Generator,
     settings: IKSettings,
-    max_iterations: int = 1000,
+    max_iterations: int = MAX_ITERATIONS,
     residual_threshold: float = 1e-12,
 ) -> Tensor:
-    """(B, J) joint angles from PyBullet, at its most accurate settings."""
+    """(B, J) joint positions from PyBullet (see the module docstring)."""
     import pybullet
 
-    joints = group.joint_nodes.tolist()
-    out = torch.zeros(robot.shape[0], len(joints), dtype=targets.dtype)
+    if group.has_mimic:
+        raise InputError("PyBullet's IK has no mimic joints; use the native IK backend")
+    ees = targets.end_effectors.tolist()
+    if targets.rotation is not None and len(ees) > 1:
+        raise InputError("PyBullet's IK takes an orientation for one end effector only")
+    out = random_joint_positions(group, robot, generator)
+    position = targets.position.numpy()
+    rotation = None if targets.rotation is None else targets.rotation.numpy()
+    damping = [1e-6] * group.n_joints
     with pybullet_client() as (client, folder):
         for r in torch.unique(robot).tolist():
             rows = torch.nonzero(robot == r).squeeze(-1)
             with pybullet_robot(group.trees[r], client, folder) as body:
-                for row in rows.tolist():
-                    best, best_err = None, float("inf")
-                    for _ in range(settings.restarts + 1):
-                        start = random_node_angles(group, robot[row : row + 1], generator)[0]
-                        for node in joints:
-                            pybullet.resetJointState(
-                                body, node, float(start[node]), physicsClientId=client
+                todo = rows
+                for attempt in range(settings.restarts + 1):
+                    if attempt:
+                        out[todo] = random_joint_positions(group, robot[todo], generator)
+                    for row in todo.tolist():
+                        start = out[row].tolist()
+                        if len(ees) == 1:
+                            extra = (
+                                {}
+                                if rotation is None
+                                else {"targetOrientation": _xyzw(rotation[row, 0])}
                             )
-                        target = [float(targets[row, 0]), float(targets[row, 1]), 0.0]
-                        solution = pybullet.calculateInverseKinematics(
-                            body,
-                            group.ee,
-                            target,
-                            jointDamping=[1e-6] * len(joints),
-                            maxNumIterations=max_iterations,
-                            residualThreshold=residual_threshold,
-                            physicsClientId=client,
-                        )
-                        for node, angle in zip(joints, solution, strict=True):
-                            pybullet.resetJointState(body, node, angle, physicsClientId=client)
-                        reached = pybullet.getLinkState(
-                            body, group.ee, computeForwardKinematics=True, physicsClientId=client
-                        )[0]  # the inertial frame: double precision, at the link origin
-                        err = math.hypot(reached[0] - target[0], reached[1] - target[1])
-                        q = torch.tensor(solution, dtype=targets.dtype)
-                        if err < best_err:
-                            best, best_err = q, err
-                        if err <= settings.tolerance:
-                            break
-                    out[row] = best
+                            solution = pybullet.calculateInverseKinematics(
+                                body,
+                                ees[0],
+                                position[row, 0].tolist(),
+                                currentPositions=start,
+                                jointDamping=damping,
+                                maxNumIterations=max_iterations,
+                                residualThreshold=residual_threshold,
+                                physicsClientId=client,
+                                **extra,
+                            )
+                        else:
+                            solution = pybullet.calculateInverseKinematics2(
+                                body,
+                                ees,
+                                position[row].tolist(),
+                                currentPositions=start,
+                                jointDamping=damping,
+                                maxNumIterations=max_iterations,
+                                residualThreshold=residual_threshold,
+                                physicsClientId=client,
+                            )
+                        out[row] = torch.as_tensor(solution, dtype=out.dtype)
+                    pos, ang = residuals(group, robot[todo], out[todo], targets.rows(todo))
+                    todo = todo[(pos > settings.tolerance) | (ang > settings.angle_tolerance)]
+                    if todo.numel() == 0:
+                        break
     return out

@@ -2,67 +2,23 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-
 import torch
 from torch import Tensor, nn
 
-from robot_embed.batching.tree_batch import FEATURES, TreeBatch
+from robot_embed.batching.tree_batch import TreeBatch
+from robot_embed.configs import EncoderConfig
 from robot_embed.errors import InputError
-from robot_embed.models.message_passing import (
-    AGGREGATIONS,
-    SCHEDULES,
-    UPDATES,
-    TreeSchedule,
-    check_choice,
-    mlp,
-)
+from robot_embed.models.message_passing import TreeSchedule, mlp
 
-ENCODERS = ("tree", "mlp")
-READOUTS = ("root", "mean")
-
-
-@dataclass(frozen=True)
-class EncoderConfig:
-    """One encoder (and its decoder): saved with the weights, validated on creation.
-
-    ``max_nodes`` is the MLP baseline's input width (the largest robot it takes); tree
-    models take any tree and ignore it.
-    """
-
-    kind: str = "tree"
-    target: str = "structure"
-    embedding_dim: int = 8
-    hidden_dim: int = 8
-    rounds: int = 2
-    schedule: str = "down-up"
-    aggregation: str = "mean"
-    update: str = "mlp"
-    readout: str = "root"
-    max_nodes: int = 5
-
-    def __post_init__(self) -> None:
-        check_choice("encoder", self.kind, ENCODERS)
-        check_choice("target", self.target, tuple(FEATURES))
-        check_choice("schedule", self.schedule, SCHEDULES)
-        check_choice("aggregation", self.aggregation, AGGREGATIONS)
-        check_choice("update", self.update, UPDATES)
-        check_choice("readout", self.readout, READOUTS)
-        for name in ("embedding_dim", "hidden_dim", "rounds", "max_nodes"):
-            if getattr(self, name) < 1:
-                raise InputError(f"expected --{name.replace('_', '-')} >= 1")
-        if self.kind == "tree" and self.schedule == "down" and self.readout == "root":
-            raise InputError(
-                "a downward-only schedule never brings information to the root; "
-                "use --readout mean with --schedule down"
-            )
-
-    @property
-    def features(self) -> int:
-        return len(FEATURES[self.target])
-
-    def to_json(self) -> dict:
-        return asdict(self)
+__all__ = [
+    "EncoderConfig",
+    "MLPDecoder",
+    "MLPEncoder",
+    "TreeDecoder",
+    "TreeEncoder",
+    "build_decoder",
+    "build_encoder",
+]
 
 
 def _graph_mean(h: Tensor, batch: TreeBatch) -> Tensor:

@@ -14,11 +14,8 @@ import torch
 from torch import Tensor, nn
 
 from robot_embed.batching.tree_batch import TreeBatch
+from robot_embed.configs import AGGREGATIONS, DIRECTIONS, SCHEDULES, UPDATES, check_choice
 from robot_embed.errors import InputError
-
-DIRECTIONS = ("down", "up")
-AGGREGATIONS = ("sum", "mean", "max", "gru")
-UPDATES = ("mlp", "gru")
 
 
 def mlp(sizes: list[int], final_activation: bool = False) -> nn.Sequential:
@@ -29,11 +26,6 @@ def mlp(sizes: list[int], final_activation: bool = False) -> nn.Sequential:
         if i < len(sizes) - 2 or final_activation:
             layers.append(nn.SiLU())
     return nn.Sequential(*layers)
-
-
-def check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
-    if value not in choices:
-        raise InputError(f"unknown {name} {value!r}; expected one of {', '.join(choices)}")
 
 
 class TreeMessagePassing(nn.Module):
@@ -93,10 +85,10 @@ class TreeMessagePassing(nn.Module):
     def _aggregate(self, messages: Tensor, batch: TreeBatch, d: int) -> Tensor:
         """Reduce the (K_d, H) messages of level ``d`` into (K_{d-1}, H), zero where a
         node of level ``d - 1`` has no children."""
-        rows = batch.level_parent[d]
-        empty = messages.new_zeros((batch.levels[d - 1].shape[0], messages.shape[-1]))
+        level, above = batch.levels[d], batch.levels[d - 1]
+        empty = messages.new_zeros((above.size, messages.shape[-1]))
         if self.child_gru is not None:
-            receivers, slot, rank = batch.up_receivers[d], batch.up_slot[d], batch.up_rank[d]
+            receivers, slot, rank = level.receivers, level.slot, level.rank
             sequence = messages.new_zeros(
                 (receivers.shape[0], int(rank.max()) + 1, messages.shape[-1])
             )
@@ -104,39 +96,33 @@ class TreeMessagePassing(nn.Module):
             outputs, _ = self.child_gru(sequence)  # (R, width, H)
             last = torch.bincount(slot, minlength=receivers.shape[0]) - 1
             return empty.index_copy(0, receivers, outputs[torch.arange(receivers.shape[0]), last])
+        rows = level.parent_row
         if self.aggregation == "max":
             index = rows[:, None].expand_as(messages)
             return empty.scatter_reduce(0, index, messages, reduce="amax", include_self=False)
         total = empty.index_add(0, rows, messages)
         if self.aggregation == "sum":
             return total
-        return total / batch.level_children[d - 1].clamp(min=1)
+        return total / above.n_children.clamp(min=1)
 
     def forward(self, levels: list[Tensor], batch: TreeBatch) -> list[Tensor]:
         """One pass over node states split by level (:meth:`TreeBatch.split_levels`)."""
         out = list(levels)
         if self.direction == "down":
             for d in range(1, len(out)):
-                above = out[d - 1]
-                if batch.level_chain[d]:  # the parents are the first rows of the level above
-                    senders = above[: out[d].shape[0]]
-                else:
-                    senders = above.index_select(0, batch.level_parent[d])
+                senders = batch.levels[d].parents_of(out[d - 1], 0)
                 out[d] = self._update(out[d], self.message(senders))
             return out
         for d in range(len(out) - 1, 0, -1):
             m, above = self.message(out[d]), out[d - 1]
-            if batch.level_chain[d] and self.child_gru is None:
+            if batch.levels[d].chain and self.child_gru is None:
                 # One child each, on the first rows: any symmetric reduction is the identity.
                 k = m.shape[0]
                 out[d - 1] = torch.cat([self._update(above[:k], m), above[k:]])
             else:
                 updated = self._update(above, self._aggregate(m, batch, d))
-                out[d - 1] = torch.where(batch.level_children[d - 1] > 0, updated, above)
+                out[d - 1] = torch.where(batch.levels[d - 1].n_children > 0, updated, above)
         return out
-
-
-SCHEDULES = ("down", "down-up")
 
 
 def schedule_steps(schedule: str, rounds: int) -> list[str]:

@@ -12,10 +12,12 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from robot_embed.batching.tree_batch import FEATURES, TreeBatch
-from robot_embed.kinematics.fk import forward_kinematics_frames, wrap_angle
+from robot_embed.batching.tree_batch import TreeBatch
+from robot_embed.configs import FEATURES, IK_LOSSES
+from robot_embed.kinematics.fk import wrap_angle
+from robot_embed.kinematics.table import flat_forward_kinematics
 
-IK_LOSSES = ("angles", "ee", "both")
+__all__ = ["IK_LOSSES", "ed_objective", "fb_objective", "mtl_objective", "pick_blanks"]
 
 
 def reconstruction_nodes(batch: TreeBatch, target: str) -> Tensor:
@@ -74,12 +76,11 @@ def features_to_angles(features: Tensor, target: str) -> Tensor:
 
 
 def batch_end_effector(batch: TreeBatch, node_angles: Tensor) -> Tensor:
-    """FK of the primary EE of every tree: node angles (N,) → (B, 2), differentiable."""
+    """FK of the primary EE of every tree in the plane: node angles (N,) → (B, 2),
+    differentiable."""
     q = torch.where(batch.joint_column >= 0, node_angles, torch.zeros_like(node_angles))
-    _, x, y = forward_kinematics_frames(
-        q, batch.link_length, batch.link_angle, batch.parent, batch.levels
-    )
-    return torch.stack([x[batch.primary_ee], y[batch.primary_ee]], dim=-1)
+    position = flat_forward_kinematics(batch.flat, q).position  # (N, 3)
+    return position[batch.primary_ee, :2]
 
 
 def mtl_objective(

@@ -6,16 +6,15 @@ import torch
 from torch import Tensor, nn
 
 from robot_embed.batching.tree_batch import TreeBatch
+from robot_embed.configs import TASKS, check_choice
 from robot_embed.models.encoders import (
     EncoderConfig,
     TreeEncoder,
     build_decoder,
     build_encoder,
 )
-from robot_embed.models.message_passing import check_choice, mlp
+from robot_embed.models.message_passing import mlp
 from robot_embed.models.objectives import ed_objective, fb_objective
-
-TASKS = ("ed", "fb")
 
 
 class ReconstructionModel(nn.Module):

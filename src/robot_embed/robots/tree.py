@@ -1,14 +1,15 @@
-"""Kinematic trees as flat arrays in pre-order.
+"""Kinematic trees as flat arrays in pre-order: one spatial type for every robot.
 
 A robot is a tree whose nodes are joints and whose edges are links (paper §III). Every
-leaf is a *null joint* that marks an end effector (EE). The edge feature (the incoming
-link) is folded into its child node, so node ``i`` carries the length of the link from
-its parent to it (0 for the root).
+leaf is a *null joint* that marks an end effector (EE). The edge (the incoming link) is
+folded into its child node: node ``i`` carries the fixed transform from its parent's
+joint frame to its own joint frame (``origin_rotation[i]``, ``origin_xyz[i]``), then its
+joint moves it: a rotation about ``axis[i]`` (revolute, continuous) or a translation along
+it (prismatic). EE leaves and a branching base have no joint (type ``none``). Fixed URDF
+joints are merged away at import, so kinematics and models see movable joints and EE
+leaves only. A *mimic* joint follows another: ``q = multiplier · q_source + offset``.
 
-The geometry is planar: every joint turns about z. Node ``i``'s incoming link leaves its
-parent's frame at the fixed angle ``link_angles[i]`` (0 for a serial chain) and has
-length ``link_lengths[i]``; the joint at node ``i`` then turns by ``q[i]``. Leaves have no
-joint variable (their limits are ``0..0``).
+The paper's planar reacher is the special case "axis z, offset along x" (:func:`reacher`).
 
 Arrays, not object graphs: everything downstream (kinematics, batching, storage) reads
 ``parents`` and the per-node arrays directly.
@@ -17,6 +18,7 @@ Arrays, not object graphs: everything downstream (kinematics, batching, storage)
 from __future__ import annotations
 
 import math
+import unicodedata
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -24,58 +26,136 @@ import numpy as np
 
 from robot_embed.errors import InputError
 
-#: Joint limits at or beyond ±π mean "unlimited" (angles are wrapped to (-π, π]).
+#: Joint types by code; ``none`` marks EE leaves and a branching base.
+JOINT_TYPES = ("none", "revolute", "continuous", "prismatic")
+NONE, REVOLUTE, CONTINUOUS, PRISMATIC = range(4)
+#: Limits of a continuous joint (its angles are wrapped to (-π, π]).
 UNLIMITED = math.pi
+_EPS = 1e-9
+_Z = np.array([0.0, 0.0, 1.0])
+
+
+def printable(name: str) -> str:
+    """``name`` with control and other unprintable characters escaped (safe to print)."""
+    if name.isprintable() and not any(unicodedata.category(c) == "Zl" for c in name):
+        return name
+    return name.encode("unicode_escape").decode("ascii")
+
+
+def depth_of(parents: np.ndarray) -> np.ndarray:
+    """(N,) depth of each node (root 0) of a pre-order ``parents`` array."""
+    depth = np.zeros(parents.shape[0], dtype=np.int64)
+    for i in range(1, parents.shape[0]):
+        depth[i] = depth[parents[i]] + 1
+    return depth
+
+
+def rotation_z(angle: np.ndarray | float) -> np.ndarray:
+    """(..., 3, 3) rotations about z."""
+    c, s = np.cos(angle), np.sin(angle)
+    zero, one = np.zeros_like(c), np.ones_like(c)
+    return np.stack(
+        [np.stack([c, -s, zero], -1), np.stack([s, c, zero], -1), np.stack([zero, zero, one], -1)],
+        -2,
+    )
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
 
 
 @dataclass(frozen=True, eq=False)
 class KinematicTree:
-    """A planar kinematic tree, nodes in pre-order.
+    """A kinematic tree, nodes in pre-order (parent before child).
 
     Shapes (N nodes):
         parents: (N,) int, -1 at the root, ``parents[i] < i``.
-        link_lengths: (N,) float, metres, incoming link of each node (0 at the root).
-        joint_lower, joint_upper: (N,) float, radians; leaves are 0..0.
-        link_angles: (N,) float, radians, fixed direction of the incoming link in the
-            parent's frame (all 0 for a serial chain).
+        joint_types: (N,) int codes into :data:`JOINT_TYPES`.
+        origin_xyz: (N, 3) metres; origin_rotation: (N, 3, 3): node ``i``'s joint frame in
+            its parent's (moved) joint frame; the root's in the base frame.
+        axis: (N, 3) unit joint axes in the node's own frame (0 at ``none`` nodes).
+        joint_lower, joint_upper: (N,) radians or metres; ``none`` nodes 0..0, continuous
+            joints -π..π.
+        mimic_source: (N,) node that drives a mimic joint, -1 elsewhere;
+            mimic_multiplier, mimic_offset: (N,).
+        joint_names, link_names: N names (URDF joint, and the link it moves or the EE link).
     """
 
     parents: np.ndarray
-    link_lengths: np.ndarray
+    joint_types: np.ndarray
+    origin_xyz: np.ndarray
+    origin_rotation: np.ndarray
+    axis: np.ndarray
     joint_lower: np.ndarray
     joint_upper: np.ndarray
-    link_angles: np.ndarray | None = None
+    mimic_source: np.ndarray | None = None
+    mimic_multiplier: np.ndarray | None = None
+    mimic_offset: np.ndarray | None = None
+    joint_names: tuple[str, ...] | None = None
+    link_names: tuple[str, ...] | None = None
     name: str = "robot"
 
     def __post_init__(self) -> None:
         parents = np.asarray(self.parents, dtype=np.int64).reshape(-1)
         n = parents.shape[0]
-        angles = np.zeros(n) if self.link_angles is None else self.link_angles
-        arrays = {
-            "link_lengths": self.link_lengths,
-            "joint_lower": self.joint_lower,
-            "joint_upper": self.joint_upper,
-            "link_angles": angles,
+        if n < 2:
+            raise InputError(f"expected at least 2 nodes (a joint and an end effector), got {n}")
+        object.__setattr__(self, "parents", _frozen(parents))
+        types = np.asarray(self.joint_types, dtype=np.int64).reshape(-1)
+        if types.shape[0] != n or types.min() < 0 or types.max() >= len(JOINT_TYPES):
+            raise InputError(f"expected one joint type code in 0..3 per node ({n})")
+        object.__setattr__(self, "joint_types", _frozen(types))
+        shapes = {
+            "origin_xyz": (n, 3),
+            "origin_rotation": (n, 3, 3),
+            "axis": (n, 3),
+            "joint_lower": (n,),
+            "joint_upper": (n,),
         }
-        object.__setattr__(self, "parents", parents)
-        for key, value in arrays.items():
-            array = np.asarray(value, dtype=np.float64).reshape(-1)
-            if array.shape[0] != n:
+        defaults = {
+            "mimic_source": np.full(n, -1),
+            "mimic_multiplier": np.ones(n),
+            "mimic_offset": np.zeros(n),
+        }
+        for key in ("mimic_multiplier", "mimic_offset"):
+            shapes[key] = (n,)
+        for key, shape in shapes.items():
+            value = getattr(self, key)
+            array = np.asarray(defaults[key] if value is None else value, dtype=np.float64)
+            if array.size != math.prod(shape):
+                raise InputError(f"expected {key} of shape {shape}, got {array.shape}")
+            array = array.reshape(shape)
+            # An unbounded prismatic joint (PyBullet's lower > upper) has limits -inf..inf.
+            finite = np.isfinite(array) | (
+                (types == PRISMATIC) & (array == (-np.inf if key == "joint_lower" else np.inf))
+                if key in ("joint_lower", "joint_upper")
+                else False
+            )
+            if not np.all(finite):
+                bad = np.argwhere(~finite)[0]
                 raise InputError(
-                    f"expected {key} to have one value per node ({n}), got {array.shape[0]}"
+                    f"expected finite {key} (got {array[tuple(bad)]} at node {bad[0]})"
                 )
-            if not np.all(np.isfinite(array)):
-                bad = int(np.flatnonzero(~np.isfinite(array))[0])
-                raise InputError(f"expected finite {key} (got {array[bad]} at node {bad})")
-            array.setflags(write=False)
-            object.__setattr__(self, key, array)
-        parents.setflags(write=False)
+            object.__setattr__(self, key, _frozen(array))
+        source = self.mimic_source
+        source = np.asarray(defaults["mimic_source"] if source is None else source, dtype=np.int64)
+        object.__setattr__(self, "mimic_source", _frozen(source.reshape(n)))
+        for key, prefix in (("joint_names", "joint"), ("link_names", "link")):
+            names = getattr(self, key)
+            if names is None:
+                names = tuple(
+                    f"ee_{i}" if prefix == "joint" and self.is_end_effector[i] else f"{prefix}_{i}"
+                    for i in range(n)
+                )
+            names = tuple(str(v) for v in names)
+            if len(names) != n:
+                raise InputError(f"expected one of {key} per node ({n}), got {len(names)}")
+            object.__setattr__(self, key, names)
         self._validate()
 
     def _validate(self) -> None:
         parents, n = self.parents, self.n_nodes
-        if n < 2:
-            raise InputError(f"expected at least 2 nodes (a joint and an end effector), got {n}")
         if parents[0] != -1:
             raise InputError(f"expected node 0 to be the root (parent -1), got parent {parents[0]}")
         # Pre-order: each node's parent is on the path from the root to the previous node.
@@ -90,24 +170,39 @@ class KinematicTree:
                     "which is not an ancestor of the node before it); reorder the nodes"
                 )
             path.append(i)
-        lengths = self.link_lengths
-        if lengths[0] != 0.0:
-            raise InputError(f"expected link length 0 at the root (got {lengths[0]})")
-        if n > 1 and np.any(lengths[1:] <= 0):
-            bad = int(np.flatnonzero(lengths[1:] <= 0)[0]) + 1
-            raise InputError(f"expected link lengths > 0 (got {lengths[bad]} at link {bad})")
-        lower, upper = self.joint_lower, self.joint_upper
+        types, leaf = self.joint_types, self.is_end_effector
         for i in range(n):
-            if self.is_end_effector[i]:
-                if lower[i] != 0.0 or upper[i] != 0.0:
-                    raise InputError(
-                        f"expected limits 0..0 at end-effector node {i} "
-                        f"(got {lower[i]}..{upper[i]})"
-                    )
-            elif not -UNLIMITED <= lower[i] <= upper[i] <= UNLIMITED:
+            where = f"node {i} ({printable(self.joint_names[i])})"
+            if leaf[i] and types[i] != NONE:
                 raise InputError(
-                    f"expected joint limits with -pi <= lower <= upper <= pi "
-                    f"(got {lower[i]}..{upper[i]} at joint {i})"
+                    f"expected an end-effector leaf at {where}, got a {JOINT_TYPES[types[i]]} "
+                    "joint that moves nothing; end the branch with an EE node"
+                )
+            if not leaf[i] and types[i] == NONE and i != 0:
+                raise InputError(f"expected a joint at inner {where}; merge fixed joints first")
+            lower, upper = self.joint_lower[i], self.joint_upper[i]
+            if types[i] == NONE:
+                if lower != 0.0 or upper != 0.0:
+                    raise InputError(f"expected limits 0..0 at {where} (got {lower}..{upper})")
+                continue
+            if abs(np.linalg.norm(self.axis[i]) - 1.0) > _EPS:
+                raise InputError(f"expected a unit joint axis at {where} (got {self.axis[i]})")
+            if types[i] == CONTINUOUS and (lower != -UNLIMITED or upper != UNLIMITED):
+                raise InputError(f"expected limits -pi..pi at continuous {where}")
+            if not lower <= upper:
+                raise InputError(
+                    f"expected joint limits lower <= upper at {where} ({lower}..{upper})"
+                )
+        rotation = self.origin_rotation
+        orthonormal = np.abs(rotation @ rotation.transpose(0, 2, 1) - np.eye(3)).max(axis=(1, 2))
+        bad = np.flatnonzero((orthonormal > 1e-9) | (np.linalg.det(rotation) < 0))
+        if bad.size:
+            raise InputError(f"expected a rotation matrix as the origin of node {bad[0]}")
+        for i in np.flatnonzero(self.mimic_source >= 0):
+            s = int(self.mimic_source[i])
+            if s >= n or types[i] == NONE or types[s] == NONE or self.mimic_source[s] >= 0:
+                raise InputError(
+                    f"expected mimic node {i} to follow a movable, non-mimic node (got {s})"
                 )
 
     # ------------------------------------------------------------------ derived arrays
@@ -120,34 +215,41 @@ class KinematicTree:
         """(N,) bool: leaves are end effectors (null joints)."""
         has_child = np.zeros(self.n_nodes, dtype=bool)
         has_child[self.parents[1:]] = True
-        return ~has_child
+        return _frozen(~has_child)
+
+    @cached_property
+    def movable(self) -> np.ndarray:
+        """(N,) bool: nodes with a joint (driven by a joint position or a mimic source)."""
+        return _frozen(self.joint_types != NONE)
 
     @cached_property
     def joint_nodes(self) -> np.ndarray:
-        """Indices of the nodes that carry a joint variable (all but the leaves)."""
-        return np.flatnonzero(~self.is_end_effector)
+        """Nodes of the independent joint positions (the DOF), in pre-order."""
+        return _frozen(np.flatnonzero(self.movable & (self.mimic_source < 0)))
 
     @property
     def n_joints(self) -> int:
+        """Degrees of freedom (mimic joints follow others and are not counted)."""
         return int(self.joint_nodes.shape[0])
 
     @cached_property
     def end_effectors(self) -> np.ndarray:
         """Indices of the EE leaves, in pre-order; the first is the primary EE."""
-        return np.flatnonzero(self.is_end_effector)
+        return _frozen(np.flatnonzero(self.is_end_effector))
 
     @property
     def primary_end_effector(self) -> int:
-        """The EE that datasets store and IK targets (the only one on a chain)."""
+        """The EE that planar datasets store and planar IK targets."""
         return int(self.end_effectors[0])
 
     @cached_property
     def depth(self) -> np.ndarray:
         """(N,) int: the root is at depth 0."""
-        depth = np.zeros(self.n_nodes, dtype=np.int64)
-        for i in range(1, self.n_nodes):
-            depth[i] = depth[self.parents[i]] + 1
-        return depth
+        return _frozen(depth_of(self.parents))
+
+    @property
+    def height(self) -> int:
+        return int(self.depth.max())
 
     @property
     def is_chain(self) -> bool:
@@ -156,35 +258,173 @@ class KinematicTree:
     @cached_property
     def path_to_primary(self) -> np.ndarray:
         """Nodes from the root to the primary EE, root first."""
-        node, path = self.primary_end_effector, []
+        return self.path_to(self.primary_end_effector)
+
+    def path_to(self, node: int) -> np.ndarray:
+        path = []
         while node != -1:
             path.append(node)
             node = int(self.parents[node])
         return np.asarray(path[::-1], dtype=np.int64)
+
+    @cached_property
+    def ancestor_matrix(self) -> np.ndarray:
+        """(N, N) bool: ``[a, n]`` when node ``a`` is ``n`` or one of its ancestors."""
+        out = np.eye(self.n_nodes, dtype=bool)
+        for i in range(1, self.n_nodes):
+            out[:, i] |= out[:, self.parents[i]]
+        return _frozen(out)
 
     @property
     def topology_key(self) -> tuple[int, ...]:
         """Trees with equal keys share parents and can be batched densely."""
         return tuple(int(p) for p in self.parents)
 
+    @cached_property
+    def link_lengths(self) -> np.ndarray:
+        """(N,) metres: length of each node's incoming link (the origin offset)."""
+        x, y, z = self.origin_xyz.T
+        return _frozen(np.hypot(np.hypot(x, y), z))
+
+    @cached_property
+    def is_planar(self) -> bool:
+        """Every joint turns about z and every offset lies in the xy-plane: the tree moves
+        in the plane, and :mod:`robot_embed.kinematics` takes its planar fast path."""
+        r = self.origin_rotation
+        rz_only = (
+            np.all(r[:, 2, 2] == 1.0)
+            and not np.any(r[:, 0:2, 2])
+            and not np.any(r[:, 2, 0:2])
+            and not np.any(self.origin_xyz[:, 2])
+        )
+        movable = self.movable
+        axes_z = np.all(self.axis[movable] == _Z)
+        return bool(
+            rz_only
+            and axes_z
+            and not np.any(self.joint_types == PRISMATIC)
+            and not np.any(self.mimic_source >= 0)
+        )
+
+    @cached_property
+    def frame_yaw(self) -> np.ndarray:
+        """(N,) radians: yaw of each origin rotation (planar trees)."""
+        r = self.origin_rotation
+        return _frozen(np.arctan2(r[:, 1, 0], r[:, 0, 0]))
+
+    @cached_property
+    def link_direction(self) -> np.ndarray:
+        """(N,) radians: direction of each incoming link in the parent's frame (planar)."""
+        return _frozen(np.arctan2(self.origin_xyz[:, 1], self.origin_xyz[:, 0]))
+
+    @cached_property
+    def reach(self) -> float:
+        """Metres: the longest root-to-EE path, offsets plus prismatic strokes (an upper
+        bound of the distance from the base that an EE can reach, exact for an arm that can
+        stretch out straight; inf with an unbounded prismatic joint)."""
+        stroke = np.where(
+            self.joint_types == PRISMATIC,
+            np.maximum(np.abs(self.joint_lower), np.abs(self.joint_upper)),
+            0.0,
+        )
+        per_node = self.link_lengths + stroke
+        total = np.zeros(self.n_nodes)
+        total[0] = per_node[0]
+        for i in range(1, self.n_nodes):
+            total[i] = total[self.parents[i]] + per_node[i]
+        return float(total[self.end_effectors].max())
+
+    @property
+    def dof_names(self) -> tuple[str, ...]:
+        """Joint names of the DOF, in the order of joint positions."""
+        return tuple(self.joint_names[i] for i in self.joint_nodes)
+
+    @property
+    def ee_links(self) -> tuple[str, ...]:
+        """Link names of the EEs, in pre-order."""
+        return tuple(self.link_names[i] for i in self.end_effectors)
+
     def joint_name(self, i: int) -> str:
-        return f"ee_{i}" if self.is_end_effector[i] else f"joint_{i}"
+        return self.joint_names[i]
 
     # ---------------------------------------------------------------- comparisons
+    _GEOMETRY = (
+        "parents",
+        "joint_types",
+        "origin_xyz",
+        "origin_rotation",
+        "axis",
+        "joint_lower",
+        "joint_upper",
+        "mimic_source",
+        "mimic_multiplier",
+        "mimic_offset",
+    )
+
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, KinematicTree):
             return NotImplemented
         return all(
-            np.array_equal(getattr(self, key), getattr(other, key))
-            for key in ("parents", "link_lengths", "joint_lower", "joint_upper", "link_angles")
+            np.array_equal(getattr(self, key), getattr(other, key)) for key in self._GEOMETRY
         )
 
     def __hash__(self) -> int:
-        return hash((self.topology_key, self.link_lengths.tobytes()))
+        return hash((self.topology_key, self.origin_xyz.tobytes()))
 
     def __repr__(self) -> str:
-        lengths = ", ".join(f"{v:.3f}" for v in self.link_lengths[1:])
-        return f"KinematicTree(name={self.name!r}, joints={self.n_joints}, links=[{lengths}])"
+        return (
+            f"KinematicTree(name={printable(self.name)!r}, dof={self.n_joints}, "
+            f"nodes={self.n_nodes}, end_effectors={len(self.end_effectors)})"
+        )
+
+
+def planar_tree(
+    parents: np.ndarray | list[int],
+    link_lengths: np.ndarray | list[float],
+    joint_lower: np.ndarray | list[float],
+    joint_upper: np.ndarray | list[float],
+    link_angles: np.ndarray | list[float] | None = None,
+    name: str = "robot",
+) -> KinematicTree:
+    """A planar tree: every joint turns about z; node ``i``'s link leaves its parent's
+    frame at angle ``link_angles[i]`` with length ``link_lengths[i]``, and its frame is
+    turned by the same angle. Leaves are EEs; joints limited to ±π or more are continuous.
+    """
+    parents = np.asarray(parents, dtype=np.int64).reshape(-1)
+    n = parents.shape[0]
+    lengths = np.asarray(link_lengths, dtype=np.float64).reshape(-1)
+    angles = np.zeros(n) if link_angles is None else np.asarray(link_angles, dtype=np.float64)
+    lower = np.asarray(joint_lower, dtype=np.float64).reshape(-1)
+    upper = np.asarray(joint_upper, dtype=np.float64).reshape(-1)
+    named = (("link_lengths", lengths), ("link_angles", angles), ("joint_lower", lower))
+    for key, array in (*named, ("joint_upper", upper)):
+        if array.shape != (n,):
+            raise InputError(f"expected {key} to have one value per node ({n}), got {array.shape}")
+        if not np.all(np.isfinite(array)):
+            raise InputError(f"expected finite {key}")
+    if np.any(lengths[1:] <= 0):
+        bad = int(np.flatnonzero(lengths[1:] <= 0)[0]) + 1
+        raise InputError(f"expected link lengths > 0 (got {lengths[bad]} at link {bad})")
+    has_child = np.zeros(n, dtype=bool)
+    has_child[parents[1:][parents[1:] >= 0]] = True
+    continuous = (lower <= -UNLIMITED) & (upper >= UNLIMITED)
+    types = np.where(~has_child, NONE, np.where(continuous, CONTINUOUS, REVOLUTE))
+    xyz = np.stack([lengths * np.cos(angles), lengths * np.sin(angles), np.zeros(n)], -1)
+    xyz[angles == 0.0, 0] = lengths[angles == 0.0]  # exact offsets along x
+    xyz[angles == 0.0, 1] = 0.0
+    rotation = rotation_z(angles)
+    rotation[angles == 0.0] = np.eye(3)
+    axis = np.where(has_child[:, None], _Z, 0.0)
+    return KinematicTree(
+        parents=parents,
+        joint_types=types,
+        origin_xyz=xyz,
+        origin_rotation=rotation,
+        axis=axis,
+        joint_lower=np.where(continuous, -UNLIMITED, lower),
+        joint_upper=np.where(continuous, UNLIMITED, upper),
+        name=name,
+    )
 
 
 def reacher(
@@ -194,8 +434,8 @@ def reacher(
 ) -> KinematicTree:
     """A planar serial chain: n revolute joints about z, n links along local x.
 
-    The base joint is unlimited, the others are limited to ±``joint_limit``; the last node
-    is the EE leaf (paper §IV-A, the Gym Reacher family).
+    The base joint is unlimited (continuous), the others are limited to ±``joint_limit``;
+    the last node is the EE leaf (paper §IV-A, the Gym Reacher family).
     """
     lengths = np.asarray(link_lengths, dtype=np.float64).reshape(-1)
     n = lengths.shape[0]
@@ -206,7 +446,7 @@ def reacher(
     limit = np.full(n + 1, joint_limit)
     limit[0] = UNLIMITED
     limit[n] = 0.0
-    return KinematicTree(
+    return planar_tree(
         parents=np.arange(-1, n, dtype=np.int64),
         link_lengths=np.concatenate([[0.0], lengths]),
         joint_lower=-limit,
@@ -215,16 +455,52 @@ def reacher(
     )
 
 
-def sample_reachers(
-    n_joints: int,
-    count: int,
-    rng: np.random.Generator,
-    length_range: tuple[float, float] = (0.1, 0.4),
-    joint_limit: float = math.radians(170.0),
-) -> list[KinematicTree]:
-    """``count`` reachers with ``n_joints`` links of lengths U(low, high) metres."""
-    low, high = length_range
-    if not 0.0 < low <= high:
-        raise InputError(f"expected a link-length range 0 < low <= high (got {low}:{high})")
-    lengths = rng.uniform(low, high, size=(count, n_joints))
-    return [reacher(row, joint_limit) for row in lengths]
+def describe(tree: KinematicTree) -> dict:
+    """The tree as plain data (what ``robot-embed inspect --json`` prints).
+
+    ``joints`` are the DOF in the order of joint positions, each with ``name``, ``type``,
+    ``parent`` (the nearest movable ancestor's joint, ``None`` at the base), ``axis`` and
+    ``lower``/``upper`` (``None`` where unlimited); ``mimic_joints`` follow one of them;
+    ``end_effectors`` are link names in pre-order; ``reach_m`` is :attr:`KinematicTree.reach`
+    (``None`` if unbounded).
+    """
+
+    def parent_joint(i: int) -> str | None:
+        node = int(tree.parents[i])
+        while node >= 0 and not tree.movable[node]:
+            node = int(tree.parents[node])
+        return None if node < 0 else tree.joint_names[node]
+
+    def joint(i: int) -> dict:
+        kind = JOINT_TYPES[tree.joint_types[i]]
+        bounded = kind != "continuous"
+        lower, upper = float(tree.joint_lower[i]), float(tree.joint_upper[i])
+        return {
+            "name": tree.joint_names[i],
+            "type": kind,
+            "parent": parent_joint(i),
+            "axis": [float(v) for v in tree.axis[i]],
+            "lower": lower if bounded and math.isfinite(lower) else None,
+            "upper": upper if bounded and math.isfinite(upper) else None,
+        }
+
+    mimic = [
+        dict(
+            joint(i),
+            follows=tree.joint_names[int(tree.mimic_source[i])],
+            multiplier=float(tree.mimic_multiplier[i]),
+            offset=float(tree.mimic_offset[i]),
+        )
+        for i in np.flatnonzero(tree.mimic_source >= 0)
+    ]
+    reach = tree.reach
+    return {
+        "name": tree.name,
+        "dof": tree.n_joints,
+        "joints": [joint(int(i)) for i in tree.joint_nodes],
+        "mimic_joints": mimic,
+        "end_effectors": list(tree.ee_links),
+        "shape": "chain" if tree.is_chain else "tree",
+        "planar": tree.is_planar,
+        "reach_m": reach if math.isfinite(reach) else None,
+    }

@@ -1,21 +1,34 @@
-"""URDF export and safe import of planar kinematic trees.
+"""URDF import of real robots and export of any kinematic tree.
 
-Layout of an exported robot (node ``i`` of the tree ↔ URDF joint ``i`` ↔ PyBullet link ``i``):
+Import (:func:`parse_urdf`, :func:`read_urdf`):
 
-- ``base`` is the fixed world link; joint ``joint_0`` (the root) turns ``body_0`` about z.
-- Node ``i`` with parent ``p`` is a joint whose origin sits in ``body_p``'s frame at
-  ``link_lengths[i] · (cos α, sin α)`` with yaw ``α = link_angles[i]``; a revolute joint
-  for a joint node, a fixed joint for an EE leaf (``ee_i`` → ``ee_link_i``).
-- ``body_p`` carries one capsule per outgoing link (the self-collision geometry).
+- the root link is the fixed base; fixed joints are merged by composing their
+  transforms, so the tree holds movable joints (revolute, continuous, prismatic) and EE
+  leaves only; a base with several movable children becomes a ``none`` root node;
+- end effectors are the leaf links after merging (links that no joint moves are part of
+  the base and dropped), or the links named by ``end_effectors``; branches that lead to
+  no end effector are pruned;
+- axes are normalised (real files carry ``0 -1 6e-17``); a fixed joint's axis is ignored;
+- mimic joints are modelled as driven by their master (``q = m · q_master + offset``), as
+  Pinocchio and the real mechanisms do: refusing them would turn away the Franka Panda;
+- inertials, visuals, collisions, meshes and ``package://`` paths are not read.
 
-Import refuses what the library cannot represent (non-planar axes, prismatic or floating
-joints, closed loops, several roots) with a message that names the element. XML is parsed
-by defusedxml with DTDs forbidden, so neither external entities nor entity expansion run.
+It refuses, in one line naming the element, what it cannot represent: floating, planar
+and spherical joints, closed loops, duplicate names, links not connected to the base, a
+NUL byte, DTDs and entities (defusedxml, DTDs forbidden: no external entity or entity
+expansion ever runs), and files over :data:`MAX_URDF_BYTES` (never read past the cap, so
+``/dev/zero`` or a pipe cannot exhaust memory).
+
+Export (:func:`to_urdf`): node ``i`` ↔ URDF joint ``i`` ↔ PyBullet link ``i``; movable nodes
+move ``body_i``, EE leaves are fixed joints to ``ee_link_i``, and each body carries one
+capsule per outgoing link (the self-collision geometry).
 """
 
 from __future__ import annotations
 
 import math
+import re
+from collections.abc import Sequence
 from pathlib import Path
 from xml.etree.ElementTree import Element, ParseError
 from xml.sax.saxutils import quoteattr
@@ -26,239 +39,451 @@ from defusedxml import DefusedXmlException
 
 from robot_embed.errors import InputError
 from robot_embed.io import atomic_write_bytes
-from robot_embed.robots.tree import UNLIMITED, KinematicTree
+from robot_embed.robots.tree import (
+    CONTINUOUS,
+    JOINT_TYPES,
+    NONE,
+    PRISMATIC,
+    REVOLUTE,
+    UNLIMITED,
+    KinematicTree,
+    printable,
+)
 
-#: URDF files larger than this are refused before parsing.
-MAX_URDF_BYTES = 1 << 20
+#: URDF files larger than this are refused; at most this many bytes + 1 are ever read.
+MAX_URDF_BYTES = 4 << 20
+#: Offsets farther than this (metres) are not a robot.
+MAX_OFFSET = 1e3
+MAX_NODES = 4096
 DEFAULT_CAPSULE_RADIUS = 0.01
+_MOVABLE = {"revolute": REVOLUTE, "continuous": CONTINUOUS, "prismatic": PRISMATIC}
+_SEPARATORS = re.compile(r"[\s,]+")
 
 
+# ---------------------------------------------------------------------- rotations
+def rpy_to_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """URDF's convention: R = Rz(yaw) · Ry(pitch) · Rx(roll)."""
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(roll),
+        math.sin(roll),
+        math.cos(pitch),
+        math.sin(pitch),
+        math.cos(yaw),
+        math.sin(yaw),
+    )
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def matrix_to_rpy(r: np.ndarray) -> tuple[float, float, float]:
+    """The inverse of :func:`rpy_to_matrix` (pitch in [-π/2, π/2]); exact zeros stay 0.0."""
+    pitch = math.atan2(-r[2, 0], math.hypot(r[0, 0], r[1, 0]))
+    if math.hypot(r[0, 0], r[1, 0]) < 1e-12:  # gimbal lock: put the whole turn in roll
+        return math.atan2(-r[1, 2], r[1, 1]) + 0.0, pitch + 0.0, 0.0
+    return math.atan2(r[2, 1], r[2, 2]) + 0.0, pitch + 0.0, math.atan2(r[1, 0], r[0, 0]) + 0.0
+
+
+# ---------------------------------------------------------------------- export
 def _f(value: float) -> str:
-    """Shortest repr that round-trips a float exactly."""
-    return repr(float(value))
+    """Shortest repr that round-trips a float exactly (-0.0 written as 0.0)."""
+    return repr(float(value) + 0.0)
+
+
+def _axis(value: float) -> str:
+    return str(int(value)) if float(value).is_integer() else _f(value)
 
 
 def to_urdf(tree: KinematicTree, capsule_radius: float = DEFAULT_CAPSULE_RADIUS) -> str:
     """The URDF text of ``tree`` (PyBullet loads it with ``useFixedBase=True``)."""
-    r, half_pi = _f(capsule_radius), _f(math.pi / 2)  # capsules lie along z: pitch them onto x
-    lines = [
-        '<?xml version="1.0"?>',
-        f"<robot name={quoteattr(tree.name)}>",
-        '  <link name="base"/>',
-    ]
-    children: dict[int, list[int]] = {i: [] for i in range(tree.n_nodes)}
-    for i in range(1, tree.n_nodes):
+    r = _f(capsule_radius)
+    children: dict[int, list[int]] = {i: [] for i in range(-1, tree.n_nodes)}
+    for i in range(tree.n_nodes):
         children[int(tree.parents[i])].append(i)
 
     def body(i: int) -> str:
         return f"ee_link_{i}" if tree.is_end_effector[i] else f"body_{i}"
 
-    for i in range(tree.n_nodes):
+    def joint(i: int) -> str:
+        return f"ee_{i}" if tree.is_end_effector[i] else f"joint_{i}"
+
+    inertial = (
+        '    <inertial><mass value="0.1"/>'
+        '<inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial>'
+    )
+
+    def capsules(i: int) -> list[str]:
+        """One capsule per outgoing link of node ``i`` (-1: the base)."""
         geoms = []
         for c in children[i]:
-            length, alpha = tree.link_lengths[c], tree.link_angles[c]
-            cx, cy = 0.5 * length * math.cos(alpha), 0.5 * length * math.sin(alpha)
+            offset = tree.origin_xyz[c]
+            length = tree.link_lengths[c]
+            if length == 0.0:
+                continue
+            yaw = math.atan2(offset[1], offset[0])
+            pitch = math.atan2(math.hypot(offset[0], offset[1]), offset[2])  # z onto the link
+            center = " ".join(_f(0.5 * v) for v in offset)
             geoms.append(
                 "    <collision>\n"
-                f'      <origin xyz="{_f(cx)} {_f(cy)} 0.0" rpy="0.0 {half_pi} {_f(alpha)}"/>\n'
+                f'      <origin xyz="{center}" rpy="0.0 {_f(pitch)} {_f(yaw)}"/>\n'
                 f'      <geometry><capsule radius="{r}" length="{_f(length)}"/></geometry>\n'
                 "    </collision>"
             )
-        inertial = (
-            '    <inertial><mass value="0.1"/>'
-            '<inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial>'
-        )
-        lines += [f'  <link name="{body(i)}">', inertial, *geoms, "  </link>"]
+        return geoms
+
+    base = capsules(-1)
+    lines = [
+        '<?xml version="1.0"?>',
+        f"<robot name={quoteattr(tree.name)}>",
+        *(['  <link name="base">', *base, "  </link>"] if base else ['  <link name="base"/>']),
+    ]
+    for i in range(tree.n_nodes):
+        lines += [f'  <link name="{body(i)}">', inertial, *capsules(i), "  </link>"]
     for i in range(tree.n_nodes):
         parent = "base" if i == 0 else body(int(tree.parents[i]))
-        length, alpha = tree.link_lengths[i], tree.link_angles[i]
-        x = length if alpha == 0.0 else length * math.cos(alpha)
-        y = 0.0 if alpha == 0.0 else length * math.sin(alpha)
-        origin = f'    <origin xyz="{_f(x)} {_f(y)} 0.0" rpy="0.0 0.0 {_f(alpha)}"/>'
-        if tree.is_end_effector[i]:
-            lines += [
-                f'  <joint name="{tree.joint_name(i)}" type="fixed">',
-                origin,
-                f'    <parent link="{parent}"/>',
-                f'    <child link="{body(i)}"/>',
-                "  </joint>",
-            ]
-            continue
-        lower, upper = tree.joint_lower[i], tree.joint_upper[i]
-        unlimited = lower <= -UNLIMITED and upper >= UNLIMITED
-        kind = "continuous" if unlimited else "revolute"
-        bounds = "" if unlimited else f'lower="{_f(lower)}" upper="{_f(upper)}" '
-        limit = f'    <limit {bounds}effort="10.0" velocity="10.0"/>'
-        lines += [
-            f'  <joint name="{tree.joint_name(i)}" type="{kind}">',
+        x, y, z = tree.origin_xyz[i]
+        roll, pitch, yaw = matrix_to_rpy(tree.origin_rotation[i])
+        origin = (
+            f'    <origin xyz="{_f(x)} {_f(y)} {_f(z)}" rpy="{_f(roll)} {_f(pitch)} {_f(yaw)}"/>'
+        )
+        kind = JOINT_TYPES[tree.joint_types[i]]
+        head = [
+            f'  <joint name="{joint(i)}" type="{"fixed" if kind == "none" else kind}">',
             origin,
             f'    <parent link="{parent}"/>',
             f'    <child link="{body(i)}"/>',
-            '    <axis xyz="0 0 1"/>',
-            limit,
-            "  </joint>",
         ]
+        if kind == "none":
+            lines += [*head, "  </joint>"]
+            continue
+        bounds = (
+            ""
+            if kind == "continuous"
+            else f'lower="{_f(tree.joint_lower[i])}" upper="{_f(tree.joint_upper[i])}" '
+        )
+        extra = [f'    <limit {bounds}effort="10.0" velocity="10.0"/>']
+        source = int(tree.mimic_source[i])
+        if source >= 0:
+            extra.append(
+                f'    <mimic joint="{joint(source)}" multiplier="{_f(tree.mimic_multiplier[i])}" '
+                f'offset="{_f(tree.mimic_offset[i])}"/>'
+            )
+        axis = " ".join(_axis(v) for v in tree.axis[i])
+        lines += [*head, f'    <axis xyz="{axis}"/>', *extra, "  </joint>"]
     lines.append("</robot>")
     return "\n".join(lines) + "\n"
 
 
-def _floats(element: Element | None, attribute: str, default: str, where: str) -> list[float]:
+def write_urdf(tree: KinematicTree, path: str | Path, capsule_radius: float) -> None:
+    """Write ``tree``'s URDF atomically (temporary file + rename)."""
+    atomic_write_bytes(Path(path), to_urdf(tree, capsule_radius).encode())
+
+
+# ---------------------------------------------------------------------- import
+def _floats(
+    element: Element | None, attribute: str, default: str, where: str, count: int
+) -> list[float]:
+    """``count`` finite numbers of an attribute, read as PyBullet reads them: separated by
+    blanks or commas, a stray trailing dot (``-1.57.``) tolerated, extra values ignored."""
     text = default if element is None else element.get(attribute, default)
-    try:
-        values = [float(v) for v in text.split()]
-    except ValueError:
-        raise InputError(f"{where}: expected numbers in {attribute}={text!r}") from None
+    if "$(" in text or "${" in text:
+        raise InputError(
+            f"{where}: unexpanded xacro expression in {attribute}='{printable(text)}'; "
+            "run xacro on the file first"
+        )
+    values = []
+    for token in _SEPARATORS.split(text.strip()):
+        try:
+            values.append(float(token[:-1] if token.endswith(".") and token != "." else token))
+        except ValueError:
+            raise InputError(
+                f"{where}: expected numbers in {attribute}='{printable(text)}'"
+            ) from None
+    if len(values) < count:
+        raise InputError(f"{where}: expected {count} numbers in {attribute}='{printable(text)}'")
+    values = values[:count]
     if not all(math.isfinite(v) for v in values):
-        raise InputError(f"{where}: expected finite numbers in {attribute}={text!r}")
+        raise InputError(f"{where}: expected finite numbers in {attribute}='{printable(text)}'")
     return values
 
 
-def parse_urdf(text: str | bytes, source: str = "URDF") -> KinematicTree:
-    """Parse URDF text into a :class:`KinematicTree` (nodes re-ordered into pre-order).
+class _Joint:
+    """One parsed URDF joint (movable or fixed), its origin as (R, t)."""
 
-    Raises:
-        InputError: malformed XML, DTDs or entities, unsupported joints, loops, or a
-            structure that is not one planar tree.
-    """
-    if len(text) > MAX_URDF_BYTES:
+    def __init__(self, element: Element, source: str) -> None:
+        self.name = element.get("name") or ""
+        where = f"{source}: joint '{printable(self.name)}'"
+        if not self.name:
+            raise InputError(f"{source}: every <joint> needs a name")
+        kind = element.get("type")
+        if kind not in (*_MOVABLE, "fixed"):
+            raise InputError(
+                f"{where}: unsupported joint type '{printable(str(kind))}' "
+                "(expected revolute, continuous, prismatic or fixed)"
+            )
+        self.kind = kind
+        parent_el, child_el = element.find("parent"), element.find("child")
+        self.parent = None if parent_el is None else parent_el.get("link")
+        self.child = None if child_el is None else child_el.get("link")
+        if not self.parent or not self.child:
+            raise InputError(f"{where}: needs <parent link=...> and <child link=...>")
+        origin = element.find("origin")
+        xyz = _floats(origin, "xyz", "0 0 0", where, 3)
+        if max(abs(v) for v in xyz) > MAX_OFFSET:
+            raise InputError(f"{where}: origin offset beyond {MAX_OFFSET:g} m; not a robot")
+        self.t = np.asarray(xyz)
+        self.r = rpy_to_matrix(*_floats(origin, "rpy", "0 0 0", where, 3))
+        self.axis = np.zeros(3)
+        self.limits = (0.0, 0.0)
+        self.mimic: tuple[str, float, float] | None = None
+        if kind == "fixed":
+            return  # a fixed joint's axis and limits mean nothing (files carry "0 0 0")
+        axis = np.asarray(_floats(element.find("axis"), "xyz", "1 0 0", where, 3))
+        norm = float(np.linalg.norm(axis))
+        if norm < 1e-9:
+            raise InputError(f"{where}: a {kind} joint needs a nonzero <axis xyz>")
+        self.axis = axis / norm
+        limit = element.find("limit")
+        if kind == "continuous":
+            self.limits = (-UNLIMITED, UNLIMITED)
+        elif limit is None:
+            raise InputError(f"{where}: a {kind} joint needs <limit lower=... upper=...>")
+        else:
+            lower = _floats(limit, "lower", "0", where, 1)[0]
+            upper = _floats(limit, "upper", "0", where, 1)[0]
+            if lower > upper:  # PyBullet's (and Bullet's) spelling of "no limit"
+                if kind == "revolute":
+                    self.kind, lower, upper = "continuous", -UNLIMITED, UNLIMITED
+                else:
+                    lower, upper = -math.inf, math.inf
+            self.limits = (lower, upper)
+        mimic = element.find("mimic")
+        if mimic is not None:
+            master = mimic.get("joint")
+            if not master:
+                raise InputError(f"{where}: <mimic> needs joint=...")
+            multiplier = _floats(mimic, "multiplier", "1", where, 1)[0]
+            offset = _floats(mimic, "offset", "0", where, 1)[0]
+            self.mimic = (master, multiplier, offset)
+
+
+def _named(elements: list[Element], kind: str, source: str) -> list[str]:
+    names = [element.get("name") or "" for element in elements]
+    if any(not name for name in names):
+        raise InputError(f"{source}: every <{kind}> needs a name")
+    seen: set[str] = set()
+    for name in names:
+        if name in seen:
+            raise InputError(f"{source}: two <{kind}> elements are named '{printable(name)}'")
+        seen.add(name)
+    return names
+
+
+def _load_xml(data: bytes, source: str) -> Element:
+    if len(data) > MAX_URDF_BYTES:
         raise InputError(f"{source}: file is larger than {MAX_URDF_BYTES} bytes; refusing it")
+    if b"\x00" in data:
+        raise InputError(f"{source}: contains a NUL byte; a URDF is XML text")
+    data = data.removeprefix(b"\xef\xbb\xbf").lstrip()  # PyBullet accepts leading blanks
     try:
-        root = SafeET.fromstring(text, forbid_dtd=True, forbid_entities=True)
+        return SafeET.fromstring(data, forbid_dtd=True, forbid_entities=True)
     except DefusedXmlException:
         raise InputError(
             f"{source}: DTDs and entities are not allowed in a URDF; remove the <!DOCTYPE>"
         ) from None
     except ParseError as error:
         raise InputError(f"{source}: malformed XML ({error})") from None
+
+
+def parse_urdf(
+    text: str | bytes, source: str = "URDF", end_effectors: Sequence[str] = ()
+) -> KinematicTree:
+    """Parse URDF text into a :class:`KinematicTree` (see the module docstring).
+
+    ``end_effectors``: link names to use as EEs instead of the leaf links.
+
+    Raises:
+        InputError: malformed or hostile XML, or a robot this library cannot represent.
+    """
+    data = text.encode() if isinstance(text, str) else bytes(text)
+    root = _load_xml(data, source)
     if root.tag != "robot":
-        raise InputError(f"{source}: expected a <robot> root element, got <{root.tag}>")
-    links = [link.get("name") for link in root.findall("link")]
-    if any(name is None for name in links):
-        raise InputError(f"{source}: every <link> needs a name")
+        raise InputError(f"{source}: expected a <robot> root element, got <{printable(root.tag)}>")
+    links = _named(root.findall("link"), "link", source)
+    joint_elements = root.findall("joint")
+    _named(joint_elements, "joint", source)
+    joints = [_Joint(element, source) for element in joint_elements]
     link_set = set(links)
-    joints: dict[str, dict] = {}  # by child link
-    for joint in root.findall("joint"):
-        name = joint.get("name", "?")
-        where = f"{source}: joint {name!r}"
-        kind = joint.get("type")
-        if kind not in {"revolute", "continuous", "fixed"}:
-            raise InputError(
-                f"{where}: unsupported joint type {kind!r} (expected revolute, continuous or fixed)"
-            )
-        parent_el, child_el = joint.find("parent"), joint.find("child")
-        parent = None if parent_el is None else parent_el.get("link")
-        child = None if child_el is None else child_el.get("link")
-        if parent is None or child is None:
-            raise InputError(f"{where}: needs <parent link=...> and <child link=...>")
-        for end in (parent, child):
+    parent_joint: dict[str, _Joint] = {}
+    for joint in joints:
+        for end in (joint.parent, joint.child):
             if end not in link_set:
-                raise InputError(f"{where}: refers to link {end!r}, which is not defined")
-        if child in joints:
+                raise InputError(
+                    f"{source}: joint '{printable(joint.name)}' refers to link "
+                    f"'{printable(str(end))}', which is not defined"
+                )
+        if joint.child in parent_joint:
             raise InputError(
-                f"{where}: link {child!r} has two parent joints (closed loop); "
-                "only trees are supported"
+                f"{source}: link '{printable(str(joint.child))}' has two parent joints "
+                "(a closed loop); only trees are supported"
             )
-        origin = joint.find("origin")
-        xyz = _floats(origin, "xyz", "0 0 0", where)
-        rpy = _floats(origin, "rpy", "0 0 0", where)
-        if len(xyz) != 3 or len(rpy) != 3:
-            raise InputError(f"{where}: origin needs three values in xyz and rpy")
-        if xyz[2] != 0.0 or rpy[0] != 0.0 or rpy[1] != 0.0:
-            raise InputError(
-                f"{where}: only planar robots are supported (origin z, roll and pitch must be 0)"
-            )
-        if kind != "fixed":
-            axis = _floats(joint.find("axis"), "xyz", "1 0 0", where)
-            if axis != [0.0, 0.0, 1.0]:
-                raise InputError(f"{where}: only joints about z are supported (axis 0 0 1)")
-        lower, upper = -UNLIMITED, UNLIMITED
-        if kind == "revolute":
-            limit = joint.find("limit")
-            if limit is None:
-                raise InputError(f"{where}: a revolute joint needs <limit lower upper>")
-            lower = _floats(limit, "lower", "0", where)[0]
-            upper = _floats(limit, "upper", "0", where)[0]
-            lower, upper = max(lower, -UNLIMITED), min(upper, UNLIMITED)
-        joints[child] = {
-            "name": name,
-            "kind": kind,
-            "parent": parent,
-            "xyz": xyz,
-            "yaw": rpy[2],
-            "limits": (lower, upper),
-        }
-    return _assemble(root.get("name", "robot"), link_set, joints, source)
-
-
-def _assemble(name: str, links: set[str], joints: dict[str, dict], source: str) -> KinematicTree:
-    """Order the joints into a pre-order tree of nodes (joints and EE leaves)."""
-    roots = sorted(link for link in links if link not in joints)
+        parent_joint[str(joint.child)] = joint
+    roots = [link for link in links if link not in parent_joint]
     if len(roots) != 1:
-        raise InputError(f"{source}: expected one root link, found {len(roots)}: {roots}")
-    by_parent: dict[str, list[str]] = {}
-    for child, joint in joints.items():
-        by_parent.setdefault(joint["parent"], []).append(child)
-    base_children = by_parent.get(roots[0], [])
-    if len(base_children) != 1 or joints[base_children[0]]["kind"] == "fixed":
-        raise InputError(f"{source}: expected one movable root joint on the base link {roots[0]!r}")
-    parents: list[int] = []
-    lengths: list[float] = []
-    angles: list[float] = []
-    lower: list[float] = []
-    upper: list[float] = []
-    stack: list[tuple[str, int]] = [(base_children[0], -1)]
+        shown = ", ".join(repr(printable(r)) for r in roots[:5])
+        raise InputError(f"{source}: expected one root link, found {len(roots)}: {shown}")
+    return _assemble(root.get("name") or "robot", roots[0], links, joints, source, end_effectors)
+
+
+class _Node:
+    """A node under construction: its parent node, origin (R, t), joint and link."""
+
+    def __init__(
+        self, parent: int, r: np.ndarray, t: np.ndarray, joint: _Joint | None, link: str
+    ) -> None:
+        self.parent, self.r, self.t, self.joint, self.link = parent, r, t, joint, link
+
+
+def _assemble(
+    name: str,
+    base: str,
+    links: list[str],
+    joints: list[_Joint],
+    source: str,
+    end_effectors: Sequence[str],
+) -> KinematicTree:
+    by_parent: dict[str, list[_Joint]] = {}
+    for joint in joints:
+        by_parent.setdefault(str(joint.parent), []).append(joint)
+    nodes: list[_Node] = []
+    # Where each link sits: (owner node, -1 for the base; its frame in the owner's frame).
+    frame: dict[str, tuple[int, np.ndarray, np.ndarray]] = {base: (-1, np.eye(3), np.zeros(3))}
+    stack = [base]
+    while stack:  # iterative: a hostile file may chain thousands of joints
+        link = stack.pop()
+        owner, r, t = frame[link]
+        for joint in by_parent.get(link, []):
+            r_j, t_j = r @ joint.r, r @ joint.t + t
+            child = str(joint.child)
+            if joint.kind == "fixed":
+                frame[child] = (owner, r_j, t_j)
+            else:
+                nodes.append(_Node(owner, r_j, t_j, joint, child))
+                if len(nodes) > MAX_NODES:
+                    raise InputError(f"{source}: more than {MAX_NODES} joints; not supported")
+                frame[child] = (len(nodes) - 1, np.eye(3), np.zeros(3))
+        stack.extend(str(j.child) for j in reversed(by_parent.get(link, [])))
+    unreached = [link for link in links if link not in frame]
+    if unreached:
+        raise InputError(
+            f"{source}: link '{printable(unreached[0])}' is not connected to the base "
+            f"'{printable(base)}' (a detached part or a loop)"
+        )
+    if not nodes:
+        raise InputError(f"{source}: the robot has no movable joint")
+    if end_effectors:
+        chosen = list(dict.fromkeys(end_effectors))
+        for link in chosen:
+            if link not in frame:
+                raise InputError(f"{source}: --ee '{printable(link)}' is not a link of the robot")
+            if frame[link][0] < 0:
+                raise InputError(
+                    f"{source}: --ee '{printable(link)}' is part of the fixed base; "
+                    "no joint moves it"
+                )
+    else:
+        has_child = {str(j.parent) for j in joints}
+        chosen = [link for link in links if link not in has_child and frame[link][0] >= 0]
+    nodes += [_Node(frame[link][0], frame[link][1], frame[link][2], None, link) for link in chosen]
+    return _tree(name, base, _preorder(nodes, len(nodes) - len(chosen), base), source)
+
+
+def _preorder(nodes: list[_Node], first_ee: int, base: str) -> list[_Node]:
+    """The nodes on a path to an EE, in pre-order (siblings in file order, EEs last), with
+    ``parent`` rewritten as an index into the result; a branching base gets a root node."""
+    keep = [False] * len(nodes)
+    for ee in range(first_ee, len(nodes)):
+        node = ee
+        while node >= 0 and not keep[node]:
+            keep[node] = True
+            node = nodes[node].parent
+    children: dict[int, list[int]] = {-1: []}
+    for i, n in enumerate(nodes):
+        if keep[i]:
+            children.setdefault(n.parent, []).append(i)
+            children.setdefault(i, [])
+    laid: list[_Node] = []
+    new_index = {-1: -1}
+    if len(children[-1]) > 1:  # a branching base is a `none` node of its own
+        laid.append(_Node(-1, np.eye(3), np.zeros(3), None, base))
+        new_index[-1] = 0
+    stack = list(reversed(children[-1]))
     while stack:
-        child, parent_node = stack.pop()
-        joint = joints[child]
-        node = len(parents)
-        kids = by_parent.get(child, [])
-        x, y, _ = joint["xyz"]
-        yaw = joint["yaw"]
-        length = x if yaw == 0.0 and y == 0.0 else math.hypot(x, y)
-        if node == 0 and length != 0.0:
-            raise InputError(f"{source}: the root joint must sit at the base origin")
-        is_leaf = not kids
-        if is_leaf and joint["kind"] != "fixed":
+        i = stack.pop()
+        n = nodes[i]
+        new_index[i] = len(laid)
+        laid.append(_Node(new_index[n.parent], n.r, n.t, n.joint, n.link))
+        stack.extend(reversed(children[i]))
+    return laid
+
+
+def _tree(name: str, base: str, laid: list[_Node], source: str) -> KinematicTree:
+    """Arrays of the laid-out nodes; mimic joints resolved to their master's node."""
+    joint_index = {n.joint.name: k for k, n in enumerate(laid) if n.joint is not None}
+    mimic_source = np.full(len(laid), -1)
+    multiplier, offset = np.ones(len(laid)), np.zeros(len(laid))
+    for k, n in enumerate(laid):
+        if n.joint is None or n.joint.mimic is None:
+            continue
+        master, multiplier[k], offset[k] = n.joint.mimic
+        where = f"{source}: mimic joint '{printable(n.joint.name)}'"
+        if master not in joint_index:
             raise InputError(
-                f"{source}: joint {joint['name']!r} moves a link with no children; "
-                "end the branch with a fixed joint to an end-effector link"
+                f"{where} follows '{printable(master)}', which is not a movable joint on a "
+                "path to an end effector"
             )
-        if not is_leaf and joint["kind"] == "fixed":
+        master_joint = laid[joint_index[master]].joint
+        if master_joint is not None and master_joint.mimic is not None:
             raise InputError(
-                f"{source}: fixed joint {joint['name']!r} has children; merge fixed joints "
-                "into their parent before import"
+                f"{where} follows another mimic joint; point it at the joint that drives both"
             )
-        parents.append(parent_node)
-        lengths.append(length)
-        angles.append(yaw)
-        lo, hi = (0.0, 0.0) if is_leaf else joint["limits"]
-        lower.append(lo)
-        upper.append(hi)
-        # Reverse so that the first child in the file is visited first (pre-order).
-        stack.extend((kid, node) for kid in reversed(kids))
+        mimic_source[k] = joint_index[master]
     return KinematicTree(
-        parents=np.asarray(parents),
-        link_lengths=np.asarray(lengths),
-        joint_lower=np.asarray(lower),
-        joint_upper=np.asarray(upper),
-        link_angles=np.asarray(angles),
+        parents=np.asarray([n.parent for n in laid]),
+        joint_types=np.asarray([NONE if n.joint is None else _MOVABLE[n.joint.kind] for n in laid]),
+        origin_xyz=np.stack([n.t for n in laid]),
+        origin_rotation=np.stack([n.r for n in laid]),
+        axis=np.stack([np.zeros(3) if n.joint is None else n.joint.axis for n in laid]),
+        joint_lower=np.asarray([0.0 if n.joint is None else n.joint.limits[0] for n in laid]),
+        joint_upper=np.asarray([0.0 if n.joint is None else n.joint.limits[1] for n in laid]),
+        mimic_source=mimic_source,
+        mimic_multiplier=multiplier,
+        mimic_offset=offset,
+        joint_names=tuple(n.link if n.joint is None else n.joint.name for n in laid),
+        link_names=tuple(n.link for n in laid),
         name=name,
     )
 
 
-def read_urdf(path: str | Path) -> KinematicTree:
-    """Read and parse a URDF file (see :func:`parse_urdf`)."""
+def read_urdf_bytes(path: str | Path) -> bytes:
+    """At most :data:`MAX_URDF_BYTES` + 1 bytes of ``path`` (files, pipes and devices)."""
     path = Path(path)
     try:
-        size = path.stat().st_size
-        if size > MAX_URDF_BYTES:
-            raise InputError(f"{path}: file is larger than {MAX_URDF_BYTES} bytes; refusing it")
-        data = path.read_bytes()
+        if path.is_dir():
+            raise InputError(f"{path}: is a directory; pass a URDF file")
+        with path.open("rb") as handle:
+            data = handle.read(MAX_URDF_BYTES + 1)
     except OSError as error:
         raise InputError(f"{path}: cannot read the URDF ({error.strerror})") from None
-    return parse_urdf(data, source=str(path))
+    if len(data) > MAX_URDF_BYTES:
+        raise InputError(f"{path}: file is larger than {MAX_URDF_BYTES} bytes; refusing it")
+    return data
 
 
-def write_urdf(tree: KinematicTree, path: str | Path, capsule_radius: float) -> None:
-    """Write ``tree``'s URDF atomically (temporary file + rename)."""
-    atomic_write_bytes(Path(path), to_urdf(tree, capsule_radius).encode())
+def read_urdf(path: str | Path, end_effectors: Sequence[str] = ()) -> KinematicTree:
+    """Read and parse a URDF file (see :func:`parse_urdf`)."""
+    return parse_urdf(read_urdf_bytes(path), source=str(path), end_effectors=end_effectors)

@@ -22,19 +22,23 @@ from torch import Tensor, nn
 from tqdm import tqdm
 
 from robot_embed.batching.tree_batch import StructureTable, TreeBatch
+from robot_embed.configs import RunConfig
 from robot_embed.data.dataset import RobotDataset, load_dataset
+from robot_embed.data.schema import manifest_id
 from robot_embed.errors import InputError, check_same_settings
 from robot_embed.io import atomic_write, atomic_write_json
 from robot_embed.models.multitask import MultiTaskModel
 from robot_embed.models.objectives import pick_blanks
 from robot_embed.models.pretraining import ReconstructionModel
+from robot_embed.seeds import stream_seed
 from robot_embed.training.checkpoint import (
     has_checkpoint,
     load_training_state,
     load_weights,
     save_checkpoint,
 )
-from robot_embed.training.config import RunConfig, read_run_config
+from robot_embed.training.config import read_run_config
+from robot_embed.training.interrupt import deferred_interrupts
 
 METRICS_CSV = "metrics.csv"
 
@@ -133,12 +137,14 @@ class Samples:
         """FB's hidden node per tree, drawn from a generator seeded by the step."""
         if self.config.task != "fb":
             return None
-        generator = torch.Generator().manual_seed(self.config.seed * 1_000_003 + step)
+        generator = torch.Generator().manual_seed(stream_seed(self.config.seed, "blanks", step))
         return pick_blanks(batch, target, generator)
 
 
 def epoch_order(n: int, seed: int, epoch: int) -> Tensor:
-    return torch.randperm(n, generator=torch.Generator().manual_seed(seed * 7919 + epoch))
+    return torch.randperm(
+        n, generator=torch.Generator().manual_seed(stream_seed(seed, "epoch", epoch))
+    )
 
 
 @torch.no_grad()
@@ -207,7 +213,8 @@ def _distributed() -> tuple[int, int]:
 
 
 def prepare_run(out: Path, config: RunConfig, resume: bool) -> None:
-    """Refuse to overwrite another run; check that a resumed run has the same config."""
+    """Refuse to overwrite another run; check that a resumed run has the same config and
+    the same data (``config.data_id``)."""
     if (out / "config.json").exists():
         saved = read_run_config(out)
         if not resume:
@@ -216,12 +223,18 @@ def prepare_run(out: Path, config: RunConfig, resume: bool) -> None:
             )
         check_same_settings(
             out,
-            config.to_json(),
-            saved.to_json(),
+            config.settings(),
+            saved.settings(),
             "started",
             "resume with the same flags or choose another --out",
         )
-    elif out.exists() and any(out.iterdir()):
+        if saved.data_id != config.data_id:
+            raise InputError(
+                f"{out} was trained on another dataset (manifest sha256 "
+                f"{str(saved.data_id)[:12]}…, {config.data} has {str(config.data_id)[:12]}…); "
+                "resume it with the data it was trained on, or choose another --out"
+            )
+    elif out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise InputError(f"{out} exists and is not a robot-embed run; choose another --out")
 
 
@@ -250,10 +263,11 @@ def train(
     rank, world = _distributed()
     writer = rank == 0
     device = device or default_device()
-    if writer:
-        prepare_run(out, config, resume)
     # Everything that can refuse the input runs before the run directory is written.
     data = data or load_dataset(config.data)
+    config = config.with_data_id(manifest_id(data.path))
+    if writer:
+        prepare_run(out, config, resume)
     table = StructureTable(data.trees)
     samples = Samples(config, data, table)
     model = build_model(config)
@@ -292,40 +306,46 @@ def train(
         total=total,
         initial=start,
         desc=f"{config.stage} {_label(config)}",
-        disable=not (progress and writer),
+        disable=True if not (progress and writer) else None,  # None: on a terminal only
         unit="step",
     )
     last: dict[str, float] = {}
     order, order_epoch = None, -1
-    for step in range(start, end):
-        epoch, position = divmod(step, per_epoch)
-        if epoch != order_epoch:
-            order, order_epoch = epoch_order(samples.train.numel(), config.seed, epoch), epoch
-        assert order is not None
-        index = samples.train[
-            order[position * config.batch_size : (position + 1) * config.batch_size]
-        ]
-        index = index[rank::world]
-        for group in optimizer.param_groups:  # a function of the step: resumes exactly
-            group["lr"] = learning_rate(config, step, total)
-        loss, metrics = net(*samples.inputs(index, step, device))
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        bar.update(1)
-        bar.set_postfix(loss=f"{metrics['loss']:.4g}")
-        if on_step is not None:
-            on_step(step, metrics)
-        done = step + 1
-        epoch_end = done % per_epoch == 0 or done == total
-        if done % 10 == 0 or epoch_end:
-            log.log(done, epoch, "train", metrics)
-        if epoch_end or done % eval_every == 0:
-            last = evaluate_samples(model, samples, samples.test, config.batch_size, device)
-            log.log(done, epoch, "test", last)
-        if writer and (epoch_end or done % config.checkpoint_every == 0 or done == end):
-            state.update(step=done, wall_seconds=time.perf_counter() - began)
-            save_checkpoint(out, model, optimizer, state)
+    with deferred_interrupts() as interrupted:
+        for step in range(start, end):
+            epoch, position = divmod(step, per_epoch)
+            if epoch != order_epoch:
+                order, order_epoch = epoch_order(samples.train.numel(), config.seed, epoch), epoch
+            assert order is not None
+            index = samples.train[
+                order[position * config.batch_size : (position + 1) * config.batch_size]
+            ]
+            index = index[rank::world]
+            for group in optimizer.param_groups:  # a function of the step: resumes exactly
+                group["lr"] = learning_rate(config, step, total)
+            loss, metrics = net(*samples.inputs(index, step, device))
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            bar.update(1)
+            bar.set_postfix(loss=f"{metrics['loss']:.4g}")
+            if on_step is not None:
+                on_step(step, metrics)
+            done = step + 1
+            epoch_end = done % per_epoch == 0 or done == total
+            if done % 10 == 0 or epoch_end:
+                log.log(done, epoch, "train", metrics)
+            if epoch_end or done % eval_every == 0:
+                last = evaluate_samples(model, samples, samples.test, config.batch_size, device)
+                log.log(done, epoch, "test", last)
+            stop = interrupted()
+            if writer and (stop or epoch_end or done % config.checkpoint_every == 0 or done == end):
+                state.update(step=done, wall_seconds=time.perf_counter() - began)
+                save_checkpoint(out, model, optimizer, state)
+            if stop:  # the step is whole and saved: nothing is lost
+                bar.close()
+                log.close()
+                raise KeyboardInterrupt(f"after step {done}")
     bar.close()
     log.close()
     if world > 1:

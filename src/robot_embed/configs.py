@@ -1,0 +1,609 @@
+"""Every component's configuration: defaults, choices and bounds in one torch-free place.
+
+Each config is a frozen dataclass whose fields carry a :class:`Spec` (help text, bounds,
+choices). ``__post_init__`` checks every field against its spec, so the Python API and
+the CLI refuse the same values with the same message; the CLI builds its options from
+these fields (LeRobot's way), so no default or list of choices is written twice.
+
+Nothing here imports torch: ``robot-embed --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import MISSING, asdict, dataclass, field, fields, replace
+from typing import Any
+
+from robot_embed.errors import InputError
+
+# ---------------------------------------------------------------------- choice tuples
+DIRECTIONS = ("down", "up")
+AGGREGATIONS = ("sum", "mean", "max", "gru")
+UPDATES = ("mlp", "gru")
+SCHEDULES = ("down-up", "down")
+ENCODERS = ("tree", "mlp")
+READOUTS = ("root", "mean")
+#: Node features of each target, in column order: the structure, or a pose as
+#: [sin q, cos q] or raw q.
+FEATURES = {
+    "structure": ("link_length", "is_end_effector"),
+    "pose": ("sin_angle", "cos_angle"),
+    "pose_raw": ("angle",),
+}
+TARGETS = tuple(FEATURES)
+TASKS = ("ed", "fb")
+STAGES = ("pretrain", "train")
+IK_LOSSES = ("angles", "ee", "both")
+LOSS_WEIGHTS = ("paper", "initial")
+LR_SCHEDULES = ("constant", "cosine")
+IK_BACKENDS = ("native", "pybullet")
+#: Robot families of `generate`: the paper's planar reacher, spatial serial arms,
+#: branching hands and legged bodies, and the user's own URDF files.
+FAMILIES = ("reacher", "arm", "hand", "legged", "urdf")
+#: Poses by IK from targets spread over the workspace (the paper), or uniform in joint space.
+POSE_SAMPLING = ("workspace", "joint")
+
+
+def check_choice(name: str, value: object, choices: tuple[str, ...]) -> None:
+    """Refuse ``value`` unless it is one of ``choices``, naming them all."""
+    if value not in choices:
+        raise InputError(f"unknown {name} {value!r}; expected one of {', '.join(choices)}")
+
+
+# ---------------------------------------------------------------------- field specs
+@dataclass(frozen=True)
+class Spec:
+    """What a config field accepts, and how the CLI shows it.
+
+    ``low``/``high`` bound numbers (``*_open``: strictly); tuples of numbers are checked
+    element by element. ``parse`` turns a CLI string into the field's value and ``show``
+    renders the default for ``--help``. ``families`` restricts a data field to some
+    robot families (``None`` on the others).
+    """
+
+    help: str
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+    choices: tuple[str, ...] | None = None
+    parse: Callable[[str], Any] | None = None
+    show: str | None = None
+    families: tuple[str, ...] | None = None
+
+    def bounds(self) -> str:
+        if self.low is not None and self.high is not None:
+            left, right = "(" if self.low_open else "[", ")" if self.high_open else "]"
+            return f"in {left}{_num(self.low)}, {_num(self.high)}{right}"
+        if self.low is not None:
+            return f"{'>' if self.low_open else '>='} {_num(self.low)}"
+        if self.high is not None:
+            return f"{'<' if self.high_open else '<='} {_num(self.high)}"
+        return "finite"
+
+    def check(self, flag: str, value: object) -> None:
+        if value is None:
+            return
+        if self.choices is not None:
+            check_choice(flag, value, self.choices)
+            return
+        if isinstance(value, bool) or not isinstance(value, int | float | tuple):
+            return
+        for item in value if isinstance(value, tuple) else (value,):
+            if isinstance(item, str):
+                continue
+            if (
+                not isinstance(item, int | float)
+                or not math.isfinite(item)
+                or not self._inside(item)
+            ):
+                raise InputError(f"expected {flag} {self.bounds()} (got {value!r})")
+
+    def _inside(self, value: float) -> bool:
+        if self.low is not None and (value <= self.low if self.low_open else value < self.low):
+            return False
+        return not (
+            self.high is not None and (value >= self.high if self.high_open else value > self.high)
+        )
+
+
+def _num(value: float) -> str:
+    return str(int(value)) if float(value).is_integer() else repr(value)
+
+
+def spec_field(default: Any, spec: Spec) -> Any:
+    """A dataclass field with its :class:`Spec`."""
+    return field(default=default, metadata={"spec": spec})
+
+
+def flag_name(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def validate(config: object) -> None:
+    """Check every field of a config dataclass against its :class:`Spec`."""
+    for f in fields(config):  # type: ignore[arg-type]
+        spec = f.metadata.get("spec")
+        if spec is not None:
+            spec.check(flag_name(f.name), getattr(config, f.name))
+
+
+def field_spec(cls: type, name: str) -> tuple[Spec, Any]:
+    """(spec, default) of field ``name`` of config class ``cls``, for the CLI."""
+    for f in fields(cls):
+        if f.name == name:
+            default = None if f.default is MISSING else f.default
+            return f.metadata["spec"], default
+    raise KeyError(name)
+
+
+# ---------------------------------------------------------------------- CLI value parsers
+def parse_int_set(text: str) -> tuple[int, ...]:
+    """'2-4' → (2, 3, 4); '2,4' → (2, 4); '3' → (3,)."""
+    try:
+        if "-" in text.strip()[1:]:
+            low, high = (int(v) for v in text.split("-", 1))
+            values = tuple(range(low, high + 1))
+        else:
+            values = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"expected a range like 2-4 or a list like 2,3,4 (got {text!r})") from None
+    if not values:
+        raise InputError(f"expected at least one value in {text!r} (is the range reversed?)")
+    return values
+
+
+def parse_range(text: str) -> tuple[float, float]:
+    """'0.1:0.4' → (0.1, 0.4)."""
+    try:
+        low, high = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise InputError(f"expected LOW:HIGH, like 0.1:0.4 (got {text!r})") from None
+    return low, high
+
+
+def _show_set(values: tuple[int, ...]) -> str:
+    if len(values) > 2 and values == tuple(range(values[0], values[-1] + 1)):
+        return f"{values[0]}-{values[-1]}"
+    return ",".join(str(v) for v in values)
+
+
+# ---------------------------------------------------------------------- presets
+@dataclass(frozen=True)
+class Preset:
+    """Sizes and schedules of one scale of the pipeline (`generate --preset`, `reproduce`)."""
+
+    name: str
+    robots_per_joint: int
+    poses_per_robot: int
+    unseen_robots: int
+    unseen_poses: int
+    structure_steps: int
+    structure_batch: int
+    pose_steps: int
+    pose_batch: int
+    mtl_steps: int
+    mtl_batch: int
+    lr: float
+    large_steps: int
+    large_hidden: int = 64
+    large_embedding: int = 16
+    tsne_points: int = 2000
+    probe_poses: int = 3000
+    joints: tuple[int, ...] = (2, 3, 4)
+    unseen_joints: tuple[int, ...] = (5, 6)
+
+
+PRESETS: dict[str, Preset] = {
+    # A one-minute check that every stage runs (not a result).
+    "toy": Preset(
+        name="toy",
+        robots_per_joint=12,
+        poses_per_robot=60,
+        unseen_robots=4,
+        unseen_poses=30,
+        structure_steps=20,
+        structure_batch=16,
+        pose_steps=20,
+        pose_batch=128,
+        mtl_steps=30,
+        mtl_batch=128,
+        lr=1e-3,
+        large_steps=20,
+        tsne_points=300,
+        probe_poses=200,
+    ),
+    # About 7 minutes on 2 cores; lr 1e-3 makes up for the few steps (the paper: 1e-4).
+    "quick": Preset(
+        name="quick",
+        robots_per_joint=200,
+        poses_per_robot=500,
+        unseen_robots=40,
+        unseen_poses=250,
+        structure_steps=300,
+        structure_batch=64,
+        pose_steps=400,
+        pose_batch=1024,
+        mtl_steps=2500,
+        mtl_batch=1024,
+        lr=1e-3,
+        large_steps=4500,
+    ),
+    # The paper's scale (3 x 1000 robots x 10,000 poses), Adam at 1e-4, batch 4096; about
+    # 4 epochs of multi-task training. 74.1 min end to end on 2 cores (see the README).
+    "paper": Preset(
+        name="paper",
+        robots_per_joint=1000,
+        poses_per_robot=10_000,
+        unseen_robots=200,
+        unseen_poses=1000,
+        structure_steps=4000,
+        structure_batch=256,
+        pose_steps=5000,
+        pose_batch=4096,
+        mtl_steps=20_000,
+        mtl_batch=4096,
+        lr=1e-4,
+        large_steps=10_000,
+        tsne_points=5000,
+        probe_poses=10_000,
+    ),
+}
+
+
+# ---------------------------------------------------------------------- data generation
+DATA_SCHEMA_VERSION = 2
+_SPATIAL = ("arm", "hand", "legged", "urdf")
+#: Family defaults of the fields that are ``None`` until resolved.
+FAMILY_DEFAULTS: dict[str, dict[str, Any]] = {
+    "reacher": {"joints": (2, 3, 4), "link_length": (0.1, 0.4), "joint_limit_deg": 170.0},
+    "arm": {"joints": (3, 4, 5, 6, 7)},
+    "hand": {"chains": (2, 3, 4)},
+    "legged": {"chains": (2, 3, 4)},
+    "urdf": {},
+}
+DEFAULT_POSES = {"reacher": "workspace"}  # the paper; the spatial families: "joint"
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """Everything that determines a dataset's bytes (``workers`` does not).
+
+    Family-specific fields are ``None`` until resolved from :data:`FAMILY_DEFAULTS`;
+    giving one to a family it does not apply to is an error.
+    """
+
+    family: str = spec_field("reacher", Spec("Robot family.", choices=FAMILIES))
+    joints: tuple[int, ...] | None = spec_field(
+        None,
+        Spec(
+            "Joint counts: a range (2-4) or a list (2,3,4) [default: reacher 2-4, arm 3-7].",
+            low=1,
+            high=64,
+            parse=parse_int_set,
+            families=("reacher", "arm"),
+        ),
+    )
+    chains: tuple[int, ...] | None = spec_field(
+        None,
+        Spec(
+            "Chains (fingers, legs) per robot: a range or a list [default: 2-4].",
+            low=1,
+            high=8,
+            parse=parse_int_set,
+            families=("hand", "legged"),
+        ),
+    )
+    robots_per_joint: int = spec_field(
+        200, Spec("Robots per joint count (per chain count for hand and legged).", low=1)
+    )
+    poses_per_robot: int = spec_field(500, Spec("Kept poses per robot.", low=1))
+    link_length: tuple[float, float] | None = spec_field(
+        None,
+        Spec(
+            "Reacher link lengths are drawn from U(LOW, HIGH) metres [default: 0.1:0.4].",
+            low=0,
+            high=100,
+            low_open=True,
+            parse=parse_range,
+            families=("reacher",),
+        ),
+    )
+    joint_limit_deg: float | None = spec_field(
+        None,
+        Spec(
+            "Reacher limit of every joint but the base (unlimited), +/- degrees [default: 170].",
+            low=0,
+            high=180,
+            low_open=True,
+            families=("reacher",),
+        ),
+    )
+    poses: str | None = spec_field(
+        None,
+        Spec(
+            "Poses by IK from targets spread over the workspace (the paper), or uniform in "
+            "joint space (exact by construction) [default: reacher workspace, else joint].",
+            choices=POSE_SAMPLING,
+        ),
+    )
+    ik: str = spec_field(
+        "native",
+        Spec(
+            "IK backend: batched Levenberg-Marquardt, or PyBullet as in the paper.",
+            choices=IK_BACKENDS,
+        ),
+    )
+    seed: int = spec_field(0, Spec("Seed of everything random.", low=0, high=2**31 - 1))
+    test_fraction: float = spec_field(
+        0.2,
+        Spec(
+            "Fraction of each robot's poses in the test split (the paper's 8:2).",
+            low=0,
+            high=1,
+            high_open=True,
+        ),
+    )
+    heldout_robot_fraction: float = spec_field(
+        0.1,
+        Spec(
+            "Fraction of robots held out of training entirely (split_structure=test).",
+            low=0,
+            high=1,
+            high_open=True,
+        ),
+    )
+    tolerance: float = spec_field(
+        1e-6,
+        Spec(
+            "Keep a pose only if |FK(q) - target| is within this many metres.",
+            low=0,
+            high=0.01,
+            low_open=True,
+        ),
+    )
+    capsule_radius: float = spec_field(
+        0.01,
+        Spec(
+            "Radius of the link capsules for the self-collision filter, metres (0: no filter).",
+            low=0,
+            high=1,
+        ),
+    )
+    urdf: tuple[str, ...] = spec_field(
+        (), Spec("The user's own robots (URDF files); sets --family urdf.")
+    )
+    ee: tuple[str, ...] = spec_field(
+        (), Spec("End-effector links of the --urdf robots [default: the leaf links].")
+    )
+    schema_version: int = field(default=DATA_SCHEMA_VERSION)
+
+    def __post_init__(self) -> None:
+        check_choice("--family", self.family, FAMILIES)
+        if self.urdf and self.family != "urdf":
+            object.__setattr__(self, "family", "urdf")
+        if self.family == "urdf" and not self.urdf:
+            raise InputError("--family urdf needs robots: pass --urdf FILE (repeatable)")
+        if self.ee and self.family != "urdf":
+            raise InputError("--ee picks end effectors of --urdf robots; pass --urdf FILE")
+        for f in fields(self):
+            spec = f.metadata.get("spec")
+            if spec is None or spec.families is None:
+                continue
+            value = getattr(self, f.name)
+            if self.family not in spec.families:
+                if value is not None:
+                    raise InputError(
+                        f"{flag_name(f.name)} applies to the {' and '.join(spec.families)} "
+                        f"famil{'y' if len(spec.families) == 1 else 'ies'}, not to {self.family}"
+                    )
+            elif value is None:
+                object.__setattr__(self, f.name, FAMILY_DEFAULTS[self.family][f.name])
+        if self.poses is None:
+            object.__setattr__(self, "poses", DEFAULT_POSES.get(self.family, "joint"))
+        for name in ("joints", "chains"):
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, tuple(sorted(set(value))))
+        validate(self)
+        if self.link_length is not None and self.link_length[0] > self.link_length[1]:
+            raise InputError(
+                f"expected --link-length LOW:HIGH with 0 < LOW <= HIGH (got {self.link_length})"
+            )
+        if self.family == "reacher" and self.poses == "joint":
+            raise InputError(
+                "the reacher family samples poses by IK (--poses workspace), as the paper does"
+            )
+
+    @property
+    def spatial(self) -> bool:
+        """Stored in the spatial layout (everything but the paper's planar reacher)."""
+        return self.family in _SPATIAL
+
+    @property
+    def sizes(self) -> tuple[int, ...]:
+        """The values robots are counted by: joint counts, chain counts, or URDF files."""
+        if self.family == "urdf":
+            return (1,)
+        return self.joints if self.joints is not None else self.chains  # type: ignore[return-value]
+
+    def to_json(self) -> dict:
+        payload = asdict(self)
+        for key, value in payload.items():
+            if isinstance(value, tuple):
+                payload[key] = list(value)
+        return payload
+
+    @classmethod
+    def from_json(cls, payload: dict) -> GenerateConfig:
+        known = {f.name for f in fields(cls)}
+        data = {k: tuple(v) if isinstance(v, list) else v for k, v in payload.items() if k in known}
+        return cls(**data)
+
+
+def with_preset(config_fields: dict[str, Any], preset: str) -> dict[str, Any]:
+    """Fill ``robots_per_joint`` and ``poses_per_robot`` left as ``None`` from a preset."""
+    check_choice("--preset", preset, tuple(PRESETS))
+    chosen = PRESETS[preset]
+    out = dict(config_fields)
+    for key in ("robots_per_joint", "poses_per_robot"):
+        if out.get(key) is None:
+            out[key] = getattr(chosen, key)
+    return out
+
+
+# ---------------------------------------------------------------------- models
+@dataclass(frozen=True)
+class EncoderConfig:
+    """One encoder (and its decoder): saved with the weights, validated on creation.
+
+    ``max_nodes`` is the MLP baseline's input width (the largest robot it takes); tree
+    models take any tree and ignore it.
+    """
+
+    kind: str = spec_field(
+        "tree", Spec("Tree message passing, or the paper's MLP baseline.", choices=ENCODERS)
+    )
+    target: str = spec_field("structure", Spec("Node features encoded.", choices=TARGETS))
+    embedding_dim: int = spec_field(8, Spec("Size of the embeddings (paper: 8).", low=1, high=4096))
+    hidden_dim: int = spec_field(
+        8, Spec("Width of every hidden layer (paper: 8).", low=1, high=4096)
+    )
+    rounds: int = spec_field(
+        2, Spec("Down-up round trips of message passing (paper: 2).", low=1, high=64)
+    )
+    schedule: str = spec_field(
+        "down-up", Spec("down-up x rounds, or one downward pass only.", choices=SCHEDULES)
+    )
+    aggregation: str = spec_field(
+        "mean", Spec("How a parent reduces its children.", choices=AGGREGATIONS)
+    )
+    update: str = spec_field(
+        "mlp", Spec("Node update U: residual MLP or GRU cell.", choices=UPDATES)
+    )
+    readout: str = spec_field(
+        "root", Spec("Embedding from the root state or the mean of nodes.", choices=READOUTS)
+    )
+    max_nodes: int = spec_field(5, Spec("The MLP baseline's largest robot, in nodes.", low=1))
+
+    def __post_init__(self) -> None:
+        validate(self)
+        if self.kind == "tree" and self.schedule == "down" and self.readout == "root":
+            raise InputError(
+                "a downward-only schedule never brings information to the root; "
+                "use --readout mean with --schedule down"
+            )
+
+    @property
+    def features(self) -> int:
+        return len(FEATURES[self.target])
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+# ---------------------------------------------------------------------- training runs
+RUN_FORMAT = 2
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """One run: a pretraining of one encoder, or multi-task training of both.
+
+    ``pretrain`` uses ``structure`` or ``pose`` (by the encoder's target) and ``task``;
+    ``train`` uses both encoders, optionally initialised from pretraining runs.
+    ``data_id`` is the sha256 of the dataset's manifest: a run knows its data.
+    """
+
+    stage: str
+    data: str
+    structure: EncoderConfig | None = None
+    pose: EncoderConfig | None = None
+    task: str = spec_field(
+        "ed", Spec("Encoder-decoder reconstruction, or fill-in-the-blank.", choices=TASKS)
+    )
+    structure_encoder_run: str | None = None
+    pose_encoder_run: str | None = None
+    freeze_encoders: bool = spec_field(False, Spec("Keep both encoders fixed."))
+    loss_weights: str = spec_field(
+        "paper",
+        Spec("--w-fk/--w-ik as given, or 1 / each initial loss.", choices=LOSS_WEIGHTS),
+    )
+    w_fk: float = spec_field(5.0, Spec("Weight of the FK loss.", low=0))
+    w_ik: float = spec_field(0.5, Spec("Weight of the IK loss.", low=0))
+    ik_loss: str = spec_field(
+        "angles",
+        Spec("IK loss on the angles (paper), on the EE via FK, or both.", choices=IK_LOSSES),
+    )
+    lr: float = spec_field(
+        1e-4, Spec("Adam learning rate (paper: 1e-4).", low=0, high=10, low_open=True)
+    )
+    lr_schedule: str = spec_field(
+        "constant",
+        Spec("Constant (the paper) or cosine decay to 0 over the run.", choices=LR_SCHEDULES),
+    )
+    batch_size: int = spec_field(
+        4096, Spec("Samples per step (all ranks together under torchrun).", low=1, high=2**24)
+    )
+    epochs: int = spec_field(
+        10, Spec("Passes over the training samples (unless --steps).", low=1, high=10**6)
+    )
+    steps: int | None = spec_field(
+        None, Spec("Train for this many steps instead of --epochs.", low=1, high=10**9)
+    )
+    seed: int = spec_field(0, Spec("Seed of everything random.", low=0, high=2**31 - 1))
+    eval_samples: int = spec_field(
+        20_000, Spec("Test samples scored at the end of each epoch.", low=1)
+    )
+    checkpoint_every: int = spec_field(
+        500, Spec("Steps between checkpoints (also at each epoch's end).", low=1)
+    )
+    data_id: str | None = None
+    format: int = field(default=RUN_FORMAT)
+
+    def __post_init__(self) -> None:
+        check_choice("stage", self.stage, STAGES)
+        validate(self)
+        if self.stage == "pretrain" and (self.structure is None) == (self.pose is None):
+            raise InputError("a pretraining run needs exactly one encoder")
+        if self.stage == "train" and (self.structure is None or self.pose is None):
+            raise InputError("a training run needs a structure and a pose encoder")
+        if self.structure is not None and self.structure.target != "structure":
+            raise InputError("the structure encoder must have target 'structure'")
+        if self.pose is not None and self.pose.target == "structure":
+            raise InputError("the pose encoder needs a pose target")
+        if self.stage == "train" and self.w_fk + self.w_ik == 0 and self.loss_weights == "paper":
+            raise InputError("expected --w-fk or --w-ik > 0 (both are 0: nothing to learn)")
+
+    @property
+    def encoder(self) -> EncoderConfig:
+        """The pretrained encoder of a ``pretrain`` run."""
+        encoder = self.structure or self.pose
+        if encoder is None:  # unreachable: __post_init__ requires one
+            raise InputError("a pretraining run needs exactly one encoder")
+        return encoder
+
+    def to_json(self) -> dict:
+        payload = asdict(self)
+        payload["robot_embed_run"] = self.stage
+        return payload
+
+    @classmethod
+    def from_json(cls, payload: dict) -> RunConfig:
+        data = {f.name: payload[f.name] for f in fields(cls) if f.name in payload}
+        for key in ("structure", "pose"):
+            if data.get(key) is not None:
+                data[key] = EncoderConfig(**data[key])
+        return cls(**data)
+
+    def settings(self) -> dict:
+        """What must match to resume this run: everything but the dataset, whose identity
+        (not its path: a dataset may move) is checked on its own, with a message of its own."""
+        payload = self.to_json()
+        payload.pop("data_id", None)
+        payload.pop("data", None)
+        return payload
+
+    def with_data_id(self, data_id: str) -> RunConfig:
+        return replace(self, data_id=data_id)

@@ -1,0 +1,230 @@
+"""Many robots flattened once into node tensors; any batch of them gathered in a few ops.
+
+:class:`RobotTable` concatenates the per-node arrays of every robot of a dataset (or of
+any list of robots). :meth:`RobotTable.gather` turns a batch of robot indices into a
+:class:`FlatTrees`: B trees of mixed shapes as N nodes with global parent indices and a
+level layout, built with a handful of vectorised ops (no Python loop over samples or
+nodes). FK of such a flat batch is one batched composition per depth level
+(:func:`flat_forward_kinematics`); models' message passing walks the same layout.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from robot_embed.errors import InputError
+from robot_embed.kinematics.fk import (
+    Frames,
+    JointConstants,
+    batch_first,
+    compose,
+    planar_frames,
+    planar_to_frames,
+)
+from robot_embed.kinematics.levels import LevelLayout, level_layout
+from robot_embed.robots.tree import CONTINUOUS, PRISMATIC, REVOLUTE, KinematicTree
+
+
+@dataclass
+class FlatTrees:
+    """B trees flattened to N nodes, batch-first.
+
+    Shapes:
+        graph: (N,) tree of each node; local: (N,) pre-order index inside its tree;
+        parent: (N,) global index, -1 at roots; depth: (N,); root: (B,) global root index;
+        structure: (B,) robot index of each tree; layout: levels of all trees together
+            (trees by descending height, then parent row, then sibling order);
+        joint_column: (N,) column of each node's joint position, -1 where it has none;
+        mimic_source: (N,) global node a mimic joint follows, -1 elsewhere;
+        constants: :class:`JointConstants` of every node (the node axis last);
+        wraps: (N,) bool, continuous joints; lower, upper, mimic_multiplier, mimic_offset,
+        link_length, frame_yaw, link_direction: (N,); is_end_effector: (N,) bool;
+        ee: (E,) global index of every EE, trees in order and EEs in pre-order; ee_graph: (E,).
+    """
+
+    graph: Tensor
+    local: Tensor
+    parent: Tensor
+    depth: Tensor
+    root: Tensor
+    structure: Tensor
+    layout: LevelLayout
+    joint_column: Tensor
+    mimic_source: Tensor
+    constants: JointConstants
+    wraps: Tensor
+    lower: Tensor
+    upper: Tensor
+    mimic_multiplier: Tensor
+    mimic_offset: Tensor
+    link_length: Tensor
+    frame_yaw: Tensor
+    link_direction: Tensor
+    is_end_effector: Tensor
+    ee: Tensor
+    ee_graph: Tensor
+    planar: bool
+
+    @property
+    def num_graphs(self) -> int:
+        return int(self.root.shape[0])
+
+    @property
+    def num_nodes(self) -> int:
+        return int(self.parent.shape[0])
+
+    def to(self, device: torch.device | str) -> FlatTrees:
+        moved = {
+            f.name: getattr(self, f.name).to(device)
+            for f in fields(self)
+            if isinstance(getattr(self, f.name), Tensor | LevelLayout | JointConstants)
+        }
+        return replace(self, **moved)
+
+    def node_positions(self, joint_positions: Tensor) -> Tensor:
+        """Joint positions (B, J) zero-padded → per-node positions (N,): 0 at nodes without
+        a joint, mimic joints following their source."""
+        column = self.joint_column.clamp(min=0)
+        q = joint_positions[self.graph, column]
+        q = torch.where(self.joint_column >= 0, q, torch.zeros_like(q))
+        mimic = self.mimic_source >= 0
+        if bool(mimic.any()):
+            driven = q[self.mimic_source.clamp(min=0)] * self.mimic_multiplier + self.mimic_offset
+            q = torch.where(mimic, driven, q)
+        return q
+
+    def joint_positions(self, node_positions: Tensor, width: int) -> Tensor:
+        """Per-node positions (N,) → joint positions (B, width), zero-padded."""
+        out = node_positions.new_zeros((self.num_graphs, width))
+        joints = self.joint_column >= 0
+        out[self.graph[joints], self.joint_column[joints]] = node_positions[joints]
+        return out
+
+
+def flat_forward_kinematics(flat: FlatTrees, node_positions: Tensor) -> Frames:
+    """Frames (N, ...) of every node of a flat batch, differentiable in ``node_positions``
+    (N,). All-planar batches take the planar fast path."""
+    dtype = node_positions.dtype
+    if flat.planar:
+        heading, x, y = planar_frames(
+            node_positions,
+            flat.link_length.to(dtype),
+            flat.frame_yaw.to(dtype),
+            flat.link_direction.to(dtype),
+            flat.parent,
+            flat.layout,
+            chain=False,
+        )
+        return planar_to_frames(heading, x, y)
+    rotation, position = flat.constants.to(dtype=dtype).local(node_positions)
+    return batch_first(*compose(rotation, position, flat.layout))
+
+
+def _cat(trees: Sequence[KinematicTree], key: str) -> Tensor:
+    return torch.from_numpy(np.ascontiguousarray(np.concatenate([getattr(t, key) for t in trees])))
+
+
+class RobotTable:
+    """Every robot of a list flattened once into node tensors (see the module docstring).
+
+    ``max_nodes`` and ``max_joints`` are the largest robot's; ``gather`` pads joint
+    positions to any width of at least the batch's largest robot.
+    """
+
+    def __init__(self, trees: Sequence[KinematicTree]) -> None:
+        if not trees:
+            raise InputError("expected at least one robot")
+        self.trees = list(trees)
+        sizes = np.asarray([t.n_nodes for t in trees], dtype=np.int64)
+        self.max_nodes = int(sizes.max())
+        self.n_nodes = torch.from_numpy(sizes)
+        self.offset = torch.from_numpy(np.concatenate([[0], np.cumsum(sizes)[:-1]]))
+        self.parent = _cat(trees, "parents")
+        self.depth = _cat(trees, "depth")
+        self.height = torch.as_tensor([t.height for t in trees])
+        self.n_joints = torch.as_tensor([t.n_joints for t in trees])
+        self.max_joints = int(self.n_joints.max())
+        self.n_ee = torch.as_tensor([len(t.end_effectors) for t in trees])
+        self.planar = torch.as_tensor([t.is_planar for t in trees])
+        columns, mimic = [], []
+        for t in trees:
+            column = np.full(t.n_nodes, -1, dtype=np.int64)
+            column[t.joint_nodes] = np.arange(t.n_joints)
+            columns.append(column)
+            mimic.append(t.mimic_source)
+        self.joint_column = torch.from_numpy(np.concatenate(columns))
+        self.mimic_source = torch.from_numpy(np.concatenate(mimic))
+        types = _cat(trees, "joint_types")
+        self.wraps = types == CONTINUOUS
+        self.is_end_effector = _cat(trees, "is_end_effector")
+        self.constants = JointConstants.from_arrays(
+            _cat(trees, "origin_rotation"),
+            _cat(trees, "origin_xyz"),
+            _cat(trees, "axis"),
+            ((types == REVOLUTE) | (types == CONTINUOUS)).double(),
+            (types == PRISMATIC).double(),
+        )
+        for key in (
+            "joint_lower",
+            "joint_upper",
+            "mimic_multiplier",
+            "mimic_offset",
+            "link_lengths",
+            "frame_yaw",
+            "link_direction",
+        ):
+            setattr(self, key, _cat(trees, key))
+
+    def __len__(self) -> int:
+        return int(self.n_nodes.shape[0])
+
+    def gather(self, structure: Tensor) -> FlatTrees:
+        """The trees of robots ``structure`` (B,) as one flat batch."""
+        structure = structure.long()
+        sizes = self.n_nodes[structure]
+        total = int(sizes.sum())
+        starts = torch.cumsum(sizes, 0) - sizes  # (B,) first node of each tree in the batch
+        graph = torch.repeat_interleave(torch.arange(structure.shape[0]), sizes, output_size=total)
+        local = torch.arange(total) - starts[graph]
+        source = self.offset[structure][graph] + local  # rows of the table
+        local_parent = self.parent[source]
+        parent = torch.where(local_parent >= 0, local_parent + starts[graph], local_parent)
+        local_mimic = self.mimic_source[source]
+        mimic = torch.where(local_mimic >= 0, local_mimic + starts[graph], local_mimic)
+        depth = self.depth[source]
+        height = self.height[structure]
+        rank = torch.empty_like(height)
+        rank[torch.argsort(height, descending=True, stable=True)] = torch.arange(height.shape[0])
+        width = self.max_nodes
+        layout = level_layout(parent, depth, rank[graph] * width + local)
+        is_ee = self.is_end_effector[source]
+        ee = torch.nonzero(is_ee).squeeze(-1)
+        return FlatTrees(
+            graph=graph,
+            local=local,
+            parent=parent,
+            depth=depth,
+            root=starts,
+            structure=structure,
+            layout=layout,
+            joint_column=self.joint_column[source],
+            mimic_source=mimic,
+            constants=self.constants.take(source),
+            wraps=self.wraps[source],
+            lower=self.joint_lower[source],
+            upper=self.joint_upper[source],
+            mimic_multiplier=self.mimic_multiplier[source],
+            mimic_offset=self.mimic_offset[source],
+            link_length=self.link_lengths[source],
+            frame_yaw=self.frame_yaw[source],
+            link_direction=self.link_direction[source],
+            is_end_effector=is_ee,
+            ee=ee,
+            ee_graph=graph[ee],
+            planar=bool(self.planar[structure].all()),
+        )
