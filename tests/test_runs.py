@@ -88,3 +88,12 @@ def test_ik_error_is_measured_with_exact_fk(runs, tiny_dataset):
         np.median(errors), rel=1e-4
     )
     assert set(metrics["fk_ee_error_mm"]["by_joints"]) == {"2", "3"}
+
+
+@pytest.mark.parametrize(
+    "targets",
+    [torch.zeros(2, 2), torch.zeros(1, 3), torch.zeros(2), torch.full((1, 2), float("nan")), "x"],
+)
+def test_bad_ik_targets_are_one_clear_error(runs, targets):
+    with pytest.raises(ValueError, match="EE targets"):
+        load_run(runs / "tree").inverse_kinematics([reacher([0.2, 0.2])], targets)

@@ -127,17 +127,32 @@ class LoadedRun:
         """(R, J) the model's joint angles for EE targets (R, 2), zero-padded."""
         table, index = self._table(robots)
         width = max(r.n_joints for r in robots)
-        return self.ik_table(table, index, torch.as_tensor(ee, dtype=torch.float32), width)
+        return self.ik_table(
+            table, index, _rows("EE targets", ee, len(robots), 2, exact=True), width
+        )
+
+
+def _rows(name: str, value: Tensor, rows: int, width: int, exact: bool = False) -> Tensor:
+    """``value`` as a float32 (rows, >= width) tensor of finite numbers, or a clear error."""
+    try:
+        value = torch.as_tensor(value, dtype=torch.float32)
+    except (TypeError, ValueError, RuntimeError):
+        raise InputError(f"expected {name} as a tensor of numbers") from None
+    wide = (
+        value.shape[1] == width
+        if exact and value.ndim == 2
+        else value.ndim == 2 and value.shape[1] >= width
+    )
+    if value.ndim != 2 or value.shape[0] != rows or not wide:
+        want = f"({rows}, {width})" if exact else f"({rows}, >= {width})"
+        raise InputError(f"expected {name} of shape {want}, got {tuple(value.shape)}")
+    if not bool(torch.isfinite(value).all()):
+        raise InputError(f"expected finite {name}")
+    return value
 
 
 def _angles(robots: Sequence[KinematicTree], angles: Tensor) -> Tensor:
-    angles = torch.as_tensor(angles, dtype=torch.float32)
-    width = max(r.n_joints for r in robots)
-    if angles.ndim != 2 or angles.shape[0] != len(robots) or angles.shape[1] < width:
-        raise InputError(
-            f"expected angles of shape ({len(robots)}, >= {width}), got {tuple(angles.shape)}"
-        )
-    return angles
+    return _rows("angles", angles, len(robots), max(r.n_joints for r in robots))
 
 
 def load_run(path: str | Path, device: torch.device | str | None = None) -> LoadedRun:
