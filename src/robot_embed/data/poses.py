@@ -68,8 +68,7 @@ def accept_poses(
     planar groups), all the FK of ``joint_positions``.
     """
     kept, positions, rotations = [], [], []
-    for start in range(0, robot.shape[0], CHECK_CHUNK):
-        rows = slice(start, start + CHECK_CHUNK)
+    for rows in _chunks(robot):
         r, q = robot[rows], joint_positions[rows]
         if group.planar:
             nodes = group.positions(r, q)
@@ -93,6 +92,22 @@ def accept_poses(
         rotations.append(ee_rotation)
     rotation = None if group.planar else torch.cat(rotations)  # type: ignore[arg-type]
     return torch.cat(kept), torch.cat(positions), rotation
+
+
+def _chunks(robot: Tensor) -> list[slice]:
+    """Slices of at most :data:`CHECK_CHUNK` samples, one robot each where ``robot`` comes
+    in runs (its constants then broadcast instead of being gathered per sample)."""
+    runs = torch.unique_consecutive(robot, return_counts=True)[1].tolist()
+    if len(runs) * 64 > robot.shape[0]:  # short runs: chunks of mixed robots
+        return [slice(s, s + CHECK_CHUNK) for s in range(0, robot.shape[0], CHECK_CHUNK)]
+    out, start = [], 0
+    for run in runs:
+        out += [
+            slice(s, min(s + CHECK_CHUNK, start + run))
+            for s in range(start, start + run, CHECK_CHUNK)
+        ]
+        start += run
+    return out
 
 
 def _spread_targets(

@@ -58,22 +58,24 @@ class CollisionPairs:
         group = TreeGroup.from_trees(trees)
         robot = torch.arange(len(trees)).repeat_interleave(_ALWAYS_SAMPLES)
         q = random_joint_positions(group, robot, torch.Generator().manual_seed(0))
-        distance = pairs.distances(group.positions(robot, q))
+        distance = pairs.distances(group.positions(robot, q)).T  # (B, P)
         touching = (distance < 2 * radius).view(len(trees), _ALWAYS_SAMPLES, -1).double().mean(1)
         dropped = pairs.valid & (touching >= 0.95)
         pairs.always = dropped.sum(1) / pairs.valid.sum(1).clamp(min=1)
         pairs.valid &= ~dropped
         return pairs
 
-    def distances(self, positions: Tensor) -> Tensor:
-        """(B, P) distances between the pairs' segments for node positions (B, N, 3)."""
-        padded = torch.cat([positions.new_zeros(positions.shape[0], 1, 3), positions], 1)
-        return segment_distance(
-            padded[:, self.first_start],
-            padded[:, self.first_end],
-            padded[:, self.second_start],
-            padded[:, self.second_end],
-        )
+    def distances(self, positions: Tensor, pairs: Tensor | None = None) -> Tensor:
+        """(P, B) distances between the pairs' segments (or those of ``pairs`` (P',)) for
+        node positions (B, N, 3)."""
+        # Structure of arrays, (3, N + 1, B), row 0 the base origin: every op below is a
+        # contiguous elementwise op over the batch.
+        soa = positions.permute(2, 1, 0)
+        padded = torch.cat([soa.new_zeros(3, 1, soa.shape[2]), soa], 1)
+        rows = [self.first_start, self.first_end, self.second_start, self.second_end]
+        if pairs is not None:
+            rows = [r.index_select(0, pairs) for r in rows]
+        return segment_distance(*(padded.index_select(1, r) for r in rows))
 
     @classmethod
     def _structural(cls, trees: Sequence[KinematicTree]) -> CollisionPairs:
@@ -105,14 +107,18 @@ class CollisionPairs:
         )
 
 
+def _dot(u: Tensor, v: Tensor) -> Tensor:
+    return torch.addcmul(torch.addcmul(u[0] * v[0], u[1], v[1]), u[2], v[2])
+
+
 def segment_distance(p1: Tensor, q1: Tensor, p2: Tensor, q2: Tensor) -> Tensor:
     """Distance between segments ``p1q1`` and ``p2q2`` (closest points, Ericson §5.1.9).
 
-    Shapes: each (..., 3); returns (...,).
+    Shapes: each (3, ...), components first; returns (...).
     """
     d1, d2, r = q1 - p1, q2 - p2, p1 - p2
-    a, e = (d1 * d1).sum(-1), (d2 * d2).sum(-1)
-    b, c, f = (d1 * d2).sum(-1), (d1 * r).sum(-1), (d2 * r).sum(-1)
+    a, e, b = _dot(d1, d1), _dot(d2, d2), _dot(d1, d2)
+    c, f = _dot(d1, r), _dot(d2, r)
     tiny = 1e-30
     denom = a * e - b * b
     s = torch.where(denom > tiny, ((b * f - c * e) / denom.clamp(min=tiny)).clamp(0, 1), 0.0)
@@ -121,8 +127,8 @@ def segment_distance(p1: Tensor, q1: Tensor, p2: Tensor, q2: Tensor) -> Tensor:
     s_high = torch.where(a > tiny, ((b - c) / a.clamp(min=tiny)).clamp(0, 1), 0.0)
     s = torch.where(t < 0, s_low, torch.where(t > 1, s_high, s))
     t = t.clamp(0, 1)
-    gap = (p1 + d1 * s[..., None]) - (p2 + d2 * t[..., None])
-    return torch.linalg.vector_norm(gap, dim=-1)
+    gap = torch.addcmul(r, d1, s) - d2 * t  # (p1 + s d1) − (p2 + t d2)
+    return _dot(gap, gap).sqrt()
 
 
 def min_link_distance(positions: Tensor, pairs: CollisionPairs, robot: Tensor) -> Tensor:
@@ -135,9 +141,14 @@ def min_link_distance(positions: Tensor, pairs: CollisionPairs, robot: Tensor) -
         positions = torch.cat([positions, torch.zeros_like(positions[..., :1])], -1)
     if pairs.valid.shape[1] == 0:
         return positions.new_full(positions.shape[:1], float("inf"))
-    distance = pairs.distances(positions)  # (B, P)
-    distance = torch.where(pairs.valid.index_select(0, robot), distance, torch.inf)
-    return distance.min(dim=-1).values
+    if robot.numel() and bool((robot == robot[0]).all()):  # one robot: its own pairs only
+        own = torch.nonzero(pairs.valid[int(robot[0])]).squeeze(-1)
+        if own.numel() == 0:
+            return positions.new_full(positions.shape[:1], float("inf"))
+        return pairs.distances(positions, own).amin(0)
+    distance = pairs.distances(positions)  # (P, B)
+    distance = torch.where(pairs.valid.index_select(0, robot).T, distance, torch.inf)
+    return distance.amin(0)
 
 
 def self_collides(positions: Tensor, pairs: CollisionPairs, robot: Tensor, radius: float) -> Tensor:

@@ -435,8 +435,13 @@ class TreeGroup:
         return q
 
     def sample_constants(self, robot: Tensor) -> JointConstants:
-        """The joint constants of each sample's robot (broadcast for a one-robot group)."""
-        return self.constants if len(self.trees) == 1 else self.constants.take(robot)
+        """The joint constants of each sample's robot, broadcast (not gathered) when every
+        sample has the same robot."""
+        if len(self.trees) == 1:
+            return self.constants
+        if robot.numel() and bool((robot == robot[0]).all()):
+            return self.constants.take(robot[:1])
+        return self.constants.take(robot)
 
     def frames(self, robot: Tensor, q: Tensor) -> Frames:
         """Every node's frame for (robot index (B,), node positions (B, N))."""
