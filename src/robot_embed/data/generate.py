@@ -32,7 +32,7 @@ import torch
 
 from robot_embed import __version__
 from robot_embed.configs import PRESETS, GenerateConfig
-from robot_embed.data.poses import Poses, acceptance_rate, generate_poses
+from robot_embed.data.poses import Poses, acceptance_rate, generate_poses, per_robot_acceptance
 from robot_embed.data.schema import (
     GENERATION_KEY,
     MANIFEST,
@@ -54,6 +54,9 @@ from robot_embed.seeds import mixed_seed, stream_seed
 POSES_PER_SHARD = 250_000
 #: A request whose pilot keeps fewer poses than this is refused before any work.
 MIN_ACCEPTANCE = 0.005
+#: Random spatial robots are redrawn until this share of their uniform poses is kept.
+MIN_ROBOT_ACCEPTANCE = 0.05
+_SCREEN_ROUNDS = 20
 _ATTEMPTS = 3
 
 __all__ = ["PRESETS", "GenerateConfig", "generate_dataset"]
@@ -93,10 +96,30 @@ def make_structures(config: GenerateConfig) -> tuple[list[KinematicTree], np.nda
             limit = math.radians(config.joint_limit_deg)
             trees += sample_reachers(size, count, rng, config.link_length, limit, len(trees))
         else:
-            trees += sample_family(config.family, size, count, rng, len(trees))
+            trees += _screened(config, size, count, rng, len(trees))
         sizes += [size] * count
     heldout = rng.random(len(trees)) < config.heldout_robot_fraction
     return trees, np.where(heldout, "test", "train"), sizes
+
+
+def _screened(
+    config: GenerateConfig, size: int, count: int, rng: np.random.Generator, first_id: int
+) -> list[KinematicTree]:
+    """``count`` robots of a random spatial family, each design redrawn until the
+    acceptance rule keeps at least :data:`MIN_ROBOT_ACCEPTANCE` of its uniform poses
+    (a random arm can fold its flange back onto its base, a pose in two colliding)."""
+    generator = torch.Generator().manual_seed(mixed_seed(config.seed, 4, size))
+    robots = sample_family(config.family, size, count, rng, first_id)
+    for _ in range(_SCREEN_ROUNDS):
+        bad = np.flatnonzero(per_robot_acceptance(robots, config, generator) < MIN_ROBOT_ACCEPTANCE)
+        if bad.size == 0:
+            return robots
+        for k in bad:
+            robots[k] = sample_family(config.family, size, 1, rng, first_id + int(k))[0]
+    raise InputError(
+        f"the {config.family} family draws robots with {size} joints or chains whose poses "
+        f"collide at capsule radius {config.capsule_radius:g} m; use a smaller --capsule-radius"
+    )
 
 
 def plan_shards(config: GenerateConfig, sizes: list[int] | None = None) -> list[Shard]:

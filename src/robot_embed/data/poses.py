@@ -235,3 +235,21 @@ def acceptance_rate(
         return 0.0
     kept, _, _ = accept_poses(group, pairs, robot, q, targets, config)
     return float(kept.double().mean())
+
+
+def per_robot_acceptance(
+    trees: list, config: GenerateConfig, generator: torch.Generator, samples: int = 64
+) -> np.ndarray:
+    """(R,) the fraction of uniform joint-space poses of each robot that the acceptance
+    rule keeps (limits and self-collision): the screen of random robot designs."""
+    from robot_embed.kinematics.fk import group_trees
+
+    rates = np.zeros(len(trees))
+    for members in group_trees(trees):
+        group = TreeGroup.from_trees([trees[i] for i in members])
+        robot = torch.arange(len(members)).repeat_interleave(samples)
+        q = random_joint_positions(group, robot, generator)
+        pairs = CollisionPairs.from_trees(group.trees, config.capsule_radius)
+        kept, _, _ = accept_poses(group, pairs, robot, q, None, config)
+        rates[members] = kept.double().view(len(members), samples).mean(1).numpy()
+    return rates

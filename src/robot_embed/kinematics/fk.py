@@ -420,6 +420,11 @@ class TreeGroup:
         return int(self.end_effectors[0])
 
     @property
+    def bounded(self) -> bool:
+        """Every joint has finite limits (no unbounded prismatic joint)."""
+        return bool(torch.isfinite(self.lower).all() and torch.isfinite(self.upper).all())
+
+    @property
     def has_mimic(self) -> bool:
         return bool((self.mimic_source >= 0).any())
 

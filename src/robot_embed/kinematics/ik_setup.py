@@ -103,6 +103,8 @@ def sampling_bounds(group: TreeGroup, robot: Tensor) -> tuple[Tensor, Tensor]:
     """(B, N) lower and upper bounds to draw random node positions from: the limits, and
     ± :data:`UNBOUNDED_STROKE` where a prismatic joint has none."""
     lower, upper = group.lower.index_select(0, robot), group.upper.index_select(0, robot)
+    if group.bounded:
+        return lower, upper
     lower = torch.where(torch.isfinite(lower), lower, -UNBOUNDED_STROKE)
     upper = torch.where(torch.isfinite(upper), upper, UNBOUNDED_STROKE)
     return lower, upper
@@ -176,9 +178,11 @@ def residuals(
     group: TreeGroup, robot: Tensor, joint_positions: Tensor, targets: IKTargets
 ) -> tuple[Tensor, Tensor]:
     """(largest EE position error (B,), largest rotation error (B,)) by this library's FK."""
+    if targets.rotation is None:  # positions only (the planar fast path builds no rotations)
+        reached = group.positions(robot, joint_positions)[:, targets.end_effectors]
+        position = torch.linalg.vector_norm(reached - targets.position, dim=-1).amax(-1)
+        return position, torch.zeros_like(position)
     frames = group.fk(robot, joint_positions)[targets.end_effectors]
     position = torch.linalg.vector_norm(frames.position - targets.position, dim=-1).amax(-1)
-    if targets.rotation is None:
-        return position, torch.zeros_like(position)
     _, angle = rotation_error(targets.rotation.to(frames.rotation.dtype), frames.rotation)
     return position, angle.amax(-1)

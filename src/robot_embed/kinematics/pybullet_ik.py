@@ -4,7 +4,8 @@ It runs at the fastest settings that reach the native solver's acceptance (measu
 ``benchmarks/bench_generate.py`` and ``benchmarks/bench_kinematics.py``): each try starts
 from a fresh random pose passed as ``currentPositions`` (no ``resetJointState``), runs at
 most 100 iterations, and all tries of a round are checked with one batched FK of this
-library instead of a ``getLinkState`` per try; the unsolved go to the next round.
+library instead of a ``getLinkState`` per try; the unsolved (off target, or outside the
+joint limits, which PyBullet's IK ignores) go to the next round.
 
 Traps measured on these robots and avoided here:
 
@@ -12,7 +13,7 @@ Traps measured on these robots and avoided here:
 - PyBullet caches a URDF by file name: every robot gets a file of its own;
 - IK state goes stale after ``removeBody``: ``resetSimulation`` for every robot;
 - ``IK_SDLS`` segfaults in 3.2.7: the default solver (DLS) is used;
-- URDF joint limits are ignored by its IK: the caller's acceptance rule checks them;
+- URDF joint limits are ignored by its IK: a solution outside them counts as unsolved;
 - PyBullet has no mimic joints, and orientation targets for one EE only: both refused.
 """
 
@@ -29,7 +30,7 @@ import torch
 from torch import Tensor
 
 from robot_embed.errors import InputError
-from robot_embed.kinematics.fk import TreeGroup
+from robot_embed.kinematics.fk import TreeGroup, wrap_angle
 from robot_embed.kinematics.ik_setup import (
     IKSettings,
     IKTargets,
@@ -136,8 +137,16 @@ def solve_pybullet(
                                 physicsClientId=client,
                             )
                         out[row] = torch.as_tensor(solution, dtype=out.dtype)
-                    pos, ang = residuals(group, robot[todo], out[todo], targets.rows(todo))
-                    todo = todo[(pos > settings.tolerance) | (ang > settings.angle_tolerance)]
+                    # The unsolved retry: off target, or (PyBullet's IK ignores the URDF's
+                    # limits) outside the joint limits once continuous joints are wrapped.
+                    sub = robot[todo]
+                    wraps = group.wraps.index_select(0, sub)[:, group.joint_nodes]
+                    q = torch.where(wraps, wrap_angle(out[todo]), out[todo])
+                    pos, ang = residuals(group, sub, q, targets.rows(todo))
+                    inside = group.within_limits(sub, group.node_positions(sub, q))
+                    todo = todo[
+                        (pos > settings.tolerance) | (ang > settings.angle_tolerance) | ~inside
+                    ]
                     if todo.numel() == 0:
                         break
     return out
