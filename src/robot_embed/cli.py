@@ -32,6 +32,7 @@ from robot_embed.configs import (
     with_preset,
 )
 from robot_embed.errors import InputError
+from robot_embed.robots.tree import printable
 
 if TYPE_CHECKING:
     from robot_embed.robots.tree import KinematicTree
@@ -259,7 +260,7 @@ def inspect(urdf: Path, ee: tuple[str, ...], as_json: bool) -> None:
     Fixed joints are merged; each movable joint is listed with its type, the joint above
     it, its axis and its limits (degrees for revolute joints, metres for prismatic ones).
     """
-    from robot_embed.robots.tree import describe, printable
+    from robot_embed.robots.tree import describe
 
     summary = describe(_read_robot(urdf, ee))
     if as_json:
@@ -293,6 +294,220 @@ def inspect(urdf: Path, ee: tuple[str, ...], as_json: bool) -> None:
     reach = summary["reach_m"]
     shown = "unbounded (a prismatic joint without limits)" if reach is None else f"{reach:.4f} m"
     click.echo(f"reach: {shown} (longest root-to-EE path)")
+
+
+# ---------------------------------------------------------------------- embed and ik
+class _Numbers(click.Option):
+    """An option followed by several numbers (``--target x y z [qw qx qy qz]``): it takes
+    the tokens up to the next option."""
+
+    def add_to_parser(self, parser: Any, ctx: click.Context) -> None:
+        super().add_to_parser(parser, ctx)
+        for name in self.opts:
+            option = parser._long_opt.get(name) or parser._short_opt.get(name)
+            if option is None:
+                continue
+            process = option.process
+
+            def greedy(value: str, state: Any, process: Callable = process) -> None:
+                values = [value]
+                while state.rargs and not state.rargs[0].startswith("--"):
+                    values.append(state.rargs.pop(0))
+                process(" ".join(values), state)
+
+            option.process = greedy
+
+
+def _target(text: str, flag: str = "--target") -> list[float]:
+    try:
+        values = [float(v) for v in text.replace(",", " ").split()]
+    except ValueError:
+        raise InputError(f"{flag}: expected numbers x y z [qw qx qy qz] (got {text!r})") from None
+    if len(values) not in (3, 7) or not all(math.isfinite(v) for v in values):
+        raise InputError(
+            f"{flag}: expected 3 finite numbers (x y z) or 7 (x y z qw qx qy qz), got {text!r}"
+        )
+    return values
+
+
+def _targets_file(path: Path, ees: int) -> list[list[list[float]]]:
+    """Targets from a CSV or Parquet file: columns ee{k}_x, ee{k}_y, ee{k}_z (metres) and
+    optionally ee{k}_qw, ee{k}_qx, ee{k}_qy, ee{k}_qz for each EE k."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    try:
+        table = pq.read_table(path) if path.suffix == ".parquet" else pacsv.read_csv(path)
+    except (OSError, pa.ArrowException) as error:
+        raise InputError(f"--targets: {path} cannot be read ({error})") from None
+    rows: list[list[list[float]]] = [[] for _ in range(table.num_rows)]
+    for k in range(ees):
+        names = [f"ee{k}_{c}" for c in "xyz"]
+        rotation = [f"ee{k}_q{c}" for c in "wxyz"]
+        if any(n not in table.column_names for n in names):
+            raise InputError(f"--targets: {path} needs the columns {', '.join(names)}")
+        columns = names + (rotation if all(n in table.column_names for n in rotation) else [])
+        for r, values in enumerate(
+            zip(*(table.column(c).to_pylist() for c in columns), strict=True)
+        ):
+            rows[r].append(_target(" ".join(str(v) for v in values), "--targets"))
+    return rows
+
+
+def _loaded(run: Path | None) -> Any:
+    from robot_embed.pretrained import default_run
+    from robot_embed.runs import load_run
+
+    return load_run(run or default_run(), "cpu")
+
+
+@cli.command("ik")
+@click.argument("urdf", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--target",
+    "targets",
+    cls=_Numbers,
+    multiple=True,
+    metavar="X Y Z [QW QX QY QZ]",
+    help="One EE's target, in the order of `inspect --json`'s end_effectors (repeat per EE): "
+    "a position in metres, optionally an orientation as a unit quaternion.",
+)
+@click.option(
+    "--targets",
+    "targets_file",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Many targets: a CSV or Parquet file with columns ee0_x ee0_y ee0_z "
+    "[ee0_qw ee0_qx ee0_qy ee0_qz] and so on for each EE.",
+)
+@click.option("--ee", multiple=True, metavar="LINK", help="End-effector link (repeatable).")
+@click.option(
+    "--run",
+    "run_dir",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="A spatial `train` run [default: the shipped one].",
+)
+@click.option("--json", "as_json", is_flag=True, help="One JSON object per target, one per line.")
+def ik_command(
+    urdf: Path,
+    targets: tuple[str, ...],
+    targets_file: Path | None,
+    ee: tuple[str, ...],
+    run_dir: Path | None,
+    as_json: bool,
+) -> None:
+    """Solve IK for a robot's URDF: the learned IK seeds the exact LM solver, which refines
+    every answer to 1e-6 m (and 1e-6 rad where an orientation is given)."""
+    import torch
+
+    from robot_embed.kinematics.fk import quaternion_to_matrix
+
+    robot = _read_robot(urdf, ee)
+    count = len(robot.end_effectors)
+    if bool(targets) == (targets_file is not None):
+        raise InputError("pass one --target per end effector, or --targets FILE")
+    rows = _targets_file(targets_file, count) if targets_file else [[_target(t) for t in targets]]
+    for row in rows:
+        if len(row) != count:
+            links = ", ".join(printable(link) for link in robot.ee_links)
+            raise InputError(
+                f"{count} end effectors ({links}) need {count} targets, got {len(row)}"
+            )
+    with_rotation = {len(t) for row in rows for t in row}
+    if len(with_rotation) > 1:
+        raise InputError("give an orientation for every end effector or for none")
+    position = torch.tensor([[t[:3] for t in row] for row in rows], dtype=torch.float32)
+    rotation = None
+    if with_rotation == {7}:
+        quaternion = torch.tensor([[t[3:] for t in row] for row in rows], dtype=torch.float64)
+        if bool((torch.linalg.vector_norm(quaternion, dim=-1) < 1e-9).any()):
+            raise InputError("--target: a quaternion of zero length is no orientation")
+        rotation = quaternion_to_matrix(quaternion).float()
+    run = _loaded(run_dir)
+    result = run.solve([robot] * len(rows), position, rotation, refine=True)
+    names = robot.dof_names
+    for k in range(len(rows)):
+        values = dict(
+            zip(names, (float(v) for v in result.joint_positions[k, : len(names)]), strict=True)
+        )
+        solved = bool(result.residual[k] <= 1e-6 and result.angle_residual[k] <= 1e-6)
+        if as_json:
+            record = {
+                "joint_positions": values,
+                "residual_m": float(result.residual[k]),
+                "angle_residual_rad": float(result.angle_residual[k]),
+                "solved": solved,
+            }
+            click.echo(json.dumps(record))
+        else:
+            shown = " ".join(f"{printable(n)}={v:+.6f}" for n, v in values.items())
+            state = "solved" if solved else "not solved"
+            click.echo(f"{state} (residual {float(result.residual[k]):.2e} m): {shown}")
+
+
+@cli.command("embed")
+@click.argument("urdfs", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--out",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Parquet or CSV file of the embeddings (columns robot, embedding).",
+)
+@click.option(
+    "--run",
+    "run_dir",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="A spatial run [default: the shipped one].",
+)
+@click.option("--ee", multiple=True, metavar="LINK", help="End-effector link (repeatable).")
+def embed_command(
+    urdfs: tuple[Path, ...], out: Path | None, run_dir: Path | None, ee: tuple[str, ...]
+) -> None:
+    """Structure embeddings of robots, and each robot's nearest training and real robots."""
+    from robot_embed.pretrained import REFERENCES, References
+
+    robots = [_read_robot(path, ee) for path in urdfs]
+    run = _loaded(run_dir)
+    z = run.embed_structure(robots).numpy()
+    names = [str(path) for path in urdfs]
+    if out is not None:
+        _write_embeddings(out, names, z)
+        click.echo(f"wrote {out}")
+    references_path = run.path / REFERENCES
+    references = References.read(references_path) if references_path.is_file() else None
+    for name, robot, row in zip(names, robots, z, strict=True):
+        line = f"{printable(name)} ({printable(robot.name)}, {robot.n_joints} DOF)"
+        if references is not None:
+            for source, label in (
+                ("train", "nearest training robots"),
+                ("real", "nearest real robots"),
+            ):
+                near = references.nearest(row, source)
+                if near:
+                    line += f"; {label}: " + ", ".join(f"{printable(n)} ({d:.3f})" for n, d in near)
+        click.echo(line)
+
+
+def _write_embeddings(out: Path, names: list[str], z: Any) -> None:
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    from robot_embed.io import atomic_write
+
+    if out.suffix == ".csv":
+        table = pa.table(
+            {"robot": names, "embedding": [" ".join(f"{v:.8g}" for v in row) for row in z]}
+        )
+        atomic_write(out, lambda tmp: pacsv.write_csv(table, tmp))
+    elif out.suffix == ".parquet":
+        table = pa.table({"robot": names, "embedding": [row.tolist() for row in z]})
+        atomic_write(out, lambda tmp: pq.write_table(table, tmp))
+    else:
+        raise InputError(f"--out: expected a .parquet or .csv file (got {out.name})")
 
 
 # ---------------------------------------------------------------------- visualize
@@ -498,6 +713,13 @@ _RUN_OPTIONS = _options(
     ),
     _option(EncoderConfig, "kind", "--encoder"),
     *(_option(EncoderConfig, name) for name in _ENCODER_FIELDS[1:]),
+    _option(
+        EncoderConfig,
+        "features",
+        default=None,
+        help="Node features: the paper's planar ones, or spatial ones (joint type, axis, "
+        "offset, rotation, limits) [default: spatial for spatial datasets].",
+    ),
     click.option(
         "--raw-angles",
         is_flag=True,
@@ -518,9 +740,15 @@ _RUN_OPTIONS = _options(
 def _encoder_config(target: str, data_dir: Path, options: dict) -> EncoderConfig:
     from robot_embed.data.schema import read_manifest
 
-    largest = int(read_manifest(data_dir).get("max_nodes", 1))
+    manifest = read_manifest(data_dir)
+    features = options.get("features") or (
+        "spatial" if manifest["layout"] == "spatial" else "paper"
+    )
     return EncoderConfig(
-        target=target, max_nodes=largest, **_pick(options, EncoderConfig, *_ENCODER_FIELDS)
+        target=target,
+        max_nodes=int(manifest.get("max_nodes", 1)),
+        features=features,
+        **_pick(options, EncoderConfig, *_ENCODER_FIELDS),
     )
 
 
@@ -577,6 +805,13 @@ def pretrain(
     default=None,
     help="Start the pose encoder (and, from ED, the pose decoder) from this run.",
 )
+@click.option(
+    "--init",
+    "init_run",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Fine-tune: start every weight (and take the architecture) from this trained run.",
+)
 @_option(RunConfig, "freeze_encoders")
 @_option(RunConfig, "w_fk")
 @_option(RunConfig, "w_ik")
@@ -590,9 +825,15 @@ def train_command(
     compile_steps: bool,
     structure_encoder: Path | None,
     pose_encoder: Path | None,
+    init_run: Path | None,
     **options: Any,
 ) -> None:
-    """Multi-task training of FK and IK on structure and pose embeddings (paper §III-C)."""
+    """Multi-task training of FK and IK on structure and pose embeddings (paper §III-C).
+
+    On a spatial dataset the heads predict every end effector's position and orientation;
+    `--init RUN` fine-tunes a trained run on new data (a user's robot: `generate --urdf`).
+    """
+    from robot_embed.data.schema import read_manifest
     from robot_embed.training import read_run_config, train
 
     def encoder_for(which: str, run: Path | None) -> EncoderConfig:
@@ -608,13 +849,29 @@ def train_command(
         target = which if which == "structure" else ("pose_raw" if raw_angles else "pose")
         return _encoder_config(target, data_dir, options)
 
+    if init_run is not None:
+        trained = read_run_config(init_run)
+        if trained.stage != "train":
+            raise InputError(f"--init: {init_run} is not a `robot-embed train` run")
+        architecture = {
+            "structure": trained.structure,
+            "pose": trained.pose,
+            "max_end_effectors": trained.max_end_effectors,
+        }
+    else:
+        ees = int(read_manifest(data_dir).get("max_end_effectors", 1))
+        architecture = {
+            "structure": encoder_for("structure", structure_encoder),
+            "pose": encoder_for("pose", pose_encoder),
+            "max_end_effectors": ees,
+        }
     config = RunConfig(
         stage="train",
         data=str(data_dir),
-        structure=encoder_for("structure", structure_encoder),
-        pose=encoder_for("pose", pose_encoder),
+        **architecture,
         structure_encoder_run=None if structure_encoder is None else str(structure_encoder),
         pose_encoder_run=None if pose_encoder is None else str(pose_encoder),
+        init_run=None if init_run is None else str(init_run),
         **_pick(options, RunConfig, "freeze_encoders", "w_fk", "w_ik", "loss_weights", "ik_loss"),
         **_pick(options, RunConfig, *_TRAINING_FIELDS),
     )
@@ -663,7 +920,20 @@ def evaluate(run_dir: Path, data_dir: Path, split: str, structures: str, out: Pa
     metrics = evaluate_run(run_dir, data_dir, split, structures, out)
     if not metrics["trained_on_this_dataset"]:
         click.echo(f"note: {run_dir} was trained on another dataset; every robot here is unseen")
-    if "fk_ee_error_mm" in metrics:
+    if "fk_position_mm" in metrics:
+        parts = [
+            f"{name} {metrics[key]['overall']['median']:.2f} {unit}"
+            for key, name, unit in (
+                ("fk_position_mm", "FK position", "mm"),
+                ("fk_rotation_deg", "FK rotation", "deg"),
+                ("ik_position_mm", "IK position", "mm"),
+                ("ik_rotation_deg", "IK rotation", "deg"),
+            )
+        ]
+        click.echo(
+            "median per end effector: " + "; ".join(parts) + f" ({metrics['n_samples']:,} poses)"
+        )
+    elif "fk_ee_error_mm" in metrics:
         fk, ik = metrics["fk_ee_error_mm"]["overall"], metrics["ik_ee_error_mm"]["overall"]
         click.echo(
             f"FK EE error: median {fk['median']:.2f} mm, p90 {fk['p90']:.2f} mm; "

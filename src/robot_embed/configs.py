@@ -24,14 +24,25 @@ UPDATES = ("mlp", "gru")
 SCHEDULES = ("down-up", "down")
 ENCODERS = ("tree", "mlp")
 READOUTS = ("root", "mean")
-#: Node features of each target, in column order: the structure, or a pose as
-#: [sin q, cos q] or raw q.
+#: Node features of each target, in column order: the paper's (a structure as [link
+#: length, is_EE], a pose as [sin q, cos q] or raw q) and the spatial ones (joint type,
+#: axis, the fixed offset and its rotation in 6-D, scaled limits, EE flag; a pose as
+#: [sin, cos] of a turn and the stroke of a slide, in metres).
 FEATURES = {
     "structure": ("link_length", "is_end_effector"),
     "pose": ("sin_angle", "cos_angle"),
     "pose_raw": ("angle",),
-}
-TARGETS = tuple(FEATURES)
+    "structure_spatial": (
+        *(f"type_{t}" for t in ("none", "revolute", "continuous", "prismatic")),
+        "axis_x", "axis_y", "axis_z", "offset_x", "offset_y", "offset_z",
+        *(f"rotation_{k}" for k in range(6)),
+        "lower", "upper", "is_end_effector",
+    ),
+    "pose_spatial": ("sin_angle", "cos_angle", "stroke"),
+}  # fmt: skip
+TARGETS = ("structure", "pose", "pose_raw")
+#: Feature sets: the paper's planar ones, or the spatial ones of any robot.
+FEATURE_SETS = ("paper", "spatial")
 TASKS = ("ed", "fb")
 STAGES = ("pretrain", "train")
 IK_LOSSES = ("angles", "ee", "both")
@@ -39,8 +50,9 @@ LOSS_WEIGHTS = ("paper", "initial")
 LR_SCHEDULES = ("constant", "cosine")
 IK_BACKENDS = ("native", "pybullet")
 #: Robot families of `generate`: the paper's planar reacher, spatial serial arms,
-#: branching hands and legged bodies, and the user's own URDF files.
-FAMILIES = ("reacher", "arm", "hand", "legged", "urdf")
+#: branching hands and legged bodies, ``spatial`` (all three of those together), and the
+#: user's own URDF files.
+FAMILIES = ("reacher", "arm", "hand", "legged", "spatial", "urdf")
 #: Poses by IK from targets spread over the workspace (the paper), or uniform in joint space.
 POSE_SAMPLING = ("workspace", "joint")
 
@@ -254,13 +266,14 @@ PRESETS: dict[str, Preset] = {
 
 # ---------------------------------------------------------------------- data generation
 DATA_SCHEMA_VERSION = 2
-_SPATIAL = ("arm", "hand", "legged", "urdf")
+_SPATIAL = ("arm", "hand", "legged", "spatial", "urdf")
 #: Family defaults of the fields that are ``None`` until resolved.
 FAMILY_DEFAULTS: dict[str, dict[str, Any]] = {
     "reacher": {"joints": (2, 3, 4), "link_length": (0.1, 0.4), "joint_limit_deg": 170.0},
     "arm": {"joints": (3, 4, 5, 6, 7)},
     "hand": {"chains": (2, 3, 4)},
     "legged": {"chains": (2, 3, 4)},
+    "spatial": {"joints": (3, 4, 5, 6, 7), "chains": (2, 3, 4)},
     "urdf": {},
 }
 DEFAULT_POSES = {"reacher": "workspace"}  # the paper; the spatial families: "joint"
@@ -282,7 +295,7 @@ class GenerateConfig:
             low=1,
             high=64,
             parse=parse_int_set,
-            families=("reacher", "arm"),
+            families=("reacher", "arm", "spatial"),
         ),
     )
     chains: tuple[int, ...] | None = spec_field(
@@ -292,7 +305,7 @@ class GenerateConfig:
             low=1,
             high=8,
             parse=parse_int_set,
-            families=("hand", "legged"),
+            families=("hand", "legged", "spatial"),
         ),
     )
     robots_per_joint: int = spec_field(
@@ -421,12 +434,20 @@ class GenerateConfig:
         """Stored in the spatial layout (everything but the paper's planar reacher)."""
         return self.family in _SPATIAL
 
-    @property
-    def sizes(self) -> tuple[int, ...]:
-        """The values robots are counted by: joint counts, chain counts, or URDF files."""
+    def groups(self) -> list[tuple[str, int, str]]:
+        """(family, size, label) of each group of ``robots_per_joint`` robots, in order:
+        joint counts of arms and reachers, chain counts of hands and legged bodies (the
+        label counts them in the manifest; the spatial mix prefixes the family)."""
         if self.family == "urdf":
-            return (1,)
-        return self.joints if self.joints is not None else self.chains  # type: ignore[return-value]
+            return [("urdf", 1, "urdf")]
+        joints, chains = self.joints or (), self.chains or ()
+        if self.family == "spatial":
+            parts = [("arm", n) for n in joints] + [
+                (family, c) for family in ("hand", "legged") for c in chains
+            ]
+            return [(family, size, f"{family}{size}") for family, size in parts]
+        sizes = joints if self.family in ("reacher", "arm") else chains
+        return [(self.family, size, str(size)) for size in sizes]
 
     def to_json(self) -> dict:
         payload = asdict(self)
@@ -486,9 +507,21 @@ class EncoderConfig:
         "root", Spec("Embedding from the root state or the mean of nodes.", choices=READOUTS)
     )
     max_nodes: int = spec_field(5, Spec("The MLP baseline's largest robot, in nodes.", low=1))
+    features: str = spec_field(
+        "paper",
+        Spec(
+            "Node features: the paper's planar ones, or spatial ones (joint type, axis, offset, "
+            "rotation, limits) for any robot.",
+            choices=FEATURE_SETS,
+        ),
+    )
 
     def __post_init__(self) -> None:
         validate(self)
+        if self.features == "spatial" and self.target == "pose_raw":
+            raise InputError(
+                "--raw-angles is the paper's planar pose feature; drop it with spatial features"
+            )
         if self.kind == "tree" and self.schedule == "down" and self.readout == "root":
             raise InputError(
                 "a downward-only schedule never brings information to the root; "
@@ -496,8 +529,13 @@ class EncoderConfig:
             )
 
     @property
-    def features(self) -> int:
-        return len(FEATURES[self.target])
+    def feature_key(self) -> str:
+        """The node features this encoder reads: a key of :data:`FEATURES`."""
+        return self.target if self.features == "paper" else f"{self.target}_spatial"
+
+    @property
+    def n_features(self) -> int:
+        return len(FEATURES[self.feature_key])
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -514,6 +552,8 @@ class RunConfig:
     ``pretrain`` uses ``structure`` or ``pose`` (by the encoder's target) and ``task``;
     ``train`` uses both encoders, optionally initialised from pretraining runs.
     ``data_id`` is the sha256 of the dataset's manifest: a run knows its data.
+    ``init_run`` starts every weight from a trained run of the same architecture (fine-
+    tuning on a user's robot).
     """
 
     stage: str
@@ -525,6 +565,7 @@ class RunConfig:
     )
     structure_encoder_run: str | None = None
     pose_encoder_run: str | None = None
+    init_run: str | None = None
     freeze_encoders: bool = spec_field(False, Spec("Keep both encoders fixed."))
     loss_weights: str = spec_field(
         "paper",
@@ -558,6 +599,9 @@ class RunConfig:
     )
     checkpoint_every: int = spec_field(
         500, Spec("Steps between checkpoints (also at each epoch's end).", low=1)
+    )
+    max_end_effectors: int = spec_field(
+        1, Spec("End-effector slots of the MLP baseline's spatial heads.", low=1, high=256)
     )
     data_id: str | None = None
     format: int = field(default=RUN_FORMAT)

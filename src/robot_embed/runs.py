@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import torch
@@ -10,8 +10,13 @@ from torch import Tensor, nn
 
 from robot_embed.batching.tree_batch import StructureTable
 from robot_embed.errors import InputError
+from robot_embed.kinematics.fk import Frames, TreeGroup, group_trees
+from robot_embed.kinematics.ik import solve_ik
+from robot_embed.kinematics.ik_setup import IKResult, IKSettings, IKTargets, residuals
 from robot_embed.models.multitask import MultiTaskModel
+from robot_embed.models.objectives import features_to_angles
 from robot_embed.models.pretraining import ReconstructionModel
+from robot_embed.models.spatial import EETargets, SpatialMultiTaskModel, ee_rank
 from robot_embed.robots.tree import KinematicTree
 from robot_embed.training.checkpoint import load_weights
 from robot_embed.training.config import RunConfig, read_run_config
@@ -36,9 +41,14 @@ class LoadedRun:
         model.eval()
 
     # ------------------------------------------------------------------ table-level
+    @property
+    def spatial(self) -> bool:
+        """A multi-task run of spatial robots (every EE's position and orientation)."""
+        return isinstance(self.model, SpatialMultiTaskModel)
+
     def _encoder(self, which: str) -> nn.Module:
         model = self.model
-        if isinstance(model, MultiTaskModel):
+        if isinstance(model, MultiTaskModel | SpatialMultiTaskModel):
             return model.structure_encoder if which == "structure" else model.pose_encoder
         assert isinstance(model, ReconstructionModel)
         trained = "structure" if model.config.target == "structure" else "pose"
@@ -49,12 +59,20 @@ class LoadedRun:
             )
         return model.encoder
 
-    def _pose_target(self) -> str:
-        if isinstance(self.model, MultiTaskModel):
-            return self.model.pose_config.target
-        return self.model.config.target
+    def _feature_key(self, which: str) -> str:
+        """The node features of the ``which`` encoder (a key of ``FEATURES``)."""
+        model = self.model
+        if isinstance(model, MultiTaskModel | SpatialMultiTaskModel):
+            config = model.structure_config if which == "structure" else model.pose_config
+            return config.feature_key
+        return model.config.feature_key
 
     def _multitask(self, what: str) -> MultiTaskModel:
+        if isinstance(self.model, SpatialMultiTaskModel):
+            raise InputError(
+                f"{self.path} is a spatial run; {what} of one planar EE needs a planar run "
+                "(use the spatial methods: every EE's pose)"
+            )
         if not isinstance(self.model, MultiTaskModel):
             raise InputError(
                 f"{self.path} is a pretraining run; {what} needs a `robot-embed train` run"
@@ -67,7 +85,7 @@ class LoadedRun:
     ) -> Tensor:
         """(B, D) structure (``which="structure"``) or pose embeddings."""
         encoder = self._encoder(which)
-        target = "structure" if which == "structure" else self._pose_target()
+        target = self._feature_key(which)
         out = []
         for start in range(0, structure.numel(), CHUNK):
             rows = slice(start, start + CHUNK)
@@ -84,7 +102,7 @@ class LoadedRun:
         out = []
         for start in range(0, structure.numel(), CHUNK):
             rows = slice(start, start + CHUNK)
-            poses = table.batch(structure[rows], model.pose_config.target, angles[rows])
+            poses = table.batch(structure[rows], model.pose_config.feature_key, angles[rows])
             out.append(model.predict_ee(z_s[rows], poses.to(self.device)).cpu())
         return torch.cat(out)
 
@@ -100,6 +118,72 @@ class LoadedRun:
             node_angles = model.predict_angles(z_s[rows], ee[rows].to(self.device), batch)
             out.append(batch.joint_angles(node_angles, width).cpu())
         return torch.cat(out)
+
+    def _spatial_model(self) -> SpatialMultiTaskModel:
+        if not isinstance(self.model, SpatialMultiTaskModel):
+            raise InputError(
+                f"{self.path} is not a spatial multi-task run; train one with --features spatial"
+            )
+        return self.model
+
+    def _spatial_chunks(
+        self, table: StructureTable, structure: Tensor
+    ) -> Iterator[tuple[slice, Tensor, Tensor | None, Tensor, StructureTable]]:
+        """Per chunk: rows, per-sample structure embeddings, node states, node map."""
+        model = self._spatial_model()
+        for start in range(0, structure.numel(), CHUNK):
+            rows = slice(start, start + CHUNK)
+            unique, inverse = torch.unique(structure[rows], return_inverse=True)
+            structures = table.batch(unique, "structure_spatial").to(self.device)
+            z_unique, nodes = model.embed_structures(structures)
+            yield rows, z_unique[inverse.to(self.device)], nodes, inverse, structures
+
+    @torch.no_grad()
+    def ee_poses_table(
+        self, table: StructureTable, structure: Tensor, positions: Tensor, width: int
+    ) -> tuple[Tensor, Tensor]:
+        """The model's EE poses for joint positions (B, J): (positions (B, width, 3),
+        rotations (B, width, 3, 3)), zero-padded past each robot's EEs."""
+        model = self._spatial_model()
+        out_p = torch.zeros(structure.numel(), width, 3)
+        out_r = torch.zeros(structure.numel(), width, 3, 3)
+        for rows, z_s, nodes, inverse, structures in self._spatial_chunks(table, structure):
+            poses = table.batch(structure[rows], "pose_spatial", positions[rows]).to(self.device)
+            node_map = structures.root[inverse.to(self.device)][poses.graph] + poses.local
+            p, r = model.forward_kinematics(z_s, nodes, node_map, poses)
+            graph = poses.flat.ee_graph.cpu() + rows.start
+            rank = ee_rank(poses).cpu()
+            out_p[graph, rank], out_r[graph, rank] = p.cpu(), r.cpu()
+        return out_p, out_r
+
+    @torch.no_grad()
+    def ik_spatial_table(
+        self,
+        table: StructureTable,
+        structure: Tensor,
+        position: Tensor,
+        rotation: Tensor | None,
+        width: int,
+    ) -> Tensor:
+        """The model's joint positions (B, width), zero-padded, for EE targets: positions
+        (B, K, 3) and rotations (B, K, 3, 3) (``None``: positions only)."""
+        model = self._spatial_model()
+        out = torch.zeros(structure.numel(), width)
+        for rows, z_s, _, _, _ in self._spatial_chunks(table, structure):
+            poses = table.batch(structure[rows], "structure_spatial").to(self.device)
+            graph, rank = poses.flat.ee_graph.cpu(), ee_rank(poses).cpu()
+            local = graph + rows.start
+            rot = (
+                torch.eye(3).expand(graph.numel(), 3, 3)
+                if rotation is None
+                else rotation[local, rank]
+            )
+            has = torch.full((graph.numel(),), rotation is not None)
+            targets = EETargets(position[local, rank].float(), rot.float(), has).to(self.device)
+            features = model.inverse_kinematics(z_s, targets, poses)
+            q = features_to_angles(features, "pose_spatial", poses)
+            out[rows] = poses.joint_angles(q, width).cpu()
+        return out
 
     # ------------------------------------------------------------------ on robots
     @staticmethod
@@ -118,18 +202,110 @@ class LoadedRun:
         table, index = self._table(robots)
         return self.embed_table(table, index, "pose", _angles(robots, angles))
 
-    def forward_kinematics(self, robots: Sequence[KinematicTree], angles: Tensor) -> Tensor:
-        """(R, 2) the model's EE position for joint angles (R, J)."""
+    def forward_kinematics(
+        self, robots: Sequence[KinematicTree], angles: Tensor
+    ) -> Tensor | Frames:
+        """The model's FK for joint positions (R, J): a planar run's EE (R, 2) in metres; a
+        spatial run's :class:`Frames` of every EE, position (R, K, 3) and rotation
+        (R, K, 3, 3), zero past each robot's EEs."""
         table, index = self._table(robots)
-        return self.fk_table(table, index, _angles(robots, angles))
+        angles = _angles(robots, angles)
+        if not self.spatial:
+            return self.fk_table(table, index, angles)
+        width = max(len(r.end_effectors) for r in robots)
+        return Frames(*reversed(self.ee_poses_table(table, index, angles, width)))
 
-    def inverse_kinematics(self, robots: Sequence[KinematicTree], ee: Tensor) -> Tensor:
-        """(R, J) the model's joint angles for EE targets (R, 2), zero-padded."""
+    def inverse_kinematics(
+        self,
+        robots: Sequence[KinematicTree],
+        ee: Tensor,
+        rotation: Tensor | None = None,
+        refine: bool = False,
+        settings: IKSettings | None = None,
+    ) -> Tensor:
+        """(R, J) joint positions, zero-padded, that put each robot's EEs on the targets:
+        ``ee`` (R, 2) for a planar run's EE, or (R, K, 3) positions of every EE (``rotation``
+        (R, K, 3, 3) optional) for a spatial run. ``refine`` seeds the exact native LM with
+        the model's answer and refines it to ``settings`` (1e-6 m and rad by default); see
+        :meth:`solve` for the residuals."""
+        return self.solve(robots, ee, rotation, refine, settings).joint_positions
+
+    def solve(
+        self,
+        robots: Sequence[KinematicTree],
+        ee: Tensor,
+        rotation: Tensor | None = None,
+        refine: bool = True,
+        settings: IKSettings | None = None,
+    ) -> IKResult:
+        """The model's IK (see :meth:`inverse_kinematics`) with its residuals measured by
+        exact FK: joint positions (R, J), residual (R,) m, angle_residual (R,) rad,
+        iterations (R,) of the refining LM (0 unrefined)."""
         table, index = self._table(robots)
         width = max(r.n_joints for r in robots)
-        return self.ik_table(
-            table, index, _rows("EE targets", ee, len(robots), 2, exact=True), width
+        if self.spatial:
+            ees = max(len(r.end_effectors) for r in robots)
+            position = _rows(
+                "EE targets", ee.reshape(len(robots), -1), len(robots), 3 * ees, exact=True
+            )
+            position = position.view(len(robots), ees, 3)
+            if rotation is not None:
+                rotation = _rows(
+                    "EE rotations",
+                    rotation.reshape(len(robots), -1),
+                    len(robots),
+                    9 * ees,
+                    exact=True,
+                ).view(len(robots), ees, 3, 3)
+            seed = self.ik_spatial_table(table, index, position, rotation, width)
+        else:
+            planar = _rows("EE targets", ee, len(robots), 2, exact=True)
+            seed = self.ik_table(table, index, planar, width)
+            position = torch.cat([planar, torch.zeros(len(robots), 1)], -1)[:, None]
+            rotation = None
+        return refine_ik(robots, seed, position, rotation, refine, settings or IKSettings())
+
+
+def refine_ik(
+    robots: Sequence[KinematicTree],
+    seed: Tensor,
+    position: Tensor,
+    rotation: Tensor | None,
+    refine: bool,
+    settings: IKSettings,
+) -> IKResult:
+    """Exact residuals of joint positions ``seed`` (R, J), and with ``refine`` the native
+    LM's refinement from them (one batch per topology; random restarts where a seed stalls).
+
+    Shapes: position (R, K, 3), rotation (R, K, 3, 3) or None, padded past each robot's EEs.
+    """
+    count = len(robots)
+    out = seed.double().clone()
+    residual, angle = (
+        torch.zeros(count, dtype=torch.float64),
+        torch.zeros(count, dtype=torch.float64),
+    )
+    iterations = torch.zeros(count, dtype=torch.long)
+    generator = torch.Generator().manual_seed(0)
+    for members in group_trees(robots):
+        group = TreeGroup.from_trees([robots[i] for i in members])
+        rows = torch.as_tensor(members)
+        k, j = group.end_effectors.numel(), group.n_joints
+        targets = IKTargets(
+            position[rows, :k].double(),
+            group.end_effectors,
+            None if rotation is None else rotation[rows, :k].double(),
         )
+        robot = torch.arange(len(members))
+        lower = group.lower[:, group.joint_nodes][robot]
+        upper = group.upper[:, group.joint_nodes][robot]
+        start = torch.minimum(torch.maximum(seed[rows, :j].double(), lower), upper)
+        if refine:
+            result = solve_ik(group, robot, targets, generator, settings, seed=start)
+            start, iterations[rows] = result.joint_positions, result.iterations
+        out[rows, :j] = start
+        residual[rows], angle[rows] = residuals(group, robot, start, targets)
+    return IKResult(out, residual, angle, iterations)
 
 
 def _rows(name: str, value: Tensor, rows: int, width: int, exact: bool = False) -> Tensor:
@@ -165,7 +341,7 @@ def load_run(path: str | Path, device: torch.device | str | None = None) -> Load
     config = read_run_config(path)
     model = build_model(config)
     state = load_weights(path, model)
-    if isinstance(model, MultiTaskModel):
+    if isinstance(model, MultiTaskModel | SpatialMultiTaskModel):
         model.weights = tuple(state["weights"])
     target = torch.device(device) if device is not None else default_device()
     return LoadedRun(path, config, model.to(target), target)

@@ -314,7 +314,7 @@ def test_one_joint_reachers_are_possible(tmp_path):
 
 def test_heldout_robots():
     config = dataclasses.replace(TINY, heldout_robot_fraction=0.5)
-    _, split, _ = make_structures(config)
+    _, split, _, _ = make_structures(config)
     assert 0 < (split == "test").sum() < len(split)
 
 

@@ -22,7 +22,7 @@ from robot_embed.configs import FEATURES, check_choice
 from robot_embed.errors import InputError
 from robot_embed.kinematics.levels import Level
 from robot_embed.kinematics.table import FlatTrees, RobotTable
-from robot_embed.robots.tree import KinematicTree
+from robot_embed.robots.tree import JOINT_TYPES, KinematicTree
 
 
 class _PermuteRows(torch.autograd.Function):
@@ -187,16 +187,38 @@ class StructureTable:
         return batch.with_x(node_features(batch, target, joint_angles, dtype))
 
 
+def spatial_structure_features(flat: FlatTrees, dtype: torch.dtype) -> Tensor:
+    """(N, 19) spatial structure features (``FEATURES["structure_spatial"]``): joint type
+    one-hot, unit axis, the fixed offset (metres) and its rotation as its first two columns
+    (a continuous 6-D representation), limits scaled to about [-1, 1] (revolute / π,
+    continuous ±1, prismatic metres clamped to ±1), and the EE flag."""
+    one_hot = torch.nn.functional.one_hot(flat.joint_type, len(JOINT_TYPES)).to(dtype)
+    rotation6 = flat.origin_rotation[:, :, :2].transpose(1, 2).reshape(-1, 6)
+    scale = torch.where(flat.rotates, torch.pi, 1.0).to(torch.float64)
+    limits = torch.stack([flat.lower, flat.upper], -1) / scale[:, None]
+    limits = torch.where(
+        flat.wraps[:, None], torch.tensor([-1.0, 1.0], dtype=torch.float64), limits
+    )
+    parts = [one_hot, flat.axis, flat.origin_xyz, rotation6, limits.clamp(-1.0, 1.0)]
+    return torch.cat([p.to(dtype) for p in parts] + [flat.is_end_effector.to(dtype)[:, None]], -1)
+
+
 def node_features(
     batch: TreeBatch, target: str, joint_angles: Tensor | None, dtype: torch.dtype
 ) -> Tensor:
-    """(N, F) features of ``target`` for the trees of ``batch``."""
+    """(N, F) features of ``target`` (a key of ``FEATURES``) for the trees of ``batch``."""
+    flat = batch.flat
     if target == "structure":
-        flat = batch.flat
         return torch.stack([flat.link_length.to(dtype), flat.is_end_effector.to(dtype)], -1)
+    if target == "structure_spatial":
+        return spatial_structure_features(flat, dtype)
     if joint_angles is None:
         raise InputError(f"target {target!r} needs joint angles")
     q = batch.node_angles(joint_angles.to(dtype))
     if target == "pose":
         return torch.stack([torch.sin(q), torch.cos(q)], -1)
+    if target == "pose_spatial":
+        turn = torch.where(flat.rotates, q, torch.zeros_like(q))
+        stroke = torch.where(flat.slides, q, torch.zeros_like(q))
+        return torch.stack([torch.sin(turn), torch.cos(turn), stroke], -1)
     return q[:, None]

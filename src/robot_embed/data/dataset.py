@@ -32,7 +32,8 @@ class RobotDataset:
     """A dataset in memory.
 
     Shapes (S structures, P poses, J = the largest joint count, K = the most EEs):
-        n_joints, n_ee: (S,) int64; structure_test: (S,) bool, robots held out of training;
+        families: S family names ("reacher", "arm", ..., "urdf"); n_joints, n_ee: (S,) int64;
+        structure_test: (S,) bool, robots held out of training;
         pose_structure: (P,) int64 index into ``trees``; joint_positions: (P, J),
         zero-padded (radians or metres); ee_position: (P, K, 3) metres, the FK of the
         stored joint positions, zero-padded (planar: K = 1, z = 0); ee_quaternion:
@@ -42,6 +43,7 @@ class RobotDataset:
     path: Path
     manifest: dict
     trees: list[KinematicTree]
+    families: list[str]
     n_joints: Tensor
     n_ee: Tensor
     structure_test: Tensor
@@ -217,6 +219,10 @@ def load_dataset(
         raise InputError(f"{error}; {regenerate(root)}") from None
     n_joints = torch.as_tensor([t.n_joints for t in trees])
     n_ee = torch.as_tensor([len(t.end_effectors) for t in trees])
+    if layout == "spatial":
+        families = [str(f) for f in structures.column("family").to_pylist()]
+    else:
+        families = ["reacher"] * len(trees)
     structure_test = _tensor(_is_test(structures.column("split_structure")))
     shard_names = sorted(name for name in files if name.startswith("poses/"))
     if not shard_names:
@@ -263,6 +269,7 @@ def load_dataset(
         path=root,
         manifest=manifest,
         trees=trees,
+        families=families,
         n_joints=n_joints,
         n_ee=n_ee,
         structure_test=structure_test,

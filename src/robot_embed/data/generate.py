@@ -65,7 +65,7 @@ __all__ = ["PRESETS", "GenerateConfig", "generate_dataset"]
 @dataclass(frozen=True)
 class Shard:
     index: int
-    size: int
+    label: str
     structure_ids: tuple[int, ...]
 
     @property
@@ -81,69 +81,81 @@ def urdf_sources(config: GenerateConfig) -> dict[str, str]:
     return {path: hashlib.sha256(read_urdf_bytes(path)).hexdigest() for path in config.urdf}
 
 
-def make_structures(config: GenerateConfig) -> tuple[list[KinematicTree], np.ndarray, list[int]]:
-    """The robots (ids 0..S-1, sizes in order), their ``split_structure`` and sizes."""
+def make_structures(
+    config: GenerateConfig,
+) -> tuple[list[KinematicTree], np.ndarray, list[str], list[str]]:
+    """The robots (ids 0..S-1, groups in order), their ``split_structure``, the label of
+    each robot's group (its shard key) and each robot's family."""
     rng = np.random.default_rng([config.seed, 0])
     trees: list[KinematicTree] = []
-    sizes: list[int] = []
+    labels: list[str] = []
+    families: list[str] = []
     if config.family == "urdf":
         trees = [read_urdf(path, config.ee) for path in config.urdf]
-        sizes = [1] * len(trees)
-    for size in config.sizes if config.family != "urdf" else ():
+        labels = ["urdf"] * len(trees)
+        families = ["urdf"] * len(trees)
+    for family, size, label in config.groups() if config.family != "urdf" else ():
         count = config.robots_per_joint
-        if config.family == "reacher":
+        if family == "reacher":
             assert config.link_length is not None and config.joint_limit_deg is not None
             limit = math.radians(config.joint_limit_deg)
             trees += sample_reachers(size, count, rng, config.link_length, limit, len(trees))
         else:
-            trees += _screened(config, size, count, rng, len(trees))
-        sizes += [size] * count
+            trees += _screened(config, family, size, count, rng, len(trees))
+        labels += [label] * count
+        families += [family] * count
     heldout = rng.random(len(trees)) < config.heldout_robot_fraction
-    return trees, np.where(heldout, "test", "train"), sizes
+    return trees, np.where(heldout, "test", "train"), labels, families
 
 
 def _screened(
-    config: GenerateConfig, size: int, count: int, rng: np.random.Generator, first_id: int
+    config: GenerateConfig,
+    family: str,
+    size: int,
+    count: int,
+    rng: np.random.Generator,
+    first_id: int,
 ) -> list[KinematicTree]:
-    """``count`` robots of a random spatial family, each design redrawn until the
+    """``count`` robots of a random spatial ``family``, each design redrawn until the
     acceptance rule keeps at least :data:`MIN_ROBOT_ACCEPTANCE` of its uniform poses
     (a random arm can fold its flange back onto its base, a pose in two colliding)."""
-    generator = torch.Generator().manual_seed(mixed_seed(config.seed, 4, size))
-    robots = sample_family(config.family, size, count, rng, first_id)
+    stream = mixed_seed(config.seed, 4, size, len(family), first_id)
+    generator = torch.Generator().manual_seed(stream)
+    robots = sample_family(family, size, count, rng, first_id)
     for _ in range(_SCREEN_ROUNDS):
-        bad = np.flatnonzero(per_robot_acceptance(robots, config, generator) < MIN_ROBOT_ACCEPTANCE)
+        rates = per_robot_acceptance(robots, config, generator)
+        bad = np.flatnonzero(rates < MIN_ROBOT_ACCEPTANCE)
         if bad.size == 0:
             return robots
         for k in bad:
-            robots[k] = sample_family(config.family, size, 1, rng, first_id + int(k))[0]
+            robots[k] = sample_family(family, size, 1, rng, first_id + int(k))[0]
     raise InputError(
-        f"the {config.family} family draws robots with {size} joints or chains whose poses "
-        f"collide at capsule radius {config.capsule_radius:g} m; use a smaller --capsule-radius"
+        f"the {family} family draws robots of size {size} whose poses collide at capsule "
+        f"radius {config.capsule_radius:g} m; use a smaller --capsule-radius"
     )
 
 
-def plan_shards(config: GenerateConfig, sizes: list[int] | None = None) -> list[Shard]:
-    """Shards of whole robots of one size each, about :data:`POSES_PER_SHARD` poses."""
-    if sizes is None:
-        sizes = (
-            [1] * len(config.urdf)
-            if config.family == "urdf"
-            else [s for s in config.sizes for _ in range(config.robots_per_joint)]
-        )
+def plan_shards(config: GenerateConfig, labels: list[str] | None = None) -> list[Shard]:
+    """Shards of whole robots of one group each, about :data:`POSES_PER_SHARD` poses."""
+    if labels is None:
+        if config.family == "urdf":
+            labels = ["urdf"] * len(config.urdf)
+        else:
+            labels = [g[2] for g in config.groups() for _ in range(config.robots_per_joint)]
     per_shard = max(1, POSES_PER_SHARD // config.poses_per_robot)
     shards: list[Shard] = []
     start = 0
-    while start < len(sizes):
+    while start < len(labels):
         end = start
-        while end < len(sizes) and sizes[end] == sizes[start] and end - start < per_shard:
+        while end < len(labels) and labels[end] == labels[start] and end - start < per_shard:
             end += 1
-        shards.append(Shard(len(shards), sizes[start], tuple(range(start, end))))
+        shards.append(Shard(len(shards), labels[start], tuple(range(start, end))))
         start = end
     return shards
 
 
 def structures_table(
-    trees: list[KinematicTree], split: np.ndarray, config: GenerateConfig
+    trees: list[KinematicTree], split: np.ndarray, families: list[str], config: GenerateConfig
 ) -> pa.Table:
     ids = np.arange(len(trees), dtype=np.int64)
     joints = np.asarray([t.n_joints for t in trees], dtype=np.int64)
@@ -164,7 +176,7 @@ def structures_table(
     columns = {
         "structure_id": ids,
         "name": [t.name for t in trees],
-        "family": [config.family] * len(trees),
+        "family": families,
         "n_joints": joints,
         "parents": [t.parents.tolist() for t in trees],
         "joint_types": [[JOINT_TYPES[k] for k in t.joint_types] for t in trees],
@@ -344,12 +356,12 @@ def stored_config(out: Path) -> GenerateConfig:
         raise InputError(f"{out} holds a dataset this version cannot read") from None
 
 
-def check_feasible(config: GenerateConfig, trees: list[KinematicTree], sizes: list[int]) -> None:
+def check_feasible(config: GenerateConfig, trees: list[KinematicTree], labels: list[str]) -> None:
     """Refuse, before any write, a request whose poses the acceptance rule cannot fill:
     a pilot of 256 candidates on up to 4 robots of each size (its own generator)."""
     generator = torch.Generator().manual_seed(mixed_seed(config.seed, 3))
-    for size in sorted(set(sizes)):
-        members = [i for i, s in enumerate(sizes) if s == size][:4]
+    for label in dict.fromkeys(labels):
+        members = [i for i, s in enumerate(labels) if s == label][:4]
         for group_members in group_trees([trees[i] for i in members]):
             group = TreeGroup.from_trees([trees[members[i]] for i in group_members])
             rate = acceptance_rate(group, config, generator)
@@ -381,10 +393,10 @@ def generate_dataset(
     previous = check_output_dir(out, config)
     sources = urdf_sources(config)
     generation = generation_id(config.to_json(), sources)
-    trees, split, sizes = make_structures(config)
-    shards = plan_shards(config, sizes)
+    trees, split, labels, families = make_structures(config)
+    shards = plan_shards(config, labels)
     if previous is None:
-        check_feasible(config, trees, sizes)  # an impossible request writes nothing
+        check_feasible(config, trees, labels)  # an impossible request writes nothing
     journal: dict[str, str] = dict(previous["files"]) if previous else {}
     manifest = {
         "schema_version": SCHEMA_VERSION,
@@ -403,7 +415,7 @@ def generate_dataset(
     }
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / MANIFEST, manifest)
-    static = {"structures.parquet": _table_bytes(structures_table(trees, split, config))}
+    static = {"structures.parquet": _table_bytes(structures_table(trees, split, families, config))}
     static.update(
         {f"urdf/{i}.urdf": to_urdf(t, config.capsule_radius).encode() for i, t in enumerate(trees)}
     )
@@ -445,12 +457,12 @@ def generate_dataset(
     counts: dict[str, int] = {}
     for shard in shards:
         rows = pq.read_metadata(out / shard.filename).num_rows
-        counts[str(shard.size)] = counts.get(str(shard.size), 0) + rows
+        counts[shard.label] = counts.get(shard.label, 0) + rows
     manifest.update(
         complete=True,
         poses_per_size=counts,
         n_poses=sum(counts.values()),
-        robots_per_size={str(s): sizes.count(s) for s in sorted(set(sizes))},
+        robots_per_size={label: labels.count(label) for label in dict.fromkeys(labels)},
         heldout_structures=int((split == "test").sum()),
     )
     atomic_write_json(out / MANIFEST, manifest)

@@ -12,7 +12,9 @@ from robot_embed.data.dataset import RobotDataset, load_dataset
 from robot_embed.data.schema import manifest_id
 from robot_embed.errors import InputError
 from robot_embed.io import atomic_write_json
-from robot_embed.kinematics.fk import wrap_angle
+from robot_embed.kinematics.fk import quaternion_to_matrix, wrap_angle
+from robot_embed.kinematics.ik_setup import rotation_error
+from robot_embed.kinematics.table import flat_forward_kinematics
 from robot_embed.models.objectives import batch_end_effector
 from robot_embed.runs import LoadedRun, load_run
 from robot_embed.training.loop import Samples, evaluate_samples
@@ -69,6 +71,59 @@ def kinematics_errors(
     }
 
 
+def _by(values: Tensor, keys: list[str]) -> dict[str, dict[str, float]]:
+    groups: dict[str, list[int]] = {}
+    for i, key in enumerate(keys):
+        groups.setdefault(key, []).append(i)
+    return {key: summary(values[torch.as_tensor(rows)]) for key, rows in groups.items()}
+
+
+def spatial_errors(
+    run: LoadedRun, data: RobotDataset, index: Tensor, table: StructureTable | None = None
+) -> dict:
+    """Errors of a spatial multi-task run on the poses ``index``, one value per EE: FK
+    position (mm) and orientation (degrees); IK given each EE's full pose, the position and
+    orientation (exact FK of the predicted joint positions) it reaches. Grouped overall,
+    by family and by robot."""
+    table = table or StructureTable(data.trees)
+    structure = data.pose_structure[index]
+    q = data.joint_positions[index]
+    width = data.ee_position.shape[1]
+    assert data.ee_quaternion is not None
+    true_p = data.ee_position[index].double()
+    true_r = quaternion_to_matrix(data.ee_quaternion[index].double())
+    valid = torch.arange(width)[None, :] < data.n_ee[structure][:, None]  # (B, K)
+    fk_p, fk_r = run.ee_poses_table(table, structure, q, width)
+    predicted = run.ik_spatial_table(
+        table, structure, true_p.float(), true_r.float(), data.max_joints
+    )
+    flat = table.robots.gather(structure)
+    reached = flat_forward_kinematics(flat, flat.node_positions(predicted.double()))
+    ik_p = torch.zeros_like(true_p)
+    ik_r = torch.eye(3, dtype=torch.float64).expand_as(true_r).clone()
+    rank = (
+        torch.arange(flat.ee.numel())
+        - (torch.cumsum(data.n_ee[structure], 0) - data.n_ee[structure])[flat.ee_graph]
+    )
+    ik_p[flat.ee_graph, rank] = reached.position[flat.ee]
+    ik_r[flat.ee_graph, rank] = reached.rotation[flat.ee]
+    degrees = 180.0 / torch.pi
+    values = {
+        "fk_position_mm": torch.linalg.vector_norm(fk_p.double() - true_p, dim=-1) * 1e3,
+        "fk_rotation_deg": rotation_error(true_r, fk_r.double())[1] * degrees,
+        "ik_position_mm": torch.linalg.vector_norm(ik_p - true_p, dim=-1) * 1e3,
+        "ik_rotation_deg": rotation_error(true_r, ik_r)[1] * degrees,
+    }
+    sample = torch.arange(index.numel())[:, None].expand_as(valid)[valid]
+    families = [data.families[int(structure[i])] for i in sample]
+    names = [data.trees[int(structure[i])].name for i in sample]
+    out: dict = {"n_samples": int(index.numel()), "n_end_effectors": int(valid.sum())}
+    for key, value in values.items():
+        v = value[valid]
+        out[key] = {"overall": summary(v), "by_family": _by(v, families), "by_robot": _by(v, names)}
+    return out
+
+
 def evaluate_run(
     run_dir: str | Path,
     data_dir: str | Path,
@@ -101,7 +156,9 @@ def evaluate_run(
         "structures": structures,
         "trained_on_this_dataset": seen,
     }
-    if run.config.stage == "train":
+    if run.config.stage == "train" and run.spatial:
+        metrics.update(spatial_errors(run, data, index))
+    elif run.config.stage == "train":
         metrics.update(kinematics_errors(run, data, index))
     else:
         samples = Samples(run.config, data, StructureTable(data.trees))

@@ -42,7 +42,9 @@ class FlatTrees:
         joint_column: (N,) column of each node's joint position, -1 where it has none;
         mimic_source: (N,) global node a mimic joint follows, -1 elsewhere;
         constants: :class:`JointConstants` of every node (the node axis last);
-        wraps: (N,) bool, continuous joints; lower, upper, mimic_multiplier, mimic_offset,
+        joint_type: (N,) codes into ``JOINT_TYPES``; origin_xyz, axis: (N, 3);
+        origin_rotation: (N, 3, 3); wraps: (N,) bool, continuous joints;
+        lower, upper, mimic_multiplier, mimic_offset,
         link_length, frame_yaw, link_direction: (N,); is_end_effector: (N,) bool;
         ee: (E,) global index of every EE, trees in order and EEs in pre-order; ee_graph: (E,).
     """
@@ -57,6 +59,10 @@ class FlatTrees:
     joint_column: Tensor
     mimic_source: Tensor
     constants: JointConstants
+    joint_type: Tensor
+    origin_xyz: Tensor
+    origin_rotation: Tensor
+    axis: Tensor
     wraps: Tensor
     lower: Tensor
     upper: Tensor
@@ -73,6 +79,16 @@ class FlatTrees:
     @property
     def num_graphs(self) -> int:
         return int(self.root.shape[0])
+
+    @property
+    def slides(self) -> Tensor:
+        """(N,) bool: prismatic joints."""
+        return self.joint_type == PRISMATIC
+
+    @property
+    def rotates(self) -> Tensor:
+        """(N,) bool: revolute and continuous joints."""
+        return (self.joint_type == REVOLUTE) | (self.joint_type == CONTINUOUS)
 
     @property
     def num_nodes(self) -> int:
@@ -160,6 +176,7 @@ class RobotTable:
         self.joint_column = torch.from_numpy(np.concatenate(columns))
         self.mimic_source = torch.from_numpy(np.concatenate(mimic))
         types = _cat(trees, "joint_types")
+        self.joint_type = types
         self.wraps = types == CONTINUOUS
         self.is_end_effector = _cat(trees, "is_end_effector")
         self.constants = JointConstants.from_arrays(
@@ -170,6 +187,9 @@ class RobotTable:
             (types == PRISMATIC).double(),
         )
         for key in (
+            "origin_xyz",
+            "origin_rotation",
+            "axis",
             "joint_lower",
             "joint_upper",
             "mimic_multiplier",
@@ -215,6 +235,10 @@ class RobotTable:
             joint_column=self.joint_column[source],
             mimic_source=mimic,
             constants=self.constants.take(source),
+            joint_type=self.joint_type[source],
+            origin_xyz=self.origin_xyz[source],
+            origin_rotation=self.origin_rotation[source],
+            axis=self.axis[source],
             wraps=self.wraps[source],
             lower=self.joint_lower[source],
             upper=self.joint_upper[source],

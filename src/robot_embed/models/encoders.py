@@ -33,14 +33,17 @@ class TreeEncoder(nn.Module):
     For fill-in-the-blank, ``blank`` (N,) marks nodes whose features are hidden: their
     input is a learned mask vector instead.
 
-    Shapes: batch.x (N, F) → (B, D).
+    ``in_features`` overrides the width of ``batch.x`` (an encoder of other node inputs,
+    such as IK targets laid on a structure).
+
+    Shapes: batch.x (N, F) → (B, D); :meth:`encode` also returns the node states (N, H).
     """
 
-    def __init__(self, config: EncoderConfig) -> None:
+    def __init__(self, config: EncoderConfig, in_features: int | None = None) -> None:
         super().__init__()
         self.config = config
         hidden = config.hidden_dim
-        self.project = nn.Linear(config.features, hidden)
+        self.project = nn.Linear(in_features or config.n_features, hidden)
         # Learned by fill-in-the-blank alone (which turns it on): frozen elsewhere, every
         # trainable parameter gets a gradient, as DDP expects.
         self.mask_token = nn.Parameter(torch.zeros(hidden), requires_grad=False)
@@ -58,31 +61,42 @@ class TreeEncoder(nn.Module):
             return batch.merge_roots(self.readout(levels[0]))  # (B, D)
         return self.readout(_graph_mean(batch.merge_levels(levels), batch))
 
+    def encode(self, batch: TreeBatch) -> tuple[Tensor, Tensor]:
+        """(embedding (B, D), final node states (N, H) in node order)."""
+        levels = self.schedule(batch.split_levels(self.project(batch.x)), batch)
+        nodes = batch.merge_levels(levels)
+        if self.config.readout == "root":
+            return batch.merge_roots(self.readout(levels[0])), nodes
+        return self.readout(_graph_mean(nodes, batch)), nodes
+
 
 class TreeDecoder(nn.Module):
     """Embedding → broadcast over a tree of known topology → message passing → features.
 
-    Each node starts from [z, is_EE, is_root, depth / 8]: the topology is given, the
-    features are reconstructed in the batch's node order (pre-order within each tree).
+    Each node starts from [z, is_EE, is_root, depth / 8, context]: the topology is given
+    (and, with ``context`` features per node, what each node is: the spatial decoder reads
+    its structure features), the features are reconstructed in the batch's node order
+    (pre-order within each tree).
 
-    Shapes: z (B, D) → (N, F_out).
+    Shapes: z (B, D), context (N, C) → (N, F_out).
     """
 
-    def __init__(self, config: EncoderConfig, out_features: int) -> None:
+    def __init__(self, config: EncoderConfig, out_features: int, context: int = 0) -> None:
         super().__init__()
         hidden = config.hidden_dim
-        self.project = nn.Linear(config.embedding_dim + 3, hidden)
+        self.project = nn.Linear(config.embedding_dim + 3 + context, hidden)
         self.schedule = TreeSchedule(
             hidden, "down-up", config.rounds, config.aggregation, config.update
         )
         self.out = nn.Linear(hidden, out_features)
 
-    def forward(self, z: Tensor, batch: TreeBatch) -> Tensor:
+    def forward(self, z: Tensor, batch: TreeBatch, context: Tensor | None = None) -> Tensor:
         is_root = (batch.parent < 0).to(z.dtype)
         position = torch.stack(
             [batch.is_end_effector.to(z.dtype), is_root, batch.depth.to(z.dtype) / 8.0], -1
         )
-        h = self.project(torch.cat([z[batch.graph], position], dim=-1))
+        parts = [z[batch.graph], position] + ([] if context is None else [context])
+        h = self.project(torch.cat(parts, dim=-1))
         return self.out(batch.merge_levels(self.schedule(batch.split_levels(h), batch)))
 
 
@@ -107,7 +121,7 @@ class MLPEncoder(nn.Module):
     def __init__(self, config: EncoderConfig) -> None:
         super().__init__()
         self.config = config
-        width = config.max_nodes * (config.features + 2)
+        width = config.max_nodes * (config.n_features + 2)
         self.net = mlp([width, config.hidden_dim, config.hidden_dim, config.embedding_dim])
 
     def forward(self, batch: TreeBatch, blank: Tensor | None = None) -> Tensor:
@@ -134,7 +148,7 @@ class MLPDecoder(nn.Module):
             ]
         )
 
-    def forward(self, z: Tensor, batch: TreeBatch) -> Tensor:
+    def forward(self, z: Tensor, batch: TreeBatch, context: Tensor | None = None) -> Tensor:
         _check_width(batch, self.max_nodes)
         padded = self.net(z).view(-1, self.max_nodes, self.out_features)
         return batch.from_padded(padded)
@@ -144,6 +158,12 @@ def build_encoder(config: EncoderConfig) -> nn.Module:
     return TreeEncoder(config) if config.kind == "tree" else MLPEncoder(config)
 
 
-def build_decoder(config: EncoderConfig, out_features: int | None = None) -> nn.Module:
-    features = out_features or config.features
-    return TreeDecoder(config, features) if config.kind == "tree" else MLPDecoder(config, features)
+def build_decoder(
+    config: EncoderConfig, out_features: int | None = None, context: int = 0
+) -> nn.Module:
+    """The decoder of ``config``'s kind; ``context`` node features feed the tree decoder
+    (the MLP decoder knows each slot by its position)."""
+    features = out_features or config.n_features
+    if config.kind == "tree":
+        return TreeDecoder(config, features, context)
+    return MLPDecoder(config, features)

@@ -60,7 +60,7 @@ class MultiTaskModel(nn.Module):
     def predict_angles(self, z_structure: Tensor, ee: Tensor, pose_batch: TreeBatch) -> Tensor:
         """(N,) node angles that put each tree's EE at ``ee``."""
         features = self.predict_pose_features(z_structure, ee, pose_batch)
-        return features_to_angles(features, self.pose_config.target)
+        return features_to_angles(features, self.pose_config.feature_key, pose_batch)
 
     def forward(
         self,
@@ -77,7 +77,7 @@ class MultiTaskModel(nn.Module):
             pose_batch,
             true_angles,
             ee,
-            self.pose_config.target,
+            self.pose_config.feature_key,
             self.weights,
             self.ik_loss,
         )

@@ -21,9 +21,14 @@ __all__ = ["IK_LOSSES", "ed_objective", "fb_objective", "mtl_objective", "pick_b
 
 
 def reconstruction_nodes(batch: TreeBatch, target: str) -> Tensor:
-    """(N,) bool: nodes whose features are learned (structures: every node but the root,
-    whose link length is 0 by definition; poses: the joints, leaves have no angle)."""
-    return batch.parent >= 0 if target == "structure" else batch.joint_column >= 0
+    """(N,) bool: nodes whose features are learned (the paper's structures: every node but
+    the root, whose link length is 0 by definition; spatial structures: every node, a root
+    has an offset; poses: the joints, leaves have no angle)."""
+    if target == "structure":
+        return batch.parent >= 0
+    if target == "structure_spatial":
+        return torch.ones_like(batch.parent, dtype=torch.bool)
+    return batch.joint_column >= 0
 
 
 def _per_feature(error: Tensor, target: str, prefix: str) -> dict[str, float]:
@@ -68,10 +73,16 @@ def fb_objective(
     return loss, {"loss": loss.item(), **_per_feature(error.detach(), target, "mae_")}
 
 
-def features_to_angles(features: Tensor, target: str) -> Tensor:
-    """Decoded pose features (N, F) → angles (N,) in radians."""
+def features_to_angles(features: Tensor, target: str, batch: TreeBatch | None = None) -> Tensor:
+    """Decoded pose features (N, F) → joint positions (N,): radians (the turn of revolute
+    and continuous joints), metres (the stroke of prismatic ones, spatial features)."""
     if target == "pose":
         return torch.atan2(features[:, 0], features[:, 1])
+    if target == "pose_spatial":
+        if batch is None:
+            raise ValueError("spatial pose features need their batch to tell turns from slides")
+        turn = torch.atan2(features[:, 0], features[:, 1])
+        return torch.where(batch.flat.slides, features[:, 2], turn)
     return features[:, 0]
 
 
@@ -96,7 +107,7 @@ def mtl_objective(
     """Shapes: fk_prediction (B, 2); ik_features (N, F); true_angles (N,); ee (B, 2)."""
     fk = (fk_prediction - ee).abs().mean()
     joints = pose_batch.joint_column >= 0
-    predicted = features_to_angles(ik_features, target)
+    predicted = features_to_angles(ik_features, target, pose_batch)
     ik_angles = wrap_angle(predicted - true_angles)[joints].abs().mean()
     with torch.set_grad_enabled(torch.is_grad_enabled() and ik_loss != "angles"):
         ik_ee = (batch_end_effector(pose_batch, predicted) - ee).abs().mean()  # else a metric

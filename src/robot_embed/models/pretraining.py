@@ -35,16 +35,16 @@ class ReconstructionModel(nn.Module):
             if isinstance(self.encoder, TreeEncoder):
                 self.encoder.mask_token.requires_grad_(True)
             width = config.hidden_dim
-            self.blank_head = mlp([2 * config.embedding_dim, width, width, config.features])
+            self.blank_head = mlp([2 * config.embedding_dim, width, width, config.n_features])
 
     def forward(
         self, batch: TreeBatch, blanks: Tensor | None = None
     ) -> tuple[Tensor, dict[str, float]]:
         if self.task == "ed":
-            return ed_objective(self.encoder, self.decoder, batch, self.config.target)
+            return ed_objective(self.encoder, self.decoder, batch, self.config.feature_key)
         if blanks is None:
             raise ValueError("fill-in-the-blank needs the blanked node of every tree")
-        return fb_objective(self.encoder, self.blank_head, batch, self.config.target, blanks)
+        return fb_objective(self.encoder, self.blank_head, batch, self.config.feature_key, blanks)
 
     @torch.no_grad()
     def embed(self, batch: TreeBatch) -> Tensor:

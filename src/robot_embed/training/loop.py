@@ -27,9 +27,11 @@ from robot_embed.data.dataset import RobotDataset, load_dataset
 from robot_embed.data.schema import manifest_id
 from robot_embed.errors import InputError, check_same_settings
 from robot_embed.io import atomic_write, atomic_write_json
+from robot_embed.kinematics.fk import quaternion_to_matrix
 from robot_embed.models.multitask import MultiTaskModel
 from robot_embed.models.objectives import pick_blanks
 from robot_embed.models.pretraining import ReconstructionModel
+from robot_embed.models.spatial import EETargets, SpatialMultiTaskModel, ee_rank
 from robot_embed.seeds import stream_seed
 from robot_embed.training.checkpoint import (
     has_checkpoint,
@@ -53,11 +55,52 @@ def build_model(config: RunConfig) -> nn.Module:
     if config.stage == "pretrain":
         return ReconstructionModel(config.encoder, config.task)
     assert config.structure is not None and config.pose is not None
-    return MultiTaskModel(config.structure, config.pose, (config.w_fk, config.w_ik), config.ik_loss)
+    weights = (config.w_fk, config.w_ik)
+    if config.structure.features == "spatial":
+        return SpatialMultiTaskModel(
+            config.structure, config.pose, weights, config.ik_loss, config.max_end_effectors
+        )
+    return MultiTaskModel(config.structure, config.pose, weights, config.ik_loss)
 
 
-def load_pretrained(model: MultiTaskModel, config: RunConfig) -> None:
-    """Initialise the encoders (and, from a pose ED run, the pose decoder) from runs."""
+def check_features(config: RunConfig, data: RobotDataset) -> None:
+    """Multi-task heads need their kind of data: planar features predict a planar EE,
+    spatial ones every EE's pose, which only spatial datasets store."""
+    if config.stage != "train" or config.structure is None:
+        return
+    spatial = config.structure.features == "spatial"
+    if spatial and not data.spatial:
+        raise InputError(
+            f"{data.path} is a planar dataset: train it with the paper's features "
+            "(drop --features spatial)"
+        )
+    if data.spatial and not spatial:
+        raise InputError(f"{data.path} holds spatial robots: train it with --features spatial")
+    most = int(data.n_ee.max())
+    if spatial and config.structure.kind == "mlp" and most > config.max_end_effectors:
+        raise InputError(
+            f"{data.path} has robots with {most} end effectors; the MLP baseline was given "
+            f"{config.max_end_effectors} slots (--max-end-effectors)"
+        )
+
+
+def is_multitask(model: nn.Module) -> bool:
+    return isinstance(model, MultiTaskModel | SpatialMultiTaskModel)
+
+
+def load_pretrained(model: nn.Module, config: RunConfig) -> None:
+    """Initialise every weight from ``config.init_run`` (fine-tuning), or the encoders (and,
+    from a pose ED run whose decoder fits, the pose decoder) from pretraining runs."""
+    if config.init_run is not None:
+        trained = read_run_config(config.init_run)
+        mine, theirs = config.settings(), trained.settings()
+        same = ("stage", "structure", "pose", "max_end_effectors")
+        if trained.stage != "train" or any(mine[k] != theirs[k] for k in same):
+            raise InputError(
+                f"--init {config.init_run} is not a `robot-embed train` run of this architecture; "
+                "fine-tune with the encoder flags it was trained with"
+            )
+        load_weights(Path(config.init_run), model)
     for which, run in (
         ("structure", config.structure_encoder_run),
         ("pose", config.pose_encoder_run),
@@ -75,8 +118,11 @@ def load_pretrained(model: MultiTaskModel, config: RunConfig) -> None:
         source = ReconstructionModel(pre.encoder, pre.task)
         load_weights(Path(run), source)
         getattr(model, f"{which}_encoder").load_state_dict(source.encoder.state_dict())
+        decoder = model.pose_decoder.state_dict()
         if which == "pose" and pre.task == "ed":
-            model.pose_decoder.load_state_dict(source.decoder.state_dict())
+            pretrained = source.decoder.state_dict()
+            if all(pretrained[k].shape == v.shape for k, v in decoder.items() if k in pretrained):
+                model.pose_decoder.load_state_dict(pretrained)
     if config.freeze_encoders:
         for encoder in (model.structure_encoder, model.pose_encoder):
             encoder.requires_grad_(False)
@@ -112,19 +158,29 @@ class Samples:
         """The arguments of ``model(...)`` for the samples ``index``."""
         config, table, data = self.config, self.table, self.data
         if self.by_structure:
-            batch = table.batch(index, "structure").to(device)
-            return (batch, self._blanks(batch, "structure", step))
+            key = config.encoder.feature_key
+            batch = table.batch(index, key).to(device)
+            return (batch, self._blanks(batch, key, step))
         structure = data.pose_structure[index]
         angles = data.joint_angles[index]
         if config.stage == "pretrain":
-            target = config.encoder.target
-            batch = table.batch(structure, target, angles).to(device)
-            return (batch, self._blanks(batch, target, step))
+            key = config.encoder.feature_key
+            batch = table.batch(structure, key, angles).to(device)
+            return (batch, self._blanks(batch, key, step))
         assert config.pose is not None
         unique, inverse = torch.unique(structure, return_inverse=True)
-        structures = table.batch(unique, "structure").to(device)
-        poses = table.batch(structure, config.pose.target, angles)
+        assert config.structure is not None
+        structures = table.batch(unique, config.structure.feature_key).to(device)
+        poses = table.batch(structure, config.pose.feature_key, angles)
         true_angles = poses.node_angles(angles)
+        if config.structure.features == "spatial":
+            return (
+                structures,
+                inverse.to(device),
+                poses.to(device),
+                true_angles.to(device),
+                self._ee_targets(index, poses, step).to(device),
+            )
         return (
             structures,
             inverse.to(device),
@@ -132,6 +188,19 @@ class Samples:
             true_angles.to(device),
             data.ee[index].to(device),
         )
+
+    def _ee_targets(self, index: Tensor, poses: TreeBatch, step: int) -> EETargets:
+        """Every EE's stored pose as its target, flat; the orientation kept on half the
+        trees (drawn from a generator seeded by the step), so IK learns both modes."""
+        data = self.data
+        assert data.ee_quaternion is not None
+        graph, rank = poses.flat.ee_graph, ee_rank(poses)
+        rows = index[graph]
+        position = data.ee_position[rows, rank]
+        rotation = quaternion_to_matrix(data.ee_quaternion[rows, rank])
+        generator = torch.Generator().manual_seed(stream_seed(self.config.seed, "blanks", step))
+        keep = torch.rand(poses.num_graphs, generator=generator) < 0.5
+        return EETargets(position, rotation, keep[graph])
 
     def _blanks(self, batch: TreeBatch, target: str, step: int) -> Tensor | None:
         """FB's hidden node per tree, drawn from a generator seeded by the step."""
@@ -266,6 +335,7 @@ def train(
     # Everything that can refuse the input runs before the run directory is written.
     data = data or load_dataset(config.data)
     config = config.with_data_id(manifest_id(data.path))
+    check_features(config, data)
     if writer:
         prepare_run(out, config, resume)
     table = StructureTable(data.trees)
@@ -273,7 +343,7 @@ def train(
     model = build_model(config)
     state = {"step": 0, "weights": [config.w_fk, config.w_ik], "wall_seconds": 0.0}
     fresh = not (resume and has_checkpoint(out))
-    if fresh and isinstance(model, MultiTaskModel):
+    if fresh and is_multitask(model):
         load_pretrained(model, config)
     elif not fresh:
         state = load_weights(out, model)
@@ -285,7 +355,7 @@ def train(
     optimizer = torch.optim.Adam(parameters, lr=config.lr, foreach=True)
     if not fresh:
         load_training_state(out, optimizer)
-    if isinstance(model, MultiTaskModel):
+    if is_multitask(model):
         if fresh and config.loss_weights == "initial":
             state["weights"] = _initial_weights(model, samples, device)
         model.weights = tuple(state["weights"])

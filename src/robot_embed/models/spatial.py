@@ -1,0 +1,228 @@
+"""Multi-task FK and IK of spatial robots: every EE, position and orientation.
+
+The paper's heads read one pooled embedding per robot, so their error grows with the
+chain (the planar larger tree: 2 / 13 / 49 mm for 2 / 3 / 4 joints). Here the tree model's
+FK head predicts each node's *local* transform from that node's states (structure and
+pose encoders) and its features, and composes them along the tree exactly as FK does
+(:func:`~robot_embed.kinematics.fk.compose`): the network learns what one joint does,
+the tree adds them up, for any number of joints or branches. IK keeps the paper's shape:
+targets (laid on the EE nodes of the robot's tree and encoded by message passing) and the
+structure embedding map to a pose embedding that the pose decoder turns into joint
+positions. The MLP baseline reads zero-padded node features and EE slots instead.
+
+Every EE has a target position; its orientation is optional (training hides it on half
+the samples, so the model takes either).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from robot_embed.batching.tree_batch import TreeBatch, spatial_structure_features
+from robot_embed.configs import EncoderConfig
+from robot_embed.errors import InputError
+from robot_embed.kinematics.fk import batch_first, compose, wrap_angle
+from robot_embed.kinematics.table import flat_forward_kinematics
+from robot_embed.models.encoders import TreeEncoder, build_decoder, build_encoder
+from robot_embed.models.message_passing import mlp
+from robot_embed.models.objectives import features_to_angles
+
+#: Per EE target: position (3), the first two columns of its rotation (6), has_rotation (1).
+TARGET_FEATURES = 10
+_IDENTITY6 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
+
+
+def rotation_from_6d(values: Tensor) -> Tensor:
+    """(..., 6) two columns → (..., 3, 3) rotations by Gram–Schmidt (Zhou et al. 2019)."""
+    a, b = values[..., :3], values[..., 3:]
+    x = nn.functional.normalize(a, dim=-1)
+    y = nn.functional.normalize(b - (x * b).sum(-1, keepdim=True) * x, dim=-1)
+    return torch.stack([x, y, torch.linalg.cross(x, y)], -1)
+
+
+def columns6(rotation: Tensor) -> Tensor:
+    """(..., 3, 3) → (..., 6): the first two columns."""
+    return rotation[..., :2].transpose(-1, -2).reshape(*rotation.shape[:-2], 6)
+
+
+class EETargets:
+    """Every EE of a batch with its target, flat: rows follow ``flat.ee`` (trees in order,
+    EEs in pre-order). Shapes: position (E, 3); rotation (E, 3, 3); has_rotation (E,)."""
+
+    def __init__(self, position: Tensor, rotation: Tensor, has_rotation: Tensor) -> None:
+        self.position, self.rotation, self.has_rotation = position, rotation, has_rotation
+
+    def to(self, device: torch.device | str) -> EETargets:
+        return EETargets(
+            self.position.to(device), self.rotation.to(device), self.has_rotation.to(device)
+        )
+
+    def features(self) -> Tensor:
+        """(E, 10) the targets as node inputs (a hidden orientation is zeros)."""
+        flag = self.has_rotation.to(self.position.dtype)[:, None]
+        return torch.cat([self.position, columns6(self.rotation) * flag, flag], -1)
+
+
+def ee_rank(batch: TreeBatch) -> Tensor:
+    """(E,) the rank of each EE among its tree's EEs (0 for the first)."""
+    flat = batch.flat
+    counts = torch.bincount(flat.ee_graph, minlength=batch.num_graphs)
+    first = torch.cumsum(counts, 0) - counts
+    return torch.arange(flat.ee.numel()) - first[flat.ee_graph]
+
+
+class SpatialMultiTaskModel(nn.Module):
+    """Structure and pose encoders (spatial features) with FK and IK heads for every EE.
+
+    ``forward`` returns ``(loss, metrics)`` like every objective. ``max_end_effectors`` is
+    the MLP baseline's number of EE slots (tree models take any number).
+    """
+
+    def __init__(
+        self,
+        structure: EncoderConfig,
+        pose: EncoderConfig,
+        weights: tuple[float, float] = (1.0, 1.0),
+        ik_loss: str = "both",
+        max_end_effectors: int = 1,
+    ) -> None:
+        super().__init__()
+        if structure.features != "spatial" or pose.features != "spatial":
+            raise InputError("the spatial multi-task model needs spatial features on both encoders")
+        self.structure_config, self.pose_config = structure, pose
+        self.weights, self.ik_loss, self.max_ee = weights, ik_loss, max_end_effectors
+        self.tree = structure.kind == "tree"
+        d_s, d_p = structure.embedding_dim, pose.embedding_dim
+        width = max(structure.hidden_dim, pose.hidden_dim)
+        self.structure_encoder = build_encoder(structure)
+        self.pose_encoder = build_encoder(pose)
+        n_struct = structure.n_features
+        if self.tree:
+            node_in = (
+                n_struct + pose.n_features + structure.hidden_dim + pose.hidden_dim + d_s + d_p
+            )
+            self.fk_head = mlp([node_in, width, width, 9])
+            self.target_encoder = TreeEncoder(structure, n_struct + TARGET_FEATURES)
+            self.pose_decoder = build_decoder(pose, context=n_struct)
+        else:
+            self.fk_head = mlp([d_s + d_p, width, width, 9 * max_end_effectors])
+            self.target_encoder = mlp([TARGET_FEATURES * max_end_effectors, width, d_s])
+            self.pose_decoder = build_decoder(pose)
+        d_t = d_s
+        self.ik_head = mlp([d_s + d_t, width, width, d_p])
+
+    # ------------------------------------------------------------------ pieces
+    def _check_slots(self, batch: TreeBatch) -> None:
+        if not self.tree and batch.flat.ee.numel() and int(ee_rank(batch).max()) >= self.max_ee:
+            raise InputError(
+                f"the MLP baseline was built for robots of up to {self.max_ee} end effectors; "
+                "use a tree model for this robot"
+            )
+
+    def embed_structures(self, structure_batch: TreeBatch) -> tuple[Tensor, Tensor | None]:
+        """(embeddings (U, D_s), node states (N_u, H) or None for the MLP baseline)."""
+        if self.tree:
+            return self.structure_encoder.encode(structure_batch)
+        return self.structure_encoder(structure_batch), None
+
+    def forward_kinematics(
+        self,
+        z_structure: Tensor,
+        structure_nodes: Tensor | None,
+        node_map: Tensor,
+        pose_batch: TreeBatch,
+    ) -> tuple[Tensor, Tensor]:
+        """Predicted EE (positions (E, 3), rotations (E, 3, 3)) of ``pose_batch``.
+
+        ``z_structure`` (B, D_s) per pose tree; ``node_map`` (N,) the row of each pose node
+        in the structure batch's nodes (its node states ``structure_nodes``).
+        """
+        self._check_slots(pose_batch)
+        flat = pose_batch.flat
+        if not self.tree:
+            z_pose = self.pose_encoder(pose_batch)
+            slots = self.fk_head(torch.cat([z_structure, z_pose], -1)).view(-1, self.max_ee, 9)
+            out = slots[flat.ee_graph, ee_rank(pose_batch)]
+            bias = out.new_tensor(_IDENTITY6)
+            return out[:, 6:], rotation_from_6d(out[:, :6] + bias)
+        assert structure_nodes is not None
+        z_pose, pose_nodes = self.pose_encoder.encode(pose_batch)
+        node_input = torch.cat(
+            [
+                spatial_structure_features(flat, pose_batch.x.dtype),
+                pose_batch.x,
+                structure_nodes[node_map],
+                pose_nodes,
+                z_structure[flat.graph],
+                z_pose[flat.graph],
+            ],
+            -1,
+        )
+        local = self.fk_head(node_input)  # (N, 9): a local rotation (6-D) and translation
+        rotation = rotation_from_6d(local[:, :6] + local.new_tensor(_IDENTITY6))
+        frames = batch_first(*compose(rotation.permute(1, 2, 0), local[:, 6:].T, flat.layout))
+        return frames.position[flat.ee], frames.rotation[flat.ee]
+
+    def inverse_kinematics(
+        self, z_structure: Tensor, targets: EETargets, pose_batch: TreeBatch
+    ) -> Tensor:
+        """Predicted pose features (N, F_p) that put every EE of ``pose_batch`` on its target
+        (the pose batch gives the trees; its own features are not read)."""
+        self._check_slots(pose_batch)
+        flat = pose_batch.flat
+        structure_x = spatial_structure_features(flat, z_structure.dtype)
+        if self.tree:
+            laid = structure_x.new_zeros((pose_batch.num_nodes, TARGET_FEATURES))
+            laid[flat.ee] = targets.features().to(laid.dtype)
+            z_target = self.target_encoder(pose_batch.with_x(torch.cat([structure_x, laid], -1)))
+        else:
+            slots = structure_x.new_zeros((pose_batch.num_graphs, self.max_ee, TARGET_FEATURES))
+            slots[flat.ee_graph, ee_rank(pose_batch)] = targets.features().to(slots.dtype)
+            z_target = self.target_encoder(slots.flatten(1))
+        z_pose = self.ik_head(torch.cat([z_structure, z_target], -1))
+        return self.pose_decoder(z_pose, pose_batch, structure_x if self.tree else None)
+
+    # ------------------------------------------------------------------ objective
+    def forward(
+        self,
+        structure_batch: TreeBatch,
+        inverse: Tensor,
+        pose_batch: TreeBatch,
+        true_positions: Tensor,
+        targets: EETargets,
+    ) -> tuple[Tensor, dict[str, float]]:
+        """Shapes: inverse (B,) pose tree → structure tree; true_positions (N,) node positions."""
+        z_unique, nodes = self.embed_structures(structure_batch)
+        z_structure = z_unique[inverse]
+        node_map = structure_batch.root[inverse][pose_batch.graph] + pose_batch.local
+        fk_position, fk_rotation = self.forward_kinematics(z_structure, nodes, node_map, pose_batch)
+        fk_pos = (fk_position - targets.position).abs().mean()
+        fk_rot = (columns6(fk_rotation) - columns6(targets.rotation)).abs().mean()
+        features = self.inverse_kinematics(z_structure, targets, pose_batch)
+        predicted = features_to_angles(features, "pose_spatial", pose_batch)
+        flat = pose_batch.flat
+        joints = flat.joint_column >= 0
+        difference = torch.where(
+            flat.rotates, wrap_angle(predicted - true_positions), predicted - true_positions
+        )
+        ik_angles = difference[joints].abs().mean()
+        with torch.set_grad_enabled(torch.is_grad_enabled() and self.ik_loss != "angles"):
+            q = torch.where(joints, predicted, torch.zeros_like(predicted))
+            reached = flat_forward_kinematics(flat, q)
+            ik_ee = (reached.position[flat.ee] - targets.position).abs().mean()
+            miss = (columns6(reached.rotation[flat.ee]) - columns6(targets.rotation)).abs().mean(-1)
+            weight = targets.has_rotation.to(miss.dtype)
+            ik_rot = (miss * weight).sum() / weight.sum().clamp(min=1)
+        ik = {"angles": ik_angles, "ee": ik_ee + ik_rot, "both": ik_angles + ik_ee + ik_rot}[
+            self.ik_loss
+        ]
+        w_fk, w_ik = self.weights
+        loss = w_fk * (fk_pos + fk_rot) + w_ik * ik
+        return loss, {
+            "loss": loss.item(),
+            "fk_mae_m": fk_pos.item(),
+            "fk_rotation_mae": fk_rot.item(),
+            "ik_angle_mae_rad": ik_angles.item(),
+            "ik_ee_mae_m": ik_ee.item(),
+        }

@@ -1,0 +1,79 @@
+"""The small spatial run that ships inside the package, and the robots it is compared to.
+
+``robot-embed reproduce --preset spatial`` trains it and writes it here (a few MB of
+safetensors and JSON), with ``references.parquet``: the structure embedding of every
+training robot and of every real robot of ``pybullet_data``, so that ``robot-embed embed``
+and ``robot-embed ik`` work on a fresh install without training.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from robot_embed.errors import InputError
+from robot_embed.io import atomic_write
+
+#: Where the shipped run lives (inside the installed package).
+PRETRAINED = Path(__file__).parent / "pretrained" / "spatial"
+REFERENCES = "references.parquet"
+
+
+def default_run() -> Path:
+    """The shipped spatial run, or a clear error naming the fix."""
+    if not (PRETRAINED / "config.json").is_file():
+        raise InputError(
+            "no pretrained spatial run ships with this install; pass --run RUN (a "
+            "`robot-embed train` run on spatial data, or `reproduce --preset spatial`)"
+        )
+    return PRETRAINED
+
+
+@dataclass
+class References:
+    """Structure embeddings of known robots. Shapes: embedding (R, D); names, families,
+    sources (R,) (``train``: the run's training robots; ``real``: pybullet_data's)."""
+
+    names: list[str]
+    families: list[str]
+    sources: list[str]
+    embedding: np.ndarray
+
+    def write(self, path: Path) -> None:
+        table = pa.table(
+            {
+                "robot": self.names,
+                "family": self.families,
+                "source": self.sources,
+                "embedding": [row.tolist() for row in self.embedding],
+            }
+        )
+        atomic_write(path, lambda tmp: pq.write_table(table, tmp))
+
+    @classmethod
+    def read(cls, path: Path) -> References:
+        try:
+            table = pq.read_table(path)
+            embedding = np.asarray(table.column("embedding").to_pylist(), dtype=np.float64)
+            return cls(
+                names=[str(v) for v in table.column("robot").to_pylist()],
+                families=[str(v) for v in table.column("family").to_pylist()],
+                sources=[str(v) for v in table.column("source").to_pylist()],
+                embedding=embedding.reshape(len(table), -1),
+            )
+        except (OSError, pa.ArrowException, KeyError, ValueError) as error:
+            raise InputError(f"{path} cannot be read as robot references ({error})") from None
+
+    def nearest(self, z: np.ndarray, source: str, count: int = 3) -> list[tuple[str, float]]:
+        """The ``count`` nearest robots of ``source`` to embedding ``z`` (D,), with their
+        Euclidean distances."""
+        rows = [i for i, s in enumerate(self.sources) if s == source]
+        if not rows:
+            return []
+        distance = np.linalg.norm(self.embedding[rows] - z[None, :], axis=1)
+        order = np.argsort(distance, kind="stable")[:count]
+        return [(self.names[rows[k]], float(distance[k])) for k in order]
