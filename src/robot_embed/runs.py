@@ -290,10 +290,11 @@ def refine_ik(
     for members in group_trees(robots):
         group = TreeGroup.from_trees([robots[i] for i in members])
         rows = torch.as_tensor(members)
-        k, j = group.end_effectors.numel(), group.n_joints
+        # Every EE of a spatial run; a planar run targets the primary EE only (K = 1).
+        k, j = min(group.end_effectors.numel(), position.shape[1]), group.n_joints
         targets = IKTargets(
             position[rows, :k].double(),
-            group.end_effectors,
+            group.end_effectors[:k],
             None if rotation is None else rotation[rows, :k].double(),
         )
         robot = torch.arange(len(members))
