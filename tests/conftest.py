@@ -1,10 +1,16 @@
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
+from robot_embed.configs import EncoderConfig, RunConfig
 from robot_embed.data import GenerateConfig, generate_dataset
+from robot_embed.data.schema import read_manifest
 from robot_embed.robots import KinematicTree, planar_tree
+from robot_embed.robots.real import REAL_ROBOTS, pybullet_data_path
+from robot_embed.training import train
 
 TINY = GenerateConfig(joints=(2, 3), robots_per_joint=6, poses_per_robot=40, seed=3)
 
@@ -19,6 +25,14 @@ def branching_tree() -> KinematicTree:
         link_angles=np.array([0.0, 0.0, 0.4, 0.0, -0.6]),
         name="fork",
     )
+
+
+def random_positions(robot: KinematicTree, count: int, rng: np.random.Generator) -> torch.Tensor:
+    """(count, J) joint positions drawn inside the limits (unlimited ones within ±2.5)."""
+    joints = robot.joint_nodes
+    lower = np.clip(robot.joint_lower[joints], -2.5, 2.5)
+    upper = np.clip(robot.joint_upper[joints], -2.5, 2.5)
+    return torch.as_tensor(lower + (upper - lower) * rng.random((count, joints.size)))
 
 
 @pytest.fixture
@@ -43,63 +57,45 @@ def toy_reproduce(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
-def pybullet_data_path() -> Path:
-    import pybullet_data
-
-    return Path(pybullet_data.getDataPath())
+#: Random spatial robots of every family (arms, hands, legged), a few of each size.
+SPATIAL_TINY = GenerateConfig(family="spatial", robots_per_joint=2, poses_per_robot=40, seed=5)
 
 
-#: Every robot file of pybullet_data with a movable joint: arms, hands (grippers), legged
-#: robots, vehicles. The importer loads each; FK is checked against Pinocchio and PyBullet.
-REAL_ROBOTS = {
-    "arm": [
-        "kuka_iiwa/model.urdf",
-        "kuka_iiwa/model_for_sdf.urdf",
-        "kuka_iiwa/model_free_base.urdf",
-        "kuka_iiwa/model_vr_limits.urdf",
-        "franka_panda/panda.urdf",
-        "xarm/xarm6_robot.urdf",
-        "xarm/xarm6_robot_white.urdf",
-        "xarm/xarm6_with_gripper.urdf",
-        "TwoJointRobot_w_fixedJoints.urdf",
-        "TwoJointRobot_wo_fixedJoints.urdf",
-        "pendulum5.urdf",
-        "cartpole.urdf",
-    ],
-    "hand": ["pr2_gripper.urdf"],
-    "legged": [
-        "a1/a1.urdf",
-        "aliengo/aliengo.urdf",
-        "laikago/laikago.urdf",
-        "laikago/laikago_toes.urdf",
-        "laikago/laikago_toes_limits.urdf",
-        "laikago/laikago_toes_zup.urdf",
-        "laikago/laikago_toes_zup_lores.urdf",
-        "mini_cheetah/mini_cheetah.urdf",
-        "quadruped/microtaur/microtaur.urdf",
-        "quadruped/minitaur.urdf",
-        "quadruped/minitaur_derpy.urdf",
-        "quadruped/minitaur_fixed_knees.urdf",
-        "quadruped/minitaur_rainbow_dash.urdf",
-        "quadruped/minitaur_rainbow_dash_v1.urdf",
-        "quadruped/minitaur_single_motor.urdf",
-        "quadruped/minitaur_v1.urdf",
-        "quadruped/quadruped.urdf",
-        "quadruped/spirit40.urdf",
-        "quadruped/spirit40newer.urdf",
-        "quadruped/vision60.urdf",
-        "biped/biped2d_pybullet.urdf",
-    ],
-    "other": [
-        "r2d2.urdf",
-        "racecar/racecar.urdf",
-        "racecar/racecar_differential.urdf",
-        "bicycle/bike.urdf",
-        "differential/diff_ring.urdf",
-        "cube_no_rotation.urdf",
-        "cube_rotate.urdf",
-    ],
-}
+@pytest.fixture(scope="session")
+def spatial_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("data") / "spatial"
+    generate_dataset(out, SPATIAL_TINY, workers=1)
+    return out
+
+
+def spatial_config(data: Path, kind: str = "tree", **changes: object) -> RunConfig:
+    """A multi-task run of spatial features on ``data``, a few steps long."""
+    nodes = int(read_manifest(data)["max_nodes"])
+    encoder = EncoderConfig(kind=kind, features="spatial", hidden_dim=16, max_nodes=nodes)
+    config = RunConfig(
+        stage="train",
+        data=str(data),
+        structure=encoder,
+        pose=dataclasses.replace(encoder, target="pose"),
+        steps=6,
+        batch_size=32,
+        eval_samples=32,
+        ik_loss="both",
+        max_end_effectors=4,
+    )
+    return dataclasses.replace(config, **changes)
+
+
+@pytest.fixture(scope="session")
+def spatial_runs(tmp_path_factory: pytest.TempPathFactory, spatial_dataset: Path) -> Path:
+    """A tree and an MLP multi-task run on the spatial dataset (trained a few steps)."""
+    root = tmp_path_factory.mktemp("spatial_runs")
+    for kind in ("tree", "mlp"):
+        train(spatial_config(spatial_dataset, kind), root / kind, progress=False)
+    return root
+
+
+__all__ = ["REAL_ROBOTS", "pybullet_data_path"]
 ALL_REAL_ROBOTS = [path for paths in REAL_ROBOTS.values() for path in paths]
 #: Files the importer cannot represent, and the word its one-line refusal must hold.
 REFUSED_ROBOTS = {

@@ -3,6 +3,8 @@ import json
 import pytest
 
 from robot_embed.reproduce import PRESETS, reproduce
+from robot_embed.reproduce_spatial import reproduce_spatial
+from robot_embed.robots.real import JUDGED, real_robot_files, robot_label
 
 FIGURES = [
     "data_distribution.png",
@@ -61,3 +63,37 @@ def test_presets_scale():
     quick, paper = PRESETS["quick"], PRESETS["paper"]
     assert (quick.robots_per_joint, quick.poses_per_robot) == (200, 500)
     assert (paper.robots_per_joint, paper.poses_per_robot, paper.lr) == (1000, 10_000, 1e-4)
+
+
+@pytest.fixture(scope="module")
+def spatial_toy(tmp_path_factory):
+    out = tmp_path_factory.mktemp("spatial") / "toy"
+    reproduce_spatial("spatial-toy", out, seed=0, workers=1)
+    return out
+
+
+def test_spatial_pipeline_reports_every_real_robot(spatial_toy):
+    report = json.loads((spatial_toy / "report.json").read_text())
+    judged = [robot_label(p) for p in real_robot_files(JUDGED)]
+    assert report["real_robots"] == judged and len(judged) > 20
+    tree = report["evaluation"]["train-tree"]
+    assert set(tree["real_robots"]["by_robot"]["fk_position_mm"]) == set(judged)
+    families = set(tree["heldout_robots"]["by_family"]["fk_position_mm"])
+    assert families and families <= {"arm", "hand", "legged"}
+    arms = {robot_label(p) for p in real_robot_files(("arm",))}
+    assert arms <= set(report["seeding"])
+    for result in report["seeding"].values():
+        assert set(result) == {"random", "learned"}
+        assert 0.0 <= result["learned"]["solved"] <= 1.0
+    assert set(report["finetune"]) == {"finetuned", "scratch"}
+    assert set(report["nearest"]) == set(judged)
+    for name in ("structure_map.png", "finetuning.png", "learning_curves.png"):
+        assert (spatial_toy / name).read_bytes()[:4] == b"\x89PNG"
+    markdown = (spatial_toy / "report.md").read_text()
+    assert "| kuka_iiwa/model | arm |" in markdown
+
+
+def test_spatial_rerun_skips_finished_stages(spatial_toy, capsys):
+    reproduce_spatial("spatial-toy", spatial_toy, seed=0, workers=1)
+    out = capsys.readouterr().out
+    assert "train-tree: done" in out and "[11/11]" in out

@@ -24,6 +24,7 @@ import click
 from robot_embed import __version__
 from robot_embed.configs import (
     PRESETS,
+    SPATIAL_PRESETS,
     EncoderConfig,
     GenerateConfig,
     RunConfig,
@@ -469,6 +470,8 @@ def embed_command(
     """Structure embeddings of robots, and each robot's nearest training and real robots."""
     from robot_embed.pretrained import REFERENCES, References
 
+    if out is not None and out.suffix not in (".parquet", ".csv"):
+        raise InputError(f"--out: expected a .parquet or .csv file (got {out.name})")
     robots = [_read_robot(path, ee) for path in urdfs]
     run = _loaded(run_dir)
     z = run.embed_structure(robots).numpy()
@@ -498,16 +501,14 @@ def _write_embeddings(out: Path, names: list[str], z: Any) -> None:
 
     from robot_embed.io import atomic_write
 
-    if out.suffix == ".csv":
+    if out.suffix == ".csv":  # one cell per robot: the numbers separated by spaces
         table = pa.table(
             {"robot": names, "embedding": [" ".join(f"{v:.8g}" for v in row) for row in z]}
         )
         atomic_write(out, lambda tmp: pacsv.write_csv(table, tmp))
-    elif out.suffix == ".parquet":
+    else:
         table = pa.table({"robot": names, "embedding": [row.tolist() for row in z]})
         atomic_write(out, lambda tmp: pq.write_table(table, tmp))
-    else:
-        raise InputError(f"--out: expected a .parquet or .csv file (got {out.name})")
 
 
 # ---------------------------------------------------------------------- visualize
@@ -653,10 +654,12 @@ def visualize_poses(run_dir: Path, data_dir: Path, points: int, seed: int, out: 
 @cli.command("reproduce")
 @click.option(
     "--preset",
-    type=click.Choice(tuple(PRESETS)),
+    type=click.Choice((*PRESETS, *SPATIAL_PRESETS)),
     default="quick",
     show_default=True,
-    help="toy: a one-minute check; quick: minutes on a laptop; paper: the paper's scale.",
+    help="toy: a one-minute check; quick: minutes on a laptop; paper: the paper's scale; "
+    "spatial: arms, hands and legged robots judged on the real robots of pybullet_data "
+    "(spatial-toy: its two-minute check).",
 )
 @click.option(
     "--out",
@@ -675,8 +678,10 @@ def visualize_poses(run_dir: Path, data_dir: Path, points: int, seed: int, out: 
 def reproduce_command(preset: str, out: Path, seed: int, workers: int) -> None:
     """Run every experiment of the paper and write DIR/report.{md,html,json}."""
     from robot_embed.reproduce import reproduce
+    from robot_embed.reproduce_spatial import reproduce_spatial
 
-    report = reproduce(preset, out, seed, workers)
+    run = reproduce_spatial if preset in SPATIAL_PRESETS else reproduce
+    report = run(preset, out, seed, workers)
     minutes = sum(report["wall_seconds"].values()) / 60
     click.echo(f"wrote {out / 'report.md'} and {out / 'report.html'} ({minutes:.1f} min in all)")
 
@@ -750,6 +755,17 @@ def _encoder_config(target: str, data_dir: Path, options: dict) -> EncoderConfig
         features=features,
         **_pick(options, EncoderConfig, *_ENCODER_FIELDS),
     )
+
+
+def _given(names: tuple[str, ...]) -> list[str]:
+    """The flags among the parameters ``names`` that the command line set explicitly."""
+    ctx = click.get_current_context()
+    return [
+        param.opts[0]
+        for param in ctx.command.params
+        if param.name in names
+        and ctx.get_parameter_source(param.name) == click.core.ParameterSource.COMMANDLINE
+    ]
 
 
 def _report(metrics: dict) -> None:
@@ -853,6 +869,11 @@ def train_command(
         trained = read_run_config(init_run)
         if trained.stage != "train":
             raise InputError(f"--init: {init_run} is not a `robot-embed train` run")
+        given = _given((*_ENCODER_FIELDS, "features", "raw_angles"))
+        if given:
+            raise InputError(
+                f"--init takes the architecture of {init_run}; drop {', '.join(given)}"
+            )
         architecture = {
             "structure": trained.structure,
             "pose": trained.pose,

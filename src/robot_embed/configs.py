@@ -264,6 +264,72 @@ PRESETS: dict[str, Preset] = {
 }
 
 
+@dataclass(frozen=True)
+class SpatialPreset:
+    """Sizes and schedules of the spatial pipeline (`reproduce --preset spatial`)."""
+
+    name: str
+    robots_per_size: int
+    poses_per_robot: int
+    real_poses: int
+    pretrain_steps: int
+    mtl_steps: int
+    baseline_steps: int
+    batch: int
+    lr: float
+    hidden: int
+    embedding: int
+    rounds: int
+    finetune_poses: tuple[int, ...]
+    finetune_steps: int
+    ik_targets: int
+    tsne_points: int
+    ship: bool = False
+
+
+SPATIAL_PRESETS: dict[str, SpatialPreset] = {
+    # A two-minute check that every stage runs (not a result).
+    "spatial-toy": SpatialPreset(
+        name="spatial-toy",
+        robots_per_size=4,
+        poses_per_robot=40,
+        real_poses=40,
+        pretrain_steps=10,
+        mtl_steps=30,
+        baseline_steps=20,
+        batch=128,
+        lr=1e-3,
+        hidden=16,
+        embedding=8,
+        rounds=1,
+        finetune_poses=(40, 160),
+        finetune_steps=10,
+        ik_targets=16,
+        tsne_points=200,
+    ),
+    # At most 30 min on 2 cores; its tree run ships inside the package.
+    "spatial": SpatialPreset(
+        name="spatial",
+        robots_per_size=60,
+        poses_per_robot=1000,
+        real_poses=1000,
+        pretrain_steps=600,
+        mtl_steps=7000,
+        baseline_steps=2500,
+        batch=512,
+        lr=1e-3,
+        hidden=32,
+        embedding=16,
+        rounds=1,
+        finetune_poses=(1000, 10_000, 100_000),
+        finetune_steps=600,
+        ik_targets=256,
+        tsne_points=2000,
+        ship=True,
+    ),
+}
+
+
 # ---------------------------------------------------------------------- data generation
 DATA_SCHEMA_VERSION = 2
 _SPATIAL = ("arm", "hand", "legged", "spatial", "urdf")
@@ -358,10 +424,11 @@ class GenerateConfig:
             high_open=True,
         ),
     )
-    heldout_robot_fraction: float = spec_field(
-        0.1,
+    heldout_robot_fraction: float | None = spec_field(
+        None,
         Spec(
-            "Fraction of robots held out of training entirely (split_structure=test).",
+            "Fraction of robots held out of training entirely (split_structure=test) "
+            "[default: 0.1; 0 for --urdf, the user's robots are to train on].",
             low=0,
             high=1,
             high_open=True,
@@ -415,6 +482,10 @@ class GenerateConfig:
                 object.__setattr__(self, f.name, FAMILY_DEFAULTS[self.family][f.name])
         if self.poses is None:
             object.__setattr__(self, "poses", DEFAULT_POSES.get(self.family, "joint"))
+        if self.heldout_robot_fraction is None:
+            object.__setattr__(
+                self, "heldout_robot_fraction", 0.0 if self.family == "urdf" else 0.1
+            )
         for name in ("joints", "chains"):
             value = getattr(self, name)
             if value is not None:

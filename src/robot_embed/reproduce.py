@@ -290,11 +290,9 @@ def package_versions() -> dict[str, str]:
     return {"python": platform.python_version(), "robot-embed": __version__, **found}
 
 
-def reproduce(preset_name: str, out: str | Path, seed: int = 0, workers: int = 2) -> dict:
-    """Run the whole pipeline into ``out``; returns the report's numbers."""
-    if preset_name not in PRESETS:
-        raise InputError(f"unknown preset {preset_name!r}; expected one of {', '.join(PRESETS)}")
-    preset, out = PRESETS[preset_name], Path(out)
+def prepare_out(out: Path) -> None:
+    """Create ``out``, or check that it is a reproduce folder to resume (never clobber a
+    folder of something else)."""
     if out.exists() and (
         not out.is_dir() or (any(out.iterdir()) and not (out / "stages.json").is_file())
     ):
@@ -302,6 +300,14 @@ def reproduce(preset_name: str, out: str | Path, seed: int = 0, workers: int = 2
             f"{out} exists and is not a reproduce folder (no stages.json); choose another --out"
         )
     out.mkdir(parents=True, exist_ok=True)
+
+
+def reproduce(preset_name: str, out: str | Path, seed: int = 0, workers: int = 2) -> dict:
+    """Run the whole pipeline into ``out``; returns the report's numbers."""
+    if preset_name not in PRESETS:
+        raise InputError(f"unknown preset {preset_name!r}; expected one of {', '.join(PRESETS)}")
+    preset, out = PRESETS[preset_name], Path(out)
+    prepare_out(out)
     data_dir, unseen_dir, runs = out / "data", out / "data_unseen", out / "runs"
     stages = Stages(out, preset_name, seed)
     generate = GenerateConfig(

@@ -152,7 +152,7 @@ def test_workspace_sampling_of_spatial_arms_and_user_urdfs(tmp_path):
     config = GenerateConfig(urdf=(kuka,), poses_per_robot=40, poses="workspace")
     generate_dataset(tmp_path / "kuka", config)
     data = load_dataset(tmp_path / "kuka", dtype=torch.float64)
-    assert data.trees[0].name == "lbr_iiwa" and data.n_poses == 40
+    assert data.trees[0].name == "kuka_iiwa/model" and data.n_poses == 40
     structures = pq.read_table(tmp_path / "kuka" / "structures.parquet")
     assert structures.column("joint_names").to_pylist()[0] == [
         f"lbr_iiwa_joint_{i}" for i in range(1, 8)

@@ -77,6 +77,23 @@ def test_real_robot_structure():
     assert set(panda.ee_links) == {"panda_leftfinger", "panda_rightfinger", "panda_grasptarget"}
     a1 = read_urdf(pybullet_data_path() / "a1/a1.urdf")
     assert a1.n_joints == 12 and a1.joint_types[0] == 0  # a branching base is a `none` root
+    # The feet, not the collision-only shoulder links fixed to each hip.
+    assert a1.ee_links == ("FR_toe", "FL_toe", "RR_toe", "RL_toe")
+
+
+@pytest.mark.parametrize(("shape", "is_ee"), [("", True), ("<visual/>", False)])
+def test_a_leaf_beside_a_moving_branch_is_an_ee_only_when_bare(shape, is_ee):
+    text = f"""<robot name="r">
+      <link name="base"/><link name="a"/><link name="b"/><link name="leaf">{shape}</link>
+      <joint name="j1" type="revolute"><parent link="base"/><child link="a"/>
+        <axis xyz="0 0 1"/><limit lower="-1" upper="1"/></joint>
+      <joint name="j2" type="revolute"><parent link="a"/><child link="b"/>
+        <origin xyz="0.2 0 0"/><axis xyz="0 1 0"/><limit lower="-1" upper="1"/></joint>
+      <joint name="f" type="fixed"><parent link="a"/><child link="leaf"/>
+        <origin xyz="0 0.1 0"/></joint>
+    </robot>"""
+    tree = parse_urdf(text)
+    assert ("leaf" in tree.ee_links) == is_ee and "b" in tree.ee_links
 
 
 def test_end_effectors_chosen_by_name_prune_the_rest():

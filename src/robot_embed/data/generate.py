@@ -19,6 +19,7 @@ same bytes as a clean run. Every write is a temporary file renamed into place, a
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Callable, Iterator
@@ -46,6 +47,7 @@ from robot_embed.errors import InputError, check_same_settings
 from robot_embed.io import atomic_write, atomic_write_bytes, atomic_write_json, sha256_file
 from robot_embed.kinematics.fk import TreeGroup, group_trees
 from robot_embed.robots.families import sample_family, sample_reachers
+from robot_embed.robots.real import robot_label
 from robot_embed.robots.tree import JOINT_TYPES, KinematicTree
 from robot_embed.robots.urdf import read_urdf, read_urdf_bytes, to_urdf
 from robot_embed.seeds import mixed_seed, stream_seed
@@ -90,8 +92,11 @@ def make_structures(
     trees: list[KinematicTree] = []
     labels: list[str] = []
     families: list[str] = []
-    if config.family == "urdf":
-        trees = [read_urdf(path, config.ee) for path in config.urdf]
+    if config.family == "urdf":  # named by their files: URDF robot names repeat ("physics")
+        trees = [
+            dataclasses.replace(read_urdf(path, config.ee), name=robot_label(path))
+            for path in config.urdf
+        ]
         labels = ["urdf"] * len(trees)
         families = ["urdf"] * len(trees)
     for family, size, label in config.groups() if config.family != "urdf" else ():

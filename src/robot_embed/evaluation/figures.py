@@ -181,3 +181,67 @@ def cluster_ends(
             arms.append((forward_kinematics(tree, q).position[0, :, :2].numpy(), tree.parents))
         ends.append((title, arms))
     return ends
+
+
+FAMILY_COLOURS = {"arm": "tab:blue", "hand": "tab:orange", "legged": "tab:green"}
+
+
+def plot_structure_map(
+    points: np.ndarray,
+    families: np.ndarray,
+    dof: np.ndarray,
+    real: np.ndarray,
+    names: list[str],
+    out: str | Path,
+) -> Path:
+    """A t-SNE map of structure embeddings, twice: random robots coloured by family (left)
+    and by DOF (right); real robots drawn as black crosses and labelled in both."""
+    figure, axes = plt.subplots(1, 2, figsize=(14, 6.5))
+    random = ~real
+    for family, colour in FAMILY_COLOURS.items():
+        rows = random & (families == family)
+        axes[0].scatter(
+            points[rows, 0], points[rows, 1], s=4, alpha=0.5, color=colour, label=family
+        )
+    axes[0].legend(markerscale=4, fontsize=8)
+    image = axes[1].scatter(
+        points[random, 0], points[random, 1], s=4, c=dof[random], cmap="viridis"
+    )
+    plt.colorbar(image, ax=axes[1], fraction=0.046, pad=0.02, label="DOF")
+    for ax, title in zip(axes, ("by family", "by DOF"), strict=True):
+        ax.scatter(
+            points[real, 0], points[real, 1], s=40, marker="x", color="black", label="real robots"
+        )
+        for i in np.flatnonzero(real):
+            ax.annotate(names[i], points[i], fontsize=6, xytext=(3, 3), textcoords="offset points")
+        ax.set_title(f"structure embeddings {title}; real robots labelled", fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    figure.tight_layout()
+    return save_figure(figure, out)
+
+
+def plot_finetuning(results: dict, out: str | Path) -> Path:
+    """FK and IK position errors (medians) on one robot against the number of its poses
+    trained on, fine-tuned vs from scratch. ``results[mode][count][metric]["median"]``."""
+    figure, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+    for ax, key, title in zip(
+        axes, ("fk_position_mm", "ik_position_mm"), ("FK", "IK"), strict=True
+    ):
+        for mode, by_count in results.items():
+            counts = sorted(by_count, key=int)
+            ax.plot(
+                [int(c) for c in counts],
+                [by_count[c][key]["median"] for c in counts],
+                marker="o",
+                label=mode,
+            )
+        ax.set(
+            xscale="log",
+            yscale="log",
+            xlabel="poses of the robot trained on",
+            ylabel=f"{title} median (mm)",
+        )
+        ax.legend(fontsize=8)
+    figure.tight_layout()
+    return save_figure(figure, out)

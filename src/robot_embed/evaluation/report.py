@@ -7,6 +7,7 @@ the figures are PNG files beside them.
 from __future__ import annotations
 
 import html
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -225,8 +226,12 @@ def to_html(items: list[Block]) -> str:
     )
 
 
-def write_report(out: Path, report: dict) -> None:
+def write_report(
+    out: Path, report: dict, build: Callable[[dict], list[Block]] | None = None
+) -> None:
+    """``report.json``, and the Markdown and HTML of the blocks ``build`` makes of it (the
+    paper pipeline's by default)."""
     atomic_write_json(out / "report.json", report)
-    items = blocks(report)
+    items = (build or blocks)(report)
     atomic_write_bytes(out / "report.md", to_markdown(items).encode())
     atomic_write_bytes(out / "report.html", to_html(items).encode())

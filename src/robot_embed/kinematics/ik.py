@@ -48,7 +48,8 @@ def solve_ik(
     Shapes:
         robot: (B,) index into ``group.trees``; targets: (B, 2) metres (planar, primary EE)
             or :class:`IKTargets`; seed: optional (B, J) starting joint positions (learned
-            seeds); random starts otherwise, and for every restart.
+            seeds), used where their task error is below the best random candidate's;
+            random starts otherwise, and for every restart.
         returns :class:`IKResult`: joint positions (B, J), residuals (B,).
     """
     settings = settings or IKSettings()

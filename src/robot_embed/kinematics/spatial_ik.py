@@ -403,13 +403,14 @@ def solve_spatial(
     seed: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """(joint positions (B, J), position error (B,), angle error (B,), iterations (B,)):
-    LM from ``seed`` (or random starts), with up to ``settings.restarts`` random restarts
-    of the samples that stall."""
+    LM from the best of several random starts by the task error, or from ``seed`` where it
+    is closer, with up to ``settings.restarts`` random restarts of the samples that stall."""
     solver = SpatialSolver(group, targets, settings)
     samples = solver.samples(robot, targets)
-    if seed is None:
-        start = solver.random_start(samples, robot, generator)
-    else:
-        start = seed.to(group.dtype).T.contiguous()
+    start = solver.random_start(samples, robot, generator)
+    if seed is not None:  # a seed competes with the random candidates on the task error
+        seed = solver.project(samples, seed.to(group.dtype).T.contiguous())
+        closer = solver.evaluate(samples, seed)[-1] <= solver.evaluate(samples, start)[-1]
+        start = torch.where(closer, seed, start)
     q, pos, ang, iterations = solver.solve(samples, start, generator, robot)
     return q.T.contiguous(), pos, ang, iterations

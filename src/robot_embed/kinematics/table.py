@@ -110,7 +110,8 @@ class FlatTrees:
         q = torch.where(self.joint_column >= 0, q, torch.zeros_like(q))
         mimic = self.mimic_source >= 0
         if bool(mimic.any()):
-            driven = q[self.mimic_source.clamp(min=0)] * self.mimic_multiplier + self.mimic_offset
+            multiplier, offset = self.mimic_multiplier.to(q.dtype), self.mimic_offset.to(q.dtype)
+            driven = q[self.mimic_source.clamp(min=0)] * multiplier + offset
             q = torch.where(mimic, driven, q)
         return q
 

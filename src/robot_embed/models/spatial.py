@@ -2,13 +2,15 @@
 
 The paper's heads read one pooled embedding per robot, so their error grows with the
 chain (the planar larger tree: 2 / 13 / 49 mm for 2 / 3 / 4 joints). Here the tree model's
-FK head predicts each node's *local* transform from that node's states (structure and
-pose encoders) and its features, and composes them along the tree exactly as FK does
-(:func:`~robot_embed.kinematics.fk.compose`): the network learns what one joint does,
-the tree adds them up, for any number of joints or branches. IK keeps the paper's shape:
-targets (laid on the EE nodes of the robot's tree and encoded by message passing) and the
-structure embedding map to a pose embedding that the pose decoder turns into joint
-positions. The MLP baseline reads zero-padded node features and EE slots instead.
+FK head predicts, for each node, the coefficients of a transform that is linear in the
+joint's sin, cos and stroke (:func:`local_transforms`: the form every revolute or prismatic
+joint has) from that node's structure features and states, and composes them along the
+tree exactly as FK does (:func:`~robot_embed.kinematics.fk.compose`): the network learns
+what one joint does, the tree adds them up, for any number of joints or branches. IK keeps
+the paper's shape: targets (laid on the EE nodes of the robot's tree and encoded by message
+passing) and the structure embedding map to a pose embedding that the pose decoder turns
+into joint positions; it is also pulled toward the pose encoder's embedding of the true
+pose. The MLP baseline reads zero-padded node features and EE slots instead.
 
 Every EE has a target position; its orientation is optional (training hides it on half
 the samples, so the model takes either).
@@ -22,7 +24,7 @@ from torch import Tensor, nn
 from robot_embed.batching.tree_batch import TreeBatch, spatial_structure_features
 from robot_embed.configs import EncoderConfig
 from robot_embed.errors import InputError
-from robot_embed.kinematics.fk import batch_first, compose, wrap_angle
+from robot_embed.kinematics.fk import Frames, batch_first, compose, wrap_angle
 from robot_embed.kinematics.table import flat_forward_kinematics
 from robot_embed.models.encoders import TreeEncoder, build_decoder, build_encoder
 from robot_embed.models.message_passing import mlp
@@ -31,6 +33,30 @@ from robot_embed.models.objectives import features_to_angles
 #: Per EE target: position (3), the first two columns of its rotation (6), has_rotation (1).
 TARGET_FEATURES = 10
 _IDENTITY6 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
+#: Per node FK coefficients: three 3x3 matrices (rotation = M0 + sin q M1 + cos q M2) and
+#: two translations (t = v0 + stroke v1).
+_LOCAL = 33
+#: Weight of IK's pose-embedding term beside its angle and EE terms.
+LATENT_WEIGHT = 0.1
+
+
+def local_transforms(coefficients: Tensor, pose_x: Tensor) -> tuple[Tensor, Tensor]:
+    """Each node's local transform from its FK coefficients (N, 33) and pose features
+    (N, 3: sin, cos, stroke): rotation (N, 3, 3), translation (N, 3).
+
+    A revolute joint of axis ``a`` (skew matrix K) behind a fixed rotation R0 turns by
+    R0 (I + K^2) + sin q R0 K - cos q R0 K^2 and a prismatic one moves by t0 + q R0 a, so
+    with coefficients that depend on the structure alone this form is exact for every
+    joint type; the network learns them, and the rotation is made orthonormal from its
+    first two columns. M0 is predicted as a residual of the identity.
+    """
+    n = coefficients.shape[0]
+    m = coefficients[:, :27].view(n, 3, 3, 3)
+    sin, cos, stroke = pose_x[:, 0, None, None], pose_x[:, 1, None, None], pose_x[:, 2, None]
+    eye = torch.eye(3, dtype=coefficients.dtype, device=coefficients.device)
+    rotation = eye + m[:, 0] + sin * m[:, 1] + cos * m[:, 2]
+    translation = coefficients[:, 27:30] + stroke * coefficients[:, 30:33]
+    return rotation_from_6d(columns6(rotation)), translation
 
 
 def rotation_from_6d(values: Tensor) -> Tensor:
@@ -99,12 +125,14 @@ class SpatialMultiTaskModel(nn.Module):
         self.pose_encoder = build_encoder(pose)
         n_struct = structure.n_features
         if self.tree:
-            node_in = (
-                n_struct + pose.n_features + structure.hidden_dim + pose.hidden_dim + d_s + d_p
-            )
-            self.fk_head = mlp([node_in, width, width, 9])
+            self.fk_head = mlp([n_struct + structure.hidden_dim + d_s, width, width, _LOCAL])
             self.target_encoder = TreeEncoder(structure, n_struct + TARGET_FEATURES)
-            self.pose_decoder = build_decoder(pose, context=n_struct)
+            # The decoder reads each node's structure features and its state in the target
+            # encoder (the targets laid on the EEs, spread through the tree).
+            self.pose_decoder = build_decoder(pose, context=n_struct + structure.hidden_dim)
+            # The tree's FK reads joint positions directly, so nothing here trains the pose
+            # encoder: it stays as pretrained, and IK's embedding is pulled toward it.
+            self.pose_encoder.requires_grad_(False)
         else:
             self.fk_head = mlp([d_s + d_p, width, width, 9 * max_end_effectors])
             self.target_encoder = mlp([TARGET_FEATURES * max_end_effectors, width, d_s])
@@ -138,50 +166,74 @@ class SpatialMultiTaskModel(nn.Module):
         ``z_structure`` (B, D_s) per pose tree; ``node_map`` (N,) the row of each pose node
         in the structure batch's nodes (its node states ``structure_nodes``).
         """
-        self._check_slots(pose_batch)
-        flat = pose_batch.flat
+        ee = pose_batch.flat.ee
         if not self.tree:
-            z_pose = self.pose_encoder(pose_batch)
-            slots = self.fk_head(torch.cat([z_structure, z_pose], -1)).view(-1, self.max_ee, 9)
-            out = slots[flat.ee_graph, ee_rank(pose_batch)]
-            bias = out.new_tensor(_IDENTITY6)
-            return out[:, 6:], rotation_from_6d(out[:, :6] + bias)
+            return self._mlp_forward_kinematics(z_structure, pose_batch)
+        frames = self.node_frames(z_structure, structure_nodes, node_map, pose_batch)
+        return frames.position[ee], frames.rotation[ee]
+
+    def _mlp_forward_kinematics(
+        self, z_structure: Tensor, pose_batch: TreeBatch
+    ) -> tuple[Tensor, Tensor]:
+        """The MLP baseline's EE poses: one slot per EE from both embeddings."""
+        self._check_slots(pose_batch)
+        z_pose = self.pose_encoder(pose_batch)
+        slots = self.fk_head(torch.cat([z_structure, z_pose], -1)).view(-1, self.max_ee, 9)
+        out = slots[pose_batch.flat.ee_graph, ee_rank(pose_batch)]
+        return out[:, 6:], rotation_from_6d(out[:, :6] + out.new_tensor(_IDENTITY6))
+
+    def node_frames(
+        self,
+        z_structure: Tensor,
+        structure_nodes: Tensor | None,
+        node_map: Tensor,
+        pose_batch: TreeBatch,
+    ) -> Frames:
+        """The tree model's predicted frame of every node of ``pose_batch`` (arguments as
+        :meth:`forward_kinematics`): learned local transforms composed along the tree."""
         assert structure_nodes is not None
-        z_pose, pose_nodes = self.pose_encoder.encode(pose_batch)
-        node_input = torch.cat(
-            [
-                spatial_structure_features(flat, pose_batch.x.dtype),
-                pose_batch.x,
-                structure_nodes[node_map],
-                pose_nodes,
-                z_structure[flat.graph],
-                z_pose[flat.graph],
-            ],
-            -1,
+        flat = pose_batch.flat
+        coefficients = self.fk_head(
+            torch.cat(
+                [
+                    spatial_structure_features(flat, pose_batch.x.dtype),
+                    structure_nodes[node_map],
+                    z_structure[flat.graph],
+                ],
+                -1,
+            )
         )
-        local = self.fk_head(node_input)  # (N, 9): a local rotation (6-D) and translation
-        rotation = rotation_from_6d(local[:, :6] + local.new_tensor(_IDENTITY6))
-        frames = batch_first(*compose(rotation.permute(1, 2, 0), local[:, 6:].T, flat.layout))
-        return frames.position[flat.ee], frames.rotation[flat.ee]
+        rotation, translation = local_transforms(coefficients, pose_batch.x)
+        return batch_first(*compose(rotation.permute(1, 2, 0), translation.T, flat.layout))
 
     def inverse_kinematics(
         self, z_structure: Tensor, targets: EETargets, pose_batch: TreeBatch
     ) -> Tensor:
         """Predicted pose features (N, F_p) that put every EE of ``pose_batch`` on its target
         (the pose batch gives the trees; its own features are not read)."""
+        return self._inverse(z_structure, targets, pose_batch)[0]
+
+    def _inverse(
+        self, z_structure: Tensor, targets: EETargets, pose_batch: TreeBatch
+    ) -> tuple[Tensor, Tensor]:
+        """(pose features (N, F_p), the pose embedding they decode from (B, D_p))."""
         self._check_slots(pose_batch)
         flat = pose_batch.flat
         structure_x = spatial_structure_features(flat, z_structure.dtype)
         if self.tree:
             laid = structure_x.new_zeros((pose_batch.num_nodes, TARGET_FEATURES))
             laid[flat.ee] = targets.features().to(laid.dtype)
-            z_target = self.target_encoder(pose_batch.with_x(torch.cat([structure_x, laid], -1)))
-        else:
-            slots = structure_x.new_zeros((pose_batch.num_graphs, self.max_ee, TARGET_FEATURES))
-            slots[flat.ee_graph, ee_rank(pose_batch)] = targets.features().to(slots.dtype)
-            z_target = self.target_encoder(slots.flatten(1))
+            z_target, states = self.target_encoder.encode(
+                pose_batch.with_x(torch.cat([structure_x, laid], -1))
+            )
+            z_pose = self.ik_head(torch.cat([z_structure, z_target], -1))
+            context = torch.cat([structure_x, states], -1)
+            return self.pose_decoder(z_pose, pose_batch, context), z_pose
+        slots = structure_x.new_zeros((pose_batch.num_graphs, self.max_ee, TARGET_FEATURES))
+        slots[flat.ee_graph, ee_rank(pose_batch)] = targets.features().to(slots.dtype)
+        z_target = self.target_encoder(slots.flatten(1))
         z_pose = self.ik_head(torch.cat([z_structure, z_target], -1))
-        return self.pose_decoder(z_pose, pose_batch, structure_x if self.tree else None)
+        return self.pose_decoder(z_pose, pose_batch), z_pose
 
     # ------------------------------------------------------------------ objective
     def forward(
@@ -196,13 +248,30 @@ class SpatialMultiTaskModel(nn.Module):
         z_unique, nodes = self.embed_structures(structure_batch)
         z_structure = z_unique[inverse]
         node_map = structure_batch.root[inverse][pose_batch.graph] + pose_batch.local
-        fk_position, fk_rotation = self.forward_kinematics(z_structure, nodes, node_map, pose_batch)
-        fk_pos = (fk_position - targets.position).abs().mean()
-        fk_rot = (columns6(fk_rotation) - columns6(targets.rotation)).abs().mean()
-        features = self.inverse_kinematics(z_structure, targets, pose_batch)
-        predicted = features_to_angles(features, "pose_spatial", pose_batch)
         flat = pose_batch.flat
         joints = flat.joint_column >= 0
+        if self.tree:
+            # Every link's frame is supervised, not only the EEs': each joint's transform
+            # gets its own signal (exact FK of the true pose gives the frames).
+            frames = self.node_frames(z_structure, nodes, node_map, pose_batch)
+            with torch.no_grad():
+                q = torch.where(joints, true_positions, torch.zeros_like(true_positions))
+                exact = flat_forward_kinematics(flat, q.to(frames.position.dtype))
+            fk_loss = (frames.position - exact.position).abs().mean()
+            fk_loss = fk_loss + (columns6(frames.rotation) - columns6(exact.rotation)).abs().mean()
+            fk_position, fk_rotation = frames.position[flat.ee], frames.rotation[flat.ee]
+        else:
+            fk_position, fk_rotation = self._mlp_forward_kinematics(z_structure, pose_batch)
+        fk_pos = (fk_position - targets.position).abs().mean()
+        fk_rot = (columns6(fk_rotation) - columns6(targets.rotation)).abs().mean()
+        if not self.tree:
+            fk_loss = fk_pos + fk_rot
+        features, z_predicted = self._inverse(z_structure, targets, pose_batch)
+        # IK predicts the pose embedding that the pose encoder gives the true pose (the
+        # paper's IK in embedding space); this also trains the pose encoder, which the
+        # tree's FK head does not read.
+        latent = (z_predicted - self.pose_encoder(pose_batch)).abs().mean()
+        predicted = features_to_angles(features, "pose_spatial", pose_batch)
         difference = torch.where(
             flat.rotates, wrap_angle(predicted - true_positions), predicted - true_positions
         )
@@ -218,11 +287,12 @@ class SpatialMultiTaskModel(nn.Module):
             self.ik_loss
         ]
         w_fk, w_ik = self.weights
-        loss = w_fk * (fk_pos + fk_rot) + w_ik * ik
+        loss = w_fk * fk_loss + w_ik * (ik + LATENT_WEIGHT * latent)
         return loss, {
             "loss": loss.item(),
             "fk_mae_m": fk_pos.item(),
             "fk_rotation_mae": fk_rot.item(),
             "ik_angle_mae_rad": ik_angles.item(),
             "ik_ee_mae_m": ik_ee.item(),
+            "ik_latent_mae": latent.item(),
         }

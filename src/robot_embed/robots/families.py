@@ -20,12 +20,17 @@ spatial families' ranges are read off the real robots that ``pybullet_data`` shi
   hip pitch about y and knee about y with thigh and shin of 12–35 cm, like the A1
   (0.2/0.2 m, hip ±46°, knee −154…−52°), Laikago and Mini Cheetah; legs at the corners of
   a 20–60 × 8–30 cm body (two legs: a biped's hips; three: a tripod).
+
+Each sampled robot is then written in random joint frames (:func:`reframe`): the same
+motion, other URDF conventions (axes along x, y or z of either sign, frames turned by 90°
+or 180°, sometimes by any angle), as real files differ in them.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
@@ -208,4 +213,46 @@ def sample_family(
     """``count`` robots of a spatial ``family`` with ``size`` joints (arm), fingers (hand)
     or legs (legged), named ``{family}{size}_{id}``."""
     sampler = FAMILY_SAMPLERS[family]
-    return [sampler(size, rng, f"{family}{size}_{first_id + k}") for k in range(count)]
+    return [
+        reframe(sampler(size, rng, f"{family}{size}_{first_id + k}"), rng) for k in range(count)
+    ]
+
+
+def _axis_aligned_rotations() -> np.ndarray:
+    """(24, 3, 3) every rotation that maps the axes onto the axes (signed permutations)."""
+    out = []
+    for order in ((0, 1, 2), (0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0)):
+        for signs in np.ndindex(2, 2, 2):
+            m = np.eye(3)[list(order)] * (1 - 2 * np.asarray(signs))[:, None]
+            if np.linalg.det(m) > 0:
+                out.append(m)
+    return np.stack(out)
+
+
+_AXIS_ALIGNED = _axis_aligned_rotations()
+
+
+def reframe(tree: KinematicTree, rng: np.random.Generator, share: float = 0.75) -> KinematicTree:
+    """The same robot written in other joint frames, as URDF authors do (the iiwa turns its
+    frames by 180° about z, Laikago's joints turn about x and -z, Panda's fingers sit 45°
+    off): a share of the nodes get a random axis-aligned frame C (some also turned by a
+    random angle about one axis), and the node's origin, rotation and axis are rewritten so
+    that every link moves exactly as before (world frame W_i becomes W_i C_i; positions,
+    and so the EE positions, are unchanged; EE orientations turn by their C)."""
+    n = tree.n_nodes
+    frames = np.repeat(np.eye(3)[None], n, axis=0)
+    for i in np.nonzero(rng.random(n) < share)[0]:
+        frames[i] = _AXIS_ALIGNED[rng.integers(len(_AXIS_ALIGNED))]
+        if rng.random() < 0.2:
+            frames[i] = frames[i] @ rpy_to_matrix(
+                *(np.eye(3)[rng.integers(3)] * rng.uniform(-math.pi, math.pi))
+            )
+    parent = np.where(tree.parents >= 0, tree.parents, 0)
+    before = np.where((tree.parents >= 0)[:, None, None], frames[parent], np.eye(3))
+    transpose = before.transpose(0, 2, 1)
+    return replace(
+        tree,
+        origin_xyz=np.einsum("nij,nj->ni", transpose, tree.origin_xyz),
+        origin_rotation=transpose @ tree.origin_rotation @ frames,
+        axis=np.einsum("nji,nj->ni", frames, tree.axis),
+    )

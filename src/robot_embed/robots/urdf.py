@@ -5,9 +5,11 @@ Import (:func:`parse_urdf`, :func:`read_urdf`):
 - the root link is the fixed base; fixed joints are merged by composing their
   transforms, so the tree holds movable joints (revolute, continuous, prismatic) and EE
   leaves only; a base with several movable children becomes a ``none`` root node;
-- end effectors are the leaf links after merging (links that no joint moves are part of
-  the base and dropped), or the links named by ``end_effectors``; branches that lead to
-  no end effector are pruned;
+- end effectors are the leaf links after merging, or the links named by
+  ``end_effectors``; links that no joint moves are part of the base, and a leaf with a
+  shape fixed to a link whose joint moves further joints (a quadruped's shoulder cover)
+  is part of that body; a bare frame there (the Panda's grasp target) stays an EE;
+  branches that lead to no end effector are pruned;
 - axes are normalised (real files carry ``0 -1 6e-17``); a fixed joint's axis is ignored;
 - mimic joints are modelled as driven by their master (``q = m · q_master + offset``), as
   Pinocchio and the real mechanisms do: refusing them would turn away the Franka Panda;
@@ -336,7 +338,14 @@ def parse_urdf(
     if len(roots) != 1:
         shown = ", ".join(repr(printable(r)) for r in roots[:5])
         raise InputError(f"{source}: expected one root link, found {len(roots)}: {shown}")
-    return _assemble(root.get("name") or "robot", roots[0], links, joints, source, end_effectors)
+    shaped = {
+        str(e.get("name"))
+        for e in root.findall("link")
+        if e.find("visual") is not None or e.find("collision") is not None
+    }
+    return _assemble(
+        root.get("name") or "robot", roots[0], links, joints, source, end_effectors, shaped
+    )
 
 
 class _Node:
@@ -355,7 +364,10 @@ def _assemble(
     joints: list[_Joint],
     source: str,
     end_effectors: Sequence[str],
+    shaped: set[str],
 ) -> KinematicTree:
+    """The tree of the parsed file: fixed joints merged, EEs chosen (``shaped``: the links
+    with a visual or collision), pre-order."""
     by_parent: dict[str, list[_Joint]] = {}
     for joint in joints:
         by_parent.setdefault(str(joint.parent), []).append(joint)
@@ -396,8 +408,18 @@ def _assemble(
                     "no joint moves it"
                 )
     else:
+        # Leaf links; but a leaf with a shape (visual or collision), fixed to a link whose
+        # joint moves further joints, is part of that body (a quadruped's shoulder cover),
+        # while a bare frame there is a tool point (the Panda's grasp target).
         has_child = {str(j.parent) for j in joints}
-        chosen = [link for link in links if link not in has_child and frame[link][0] >= 0]
+        moves_more = {n.parent for n in nodes}
+        chosen = [
+            link
+            for link in links
+            if link not in has_child
+            and frame[link][0] >= 0
+            and not (frame[link][0] in moves_more and link in shaped)
+        ]
     nodes += [_Node(frame[link][0], frame[link][1], frame[link][2], None, link) for link in chosen]
     return _tree(name, base, _preorder(nodes, len(nodes) - len(chosen), base), source)
 

@@ -1,0 +1,462 @@
+"""`robot-embed reproduce --preset spatial`: embeddings and learned FK/IK of spatial robots,
+judged on the real robots of ``pybullet_data`` that no run trained on.
+
+generate (arms 3-7 joints, hands and legged bodies of 2-4 chains; and every real arm,
+hand and legged robot, held out) → pretrain (structure and pose, FB) → multi-task
+training (tree and MLP) → evaluation (in-family held-out robots, every real robot zero-
+shot) → IK from learned vs random seeds → fine-tuning on a real arm (vs from scratch) →
+t-SNE of structure embeddings with the real robots among the random ones → report; the
+full preset also ships its tree run inside the package (``robot_embed/pretrained``).
+
+Resumable like the paper pipeline: each stage is recorded in ``DIR/stages.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from robot_embed.batching.tree_batch import StructureTable
+from robot_embed.configs import (
+    SPATIAL_PRESETS,
+    EncoderConfig,
+    GenerateConfig,
+    RunConfig,
+    SpatialPreset,
+)
+from robot_embed.data.dataset import load_dataset, read_manifest
+from robot_embed.data.generate import generate_dataset
+from robot_embed.errors import InputError
+from robot_embed.evaluation import figures
+from robot_embed.evaluation.embeddings import tsne
+from robot_embed.evaluation.ik_seeds import compare_seeds
+from robot_embed.evaluation.metrics import evaluate_run
+from robot_embed.evaluation.report import Block, write_report
+from robot_embed.io import atomic_write_json
+from robot_embed.kinematics.ik_setup import IKSettings
+from robot_embed.pretrained import PRETRAINED, REFERENCES, References
+from robot_embed.reproduce import Stages, package_versions, prepare_out
+from robot_embed.robots import read_urdf
+from robot_embed.robots.real import (
+    JUDGED,
+    REAL_ROBOTS,
+    pybullet_data_path,
+    real_robot_files,
+    robot_label,
+)
+from robot_embed.runs import load_run
+from robot_embed.training.loop import train
+
+#: The runs of :func:`plan`, in the order they are trained.
+RUN_NAMES = ("pretrain-structure-fb", "pretrain-pose-fb", "train-tree", "train-mlp")
+#: The real arm that fine-tuning adapts to.
+FINETUNE_ROBOT = "kuka_iiwa/model.urdf"
+
+
+def _encoder(preset: SpatialPreset, kind: str, target: str, max_nodes: int) -> EncoderConfig:
+    return EncoderConfig(
+        kind=kind,
+        target=target,
+        features="spatial",
+        hidden_dim=preset.hidden,
+        embedding_dim=preset.embedding,
+        rounds=preset.rounds,
+        max_nodes=max_nodes,
+    )
+
+
+def plan(
+    preset: SpatialPreset, data: Path, runs: Path, seed: int, manifest: dict
+) -> dict[str, RunConfig]:
+    """Every run by name, in the order they are trained."""
+    nodes, ees = int(manifest["max_nodes"]), int(manifest["max_end_effectors"])
+    common = {
+        "data": str(data),
+        "lr": preset.lr,
+        "batch_size": preset.batch,
+        "seed": seed,
+        "eval_samples": 4000,
+    }
+    out: dict[str, RunConfig] = {}
+    for target in ("structure", "pose"):
+        encoder = _encoder(preset, "tree", target, nodes)
+        out[f"pretrain-{target}-fb"] = RunConfig(
+            stage="pretrain", task="fb", steps=preset.pretrain_steps, **{target: encoder}, **common
+        )
+    training = {
+        "ik_loss": "both",
+        "w_fk": 1.0,
+        "w_ik": 1.0,
+        "lr_schedule": "cosine",
+        "max_end_effectors": ees,
+    }
+    out["train-tree"] = RunConfig(
+        stage="train",
+        structure=_encoder(preset, "tree", "structure", nodes),
+        pose=_encoder(preset, "tree", "pose", nodes),
+        structure_encoder_run=str(runs / "pretrain-structure-fb"),
+        pose_encoder_run=str(runs / "pretrain-pose-fb"),
+        steps=preset.mtl_steps,
+        **training,
+        **common,
+    )
+    out["train-mlp"] = RunConfig(
+        stage="train",
+        structure=_encoder(preset, "mlp", "structure", nodes),
+        pose=_encoder(preset, "mlp", "pose", nodes),
+        steps=preset.baseline_steps,
+        **training,
+        **common,
+    )
+    return out
+
+
+def _summaries(metrics: dict) -> dict:
+    """The medians and p90s of a spatial evaluation, overall and by robot."""
+    keys = ("fk_position_mm", "fk_rotation_deg", "ik_position_mm", "ik_rotation_deg")
+    if "not_applicable" in metrics:
+        return metrics
+    return {
+        "overall": {k: metrics[k]["overall"] for k in keys},
+        "by_family": {k: metrics[k]["by_family"] for k in keys},
+        "by_robot": {k: metrics[k]["by_robot"] for k in keys},
+    }
+
+
+def _evaluate(out: Path, runs: Path, data: Path, real: Path) -> dict:
+    results: dict = {}
+    for name in ("train-tree", "train-mlp"):
+        run = runs / name
+        entry = {
+            "seen_robots": _summaries(
+                evaluate_run(run, data, "test", "train", run / "metrics.json")
+            ),
+            "heldout_robots": _summaries(
+                evaluate_run(run, data, "all", "test", run / "metrics_heldout.json")
+            ),
+        }
+        try:
+            entry["real_robots"] = _summaries(
+                evaluate_run(run, real, "all", "all", run / "metrics_real.json")
+            )
+        except InputError as error:  # the MLP refuses robots larger than it was built for
+            entry["real_robots"] = {"not_applicable": str(error)}
+        results[name] = entry
+    atomic_write_json(out / "evaluation.json", results)
+    return results
+
+
+def _seeding(out: Path, runs: Path, data_dir: Path, preset: SpatialPreset, seed: int) -> dict:
+    run = load_run(runs / "train-tree", "cpu")
+    data = load_dataset(data_dir)
+    settings = IKSettings()
+    results: dict = {}
+    heldout = [t for t, held in zip(data.trees, data.structure_test.tolist(), strict=True) if held]
+    arms = [
+        t for t, f in zip(data.trees, data.families, strict=True) if f == "arm" and t in heldout
+    ][:8]
+    for tree in arms:
+        results[f"in-family {tree.name}"] = compare_seeds(
+            run, tree, preset.ik_targets, seed, settings
+        )
+    for path in real_robot_files(("arm",)):
+        tree = read_urdf(path)
+        results[robot_label(path)] = compare_seeds(run, tree, preset.ik_targets, seed, settings)
+    atomic_write_json(out / "ik_seeds.json", results)
+    return results
+
+
+def _finetune(out: Path, runs: Path, preset: SpatialPreset, seed: int, workers: int) -> dict:
+    """Error on one real arm vs the number of its poses trained on: fine-tuned from the
+    tree run, or trained from scratch with the same steps."""
+    urdf = str(pybullet_data_path() / FINETUNE_ROBOT)
+    test_dir = out / "finetune" / "test"
+    generate_dataset(
+        test_dir, GenerateConfig(urdf=(urdf,), poses_per_robot=2000, seed=seed + 7), workers
+    )
+    base = load_run(runs / "train-tree", "cpu").config
+    results: dict = {}
+    for count in preset.finetune_poses:
+        data = out / "finetune" / f"data-{count}"
+        generate_dataset(
+            data, GenerateConfig(urdf=(urdf,), poses_per_robot=count, seed=seed + 3), workers
+        )
+        for mode in ("finetuned", "scratch"):
+            config = replace(
+                base,
+                data=str(data),
+                steps=preset.finetune_steps,
+                structure_encoder_run=None,
+                pose_encoder_run=None,
+                init_run=str(runs / "train-tree") if mode == "finetuned" else None,
+                data_id=None,
+            )
+            run = out / "finetune" / f"{mode}-{count}"
+            train(config, run, resume=(run / "config.json").exists(), progress=False)
+            metrics = evaluate_run(run, test_dir, "all", "all", run / "metrics_test.json")
+            results.setdefault(mode, {})[str(count)] = _summaries(metrics)["overall"]
+    atomic_write_json(out / "finetune.json", results)
+    figures.plot_finetuning(results, out / "finetuning.png")
+    return results
+
+
+def _embeddings(
+    out: Path, runs: Path, data_dir: Path, real_dir: Path, preset: SpatialPreset, seed: int
+) -> dict:
+    """Embed every robot (training and real), write the references the package ships, the
+    t-SNE map, and each real robot's nearest training robots."""
+    run = load_run(runs / "train-tree", "cpu")
+    data, real = load_dataset(data_dir), load_dataset(real_dir)
+    z = run.embed_table(
+        StructureTable(data.trees), torch.arange(len(data.trees)), "structure"
+    ).numpy()
+    z_real = run.embed_table(
+        StructureTable(real.trees), torch.arange(len(real.trees)), "structure"
+    ).numpy()
+    references = References(
+        names=[t.name for t in data.trees] + [t.name for t in real.trees],
+        families=list(data.families) + [_kind(t.name) for t in real.trees],
+        sources=["train"] * len(data.trees) + ["real"] * len(real.trees),
+        embedding=np.concatenate([z, z_real]),
+    )
+    references.write(runs / "train-tree" / REFERENCES)
+    # Every real robot on the map, among at most tsne_points random ones.
+    rng = np.random.default_rng(seed)
+    keep = max(preset.tsne_points - len(z_real), 0)
+    random_rows = np.sort(rng.permutation(len(z))[:keep])
+    rows = np.concatenate([random_rows, len(z) + np.arange(len(z_real))])
+    _, points = tsne(references.embedding[rows], seed, max_points=rows.size)
+    dof = np.asarray([t.n_joints for t in data.trees] + [t.n_joints for t in real.trees])
+    names = [references.names[r] for r in rows]
+    figures.plot_structure_map(
+        points,
+        np.asarray(references.families)[rows],
+        dof[rows],
+        rows >= len(z),
+        names,
+        out / "structure_map.png",
+    )
+    nearest = {
+        name: references.nearest(row, "train", 3)
+        for name, row in zip(references.names[len(z) :], z_real, strict=True)
+    }
+    atomic_write_json(out / "nearest.json", nearest)
+    return nearest
+
+
+def _kind(label: str) -> str:
+    """The kind (arm, hand, legged) of a real robot by its label."""
+    root = pybullet_data_path()
+    for kind, files in REAL_ROBOTS.items():
+        if any(robot_label(root / f) == label for f in files):
+            return kind
+    return "real"
+
+
+def _ship(runs: Path) -> None:
+    """Copy the tree run (config, checkpoint, references) into the package."""
+    source = runs / "train-tree"
+    staging = PRETRAINED.with_name(".spatial.tmp")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    shutil.copy2(source / "config.json", staging / "config.json")
+    shutil.copy2(source / REFERENCES, staging / REFERENCES)
+    shutil.copytree(source / "checkpoint", staging / "checkpoint")
+    shutil.rmtree(PRETRAINED, ignore_errors=True)
+    staging.rename(PRETRAINED)
+
+
+def reproduce_spatial(preset_name: str, out: str | Path, seed: int = 0, workers: int = 2) -> dict:
+    """Run the spatial pipeline into ``out``; returns the report's numbers."""
+    preset, out = SPATIAL_PRESETS[preset_name], Path(out)
+    prepare_out(out)
+    data_dir, real_dir, runs = out / "data", out / "data_real", out / "runs"
+    family = GenerateConfig(
+        family="spatial",
+        robots_per_joint=preset.robots_per_size,
+        poses_per_robot=preset.poses_per_robot,
+        seed=seed,
+    )
+    real = GenerateConfig(
+        urdf=tuple(str(p) for p in real_robot_files(JUDGED)),
+        poses_per_robot=preset.real_poses,
+        seed=seed + 1,
+    )
+    results: dict = {}
+    planned: dict[str, RunConfig] = {}
+
+    def run_config(name: str) -> RunConfig:
+        """The run's config, planned once the dataset (its tree sizes) exists."""
+        if not planned:
+            planned.update(plan(preset, data_dir, runs, seed, read_manifest(data_dir)))
+        return planned[name]
+
+    def train_run(name: str) -> None:
+        resume = (runs / name / "config.json").exists()
+        train(run_config(name), runs / name, resume=resume, progress=False)
+
+    def curves() -> None:
+        compared = {"tree": runs / "train-tree", "MLP": runs / "train-mlp"}
+        panels = [
+            ("(a) FK position", "fk_mae_m", compared),
+            ("(b) IK through FK", "ik_ee_mae_m", compared),
+        ]
+        figures.plot_learning_curves(panels, out / "learning_curves.png")
+
+    work: list[tuple[str, Callable[[], object]]] = [
+        ("generate spatial families", lambda: generate_dataset(data_dir, family, workers)),
+        ("generate real robots (held out)", lambda: generate_dataset(real_dir, real, workers)),
+        *((name, lambda n=name: train_run(n)) for name in RUN_NAMES),
+        ("evaluate", lambda: results.update(evaluation=_evaluate(out, runs, data_dir, real_dir))),
+        (
+            "IK from learned seeds",
+            lambda: results.update(seeding=_seeding(out, runs, data_dir, preset, seed)),
+        ),
+        (
+            "fine-tuning on a real arm",
+            lambda: results.update(finetune=_finetune(out, runs, preset, seed, workers)),
+        ),
+        (
+            "embeddings and t-SNE",
+            lambda: results.update(
+                nearest=_embeddings(out, runs, data_dir, real_dir, preset, seed)
+            ),
+        ),
+        ("learning curves", curves),
+    ]
+    if preset.ship:
+        work.append(("ship the tree run in the package", lambda: _ship(runs)))
+    stages = Stages(out, preset_name, seed)
+    for number, (name, step) in enumerate(work, start=1):
+        stages.run(name, step, len(work), number)
+    for key, name in (
+        ("evaluation", "evaluation.json"),
+        ("seeding", "ik_seeds.json"),
+        ("finetune", "finetune.json"),
+        ("nearest", "nearest.json"),
+    ):
+        if key not in results:  # done by an earlier, interrupted invocation
+            results[key] = json.loads((out / name).read_text())
+    report = {
+        "preset": preset_name,
+        "seed": seed,
+        "versions": package_versions(),
+        "dataset": {k: read_manifest(data_dir)[k] for k in ("n_structures", "n_poses", "config")},
+        "real_robots": [robot_label(p) for p in real_robot_files(JUDGED)],
+        "runs": {name: run_config(name).to_json() for name in RUN_NAMES},
+        **results,
+        "wall_seconds": stages.seconds,
+    }
+    write_report(out, report, spatial_blocks)
+    return report
+
+
+_ERRORS = ("fk_position_mm", "fk_rotation_deg", "ik_position_mm", "ik_rotation_deg")
+_ERROR_HEADERS = ["FK pos (mm)", "FK rot (deg)", "IK pos (mm)", "IK rot (deg)"]
+
+
+def _medians(by_key: dict, *index: str) -> list[str]:
+    """The four error medians of one entry (``by_key[error][*index]``), formatted."""
+    out = []
+    for error in _ERRORS:
+        entry = by_key[error]
+        for key in index:
+            entry = entry[key]
+        out.append(f"{entry['median']:.1f}")
+    return out
+
+
+def _seed_row(name: str, result: dict) -> list[str]:
+    cells = [name]
+    for start in ("random", "learned"):
+        r = result[start]
+        cells += [f"{r['solved']:.1%}", f"{r['mean_iterations']:.1f}", f"{r['seconds']:.2f}"]
+    return cells
+
+
+def spatial_blocks(report: dict) -> list[Block]:
+    """The spatial report: errors per run and kind of robot, per real robot, IK seeding,
+    fine-tuning, embeddings, wall time."""
+    ev = report["evaluation"]
+    rows = []
+    for name, entry in ev.items():
+        for where, label in (
+            ("seen_robots", "seen robots, test poses"),
+            ("heldout_robots", "held-out robots"),
+            ("real_robots", "real robots (zero-shot)"),
+        ):
+            m = entry[where]
+            medians = ["n/a"] * 4 if "not_applicable" in m else _medians(m["overall"])
+            rows.append([name, label, *medians])
+    tree = ev["train-tree"]
+    real = tree["real_robots"]["by_robot"]
+    per_robot = [[r, _kind(r), *_medians(real, r)] for r in real["fk_position_mm"]]
+    held = tree["heldout_robots"]["by_family"]
+    families = [[f, *_medians(held, f)] for f in held["fk_position_mm"]]
+    seeding = [_seed_row(name, r) for name, r in report["seeding"].items()]
+    finetune = [
+        [mode, count, *_medians(m)]
+        for mode, by_count in report["finetune"].items()
+        for count, m in by_count.items()
+    ]
+    nearest = [
+        [robot, ", ".join(f"{name} ({d:.2f})" for name, d in near)]
+        for robot, near in report["nearest"].items()
+    ]
+    wall, data = report["wall_seconds"], report["dataset"]
+    summary = (
+        f"Seed {report['seed']}; {data['n_structures']:,} random robots (arms, hands, legged), "
+        f"{data['n_poses']:,} poses; {len(report['real_robots'])} real robots held out of all "
+        f"training; {sum(wall.values()) / 60:.1f} min in all."
+    )
+    seed_headers = ["robots", "random: solved", "iterations", "s"]
+    seed_headers += ["learned: solved", "iterations", "s"]
+    return [
+        ("h1", f"robot-embed spatial report ({report['preset']} preset)"),
+        ("p", summary),
+        ("h2", "FK and IK of every end effector (medians)"),
+        (
+            "p",
+            "FK: the model's EE pose against the exact one. IK: the exact FK of the model's "
+            "joint positions against the target pose (position and orientation given).",
+        ),
+        ("table", ["model", "robots", *_ERROR_HEADERS], rows),
+        ("h3", "Held-out robots of the training families"),
+        ("table", ["family", *_ERROR_HEADERS], families),
+        ("h3", "Every real robot, zero-shot (tree model)"),
+        ("table", ["robot", "kind", *_ERROR_HEADERS], per_robot),
+        ("h2", "Exact IK from learned seeds"),
+        (
+            "p",
+            "The same full-pose targets and the same LM solver (1e-6 m, 1e-6 rad), from random "
+            "starts or from the model's IK; wall time includes the network.",
+        ),
+        ("table", seed_headers, seeding),
+        ("h2", "Fine-tuning on a real arm"),
+        (
+            "img",
+            "finetuning.png",
+            f"Errors on {FINETUNE_ROBOT} against the number of its poses trained on.",
+        ),
+        ("table", ["start", "poses", *_ERROR_HEADERS], finetune),
+        ("h2", "Structure embeddings"),
+        (
+            "img",
+            "structure_map.png",
+            "t-SNE of structure embeddings: random robots by family and by DOF, "
+            "real robots labelled.",
+        ),
+        ("h3", "Nearest training robots of each real robot"),
+        ("table", ["real robot", "nearest (distance)"], nearest),
+        ("img", "learning_curves.png", "Learning curves of the multi-task runs."),
+        ("h2", "Wall time per stage"),
+        ("table", ["stage", "seconds"], [[k, f"{v:.1f}"] for k, v in wall.items()]),
+        ("h2", "Versions"),
+        ("table", ["package", "version"], [[k, v] for k, v in report["versions"].items()]),
+    ]

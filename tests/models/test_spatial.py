@@ -1,0 +1,110 @@
+import numpy as np
+import pytest
+import torch
+
+from robot_embed.batching.tree_batch import StructureTable
+from robot_embed.configs import EncoderConfig
+from robot_embed.data import load_dataset
+from robot_embed.errors import InputError
+from robot_embed.kinematics.fk import batch_first, compose
+from robot_embed.kinematics.table import flat_forward_kinematics
+from robot_embed.models.spatial import (
+    SpatialMultiTaskModel,
+    columns6,
+    local_transforms,
+    rotation_from_6d,
+)
+from robot_embed.robots import read_urdf
+from robot_embed.robots.families import random_arm, random_hand, random_legged
+from robot_embed.training.loop import Samples
+from tests.conftest import pybullet_data_path, random_positions, spatial_config
+
+
+def _skew(a: torch.Tensor) -> torch.Tensor:
+    k = torch.zeros(*a.shape[:-1], 3, 3, dtype=a.dtype)
+    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -a[..., 2], a[..., 1], -a[..., 0]
+    return k - k.transpose(-1, -2)
+
+
+def _exact_coefficients(flat) -> torch.Tensor:
+    """The coefficients that make :func:`local_transforms` each joint's exact transform."""
+    r0, a, xyz = flat.origin_rotation, flat.axis, flat.origin_xyz
+    k = _skew(a)
+    eye = torch.eye(3, dtype=r0.dtype).expand_as(r0)
+    turns = flat.rotates[:, None, None]
+    m0 = torch.where(turns, r0 @ (eye + k @ k), r0) - eye
+    m1 = torch.where(turns, r0 @ k, torch.zeros_like(k))
+    m2 = torch.where(turns, -r0 @ k @ k, torch.zeros_like(k))
+    v1 = torch.where(flat.slides[:, None], (r0 @ a[..., None])[..., 0], torch.zeros_like(a))
+    return torch.cat([torch.stack([m0, m1, m2], 1).flatten(1), xyz, v1], -1)
+
+
+def test_the_fk_head_form_holds_every_joint_exactly():
+    """With the right coefficients the head's form is exact FK (revolute, continuous,
+    prismatic, fixed; chains and trees), so its error is the network's, not the form's."""
+    rng = np.random.default_rng(1)
+    robots = [
+        read_urdf(pybullet_data_path() / "kuka_iiwa/model.urdf"),
+        read_urdf(pybullet_data_path() / "a1/a1.urdf"),
+        read_urdf(pybullet_data_path() / "cartpole.urdf"),
+        read_urdf(pybullet_data_path() / "r2d2.urdf"),
+        *(random_arm(n, rng, f"arm{n}") for n in (3, 7)),
+        random_hand(4, rng, "hand"),
+        random_legged(4, rng, "legged"),
+    ]
+    table = StructureTable(robots)
+    structure = torch.arange(len(robots)).repeat_interleave(16)
+    width = max(r.n_joints for r in robots)
+    q = torch.zeros(structure.numel(), width, dtype=torch.float64)
+    for i, robot in enumerate(robots):
+        rows = structure == i
+        q[rows, : robot.n_joints] = random_positions(robot, int(rows.sum()), rng)
+    batch = table.batch(structure, "pose_spatial", q, torch.float64)
+    flat = batch.flat
+    assert bool(flat.slides.any()) and bool(flat.wraps.any()), "prismatic and continuous joints"
+    rotation, translation = local_transforms(_exact_coefficients(flat), batch.x)
+    frames = batch_first(*compose(rotation.permute(1, 2, 0), translation.T, flat.layout))
+    exact = flat_forward_kinematics(flat, flat.node_positions(q))
+    assert torch.allclose(frames.position, exact.position, atol=1e-12)
+    assert torch.allclose(frames.rotation, exact.rotation, atol=1e-12)
+
+
+def test_rotation_from_6d_is_a_rotation_and_inverts_columns6():
+    values = torch.randn(64, 6, dtype=torch.float64)
+    r = rotation_from_6d(values)
+    assert torch.allclose(r @ r.transpose(-1, -2), torch.eye(3, dtype=r.dtype).expand_as(r))
+    assert torch.allclose(torch.linalg.det(r), torch.ones(64, dtype=r.dtype))
+    assert torch.allclose(rotation_from_6d(columns6(r)), r)
+
+
+@pytest.mark.parametrize("kind", ["tree", "mlp"])
+def test_every_parameter_learns_from_the_multitask_loss(spatial_dataset, kind):
+    """No weight is left without a gradient (DDP runs without find_unused_parameters)."""
+    config = spatial_config(spatial_dataset, kind)
+    data = load_dataset(spatial_dataset)
+    model = SpatialMultiTaskModel(config.structure, config.pose, max_end_effectors=4)
+    samples = Samples(config, data, StructureTable(data.trees))
+    loss, metrics = model(*samples.inputs(samples.train[:64], 0, torch.device("cpu")))
+    loss.backward()
+    assert torch.isfinite(loss)
+    assert {"fk_mae_m", "ik_ee_mae_m", "ik_latent_mae"} <= set(metrics)
+    silent = [n for n, p in model.named_parameters() if p.requires_grad and p.grad is None]
+    assert not silent
+
+
+def test_the_mlp_refuses_robots_with_more_end_effectors_than_slots(spatial_dataset):
+    config = spatial_config(spatial_dataset, "mlp")
+    model = SpatialMultiTaskModel(config.structure, config.pose, max_end_effectors=1)
+    hand = random_hand(3, np.random.default_rng(0), "hand")
+    table = StructureTable([hand])
+    batch = table.batch(
+        torch.zeros(2, dtype=torch.long), "pose_spatial", torch.zeros(2, hand.n_joints)
+    )
+    z = torch.zeros(2, config.structure.embedding_dim)
+    with pytest.raises(InputError, match="up to 1 end effectors"):
+        model.forward_kinematics(z, None, torch.zeros(0, dtype=torch.long), batch)
+
+
+def test_spatial_model_needs_spatial_features():
+    with pytest.raises(InputError, match="spatial features"):
+        SpatialMultiTaskModel(EncoderConfig(), EncoderConfig(target="pose"))

@@ -1,0 +1,131 @@
+"""The spatial commands end to end (ik, embed, train --init), as a user runs them."""
+
+import csv
+import json
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import torch
+
+from robot_embed.kinematics.fk import forward_kinematics, matrix_to_quaternion
+from robot_embed.robots import read_urdf
+from robot_embed.robots.real import pybullet_data_path
+from tests.conftest import random_positions
+from tests.test_cli import assert_one_line_error, run
+
+KUKA = str(pybullet_data_path() / "kuka_iiwa/model.urdf")
+A1 = str(pybullet_data_path() / "a1/a1.urdf")
+
+
+def _reachable(path: str, seed: int, count: int = 1) -> list[list[list[float]]]:
+    """EE poses (x y z qw qx qy qz per EE) of random joint positions within the limits."""
+    robot = read_urdf(path)
+    q = random_positions(robot, count, np.random.default_rng(seed))
+    frames = forward_kinematics(robot, q)
+    ee = list(robot.end_effectors)
+    position, rotation = frames.position[:, ee], matrix_to_quaternion(frames.rotation[:, ee])
+    return torch.cat([position, rotation], -1).tolist()
+
+
+def test_ik_solves_a_real_arm_to_a_micrometre(spatial_runs):
+    (target,) = _reachable(KUKA, 0)
+    args = ["ik", KUKA, "--run", str(spatial_runs / "tree"), "--json"]
+    result = run(*args, "--target", *(f"{v:.12g}" for v in target[0]))
+    assert result.returncode == 0, result.stderr
+    record = json.loads(result.stdout)
+    assert record["solved"] and record["residual_m"] <= 1e-6
+    assert record["angle_residual_rad"] <= 1e-6
+    robot = read_urdf(KUKA)
+    assert list(record["joint_positions"]) == list(robot.dof_names)
+
+
+def test_ik_takes_one_target_per_ee_and_many_from_a_file(spatial_runs, tmp_path):
+    targets = _reachable(A1, 1, count=3)
+    ees = len(targets[0])
+    assert ees == 4
+    columns = [f"ee{k}_{c}" for k in range(ees) for c in ("x", "y", "z")]
+    path = tmp_path / "targets.csv"
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(columns)
+        writer.writerows([[v for t in row for v in t[:3]] for row in targets])
+    args = ["ik", A1, "--run", str(spatial_runs / "tree"), "--json", "--targets", str(path)]
+    result = run(*args)
+    assert result.returncode == 0, result.stderr
+    records = [json.loads(line) for line in result.stdout.splitlines()]
+    assert len(records) == 3 and all(r["residual_m"] <= 1e-6 for r in records)
+    one_short = run("ik", A1, "--run", str(spatial_runs / "tree"), "--target", "0.1", "0", "0")
+    assert_one_line_error(one_short, "4 end effectors")
+
+
+@pytest.mark.parametrize(
+    ("target", "needle"),
+    [
+        (("1", "2"), "expected 3 finite numbers"),
+        (("nan", "0", "0"), "expected 3 finite numbers"),
+        (("0", "0", "0", "0", "0", "0", "0"), "zero length"),
+        (("a", "b", "c"), "expected numbers"),
+    ],
+)
+def test_ik_refuses_bad_targets_in_one_line(spatial_runs, target, needle):
+    result = run("ik", KUKA, "--run", str(spatial_runs / "tree"), "--target", *target)
+    assert_one_line_error(result, needle)
+
+
+def test_ik_refuses_a_planar_run(runs_planar):
+    result = run("ik", KUKA, "--run", str(runs_planar), "--target", "0.3", "0", "0.5")
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+
+
+@pytest.fixture(scope="module")
+def runs_planar(tmp_path_factory, tiny_dataset):
+    out = tmp_path_factory.mktemp("planar") / "run"
+    args = ["train", "--data", str(tiny_dataset), "--out", str(out), "--steps", "2"]
+    assert run(*args, "--batch-size", "16", "--eval-samples", "16").returncode == 0
+    return out
+
+
+@pytest.mark.parametrize("suffix", [".parquet", ".csv"])
+def test_embed_writes_one_row_per_robot(spatial_runs, tmp_path, suffix):
+    out = tmp_path / f"z{suffix}"
+    result = run("embed", KUKA, A1, "--run", str(spatial_runs / "tree"), "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    if suffix == ".parquet":
+        table = pq.read_table(out)
+        assert table.column_names == ["robot", "embedding"]
+        z = np.asarray(table.column("embedding").to_pylist())
+    else:
+        with out.open() as handle:
+            rows = list(csv.DictReader(handle))
+        z = np.asarray([[float(v) for v in r["embedding"].split()] for r in rows])
+    assert z.shape == (2, 8) and np.isfinite(z).all()
+    assert not np.allclose(z[0], z[1]), "an arm and a quadruped should not embed alike"
+    assert result.stdout.count("DOF") == 2
+
+
+def test_embed_refuses_an_unknown_output_format_before_writing(spatial_runs, tmp_path):
+    out = tmp_path / "z.xlsx"
+    result = run("embed", KUKA, "--run", str(spatial_runs / "tree"), "--out", str(out))
+    assert_one_line_error(result, ".parquet or .csv")
+    assert not out.exists()
+
+
+def test_finetuning_starts_from_the_run_and_takes_its_architecture(
+    spatial_runs, spatial_dataset, tmp_path
+):
+    from safetensors.torch import load_file
+
+    base = ["train", "--data", str(spatial_dataset), "--batch-size", "16", "--eval-samples", "16"]
+    tree = str(spatial_runs / "tree")
+    out = tmp_path / "tuned"
+    tuned = run(*base, "--steps", "1", "--lr", "1e-7", "--init", tree, "--out", str(out))
+    assert tuned.returncode == 0, tuned.stderr
+    start = load_file(str(spatial_runs / "tree" / "checkpoint" / "model.safetensors"))
+    after = load_file(str(out / "checkpoint" / "model.safetensors"))
+    assert start.keys() == after.keys()
+    moved = max(float((start[k] - after[k]).abs().max()) for k in start)
+    assert 0 < moved < 1e-5, "one step at lr 1e-7 from the trained weights"
+    other = run(*base, "--hidden-dim", "32", "--init", tree, "--out", str(tmp_path / "x"))
+    assert_one_line_error(other, "drop --hidden-dim")
+    assert not (tmp_path / "x").exists()

@@ -1,0 +1,73 @@
+"""LoadedRun on spatial runs: FK of every EE, learned IK, exact IK from learned seeds."""
+
+import numpy as np
+import pytest
+import torch
+
+from robot_embed import load_run
+from robot_embed.errors import InputError
+from robot_embed.evaluation.ik_seeds import compare_seeds, reachable_targets
+from robot_embed.kinematics.fk import forward_kinematics
+from robot_embed.kinematics.ik_setup import IKSettings
+from robot_embed.robots import read_urdf
+from robot_embed.robots.real import pybullet_data_path
+
+PANDA = pybullet_data_path() / "franka_panda/panda.urdf"
+A1 = pybullet_data_path() / "a1/a1.urdf"
+KUKA = pybullet_data_path() / "kuka_iiwa/model.urdf"
+
+
+@pytest.fixture(scope="module")
+def tree_run(spatial_runs):
+    return load_run(spatial_runs / "tree")
+
+
+def test_fk_gives_every_ee_of_real_robots_never_trained_on(tree_run):
+    robots = [read_urdf(PANDA), read_urdf(A1)]
+    q = torch.zeros(2, max(r.n_joints for r in robots))
+    frames = tree_run.forward_kinematics(robots, q)
+    assert frames.position.shape == (2, 4, 3) and frames.rotation.shape == (2, 4, 3, 3)
+    assert torch.isfinite(frames.position).all()
+    # Past a robot's EEs: zeros (the Panda has three).
+    assert torch.equal(frames.position[0, 3], torch.zeros(3))
+    r = frames.rotation[1]
+    torch.testing.assert_close(r @ r.transpose(-1, -2), torch.eye(3).expand(4, 3, 3))
+
+
+@pytest.mark.parametrize("path", [KUKA, A1])
+def test_refined_ik_reaches_every_ee_to_a_micrometre(tree_run, path):
+    robot = read_urdf(path)
+    _, targets = reachable_targets(robot, 16, seed=2)
+    count = targets.position.shape[0]
+    result = tree_run.solve([robot] * count, targets.position.float(), targets.rotation.float())
+    assert bool((result.residual <= 1e-6).all()) and bool((result.angle_residual <= 1e-6).all())
+    # The residual is measured, not reported: exact FK of the answer hits the targets.
+    frames = forward_kinematics(robot, result.joint_positions[:, : robot.n_joints].double())
+    reached = frames.position[:, list(robot.end_effectors)]
+    assert float((reached - targets.position).norm(dim=-1).max()) <= 1e-6
+    lower = torch.as_tensor(robot.joint_lower[robot.joint_nodes])
+    upper = torch.as_tensor(robot.joint_upper[robot.joint_nodes])
+    q = result.joint_positions[:, : robot.n_joints].double()
+    assert bool(((q >= lower - 1e-9) & (q <= upper + 1e-9)).all())
+
+
+def test_unrefined_ik_reports_its_own_residual(tree_run):
+    robot = read_urdf(PANDA)
+    _, targets = reachable_targets(robot, 8, seed=3)
+    result = tree_run.solve([robot] * 8, targets.position.float(), None, refine=False)
+    assert bool((result.iterations == 0).all()) and bool((result.residual > 1e-6).any())
+
+
+def test_ik_targets_must_match_the_robots_ees(tree_run):
+    robot = read_urdf(A1)
+    with pytest.raises(InputError):
+        tree_run.inverse_kinematics([robot], torch.zeros(1, 2, 3))
+
+
+def test_seeding_comparison_uses_the_same_targets_and_solver(tree_run):
+    robot = read_urdf(PANDA)
+    result = compare_seeds(tree_run, robot, 32, 0, IKSettings())
+    for start in ("random", "learned"):
+        entry = result[start]
+        assert 0.0 <= entry["solved"] <= 1.0 and entry["mean_iterations"] > 0
+        assert entry["seconds"] > 0 and np.isfinite(entry["targets_per_second"])
