@@ -2,10 +2,11 @@
 
 For every real arm of pybullet_data (none of which any run trained on) and a few held-out
 arms of the run's own dataset, full-pose targets (every EE, position and orientation) come
-from FK of random joint positions inside the limits. The native LM refines either random
-starts or the learned IK's answer to 1e-6 m and 1e-6 rad; we report the share solved, the
-LM iterations per target (restarts included) and the wall time, which for learned seeds
-includes the network's forward pass. One torch thread, like bench_kinematics.
+from FK of random joint positions inside the limits. The native LM refines random starts,
+the IK decoder's answer ("decoder"), or that answer after the descent through the learned
+FK ("learned") to 1e-6 m and 1e-6 rad; we report the share solved, the LM iterations per
+target (restarts included) and the wall time, which for the model's seeds includes the
+network's passes. One torch thread, like bench_kinematics.
 
     python benchmarks/bench_ik.py                       # the shipped run, 512 targets/robot
     python benchmarks/bench_ik.py --run RUN --data DIR  # a run of yours, with its dataset
@@ -21,7 +22,7 @@ from pathlib import Path
 import torch
 
 from robot_embed.data import load_dataset
-from robot_embed.evaluation.ik_seeds import compare_seeds
+from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds
 from robot_embed.kinematics.ik_setup import IKSettings
 from robot_embed.pretrained import default_run
 from robot_embed.robots import KinematicTree, read_urdf
@@ -52,19 +53,18 @@ def main() -> None:
         robots = [(f"in-family {t.name}", t) for t in heldout_arms(args.data, 4)] + robots
     settings = IKSettings()
     results = {}
-    header = f"{'robot':36s} {'DOF':>3s}  {'random: solved':>14s} {'its':>6s} {'s':>7s}"
-    print(header + f"  {'learned: solved':>15s} {'its':>6s} {'s':>7s}  {'its ratio':>9s}")
+    print(
+        f"{'robot':36s} {'DOF':>3s}"
+        + "".join(f"  {s + ': solved':>16s} {'its':>6s} {'s':>7s}" for s in STARTS)
+    )
     for name, tree in robots:
         r = compare_seeds(run, tree, args.targets, args.seed, settings)
         results[name] = r
-        a, b = r["random"], r["learned"]
-        ratio = a["mean_iterations"] / max(b["mean_iterations"], 1e-9)
-        print(
-            f"{name:36s} {tree.n_joints:3d}  {a['solved']:14.1%} {a['mean_iterations']:6.1f} "
-            f"{a['seconds']:7.2f}  {b['solved']:15.1%} {b['mean_iterations']:6.1f} "
-            f"{b['seconds']:7.2f}  {ratio:8.1f}x",
-            flush=True,
+        cells = "".join(
+            f"  {r[s]['solved']:16.1%} {r[s]['mean_iterations']:6.1f} {r[s]['seconds']:7.2f}"
+            for s in STARTS
         )
+        print(f"{name:36s} {tree.n_joints:3d}{cells}", flush=True)
     if args.json is not None:
         args.json.write_text(json.dumps(results, indent=2))
 

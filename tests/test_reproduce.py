@@ -2,6 +2,7 @@ import json
 
 import pytest
 
+from robot_embed.evaluation.ik_seeds import STARTS
 from robot_embed.reproduce import PRESETS, reproduce
 from robot_embed.reproduce_spatial import reproduce_spatial
 from robot_embed.robots.real import JUDGED, real_robot_files, robot_label
@@ -78,13 +79,15 @@ def test_spatial_pipeline_reports_every_real_robot(spatial_toy):
     assert report["real_robots"] == judged and len(judged) > 20
     tree = report["evaluation"]["train-tree"]
     assert set(tree["real_robots"]["by_robot"]["fk_position_mm"]) == set(judged)
+    # IK is scored from the decoder alone and after the descent through the learned FK.
+    assert {"ik_position_mm", "ik_decoder_position_mm"} <= set(tree["real_robots"]["overall"])
     families = set(tree["heldout_robots"]["by_family"]["fk_position_mm"])
     assert families and families <= {"arm", "hand", "legged"}
     arms = {robot_label(p) for p in real_robot_files(("arm",))}
     assert arms <= set(report["seeding"])
     for result in report["seeding"].values():
-        assert set(result) == {"random", "learned"}
-        assert 0.0 <= result["learned"]["solved"] <= 1.0
+        assert set(result) == set(STARTS)
+        assert all(0.0 <= result[start]["solved"] <= 1.0 for start in STARTS)
     assert set(report["finetune"]) == {"finetuned", "scratch"}
     assert set(report["nearest"]) == set(judged)
     for name in ("structure_map.png", "finetuning.png", "learning_curves.png"):

@@ -5,12 +5,15 @@ import pytest
 import torch
 
 from robot_embed import load_run
+from robot_embed.batching.tree_batch import StructureTable
 from robot_embed.errors import InputError
-from robot_embed.evaluation.ik_seeds import compare_seeds, reachable_targets
+from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds, reachable_targets
 from robot_embed.kinematics.fk import forward_kinematics
-from robot_embed.kinematics.ik_setup import IKSettings
+from robot_embed.kinematics.ik_setup import IKSettings, random_joint_positions
+from robot_embed.pretrained import default_run
 from robot_embed.robots import read_urdf
 from robot_embed.robots.real import pybullet_data_path
+from robot_embed.runs import REFINE_SEED
 
 PANDA = pybullet_data_path() / "franka_panda/panda.urdf"
 A1 = pybullet_data_path() / "a1/a1.urdf"
@@ -51,11 +54,45 @@ def test_refined_ik_reaches_every_ee_to_a_micrometre(tree_run, path):
     assert bool(((q >= lower - 1e-9) & (q <= upper + 1e-9)).all())
 
 
+def test_refinement_keeps_the_targets_double_precision(tree_run):
+    """A robot without spare DOF reaches a double-precision target to 1e-8 only if the
+    target is not rounded to float32 on the way (the network's input alone is)."""
+    robot = read_urdf(pybullet_data_path() / "TwoJointRobot_wo_fixedJoints.urdf")
+    _, targets = reachable_targets(robot, 16, seed=5)
+    result = tree_run.solve([robot] * 16, targets.position, targets.rotation)
+    assert float(result.residual.max()) <= 1e-8
+    assert float(result.angle_residual.max()) <= 1e-8
+
+
 def test_unrefined_ik_reports_its_own_residual(tree_run):
     robot = read_urdf(PANDA)
     _, targets = reachable_targets(robot, 8, seed=3)
     result = tree_run.solve([robot] * 8, targets.position.float(), None, refine=False)
     assert bool((result.iterations == 0).all()) and bool((result.residual > 1e-6).any())
+
+
+def test_descent_moves_the_decoders_answer_toward_the_targets():
+    """On the shipped run: 0 steps is the decoder alone; the descent through the learned FK
+    brings the EE (by exact FK) far closer to the targets and stays inside the limits."""
+    run = load_run(default_run())
+    robot = read_urdf(KUKA)
+    _, targets = reachable_targets(robot, 32, seed=4)
+    table, index = StructureTable([robot]), torch.zeros(32, dtype=torch.long)
+    position, rotation = targets.position.float(), targets.rotation.float()
+    width = robot.n_joints
+
+    def exact_distance(q: torch.Tensor) -> float:
+        reached = forward_kinematics(robot, q.double()).position[:, robot.end_effectors[0]]
+        return float((reached - targets.position[:, 0]).norm(dim=-1).median())
+
+    decoder = run.ik_spatial_table(table, index, position, rotation, width, 0)
+    again = run.ik_spatial_table(table, index, position, rotation, width, 0)
+    descended = run.ik_spatial_table(table, index, position, rotation, width, 100)
+    assert torch.equal(decoder, again)
+    assert exact_distance(descended) < 0.5 * exact_distance(decoder)
+    lower = torch.as_tensor(robot.joint_lower[robot.joint_nodes]).float()
+    upper = torch.as_tensor(robot.joint_upper[robot.joint_nodes]).float()
+    assert bool(((descended >= lower - 1e-6) & (descended <= upper + 1e-6)).all())
 
 
 def test_ik_targets_must_match_the_robots_ees(tree_run):
@@ -64,10 +101,22 @@ def test_ik_targets_must_match_the_robots_ees(tree_run):
         tree_run.inverse_kinematics([robot], torch.zeros(1, 2, 3))
 
 
+def test_seeding_targets_are_not_among_the_solvers_random_candidates():
+    """The refinement's random candidates must not hold the targets' own poses (a shared
+    stream once solved every 'learned' kuka target in one LM iteration)."""
+    robot = read_urdf(PANDA)
+    group, targets = reachable_targets(robot, 64, seed=REFINE_SEED)
+    rows = torch.zeros(64, dtype=torch.long)
+    q = random_joint_positions(group, rows, torch.Generator().manual_seed(REFINE_SEED))
+    candidates = group.fk(rows, q)[group.end_effectors].position
+    gap = (candidates - targets.position).norm(dim=-1).amax(0)
+    assert float(gap.min()) > 1e-3
+
+
 def test_seeding_comparison_uses_the_same_targets_and_solver(tree_run):
     robot = read_urdf(PANDA)
     result = compare_seeds(tree_run, robot, 32, 0, IKSettings())
-    for start in ("random", "learned"):
+    for start in STARTS:
         entry = result[start]
         assert 0.0 <= entry["solved"] <= 1.0 and entry["mean_iterations"] > 0
         assert entry["seconds"] > 0 and np.isfinite(entry["targets_per_second"])

@@ -35,7 +35,7 @@ from robot_embed.data.generate import generate_dataset
 from robot_embed.errors import InputError
 from robot_embed.evaluation import figures
 from robot_embed.evaluation.embeddings import tsne
-from robot_embed.evaluation.ik_seeds import compare_seeds
+from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds
 from robot_embed.evaluation.metrics import evaluate_run
 from robot_embed.evaluation.report import Block, write_report
 from robot_embed.io import atomic_write_json
@@ -50,7 +50,7 @@ from robot_embed.robots.real import (
     real_robot_files,
     robot_label,
 )
-from robot_embed.runs import load_run
+from robot_embed.runs import DESCENT_STEPS, load_run
 from robot_embed.training.loop import train
 
 #: The runs of :func:`plan`, in the order they are trained.
@@ -119,13 +119,11 @@ def plan(
 
 def _summaries(metrics: dict) -> dict:
     """The medians and p90s of a spatial evaluation, overall and by robot."""
-    keys = ("fk_position_mm", "fk_rotation_deg", "ik_position_mm", "ik_rotation_deg")
     if "not_applicable" in metrics:
         return metrics
     return {
-        "overall": {k: metrics[k]["overall"] for k in keys},
-        "by_family": {k: metrics[k]["by_family"] for k in keys},
-        "by_robot": {k: metrics[k]["by_robot"] for k in keys},
+        group: {k: metrics[k][group] for k in _ERRORS}
+        for group in ("overall", "by_family", "by_robot")
     }
 
 
@@ -357,8 +355,22 @@ def reproduce_spatial(preset_name: str, out: str | Path, seed: int = 0, workers:
     return report
 
 
-_ERRORS = ("fk_position_mm", "fk_rotation_deg", "ik_position_mm", "ik_rotation_deg")
-_ERROR_HEADERS = ["FK pos (mm)", "FK rot (deg)", "IK pos (mm)", "IK rot (deg)"]
+_ERRORS = (
+    "fk_position_mm",
+    "fk_rotation_deg",
+    "ik_decoder_position_mm",
+    "ik_decoder_rotation_deg",
+    "ik_position_mm",
+    "ik_rotation_deg",
+)
+_ERROR_HEADERS = [
+    "FK pos (mm)",
+    "FK rot (deg)",
+    "IK decoder pos (mm)",
+    "rot (deg)",
+    "IK + descent pos (mm)",
+    "rot (deg)",
+]
 
 
 def _medians(by_key: dict, *index: str) -> list[str]:
@@ -374,7 +386,7 @@ def _medians(by_key: dict, *index: str) -> list[str]:
 
 def _seed_row(name: str, result: dict) -> list[str]:
     cells = [name]
-    for start in ("random", "learned"):
+    for start in STARTS:
         r = result[start]
         cells += [f"{r['solved']:.1%}", f"{r['mean_iterations']:.1f}", f"{r['seconds']:.2f}"]
     return cells
@@ -392,7 +404,7 @@ def spatial_blocks(report: dict) -> list[Block]:
             ("real_robots", "real robots (zero-shot)"),
         ):
             m = entry[where]
-            medians = ["n/a"] * 4 if "not_applicable" in m else _medians(m["overall"])
+            medians = ["n/a"] * len(_ERRORS) if "not_applicable" in m else _medians(m["overall"])
             rows.append([name, label, *medians])
     tree = ev["train-tree"]
     real = tree["real_robots"]["by_robot"]
@@ -415,8 +427,9 @@ def spatial_blocks(report: dict) -> list[Block]:
         f"{data['n_poses']:,} poses; {len(report['real_robots'])} real robots held out of all "
         f"training; {sum(wall.values()) / 60:.1f} min in all."
     )
-    seed_headers = ["robots", "random: solved", "iterations", "s"]
-    seed_headers += ["learned: solved", "iterations", "s"]
+    seed_headers = ["robots"]
+    for start in STARTS:
+        seed_headers += [f"{start}: solved", "iterations", "s"]
     return [
         ("h1", f"robot-embed spatial report ({report['preset']} preset)"),
         ("p", summary),
@@ -424,7 +437,9 @@ def spatial_blocks(report: dict) -> list[Block]:
         (
             "p",
             "FK: the model's EE pose against the exact one. IK: the exact FK of the model's "
-            "joint positions against the target pose (position and orientation given).",
+            "joint positions against the target pose (position and orientation given), from "
+            f"the IK decoder alone and after {DESCENT_STEPS} steps of gradient descent on the "
+            "joint positions through the model's own FK (no exact kinematics).",
         ),
         ("table", ["model", "robots", *_ERROR_HEADERS], rows),
         ("h3", "Held-out robots of the training families"),
@@ -435,7 +450,8 @@ def spatial_blocks(report: dict) -> list[Block]:
         (
             "p",
             "The same full-pose targets and the same LM solver (1e-6 m, 1e-6 rad), from random "
-            "starts or from the model's IK; wall time includes the network.",
+            "starts, from the IK decoder's answer, or from it after the descent through the "
+            "learned FK ('learned'); wall time includes the network.",
         ),
         ("table", seed_headers, seeding),
         ("h2", "Fine-tuning on a real arm"),

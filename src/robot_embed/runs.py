@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from functools import partial
 from pathlib import Path
 
 import torch
 from torch import Tensor, nn
 
-from robot_embed.batching.tree_batch import StructureTable
+from robot_embed.batching.tree_batch import StructureTable, TreeBatch
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import Frames, TreeGroup, group_trees
 from robot_embed.kinematics.ik import solve_ik
@@ -16,13 +17,22 @@ from robot_embed.kinematics.ik_setup import IKResult, IKSettings, IKTargets, res
 from robot_embed.models.multitask import MultiTaskModel
 from robot_embed.models.objectives import features_to_angles
 from robot_embed.models.pretraining import ReconstructionModel
-from robot_embed.models.spatial import EETargets, SpatialMultiTaskModel, ee_rank
+from robot_embed.models.spatial import EETargets, SpatialMultiTaskModel, columns6, ee_rank
 from robot_embed.robots.tree import KinematicTree
 from robot_embed.training.checkpoint import load_weights
 from robot_embed.training.config import RunConfig, read_run_config
 from robot_embed.training.loop import build_model, default_device
 
 CHUNK = 8192
+#: Gradient steps on the joint positions through the model's own FK after its IK decoder:
+#: the decoder's one-shot answer leaves arms' EEs hundreds of mm off, and 100 steps (Adam,
+#: lr 0.1) bring them to about the learned FK's own error (see the spatial report).
+DESCENT_STEPS = 100
+_DESCENT_LR = 0.1
+#: Weight of the rotation (first two columns) beside the position in metres.
+_DESCENT_ROTATION_WEIGHT = 0.3
+#: Seed of the random starts of IK refinement (restarts where a learned seed stalls).
+REFINE_SEED = 0
 
 
 class LoadedRun:
@@ -164,12 +174,15 @@ class LoadedRun:
         position: Tensor,
         rotation: Tensor | None,
         width: int,
+        descent_steps: int = DESCENT_STEPS,
     ) -> Tensor:
         """The model's joint positions (B, width), zero-padded, for EE targets: positions
-        (B, K, 3) and rotations (B, K, 3, 3) (``None``: positions only)."""
+        (B, K, 3) and rotations (B, K, 3, 3) (``None``: positions only): the IK decoder's
+        answer, then ``descent_steps`` of gradient descent through the model's own FK (0:
+        the decoder alone)."""
         model = self._spatial_model()
         out = torch.zeros(structure.numel(), width)
-        for rows, z_s, _, _, _ in self._spatial_chunks(table, structure):
+        for rows, z_s, nodes, inverse, structures in self._spatial_chunks(table, structure):
             poses = table.batch(structure[rows], "structure_spatial").to(self.device)
             graph, rank = poses.flat.ee_graph.cpu(), ee_rank(poses).cpu()
             local = graph + rows.start
@@ -181,8 +194,12 @@ class LoadedRun:
             has = torch.full((graph.numel(),), rotation is not None)
             targets = EETargets(position[local, rank].float(), rot.float(), has).to(self.device)
             features = model.inverse_kinematics(z_s, targets, poses)
-            q = features_to_angles(features, "pose_spatial", poses)
-            out[rows] = poses.joint_angles(q, width).cpu()
+            q = poses.joint_angles(features_to_angles(features, "pose_spatial", poses), width)
+            if descent_steps:
+                node_map = structures.root[inverse.to(self.device)][poses.graph] + poses.local
+                fk = partial(model.forward_kinematics, z_s, nodes, node_map)
+                q = _descend(fk, table, structure[rows], q, targets, descent_steps)
+            out[rows] = q.cpu()
         return out
 
     # ------------------------------------------------------------------ on robots
@@ -222,13 +239,15 @@ class LoadedRun:
         rotation: Tensor | None = None,
         refine: bool = False,
         settings: IKSettings | None = None,
+        descent_steps: int = DESCENT_STEPS,
     ) -> Tensor:
         """(R, J) joint positions, zero-padded, that put each robot's EEs on the targets:
         ``ee`` (R, 2) for a planar run's EE, or (R, K, 3) positions of every EE (``rotation``
-        (R, K, 3, 3) optional) for a spatial run. ``refine`` seeds the exact native LM with
-        the model's answer and refines it to ``settings`` (1e-6 m and rad by default); see
-        :meth:`solve` for the residuals."""
-        return self.solve(robots, ee, rotation, refine, settings).joint_positions
+        (R, K, 3, 3) optional) for a spatial run, whose IK decoder's answer is moved by
+        ``descent_steps`` of gradient descent through its own FK. ``refine`` seeds the exact
+        native LM with the model's answer and refines it to ``settings`` (1e-6 m and rad by
+        default); see :meth:`solve` for the residuals."""
+        return self.solve(robots, ee, rotation, refine, settings, descent_steps).joint_positions
 
     def solve(
         self,
@@ -237,6 +256,7 @@ class LoadedRun:
         rotation: Tensor | None = None,
         refine: bool = True,
         settings: IKSettings | None = None,
+        descent_steps: int = DESCENT_STEPS,
     ) -> IKResult:
         """The model's IK (see :meth:`inverse_kinematics`) with its residuals measured by
         exact FK: joint positions (R, J), residual (R,) m, angle_residual (R,) rad,
@@ -245,8 +265,10 @@ class LoadedRun:
         width = max(r.n_joints for r in robots)
         if self.spatial:
             ees = max(len(r.end_effectors) for r in robots)
+            # Targets stay in double precision for the exact refinement: a target rounded
+            # to float32 is out of reach to 1e-8 for a robot without spare DOF.
             position = _rows(
-                "EE targets", ee.reshape(len(robots), -1), len(robots), 3 * ees, exact=True
+                "EE targets", ee.reshape(len(robots), -1), len(robots), 3 * ees, True, DOUBLE
             )
             position = position.view(len(robots), ees, 3)
             if rotation is not None:
@@ -255,13 +277,14 @@ class LoadedRun:
                     rotation.reshape(len(robots), -1),
                     len(robots),
                     9 * ees,
-                    exact=True,
+                    True,
+                    DOUBLE,
                 ).view(len(robots), ees, 3, 3)
-            seed = self.ik_spatial_table(table, index, position, rotation, width)
+            seed = self.ik_spatial_table(table, index, position, rotation, width, descent_steps)
         else:
-            planar = _rows("EE targets", ee, len(robots), 2, exact=True)
-            seed = self.ik_table(table, index, planar, width)
-            position = torch.cat([planar, torch.zeros(len(robots), 1)], -1)[:, None]
+            planar = _rows("EE targets", ee, len(robots), 2, True, DOUBLE)
+            seed = self.ik_table(table, index, planar.float(), width)
+            position = torch.cat([planar, planar.new_zeros(len(robots), 1)], -1)[:, None]
             rotation = None
         return refine_ik(robots, seed, position, rotation, refine, settings or IKSettings())
 
@@ -286,7 +309,7 @@ def refine_ik(
         torch.zeros(count, dtype=torch.float64),
     )
     iterations = torch.zeros(count, dtype=torch.long)
-    generator = torch.Generator().manual_seed(0)
+    generator = torch.Generator().manual_seed(REFINE_SEED)
     for members in group_trees(robots):
         group = TreeGroup.from_trees([robots[i] for i in members])
         rows = torch.as_tensor(members)
@@ -309,10 +332,51 @@ def refine_ik(
     return IKResult(out, residual, angle, iterations)
 
 
-def _rows(name: str, value: Tensor, rows: int, width: int, exact: bool = False) -> Tensor:
-    """``value`` as a float32 (rows, >= width) tensor of finite numbers, or a clear error."""
+def _descend(
+    fk: Callable[[TreeBatch], tuple[Tensor, Tensor]],
+    table: StructureTable,
+    structure: Tensor,
+    q: Tensor,
+    targets: EETargets,
+    steps: int,
+) -> Tensor:
+    """Joint positions (B, J) moved by ``steps`` of Adam on the learned FK's distance to
+    ``targets`` (positions, and rotations where given), kept inside the joint limits."""
+    flat = table.robots.gather(structure)
+    width = q.shape[1]
+    lower = flat.joint_positions(flat.lower, width).to(q)
+    upper = flat.joint_positions(flat.upper, width).to(q)
+    weight = _DESCENT_ROTATION_WEIGHT * targets.has_rotation.to(q)[:, None]
+    q = q.clone().requires_grad_(True)
+    optimizer = torch.optim.Adam([q], lr=_DESCENT_LR)
+    with torch.enable_grad():
+        for _ in range(steps):
+            position, rotation = fk(table.batch(structure, "pose_spatial", q.cpu()).to(q.device))
+            loss = torch.linalg.vector_norm(position - targets.position, dim=-1).sum()
+            loss = loss + (weight * (columns6(rotation) - columns6(targets.rotation)).abs()).sum()
+            optimizer.zero_grad()
+            (loss / q.shape[0]).backward()
+            optimizer.step()
+            with torch.no_grad():
+                q.copy_(torch.minimum(torch.maximum(q, lower), upper))
+    return q.detach()
+
+
+DOUBLE = torch.float64
+
+
+def _rows(
+    name: str,
+    value: Tensor,
+    rows: int,
+    width: int,
+    exact: bool = False,
+    dtype: torch.dtype = torch.float32,
+) -> Tensor:
+    """``value`` as a (rows, >= width) tensor of finite numbers of ``dtype``, or a clear
+    error."""
     try:
-        value = torch.as_tensor(value, dtype=torch.float32)
+        value = torch.as_tensor(value, dtype=dtype)
     except (TypeError, ValueError, RuntimeError):
         raise InputError(f"expected {name} as a tensor of numbers") from None
     wide = (

@@ -11,8 +11,10 @@ from robot_embed.kinematics.table import flat_forward_kinematics
 from robot_embed.models.spatial import (
     SpatialMultiTaskModel,
     columns6,
-    local_transforms,
+    joint_transforms,
+    relative_frames,
     rotation_from_6d,
+    skew,
 )
 from robot_embed.robots import read_urdf
 from robot_embed.robots.families import random_arm, random_hand, random_legged
@@ -20,27 +22,14 @@ from robot_embed.training.loop import Samples
 from tests.conftest import pybullet_data_path, random_positions, spatial_config
 
 
-def _skew(a: torch.Tensor) -> torch.Tensor:
-    k = torch.zeros(*a.shape[:-1], 3, 3, dtype=a.dtype)
-    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -a[..., 2], a[..., 1], -a[..., 0]
-    return k - k.transpose(-1, -2)
-
-
-def _exact_coefficients(flat) -> torch.Tensor:
-    """The coefficients that make :func:`local_transforms` each joint's exact transform."""
-    r0, a, xyz = flat.origin_rotation, flat.axis, flat.origin_xyz
-    k = _skew(a)
-    eye = torch.eye(3, dtype=r0.dtype).expand_as(r0)
-    turns = flat.rotates[:, None, None]
-    m0 = torch.where(turns, r0 @ (eye + k @ k), r0) - eye
-    m1 = torch.where(turns, r0 @ k, torch.zeros_like(k))
-    m2 = torch.where(turns, -r0 @ k @ k, torch.zeros_like(k))
-    v1 = torch.where(flat.slides[:, None], (r0 @ a[..., None])[..., 0], torch.zeros_like(a))
-    return torch.cat([torch.stack([m0, m1, m2], 1).flatten(1), xyz, v1], -1)
+def _exact_parameters(flat) -> torch.Tensor:
+    """The parameters that make :func:`joint_transforms` each joint's exact transform."""
+    identity6 = torch.tensor([1.0, 0.0, 0.0, 0.0, 1.0, 0.0], dtype=flat.axis.dtype)
+    return torch.cat([columns6(flat.origin_rotation) - identity6, flat.axis, flat.origin_xyz], -1)
 
 
 def test_the_fk_head_form_holds_every_joint_exactly():
-    """With the right coefficients the head's form is exact FK (revolute, continuous,
+    """With the right parameters the head's form is exact FK (revolute, continuous,
     prismatic, fixed; chains and trees), so its error is the network's, not the form's."""
     rng = np.random.default_rng(1)
     robots = [
@@ -62,11 +51,19 @@ def test_the_fk_head_form_holds_every_joint_exactly():
     batch = table.batch(structure, "pose_spatial", q, torch.float64)
     flat = batch.flat
     assert bool(flat.slides.any()) and bool(flat.wraps.any()), "prismatic and continuous joints"
-    rotation, translation = local_transforms(_exact_coefficients(flat), batch.x)
+    rotation, translation = joint_transforms(_exact_parameters(flat), batch.x)
     frames = batch_first(*compose(rotation.permute(1, 2, 0), translation.T, flat.layout))
     exact = flat_forward_kinematics(flat, flat.node_positions(q))
     assert torch.allclose(frames.position, exact.position, atol=1e-12)
     assert torch.allclose(frames.rotation, exact.rotation, atol=1e-12)
+    local_r, local_t = relative_frames(exact, flat.parent)
+    assert torch.allclose(local_r, rotation, atol=1e-12)
+    assert torch.allclose(local_t, translation, atol=1e-12)
+
+
+def test_skew_is_the_cross_product():
+    a, b = torch.randn(2, 32, 3, dtype=torch.float64)
+    assert torch.allclose((skew(a) @ b[..., None])[..., 0], torch.linalg.cross(a, b))
 
 
 def test_rotation_from_6d_is_a_rotation_and_inverts_columns6():

@@ -3,7 +3,9 @@
 A learned IK earns its keep as a warm start (cuRobo and PyRoki refine seeds to exact
 solutions): here the native LM refines either the model's answer or random poses to
 1e-6 m and 1e-6 rad, and we count what each start costs: the share solved, LM iterations
-per target (restarts included), and the wall time with the network's forward pass.
+per target (restarts included), and the wall time with the network's forward pass. Both
+draw their random candidates from the refinement's stream (:data:`REFINE_SEED`), and the
+targets from a stream of their own, so that no candidate is a target's own pose.
 """
 
 from __future__ import annotations
@@ -16,14 +18,23 @@ from robot_embed.kinematics.fk import TreeGroup
 from robot_embed.kinematics.ik import solve_ik
 from robot_embed.kinematics.ik_setup import IKSettings, IKTargets, random_joint_positions
 from robot_embed.robots.tree import KinematicTree
-from robot_embed.runs import LoadedRun
+from robot_embed.runs import DESCENT_STEPS, REFINE_SEED, LoadedRun
+from robot_embed.seeds import mixed_seed
+
+#: The starts compared: random poses, the IK decoder's answer, and that answer after the
+#: descent through the learned FK.
+STARTS = ("random", "decoder", "learned")
+#: Tag of the targets' random stream.
+_TARGET_STREAM = 0x1C
 
 
 def reachable_targets(tree: KinematicTree, count: int, seed: int) -> tuple[TreeGroup, IKTargets]:
-    """Full-pose targets of every EE, from FK of random joint positions inside the limits."""
+    """Full-pose targets of every EE, from FK of random joint positions inside the limits
+    (a stream of ``seed`` apart from the solvers' candidates)."""
     group = TreeGroup.from_trees([tree])
     robot = torch.zeros(count, dtype=torch.long)
-    q = random_joint_positions(group, robot, torch.Generator().manual_seed(seed))
+    generator = torch.Generator().manual_seed(mixed_seed(seed, _TARGET_STREAM))
+    q = random_joint_positions(group, robot, generator)
     frames = group.fk(robot, q)[group.end_effectors]
     return group, IKTargets(frames.position, group.end_effectors, frames.rotation)
 
@@ -31,19 +42,21 @@ def reachable_targets(tree: KinematicTree, count: int, seed: int) -> tuple[TreeG
 def compare_seeds(
     run: LoadedRun, tree: KinematicTree, count: int, seed: int, settings: IKSettings
 ) -> dict[str, dict[str, float]]:
-    """{"random": ..., "learned": ...}: solved share, mean LM iterations and seconds for
-    ``count`` full-pose targets of ``tree``."""
+    """{"random": ..., "decoder": ..., "learned": ...}: solved share, mean LM iterations
+    and seconds for ``count`` full-pose targets of ``tree``, from random starts, from the
+    IK decoder's answer, and from it after the descent through the learned FK."""
     group, targets = reachable_targets(tree, count, seed)
     robot = torch.zeros(count, dtype=torch.long)
-    out = {}
     start = time.perf_counter()
-    result = solve_ik(group, robot, targets, torch.Generator().manual_seed(seed + 1), settings)
-    out["random"] = _summary(result, settings, time.perf_counter() - start)
-    start = time.perf_counter()
-    learned = run.solve(
-        [tree] * count, targets.position.float(), targets.rotation.float(), True, settings
-    )
-    out["learned"] = _summary(learned, settings, time.perf_counter() - start)
+    generator = torch.Generator().manual_seed(REFINE_SEED)
+    result = solve_ik(group, robot, targets, generator, settings)
+    out = {"random": _summary(result, settings, time.perf_counter() - start)}
+    for name, steps in (("decoder", 0), ("learned", DESCENT_STEPS)):
+        start = time.perf_counter()
+        learned = run.solve(
+            [tree] * count, targets.position, targets.rotation, True, settings, steps
+        )
+        out[name] = _summary(learned, settings, time.perf_counter() - start)
     return out
 
 

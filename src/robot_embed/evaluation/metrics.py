@@ -16,8 +16,11 @@ from robot_embed.kinematics.fk import quaternion_to_matrix, wrap_angle
 from robot_embed.kinematics.ik_setup import rotation_error
 from robot_embed.kinematics.table import flat_forward_kinematics
 from robot_embed.models.objectives import batch_end_effector
-from robot_embed.runs import LoadedRun, load_run
+from robot_embed.runs import DESCENT_STEPS, LoadedRun, load_run
 from robot_embed.training.loop import Samples, evaluate_samples
+
+#: Poses per evaluation that the IK descent is scored on.
+DESCENT_POSES = 2048
 
 
 def summary(values: Tensor) -> dict[str, float]:
@@ -83,45 +86,69 @@ def spatial_errors(
 ) -> dict:
     """Errors of a spatial multi-task run on the poses ``index``, one value per EE: FK
     position (mm) and orientation (degrees); IK given each EE's full pose, the position and
-    orientation (exact FK of the predicted joint positions) it reaches. Grouped overall,
-    by family and by robot."""
+    orientation (exact FK of the predicted joint positions) it reaches, from the decoder
+    alone (``ik_decoder_*``) and after the descent through the learned FK (``ik_*``, on a
+    fixed random subset of :data:`DESCENT_POSES` poses: it costs 100 passes). Grouped
+    overall, by family and by robot."""
     table = table or StructureTable(data.trees)
     structure = data.pose_structure[index]
-    q = data.joint_positions[index]
     width = data.ee_position.shape[1]
     assert data.ee_quaternion is not None
     true_p = data.ee_position[index].double()
     true_r = quaternion_to_matrix(data.ee_quaternion[index].double())
     valid = torch.arange(width)[None, :] < data.n_ee[structure][:, None]  # (B, K)
-    fk_p, fk_r = run.ee_poses_table(table, structure, q, width)
-    predicted = run.ik_spatial_table(
-        table, structure, true_p.float(), true_r.float(), data.max_joints
-    )
-    flat = table.robots.gather(structure)
-    reached = flat_forward_kinematics(flat, flat.node_positions(predicted.double()))
-    ik_p = torch.zeros_like(true_p)
-    ik_r = torch.eye(3, dtype=torch.float64).expand_as(true_r).clone()
-    rank = (
-        torch.arange(flat.ee.numel())
-        - (torch.cumsum(data.n_ee[structure], 0) - data.n_ee[structure])[flat.ee_graph]
-    )
-    ik_p[flat.ee_graph, rank] = reached.position[flat.ee]
-    ik_r[flat.ee_graph, rank] = reached.rotation[flat.ee]
+    fk_p, fk_r = run.ee_poses_table(table, structure, data.joint_positions[index], width)
     degrees = 180.0 / torch.pi
     values = {
         "fk_position_mm": torch.linalg.vector_norm(fk_p.double() - true_p, dim=-1) * 1e3,
         "fk_rotation_deg": rotation_error(true_r, fk_r.double())[1] * degrees,
-        "ik_position_mm": torch.linalg.vector_norm(ik_p - true_p, dim=-1) * 1e3,
-        "ik_rotation_deg": rotation_error(true_r, ik_r)[1] * degrees,
     }
-    sample = torch.arange(index.numel())[:, None].expand_as(valid)[valid]
-    families = [data.families[int(structure[i])] for i in sample]
-    names = [data.trees[int(structure[i])].name for i in sample]
+    values["ik_decoder_position_mm"], values["ik_decoder_rotation_deg"] = _ik_errors(
+        run, table, structure, true_p, true_r, data.max_joints, 0
+    )
+    subset = torch.randperm(index.numel(), generator=torch.Generator().manual_seed(0))
+    subset = subset[:DESCENT_POSES].sort().values
+    for key in ("ik_position_mm", "ik_rotation_deg"):
+        values[key] = torch.full_like(true_p[..., 0], torch.nan)
+    values["ik_position_mm"][subset], values["ik_rotation_deg"][subset] = _ik_errors(
+        run, table, structure[subset], true_p[subset], true_r[subset], data.max_joints
+    )
     out: dict = {"n_samples": int(index.numel()), "n_end_effectors": int(valid.sum())}
     for key, value in values.items():
-        v = value[valid]
+        kept = valid & ~torch.isnan(value)
+        robot = structure[:, None].expand_as(kept)[kept].tolist()
+        families = [data.families[i] for i in robot]
+        names = [data.trees[i].name for i in robot]
+        v = value[kept]
         out[key] = {"overall": summary(v), "by_family": _by(v, families), "by_robot": _by(v, names)}
     return out
+
+
+def _ik_errors(
+    run: LoadedRun,
+    table: StructureTable,
+    structure: Tensor,
+    true_p: Tensor,
+    true_r: Tensor,
+    width: int,
+    descent_steps: int = DESCENT_STEPS,
+) -> tuple[Tensor, Tensor]:
+    """(position (B, K) mm, orientation (B, K) degrees) that the run's IK for the full EE
+    poses ``true_p`` (B, K, 3), ``true_r`` (B, K, 3, 3) reaches by exact FK (0 past a
+    robot's EEs)."""
+    predicted = run.ik_spatial_table(
+        table, structure, true_p.float(), true_r.float(), width, descent_steps
+    )
+    flat = table.robots.gather(structure)
+    reached = flat_forward_kinematics(flat, flat.node_positions(predicted.double()))
+    counts = torch.bincount(flat.ee_graph, minlength=structure.numel())
+    rank = torch.arange(flat.ee.numel()) - (torch.cumsum(counts, 0) - counts)[flat.ee_graph]
+    ik_p = true_p.clone()
+    ik_r = true_r.clone()
+    ik_p[flat.ee_graph, rank] = reached.position[flat.ee]
+    ik_r[flat.ee_graph, rank] = reached.rotation[flat.ee]
+    position = torch.linalg.vector_norm(ik_p - true_p, dim=-1) * 1e3
+    return position, rotation_error(true_r, ik_r)[1] * 180.0 / torch.pi
 
 
 def evaluate_run(

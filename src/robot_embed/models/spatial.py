@@ -2,11 +2,13 @@
 
 The paper's heads read one pooled embedding per robot, so their error grows with the
 chain (the planar larger tree: 2 / 13 / 49 mm for 2 / 3 / 4 joints). Here the tree model's
-FK head predicts, for each node, the coefficients of a transform that is linear in the
-joint's sin, cos and stroke (:func:`local_transforms`: the form every revolute or prismatic
-joint has) from that node's structure features and states, and composes them along the
-tree exactly as FK does (:func:`~robot_embed.kinematics.fk.compose`): the network learns
-what one joint does, the tree adds them up, for any number of joints or branches. IK keeps
+FK head reads each node's state in the structure encoder (not its raw features: the FK
+loss is what teaches the encoder each joint's geometry), predicts the joint's parameters
+(fixed rotation, axis, offset), applies the one formula of every joint type
+(:func:`joint_transforms`) to the joint's sin, cos and stroke, and composes the results
+along the tree exactly as FK does (:func:`~robot_embed.kinematics.fk.compose`): the
+network learns what one joint is, the tree adds them up, for any number of joints or
+branches. IK keeps
 the paper's shape: targets (laid on the EE nodes of the robot's tree and encoded by message
 passing) and the structure embedding map to a pose embedding that the pose decoder turns
 into joint positions; it is also pulled toward the pose encoder's embedding of the true
@@ -33,30 +35,36 @@ from robot_embed.models.objectives import features_to_angles
 #: Per EE target: position (3), the first two columns of its rotation (6), has_rotation (1).
 TARGET_FEATURES = 10
 _IDENTITY6 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
-#: Per node FK coefficients: three 3x3 matrices (rotation = M0 + sin q M1 + cos q M2) and
-#: two translations (t = v0 + stroke v1).
-_LOCAL = 33
+#: Per node FK parameters: the joint's fixed rotation (6-D), axis (3) and offset (3).
+_JOINT = 12
 #: Weight of IK's pose-embedding term beside its angle and EE terms.
 LATENT_WEIGHT = 0.1
 
 
-def local_transforms(coefficients: Tensor, pose_x: Tensor) -> tuple[Tensor, Tensor]:
-    """Each node's local transform from its FK coefficients (N, 33) and pose features
-    (N, 3: sin, cos, stroke): rotation (N, 3, 3), translation (N, 3).
+def skew(v: Tensor) -> Tensor:
+    """(..., 3) → (..., 3, 3) the matrix of the cross product with ``v``."""
+    zero = torch.zeros_like(v[..., 0])
+    x, y, z = v.unbind(-1)
+    rows = [zero, -z, y, z, zero, -x, -y, x, zero]
+    return torch.stack(rows, -1).view(*v.shape[:-1], 3, 3)
 
-    A revolute joint of axis ``a`` (skew matrix K) behind a fixed rotation R0 turns by
-    R0 (I + K^2) + sin q R0 K - cos q R0 K^2 and a prismatic one moves by t0 + q R0 a, so
-    with coefficients that depend on the structure alone this form is exact for every
-    joint type; the network learns them, and the rotation is made orthonormal from its
-    first two columns. M0 is predicted as a residual of the identity.
+
+def joint_transforms(parameters: Tensor, pose_x: Tensor) -> tuple[Tensor, Tensor]:
+    """Each node's transform in its parent's frame from its joint parameters (N, 12: fixed
+    rotation as 6-D, axis, offset) and pose features (N, 3: sin, cos, stroke): rotation
+    (N, 3, 3), translation (N, 3).
+
+    The one formula of every joint type (Rodrigues): R = R0 (I + sin q K + (1 - cos q) K^2)
+    with K the axis's cross-product matrix, t = offset + stroke R0 axis; fixed nodes have
+    sin 0, cos 1 and stroke 0, prismatic ones sin 0 and cos 1, revolute ones stroke 0.
     """
-    n = coefficients.shape[0]
-    m = coefficients[:, :27].view(n, 3, 3, 3)
+    r0 = rotation_from_6d(parameters[:, :6] + parameters.new_tensor(_IDENTITY6))
+    axis = nn.functional.normalize(parameters[:, 6:9], dim=-1, eps=1e-6)
+    k = skew(axis)
     sin, cos, stroke = pose_x[:, 0, None, None], pose_x[:, 1, None, None], pose_x[:, 2, None]
-    eye = torch.eye(3, dtype=coefficients.dtype, device=coefficients.device)
-    rotation = eye + m[:, 0] + sin * m[:, 1] + cos * m[:, 2]
-    translation = coefficients[:, 27:30] + stroke * coefficients[:, 30:33]
-    return rotation_from_6d(columns6(rotation)), translation
+    turn = torch.eye(3, dtype=k.dtype, device=k.device) + sin * k + (1.0 - cos) * (k @ k)
+    slide = (r0 @ axis[..., None])[..., 0] * stroke
+    return r0 @ turn, parameters[:, 9:12] + slide
 
 
 def rotation_from_6d(values: Tensor) -> Tensor:
@@ -70,6 +78,23 @@ def rotation_from_6d(values: Tensor) -> Tensor:
 def columns6(rotation: Tensor) -> Tensor:
     """(..., 3, 3) → (..., 6): the first two columns."""
     return rotation[..., :2].transpose(-1, -2).reshape(*rotation.shape[:-2], 6)
+
+
+def relative_frames(frames: Frames, parent: Tensor) -> tuple[Tensor, Tensor]:
+    """Each node's frame in its parent's (the base frame for roots): rotation (N, 3, 3),
+    translation (N, 3), from base-frame ``frames`` and ``parent`` (N,) (-1 at roots)."""
+    has = (parent >= 0)[:, None]
+    index = parent.clamp(min=0)
+    eye = torch.eye(3, dtype=frames.rotation.dtype, device=frames.rotation.device)
+    parent_r = torch.where(has[..., None], frames.rotation[index], eye)
+    parent_p = torch.where(has, frames.position[index], torch.zeros_like(frames.position))
+    inverse = parent_r.transpose(-1, -2)
+    return inverse @ frames.rotation, (inverse @ (frames.position - parent_p)[..., None])[..., 0]
+
+
+def _pose_mae(position: Tensor, rotation: Tensor, true_p: Tensor, true_r: Tensor) -> Tensor:
+    """Mean absolute error of positions (metres) plus of the rotations' first two columns."""
+    return (position - true_p).abs().mean() + (columns6(rotation) - columns6(true_r)).abs().mean()
 
 
 class EETargets:
@@ -125,7 +150,7 @@ class SpatialMultiTaskModel(nn.Module):
         self.pose_encoder = build_encoder(pose)
         n_struct = structure.n_features
         if self.tree:
-            self.fk_head = mlp([n_struct + structure.hidden_dim + d_s, width, width, _LOCAL])
+            self.fk_head = mlp([structure.hidden_dim + d_s, width, width, _JOINT])
             self.target_encoder = TreeEncoder(structure, n_struct + TARGET_FEATURES)
             # The decoder reads each node's structure features and its state in the target
             # encoder (the targets laid on the EEs, spread through the tree).
@@ -169,7 +194,7 @@ class SpatialMultiTaskModel(nn.Module):
         ee = pose_batch.flat.ee
         if not self.tree:
             return self._mlp_forward_kinematics(z_structure, pose_batch)
-        frames = self.node_frames(z_structure, structure_nodes, node_map, pose_batch)
+        frames, _, _ = self.node_frames(z_structure, structure_nodes, node_map, pose_batch)
         return frames.position[ee], frames.rotation[ee]
 
     def _mlp_forward_kinematics(
@@ -188,23 +213,17 @@ class SpatialMultiTaskModel(nn.Module):
         structure_nodes: Tensor | None,
         node_map: Tensor,
         pose_batch: TreeBatch,
-    ) -> Frames:
+    ) -> tuple[Frames, Tensor, Tensor]:
         """The tree model's predicted frame of every node of ``pose_batch`` (arguments as
-        :meth:`forward_kinematics`): learned local transforms composed along the tree."""
+        :meth:`forward_kinematics`): learned joint transforms composed along the tree; with
+        those transforms (each node in its parent's frame: rotation (N, 3, 3), translation
+        (N, 3))."""
         assert structure_nodes is not None
         flat = pose_batch.flat
-        coefficients = self.fk_head(
-            torch.cat(
-                [
-                    spatial_structure_features(flat, pose_batch.x.dtype),
-                    structure_nodes[node_map],
-                    z_structure[flat.graph],
-                ],
-                -1,
-            )
-        )
-        rotation, translation = local_transforms(coefficients, pose_batch.x)
-        return batch_first(*compose(rotation.permute(1, 2, 0), translation.T, flat.layout))
+        states = torch.cat([structure_nodes[node_map], z_structure[flat.graph]], -1)
+        rotation, translation = joint_transforms(self.fk_head(states), pose_batch.x)
+        frames = batch_first(*compose(rotation.permute(1, 2, 0), translation.T, flat.layout))
+        return frames, rotation, translation
 
     def inverse_kinematics(
         self, z_structure: Tensor, targets: EETargets, pose_batch: TreeBatch
@@ -251,15 +270,19 @@ class SpatialMultiTaskModel(nn.Module):
         flat = pose_batch.flat
         joints = flat.joint_column >= 0
         if self.tree:
-            # Every link's frame is supervised, not only the EEs': each joint's transform
-            # gets its own signal (exact FK of the true pose gives the frames).
-            frames = self.node_frames(z_structure, nodes, node_map, pose_batch)
+            frames, rotation, translation = self.node_frames(
+                z_structure, nodes, node_map, pose_batch
+            )
+            fk_position, fk_rotation = frames.position[flat.ee], frames.rotation[flat.ee]
+            # Every link is supervised, in the base frame and in its parent's: each joint's
+            # transform gets its own signal, whatever the joints before it predict (exact FK
+            # of the true pose gives both).
             with torch.no_grad():
                 q = torch.where(joints, true_positions, torch.zeros_like(true_positions))
                 exact = flat_forward_kinematics(flat, q.to(frames.position.dtype))
-            fk_loss = (frames.position - exact.position).abs().mean()
-            fk_loss = fk_loss + (columns6(frames.rotation) - columns6(exact.rotation)).abs().mean()
-            fk_position, fk_rotation = frames.position[flat.ee], frames.rotation[flat.ee]
+                local_r, local_t = relative_frames(exact, flat.parent)
+            fk_loss = _pose_mae(frames.position, frames.rotation, exact.position, exact.rotation)
+            fk_loss = fk_loss + _pose_mae(translation, rotation, local_t, local_r)
         else:
             fk_position, fk_rotation = self._mlp_forward_kinematics(z_structure, pose_batch)
         fk_pos = (fk_position - targets.position).abs().mean()

@@ -247,6 +247,9 @@ def reframe(tree: KinematicTree, rng: np.random.Generator, share: float = 0.75) 
             frames[i] = frames[i] @ rpy_to_matrix(
                 *(np.eye(3)[rng.integers(3)] * rng.uniform(-math.pi, math.pi))
             )
+    # A branching base's `none` root is the base frame itself (the URDF importer lays it at
+    # identity), so it keeps its frame.
+    frames[(tree.parents < 0) & (tree.joint_types == NONE)] = np.eye(3)
     parent = np.where(tree.parents >= 0, tree.parents, 0)
     before = np.where((tree.parents >= 0)[:, None, None], frames[parent], np.eye(3))
     transpose = before.transpose(0, 2, 1)
