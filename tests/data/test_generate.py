@@ -85,7 +85,7 @@ def test_acceptance_rule_on_hand_made_poses():
         [
             [0.5, 0.3, -0.2],  # good
             [0.5, 0.3, -0.2],  # good, but its target is 2e-6 m away: IK missed
-            [0.5, 3.1, -0.2],  # joint 1 past its 170° limit
+            [0.5, 3.0, -0.2],  # joint 1 past its 170° limit (and nothing else wrong)
             [0.0, np.pi - 0.05, np.pi - 0.05],  # folded: links 1 and 3 overlap
         ],
         dtype=torch.float64,
@@ -104,6 +104,30 @@ def test_acceptance_rule_on_hand_made_poses():
         group, CollisionPairs.from_trees([tree], 0.01), robot, q, targets, loose
     )
     assert kept.tolist() == [True, True, False, False]
+
+
+def test_acceptance_rule_on_hand_made_poses_of_a_spatial_robot_with_several_ees():
+    """The same per row for every EE of a real robot with mimic fingers: one EE missed
+    rejects its row only; a joint past its limit is rejected though FK matches."""
+    from robot_embed.robots import read_urdf
+
+    tree = read_urdf(pybullet_data_path() / "franka_panda/panda.urdf")
+    group = TreeGroup.from_trees([tree])
+    assert group.has_mimic and len(tree.end_effectors) > 1
+    config = GenerateConfig(tolerance=1e-6, capsule_radius=0.01)
+    good = torch.tensor([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8, 0.02], dtype=torch.float64)
+    q = good.repeat(4, 1)
+    q[3, 0] = 3.0  # past the first joint's 2.8973 rad limit; the arm only turns about z
+    robot = torch.zeros(4, dtype=torch.long)
+    targets = group.fk(robot, q).position[:, group.end_effectors].clone()
+    targets[1, -1, 2] += 2e-6  # the last EE missed by 2e-6 m, the others exact
+    targets[2, :2, 0] += 8e-7  # two EEs each within the tolerance (not the two together)
+    pairs = CollisionPairs.from_trees([tree], 0.01)
+    kept, ee, rotation = accept_poses(group, pairs, robot, q, targets, config)
+    assert kept.tolist() == [True, False, True, False]
+    frames = group.fk(robot, q)
+    assert torch.equal(ee, frames.position[:, group.end_effectors])
+    assert rotation is not None and torch.equal(rotation, frames.rotation[:, group.end_effectors])
 
 
 def test_same_flags_same_bytes_whatever_workers(tmp_path, tiny_dataset):

@@ -64,7 +64,8 @@ def test_folded_arm_collides_and_straight_does_not():
     tree = reacher([0.3, 0.3, 0.3], joint_limit=np.pi)
     q = torch.tensor([[0.0, 0.0, 0.0], [0.0, np.pi - 0.01, np.pi - 0.01]], dtype=torch.float64)
     assert _collides(tree, q, 0.01).tolist() == [False, True]
-    assert _collides(tree, q, 0.0).tolist() == [False, False]  # radius 0: no filter
+    unfiltered = _collides(tree, q, 0.0)  # radius 0: no filter, the same boolean mask
+    assert unfiltered.dtype == torch.bool and unfiltered.tolist() == [False, False]
 
 
 def test_capsule_distance_matches_pybullet_closest_points(tmp_path):
