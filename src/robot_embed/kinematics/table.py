@@ -4,7 +4,9 @@
 any list of robots). :meth:`RobotTable.gather` turns a batch of robot indices into a
 :class:`FlatTrees`: B trees of mixed shapes as N nodes with global parent indices and a
 level layout, built with a handful of vectorised ops (no Python loop over samples or
-nodes). FK of such a flat batch is one batched composition per depth level
+nodes); the spatial joint data (fixed transforms, axes, limits, mimic, FK constants) are
+gathered on first use, so a batch that never reads them (the planar models' training
+step) does not pay for them. FK of such a flat batch is one batched composition per depth level
 (:func:`flat_forward_kinematics`); models' message passing walks the same layout.
 """
 
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
+from functools import cached_property
 
 import numpy as np
 import torch
@@ -46,7 +49,9 @@ class FlatTrees:
         origin_rotation: (N, 3, 3); wraps: (N,) bool, continuous joints;
         lower, upper, mimic_multiplier, mimic_offset,
         link_length, frame_yaw, link_direction: (N,); is_end_effector: (N,) bool;
-        ee: (E,) global index of every EE, trees in order and EEs in pre-order; ee_graph: (E,).
+        ee: (E,) global index of every EE, trees in order and EEs in pre-order; ee_graph: (E,);
+        source: (N,) the table row of each node. ``constants``, ``origin_*``, ``axis``,
+        ``wraps``, the limits and the mimic data are read from ``table`` on first use.
     """
 
     graph: Tensor
@@ -58,16 +63,7 @@ class FlatTrees:
     layout: LevelLayout
     joint_column: Tensor
     mimic_source: Tensor
-    constants: JointConstants
     joint_type: Tensor
-    origin_xyz: Tensor
-    origin_rotation: Tensor
-    axis: Tensor
-    wraps: Tensor
-    lower: Tensor
-    upper: Tensor
-    mimic_multiplier: Tensor
-    mimic_offset: Tensor
     link_length: Tensor
     frame_yaw: Tensor
     link_direction: Tensor
@@ -75,6 +71,48 @@ class FlatTrees:
     ee: Tensor
     ee_graph: Tensor
     planar: bool
+    #: (N,) the table row of every node, and the table, for the joint data gathered lazily.
+    source: Tensor
+    table: RobotTable
+
+    def _take(self, name: str) -> Tensor:
+        return getattr(self.table, name)[self.source.cpu()].to(self.root.device)
+
+    @cached_property
+    def constants(self) -> JointConstants:
+        return self.table.constants.take(self.source.cpu()).to(self.root.device)
+
+    @cached_property
+    def origin_xyz(self) -> Tensor:
+        return self._take("origin_xyz")
+
+    @cached_property
+    def origin_rotation(self) -> Tensor:
+        return self._take("origin_rotation")
+
+    @cached_property
+    def axis(self) -> Tensor:
+        return self._take("axis")
+
+    @cached_property
+    def wraps(self) -> Tensor:
+        return self.joint_type == CONTINUOUS
+
+    @cached_property
+    def lower(self) -> Tensor:
+        return self._take("joint_lower")
+
+    @cached_property
+    def upper(self) -> Tensor:
+        return self._take("joint_upper")
+
+    @cached_property
+    def mimic_multiplier(self) -> Tensor:
+        return self._take("mimic_multiplier")
+
+    @cached_property
+    def mimic_offset(self) -> Tensor:
+        return self._take("mimic_offset")
 
     @property
     def num_graphs(self) -> int:
@@ -178,7 +216,6 @@ class RobotTable:
         self.mimic_source = torch.from_numpy(np.concatenate(mimic))
         types = _cat(trees, "joint_types")
         self.joint_type = types
-        self.wraps = types == CONTINUOUS
         self.is_end_effector = _cat(trees, "is_end_effector")
         self.constants = JointConstants.from_arrays(
             _cat(trees, "origin_rotation"),
@@ -235,16 +272,7 @@ class RobotTable:
             layout=layout,
             joint_column=self.joint_column[source],
             mimic_source=mimic,
-            constants=self.constants.take(source),
             joint_type=self.joint_type[source],
-            origin_xyz=self.origin_xyz[source],
-            origin_rotation=self.origin_rotation[source],
-            axis=self.axis[source],
-            wraps=self.wraps[source],
-            lower=self.joint_lower[source],
-            upper=self.joint_upper[source],
-            mimic_multiplier=self.mimic_multiplier[source],
-            mimic_offset=self.mimic_offset[source],
             link_length=self.link_lengths[source],
             frame_yaw=self.frame_yaw[source],
             link_direction=self.link_direction[source],
@@ -252,4 +280,6 @@ class RobotTable:
             ee=ee,
             ee_graph=graph[ee],
             planar=bool(self.planar[structure].all()),
+            source=source,
+            table=self,
         )
