@@ -62,7 +62,8 @@ _VALUES = st.one_of(
     st.none(),
     st.booleans(),
     st.integers(-3, 3),
-    st.floats(allow_nan=True),
+    # No subnormals: a library built with -ffast-math (loaded by earlier tests) flushes them.
+    st.floats(allow_nan=True, allow_subnormal=False),
     st.text(max_size=5),
     st.lists(st.integers(), max_size=3),
     st.dictionaries(st.text(max_size=3), st.integers(), max_size=2),

@@ -140,12 +140,12 @@ def _homogeneous(xyz, rpy):
     st.lists(
         st.tuples(
             st.sampled_from(["revolute", "prismatic", "fixed", "continuous"]),
-            st.lists(st.floats(-0.5, 0.5), min_size=3, max_size=3),
-            st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3),
-            st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3).filter(
+            st.lists(st.floats(-0.5, 0.5, allow_subnormal=False), min_size=3, max_size=3),
+            st.lists(st.floats(-3.0, 3.0, allow_subnormal=False), min_size=3, max_size=3),
+            st.lists(st.floats(-1.0, 1.0, allow_subnormal=False), min_size=3, max_size=3).filter(
                 lambda a: math.hypot(*a) > 0.1
             ),
-            st.floats(-1.0, 1.0),
+            st.floats(-1.0, 1.0, allow_subnormal=False),
         ),
         min_size=1,
         max_size=7,
