@@ -95,10 +95,21 @@ def test_descent_moves_the_decoders_answer_toward_the_targets():
     assert bool(((descended >= lower - 1e-6) & (descended <= upper + 1e-6)).all())
 
 
-def test_ik_targets_must_match_the_robots_ees(tree_run):
+@pytest.mark.parametrize(
+    "targets",
+    [
+        torch.zeros(1, 2, 3),  # two EEs for a robot of four
+        [[0.1, 0.2, 0.3]],  # a plain list, one EE
+        torch.full((1, 4, 3), float("nan")),
+        torch.full((1, 4, 3), float("inf")),
+        torch.zeros(0, 4, 3),
+        "feet",
+    ],
+)
+def test_ik_targets_must_match_the_robots_ees(tree_run, targets):
     robot = read_urdf(A1)
-    with pytest.raises(InputError):
-        tree_run.inverse_kinematics([robot], torch.zeros(1, 2, 3))
+    with pytest.raises(InputError, match="EE targets"):
+        tree_run.inverse_kinematics([robot], targets)
 
 
 def test_seeding_targets_are_not_among_the_solvers_random_candidates():

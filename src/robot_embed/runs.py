@@ -9,7 +9,7 @@ from pathlib import Path
 import torch
 from torch import Tensor, nn
 
-from robot_embed.batching.tree_batch import StructureTable, TreeBatch
+from robot_embed.batching.tree_batch import StructureTable, TreeBatch, node_features
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import Frames, TreeGroup, group_trees
 from robot_embed.kinematics.ik import solve_ik
@@ -198,7 +198,7 @@ class LoadedRun:
             if descent_steps:
                 node_map = structures.root[inverse.to(self.device)][poses.graph] + poses.local
                 fk = partial(model.forward_kinematics, z_s, nodes, node_map)
-                q = _descend(fk, table, structure[rows], q, targets, descent_steps)
+                q = _descend(fk, poses, q, targets, descent_steps)
             out[rows] = q.cpu()
         return out
 
@@ -267,22 +267,15 @@ class LoadedRun:
             ees = max(len(r.end_effectors) for r in robots)
             # Targets stay in double precision for the exact refinement: a target rounded
             # to float32 is out of reach to 1e-8 for a robot without spare DOF.
-            position = _rows(
-                "EE targets", ee.reshape(len(robots), -1), len(robots), 3 * ees, True, DOUBLE
-            )
-            position = position.view(len(robots), ees, 3)
+            count = len(robots)
+            position = _rows("EE targets", ee, count, 3 * ees, True, torch.float64)
+            position = position.view(count, ees, 3)
             if rotation is not None:
-                rotation = _rows(
-                    "EE rotations",
-                    rotation.reshape(len(robots), -1),
-                    len(robots),
-                    9 * ees,
-                    True,
-                    DOUBLE,
-                ).view(len(robots), ees, 3, 3)
+                rotation = _rows("EE rotations", rotation, count, 9 * ees, True, torch.float64)
+                rotation = rotation.view(count, ees, 3, 3)
             seed = self.ik_spatial_table(table, index, position, rotation, width, descent_steps)
         else:
-            planar = _rows("EE targets", ee, len(robots), 2, True, DOUBLE)
+            planar = _rows("EE targets", ee, len(robots), 2, True, torch.float64)
             seed = self.ik_table(table, index, planar.float(), width)
             position = torch.cat([planar, planar.new_zeros(len(robots), 1)], -1)[:, None]
             rotation = None
@@ -334,24 +327,23 @@ def refine_ik(
 
 def _descend(
     fk: Callable[[TreeBatch], tuple[Tensor, Tensor]],
-    table: StructureTable,
-    structure: Tensor,
+    batch: TreeBatch,
     q: Tensor,
     targets: EETargets,
     steps: int,
 ) -> Tensor:
-    """Joint positions (B, J) moved by ``steps`` of Adam on the learned FK's distance to
-    ``targets`` (positions, and rotations where given), kept inside the joint limits."""
-    flat = table.robots.gather(structure)
+    """Joint positions (B, J) of the trees of ``batch`` moved by ``steps`` of Adam on the
+    learned FK's distance to ``targets`` (positions, and rotations where given), kept
+    inside the joint limits. Only the pose features change from step to step."""
     width = q.shape[1]
-    lower = flat.joint_positions(flat.lower, width).to(q)
-    upper = flat.joint_positions(flat.upper, width).to(q)
+    lower = batch.flat.joint_positions(batch.flat.lower, width).to(q)
+    upper = batch.flat.joint_positions(batch.flat.upper, width).to(q)
     weight = _DESCENT_ROTATION_WEIGHT * targets.has_rotation.to(q)[:, None]
     q = q.clone().requires_grad_(True)
     optimizer = torch.optim.Adam([q], lr=_DESCENT_LR)
     with torch.enable_grad():
         for _ in range(steps):
-            position, rotation = fk(table.batch(structure, "pose_spatial", q.cpu()).to(q.device))
+            position, rotation = fk(batch.with_x(node_features(batch, "pose_spatial", q, q.dtype)))
             loss = torch.linalg.vector_norm(position - targets.position, dim=-1).sum()
             loss = loss + (weight * (columns6(rotation) - columns6(targets.rotation)).abs()).sum()
             optimizer.zero_grad()
@@ -362,9 +354,6 @@ def _descend(
     return q.detach()
 
 
-DOUBLE = torch.float64
-
-
 def _rows(
     name: str,
     value: Tensor,
@@ -373,12 +362,14 @@ def _rows(
     exact: bool = False,
     dtype: torch.dtype = torch.float32,
 ) -> Tensor:
-    """``value`` as a (rows, >= width) tensor of finite numbers of ``dtype``, or a clear
-    error."""
+    """``value`` as a (rows, >= width) tensor of finite numbers of ``dtype`` (trailing axes
+    flattened: (R, K, 3) → (R, 3K)), or a clear error."""
     try:
         value = torch.as_tensor(value, dtype=dtype)
     except (TypeError, ValueError, RuntimeError):
         raise InputError(f"expected {name} as a tensor of numbers") from None
+    if value.ndim > 2:
+        value = value.flatten(1)
     wide = (
         value.shape[1] == width
         if exact and value.ndim == 2
