@@ -33,6 +33,24 @@ from robot_embed.kinematics.levels import LevelLayout, level_layout
 from robot_embed.robots.tree import CONTINUOUS, PRISMATIC, REVOLUTE, KinematicTree
 
 
+class _FromTable:
+    """A per-node array of the :class:`RobotTable`, gathered for a :class:`FlatTrees` on
+    first read and kept on it (a non-data descriptor: the instance's value wins after)."""
+
+    def __init__(self, column: str) -> None:
+        self.column = column
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, flat: FlatTrees | None, owner: type) -> Tensor:
+        if flat is None:
+            raise AttributeError(f"{self.name} is a per-batch array of FlatTrees instances")
+        value = getattr(flat.table, self.column)[flat.source.cpu()].to(flat.root.device)
+        flat.__dict__[self.name] = value
+        return value
+
+
 @dataclass
 class FlatTrees:
     """B trees flattened to N nodes, batch-first.
@@ -75,44 +93,22 @@ class FlatTrees:
     source: Tensor
     table: RobotTable
 
-    def _take(self, name: str) -> Tensor:
-        return getattr(self.table, name)[self.source.cpu()].to(self.root.device)
-
     @cached_property
     def constants(self) -> JointConstants:
         return self.table.constants.take(self.source.cpu()).to(self.root.device)
 
-    @cached_property
-    def origin_xyz(self) -> Tensor:
-        return self._take("origin_xyz")
-
-    @cached_property
-    def origin_rotation(self) -> Tensor:
-        return self._take("origin_rotation")
-
-    @cached_property
-    def axis(self) -> Tensor:
-        return self._take("axis")
-
-    @cached_property
+    @property
     def wraps(self) -> Tensor:
+        """(N,) bool: continuous joints."""
         return self.joint_type == CONTINUOUS
 
-    @cached_property
-    def lower(self) -> Tensor:
-        return self._take("joint_lower")
-
-    @cached_property
-    def upper(self) -> Tensor:
-        return self._take("joint_upper")
-
-    @cached_property
-    def mimic_multiplier(self) -> Tensor:
-        return self._take("mimic_multiplier")
-
-    @cached_property
-    def mimic_offset(self) -> Tensor:
-        return self._take("mimic_offset")
+    origin_xyz = _FromTable("origin_xyz")
+    origin_rotation = _FromTable("origin_rotation")
+    axis = _FromTable("axis")
+    lower = _FromTable("joint_lower")
+    upper = _FromTable("joint_upper")
+    mimic_multiplier = _FromTable("mimic_multiplier")
+    mimic_offset = _FromTable("mimic_offset")
 
     @property
     def num_graphs(self) -> int:
