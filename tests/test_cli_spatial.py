@@ -40,6 +40,37 @@ def test_ik_solves_a_real_arm_to_a_micrometre(spatial_runs):
     assert list(record["joint_positions"]) == list(robot.dof_names)
 
 
+def test_ik_keeps_the_targets_full_precision(spatial_runs, tmp_path):
+    """A robot without spare DOF reaches full-pose targets given to 17 digits to the
+    refinement's 1e-8 only if the CLI does not round them to float32 on the way (rounded,
+    one of these three stops at 2.5e-8 m)."""
+    path = str(pybullet_data_path() / "TwoJointRobot_wo_fixedJoints.urdf")
+    targets = [_reachable(path, seed)[0][0] for seed in (2, 3, 4)]
+    file = tmp_path / "targets.csv"
+    with file.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow([f"ee0_{c}" for c in ("x", "y", "z", "qw", "qx", "qy", "qz")])
+        writer.writerows(targets)
+    args = ["ik", path, "--run", str(spatial_runs / "tree"), "--json", "--targets", str(file)]
+    result = run(*args)
+    assert result.returncode == 0, result.stderr
+    records = [json.loads(line) for line in result.stdout.splitlines()]
+    assert len(records) == 3
+    assert max(r["residual_m"] for r in records) <= 1e-8
+    assert max(r["angle_residual_rad"] for r in records) <= 1e-8
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [("", "cannot be read"), ("ee0_x,ee0_y,ee0_z\n", "holds no targets"), ("a,b\n1,2\n", "needs")],
+)
+def test_ik_refuses_empty_and_foreign_target_files(spatial_runs, tmp_path, text, needle):
+    path = tmp_path / "targets.csv"
+    path.write_text(text)
+    result = run("ik", KUKA, "--run", str(spatial_runs / "tree"), "--targets", str(path))
+    assert_one_line_error(result, needle)
+
+
 def test_ik_takes_one_target_per_ee_and_many_from_a_file(spatial_runs, tmp_path):
     targets = _reachable(A1, 1, count=3)
     ees = len(targets[0])

@@ -342,6 +342,8 @@ def _targets_file(path: Path, ees: int) -> list[list[list[float]]]:
         table = pq.read_table(path) if path.suffix == ".parquet" else pacsv.read_csv(path)
     except (OSError, pa.ArrowException) as error:
         raise InputError(f"--targets: {path} cannot be read ({error})") from None
+    if table.num_rows == 0:
+        raise InputError(f"--targets: {path} holds no targets (one row per target)")
     rows: list[list[list[float]]] = [[] for _ in range(table.num_rows)]
     for k in range(ees):
         names = [f"ee{k}_{c}" for c in "xyz"]
@@ -419,13 +421,15 @@ def ik_command(
     with_rotation = {len(t) for row in rows for t in row}
     if len(with_rotation) > 1:
         raise InputError("give an orientation for every end effector or for none")
-    position = torch.tensor([[t[:3] for t in row] for row in rows], dtype=torch.float32)
+    # Double precision: the exact refinement reaches the target as given, not its float32
+    # rounding (out of reach to 1e-8 for a robot without spare DOF).
+    position = torch.tensor([[t[:3] for t in row] for row in rows], dtype=torch.float64)
     rotation = None
     if with_rotation == {7}:
         quaternion = torch.tensor([[t[3:] for t in row] for row in rows], dtype=torch.float64)
         if bool((torch.linalg.vector_norm(quaternion, dim=-1) < 1e-9).any()):
             raise InputError("--target: a quaternion of zero length is no orientation")
-        rotation = quaternion_to_matrix(quaternion).float()
+        rotation = quaternion_to_matrix(quaternion)
     run = _loaded(run_dir)
     result = run.solve([robot] * len(rows), position, rotation, refine=True)
     names = robot.dof_names

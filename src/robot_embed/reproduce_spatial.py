@@ -20,9 +20,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import torch
 
-from robot_embed.batching.tree_batch import StructureTable
 from robot_embed.configs import (
     SPATIAL_PRESETS,
     EncoderConfig,
@@ -211,12 +209,7 @@ def _embeddings(
     t-SNE map, and each real robot's nearest training robots."""
     run = load_run(runs / "train-tree", "cpu")
     data, real = load_dataset(data_dir), load_dataset(real_dir)
-    z = run.embed_table(
-        StructureTable(data.trees), torch.arange(len(data.trees)), "structure"
-    ).numpy()
-    z_real = run.embed_table(
-        StructureTable(real.trees), torch.arange(len(real.trees)), "structure"
-    ).numpy()
+    z, z_real = run.embed_structure(data.trees).numpy(), run.embed_structure(real.trees).numpy()
     references = References(
         names=[t.name for t in data.trees] + [t.name for t in real.trees],
         families=list(data.families) + [_kind(t.name) for t in real.trees],

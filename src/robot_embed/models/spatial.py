@@ -8,11 +8,11 @@ loss is what teaches the encoder each joint's geometry), predicts the joint's pa
 (:func:`joint_transforms`) to the joint's sin, cos and stroke, and composes the results
 along the tree exactly as FK does (:func:`~robot_embed.kinematics.fk.compose`): the
 network learns what one joint is, the tree adds them up, for any number of joints or
-branches. IK keeps
-the paper's shape: targets (laid on the EE nodes of the robot's tree and encoded by message
-passing) and the structure embedding map to a pose embedding that the pose decoder turns
-into joint positions; it is also pulled toward the pose encoder's embedding of the true
-pose. The MLP baseline reads zero-padded node features and EE slots instead.
+branches. IK keeps the paper's shape: targets (laid on the EE nodes of the robot's tree
+and encoded by message passing) and the structure embedding map to a pose embedding that
+the pose decoder turns into joint positions; it is also pulled toward the pose encoder's
+embedding of the true pose. The MLP baseline reads zero-padded node features and EE slots
+instead.
 
 Every EE has a target position; its orientation is optional (training hides it on half
 the samples, so the model takes either).
@@ -162,8 +162,8 @@ class SpatialMultiTaskModel(nn.Module):
             self.fk_head = mlp([d_s + d_p, width, width, 9 * max_end_effectors])
             self.target_encoder = mlp([TARGET_FEATURES * max_end_effectors, width, d_s])
             self.pose_decoder = build_decoder(pose)
-        d_t = d_s
-        self.ik_head = mlp([d_s + d_t, width, width, d_p])
+        # The target encoder embeds into the structure embedding's width.
+        self.ik_head = mlp([2 * d_s, width, width, d_p])
 
     # ------------------------------------------------------------------ pieces
     def _check_slots(self, batch: TreeBatch) -> None:
@@ -291,8 +291,8 @@ class SpatialMultiTaskModel(nn.Module):
             fk_loss = fk_pos + fk_rot
         features, z_predicted = self._inverse(z_structure, targets, pose_batch)
         # IK predicts the pose embedding that the pose encoder gives the true pose (the
-        # paper's IK in embedding space); this also trains the pose encoder, which the
-        # tree's FK head does not read.
+        # paper's IK in embedding space); the MLP baseline's pose encoder trains on it too,
+        # the tree model's stays as pretrained (frozen above).
         latent = (z_predicted - self.pose_encoder(pose_batch)).abs().mean()
         predicted = features_to_angles(features, "pose_spatial", pose_batch)
         difference = torch.where(
