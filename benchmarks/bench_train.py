@@ -1,15 +1,18 @@
-"""Training throughput of the paper's multi-task model, three ways, in one run.
+"""Training throughput of the paper's multi-task model, every way, in one run.
 
-(a) this implementation: level-by-level tree message passing on per-level node states;
+(a) this implementation: fused tree passes (one autograd node per pass, feature-major
+    states) — and, as the baseline it replaced, the same passes module by module;
 (b) the same model with each pass written on PyTorch Geometric's `MessagePassing` over the
     batched graph (one `propagate` per level over that level's edges);
 (c) a batch-size-1 loop over edges, as the earlier public code for the paper did.
 
-All three share the weights, so (a) and (b) are first checked to give the same loss.
-The model: tree structure and pose encoders, 2 round trips, hidden 8, embedding 8, the IK
-decoder; global batch 4096 of shuffled training poses. (a) and (b) each run eager and
-under `torch.compile`, in one process and as 2 DDP ranks of one thread each (gloo), so
-every ratio compares like with like. Optionally also one epoch at paper scale.
+All share the weights, so their losses are first checked to agree. The model: tree
+structure and pose encoders, 2 round trips, hidden 8, embedding 8, the IK decoder; the
+same shuffled training poses at batch 1,024, 4,096 and 16,384 for every variant; eager
+and under `torch.compile`, in one process (torch's default threads) and as 2 DDP ranks of
+one thread each (gloo), so every ratio compares like with like. Then a profile of (a) at
+batch 4,096: ops per step and the five ops that take the most time. Optionally one epoch
+at paper scale.
 
     python benchmarks/bench_train.py --data data/quick
     python benchmarks/bench_train.py --data data/quick --paper-data data/paper
@@ -18,6 +21,7 @@ every ratio compares like with like. Optionally also one epoch at paper scale.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import os
 import tempfile
@@ -34,6 +38,7 @@ from robot_embed.batching.tree_batch import TreeBatch
 from robot_embed.data import GenerateConfig, generate_dataset, load_dataset
 from robot_embed.data.generate import PRESETS
 from robot_embed.models import EncoderConfig, TreeMessagePassing, TreeSchedule
+from robot_embed.models.message_passing import module_by_module
 from robot_embed.training import RunConfig, train
 from robot_embed.training.loop import Samples, build_model, epoch_order
 
@@ -54,30 +59,31 @@ class PyGTreeMessagePassing(MessagePassing):
         if self.source.direction == "up":
             levels = reversed(levels)
         for d in levels:
-            nodes = batch.levels[d]
+            nodes = batch.levels[d].nodes
             parents = batch.parent[nodes]
             if self.source.direction == "down":
                 edges, receivers = torch.stack([parents, nodes]), nodes
             else:
                 edges = torch.stack([nodes, parents])
-                receivers = batch.levels[d - 1][batch.up_receivers[d]]
+                receivers = batch.levels[d - 1].nodes[batch.levels[d].receivers]
             aggregated = self.propagate(edges, h=h)  # (N, H), zero where nothing arrives
             h = h.index_copy(0, receivers, self.source._update(h[receivers], aggregated[receivers]))
         return h
 
 
 class PyGSchedule(nn.Module):
-    """A `TreeSchedule` of PyG steps on node states in node order, the PyG layout."""
+    """A `TreeSchedule` of PyG steps on node states in node order (rows), the PyG layout;
+    it takes and gives the schedule's feature-major states in level order."""
 
     def __init__(self, source: nn.Module) -> None:
         super().__init__()
         self.steps = nn.ModuleList(PyGTreeMessagePassing(step) for step in source.steps)
 
-    def forward(self, levels: list[Tensor], batch: TreeBatch) -> list[Tensor]:
-        h = batch.merge_levels(levels)
+    def forward(self, levels: Tensor, batch: TreeBatch) -> Tensor:
+        h = batch.from_levels(levels.t())
         for step in self.steps:
             h = step(h, batch)
-        return batch.split_levels(h)
+        return batch.to_levels(h).t()
 
 
 def to_pyg(model: nn.Module) -> nn.Module:
@@ -130,16 +136,28 @@ def edge_loop_forward(model: nn.Module, samples: Samples, index: int) -> Tensor:
     return 5.0 * (ee_pred - ee).abs().mean() + 0.5 * ik[joints].abs().mean()
 
 
+#: Batch sizes of every row; each times about 64k samples after 3 warm-up steps.
+BATCHES = (1024, 4096, 16384)
+
+
+def timed_steps(batch: int) -> int:
+    return max(6, 65536 // batch)
+
+
 def time_batched(
-    model: nn.Module, samples: Samples, batch: int, steps: int, rank: int = 0, world: int = 1
+    model: nn.Module, samples: Samples, batch: int, rank: int = 0, world: int = 1
 ) -> tuple[float, float]:
-    """(samples/s over ``steps`` shuffled batches after 3 warm-up steps, warm-up seconds).
+    """(samples/s over shuffled batches after 3 warm-up steps, warm-up seconds).
 
     Batches mix robots and joint counts, as in training; every variant sees the same ones.
     Under DDP each of ``world`` ranks takes its slice of each global batch of ``batch``.
+    The optimizer is the training loop's (Adam, one fused kernel).
     """
-    optimizer = torch.optim.Adam(model.parameters(), lr=1e-4, foreach=True)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-4, fused=True)
     order = samples.train[epoch_order(samples.train.numel(), seed=0, epoch=0)]
+    steps = timed_steps(batch)
+    if (steps + 3) * batch > order.numel():
+        raise SystemExit(f"--data has {order.numel():,} training poses; batch {batch} needs more")
     began = time.perf_counter()
     for i in range(steps + 3):
         if i == 3:
@@ -164,15 +182,34 @@ def paper_model(data_path: Path, batch_size: int, **changes: object) -> RunConfi
     )
 
 
-def setup(data_path: Path, batch_size: int) -> tuple[Samples, nn.Module]:
+def setup(data_path: Path) -> tuple[Samples, nn.Module]:
     data = load_dataset(data_path)
-    config = paper_model(data_path, batch_size)
+    config = paper_model(data_path, 4096)
     return Samples(config, data, StructureTable(data.trees)), build_model(config)
+
+
+#: Variants by name: (label, how its passes run).
+VARIANTS = {
+    "fused": "(a) robot-embed",
+    "modules": "(a0) robot-embed, passes module by module (before)",
+    "pyg": "(b) PyG MessagePassing",
+}
 
 
 def variant(model: nn.Module, name: str, compiled: bool) -> nn.Module:
     net = to_pyg(model) if name == "pyg" else model
     return torch.compile(net, dynamic=True) if compiled else net
+
+
+def passes(name: str) -> contextlib.AbstractContextManager:
+    return module_by_module() if name == "modules" else contextlib.nullcontext()
+
+
+def time_all_batches(
+    net: nn.Module, samples: Samples, name: str, rank: int = 0, world: int = 1
+) -> dict[int, tuple[float, float]]:
+    with passes(name):
+        return {b: time_batched(net, samples, b, rank, world) for b in BATCHES}
 
 
 def ddp_rank(
@@ -188,12 +225,12 @@ def ddp_rank(
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
     dist.init_process_group("gloo", rank=rank, world_size=world)
-    samples, model = setup(args.data, args.batch_size)
+    samples, model = setup(args.data)
     net = nn.parallel.DistributedDataParallel(variant(model, name, False))
     net = torch.compile(net, dynamic=True) if compiled else net
-    speed, warmup = time_batched(net, samples, args.batch_size, args.steps, rank, world)
+    speeds = time_all_batches(net, samples, name, rank, world)
     if rank == 0:
-        result.put((speed, warmup))
+        result.put(speeds)
     # Let gloo's worker threads retire their last work before DDP's reducer goes: freeing
     # it with work in flight can deadlock on the GIL at exit.
     dist.barrier()
@@ -201,7 +238,7 @@ def ddp_rank(
     dist.destroy_process_group()
 
 
-def time_ddp(args: argparse.Namespace, name: str, compiled: bool) -> tuple[float, float]:
+def time_ddp(args: argparse.Namespace, name: str, compiled: bool) -> dict:
     context = torch.multiprocessing.get_context("spawn")
     result = context.SimpleQueue()
     torch.multiprocessing.start_processes(
@@ -221,6 +258,38 @@ def time_edge_loop(model: nn.Module, samples: Samples, count: int) -> float:
     return count / (time.perf_counter() - start)
 
 
+def profile_summary(model: nn.Module, samples: Samples, batch: int = 4096) -> None:
+    """Ops per training step of (a) and the five that take the most time (self CPU)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-4, fused=True)
+    order = samples.train[epoch_order(samples.train.numel(), seed=0, epoch=0)]
+    steps = 5
+
+    def step(i: int) -> None:
+        loss, _ = model(*samples.inputs(order[i * batch : (i + 1) * batch], i, torch.device("cpu")))
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+
+    step(0)
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for i in range(1, steps + 1):
+            step(i)
+    events = [e for e in prof.key_averages() if e.key.startswith("aten::")]
+    total = sum(e.self_cpu_time_total for e in prof.key_averages())
+    print(
+        f"profile of (a), batch {batch}: {sum(e.count for e in events) / steps:,.0f} aten ops "
+        f"per step, {total / steps / 1e3:.1f} ms of profiled CPU time per step; top 5:"
+    )
+    for e in sorted(events, key=lambda e: -e.self_cpu_time_total)[:5]:
+        share = e.self_cpu_time_total / total
+        print(
+            f"  {e.key:28s} {e.self_cpu_time_total / steps / 1e3:6.2f} ms/step ({share:4.0%}), "
+            f"{e.count / steps:6.0f} calls"
+        )
+
+
 def paper_epoch(path: Path) -> None:
     if not (path / "manifest.json").exists():
         print(f"generating the paper-scale dataset into {path} ...")
@@ -237,11 +306,26 @@ def paper_epoch(path: Path) -> None:
     )
 
 
+def check_agreement(model: nn.Module, samples: Samples) -> None:
+    """Every variant's loss on the same batch, before any timing."""
+    pyg = to_pyg(model)
+    probe = samples.inputs(samples.train[:256], 0, torch.device("cpu"))
+    ours_loss, pyg_loss = model(*probe)[0], pyg(*probe)[0]
+    with module_by_module():
+        modules_loss = model(*probe)[0]
+    loop_loss = edge_loop_forward(model, samples, int(samples.train[0]))
+    single = model(*samples.inputs(samples.train[:1], 0, torch.device("cpu")))[0]
+    torch.testing.assert_close(modules_loss, ours_loss)
+    torch.testing.assert_close(pyg_loss, ours_loss)
+    torch.testing.assert_close(loop_loss, single)
+    print(
+        f"check: (a), (a0) and (b) losses agree ({ours_loss.item():.6f}); (c) agrees on one sample"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=Path("data/quick"))
-    parser.add_argument("--batch-size", type=int, default=4096)
-    parser.add_argument("--steps", type=int, default=20)
     parser.add_argument("--loop-samples", type=int, default=30)
     parser.add_argument("--port", type=int, default=29517, help="for the 2-rank DDP rows")
     parser.add_argument(
@@ -252,41 +336,49 @@ def main() -> None:
     )
     args = parser.parse_args()
     torch.set_flush_denormal(True)
-    samples, model = setup(args.data, args.batch_size)
-    pyg = to_pyg(model)
-    probe = samples.inputs(samples.train[:256], 0, torch.device("cpu"))
-    ours_loss, pyg_loss = model(*probe)[0], pyg(*probe)[0]
-    loop_loss = edge_loop_forward(model, samples, int(samples.train[0]))
-    single = model(*samples.inputs(samples.train[:1], 0, torch.device("cpu")))[0]
-    torch.testing.assert_close(pyg_loss, ours_loss)
-    torch.testing.assert_close(loop_loss, single)
-    print(f"check: (a) and (b) losses agree ({ours_loss.item():.6f}); (c) agrees on one sample")
+    samples, model = setup(args.data)
+    check_agreement(model, samples)
     threads = torch.get_num_threads()
-    rows: dict[str, tuple[float, float]] = {}
-    for name, label in (("ours", "(a) robot-embed"), ("pyg", "(b) PyG MessagePassing")):
-        for compiled in (False, True):
-            mode = "compiled" if compiled else "eager"
-            fresh = setup(args.data, args.batch_size)[1]
-            one = f"{label}, {mode}, 1 process x {threads} threads"
-            rows[one] = time_batched(
-                variant(fresh, name, compiled), samples, args.batch_size, args.steps
-            )
-            print(f"{one}: {rows[one][0]:,.0f} samples/s", flush=True)
-            two = f"{label}, {mode}, 2 DDP ranks x 1 thread"
-            rows[two] = time_ddp(args, name, compiled)
-            print(f"{two}: {rows[two][0]:,.0f} samples/s", flush=True)
+    rows: dict[str, dict[int, tuple[float, float]]] = {}
+    plan = [("fused", c, d) for c in (False, True) for d in (False, True)]
+    plan += [("modules", False, False), ("modules", False, True)]
+    plan += [("pyg", False, False), ("pyg", True, False), ("pyg", False, True)]
+    for name, compiled, ddp in plan:
+        mode = "compiled" if compiled else "eager"
+        where = "2 DDP ranks x 1 thread" if ddp else f"1 process x {threads} threads"
+        label = f"{VARIANTS[name]}, {mode}, {where}"
+        if ddp:
+            rows[label] = time_ddp(args, name, compiled)
+        else:
+            fresh = setup(args.data)[1]
+            rows[label] = time_all_batches(variant(fresh, name, compiled), samples, name)
+        speeds = ", ".join(f"{b}: {v[0]:,.0f}" for b, v in rows[label].items())
+        print(f"{label}: {speeds} samples/s", flush=True)
     c = time_edge_loop(model, samples, args.loop_samples)
-    print(f"batch {args.batch_size}, {args.steps} timed steps; warm-up in brackets")
-    for label, (speed, warmup) in rows.items():
-        print(f"{label:56s}: {speed:10,.0f} samples/s  [{warmup:5.1f} s]")
-    print(f"{'(c) batch-1 edge loop':56s}: {c:10,.0f} samples/s")
-    keys = list(rows)
-    for ours, theirs in zip(keys[:4], keys[4:], strict=True):
-        suffix = ours.removeprefix("(a) robot-embed, ")
-        print(f"a/b ({suffix}): {rows[ours][0] / rows[theirs][0]:.1f}x")
-    best = max(speed for key, (speed, _) in rows.items() if key.startswith("(a)"))
-    best_pyg = max(speed for key, (speed, _) in rows.items() if key.startswith("(b)"))
-    print(f"best a / best b = {best / best_pyg:.1f}x; best a / c = {best / c:.0f}x")
+    print("\nsamples/s by batch size (warm-up seconds of the first size in brackets)")
+    print(f"{'':72s}" + "".join(f"{b:>10,}" for b in BATCHES))
+    for label, speeds in rows.items():
+        warm = next(iter(speeds.values()))[1]
+        cells = "".join(f"{v[0]:10,.0f}" for v in speeds.values())
+        print(f"{label:64s} [{warm:4.0f} s]{cells}")
+    print(f"{'(c) batch-1 edge loop':72s}{c:10,.0f}")
+    a, a0 = "(a) robot-embed, ", "(a0) robot-embed, passes module by module (before), "
+    b = "(b) PyG MessagePassing, "
+    print()
+    for suffix in ("eager, 1 process", "compiled, 1 process", "eager, 2 DDP"):
+        ours = next(k for k in rows if k.startswith(a + suffix))
+        theirs = next(k for k in rows if k.startswith(b + suffix))
+        ratios = "  ".join(f"{n}: {rows[ours][n][0] / rows[theirs][n][0]:.1f}x" for n in BATCHES)
+        print(f"a/b ({suffix}): {ratios}")
+    for suffix in ("eager, 1 process", "eager, 2 DDP"):
+        ours = next(k for k in rows if k.startswith(a + suffix))
+        before = next(k for k in rows if k.startswith(a0 + suffix))
+        ratios = "  ".join(f"{n}: {rows[ours][n][0] / rows[before][n][0]:.2f}x" for n in BATCHES)
+        print(f"a/a0, fused vs module by module ({suffix}): {ratios}")
+    best = max(v[4096][0] for k, v in rows.items() if k.startswith(a))
+    print(f"best a at 4096 / c = {best / c:,.0f}x")
+    print()
+    profile_summary(setup(args.data)[1], samples)
     if args.paper_data is not None:
         paper_epoch(args.paper_data)
 

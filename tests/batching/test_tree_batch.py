@@ -37,10 +37,13 @@ def test_exact_batched_indices(fork):
     assert [lvl.receivers.tolist() for lvl in batch.levels] == [[], [0, 1, 2], [0, 1, 2], [0, 2]]
     assert batch.levels[2].slot.tolist() == [0, 0, 1, 1, 2]
     assert batch.levels[2].rank.tolist() == [0, 1, 0, 1, 0]
-    levels = batch.split_levels(batch.x)
-    assert torch.equal(levels[2], batch.x[batch.levels[2].nodes])
-    assert torch.equal(batch.merge_levels(levels), batch.x)
-    roots = batch.merge_roots(levels[0])
+    levels = batch.to_levels(batch.x)
+    starts = batch.flat.layout.starts
+    assert starts == [0, 3, 6, 11]
+    assert torch.equal(levels[starts[2] : starts[3]], batch.x[batch.levels[2].nodes])
+    assert torch.equal(batch.from_levels(levels), batch.x)
+    assert batch.levels[2].siblings.flatten().tolist() == [2, 2, 2, 2, 1]
+    roots = batch.merge_roots(levels[: batch.num_graphs])
     assert torch.equal(roots, batch.x[batch.root])
     assert batch.primary_ee.tolist() == [3, 7, 11]
     assert batch.joint_column.tolist() == [0, 1, 2, -1, -1, 0, 1, -1, 0, 1, 2, -1, -1]

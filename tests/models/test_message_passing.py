@@ -9,7 +9,7 @@ from robot_embed.robots import planar_tree, reacher
 
 def _run(layer, h, batch):
     """A layer on node states in node order."""
-    return batch.merge_levels(layer(batch.split_levels(h), batch))
+    return batch.from_levels(layer(batch.to_levels(h).t().contiguous(), batch).t())
 
 
 def _trees(fork):
@@ -119,3 +119,52 @@ def test_down_only_needs_mean_readout():
     with pytest.raises(ValueError, match="--readout mean"):
         EncoderConfig(schedule="down")
     EncoderConfig(schedule="down", readout="mean")
+
+
+@pytest.mark.parametrize("aggregation", ["sum", "mean"])
+@pytest.mark.parametrize("direction", ["down", "up"])
+def test_fused_pass_matches_module_by_module_with_gradients(fork, aggregation, direction):
+    """The one-node pass gives the module-by-module pass's output and the same gradients
+    for the states and every weight, over chains and a branching tree together."""
+    torch.manual_seed(0)
+    layer = TreeMessagePassing(5, direction, aggregation).double()
+    assert layer.fused
+    table = StructureTable(_trees(fork))
+    batch = table.batch(torch.tensor([1, 2, 0, 1, 2]), dtype=torch.float64)
+    h = torch.randn(5, batch.num_nodes, dtype=torch.float64, requires_grad=True)
+    weight = torch.randn(5, batch.num_nodes, dtype=torch.float64)
+
+    def run(fused: bool) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        layer.zero_grad()
+        h.grad = None
+        if fused:
+            out = layer(h, batch)
+        else:
+            sizes = batch.flat.layout.sizes
+            out = torch.cat(layer._by_level(list(h.t().split(sizes)), batch)).t()
+        (out * weight).sum().backward()
+        return out.detach(), [h.grad.clone()] + [p.grad.clone() for p in layer.parameters()]
+
+    out, grads = run(fused=True)
+    expected, expected_grads = run(fused=False)
+    torch.testing.assert_close(out, expected)
+    for got, want in zip(grads, expected_grads, strict=True):
+        torch.testing.assert_close(got, want)
+
+
+def test_fused_pass_gradcheck_weights(fork):
+    """gradcheck of the hand-written backward in every input, weights included."""
+    torch.manual_seed(0)
+    table = StructureTable(_trees(fork))
+    batch = table.batch(torch.tensor([0, 1, 2, 1]), dtype=torch.float64)
+    for direction, aggregation in (("down", "mean"), ("up", "mean"), ("up", "sum")):
+        layer = TreeMessagePassing(3, direction, aggregation).double()
+        params = [p.detach().clone().requires_grad_() for p in layer.parameters()]
+        names = [n for n, _ in layer.named_parameters()]
+        h = torch.randn(3, batch.num_nodes, dtype=torch.float64, requires_grad=True)
+
+        def run(x, *weights, layer=layer, names=names):
+            state = dict(zip(names, weights, strict=True))
+            return torch.func.functional_call(layer, state, (x, batch))
+
+        assert torch.autograd.gradcheck(run, (h, *params))

@@ -7,6 +7,7 @@ import torch
 from safetensors.torch import load_file
 
 from robot_embed.configs import EncoderConfig, RunConfig
+from robot_embed.models.message_passing import module_by_module
 from robot_embed.training import train
 
 
@@ -173,3 +174,41 @@ def test_optimizer_state_is_safetensors_and_json(tmp_path, tiny_dataset):
 def test_run_config_validation(tiny_dataset, field, value, message):
     with pytest.raises(ValueError, match=message):
         dataclasses.replace(_mtl(tiny_dataset), **{field: value})
+
+
+def test_fused_passes_learn_what_module_by_module_passes_learn(tmp_path, tiny_dataset):
+    """The same seed gives the same batches, and the one-node passes give the losses of
+    the module-by-module ones, step by step, for 40 steps of multi-task training."""
+    config = _mtl(tiny_dataset, steps=40, ik_loss="angles")
+
+    def losses(out):
+        seen = []
+        train(config, out, progress=False, on_step=lambda step, m: seen.append(m["loss"]))
+        return torch.tensor(seen, dtype=torch.float64)
+
+    fused = losses(tmp_path / "fused")
+    with module_by_module():
+        reference = losses(tmp_path / "reference")
+    assert fused.shape == (40,)
+    assert not torch.equal(fused[0], fused[-1])
+    torch.testing.assert_close(fused, reference, rtol=1e-4, atol=1e-6)
+
+
+def test_fused_adam_matches_foreach_adam():
+    """The training loop's one-kernel Adam takes the steps of the per-tensor one."""
+    torch.manual_seed(0)
+    shapes = [(8, 8), (8,), (8, 16), (3,)]
+    start = [torch.randn(s) for s in shapes]
+    runs = []
+    for options in ({"fused": True}, {"foreach": True}):
+        params = [torch.nn.Parameter(p.clone()) for p in start]
+        optimizer = torch.optim.Adam(params, lr=1e-3, **options)
+        generator = torch.Generator().manual_seed(1)
+        for _ in range(40):
+            for p in params:
+                p.grad = torch.randn(p.shape, generator=generator)
+            optimizer.step()
+        runs.append(params)
+    for fused, foreach, before in zip(*runs, start, strict=True):
+        assert (fused.detach() - before).abs().max() > 1e-3  # it moved
+        torch.testing.assert_close(fused.detach(), foreach.detach())

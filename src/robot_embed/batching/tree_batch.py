@@ -113,15 +113,16 @@ class TreeBatch:
             self.x.to(device), self.flat.to(device), self.primary_ee.to(device), self.max_nodes
         )
 
-    def split_levels(self, h: Tensor) -> list[Tensor]:
-        """(N, ...) rows in node order → one (K_d, ...) tensor per level, in level order."""
+    def to_levels(self, h: Tensor) -> Tensor:
+        """(N, ...) rows in node order → level order: level ``d`` is the block of rows
+        ``layout.starts[d]`` onward (level 0, the roots, the first B rows)."""
         layout = self.flat.layout
-        return list(_PermuteRows.apply(h, layout.order, layout.position).split(layout.sizes))
+        return _PermuteRows.apply(h, layout.order, layout.position)
 
-    def merge_levels(self, levels: list[Tensor]) -> Tensor:
-        """The inverse of :meth:`split_levels`."""
+    def from_levels(self, h: Tensor) -> Tensor:
+        """The inverse of :meth:`to_levels`."""
         layout = self.flat.layout
-        return _PermuteRows.apply(torch.cat(levels), layout.position, layout.order)
+        return _PermuteRows.apply(h, layout.position, layout.order)
 
     def merge_roots(self, roots: Tensor) -> Tensor:
         """(B, ...) rows of level 0 (level order) → (B, ...) in tree order."""

@@ -9,7 +9,10 @@ parallel per-level lists.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
+from functools import cached_property
+from itertools import accumulate
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -49,6 +52,11 @@ class Level:
             self, **{f.name: getattr(self, f.name).to(device) for f in fields(self) if _is_t(f)}
         )
 
+    @cached_property
+    def siblings(self) -> Tensor:
+        """(K, 1) the children of each node's parent, the node included."""
+        return torch.bincount(self.slot)[self.slot][:, None]
+
     def take(self, values: Tensor, dim: int) -> Tensor:
         """Rows of this level from node-ordered ``values`` along ``dim``."""
         if self.start >= 0:
@@ -71,11 +79,14 @@ class LevelLayout:
     """Every level of a set of trees, and where each node sits in ``cat(levels)``.
 
     Shapes: position (N,); ``identity``: ``cat(levels)`` is already node order.
+    ``memo`` keeps what users of the layout derive from it once per batch (message
+    passing's hops).
     """
 
     levels: list[Level]
     position: Tensor
     identity: bool
+    memo: dict[Any, Any] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def depth(self) -> int:
@@ -85,9 +96,15 @@ class LevelLayout:
     def sizes(self) -> list[int]:
         return [level.size for level in self.levels]
 
-    @property
+    @cached_property
+    def starts(self) -> list[int]:
+        """The first row of each level in ``cat(levels)``."""
+        return [0, *accumulate(self.sizes)][:-1]
+
+    @cached_property
     def order(self) -> Tensor:
-        return torch.cat([level.nodes for level in self.levels])
+        """(N,) the node at each row of ``cat(levels)``."""
+        return torch.cat([_EMPTY] + [level.nodes for level in self.levels])
 
     def to(self, device: torch.device | str) -> LevelLayout:
         return LevelLayout(

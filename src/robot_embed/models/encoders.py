@@ -8,7 +8,7 @@ from torch import Tensor, nn
 from robot_embed.batching.tree_batch import TreeBatch
 from robot_embed.configs import EncoderConfig
 from robot_embed.errors import InputError
-from robot_embed.models.message_passing import TreeSchedule, mlp
+from robot_embed.models.message_passing import TreeSchedule, columns, mlp
 
 __all__ = [
     "EncoderConfig",
@@ -52,22 +52,25 @@ class TreeEncoder(nn.Module):
         )
         self.readout = nn.Linear(hidden, config.embedding_dim)
 
-    def forward(self, batch: TreeBatch, blank: Tensor | None = None) -> Tensor:
-        h = self.project(batch.x)  # (N, H)
+    def _levels(self, batch: TreeBatch, blank: Tensor | None = None) -> Tensor:
+        """Final node states, feature-major (H, N) in level order."""
+        h = columns(self.project, batch.to_levels(batch.x))
         if blank is not None:
-            h = torch.where(blank[:, None], self.mask_token.expand_as(h), h)
-        levels = self.schedule(batch.split_levels(h), batch)
-        if self.config.readout == "root":
-            return batch.merge_roots(self.readout(levels[0]))  # (B, D)
-        return self.readout(_graph_mean(batch.merge_levels(levels), batch))
+            h = torch.where(batch.to_levels(blank)[None, :], self.mask_token[:, None], h)
+        return self.schedule(h, batch)
+
+    def _readout(self, levels: Tensor, batch: TreeBatch) -> Tensor:
+        if self.config.readout == "root":  # level 0: the roots
+            return batch.merge_roots(self.readout(levels[:, : batch.num_graphs].t()))
+        return self.readout(_graph_mean(batch.from_levels(levels.t()), batch))
+
+    def forward(self, batch: TreeBatch, blank: Tensor | None = None) -> Tensor:
+        return self._readout(self._levels(batch, blank), batch)  # (B, D)
 
     def encode(self, batch: TreeBatch) -> tuple[Tensor, Tensor]:
         """(embedding (B, D), final node states (N, H) in node order)."""
-        levels = self.schedule(batch.split_levels(self.project(batch.x)), batch)
-        nodes = batch.merge_levels(levels)
-        if self.config.readout == "root":
-            return batch.merge_roots(self.readout(levels[0])), nodes
-        return self.readout(_graph_mean(nodes, batch)), nodes
+        levels = self._levels(batch)
+        return self._readout(levels, batch), batch.from_levels(levels.t())
 
 
 class TreeDecoder(nn.Module):
@@ -95,9 +98,10 @@ class TreeDecoder(nn.Module):
         position = torch.stack(
             [batch.is_end_effector.to(z.dtype), is_root, batch.depth.to(z.dtype) / 8.0], -1
         )
-        parts = [z[batch.graph], position] + ([] if context is None else [context])
-        h = self.project(torch.cat(parts, dim=-1))
-        return self.out(batch.merge_levels(self.schedule(batch.split_levels(h), batch)))
+        data = position if context is None else torch.cat([position, context], -1)
+        graph = batch.graph[batch.flat.layout.order]
+        h = columns(self.project, torch.cat([z[graph], batch.to_levels(data)], -1))
+        return batch.from_levels(self.out(self.schedule(h, batch).t()))
 
 
 def _check_width(batch: TreeBatch, max_nodes: int) -> None:

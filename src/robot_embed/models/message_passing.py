@@ -8,6 +8,9 @@ tree in one pass.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from itertools import pairwise
 
 import torch
@@ -16,6 +19,20 @@ from torch import Tensor, nn
 from robot_embed.batching.tree_batch import TreeBatch
 from robot_embed.configs import AGGREGATIONS, DIRECTIONS, SCHEDULES, UPDATES, check_choice
 from robot_embed.errors import InputError
+from robot_embed.models.fused_pass import fused_pass, pass_plan
+
+_MODULE_BY_MODULE: ContextVar[bool] = ContextVar("module_by_module", default=False)
+
+
+@contextmanager
+def module_by_module() -> Iterator[None]:
+    """Run every pass module by module inside the block: the reference that the fused
+    pass is tested against, and the baseline of ``benchmarks/bench_train.py``."""
+    token = _MODULE_BY_MODULE.set(True)
+    try:
+        yield
+    finally:
+        _MODULE_BY_MODULE.reset(token)
 
 
 def mlp(sizes: list[int], final_activation: bool = False) -> nn.Sequential:
@@ -26,6 +43,11 @@ def mlp(sizes: list[int], final_activation: bool = False) -> nn.Sequential:
         if i < len(sizes) - 2 or final_activation:
             layers.append(nn.SiLU())
     return nn.Sequential(*layers)
+
+
+def columns(linear: nn.Linear, x: Tensor) -> Tensor:
+    """``linear(x)`` feature-major: (N, F) rows → (H, N) columns (the states' layout)."""
+    return torch.addmm(linear.bias[:, None], linear.weight, x.t())
 
 
 class TreeMessagePassing(nn.Module):
@@ -48,12 +70,15 @@ class TreeMessagePassing(nn.Module):
 
     ``U`` is a residual MLP on ``[h_r, m]`` (``update="mlp"``) or a GRU cell.
 
-    Node states travel split by level (:meth:`TreeBatch.split_levels`), so that a level
-    reads the one above (or below) without touching the rest of the batch; along serial
-    chains both directions are slices (:attr:`TreeBatch.level_chain`).
+    Node states travel feature-major, (H, N) with the columns in level order
+    (:meth:`TreeBatch.to_levels`): level ``d`` is a block of columns that reads the block
+    above (or below) without touching the rest of the batch; along serial chains both
+    directions are slices (:attr:`Level.chain`). With the MLP update and a sum or mean
+    (or no) aggregation the pass is one autograd node (:mod:`~robot_embed.models.fused_pass`);
+    the GRU and max variants go module by module.
 
     Shapes:
-        levels: one (K_d, H) tensor per depth level of a :class:`TreeBatch` → the same.
+        h: (H, N) node states, columns in the level order of a :class:`TreeBatch` → the same.
     """
 
     def __init__(
@@ -105,8 +130,26 @@ class TreeMessagePassing(nn.Module):
             return total
         return total / above.n_children.clamp(min=1)
 
-    def forward(self, levels: list[Tensor], batch: TreeBatch) -> list[Tensor]:
-        """One pass over node states split by level (:meth:`TreeBatch.split_levels`)."""
+    @property
+    def fused(self) -> bool:
+        """Whether the pass runs as one autograd node (:func:`fused_pass`)."""
+        return (
+            self.update_kind == "mlp"
+            and (self.direction == "down" or self.aggregation in ("sum", "mean"))
+            and not _MODULE_BY_MODULE.get()
+        )
+
+    def forward(self, h: Tensor, batch: TreeBatch) -> Tensor:
+        """One pass over feature-major node states (H, N) in level order."""
+        layout = batch.flat.layout
+        if self.fused:
+            plan = pass_plan(layout, self.direction, self.aggregation == "mean")
+            return fused_pass(h, plan, self.message, self.update)
+        levels = self._by_level(list(h.t().split(layout.sizes)), batch)
+        return torch.cat(levels).t().contiguous()
+
+    def _by_level(self, levels: list[Tensor], batch: TreeBatch) -> list[Tensor]:
+        """The pass module by module over one (K_d, H) tensor per level."""
         out = list(levels)
         if self.direction == "down":
             for d in range(1, len(out)):
@@ -147,7 +190,7 @@ class TreeSchedule(nn.Module):
             for direction in schedule_steps(schedule, rounds)
         )
 
-    def forward(self, levels: list[Tensor], batch: TreeBatch) -> list[Tensor]:
+    def forward(self, h: Tensor, batch: TreeBatch) -> Tensor:
         for step in self.steps:
-            levels = step(levels, batch)
-        return levels
+            h = step(h, batch)
+        return h
