@@ -50,14 +50,28 @@ class Hop:
     slot: Tensor | None = None
     share: Tensor | None = None
 
+    @property
+    def count(self) -> int:
+        """How many receivers (the hop's first columns in the per-edge buffers)."""
+        r = self.receivers
+        return r[1] if isinstance(r, tuple) else int(r.shape[0])
+
 
 @dataclass(frozen=True)
 class PassPlan:
     """The hops of one pass in the order it takes them; ``first`` is the first column
-    past level 0 (the edges' columns run from there to the end)."""
+    past level 0 (the edges' columns run from there to the end, one level per hop, in
+    the order of ``sizes``; ``block[i]`` is hop i's place in that order)."""
 
     hops: list[Hop]
     first: int
+    sizes: list[int]
+    block: list[int]
+
+    def blocks(self, x: Tensor) -> list[Tensor]:
+        """Each hop's block of the per-edge buffer ``x`` (H, E), in hop order."""
+        views = x.split(self.sizes, 1)
+        return [views[i] for i in self.block]
 
 
 def pass_plan(layout: LevelLayout, direction: str, mean: bool) -> PassPlan:
@@ -83,7 +97,10 @@ def _plan(layout: LevelLayout, direction: str, mean: bool) -> PassPlan:
             share = 1.0 / level.siblings[:, 0] if mean else torch.ones_like(level.slot)
             hops.append(Hop(here, here, level.receivers + above, level.slot, share.float()))
     first = starts[1] if len(starts) > 1 else sum(layout.sizes)
-    return PassPlan(hops if direction == "down" else hops[::-1], first)
+    sizes = layout.sizes[1:]
+    if direction == "down":
+        return PassPlan(hops, first, sizes, list(range(len(hops))))
+    return PassPlan(hops[::-1], first, sizes, list(range(len(hops)))[::-1])
 
 
 def _cols(x: Tensor, columns: Columns) -> Tensor:
@@ -123,19 +140,23 @@ class FusedTreePass(torch.autograd.Function):
         out = ht.clone()
         size = (width, ht.shape[1] - first)
         a1s, g1s, ms, a3s, g3s = (ht.new_empty(size) for _ in range(5))
-        for hop in plan.hops:
-            block = (hop.edges[0] - first, hop.edges[1])
-            a1 = torch.addmm(b1, w1, _cols(out, hop.senders), out=a1s.narrow(1, *block))
-            g1 = _silu(a1, out=g1s.narrow(1, *block))
-            m, a3, g3 = (_receiver_block(x, hop, block) for x in (ms, a3s, g3s))
+        for hop, a1, g1, m, a3, g3 in zip(
+            plan.hops, *(plan.blocks(x) for x in (a1s, g1s, ms, a3s, g3s)), strict=True
+        ):
+            torch.addmm(b1, w1, _cols(out, hop.senders), out=a1)
+            _silu(a1, out=g1)
             h_r = _cols(ht, hop.receivers)
             if hop.slot is None:
                 torch.addmm(b2, w2, g1, out=m)
             else:
                 assert hop.share is not None
+                m.zero_()  # beyond the receivers too: backward reads it
                 raw = torch.addmm(b2, w2, g1) * hop.share.to(ht.dtype)
-                ms.narrow(1, *block).zero_()  # beyond the receivers too: backward reads it
-                m.index_add_(1, hop.slot, raw)
+                m, a3, g3 = (
+                    m[:, : hop.count].index_add_(1, hop.slot, raw),
+                    a3[:, : hop.count],
+                    g3[:, : hop.count],
+                )
             torch.addmm(c1, u1h, h_r, out=a3).addmm_(u1m, m)
             _silu(a3, out=g3)
             if isinstance(hop.receivers, tuple):
@@ -150,7 +171,7 @@ class FusedTreePass(torch.autograd.Function):
     def backward(ctx: torch.autograd.function.FunctionCtx, grad: Tensor) -> tuple:
         ht, out, a1s, g1s, ms, a3s, g3s, w1, w2, u1, u2 = ctx.saved_tensors
         plan: PassPlan = ctx.plan
-        width, first = ht.shape[0], plan.first
+        width = ht.shape[0]
         u1h, u1m = u1[:, :width], u1[:, width:]
         # d out, completed level by level as the recursion unwinds; it becomes d h in place
         # (a receiver's columns are read once, before they take its own term).
@@ -158,30 +179,30 @@ class FusedTreePass(torch.autograd.Function):
         da1s, dms, da3s = (torch.empty_like(a1s) for _ in range(3))
         dw1, du1h, du2 = (torch.zeros_like(w) for w in (w1, u1h, u2))
         dc2 = g.new_zeros(width)
-        for hop in reversed(plan.hops):
-            block = (hop.edges[0] - first, hop.edges[1])
-            a3, g3 = _receiver_block(a3s, hop, block), _receiver_block(g3s, hop, block)
+        ones = g.new_ones(max(plan.sizes, default=0))
+        views = (a1s, g1s, a3s, g3s, da1s, dms, da3s)
+        for hop, a1, _, a3, g3, da1, dm, da3 in reversed(
+            list(zip(plan.hops, *(plan.blocks(x) for x in views), strict=True))
+        ):
+            if hop.slot is not None:
+                da3[:, hop.count :].zero_()  # beyond the receivers: read by the products below
+                a3, g3, da3, dm_r = (x[:, : hop.count] for x in (a3, g3, da3, dm))
+            else:
+                dm_r = dm
             g_r = _cols(g, hop.receivers)
             du2.addmm_(g_r, g3.t())
-            dc2 += g_r.sum(1)
-            da3 = _silu_backward_into(
-                u2.t() @ g_r, a3, grad_input=_receiver_block(da3s, hop, block)
-            )
+            dc2.addmv_(g_r, ones[: g_r.shape[1]])
+            _silu_backward_into(u2.t() @ g_r, a3, grad_input=da3)
             du1h.addmm_(da3, _cols(ht, hop.receivers).t())
-            dm = torch.mm(u1m.t(), da3, out=_receiver_block(dms, hop, block))
+            torch.mm(u1m.t(), da3, out=dm_r)
             if isinstance(hop.receivers, tuple):
                 g_r.addmm_(u1h.t(), da3)
             else:
-                g.index_add_(1, hop.receivers, u1h.t() @ da3)
                 assert hop.share is not None and hop.slot is not None
-                expanded = dm.index_select(1, hop.slot) * hop.share.to(ht.dtype)
-                da3s.narrow(1, *block).narrow(1, dm.shape[1], block[1] - dm.shape[1]).zero_()
-                dm = dms.narrow(1, *block).copy_(expanded)
-            da1 = _silu_backward_into(
-                w2.t() @ dm, a1s.narrow(1, *block), grad_input=da1s.narrow(1, *block)
-            )
-            sender = _cols(out, hop.senders)
-            dw1.addmm_(da1, sender.t())
+                g.index_add_(1, hop.receivers, u1h.t() @ da3)
+                dm.copy_(dm_r.index_select(1, hop.slot) * hop.share.to(ht.dtype))
+            _silu_backward_into(w2.t() @ dm, a1, grad_input=da1)
+            dw1.addmm_(da1, _cols(out, hop.senders).t())
             if isinstance(hop.senders, tuple):
                 g.narrow(1, *hop.senders).addmm_(w1.t(), da1)
             else:
@@ -200,13 +221,6 @@ class FusedTreePass(torch.autograd.Function):
         )
 
 
-def _receiver_block(x: Tensor, hop: Hop, block: tuple[int, int]) -> Tensor:
-    """The columns of ``x`` (per edge) that hold the hop's per-receiver values."""
-    receivers = hop.receivers
-    count = receivers[1] if isinstance(receivers, tuple) else int(receivers.shape[0])
-    return x.narrow(1, block[0], count)
-
-
 def fused_pass(
     ht: Tensor, plan: PassPlan, message: torch.nn.Sequential, update: torch.nn.Sequential
 ) -> Tensor:
@@ -214,5 +228,14 @@ def fused_pass(
     the ``message`` and ``update`` MLPs of :func:`~robot_embed.models.message_passing.mlp`."""
     m1, m2, u1, u2 = message[0], message[2], update[0], update[2]
     return FusedTreePass.apply(
-        ht, plan, m1.weight, m1.bias, m2.weight, m2.bias, u1.weight, u1.bias, u2.weight, u2.bias
+        ht.contiguous(),
+        plan,
+        m1.weight,
+        m1.bias,
+        m2.weight,
+        m2.bias,
+        u1.weight,
+        u1.bias,
+        u2.weight,
+        u2.bias,
     )

@@ -145,8 +145,8 @@ class TreeMessagePassing(nn.Module):
         if self.fused:
             plan = pass_plan(layout, self.direction, self.aggregation == "mean")
             return fused_pass(h, plan, self.message, self.update)
-        levels = self._by_level(list(h.t().split(layout.sizes)), batch)
-        return torch.cat(levels).t().contiguous()
+        # Row-major inside (a transposed view, no copy): the module path's own layout.
+        return torch.cat(self._by_level(list(h.t().split(layout.sizes)), batch)).t()
 
     def _by_level(self, levels: list[Tensor], batch: TreeBatch) -> list[Tensor]:
         """The pass module by module over one (K_d, H) tensor per level."""
