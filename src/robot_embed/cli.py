@@ -740,8 +740,9 @@ _RUN_OPTIONS = _options(
         "--compile",
         "compile_steps",
         is_flag=True,
-        help="Fuse the training steps with torch.compile: about 1.4x the samples/s after "
-        "a warm-up of about 40 s (2 CPU cores); needs a C++ compiler (CPU) or Triton (CUDA).",
+        help="Run the training steps through torch.compile (needs a C++ compiler on the "
+        "CPU, Triton on CUDA). On 2 CPU cores eager is faster (0.8x at batch 4096, "
+        "benchmarks/bench_train.py): the tree passes are already fused by hand.",
     ),
 )
 

@@ -243,7 +243,7 @@ PRESETS: dict[str, Preset] = {
         large_steps=4500,
     ),
     # The paper's scale (3 x 1000 robots x 10,000 poses), Adam at 1e-4, batch 4096; about
-    # 4 epochs of multi-task training. 74.1 min end to end on 2 cores (see the README).
+    # 4 epochs of multi-task training. 71.4 min end to end on 2 cores (see the README).
     "paper": Preset(
         name="paper",
         robots_per_joint=1000,

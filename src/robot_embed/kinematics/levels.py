@@ -140,22 +140,27 @@ def level_layout(parent: Tensor, depth: Tensor, key: Tensor) -> LevelLayout:
     levels = []
     for d, nodes in enumerate(nodes_by_level):
         below = rows[d + 1] if d + 1 < height else _EMPTY
-        receivers, slot, counts = torch.unique_consecutive(
-            rows[d], return_inverse=True, return_counts=True
-        )
-        contiguous = bool(
-            torch.equal(nodes, torch.arange(int(nodes[0]), int(nodes[0]) + len(nodes)))
-        )
+        size = len(nodes)
+        count = torch.arange(size)
+        chain = d > 0 and bool(torch.equal(rows[d], count))
+        if chain:  # one child each, in its parent's row: every receiver is its own slot
+            receivers, slot, rank = rows[d], rows[d], torch.zeros_like(rows[d])
+        else:
+            receivers, slot, counts = torch.unique_consecutive(
+                rows[d], return_inverse=True, return_counts=True
+            )
+            rank = torch.arange(rows[d].shape[0]) - (torch.cumsum(counts, 0) - counts)[slot]
+        first = int(nodes[0])
         levels.append(
             Level(
                 nodes=nodes,
-                start=int(nodes[0]) if contiguous else -1,
+                start=first if bool(torch.equal(nodes, count + first)) else -1,
                 parent_row=rows[d],
-                chain=d > 0 and bool(torch.equal(rows[d], torch.arange(rows[d].shape[0]))),
-                n_children=torch.bincount(below, minlength=len(nodes))[:, None],
+                chain=chain,
+                n_children=torch.bincount(below, minlength=size)[:, None],
                 receivers=receivers,
                 slot=slot,
-                rank=torch.arange(rows[d].shape[0]) - (torch.cumsum(counts, 0) - counts)[slot],
+                rank=rank,
             )
         )
     return LevelLayout(levels, position, bool(torch.equal(order, torch.arange(n))))

@@ -320,9 +320,10 @@ def train(
 ) -> dict:
     """Train ``config`` into run directory ``out``; returns the final test metrics.
 
-    ``compile`` runs the training steps through ``torch.compile`` (TorchInductor fuses
-    the small per-level ops; a C++ compiler is needed and the first steps take about
-    40 s on 2 cores), evaluation stays eager. It changes speed, not the run's config.
+    ``compile`` runs the training steps through ``torch.compile`` (a C++ compiler is
+    needed; evaluation stays eager). It changes speed, not the run's config. Since the
+    tree passes are fused by hand it no longer pays on the CPU: the graph breaks at each
+    pass and at the metrics, and eager is faster on 2 cores (``bench_train.py``).
 
     ``stop_after`` ends this call after that many steps with a checkpoint, as an
     interruption would (resume with ``resume=True``).
