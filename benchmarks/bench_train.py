@@ -144,6 +144,20 @@ def timed_steps(batch: int) -> int:
     return max(6, 65536 // batch)
 
 
+def shuffled(samples: Samples) -> Tensor:
+    """The training poses in the order of the loop's first epoch: every variant's batches."""
+    return samples.train[epoch_order(samples.train.numel(), seed=0, epoch=0)]
+
+
+def train_step(
+    model: nn.Module, optimizer: torch.optim.Optimizer, samples: Samples, index: Tensor, i: int
+) -> None:
+    loss, _ = model(*samples.inputs(index, i, torch.device("cpu")))
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+
+
 def time_batched(
     model: nn.Module, samples: Samples, batch: int, rank: int = 0, world: int = 1
 ) -> tuple[float, float]:
@@ -154,7 +168,7 @@ def time_batched(
     The optimizer is the training loop's (Adam, one fused kernel).
     """
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-4, fused=True)
-    order = samples.train[epoch_order(samples.train.numel(), seed=0, epoch=0)]
+    order = shuffled(samples)
     steps = timed_steps(batch)
     if (steps + 3) * batch > order.numel():
         raise SystemExit(f"--data has {order.numel():,} training poses; batch {batch} needs more")
@@ -162,11 +176,7 @@ def time_batched(
     for i in range(steps + 3):
         if i == 3:
             start = time.perf_counter()
-        index = order[i * batch : (i + 1) * batch][rank::world]
-        loss, _ = model(*samples.inputs(index, i, torch.device("cpu")))
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
+        train_step(model, optimizer, samples, order[i * batch : (i + 1) * batch][rank::world], i)
     return steps * batch / (time.perf_counter() - start), start - began
 
 
@@ -263,19 +273,12 @@ def profile_summary(model: nn.Module, samples: Samples, batch: int = 4096) -> No
     from torch.profiler import ProfilerActivity, profile
 
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-4, fused=True)
-    order = samples.train[epoch_order(samples.train.numel(), seed=0, epoch=0)]
+    order = shuffled(samples)
     steps = 5
-
-    def step(i: int) -> None:
-        loss, _ = model(*samples.inputs(order[i * batch : (i + 1) * batch], i, torch.device("cpu")))
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-
-    step(0)
+    train_step(model, optimizer, samples, order[:batch], 0)  # warm-up, outside the profile
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         for i in range(1, steps + 1):
-            step(i)
+            train_step(model, optimizer, samples, order[i * batch : (i + 1) * batch], i)
     events = [e for e in prof.key_averages() if e.key.startswith("aten::")]
     total = sum(e.self_cpu_time_total for e in prof.key_averages())
     print(
@@ -323,10 +326,19 @@ def check_agreement(model: nn.Module, samples: Samples) -> None:
     )
 
 
+def positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a count >= 1, got {value}")
+    return value
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=Path("data/quick"))
-    parser.add_argument("--loop-samples", type=int, default=30)
+    parser.add_argument(
+        "--loop-samples", type=positive, default=30, help="samples the edge loop times"
+    )
     parser.add_argument("--port", type=int, default=29517, help="for the 2-rank DDP rows")
     parser.add_argument(
         "--paper-data",

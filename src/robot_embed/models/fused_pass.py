@@ -59,19 +59,19 @@ class Hop:
 
 @dataclass(frozen=True)
 class PassPlan:
-    """The hops of one pass in the order it takes them; ``first`` is the first column
-    past level 0 (the edges' columns run from there to the end, one level per hop, in
-    the order of ``sizes``; ``block[i]`` is hop i's place in that order)."""
+    """The hops of one pass in the order it takes them (levels 1..D, reversed going
+    ``upward``); ``first`` is the first column past level 0: the edges' columns run from
+    there to the end, one level of ``sizes`` per hop."""
 
     hops: list[Hop]
     first: int
     sizes: list[int]
-    block: list[int]
+    upward: bool
 
     def blocks(self, x: Tensor) -> list[Tensor]:
         """Each hop's block of the per-edge buffer ``x`` (H, E), in hop order."""
-        views = x.split(self.sizes, 1)
-        return [views[i] for i in self.block]
+        views = list(x.split(self.sizes, 1))
+        return views[::-1] if self.upward else views
 
 
 def pass_plan(layout: LevelLayout, direction: str, mean: bool) -> PassPlan:
@@ -97,10 +97,8 @@ def _plan(layout: LevelLayout, direction: str, mean: bool) -> PassPlan:
             share = 1.0 / level.siblings[:, 0] if mean else torch.ones_like(level.slot)
             hops.append(Hop(here, here, level.receivers + above, level.slot, share.float()))
     first = starts[1] if len(starts) > 1 else sum(layout.sizes)
-    sizes = layout.sizes[1:]
-    if direction == "down":
-        return PassPlan(hops, first, sizes, list(range(len(hops))))
-    return PassPlan(hops[::-1], first, sizes, list(range(len(hops)))[::-1])
+    upward = direction == "up"
+    return PassPlan(hops[::-1] if upward else hops, first, layout.sizes[1:], upward)
 
 
 def _cols(x: Tensor, columns: Columns) -> Tensor:
