@@ -1,5 +1,9 @@
-"""The CLI end to end: real subprocesses, as a user runs them."""
+"""The CLI end to end, as a user runs it: through its entry point ``main`` in this
+process (a new interpreter costs 2-3 s of imports a command), or as a real subprocess where
+the test needs one (signals, resource limits)."""
 
+import contextlib
+import io
 import json
 import os
 import resource
@@ -8,9 +12,12 @@ import signal
 import subprocess
 import sys
 import time
+import traceback
 
 import pytest
+import torch
 
+from robot_embed.cli import main
 from robot_embed.robots import reacher, to_urdf
 from tests.conftest import pybullet_data_path
 
@@ -19,13 +26,37 @@ COMMON = ("--steps", "3", "--batch-size", "32", "--eval-samples", "50")
 
 
 def run(*args, cwd=None, preexec_fn=None):
-    return subprocess.run(
-        [sys.executable, "-m", "robot_embed", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        preexec_fn=preexec_fn,
-    )
+    """``robot-embed ARGS``: exit code, stdout and stderr. An exception that escapes
+    ``main`` is a traceback on stderr and exit code 1, as in a real process."""
+    if preexec_fn is not None:
+        return subprocess.run(
+            [sys.executable, "-m", "robot_embed", *args],
+            capture_output=True,
+            text=True,
+            cwd=cwd,
+            preexec_fn=preexec_fn,
+        )
+    out, err = io.StringIO(), io.StringIO()
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+    threads = torch.get_num_threads()
+    code = 0
+    with (
+        contextlib.chdir(cwd or os.getcwd()),
+        contextlib.redirect_stdout(out),
+        contextlib.redirect_stderr(err),
+    ):
+        try:
+            main([str(a) for a in args])
+        except SystemExit as exit_:
+            code = exit_.code if isinstance(exit_.code, int) else int(exit_.code is not None)
+        except BaseException:
+            traceback.print_exc(file=err)
+            code = 1
+        finally:
+            for sig, handler in handlers.items():
+                signal.signal(sig, handler)
+            torch.set_num_threads(threads)
+    return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
 
 
 def assert_one_line_error(result, needle):

@@ -135,7 +135,7 @@ def test_cosine_schedule():
 
 def test_compiled_steps_train_the_same_model(tmp_path, tiny_dataset):
     """torch.compile changes the speed, not the result (up to float reassociation)."""
-    config = _mtl(tiny_dataset, steps=4)
+    config = _mtl(tiny_dataset, steps=2)  # each step's new batch shape is a compilation
     train(config, tmp_path / "eager", progress=False)
     train(config, tmp_path / "compiled", progress=False, compile=True)
     eager, compiled = _weights(tmp_path / "eager"), _weights(tmp_path / "compiled")
