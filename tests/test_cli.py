@@ -18,6 +18,7 @@ import pytest
 import torch
 
 from robot_embed.cli import main
+from robot_embed.data import load_dataset
 from robot_embed.robots import reacher, to_urdf
 from tests.conftest import pybullet_data_path
 
@@ -130,6 +131,52 @@ def test_generate_spatial_family_and_user_urdf(tmp_path):
     assert result.returncode == 0, result.stderr
     manifest = json.loads((tmp_path / "kuka" / "manifest.json").read_text())
     assert manifest["config"]["family"] == "urdf" and manifest["layout"] == "spatial"
+
+
+def test_generate_of_planar_urdfs_is_a_spatial_dataset(tmp_path):
+    """Robots that are all planar, read from URDF, are stored like any other URDF robots
+    (every EE's position and orientation), not refused half way."""
+    paths = [tmp_path / "r2.urdf", tmp_path / "r3.urdf"]
+    paths[0].write_text(to_urdf(reacher([0.3, 0.2])))
+    paths[1].write_text(to_urdf(reacher([0.2, 0.2, 0.1])))
+    urdfs = [a for path in paths for a in ("--urdf", str(path))]
+    result = run("generate", "--out", str(tmp_path / "d"), *urdfs, "--poses-per-robot", "10")
+    assert result.returncode == 0, result.stderr
+    data = load_dataset(tmp_path / "d")
+    assert data.ee_quaternion is not None and data.ee_quaternion.shape[0] == 20
+    assert torch.isfinite(data.ee_quaternion).all()
+
+
+def test_generate_refuses_an_unbounded_prismatic_joint_and_writes_nothing(tmp_path):
+    rail = tmp_path / "rail.urdf"
+    rail.write_text(
+        '<robot name="rail"><link name="base"/><link name="cart"/>'
+        '<joint name="slide" type="prismatic"><parent link="base"/><child link="cart"/>'
+        '<axis xyz="1 0 0"/><limit lower="1" upper="-1"/></joint></robot>'
+    )
+    result = run("generate", "--out", str(tmp_path / "d"), "--urdf", str(rail))
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert lines[0].startswith("robot-embed: warning:") and "'slide'" in lines[0]
+    assert "no bounded stroke" in lines[-1] and "lower < upper" in lines[-1]
+    assert not (tmp_path / "d").exists()
+
+
+def test_a_new_dataset_that_fails_leaves_nothing(tmp_path, monkeypatch):
+    import robot_embed.data.generate as generate
+
+    def broken(*args):
+        raise RuntimeError("a bug in a shard")
+
+    monkeypatch.setattr(generate, "_run", broken)
+    out = tmp_path / "d"
+    with pytest.raises(RuntimeError, match="a bug"):
+        generate.generate_dataset(out, generate.GenerateConfig(joints=(2,), robots_per_joint=2))
+    assert not out.exists()
+    out.mkdir()  # a folder the user made stays, empty
+    with pytest.raises(RuntimeError, match="a bug"):
+        generate.generate_dataset(out, generate.GenerateConfig(joints=(2,), robots_per_joint=2))
+    assert out.is_dir() and not any(out.iterdir())
 
 
 @pytest.mark.parametrize(

@@ -62,7 +62,11 @@ def test_ik_keeps_the_targets_full_precision(spatial_runs, tmp_path):
 
 @pytest.mark.parametrize(
     ("text", "needle"),
-    [("", "cannot be read"), ("ee0_x,ee0_y,ee0_z\n", "holds no targets"), ("a,b\n1,2\n", "needs")],
+    [
+        ("", "cannot be read"),
+        ("ee0_x,ee0_y,ee0_z\n", "holds no targets"),
+        ("a,b\n1,2\n", "do not use: a, b"),
+    ],
 )
 def test_ik_refuses_empty_and_foreign_target_files(spatial_runs, tmp_path, text, needle):
     path = tmp_path / "targets.csv"
@@ -88,6 +92,33 @@ def test_ik_takes_one_target_per_ee_and_many_from_a_file(spatial_runs, tmp_path)
     assert len(records) == 3 and all(r["residual_m"] <= 1e-6 for r in records)
     one_short = run("ik", A1, "--run", str(spatial_runs / "tree"), "--target", "0.1", "0", "0")
     assert_one_line_error(one_short, "4 end effectors")
+    assert "--ee LINK" in one_short.stderr
+
+
+@pytest.mark.parametrize(
+    ("columns", "needle"),
+    [
+        # part of a quaternion must not be solved (and reported) as a position-only target
+        (("ee0_x", "ee0_y", "ee0_z", "ee0_qw", "ee0_qx"), "add ee0_qy, ee0_qz"),
+        # an EE the robot does not have
+        (("ee0_x", "ee0_y", "ee0_z", "ee1_x", "ee1_y", "ee1_z"), "do not use: ee1_x"),
+        (("ee0_x", "ee0_y", "ee0_z", "ee0_rw"), "do not use: ee0_rw"),
+    ],
+)
+def test_ik_refuses_target_columns_it_would_not_use(spatial_runs, tmp_path, columns, needle):
+    path = tmp_path / "targets.csv"
+    path.write_text(",".join(columns) + "\n" + ",".join(["0.1"] * len(columns)) + "\n")
+    result = run("ik", KUKA, "--run", str(spatial_runs / "tree"), "--targets", str(path))
+    assert_one_line_error(result, needle)
+
+
+def test_ik_json_is_standard_json_when_a_residual_overflows(spatial_runs):
+    args = ["ik", KUKA, "--run", str(spatial_runs / "tree"), "--json"]
+    result = run(*args, "--target", "1e308", "-1e308", "1e308")
+    assert result.returncode == 0, result.stderr
+    assert "Infinity" not in result.stdout and "NaN" not in result.stdout
+    record = json.loads(result.stdout)
+    assert record["solved"] is False and record["residual_m"] is None
 
 
 @pytest.mark.parametrize(
@@ -104,9 +135,16 @@ def test_ik_refuses_bad_targets_in_one_line(spatial_runs, target, needle):
     assert_one_line_error(result, needle)
 
 
-def test_ik_refuses_a_planar_run(runs_planar):
-    result = run("ik", KUKA, "--run", str(runs_planar), "--target", "0.3", "0", "0.5")
-    assert result.returncode == 2 and "Traceback" not in result.stderr
+def test_ik_with_a_planar_run_seeds_positions_and_refuses_orientations(runs_planar):
+    """One LoadedRun for every run: the paper's planar model seeds a position target of
+    any robot (the exact LM refines it); it predicts no orientation, so it refuses one."""
+    (target,) = _reachable(KUKA, 5)
+    args = ["ik", KUKA, "--run", str(runs_planar), "--json", "--target"]
+    result = run(*args, *(f"{v:.12g}" for v in target[0][:3]))
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout)["residual_m"] <= 1e-6
+    oriented = run(*args, *(f"{v:.12g}" for v in target[0]))
+    assert_one_line_error(oriented, "is a planar run")
 
 
 @pytest.fixture(scope="module")

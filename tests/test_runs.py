@@ -42,8 +42,11 @@ def test_tree_model_takes_unseen_robots_of_any_size(runs, fork):
     assert z.shape == (4, 8) and torch.isfinite(z).all()
     angles = torch.rand(4, 5)
     assert run.embed_pose(robots, angles).shape == (4, 8)
-    assert run.forward_kinematics(robots, angles).shape == (4, 2)
-    q = run.inverse_kinematics(robots, torch.rand(4, 2) * 0.3)
+    frames = run.forward_kinematics(robots, angles)
+    assert frames.position.shape == (4, 1, 3) and frames.rotation.shape == (4, 1, 3, 3)
+    assert torch.all(frames.position[..., 2] == 0) and frames.rotation.isnan().all()
+    targets = torch.cat([torch.rand(4, 1, 2) * 0.3, torch.zeros(4, 1, 1)], -1)
+    q = run.inverse_kinematics(robots, targets)
     assert q.shape == (4, 5)
     assert torch.all(q[2, 1:] == 0)  # the 1-joint robot's padding
 
@@ -81,7 +84,8 @@ def test_ik_error_is_measured_with_exact_fk(runs, tiny_dataset):
     errors = []
     for i in index.tolist():
         tree = data.trees[int(data.pose_structure[i])]
-        q = run.inverse_kinematics([tree], data.ee[i : i + 1])[:, : tree.n_joints]
+        target = torch.cat([data.ee[i], data.ee.new_zeros(1)])[None, None]  # (1, 1, 3)
+        q = run.inverse_kinematics([tree], target)[:, : tree.n_joints]
         reached = forward_kinematics(tree, q.double()).position[0, tree.primary_end_effector, :2]
         errors.append(torch.linalg.vector_norm(reached - data.ee[i].double()).item() * 1e3)
     assert metrics["ik_ee_error_mm"]["overall"]["median"] == pytest.approx(
@@ -92,8 +96,22 @@ def test_ik_error_is_measured_with_exact_fk(runs, tiny_dataset):
 
 @pytest.mark.parametrize(
     "targets",
-    [torch.zeros(2, 2), torch.zeros(1, 3), torch.zeros(2), torch.full((1, 2), float("nan")), "x"],
+    [
+        torch.zeros(2, 1, 3),
+        torch.zeros(1, 2),
+        torch.zeros(1, 2, 3),
+        torch.zeros(3),
+        torch.full((1, 1, 3), float("nan")),
+        "x",
+    ],
 )
 def test_bad_ik_targets_are_one_clear_error(runs, targets):
     with pytest.raises(ValueError, match="EE targets"):
         load_run(runs / "tree").inverse_kinematics([reacher([0.2, 0.2])], targets)
+
+
+def test_planar_run_refuses_an_orientation_it_cannot_solve(runs):
+    with pytest.raises(ValueError, match="primary EE's position"):
+        load_run(runs / "tree").solve(
+            [reacher([0.2, 0.2])], torch.zeros(1, 1, 3), torch.eye(3).expand(1, 1, 3, 3)
+        )

@@ -9,6 +9,7 @@ fix, and exit code 2. Ctrl-C and SIGTERM print the command that resumes the work
 from __future__ import annotations
 
 import json
+import logging
 import math
 import shlex
 import signal
@@ -193,6 +194,7 @@ def generate(ctx: click.Context, out: Path, preset: str, workers: int | None, **
     from tqdm import tqdm
 
     from robot_embed.data.generate import (
+        check_bounded,
         check_output_dir,
         cpu_count,
         generate_dataset,
@@ -218,6 +220,7 @@ def generate(ctx: click.Context, out: Path, preset: str, workers: int | None, **
         }
         config = GenerateConfig(**with_preset(values, preset))
     check_output_dir(out, config)
+    check_bounded(config)
     bar: tqdm | None = None  # drawn once the work starts: a refusal is one line alone
     poses = 0
 
@@ -238,6 +241,22 @@ def generate(ctx: click.Context, out: Path, preset: str, workers: int | None, **
     click.echo(
         f"wrote {manifest['n_poses']:,} poses of {manifest['n_structures']:,} robots to {out}"
     )
+
+
+def _echo_json(record: dict) -> None:
+    """One line of standard JSON: a value that is not finite (an overflowed residual) is
+    ``null``, never ``Infinity`` or ``NaN``."""
+
+    def finite(value: Any) -> Any:
+        if isinstance(value, float):
+            return value if math.isfinite(value) else None
+        if isinstance(value, dict):
+            return {k: finite(v) for k, v in value.items()}
+        if isinstance(value, list | tuple):
+            return [finite(v) for v in value]
+        return value
+
+    click.echo(json.dumps(finite(record), allow_nan=False))
 
 
 def _read_robot(urdf: Path, ee: tuple[str, ...]) -> KinematicTree:
@@ -265,7 +284,7 @@ def inspect(urdf: Path, ee: tuple[str, ...], as_json: bool) -> None:
 
     summary = describe(_read_robot(urdf, ee))
     if as_json:
-        click.echo(json.dumps(summary, allow_nan=False))
+        _echo_json(summary)
         return
     name = printable(summary["name"])
     click.echo(
@@ -333,7 +352,7 @@ def _target(text: str, flag: str = "--target") -> list[float]:
 
 def _targets_file(path: Path, ees: int) -> list[list[list[float]]]:
     """Targets from a CSV or Parquet file: columns ee{k}_x, ee{k}_y, ee{k}_z (metres) and
-    optionally ee{k}_qw, ee{k}_qx, ee{k}_qy, ee{k}_qz for each EE k."""
+    optionally ee{k}_qw, ee{k}_qx, ee{k}_qy, ee{k}_qz for each EE k; no other columns."""
     import pyarrow as pa
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
@@ -344,13 +363,28 @@ def _targets_file(path: Path, ees: int) -> list[list[list[float]]]:
         raise InputError(f"--targets: {path} cannot be read ({error})") from None
     if table.num_rows == 0:
         raise InputError(f"--targets: {path} holds no targets (one row per target)")
+    given = set(table.column_names)
+    known = {f"ee{k}_{c}" for k in range(ees) for c in ("x", "y", "z", "qw", "qx", "qy", "qz")}
+    if given - known:
+        extra = ", ".join(sorted(printable(str(n)) for n in given - known)[:4])
+        raise InputError(
+            f"--targets: {path} has columns this robot's {ees} end effector(s) do not use: "
+            f"{extra} (expected ee0_x .. ee{ees - 1}_z, optionally ee{{k}}_qw .. ee{{k}}_qz)"
+        )
     rows: list[list[list[float]]] = [[] for _ in range(table.num_rows)]
     for k in range(ees):
         names = [f"ee{k}_{c}" for c in "xyz"]
         rotation = [f"ee{k}_q{c}" for c in "wxyz"]
-        if any(n not in table.column_names for n in names):
+        if any(n not in given for n in names):
             raise InputError(f"--targets: {path} needs the columns {', '.join(names)}")
-        columns = names + (rotation if all(n in table.column_names for n in rotation) else [])
+        present = [n for n in rotation if n in given]
+        if present and len(present) < 4:
+            missing = ", ".join(n for n in rotation if n not in given)
+            raise InputError(
+                f"--targets: {path} has part of EE {k}'s quaternion; add {missing}, or drop "
+                f"{', '.join(present)} for a position-only target"
+            )
+        columns = names + present
         for r, values in enumerate(
             zip(*(table.column(c).to_pylist() for c in columns), strict=True)
         ):
@@ -416,7 +450,8 @@ def ik_command(
         if len(row) != count:
             links = ", ".join(printable(link) for link in robot.ee_links)
             raise InputError(
-                f"{count} end effectors ({links}) need {count} targets, got {len(row)}"
+                f"{count} end effectors ({links}) need {count} targets, got {len(row)}; "
+                "or pick the end effectors to solve for with --ee LINK"
             )
     with_rotation = {len(t) for row in rows for t in row}
     if len(with_rotation) > 1:
@@ -445,7 +480,7 @@ def ik_command(
                 "angle_residual_rad": float(result.angle_residual[k]),
                 "solved": solved,
             }
-            click.echo(json.dumps(record))
+            _echo_json(record)
         else:
             shown = " ".join(f"{printable(n)}={v:+.6f}" for n, v in values.items())
             state = "solved" if solved else "not solved"
@@ -981,6 +1016,13 @@ def _resume_command(argv: list[str]) -> str:
     return shlex.join(["robot-embed", *command])
 
 
+class _Warnings(logging.Handler):
+    """The library's warnings on stderr, one line each, as the errors are."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        click.echo(f"robot-embed: warning: {record.getMessage()}", err=True)
+
+
 def _terminate(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt
 
@@ -988,6 +1030,10 @@ def _terminate(signum: int, frame: FrameType | None) -> None:
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: errors become one line on stderr and exit code 2."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    notes = logging.getLogger("robot_embed")
+    if not any(isinstance(h, _Warnings) for h in notes.handlers):
+        notes.addHandler(_Warnings())
+        notes.propagate = False
     signal.signal(signal.SIGTERM, _terminate)  # like Ctrl-C: one line, the resume command
     if hasattr(signal, "SIGXFSZ"):  # a file-size limit is an OSError, not a kill
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)

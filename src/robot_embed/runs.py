@@ -219,40 +219,44 @@ class LoadedRun:
         table, index = self._table(robots)
         return self.embed_table(table, index, "pose", _angles(robots, angles))
 
-    def forward_kinematics(
-        self, robots: Sequence[KinematicTree], angles: Tensor
-    ) -> Tensor | Frames:
-        """The model's FK for joint positions (R, J): a planar run's EE (R, 2) in metres; a
-        spatial run's :class:`Frames` of every EE, position (R, K, 3) and rotation
-        (R, K, 3, 3), zero past each robot's EEs."""
+    def forward_kinematics(self, robots: Sequence[KinematicTree], angles: Tensor) -> Frames:
+        """The model's FK for joint positions (R, J): :class:`Frames` of every EE, position
+        (R, K, 3) and rotation (R, K, 3, 3), zero past each robot's EEs. A planar run (the
+        paper's model: one pooled FK head) predicts its primary EE's position, K = 1 and
+        z = 0, and no orientation: its rotation is NaN."""
         table, index = self._table(robots)
         angles = _angles(robots, angles)
         if not self.spatial:
-            return self.fk_table(table, index, angles)
+            xy = self.fk_table(table, index, angles)
+            position = torch.cat([xy, xy.new_zeros(len(robots), 1)], -1)[:, None]
+            return Frames(torch.full((len(robots), 1, 3, 3), torch.nan), position)
         width = max(len(r.end_effectors) for r in robots)
         return Frames(*reversed(self.ee_poses_table(table, index, angles, width)))
 
     def inverse_kinematics(
         self,
         robots: Sequence[KinematicTree],
-        ee: Tensor,
+        position: Tensor,
         rotation: Tensor | None = None,
         refine: bool = False,
         settings: IKSettings | None = None,
         descent_steps: int = DESCENT_STEPS,
     ) -> Tensor:
-        """(R, J) joint positions, zero-padded, that put each robot's EEs on the targets:
-        ``ee`` (R, 2) for a planar run's EE, or (R, K, 3) positions of every EE (``rotation``
-        (R, K, 3, 3) optional) for a spatial run, whose IK decoder's answer is moved by
-        ``descent_steps`` of gradient descent through its own FK. ``refine`` seeds the exact
+        """(R, J) joint positions, zero-padded, in each robot's joint order, that put its
+        EEs on the targets: ``position`` (R, K, 3) of every EE and optionally ``rotation``
+        (R, K, 3, 3). A spatial run's IK decoder's answer is moved by ``descent_steps`` of
+        gradient descent through its own FK; a planar run (the paper's model) solves its
+        primary EE's position (K = 1, z = 0), no orientation. ``refine`` seeds the exact
         native LM with the model's answer and refines it to ``settings`` (1e-6 m and rad by
         default); see :meth:`solve` for the residuals."""
-        return self.solve(robots, ee, rotation, refine, settings, descent_steps).joint_positions
+        return self.solve(
+            robots, position, rotation, refine, settings, descent_steps
+        ).joint_positions
 
     def solve(
         self,
         robots: Sequence[KinematicTree],
-        ee: Tensor,
+        position: Tensor,
         rotation: Tensor | None = None,
         refine: bool = True,
         settings: IKSettings | None = None,
@@ -262,23 +266,24 @@ class LoadedRun:
         exact FK: joint positions (R, J), residual (R,) m, angle_residual (R,) rad,
         iterations (R,) of the refining LM (0 unrefined)."""
         table, index = self._table(robots)
-        width = max(r.n_joints for r in robots)
+        width, count = max(r.n_joints for r in robots), len(robots)
+        ees = max(len(r.end_effectors) for r in robots) if self.spatial else 1
+        # Targets stay in double precision for the exact refinement: a target rounded
+        # to float32 is out of reach to 1e-8 for a robot without spare DOF.
+        position = _rows("EE targets", position, count, 3 * ees, True, torch.float64)
+        position = position.view(count, ees, 3)
+        if rotation is not None:
+            if not self.spatial:
+                raise InputError(
+                    f"{self.path} is a planar run: its IK solves the primary EE's position; "
+                    "pass rotation=None, or use a spatial run"
+                )
+            rotation = _rows("EE rotations", rotation, count, 9 * ees, True, torch.float64)
+            rotation = rotation.view(count, ees, 3, 3)
         if self.spatial:
-            ees = max(len(r.end_effectors) for r in robots)
-            # Targets stay in double precision for the exact refinement: a target rounded
-            # to float32 is out of reach to 1e-8 for a robot without spare DOF.
-            count = len(robots)
-            position = _rows("EE targets", ee, count, 3 * ees, True, torch.float64)
-            position = position.view(count, ees, 3)
-            if rotation is not None:
-                rotation = _rows("EE rotations", rotation, count, 9 * ees, True, torch.float64)
-                rotation = rotation.view(count, ees, 3, 3)
             seed = self.ik_spatial_table(table, index, position, rotation, width, descent_steps)
         else:
-            planar = _rows("EE targets", ee, len(robots), 2, True, torch.float64)
-            seed = self.ik_table(table, index, planar.float(), width)
-            position = torch.cat([planar, planar.new_zeros(len(robots), 1)], -1)[:, None]
-            rotation = None
+            seed = self.ik_table(table, index, position[:, 0, :2].float(), width)
         return refine_ik(robots, seed, position, rotation, refine, settings or IKSettings())
 
 

@@ -226,6 +226,54 @@ def test_pybullet_no_limit_convention():
     assert math.isinf(tree.joint_upper[0]) and tree.joint_types[1] == 2  # continuous
 
 
+def test_no_limit_reading_is_said_once_per_joint(caplog):
+    swapped = 'lower="1" upper="-1"'
+    text = _robot(
+        _joint("slide", "base", "a", "prismatic").replace('lower="-1" upper="1"', swapped)
+        + _joint("turn", "a", "b").replace('lower="-1" upper="1"', swapped)
+        + _joint("kept", "b", "c")
+    )
+    with caplog.at_level("WARNING", logger="robot_embed"):
+        parse_urdf(text, source="swapped.urdf")
+        parse_urdf(text, source="swapped.urdf")  # generate reads a file more than once
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 2, lines
+    assert "joint 'slide'" in lines[0] and "unbounded stroke" in lines[0]
+    assert "joint 'turn'" in lines[1] and "continuous" in lines[1] and "swap" in lines[1]
+
+
+def test_leaf_frames_fixed_to_one_body_are_one_end_effector(caplog):
+    tool = '<origin xyz="0 0 0.1" rpy="-1.5708 0 0"/>'
+    text = _robot(
+        _joint("j0", "base", "a")
+        + _joint("j1", "a", "flange")
+        + _joint("to_ee", "flange", "ee_link", "fixed", '<origin xyz="0 0 0.1"/>')
+        + _joint("to_tool", "flange", "tool0", "fixed", tool)
+    )
+    with caplog.at_level("WARNING", logger="robot_embed"):
+        tree = parse_urdf(text, source="ros_industrial.urdf")
+    assert tree.ee_links == ("ee_link",)
+    (line,) = [r.getMessage() for r in caplog.records]
+    assert "'tool0'" in line and "--ee" in line
+    assert parse_urdf(text, end_effectors=["tool0"]).ee_links == ("tool0",)
+    # Leaves on different bodies stay end effectors of their own.
+    forked = _robot(_joint("j0", "base", "a") + _joint("j1", "a", "b") + _joint("j2", "a", "c"))
+    assert len(parse_urdf(forked).end_effectors) == 2
+
+
+def test_pybullet_data_paths_resolve_and_say_where_from(tmp_path, monkeypatch, caplog):
+    monkeypatch.chdir(tmp_path)
+    with caplog.at_level("WARNING", logger="robot_embed"):
+        tree = read_urdf("kuka_iiwa/model.urdf")
+    assert tree.n_joints == 7
+    assert "pybullet_data" in caplog.records[-1].getMessage()
+    (tmp_path / "kuka_iiwa").mkdir()
+    (tmp_path / "kuka_iiwa" / "model.urdf").write_text(GOOD)  # a file here wins
+    assert read_urdf("kuka_iiwa/model.urdf").n_joints == 2
+    with pytest.raises(ValueError, match="cannot read"):
+        read_urdf("no_such_dir/robot.urdf")
+
+
 def test_oversized_file_is_refused(tmp_path):
     path = tmp_path / "big.urdf"
     path.write_bytes(b" " * (MAX_URDF_BYTES + 1))

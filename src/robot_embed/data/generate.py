@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import shutil
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,7 +49,7 @@ from robot_embed.io import atomic_write, atomic_write_bytes, atomic_write_json, 
 from robot_embed.kinematics.fk import TreeGroup, group_trees
 from robot_embed.robots.families import sample_family, sample_reachers
 from robot_embed.robots.real import robot_label
-from robot_embed.robots.tree import JOINT_TYPES, KinematicTree
+from robot_embed.robots.tree import JOINT_TYPES, PRISMATIC, KinematicTree, printable
 from robot_embed.robots.urdf import read_urdf, read_urdf_bytes, to_urdf
 from robot_embed.seeds import mixed_seed, stream_seed
 
@@ -61,7 +62,7 @@ MIN_ROBOT_ACCEPTANCE = 0.05
 _SCREEN_ROUNDS = 20
 _ATTEMPTS = 3
 
-__all__ = ["PRESETS", "GenerateConfig", "generate_dataset"]
+__all__ = ["PRESETS", "GenerateConfig", "check_bounded", "generate_dataset"]
 
 
 @dataclass(frozen=True)
@@ -111,6 +112,23 @@ def make_structures(
         families += [family] * count
     heldout = rng.random(len(trees)) < config.heldout_robot_fraction
     return trees, np.where(heldout, "test", "train"), labels, families
+
+
+def check_bounded(config: GenerateConfig) -> None:
+    """Refuse a user's robot whose poses cannot be drawn uniformly: a prismatic joint
+    without a bounded stroke (a URDF's ``lower > upper`` reads as no limit). The library
+    itself draws such a stroke within ±``UNBOUNDED_STROKE`` (the spatial study's real
+    robots: the 2-D biped's world rail)."""
+    for path in config.urdf:
+        tree = read_urdf(path, config.ee)
+        stroke = tree.joint_upper - tree.joint_lower
+        unbounded = np.flatnonzero((tree.joint_types == PRISMATIC) & ~np.isfinite(stroke))
+        if unbounded.size:
+            name = printable(tree.joint_names[unbounded[0]])
+            raise InputError(
+                f"{path}: prismatic joint '{name}' has no bounded stroke to draw poses from; "
+                "give it <limit lower=... upper=...> with lower < upper"
+            )
 
 
 def _screened(
@@ -396,6 +414,27 @@ def generate_dataset(
         raise InputError(f"expected --workers >= 1 (got {workers})")
     config = config or stored_config(out)
     previous = check_output_dir(out, config)
+    existed = out.exists()
+    try:
+        return _generate(out, config, previous, workers, progress)
+    except OSError:  # a full disk, a lost mount: what is written resumes
+        raise
+    except Exception:
+        if previous is None:  # a new dataset that failed: nothing half-written stays
+            shutil.rmtree(out, ignore_errors=True)
+            if existed:
+                out.mkdir()
+        raise
+
+
+def _generate(
+    out: Path,
+    config: GenerateConfig,
+    previous: dict | None,
+    workers: int,
+    progress: Callable[[int, int], None] | None,
+) -> dict:
+    """:func:`generate_dataset` past its checks of the request and of ``out``."""
     sources = urdf_sources(config)
     generation = generation_id(config.to_json(), sources)
     trees, split, labels, families = make_structures(config)

@@ -65,12 +65,14 @@ def accept_poses(
     joints already wrapped), and no two non-adjacent links in collision.
 
     Returns (kept (B,) bool, EE positions (B, K, 3), EE rotations (B, K, 3, 3) or None for
-    planar groups), all the FK of ``joint_positions``.
+    the planar layout), all the FK of ``joint_positions``. The layout, not the robots,
+    decides whether rotations are needed: a planar URDF in a spatial dataset has them.
     """
     kept, positions, rotations = [], [], []
+    positions_only = group.planar and not config.spatial
     for rows in _chunks(robot):
         r, q = robot[rows], joint_positions[rows]
-        if group.planar:
+        if positions_only:
             nodes = group.positions(r, q)
             ee, ee_rotation = nodes[:, group.end_effectors], None
         else:
@@ -90,7 +92,7 @@ def accept_poses(
         kept.append(ok)
         positions.append(ee)
         rotations.append(ee_rotation)
-    rotation = None if group.planar else torch.cat(rotations)  # type: ignore[arg-type]
+    rotation = None if positions_only else torch.cat(rotations)  # type: ignore[arg-type]
     return torch.cat(kept), torch.cat(positions), rotation
 
 
@@ -211,7 +213,7 @@ def generate_poses(group: TreeGroup, config: GenerateConfig, generator: torch.Ge
         )
     robot = np.concatenate([k[0] for k in kept])
     order = np.argsort(robot, kind="stable")
-    quaternions = None if group.planar else np.concatenate([k[3] for k in kept])[order]
+    quaternions = None if not config.spatial else np.concatenate([k[3] for k in kept])[order]
     return Poses(
         robot=robot[order],
         joint_positions=np.concatenate([k[1] for k in kept])[order],

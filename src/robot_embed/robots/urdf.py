@@ -28,6 +28,7 @@ capsule per outgoing link (the self-collision geometry).
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 from collections.abc import Sequence
@@ -41,6 +42,7 @@ from defusedxml import DefusedXmlException
 
 from robot_embed.errors import InputError
 from robot_embed.io import atomic_write_bytes
+from robot_embed.robots.real import pybullet_data_path
 from robot_embed.robots.tree import (
     CONTINUOUS,
     JOINT_TYPES,
@@ -58,6 +60,19 @@ MAX_URDF_BYTES = 4 << 20
 MAX_OFFSET = 1e3
 MAX_NODES = 4096
 DEFAULT_CAPSULE_RADIUS = 0.01
+
+_log = logging.getLogger(__name__)
+_said: set[str] = set()
+
+
+def _note(message: str) -> None:
+    """A reading of the file that the user should know of: one warning line, once per
+    process (a file is read more than once by ``generate``)."""
+    if message not in _said:
+        _said.add(message)
+        _log.warning(message)
+
+
 _MOVABLE = {"revolute": REVOLUTE, "continuous": CONTINUOUS, "prismatic": PRISMATIC}
 _SEPARATORS = re.compile(r"[\s,]+")
 
@@ -258,6 +273,11 @@ class _Joint:
             lower = _floats(limit, "lower", "0", where, 1)[0]
             upper = _floats(limit, "upper", "0", where, 1)[0]
             if lower > upper:  # PyBullet's (and Bullet's) spelling of "no limit"
+                read = "a continuous joint" if kind == "revolute" else "an unbounded stroke"
+                _note(
+                    f"{where}: <limit lower={lower:g} upper={upper:g}> has lower > upper, "
+                    f"read as no limit (as PyBullet does): {read}; if that is a typo, swap them"
+                )
                 if kind == "revolute":
                     self.kind, lower, upper = "continuous", -UNLIMITED, UNLIMITED
                 else:
@@ -413,13 +433,25 @@ def _assemble(
         # while a bare frame there is a tool point (the Panda's grasp target).
         has_child = {str(j.parent) for j in joints}
         moves_more = {n.parent for n in nodes}
-        chosen = [
+        leaves = [
             link
             for link in links
             if link not in has_child
             and frame[link][0] >= 0
             and not (frame[link][0] in moves_more and link in shaped)
         ]
+        # Several leaf frames fixed to one body (ROS-Industrial's `ee_link` and `tool0`)
+        # are one end effector: the first in the file.
+        by_body: dict[int, list[str]] = {}
+        for link in leaves:
+            by_body.setdefault(frame[link][0], []).append(link)
+        chosen = [same[0] for same in by_body.values()]
+        for same in (group for group in by_body.values() if len(group) > 1):
+            others = ", ".join(f"'{printable(link)}'" for link in same[1:])
+            _note(
+                f"{source}: {others} fixed to the body of '{printable(same[0])}'; one end "
+                f"effector there, '{printable(same[0])}' (--ee LINK picks another)"
+            )
     nodes += [_Node(frame[link][0], frame[link][1], frame[link][2], None, link) for link in chosen]
     return _tree(name, base, _preorder(nodes, len(nodes) - len(chosen), base), source)
 
@@ -492,8 +524,15 @@ def _tree(name: str, base: str, laid: list[_Node], source: str) -> KinematicTree
 
 
 def read_urdf_bytes(path: str | Path) -> bytes:
-    """At most :data:`MAX_URDF_BYTES` + 1 bytes of ``path`` (files, pipes and devices)."""
+    """At most :data:`MAX_URDF_BYTES` + 1 bytes of ``path`` (files, pipes and devices). A
+    relative path that is not here but names a file of ``pybullet_data``
+    (``kuka_iiwa/model.urdf``) reads that file, and says so."""
     path = Path(path)
+    if not path.is_absolute() and not path.exists():
+        shipped = pybullet_data_path() / path
+        if shipped.is_file():
+            _note(f"{path} is not in {Path.cwd()}; reading pybullet_data's {shipped}")
+            path = shipped
     try:
         if path.is_dir():
             raise InputError(f"{path}: is a directory; pass a URDF file")
