@@ -304,7 +304,8 @@ def test_pretrain_train_evaluate_end_to_end(tmp_path, tiny_dataset):
     assert result.returncode == 0, result.stderr
     result = run("evaluate", "--run", str(mtl), "--data", data)
     assert result.returncode == 0, result.stderr
-    assert "FK EE error: median" in result.stdout and (mtl / "metrics.json").exists()
+    assert "median per end effector: FK position" in result.stdout
+    assert (mtl / "metrics.json").exists()
     result = run("evaluate", "--run", str(pre), "--data", data)
     assert "reconstruction MAE: sin_angle" in result.stdout
     assert_one_line_error(run("evaluate", "--run", data, "--data", data), "not a robot-embed run")

@@ -24,7 +24,7 @@ def test_every_figure_table_and_number(toy_reproduce):
     evaluation = report["evaluation"]
     assert set(evaluation) == {"train-tree", "train-mlp", "train-tree-large"}
     tree = evaluation["train-tree"]
-    assert set(tree["unseen_joint_counts"]["fk_ee_error_mm"]["by_joints"]) == {"5", "6"}
+    assert set(tree["unseen_joint_counts"]["fk_position_mm"]["by_joints"]) == {"5", "6"}
     assert "not_applicable" in evaluation["train-mlp"]["unseen_joint_counts"]
     assert tree["heldout_robots"]["structures"] == "test"
     scores = report["embeddings"]

@@ -88,10 +88,13 @@ def test_ik_error_is_measured_with_exact_fk(runs, tiny_dataset):
         q = run.inverse_kinematics([tree], target)[:, : tree.n_joints]
         reached = forward_kinematics(tree, q.double()).position[0, tree.primary_end_effector, :2]
         errors.append(torch.linalg.vector_norm(reached - data.ee[i].double()).item() * 1e3)
-    assert metrics["ik_ee_error_mm"]["overall"]["median"] == pytest.approx(
+    assert metrics["ik_decoder_position_mm"]["overall"]["median"] == pytest.approx(
         np.median(errors), rel=1e-4
     )
-    assert set(metrics["fk_ee_error_mm"]["by_joints"]) == {"2", "3"}
+    assert set(metrics["fk_position_mm"]["by_joints"]) == {"2", "3"}
+    # The paper's model predicts no orientation and runs no descent: no values, same keys.
+    assert metrics["fk_rotation_deg"]["overall"]["median"] is None
+    assert metrics["ik_position_mm"]["overall"] == {"median": None, "p90": None, "mean": None}
 
 
 @pytest.mark.parametrize(

@@ -85,9 +85,9 @@ def test_descent_moves_the_decoders_answer_toward_the_targets():
         reached = forward_kinematics(robot, q.double()).position[:, robot.end_effectors[0]]
         return float((reached - targets.position[:, 0]).norm(dim=-1).median())
 
-    decoder = run.ik_spatial_table(table, index, position, rotation, width, 0)
-    again = run.ik_spatial_table(table, index, position, rotation, width, 0)
-    descended = run.ik_spatial_table(table, index, position, rotation, width, 100)
+    decoder = run.ik_table(table, index, position, rotation, width, 0)
+    again = run.ik_table(table, index, position, rotation, width, 0)
+    descended = run.ik_table(table, index, position, rotation, width, 100)
     assert torch.equal(decoder, again)
     assert exact_distance(descended) < 0.5 * exact_distance(decoder)
     lower = torch.as_tensor(robot.joint_lower[robot.joint_nodes]).float()

@@ -975,7 +975,8 @@ def train_command(
     help="Metrics file [default: RUN/metrics.json].",
 )
 def evaluate(run_dir: Path, data_dir: Path, split: str, structures: str, out: Path | None) -> None:
-    """Score a run: FK/IK errors in mm (overall and per joint count) or reconstruction MAE."""
+    """Score a run: FK/IK errors per EE in mm and degrees (overall, per family, joint count
+    and robot; the same keys for every run) or a pretraining run's reconstruction MAE."""
     from robot_embed.evaluation.metrics import evaluate_run
 
     metrics = evaluate_run(run_dir, data_dir, split, structures, out)
@@ -983,23 +984,19 @@ def evaluate(run_dir: Path, data_dir: Path, split: str, structures: str, out: Pa
         click.echo(f"note: {run_dir} was trained on another dataset; every robot here is unseen")
     if "fk_position_mm" in metrics:
         parts = [
-            f"{name} {metrics[key]['overall']['median']:.2f} {unit}"
+            f"{name} {median:.2f} {unit}"
             for key, name, unit in (
                 ("fk_position_mm", "FK position", "mm"),
                 ("fk_rotation_deg", "FK rotation", "deg"),
+                ("ik_decoder_position_mm", "IK (decoder) position", "mm"),
+                ("ik_decoder_rotation_deg", "IK (decoder) rotation", "deg"),
                 ("ik_position_mm", "IK position", "mm"),
                 ("ik_rotation_deg", "IK rotation", "deg"),
             )
+            if (median := metrics[key]["overall"]["median"]) is not None
         ]
         click.echo(
             "median per end effector: " + "; ".join(parts) + f" ({metrics['n_samples']:,} poses)"
-        )
-    elif "fk_ee_error_mm" in metrics:
-        fk, ik = metrics["fk_ee_error_mm"]["overall"], metrics["ik_ee_error_mm"]["overall"]
-        click.echo(
-            f"FK EE error: median {fk['median']:.2f} mm, p90 {fk['p90']:.2f} mm; "
-            f"IK EE error: median {ik['median']:.2f} mm, p90 {ik['p90']:.2f} mm "
-            f"({metrics['n_samples']:,} poses)"
         )
     else:
         shown = ", ".join(f"{k} {v:.4g}" for k, v in metrics["reconstruction_mae"].items())

@@ -39,9 +39,11 @@ class LoadedRun:
     """A run's model in evaluation mode.
 
     The ``*_table`` methods work on structure indices of a :class:`StructureTable` (fast,
-    for whole datasets); the others take :class:`KinematicTree` robots directly.
+    for whole datasets); the others take :class:`KinematicTree` robots directly. Every run,
+    the paper's planar model or a spatial one, answers the same calls.
 
-    Shapes: angles (R, J) zero-padded joint angles; ee (R, 2) metres.
+    Shapes: joint positions (R, J) zero-padded; EE positions (R, K, 3) in metres and
+    rotations (R, K, 3, 3), zero-padded past each robot's K EEs.
     """
 
     def __init__(
@@ -78,11 +80,6 @@ class LoadedRun:
         return model.config.feature_key
 
     def _multitask(self, what: str) -> MultiTaskModel:
-        if isinstance(self.model, SpatialMultiTaskModel):
-            raise InputError(
-                f"{self.path} is a spatial run; {what} of one planar EE needs a planar run "
-                "(use the spatial methods: every EE's pose)"
-            )
         if not isinstance(self.model, MultiTaskModel):
             raise InputError(
                 f"{self.path} is a pretraining run; {what} needs a `robot-embed train` run"
@@ -105,8 +102,8 @@ class LoadedRun:
         return torch.cat(out) if out else torch.empty(0)
 
     @torch.no_grad()
-    def fk_table(self, table: StructureTable, structure: Tensor, angles: Tensor) -> Tensor:
-        """(B, 2) predicted EE positions."""
+    def _planar_fk(self, table: StructureTable, structure: Tensor, angles: Tensor) -> Tensor:
+        """(B, 2) the paper model's primary EE position."""
         model = self._multitask("forward kinematics")
         z_s = self.embed_table(table, structure, "structure").to(self.device)
         out = []
@@ -117,8 +114,10 @@ class LoadedRun:
         return torch.cat(out)
 
     @torch.no_grad()
-    def ik_table(self, table: StructureTable, structure: Tensor, ee: Tensor, width: int) -> Tensor:
-        """(B, width) predicted joint angles, zero-padded."""
+    def _planar_ik(
+        self, table: StructureTable, structure: Tensor, ee: Tensor, width: int
+    ) -> Tensor:
+        """(B, width) the paper model's joint angles for primary EE positions (B, 2)."""
         model = self._multitask("inverse kinematics")
         z_s = self.embed_table(table, structure, "structure").to(self.device)
         out = []
@@ -148,15 +147,25 @@ class LoadedRun:
             z_unique, nodes = model.embed_structures(structures)
             yield rows, z_unique[inverse.to(self.device)], nodes, inverse, structures
 
+    def ee_slots(self, robots: Sequence[KinematicTree]) -> int:
+        """How many EEs of these robots the model predicts: every one, or the primary EE
+        alone for the paper's pooled FK head."""
+        return max(len(r.end_effectors) for r in robots) if self.spatial else 1
+
     @torch.no_grad()
     def ee_poses_table(
         self, table: StructureTable, structure: Tensor, positions: Tensor, width: int
     ) -> tuple[Tensor, Tensor]:
         """The model's EE poses for joint positions (B, J): (positions (B, width, 3),
-        rotations (B, width, 3, 3)), zero-padded past each robot's EEs."""
-        model = self._spatial_model()
+        rotations (B, width, 3, 3)), zero-padded past each robot's EEs. The paper's planar
+        model fills the primary EE's slot, z = 0, and predicts no rotation (NaN)."""
         out_p = torch.zeros(structure.numel(), width, 3)
         out_r = torch.zeros(structure.numel(), width, 3, 3)
+        if not self.spatial:
+            out_p[:, 0, :2] = self._planar_fk(table, structure, positions)
+            out_r[:, 0] = torch.nan
+            return out_p, out_r
+        model = self._spatial_model()
         for rows, z_s, nodes, inverse, structures in self._spatial_chunks(table, structure):
             poses = table.batch(structure[rows], "pose_spatial", positions[rows]).to(self.device)
             node_map = structures.root[inverse.to(self.device)][poses.graph] + poses.local
@@ -167,7 +176,7 @@ class LoadedRun:
         return out_p, out_r
 
     @torch.no_grad()
-    def ik_spatial_table(
+    def ik_table(
         self,
         table: StructureTable,
         structure: Tensor,
@@ -179,7 +188,15 @@ class LoadedRun:
         """The model's joint positions (B, width), zero-padded, for EE targets: positions
         (B, K, 3) and rotations (B, K, 3, 3) (``None``: positions only): the IK decoder's
         answer, then ``descent_steps`` of gradient descent through the model's own FK (0:
-        the decoder alone)."""
+        the decoder alone). The paper's planar model answers its primary EE's position in
+        one shot (no descent, no orientation)."""
+        if not self.spatial:
+            if rotation is not None:
+                raise InputError(
+                    f"{self.path} is a planar run: its IK solves the primary EE's position; "
+                    "pass rotation=None, or use a spatial run"
+                )
+            return self._planar_ik(table, structure, position[:, 0, :2].float(), width)
         model = self._spatial_model()
         out = torch.zeros(structure.numel(), width)
         for rows, z_s, nodes, inverse, structures in self._spatial_chunks(table, structure):
@@ -225,13 +242,8 @@ class LoadedRun:
         paper's model: one pooled FK head) predicts its primary EE's position, K = 1 and
         z = 0, and no orientation: its rotation is NaN."""
         table, index = self._table(robots)
-        angles = _angles(robots, angles)
-        if not self.spatial:
-            xy = self.fk_table(table, index, angles)
-            position = torch.cat([xy, xy.new_zeros(len(robots), 1)], -1)[:, None]
-            return Frames(torch.full((len(robots), 1, 3, 3), torch.nan), position)
-        width = max(len(r.end_effectors) for r in robots)
-        return Frames(*reversed(self.ee_poses_table(table, index, angles, width)))
+        width = self.ee_slots(robots)
+        return Frames(*reversed(self.ee_poses_table(table, index, _angles(robots, angles), width)))
 
     def inverse_kinematics(
         self,
@@ -267,23 +279,15 @@ class LoadedRun:
         iterations (R,) of the refining LM (0 unrefined)."""
         table, index = self._table(robots)
         width, count = max(r.n_joints for r in robots), len(robots)
-        ees = max(len(r.end_effectors) for r in robots) if self.spatial else 1
+        ees = self.ee_slots(robots)
         # Targets stay in double precision for the exact refinement: a target rounded
         # to float32 is out of reach to 1e-8 for a robot without spare DOF.
         position = _rows("EE targets", position, count, 3 * ees, True, torch.float64)
         position = position.view(count, ees, 3)
         if rotation is not None:
-            if not self.spatial:
-                raise InputError(
-                    f"{self.path} is a planar run: its IK solves the primary EE's position; "
-                    "pass rotation=None, or use a spatial run"
-                )
             rotation = _rows("EE rotations", rotation, count, 9 * ees, True, torch.float64)
             rotation = rotation.view(count, ees, 3, 3)
-        if self.spatial:
-            seed = self.ik_spatial_table(table, index, position, rotation, width, descent_steps)
-        else:
-            seed = self.ik_table(table, index, position[:, 0, :2].float(), width)
+        seed = self.ik_table(table, index, position, rotation, width, descent_steps)
         return refine_ik(robots, seed, position, rotation, refine, settings or IKSettings())
 
 

@@ -1,4 +1,5 @@
-"""`robot-embed evaluate`: errors in millimetres, per joint count, into ``RUN/metrics.json``."""
+"""`robot-embed evaluate`: one metrics format for every run (per EE: millimetres and degrees;
+overall, per family, per joint count, per robot), into ``RUN/metrics.json``."""
 
 from __future__ import annotations
 
@@ -14,18 +15,21 @@ from robot_embed.errors import InputError
 from robot_embed.io import atomic_write_json
 from robot_embed.kinematics.fk import quaternion_to_matrix, wrap_angle
 from robot_embed.kinematics.ik_setup import rotation_error
-from robot_embed.kinematics.table import flat_forward_kinematics
-from robot_embed.models.objectives import batch_end_effector
+from robot_embed.kinematics.table import FlatTrees, flat_forward_kinematics
 from robot_embed.runs import DESCENT_STEPS, LoadedRun, load_run
 from robot_embed.training.loop import Samples, evaluate_samples
 
 #: Poses per evaluation that the IK descent is scored on.
 DESCENT_POSES = 2048
+#: Poses per block of exact FK.
+CHUNK = 65536
 
 
-def summary(values: Tensor) -> dict[str, float]:
-    """{median, p90, mean} of a 1-D tensor."""
+def summary(values: Tensor) -> dict[str, float | None]:
+    """{median, p90, mean} of a 1-D tensor (``None`` each for no values)."""
     v = values.double()
+    if v.numel() == 0:
+        return {"median": None, "p90": None, "mean": None}
     return {
         "median": float(v.median()),
         "p90": float(torch.quantile(v, 0.9)),
@@ -33,95 +37,123 @@ def summary(values: Tensor) -> dict[str, float]:
     }
 
 
-def _grouped(values: Tensor, joints: Tensor, reduce: str = "summary") -> dict:
-    def one(v: Tensor) -> dict[str, float] | float:
-        return summary(v) if reduce == "summary" else float(v.double().mean())
+def _by(values: Tensor, codes: Tensor, names: list[str]) -> dict[str, dict[str, float | None]]:
+    """Summaries of ``values`` grouped by integer ``codes`` (one per value), each group
+    named ``names[code]``; one sort, not a Python loop over the values."""
+    order = torch.argsort(codes, stable=True)
+    present, counts = torch.unique_consecutive(codes[order], return_counts=True)
+    groups = torch.split(values[order], counts.tolist())
+    return {names[int(c)]: summary(g) for c, g in zip(present, groups, strict=True)}
 
-    return {
-        "overall": one(values),
-        "by_joints": {str(int(n)): one(values[joints == n]) for n in torch.unique(joints)},
-    }
+
+def _truth(data: RobotDataset, index: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """The stored EE poses of the poses ``index``: positions (B, K, 3), rotations
+    (B, K, 3, 3) and which (B, K) are EEs. A planar dataset stores the primary EE's
+    position and no orientation (NaN rotations)."""
+    structure = data.pose_structure[index]
+    if data.ee_quaternion is None:
+        rotation = torch.full((index.numel(), 1, 3, 3), torch.nan, dtype=torch.float64)
+        return (
+            data.ee_position[index, :1].double(),
+            rotation,
+            torch.ones_like(rotation[..., 0, 0]).bool(),
+        )
+    width = data.ee_position.shape[1]
+    valid = torch.arange(width)[None, :] < data.n_ee[structure][:, None]
+    rotation = quaternion_to_matrix(data.ee_quaternion[index].double())
+    return data.ee_position[index].double(), rotation, valid
+
+
+def _ee_rank(flat: FlatTrees, count: int) -> Tensor:
+    """Each EE's rank among its robot's EEs (0 for the primary EE)."""
+    counts = torch.bincount(flat.ee_graph, minlength=count)
+    return torch.arange(flat.ee.numel()) - (torch.cumsum(counts, 0) - counts)[flat.ee_graph]
 
 
 def kinematics_errors(
     run: LoadedRun, data: RobotDataset, index: Tensor, table: StructureTable | None = None
 ) -> dict:
-    """FK and IK errors of a multi-task run on the poses ``index`` of ``data``.
+    """Errors of a multi-task run on the poses ``index``, the same keys for every run, one
+    value per EE that the model predicts: FK position (mm) and orientation (degrees); IK
+    given each EE's pose, the position and orientation (exact FK of the predicted joint
+    positions) it reaches, from the decoder alone (``ik_decoder_*``) and after the descent
+    through the learned FK (``ik_*``, on a fixed random subset of :data:`DESCENT_POSES`
+    poses: it costs 100 passes); the decoder's mean joint error per pose
+    (``ik_decoder_joint_error``: radians, wrapped, for revolute joints, metres for
+    prismatic ones). Grouped overall, by family, by joint count and by robot.
 
-    ``ik_ee_error_mm`` is |FK(predicted angles) − target|, with the exact FK of the robot.
+    The paper's planar model predicts its primary EE's position only: its rotations,
+    descent and orientation targets are absent (``None`` summaries).
     """
     table = table or StructureTable(data.trees)
     structure = data.pose_structure[index]
-    angles, ee = data.joint_angles[index], data.ee[index]
-    joints = data.n_joints[structure]
-    fk = torch.linalg.vector_norm(run.fk_table(table, structure, angles) - ee, dim=-1) * 1e3
-    predicted = run.ik_table(table, structure, ee, data.max_joints)
-    reached = []
-    for start in range(0, index.numel(), 65536):
-        rows = slice(start, start + 65536)
-        batch = table.batch(structure[rows], "structure", dtype=torch.float64)
-        node_angles = batch.node_angles(predicted[rows].double())
-        reached.append(batch_end_effector(batch, node_angles))
-    ik = torch.linalg.vector_norm(torch.cat(reached) - ee.double(), dim=-1) * 1e3
-    columns = torch.arange(data.max_joints)[None, :] < joints[:, None]
-    angle_error = wrap_angle(predicted - angles).abs()
-    per_pose = (angle_error * columns).sum(-1) / joints
-    return {
-        "n_samples": int(index.numel()),
-        "fk_ee_error_mm": _grouped(fk, joints),
-        "ik_ee_error_mm": _grouped(ik, joints),
-        "ik_angle_mae_rad": _grouped(per_pose, joints, reduce="mean"),
-    }
-
-
-def _by(values: Tensor, keys: list[str]) -> dict[str, dict[str, float]]:
-    groups: dict[str, list[int]] = {}
-    for i, key in enumerate(keys):
-        groups.setdefault(key, []).append(i)
-    return {key: summary(values[torch.as_tensor(rows)]) for key, rows in groups.items()}
-
-
-def spatial_errors(
-    run: LoadedRun, data: RobotDataset, index: Tensor, table: StructureTable | None = None
-) -> dict:
-    """Errors of a spatial multi-task run on the poses ``index``, one value per EE: FK
-    position (mm) and orientation (degrees); IK given each EE's full pose, the position and
-    orientation (exact FK of the predicted joint positions) it reaches, from the decoder
-    alone (``ik_decoder_*``) and after the descent through the learned FK (``ik_*``, on a
-    fixed random subset of :data:`DESCENT_POSES` poses: it costs 100 passes). Grouped
-    overall, by family and by robot."""
-    table = table or StructureTable(data.trees)
-    structure = data.pose_structure[index]
-    width = data.ee_position.shape[1]
-    assert data.ee_quaternion is not None
-    true_p = data.ee_position[index].double()
-    true_r = quaternion_to_matrix(data.ee_quaternion[index].double())
-    valid = torch.arange(width)[None, :] < data.n_ee[structure][:, None]  # (B, K)
-    fk_p, fk_r = run.ee_poses_table(table, structure, data.joint_positions[index], width)
+    true_p, true_r, valid = _truth(data, index)
+    slots = 1 if not run.spatial else true_p.shape[1]
+    true_p, true_r, valid = true_p[:, :slots], true_r[:, :slots], valid[:, :slots]
+    fk_p, fk_r = run.ee_poses_table(table, structure, data.joint_positions[index], slots)
     degrees = 180.0 / torch.pi
     values = {
         "fk_position_mm": torch.linalg.vector_norm(fk_p.double() - true_p, dim=-1) * 1e3,
         "fk_rotation_deg": rotation_error(true_r, fk_r.double())[1] * degrees,
     }
-    values["ik_decoder_position_mm"], values["ik_decoder_rotation_deg"] = _ik_errors(
-        run, table, structure, true_p, true_r, data.max_joints, 0
+    rotation = true_r if run.spatial else None  # the paper's IK is given positions only
+    decoded, values["ik_decoder_position_mm"], values["ik_decoder_rotation_deg"] = _ik_errors(
+        run, table, structure, true_p, rotation, data.max_joints, 0
     )
-    subset = torch.randperm(index.numel(), generator=torch.Generator().manual_seed(0))
-    subset = subset[:DESCENT_POSES].sort().values
-    for key in ("ik_position_mm", "ik_rotation_deg"):
-        values[key] = torch.full_like(true_p[..., 0], torch.nan)
-    values["ik_position_mm"][subset], values["ik_rotation_deg"][subset] = _ik_errors(
-        run, table, structure[subset], true_p[subset], true_r[subset], data.max_joints
-    )
+    nan = torch.full_like(true_p[..., 0], torch.nan)
+    values["ik_position_mm"], values["ik_rotation_deg"] = nan, nan.clone()
+    if run.spatial:
+        subset = torch.randperm(index.numel(), generator=torch.Generator().manual_seed(0))
+        subset = subset[:DESCENT_POSES].sort().values
+        _, values["ik_position_mm"][subset], values["ik_rotation_deg"][subset] = _ik_errors(
+            run, table, structure[subset], true_p[subset], true_r[subset], data.max_joints
+        )
     out: dict = {"n_samples": int(index.numel()), "n_end_effectors": int(valid.sum())}
+    robots = structure[:, None].expand_as(valid)
     for key, value in values.items():
         kept = valid & ~torch.isnan(value)
-        robot = structure[:, None].expand_as(kept)[kept].tolist()
-        families = [data.families[i] for i in robot]
-        names = [data.trees[i].name for i in robot]
-        v = value[kept]
-        out[key] = {"overall": summary(v), "by_family": _by(v, families), "by_robot": _by(v, names)}
+        out[key] = _grouped(data, value[kept], robots[kept])
+    joint_error = _joint_error(
+        table, decoded, data.joint_positions[index], structure, data.n_joints[structure]
+    )
+    out["ik_decoder_joint_error"] = _grouped(data, joint_error, structure)
     return out
+
+
+def _grouped(data: RobotDataset, values: Tensor, robots: Tensor) -> dict:
+    """Summaries of ``values`` overall and by family, joint count and robot (``robots``:
+    the structure of each value)."""
+    families = sorted(set(data.families))
+    family = torch.as_tensor([families.index(f) for f in data.families])
+    most = int(data.n_joints.max()) + 1
+    return {
+        "overall": summary(values),
+        "by_family": _by(values, family[robots], families),
+        "by_joints": _by(values, data.n_joints[robots], [str(n) for n in range(most)]),
+        "by_robot": _by(values, robots, [tree.name for tree in data.trees]),
+    }
+
+
+def _chunks(count: int) -> list[slice]:
+    """Rows in blocks of :data:`CHUNK` poses: a whole dataset's nodes at once would take
+    gigabytes."""
+    return [slice(start, start + CHUNK) for start in range(0, count, CHUNK)]
+
+
+def _joint_error(
+    table: StructureTable, predicted: Tensor, true: Tensor, structure: Tensor, joints: Tensor
+) -> Tensor:
+    """(B,) mean per pose of |predicted − true| over its ``joints`` (B,) joint positions:
+    wrapped angles for revolute joints, metres for prismatic ones."""
+    width = true.shape[1]
+    slides = []
+    for rows in _chunks(structure.numel()):
+        flat = table.robots.gather(structure[rows])
+        slides.append(flat.joint_positions(flat.slides.double(), width).bool())
+    difference = predicted.double() - true.double()
+    error = torch.where(torch.cat(slides), difference.abs(), wrap_angle(difference).abs())
+    columns = torch.arange(width)[None, :] < joints[:, None]
+    return (error * columns).sum(-1) / joints
 
 
 def _ik_errors(
@@ -129,26 +161,30 @@ def _ik_errors(
     table: StructureTable,
     structure: Tensor,
     true_p: Tensor,
-    true_r: Tensor,
+    true_r: Tensor | None,
     width: int,
     descent_steps: int = DESCENT_STEPS,
-) -> tuple[Tensor, Tensor]:
-    """(position (B, K) mm, orientation (B, K) degrees) that the run's IK for the full EE
-    poses ``true_p`` (B, K, 3), ``true_r`` (B, K, 3, 3) reaches by exact FK (0 past a
-    robot's EEs)."""
-    predicted = run.ik_spatial_table(
-        table, structure, true_p.float(), true_r.float(), width, descent_steps
-    )
-    flat = table.robots.gather(structure)
-    reached = flat_forward_kinematics(flat, flat.node_positions(predicted.double()))
-    counts = torch.bincount(flat.ee_graph, minlength=structure.numel())
-    rank = torch.arange(flat.ee.numel()) - (torch.cumsum(counts, 0) - counts)[flat.ee_graph]
-    ik_p = true_p.clone()
-    ik_r = true_r.clone()
-    ik_p[flat.ee_graph, rank] = reached.position[flat.ee]
-    ik_r[flat.ee_graph, rank] = reached.rotation[flat.ee]
-    position = torch.linalg.vector_norm(ik_p - true_p, dim=-1) * 1e3
-    return position, rotation_error(true_r, ik_r)[1] * 180.0 / torch.pi
+) -> tuple[Tensor, Tensor, Tensor]:
+    """(joint positions (B, width), position (B, K) mm, orientation (B, K) degrees) of the
+    run's IK for the EE poses ``true_p`` (B, K, 3), ``true_r`` (B, K, 3, 3) (``None``:
+    positions only, orientation errors NaN), measured by exact FK (0 past a robot's EEs)."""
+    rotation = None if true_r is None else true_r.float()
+    predicted = run.ik_table(table, structure, true_p.float(), rotation, width, descent_steps)
+    reached_p = true_p.clone()
+    reached_r = None if true_r is None else true_r.clone()
+    for rows in _chunks(structure.numel()):
+        flat = table.robots.gather(structure[rows])
+        frames = flat_forward_kinematics(flat, flat.node_positions(predicted[rows].double()))
+        rank = _ee_rank(flat, flat.num_graphs)
+        ee = rank < true_p.shape[1]
+        pose, slot, node = flat.ee_graph[ee] + rows.start, rank[ee], flat.ee[ee]
+        reached_p[pose, slot] = frames.position[node]
+        if reached_r is not None:
+            reached_r[pose, slot] = frames.rotation[node]
+    position = torch.linalg.vector_norm(reached_p - true_p, dim=-1) * 1e3
+    if true_r is None or reached_r is None:
+        return predicted, position, torch.full_like(position, torch.nan)
+    return predicted, position, rotation_error(true_r, reached_r)[1] * 180.0 / torch.pi
 
 
 def evaluate_run(
@@ -183,9 +219,7 @@ def evaluate_run(
         "structures": structures,
         "trained_on_this_dataset": seen,
     }
-    if run.config.stage == "train" and run.spatial:
-        metrics.update(spatial_errors(run, data, index))
-    elif run.config.stage == "train":
+    if run.config.stage == "train":
         metrics.update(kinematics_errors(run, data, index))
     else:
         samples = Samples(run.config, data, StructureTable(data.trees))

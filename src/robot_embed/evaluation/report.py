@@ -14,6 +14,8 @@ from typing import Any
 from robot_embed.io import atomic_write_bytes, atomic_write_json
 
 Block = tuple[Any, ...]
+#: The metrics the planar report quotes: the EE's FK error and the one-shot IK's.
+FK, IK = "fk_position_mm", "ik_decoder_position_mm"
 
 
 def _mm(metrics: dict, key: str, stat: str = "median") -> str:
@@ -39,11 +41,13 @@ def _error_table(evaluation: dict) -> Block:
                 [
                     name,
                     label,
-                    _mm(m, "fk_ee_error_mm"),
-                    _mm(m, "fk_ee_error_mm", "p90"),
-                    _mm(m, "ik_ee_error_mm"),
-                    _mm(m, "ik_ee_error_mm", "p90"),
-                    "n/a" if "not_applicable" in m else _f(m["ik_angle_mae_rad"]["overall"]),
+                    _mm(m, FK),
+                    _mm(m, FK, "p90"),
+                    _mm(m, IK),
+                    _mm(m, IK, "p90"),
+                    "n/a"
+                    if "not_applicable" in m
+                    else _f(m["ik_decoder_joint_error"]["overall"]["mean"]),
                 ]
             )
     headers = [
@@ -65,8 +69,8 @@ def _joint_table(evaluation: dict) -> Block:
             m = entry[where]
             if "not_applicable" in m:
                 continue
-            for joints, fk in m["fk_ee_error_mm"]["by_joints"].items():
-                ik = m["ik_ee_error_mm"]["by_joints"][joints]
+            for joints, fk in m[FK]["by_joints"].items():
+                ik = m[IK]["by_joints"][joints]
                 rows.append([name, joints, f"{fk['median']:.1f}", f"{ik['median']:.1f}"])
     return ("table", ["model", "joints", "FK median (mm)", "IK median (mm)"], rows)
 
@@ -91,11 +95,11 @@ def _readings(report: dict) -> dict[str, str]:
     best = max(ablation, key=lambda k: ablation[k]["knn_accuracy_joints"])
     return {
         "curves": (
-            f"Paper config after training: FK median {_mm(tree, 'fk_ee_error_mm')} mm (tree) vs "
-            f"{_mm(mlp, 'fk_ee_error_mm')} mm (MLP); IK median {_mm(tree, 'ik_ee_error_mm')} mm vs "
-            f"{_mm(mlp, 'ik_ee_error_mm')} mm; the larger tree reaches FK "
-            f"{_mm(large['seen_robots'], 'fk_ee_error_mm')} mm and IK "
-            f"{_mm(large['seen_robots'], 'ik_ee_error_mm')} mm."
+            f"Paper config after training: FK median {_mm(tree, FK)} mm (tree) vs "
+            f"{_mm(mlp, FK)} mm (MLP); IK median {_mm(tree, IK)} mm vs "
+            f"{_mm(mlp, IK)} mm; the larger tree reaches FK "
+            f"{_mm(large['seen_robots'], FK)} mm and IK "
+            f"{_mm(large['seen_robots'], IK)} mm."
         ),
         "tsne": (
             "Joint count from the structure embedding by 5-NN: "
