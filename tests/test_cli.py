@@ -542,3 +542,51 @@ def test_inspect_branching_tree(tmp_path):
     result = run("inspect", str(path))
     assert result.returncode == 0, result.stderr
     assert "3 DOF, 2 end effector(s), tree, planar" in result.stdout
+
+
+def _leaf_commands(group, path=()):
+    import click
+
+    for name, command in group.commands.items():
+        if isinstance(command, click.Group):
+            yield from _leaf_commands(command, (*path, name))
+        else:
+            yield (*path, name), command
+
+
+def test_every_option_of_a_config_field_has_its_default():
+    """Defaults live in the config dataclasses alone: an option named like a field of a
+    config shows that field's default (flags and repeatable options: empty; options parsed
+    by the config's own parser, and None: resolved by the config or the preset)."""
+    import dataclasses
+
+    import click
+
+    from robot_embed.cli import cli
+    from robot_embed.configs import EncoderConfig, GenerateConfig, RunConfig
+
+    defaults: dict[str, list] = {}
+    for cls in (GenerateConfig, EncoderConfig, RunConfig):
+        for field in dataclasses.fields(cls):
+            if field.default is not dataclasses.MISSING:
+                defaults.setdefault(field.name, []).append(field.default)
+    checked = 0
+    for path, command in _leaf_commands(cli):
+        for option in (p for p in command.params if isinstance(p, click.Option)):
+            if option.name not in defaults:
+                continue
+            checked += 1
+            shown = option.default
+            if shown is None or option.required:
+                continue
+            if option.is_flag or option.multiple or option.callback is not None:
+                unset = shown in (None, (), False) or "UNSET" in repr(shown)
+                assert unset, (path, option.name, shown)
+                continue
+            assert any(shown == d for d in defaults[option.name]), (
+                path,
+                option.name,
+                shown,
+                defaults[option.name],
+            )
+    assert checked >= 60

@@ -91,7 +91,7 @@ def test_reconstruction_nodes_and_blanks(fork):
 
 def test_multitask_forward(fork):
     torch.manual_seed(0)
-    model = MultiTaskModel(EncoderConfig(), EncoderConfig(target="pose"), ik_loss="both")
+    model = MultiTaskModel(EncoderConfig(), EncoderConfig(target="pose"), (5.0, 0.5), "both")
     table = StructureTable([reacher([0.3, 0.2]), fork])
     structure = torch.tensor([0, 1, 1])
     angles = torch.rand(3, 3)

@@ -79,7 +79,7 @@ def test_every_parameter_learns_from_the_multitask_loss(spatial_dataset, kind):
     """No weight is left without a gradient (DDP runs without find_unused_parameters)."""
     config = spatial_config(spatial_dataset, kind)
     data = load_dataset(spatial_dataset)
-    model = SpatialMultiTaskModel(config.structure, config.pose, max_end_effectors=4)
+    model = SpatialMultiTaskModel(config.structure, config.pose, (1.0, 1.0), "both", 4)
     samples = Samples(config, data, StructureTable(data.trees))
     loss, metrics = model(*samples.inputs(samples.train[:64], 0, torch.device("cpu")))
     loss.backward()
@@ -91,7 +91,7 @@ def test_every_parameter_learns_from_the_multitask_loss(spatial_dataset, kind):
 
 def test_the_mlp_refuses_robots_with_more_end_effectors_than_slots(spatial_dataset):
     config = spatial_config(spatial_dataset, "mlp")
-    model = SpatialMultiTaskModel(config.structure, config.pose, max_end_effectors=1)
+    model = SpatialMultiTaskModel(config.structure, config.pose, (1.0, 1.0), "both", 1)
     hand = random_hand(3, np.random.default_rng(0), "hand")
     table = StructureTable([hand])
     batch = table.batch(
@@ -104,4 +104,4 @@ def test_the_mlp_refuses_robots_with_more_end_effectors_than_slots(spatial_datas
 
 def test_spatial_model_needs_spatial_features():
     with pytest.raises(InputError, match="spatial features"):
-        SpatialMultiTaskModel(EncoderConfig(), EncoderConfig(target="pose"))
+        SpatialMultiTaskModel(EncoderConfig(), EncoderConfig(target="pose"), (1.0, 1.0), "both")

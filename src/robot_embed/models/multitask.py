@@ -30,8 +30,8 @@ class MultiTaskModel(nn.Module):
         self,
         structure: EncoderConfig,
         pose: EncoderConfig,
-        weights: tuple[float, float] = (5.0, 0.5),
-        ik_loss: str = "angles",
+        weights: tuple[float, float],
+        ik_loss: str,
     ) -> None:
         super().__init__()
         self.structure_config, self.pose_config = structure, pose

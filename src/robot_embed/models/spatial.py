@@ -134,8 +134,8 @@ class SpatialMultiTaskModel(nn.Module):
         self,
         structure: EncoderConfig,
         pose: EncoderConfig,
-        weights: tuple[float, float] = (1.0, 1.0),
-        ik_loss: str = "both",
+        weights: tuple[float, float],
+        ik_loss: str,
         max_end_effectors: int = 1,
     ) -> None:
         super().__init__()

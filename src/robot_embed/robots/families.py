@@ -34,6 +34,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from robot_embed.configs import FAMILY_DEFAULTS
 from robot_embed.errors import InputError
 from robot_embed.robots.tree import (
     CONTINUOUS,
@@ -48,14 +49,16 @@ from robot_embed.robots.tree import (
 from robot_embed.robots.urdf import rpy_to_matrix
 
 _X, _Y, _Z = np.eye(3)
+#: The paper's reacher: link lengths and joint limit, as configured.
+REACHER = FAMILY_DEFAULTS["reacher"]
 
 
 def sample_reachers(
     n_joints: int,
     count: int,
     rng: np.random.Generator,
-    length_range: tuple[float, float] = (0.1, 0.4),
-    joint_limit: float = math.radians(170.0),
+    length_range: tuple[float, float] = REACHER["link_length"],
+    joint_limit: float = math.radians(REACHER["joint_limit_deg"]),
     first_id: int = 0,
 ) -> list[KinematicTree]:
     """``count`` reachers with ``n_joints`` links of lengths U(low, high) metres."""

@@ -24,6 +24,7 @@ from functools import cached_property
 
 import numpy as np
 
+from robot_embed.configs import FAMILY_DEFAULTS
 from robot_embed.errors import InputError
 
 #: Joint types by code; ``none`` marks EE leaves and a branching base.
@@ -429,7 +430,7 @@ def planar_tree(
 
 def reacher(
     link_lengths: np.ndarray | list[float],
-    joint_limit: float = math.radians(170.0),
+    joint_limit: float = math.radians(FAMILY_DEFAULTS["reacher"]["joint_limit_deg"]),
     name: str = "reacher",
 ) -> KinematicTree:
     """A planar serial chain: n revolute joints about z, n links along local x.
