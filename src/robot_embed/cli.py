@@ -26,6 +26,7 @@ from robot_embed import __version__
 from robot_embed.configs import (
     PRESETS,
     SPATIAL_PRESETS,
+    DesignConfig,
     EncoderConfig,
     GenerateConfig,
     RunConfig,
@@ -338,60 +339,6 @@ class _Numbers(click.Option):
             option.process = greedy
 
 
-def _target(text: str, flag: str = "--target") -> list[float]:
-    try:
-        values = [float(v) for v in text.replace(",", " ").split()]
-    except ValueError:
-        raise InputError(f"{flag}: expected numbers x y z [qw qx qy qz] (got {text!r})") from None
-    if len(values) not in (3, 7) or not all(math.isfinite(v) for v in values):
-        raise InputError(
-            f"{flag}: expected 3 finite numbers (x y z) or 7 (x y z qw qx qy qz), got {text!r}"
-        )
-    return values
-
-
-def _targets_file(path: Path, ees: int) -> list[list[list[float]]]:
-    """Targets from a CSV or Parquet file: columns ee{k}_x, ee{k}_y, ee{k}_z (metres) and
-    optionally ee{k}_qw, ee{k}_qx, ee{k}_qy, ee{k}_qz for each EE k; no other columns."""
-    import pyarrow as pa
-    import pyarrow.csv as pacsv
-    import pyarrow.parquet as pq
-
-    try:
-        table = pq.read_table(path) if path.suffix == ".parquet" else pacsv.read_csv(path)
-    except (OSError, pa.ArrowException) as error:
-        raise InputError(f"--targets: {path} cannot be read ({error})") from None
-    if table.num_rows == 0:
-        raise InputError(f"--targets: {path} holds no targets (one row per target)")
-    given = set(table.column_names)
-    known = {f"ee{k}_{c}" for k in range(ees) for c in ("x", "y", "z", "qw", "qx", "qy", "qz")}
-    if given - known:
-        extra = ", ".join(sorted(printable(str(n)) for n in given - known)[:4])
-        raise InputError(
-            f"--targets: {path} has columns this robot's {ees} end effector(s) do not use: "
-            f"{extra} (expected ee0_x .. ee{ees - 1}_z, optionally ee{{k}}_qw .. ee{{k}}_qz)"
-        )
-    rows: list[list[list[float]]] = [[] for _ in range(table.num_rows)]
-    for k in range(ees):
-        names = [f"ee{k}_{c}" for c in "xyz"]
-        rotation = [f"ee{k}_q{c}" for c in "wxyz"]
-        if any(n not in given for n in names):
-            raise InputError(f"--targets: {path} needs the columns {', '.join(names)}")
-        present = [n for n in rotation if n in given]
-        if present and len(present) < 4:
-            missing = ", ".join(n for n in rotation if n not in given)
-            raise InputError(
-                f"--targets: {path} has part of EE {k}'s quaternion; add {missing}, or drop "
-                f"{', '.join(present)} for a position-only target"
-            )
-        columns = names + present
-        for r, values in enumerate(
-            zip(*(table.column(c).to_pylist() for c in columns), strict=True)
-        ):
-            rows[r].append(_target(" ".join(str(v) for v in values), "--targets"))
-    return rows
-
-
 def _loaded(run: Path | None) -> Any:
     from robot_embed.pretrained import default_run
     from robot_embed.runs import load_run
@@ -437,15 +384,15 @@ def ik_command(
 ) -> None:
     """Solve IK for a robot's URDF: the learned IK seeds the exact LM solver, which refines
     every answer to 1e-6 m (and 1e-6 rad where an orientation is given)."""
-    import torch
-
-    from robot_embed.kinematics.fk import quaternion_to_matrix
+    from robot_embed.kinematics.targets import parse_target, read_targets, target_tensors
 
     robot = _read_robot(urdf, ee)
     count = len(robot.end_effectors)
     if bool(targets) == (targets_file is not None):
         raise InputError("pass one --target per end effector, or --targets FILE")
-    rows = _targets_file(targets_file, count) if targets_file else [[_target(t) for t in targets]]
+    rows = (
+        read_targets(targets_file, count) if targets_file else [[parse_target(t) for t in targets]]
+    )
     for row in rows:
         if len(row) != count:
             links = ", ".join(printable(link) for link in robot.ee_links)
@@ -453,18 +400,7 @@ def ik_command(
                 f"{count} end effectors ({links}) need {count} targets, got {len(row)}; "
                 "or pick the end effectors to solve for with --ee LINK"
             )
-    with_rotation = {len(t) for row in rows for t in row}
-    if len(with_rotation) > 1:
-        raise InputError("give an orientation for every end effector or for none")
-    # Double precision: the exact refinement reaches the target as given, not its float32
-    # rounding (out of reach to 1e-8 for a robot without spare DOF).
-    position = torch.tensor([[t[:3] for t in row] for row in rows], dtype=torch.float64)
-    rotation = None
-    if with_rotation == {7}:
-        quaternion = torch.tensor([[t[3:] for t in row] for row in rows], dtype=torch.float64)
-        if bool((torch.linalg.vector_norm(quaternion, dim=-1) < 1e-9).any()):
-            raise InputError("--target: a quaternion of zero length is no orientation")
-        rotation = quaternion_to_matrix(quaternion)
+    position, rotation = target_tensors(rows)
     run = _loaded(run_dir)
     result = run.solve([robot] * len(rows), position, rotation, refine=True)
     names = robot.dof_names
@@ -531,6 +467,65 @@ def embed_command(
                 if near:
                     line += f"; {label}: " + ", ".join(f"{printable(n)} ({d:.3f})" for n, d in near)
         click.echo(line)
+
+
+@cli.command("design")
+@click.option(
+    "--targets",
+    "targets_file",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="The task: a CSV or Parquet file of EE targets, columns ee0_x ee0_y ee0_z (metres, "
+    "base frame) and optionally ee0_qw ee0_qx ee0_qy ee0_qz (a unit quaternion).",
+)
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="New folder for best.urdf, designs.parquet and report.md/html with figures.",
+)
+@_options(*(_option(DesignConfig, f.name) for f in fields(DesignConfig)))
+@click.option("--json", "as_json", is_flag=True, help="Print a one-object summary as well.")
+def design_command(targets_file: Path, out: Path, as_json: bool, **options: Any) -> None:
+    """Search for the serial arm that reaches a task's targets, judged by exact IK.
+
+    Every candidate design is scored on every target by the exact LM IK (joint limits
+    respected, random restarts); one exact evaluation is one design scored on all targets,
+    and --budget of them are spent. The objective: the reached fraction, then the smaller
+    arm (total link length). The best design is written as a URDF.
+    """
+    from tqdm import tqdm
+
+    from robot_embed.design.report import check_out, write_outputs
+    from robot_embed.design.search import Task, search
+    from robot_embed.kinematics.targets import read_targets, target_tensors
+
+    config = DesignConfig(**{k: v for k, v in options.items() if v is not None})
+    check_out(out)
+    position, rotation = target_tensors(read_targets(targets_file, 1))
+    task = Task(position[:, 0], None if rotation is None else rotation[:, 0])
+    task.check_reach(config)
+    with tqdm(total=config.budget, desc="design", unit="design", disable=None) as bar:
+        result = search(task, config, progress=lambda done: bar.update(done - bar.n))
+    write_outputs(result, task, config, out)
+    best = result.best_record
+    summary = {
+        "method": config.method,
+        "reached_fraction": best.reached,
+        "size_m": best.size,
+        "dof": best.design.dof,
+        "evaluations": len(result.history),
+        "seconds": result.history[-1].seconds,
+        "best_urdf": str(out / "best.urdf"),
+    }
+    if as_json:
+        _echo_json(summary)
+    else:
+        click.echo(
+            f"best design: {100 * best.reached:.1f}% of {len(position)} targets reached, "
+            f"{best.design.dof} joints, size {best.size:.3f} m ({len(result.history)} exact "
+            f"evaluations, {summary['seconds']:.1f} s); wrote {out}"
+        )
 
 
 def _write_embeddings(out: Path, names: list[str], z: Any) -> None:

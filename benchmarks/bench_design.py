@@ -1,0 +1,111 @@
+"""Design search at equal budgets of exact evaluations: every method, several seeds, three
+task suites. One exact evaluation is one design scored on every target of the suite by
+the batched exact LM IK; every method pays the same for it (one scorer, one counter).
+
+Suites (targets within 1 mm and 1°):
+- ``kuka``: full poses (position and orientation) of the KUKA iiwa of pybullet_data at
+  random joint positions inside its limits: a design must match a real arm's reach; the
+  iiwa's own size (total link length) is printed beside the best design's;
+- ``shelf``: a 3 x 3 x 2 grid in a 0.4 x 0.4 x 0.3 m box 0.4 m in front of the base, the
+  tool's z axis pointing forward (+x);
+- ``table``: a 4 x 4 grid on the plane z = 0.05 m, 0.3-0.6 m out, the tool pointing down.
+
+A search's trajectory does not depend on its budget (the same seed asks the same designs
+in the same order), so one run to the largest budget gives the best design at every
+smaller one. Prints per suite and method the median over seeds of the best objective,
+its reached fraction and size, and the seconds spent, at each budget.
+
+    python benchmarks/bench_design.py                                   # 5 seeds, 100 / 1,000
+    python benchmarks/bench_design.py --suites kuka --budgets 100,1000,10000
+    python benchmarks/bench_design.py --seeds 1 --budgets 50 --targets 8   # a smoke run
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import statistics
+
+import numpy as np
+import torch
+
+from robot_embed.configs import DESIGN_METHODS, DesignConfig, parse_int_set
+from robot_embed.design import Task, search
+from robot_embed.kinematics import forward_kinematics
+from robot_embed.robots import read_urdf
+from robot_embed.robots.real import pybullet_data_path
+from robot_embed.robots.urdf import rpy_to_matrix
+
+
+def kuka_suite(count: int) -> tuple[Task, float]:
+    """Full poses of the KUKA iiwa, and its size (sum of its offsets' lengths)."""
+    kuka = read_urdf(pybullet_data_path() / "kuka_iiwa/model.urdf")
+    joints = kuka.joint_nodes
+    low, high = kuka.joint_lower[joints], kuka.joint_upper[joints]
+    q = torch.as_tensor(low + (high - low) * np.random.default_rng(0).random((count, low.size)))
+    frames = forward_kinematics(kuka, q)
+    ee = kuka.end_effectors[0]
+    path = [ee]
+    while kuka.parents[path[-1]] >= 0:
+        path.append(int(kuka.parents[path[-1]]))
+    size = float(np.linalg.norm(kuka.origin_xyz[path], axis=1).sum())
+    return Task(frames.position[:, ee], frames.rotation[:, ee]), size
+
+
+def _grid(xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, rotation: np.ndarray) -> Task:
+    points = np.stack(np.meshgrid(xs, ys, zs, indexing="ij"), -1).reshape(-1, 3)
+    rotations = np.repeat(rotation[None], len(points), 0)
+    return Task(torch.as_tensor(points), torch.as_tensor(rotations))
+
+
+def shelf_suite() -> Task:
+    forward = rpy_to_matrix(0.0, math.pi / 2, 0.0)  # the tool's z along +x
+    return _grid(
+        np.linspace(0.4, 0.8, 2), np.linspace(-0.2, 0.2, 3), np.linspace(0.2, 0.5, 3), forward
+    )
+
+
+def table_suite() -> Task:
+    down = rpy_to_matrix(math.pi, 0.0, 0.0)  # the tool's z along -z
+    return _grid(np.linspace(0.3, 0.6, 4), np.linspace(-0.3, 0.3, 4), np.asarray([0.05]), down)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--suites", default="kuka,shelf,table")
+    parser.add_argument("--methods", default=",".join(DESIGN_METHODS))
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--budgets", default="100,1000", help="comma-separated, increasing")
+    parser.add_argument("--targets", type=int, default=32, help="targets of the kuka suite")
+    parser.add_argument("--dof", default="3-7")
+    args = parser.parse_args()
+    budgets = [int(b) for b in args.budgets.split(",")]
+    torch.set_num_threads(2)
+    kuka, kuka_size = kuka_suite(args.targets)
+    suites = {"kuka": kuka, "shelf": shelf_suite(), "table": table_suite()}
+    base = DesignConfig(dof=parse_int_set(args.dof), budget=max(budgets))
+    print(f"KUKA iiwa: size {kuka_size:.3f} m, 7 DOF; design space: DOF {args.dof}")
+    for suite in args.suites.split(","):
+        task = suites[suite]
+        for method in args.methods.split(","):
+            runs = []
+            for seed in range(args.seeds):
+                config = dataclasses.replace(base, method=method, seed=seed)
+                runs.append(search(task, config).history)
+            for budget in budgets:
+                best = [max(h[:budget], key=lambda r: r.score) for h in runs]
+                seconds = [h[:budget][-1].seconds for h in runs]
+                print(
+                    f"{suite:<6} {method:<7} budget {budget:>6,}: best objective "
+                    f"{statistics.median(b.score for b in best):.3f}, reached "
+                    f"{100 * statistics.median(b.reached for b in best):.1f}%, size "
+                    f"{statistics.median(b.size for b in best):.3f} m, "
+                    f"{statistics.median(seconds):.1f} s (median of {args.seeds} seeds, "
+                    f"{len(task.position)} targets)",
+                    flush=True,
+                )
+
+
+if __name__ == "__main__":
+    main()

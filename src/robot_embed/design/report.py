@@ -1,0 +1,193 @@
+"""What a design search leaves in its folder: ``best.urdf``, ``designs.parquet`` (every
+evaluated design) and ``report.md`` / ``report.html`` with its figures, all written at
+the end and atomically (an interrupted search leaves nothing half-written)."""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import torch
+
+from robot_embed.configs import DesignConfig
+from robot_embed.design.search import Evaluated, SearchResult, Task, solve_designs
+from robot_embed.errors import InputError
+from robot_embed.evaluation.report import to_html, to_markdown
+from robot_embed.io import atomic_write, atomic_write_bytes
+from robot_embed.kinematics import forward_kinematics
+from robot_embed.kinematics.ik_setup import IKSettings
+from robot_embed.robots.urdf import to_urdf
+
+
+def designs_table(history: list[Evaluated]) -> pa.Table:
+    """One row per evaluated design."""
+    return pa.table(
+        {
+            "method": [r.method for r in history],
+            "evaluation": pa.array([r.evaluation for r in history], pa.int64()),
+            "dof": pa.array([r.design.dof for r in history], pa.int32()),
+            "parameters": [r.design.parameters.tolist() for r in history],
+            "reached_fraction": [r.reached for r in history],
+            "size_m": [r.size for r in history],
+            "score": [r.score for r in history],
+            "seconds": [r.seconds for r in history],
+        }
+    )
+
+
+def pareto_front(history: list[Evaluated]) -> list[Evaluated]:
+    """The designs no other design beats on both reached fraction (more) and size (less),
+    by increasing size."""
+    front: list[Evaluated] = []
+    for record in sorted(history, key=lambda r: (r.size, -r.reached)):
+        if not front or record.reached > front[-1].reached:
+            front.append(record)
+    return front
+
+
+def _figures(result: SearchResult, task: Task, config: DesignConfig, out: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    history = result.history
+    best_so_far = np.maximum.accumulate([r.score for r in history])
+    reached_best = [
+        max(history[: i + 1], key=lambda r: r.score).reached for i in range(len(history))
+    ]
+    figure, (by_count, by_time, pareto) = plt.subplots(1, 3, figsize=(15, 4))
+    evaluations = np.arange(1, len(history) + 1)
+    seconds = [r.seconds for r in history]
+    for axis, x, label in (
+        (by_count, evaluations, "exact evaluations"),
+        (by_time, seconds, "seconds"),
+    ):
+        axis.plot(x, reached_best, label="reached fraction of the best")
+        axis.plot(x, best_so_far, label="objective of the best", linestyle="--")
+        axis.set_xlabel(label)
+        axis.set_ylim(-0.05, 1.05)
+        axis.legend(loc="lower right")
+    by_count.set_xscale("log")
+    pareto.scatter([r.size for r in history], [r.reached for r in history], s=4, alpha=0.3)
+    front = pareto_front(history)
+    pareto.step([r.size for r in front], [r.reached for r in front], where="post", color="C3")
+    pareto.set_xlabel("size (total link length, m)")
+    pareto.set_ylabel("reached fraction")
+    pareto.set_title("every design and the Pareto front")
+    figure.suptitle(f"{config.method}: {len(history)} exact evaluations")
+    figure.tight_layout()
+    names = ["convergence.png"]
+    _save(figure, out / names[0])
+    plt.close(figure)
+
+    settings = IKSettings(
+        tolerance=config.tolerance_mm * 1e-3,
+        angle_tolerance=math.radians(config.tolerance_deg),
+        restarts=config.ik_restarts,
+    )
+    generator = torch.Generator().manual_seed(config.seed)
+    _, q, solved = solve_designs(task, config, [result.best_record.design], settings, generator)
+    shown = torch.nonzero(solved[0]).flatten()[:6]
+    tree = result.best
+    figure = plt.figure(figsize=(6, 6))
+    axis = figure.add_subplot(projection="3d")
+    targets = task.position.double().numpy()
+    axis.scatter(*targets.T, s=6, color="0.6", label="targets")
+    if shown.numel():
+        frames = forward_kinematics(tree, q[0, shown, : tree.n_joints])
+        for k, points in enumerate(frames.position.numpy()):
+            chain = np.concatenate([np.zeros((1, 3)), points])
+            axis.plot(*chain.T, marker="o", markersize=3, color=f"C{k}")
+    axis.set_title(f"best design ({tree.n_joints} joints) in {shown.numel()} of its IK solutions")
+    axis.legend()
+    names.append("best_design.png")
+    _save(figure, out / names[1])
+    plt.close(figure)
+    return names
+
+
+def _save(figure: object, path: Path) -> None:
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=110)  # type: ignore[attr-defined]
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def check_out(out: Path) -> None:
+    """Refuse an ``--out`` that holds anything: a search writes a folder whole."""
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise InputError(f"{out} exists and is not empty; choose another --out")
+
+
+def write_outputs(result: SearchResult, task: Task, config: DesignConfig, out: Path) -> None:
+    """``best.urdf``, ``designs.parquet``, the figures and ``report.md`` / ``report.html``,
+    written into a hidden folder beside ``out`` that is then renamed into place: an
+    interrupted write leaves no part of them."""
+    check_out(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        _write(result, task, config, staging)
+        os.replace(staging, out)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def _write(result: SearchResult, task: Task, config: DesignConfig, out: Path) -> None:
+    atomic_write_bytes(out / "best.urdf", to_urdf(result.best).encode())
+    table = designs_table(result.history)
+    atomic_write(out / "designs.parquet", lambda tmp: pq.write_table(table, tmp))
+    convergence, drawing = _figures(result, task, config, out)
+    best = result.best_record
+    front = pareto_front(result.history)
+    blocks = [
+        ("h1", "Design search"),
+        (
+            "p",
+            f"{len(task.position)} targets ({'with' if task.rotation is not None else 'without'} "
+            f"orientation), reached within {config.tolerance_mm:g} mm and "
+            f"{config.tolerance_deg:g}° by the exact IK; {config.method}, "
+            f"{len(result.history)} exact evaluations, seed {config.seed}; joint counts "
+            f"{', '.join(map(str, config.dof))}; objective = reached fraction − "
+            f"{config.size_weight:g} × size.",
+        ),
+        (
+            "table",
+            ["best design", "reached", "size (m)", "DOF", "at evaluation", "seconds"],
+            [
+                [
+                    "best.urdf",
+                    f"{100 * best.reached:.1f}%",
+                    f"{best.size:.3f}",
+                    best.design.dof,
+                    best.evaluation + 1,
+                    f"{best.seconds:.1f}",
+                ]
+            ],
+        ),
+        (
+            "img",
+            convergence,
+            "The best design so far, by exact evaluations and by seconds; "
+            "every design's reached fraction against its size, and the Pareto front.",
+        ),
+        ("img", drawing, "The best design in some of its IK solutions among the targets."),
+        ("h2", "Pareto front"),
+        (
+            "table",
+            ["size (m)", "reached", "DOF", "evaluation"],
+            [
+                [f"{r.size:.3f}", f"{100 * r.reached:.1f}%", r.design.dof, r.evaluation + 1]
+                for r in front
+            ],
+        ),
+    ]
+    atomic_write_bytes(out / "report.md", to_markdown(blocks).encode())
+    atomic_write_bytes(out / "report.html", to_html(blocks).encode())

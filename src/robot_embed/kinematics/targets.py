@@ -1,0 +1,96 @@
+"""EE targets as users give them: ``x y z [qw qx qy qz]`` per EE, one row per target,
+typed on the command line or in a CSV or Parquet file (columns ``ee{k}_x`` ...
+``ee{k}_qz``). One reader for every command that takes targets (``ik``, ``design``)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import torch
+from torch import Tensor
+
+from robot_embed.errors import InputError
+from robot_embed.kinematics.fk import quaternion_to_matrix
+from robot_embed.robots.tree import printable
+
+_AXES = ("x", "y", "z", "qw", "qx", "qy", "qz")
+
+
+def parse_target(text: str, flag: str = "--target") -> list[float]:
+    """``"x y z [qw qx qy qz]"`` (commas allowed) → 3 or 7 finite numbers."""
+    try:
+        values = [float(v) for v in text.replace(",", " ").split()]
+    except ValueError:
+        raise InputError(f"{flag}: expected numbers x y z [qw qx qy qz] (got {text!r})") from None
+    if len(values) not in (3, 7) or not all(math.isfinite(v) for v in values):
+        raise InputError(
+            f"{flag}: expected 3 finite numbers (x y z) or 7 (x y z qw qx qy qz), got {text!r}"
+        )
+    return values
+
+
+def read_targets(path: Path, ees: int, flag: str = "--targets") -> list[list[list[float]]]:
+    """Rows of per-EE targets from a CSV or Parquet file: columns ee{k}_x, ee{k}_y, ee{k}_z
+    (metres) and optionally all of ee{k}_qw, ee{k}_qx, ee{k}_qy, ee{k}_qz for each EE k;
+    no other columns."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    try:
+        table = pq.read_table(path) if path.suffix == ".parquet" else pacsv.read_csv(path)
+    except (OSError, pa.ArrowException) as error:
+        raise InputError(f"{flag}: {path} cannot be read ({error})") from None
+    if table.num_rows == 0:
+        raise InputError(f"{flag}: {path} holds no targets (one row per target)")
+    given = set(table.column_names)
+    known = {f"ee{k}_{c}" for k in range(ees) for c in _AXES}
+    if given - known:
+        extra = ", ".join(sorted(printable(str(n)) for n in given - known)[:4])
+        raise InputError(
+            f"{flag}: {path} has columns this robot's {ees} end effector(s) do not use: "
+            f"{extra} (expected ee0_x .. ee{ees - 1}_z, optionally ee{{k}}_qw .. ee{{k}}_qz)"
+        )
+    rows: list[list[list[float]]] = [[] for _ in range(table.num_rows)]
+    for k in range(ees):
+        names = [f"ee{k}_{c}" for c in "xyz"]
+        rotation = [f"ee{k}_q{c}" for c in "wxyz"]
+        if any(n not in given for n in names):
+            raise InputError(f"{flag}: {path} needs the columns {', '.join(names)}")
+        present = [n for n in rotation if n in given]
+        if present and len(present) < 4:
+            missing = ", ".join(n for n in rotation if n not in given)
+            raise InputError(
+                f"{flag}: {path} has part of EE {k}'s quaternion; add {missing}, or drop "
+                f"{', '.join(present)} for a position-only target"
+            )
+        columns = names + present
+        for r, values in enumerate(
+            zip(*(table.column(c).to_pylist() for c in columns), strict=True)
+        ):
+            if None in values:  # an empty cell, or NaN (read as missing)
+                column = columns[values.index(None)]
+                raise InputError(
+                    f"{flag}: {path} row {r + 1} has no finite number in {column} "
+                    "(an empty cell or NaN)"
+                )
+            rows[r].append(parse_target(" ".join(str(v) for v in values), flag))
+    return rows
+
+
+def target_tensors(
+    rows: list[list[list[float]]], flag: str = "--target"
+) -> tuple[Tensor, Tensor | None]:
+    """Positions (T, K, 3) and rotations (T, K, 3, 3) or ``None``, in double precision
+    (an exact solver reaches the target as given, not its float32 rounding)."""
+    with_rotation = {len(t) for row in rows for t in row}
+    if len(with_rotation) > 1:
+        raise InputError("give an orientation for every end effector or for none")
+    position = torch.tensor([[t[:3] for t in row] for row in rows], dtype=torch.float64)
+    if with_rotation != {7}:
+        return position, None
+    quaternion = torch.tensor([[t[3:] for t in row] for row in rows], dtype=torch.float64)
+    if bool((torch.linalg.vector_norm(quaternion, dim=-1) < 1e-9).any()):
+        raise InputError(f"{flag}: a quaternion of zero length is no orientation")
+    return position, quaternion_to_matrix(quaternion)
