@@ -28,7 +28,7 @@ from robot_embed.design.space import Design, bounds, decode, sample, size
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import TreeGroup, group_trees
 from robot_embed.kinematics.ik import solve_ik
-from robot_embed.kinematics.ik_setup import IKSettings, IKTargets
+from robot_embed.kinematics.ik_setup import IKSettings, IKTargets, require_finite
 from robot_embed.robots.tree import KinematicTree
 
 
@@ -47,11 +47,7 @@ class Task:
             raise InputError(
                 f"expected target rotations (T, 3, 3), got {tuple(self.rotation.shape)}"
             )
-        finite = torch.isfinite(self.position).all()
-        if self.rotation is not None:
-            finite &= torch.isfinite(self.rotation).all()
-        if not bool(finite):
-            raise InputError("expected finite targets (a NaN or infinite value was given)")
+        require_finite(self.position, self.rotation, "targets")
 
     def check_reach(self, config: DesignConfig) -> None:
         """Refuse targets that no design of the space can reach."""

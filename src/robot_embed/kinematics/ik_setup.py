@@ -39,6 +39,15 @@ class IKSettings:
             raise InputError("expected max_iterations >= 1 and restarts >= 0")
 
 
+def require_finite(position: Tensor, rotation: Tensor | None, what: str) -> None:
+    """Refuse targets that hold a NaN or an infinite value."""
+    finite = torch.isfinite(position).all()
+    if rotation is not None:
+        finite &= torch.isfinite(rotation).all()
+    if not bool(finite):
+        raise InputError(f"expected finite {what} (a NaN or infinite value was given)")
+
+
 @dataclass
 class IKTargets:
     """Targets of some EEs of every sample.
@@ -65,11 +74,7 @@ class IKTargets:
             raise InputError(
                 f"expected target rotations (B, K, 3, 3), got {tuple(self.rotation.shape)}"
             )
-        finite = torch.isfinite(self.position).all()
-        if self.rotation is not None:
-            finite &= torch.isfinite(self.rotation).all()
-        if not bool(finite):
-            raise InputError("expected finite IK targets")
+        require_finite(self.position, self.rotation, "IK targets")
 
     def rows(self, index: Tensor) -> IKTargets:
         rotation = None if self.rotation is None else self.rotation[index]
