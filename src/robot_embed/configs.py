@@ -69,9 +69,8 @@ class Spec:
     """What a config field accepts, and how the CLI shows it.
 
     ``low``/``high`` bound numbers (``*_open``: strictly); tuples of numbers are checked
-    element by element. ``parse`` turns a CLI string into the field's value and ``show``
-    renders the default for ``--help``. ``families`` restricts a data field to some
-    robot families (``None`` on the others).
+    element by element. ``parse`` turns a CLI string into the field's value.
+    ``families`` restricts a data field to some robot families (``None`` on the others).
     """
 
     help: str
@@ -81,7 +80,6 @@ class Spec:
     high_open: bool = False
     choices: tuple[str, ...] | None = None
     parse: Callable[[str], Any] | None = None
-    show: str | None = None
     families: tuple[str, ...] | None = None
 
     def bounds(self) -> str:
