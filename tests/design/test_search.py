@@ -91,3 +91,10 @@ def test_outputs_are_written_whole_or_not_at_all(known, tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         write_outputs(result, task, CONFIG, tmp_path / "out")
     assert list(tmp_path.iterdir()) == []  # no folder, no hidden staging left
+
+
+def test_the_python_api_takes_plain_targets_and_overrides(known):
+    position = _reachable(CONFIG, known, 4).position
+    result = search(position, CONFIG, method="random", budget=9, seed=3)
+    assert len(result.history) == 9 and {r.method for r in result.history} == {"random"}
+    assert result.best.n_joints == 3

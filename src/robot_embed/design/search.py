@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
@@ -206,14 +206,23 @@ class SearchResult:
 
 
 def search(
-    task: Task,
-    config: DesignConfig,
+    task: Task | Tensor,
+    space: DesignConfig | None = None,
+    *,
+    method: str | None = None,
+    budget: int | None = None,
+    seed: int | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> SearchResult:
-    """Run ``config.method`` until ``config.budget`` exact evaluations are spent.
+    """Search ``space`` (a :class:`DesignConfig`; its defaults if ``None``) for the arm that
+    best reaches ``task`` (a :class:`Task`, or target positions (T, 3)) until ``budget``
+    exact evaluations are spent; ``method``, ``budget`` and ``seed`` override the config's.
 
     ``progress(evaluations_so_far)`` is called after every batch.
     """
+    given = {"method": method, "budget": budget, "seed": seed}
+    config = replace(space or DesignConfig(), **{k: v for k, v in given.items() if v is not None})
+    task = task if isinstance(task, Task) else Task(torch.as_tensor(task, dtype=torch.float64))
     check_choice("design method", config.method, DESIGN_METHODS)
     task.check_reach(config)
     scorer = ExactScorer(task, config, config.method)
