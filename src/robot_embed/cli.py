@@ -87,6 +87,13 @@ def _options(*decorators: Callable) -> Callable:
     return apply
 
 
+def _out_folder(help: str) -> Callable:
+    """The ``--out DIR`` option of a command that writes a folder."""
+    return click.option(
+        "--out", type=click.Path(file_okay=False, path_type=Path), required=True, help=help
+    )
+
+
 def _pick(options: dict, cls: type, *names: str) -> dict:
     """The entries of ``options`` that are fields of ``cls`` (all of them, or ``names``)."""
     wanted = names or tuple(f.name for f in fields(cls))
@@ -125,12 +132,9 @@ _GENERATE_FIELDS = (
 
 
 @cli.command()
-@click.option(
-    "--out",
-    type=click.Path(file_okay=False, path_type=Path),
-    required=True,
-    help="Dataset directory to create, or to finish or repair (alone, it reuses the "
-    "dataset's own settings).",
+@_out_folder(
+    "Dataset directory to create, or to finish or repair (alone, it reuses the "
+    "dataset's own settings)."
 )
 @click.option(
     "--preset",
@@ -478,12 +482,7 @@ def embed_command(
     help="The task: a CSV or Parquet file of EE targets, columns ee0_x ee0_y ee0_z (metres, "
     "base frame) and optionally ee0_qw ee0_qx ee0_qy ee0_qz (a unit quaternion).",
 )
-@click.option(
-    "--out",
-    type=click.Path(file_okay=False, path_type=Path),
-    required=True,
-    help="New folder for best.urdf, designs.parquet and report.md/html with figures.",
-)
+@_out_folder("New folder for best.urdf, designs.parquet and report.md/html with figures.")
 @_options(*(_option(DesignConfig, f.name) for f in fields(DesignConfig)))
 @click.option("--json", "as_json", is_flag=True, help="Print a one-object summary as well.")
 def design_command(targets_file: Path, out: Path, as_json: bool, **options: Any) -> None:
@@ -695,12 +694,7 @@ def visualize_poses(run_dir: Path, data_dir: Path, points: int, seed: int, out: 
     "spatial: arms, hands and legged robots judged on the real robots of pybullet_data "
     "(spatial-toy: its two-minute check).",
 )
-@click.option(
-    "--out",
-    type=click.Path(file_okay=False, path_type=Path),
-    required=True,
-    help="Directory for data, runs, figures and the report (resumed if it exists).",
-)
+@_out_folder("Directory for data, runs, figures and the report (resumed if it exists).")
 @click.option("--seed", type=click.IntRange(min=0, max=2**31 - 1), default=0, show_default=True)
 @click.option(
     "--workers",
@@ -744,12 +738,7 @@ _TRAINING_FIELDS = (
 
 _RUN_OPTIONS = _options(
     _DATA,
-    click.option(
-        "--out",
-        type=click.Path(file_okay=False, path_type=Path),
-        required=True,
-        help="Run directory to create (config, checkpoint, logs).",
-    ),
+    _out_folder("Run directory to create (config, checkpoint, logs)."),
     _option(EncoderConfig, "kind", "--encoder"),
     *(_option(EncoderConfig, name) for name in _ENCODER_FIELDS[1:]),
     _option(

@@ -17,7 +17,7 @@ from robot_embed.kinematics.ik_setup import IKResult, IKSettings, IKTargets, res
 from robot_embed.models.multitask import MultiTaskModel
 from robot_embed.models.objectives import features_to_angles
 from robot_embed.models.pretraining import ReconstructionModel
-from robot_embed.models.spatial import EETargets, SpatialMultiTaskModel, columns6, ee_rank
+from robot_embed.models.spatial import EETargets, SpatialMultiTaskModel, columns6
 from robot_embed.robots.tree import KinematicTree
 from robot_embed.training.checkpoint import load_weights
 from robot_embed.training.config import RunConfig, read_run_config
@@ -171,7 +171,7 @@ class LoadedRun:
             node_map = structures.root[inverse.to(self.device)][poses.graph] + poses.local
             p, r = model.forward_kinematics(z_s, nodes, node_map, poses)
             graph = poses.flat.ee_graph.cpu() + rows.start
-            rank = ee_rank(poses).cpu()
+            rank = poses.flat.ee_rank.cpu()
             out_p[graph, rank], out_r[graph, rank] = p.cpu(), r.cpu()
         return out_p, out_r
 
@@ -201,7 +201,7 @@ class LoadedRun:
         out = torch.zeros(structure.numel(), width)
         for rows, z_s, nodes, inverse, structures in self._spatial_chunks(table, structure):
             poses = table.batch(structure[rows], "structure_spatial").to(self.device)
-            graph, rank = poses.flat.ee_graph.cpu(), ee_rank(poses).cpu()
+            graph, rank = poses.flat.ee_graph.cpu(), poses.flat.ee_rank.cpu()
             local = graph + rows.start
             rot = (
                 torch.eye(3).expand(graph.numel(), 3, 3)

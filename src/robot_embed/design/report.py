@@ -5,7 +5,6 @@ the end and atomically (an interrupted search leaves nothing half-written)."""
 from __future__ import annotations
 
 import io
-import math
 import os
 import shutil
 import tempfile
@@ -17,12 +16,11 @@ import pyarrow.parquet as pq
 import torch
 
 from robot_embed.configs import DesignConfig
-from robot_embed.design.search import Evaluated, SearchResult, Task, solve_designs
+from robot_embed.design.search import Evaluated, SearchResult, Task, ik_settings, solve_designs
 from robot_embed.errors import InputError
 from robot_embed.evaluation.report import to_html, to_markdown
 from robot_embed.io import atomic_write, atomic_write_bytes
 from robot_embed.kinematics import forward_kinematics
-from robot_embed.kinematics.ik_setup import IKSettings
 from robot_embed.robots.urdf import to_urdf
 
 
@@ -88,11 +86,7 @@ def _figures(result: SearchResult, task: Task, config: DesignConfig, out: Path) 
     _save(figure, out / names[0])
     plt.close(figure)
 
-    settings = IKSettings(
-        tolerance=config.tolerance_mm * 1e-3,
-        angle_tolerance=math.radians(config.tolerance_deg),
-        restarts=config.ik_restarts,
-    )
+    settings = ik_settings(config)
     generator = torch.Generator().manual_seed(config.seed)
     _, q, solved = solve_designs(task, config, [result.best_record.design], settings, generator)
     shown = torch.nonzero(solved[0]).flatten()[:6]

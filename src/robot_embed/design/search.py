@@ -76,6 +76,15 @@ class BudgetSpent(Exception):
     """The scorer refused a batch: the budget of exact evaluations is used up."""
 
 
+def ik_settings(config: DesignConfig) -> IKSettings:
+    """The exact IK's settings for a search: its tolerance is what "reached" means."""
+    return IKSettings(
+        tolerance=config.tolerance_mm * 1e-3,
+        angle_tolerance=math.radians(config.tolerance_deg),
+        restarts=config.ik_restarts,
+    )
+
+
 class ExactScorer:
     """Scores designs on every target of ``task`` by the exact LM IK (joint limits
     respected, random restarts), many designs and targets in one batched call per joint
@@ -83,11 +92,7 @@ class ExactScorer:
 
     def __init__(self, task: Task, config: DesignConfig, method: str) -> None:
         self.task, self.config, self.method = task, config, method
-        self.settings = IKSettings(
-            tolerance=config.tolerance_mm * 1e-3,
-            angle_tolerance=math.radians(config.tolerance_deg),
-            restarts=config.ik_restarts,
-        )
+        self.settings = ik_settings(config)
         self.generator = torch.Generator().manual_seed(config.seed)
         self.history: list[Evaluated] = []
         self.started = time.perf_counter()

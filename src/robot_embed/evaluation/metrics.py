@@ -15,7 +15,7 @@ from robot_embed.errors import InputError
 from robot_embed.io import atomic_write_json
 from robot_embed.kinematics.fk import quaternion_to_matrix, wrap_angle
 from robot_embed.kinematics.ik_setup import rotation_error
-from robot_embed.kinematics.table import FlatTrees, flat_forward_kinematics
+from robot_embed.kinematics.table import flat_forward_kinematics
 from robot_embed.runs import DESCENT_STEPS, LoadedRun, load_run
 from robot_embed.training.loop import Samples, evaluate_samples
 
@@ -53,21 +53,12 @@ def _truth(data: RobotDataset, index: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     structure = data.pose_structure[index]
     if data.ee_quaternion is None:
         rotation = torch.full((index.numel(), 1, 3, 3), torch.nan, dtype=torch.float64)
-        return (
-            data.ee_position[index, :1].double(),
-            rotation,
-            torch.ones_like(rotation[..., 0, 0]).bool(),
-        )
+        valid = torch.ones(index.numel(), 1, dtype=torch.bool)
+        return data.ee_position[index, :1].double(), rotation, valid
     width = data.ee_position.shape[1]
     valid = torch.arange(width)[None, :] < data.n_ee[structure][:, None]
     rotation = quaternion_to_matrix(data.ee_quaternion[index].double())
     return data.ee_position[index].double(), rotation, valid
-
-
-def _ee_rank(flat: FlatTrees, count: int) -> Tensor:
-    """Each EE's rank among its robot's EEs (0 for the primary EE)."""
-    counts = torch.bincount(flat.ee_graph, minlength=count)
-    return torch.arange(flat.ee.numel()) - (torch.cumsum(counts, 0) - counts)[flat.ee_graph]
 
 
 def kinematics_errors(
@@ -146,12 +137,11 @@ def _joint_error(
     """(B,) mean per pose of |predicted − true| over its ``joints`` (B,) joint positions:
     wrapped angles for revolute joints, metres for prismatic ones."""
     width = true.shape[1]
-    slides = []
-    for rows in _chunks(structure.numel()):
-        flat = table.robots.gather(structure[rows])
-        slides.append(flat.joint_positions(flat.slides.double(), width).bool())
+    robots, inverse = torch.unique(structure, return_inverse=True)  # one gather per robot
+    flat = table.robots.gather(robots)
+    slides = flat.joint_positions(flat.slides.double(), width).bool()[inverse]
     difference = predicted.double() - true.double()
-    error = torch.where(torch.cat(slides), difference.abs(), wrap_angle(difference).abs())
+    error = torch.where(slides, difference.abs(), wrap_angle(difference).abs())
     columns = torch.arange(width)[None, :] < joints[:, None]
     return (error * columns).sum(-1) / joints
 
@@ -175,7 +165,7 @@ def _ik_errors(
     for rows in _chunks(structure.numel()):
         flat = table.robots.gather(structure[rows])
         frames = flat_forward_kinematics(flat, flat.node_positions(predicted[rows].double()))
-        rank = _ee_rank(flat, flat.num_graphs)
+        rank = flat.ee_rank
         ee = rank < true_p.shape[1]
         pose, slot, node = flat.ee_graph[ee] + rows.start, rank[ee], flat.ee[ee]
         reached_p[pose, slot] = frames.position[node]

@@ -115,6 +115,13 @@ class FlatTrees:
         return int(self.root.shape[0])
 
     @property
+    def ee_rank(self) -> Tensor:
+        """(E,) the rank of each EE among its tree's EEs (0 for the first)."""
+        counts = torch.bincount(self.ee_graph, minlength=self.num_graphs)
+        first = torch.cumsum(counts, 0) - counts
+        return torch.arange(self.ee.numel(), device=self.ee.device) - first[self.ee_graph]
+
+    @property
     def slides(self) -> Tensor:
         """(N,) bool: prismatic joints."""
         return self.joint_type == PRISMATIC

@@ -115,14 +115,6 @@ class EETargets:
         return torch.cat([self.position, columns6(self.rotation) * flag, flag], -1)
 
 
-def ee_rank(batch: TreeBatch) -> Tensor:
-    """(E,) the rank of each EE among its tree's EEs (0 for the first)."""
-    flat = batch.flat
-    counts = torch.bincount(flat.ee_graph, minlength=batch.num_graphs)
-    first = torch.cumsum(counts, 0) - counts
-    return torch.arange(flat.ee.numel()) - first[flat.ee_graph]
-
-
 class SpatialMultiTaskModel(nn.Module):
     """Structure and pose encoders (spatial features) with FK and IK heads for every EE.
 
@@ -167,7 +159,7 @@ class SpatialMultiTaskModel(nn.Module):
 
     # ------------------------------------------------------------------ pieces
     def _check_slots(self, batch: TreeBatch) -> None:
-        if not self.tree and batch.flat.ee.numel() and int(ee_rank(batch).max()) >= self.max_ee:
+        if not self.tree and batch.flat.ee.numel() and int(batch.flat.ee_rank.max()) >= self.max_ee:
             raise InputError(
                 f"the MLP baseline was built for robots of up to {self.max_ee} end effectors; "
                 "use a tree model for this robot"
@@ -204,7 +196,7 @@ class SpatialMultiTaskModel(nn.Module):
         self._check_slots(pose_batch)
         z_pose = self.pose_encoder(pose_batch)
         slots = self.fk_head(torch.cat([z_structure, z_pose], -1)).view(-1, self.max_ee, 9)
-        out = slots[pose_batch.flat.ee_graph, ee_rank(pose_batch)]
+        out = slots[pose_batch.flat.ee_graph, pose_batch.flat.ee_rank]
         return out[:, 6:], rotation_from_6d(out[:, :6] + out.new_tensor(_IDENTITY6))
 
     def node_frames(
@@ -249,7 +241,7 @@ class SpatialMultiTaskModel(nn.Module):
             context = torch.cat([structure_x, states], -1)
             return self.pose_decoder(z_pose, pose_batch, context), z_pose
         slots = structure_x.new_zeros((pose_batch.num_graphs, self.max_ee, TARGET_FEATURES))
-        slots[flat.ee_graph, ee_rank(pose_batch)] = targets.features().to(slots.dtype)
+        slots[flat.ee_graph, pose_batch.flat.ee_rank] = targets.features().to(slots.dtype)
         z_target = self.target_encoder(slots.flatten(1))
         z_pose = self.ik_head(torch.cat([z_structure, z_target], -1))
         return self.pose_decoder(z_pose, pose_batch), z_pose

@@ -31,7 +31,7 @@ from robot_embed.kinematics.fk import quaternion_to_matrix
 from robot_embed.models.multitask import MultiTaskModel
 from robot_embed.models.objectives import pick_blanks
 from robot_embed.models.pretraining import ReconstructionModel
-from robot_embed.models.spatial import EETargets, SpatialMultiTaskModel, ee_rank
+from robot_embed.models.spatial import EETargets, SpatialMultiTaskModel
 from robot_embed.seeds import stream_seed
 from robot_embed.training.checkpoint import (
     has_checkpoint,
@@ -194,7 +194,7 @@ class Samples:
         trees (drawn from a generator seeded by the step), so IK learns both modes."""
         data = self.data
         assert data.ee_quaternion is not None
-        graph, rank = poses.flat.ee_graph, ee_rank(poses)
+        graph, rank = poses.flat.ee_graph, poses.flat.ee_rank
         rows = index[graph]
         position = data.ee_position[rows, rank]
         rotation = quaternion_to_matrix(data.ee_quaternion[rows, rank])
