@@ -12,10 +12,12 @@ same shuffled training poses at batch 1,024, 4,096 and 16,384 for every variant;
 and under `torch.compile`, in one process (torch's default threads) and as 2 DDP ranks of
 one thread each (gloo), so every ratio compares like with like. Then a profile of (a) at
 batch 4,096: ops per step and the five ops that take the most time. Optionally one epoch
-at paper scale.
+at paper scale, and optionally the spatial preset's tree model (the one the spatial
+pipeline trains and ships) at its batch of 512 and at 2,048, with its profile.
 
     python benchmarks/bench_train.py --data data/quick
     python benchmarks/bench_train.py --data data/quick --paper-data data/paper
+    python benchmarks/bench_train.py --data data/quick --spatial-data data/spatial-bench
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import copy
 import os
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -35,10 +38,12 @@ from torch_geometric.nn import MessagePassing
 
 from robot_embed.batching import StructureTable
 from robot_embed.batching.tree_batch import TreeBatch
+from robot_embed.configs import SPATIAL_PRESETS
 from robot_embed.data import GenerateConfig, generate_dataset, load_dataset
-from robot_embed.data.generate import PRESETS
+from robot_embed.data.generate import PRESETS, read_manifest
 from robot_embed.models import EncoderConfig, TreeMessagePassing, TreeSchedule
 from robot_embed.models.message_passing import module_by_module
+from robot_embed.reproduce_spatial import plan
 from robot_embed.training import RunConfig, train
 from robot_embed.training.loop import Samples, build_model, epoch_order
 
@@ -269,7 +274,8 @@ def time_edge_loop(model: nn.Module, samples: Samples, count: int) -> float:
 
 
 def profile_summary(model: nn.Module, samples: Samples, batch: int = 4096) -> None:
-    """Ops per training step of (a) and the five that take the most time (self CPU)."""
+    """Ops per training step and the five that take the most time (self CPU); the share
+    of the step inside the fused tree passes, forward and backward."""
     from torch.profiler import ProfilerActivity, profile
 
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-4, fused=True)
@@ -281,9 +287,11 @@ def profile_summary(model: nn.Module, samples: Samples, batch: int = 4096) -> No
             train_step(model, optimizer, samples, order[i * batch : (i + 1) * batch], i)
     events = [e for e in prof.key_averages() if e.key.startswith("aten::")]
     total = sum(e.self_cpu_time_total for e in prof.key_averages())
+    passes = sum(e.cpu_time_total for e in prof.key_averages() if e.key.startswith("Fused"))
     print(
-        f"profile of (a), batch {batch}: {sum(e.count for e in events) / steps:,.0f} aten ops "
-        f"per step, {total / steps / 1e3:.1f} ms of profiled CPU time per step; top 5:"
+        f"profile, batch {batch}: {sum(e.count for e in events) / steps:,.0f} aten ops "
+        f"per step, {total / steps / 1e3:.1f} ms of profiled CPU time per step, "
+        f"{passes / total:.0%} of it in the tree passes; top 5:"
     )
     for e in sorted(events, key=lambda e: -e.self_cpu_time_total)[:5]:
         share = e.self_cpu_time_total / total
@@ -307,6 +315,37 @@ def paper_epoch(path: Path) -> None:
     print(
         f"paper scale: one epoch of {n:,} poses in {seconds:.0f} s ({n / seconds:,.0f} samples/s)"
     )
+
+
+#: The spatial rows' batch sizes: the preset's, and 4x it (what stays fixed per step).
+SPATIAL_BATCHES = (512, 2048)
+
+
+def spatial_rows(path: Path) -> None:
+    """The spatial preset's tree model (its encoders, heads and losses; encoders not
+    pretrained: the speed is the same) on a spatial-family dataset, generated if missing."""
+    if not (path / "manifest.json").exists():
+        print(f"generating a spatial-family dataset into {path} ...")
+        generated = GenerateConfig(family="spatial", robots_per_joint=20, poses_per_robot=500)
+        generate_dataset(path, generated, workers=2)
+    preset = SPATIAL_PRESETS["spatial"]
+    config = plan(preset, path, path / "runs", 0, read_manifest(path))["train-tree"]
+    config = replace(config, structure_encoder_run=None, pose_encoder_run=None)
+    data = load_dataset(path)
+    samples = Samples(config, data, StructureTable(data.trees))
+    model = build_model(config)
+    model.weights = (config.w_fk, config.w_ik)
+    speeds = {b: time_batched(model, samples, b)[0] for b in SPATIAL_BATCHES}
+    cells = ", ".join(f"{b}: {v:,.0f}" for b, v in speeds.items())
+    small, large = SPATIAL_BATCHES
+    per_step = {b: b / v * 1e3 for b, v in speeds.items()}
+    fixed = (large * per_step[small] - small * per_step[large]) / (large - small)
+    print(
+        f"spatial tree model (the spatial preset's), eager, 1 process: {cells} samples/s; "
+        f"a step of {small} takes {per_step[small]:.1f} ms, of {large} {per_step[large]:.1f} ms: "
+        f"about {fixed:.1f} ms per step do not grow with the batch"
+    )
+    profile_summary(model, samples, batch=small)
 
 
 def check_agreement(model: nn.Module, samples: Samples) -> None:
@@ -345,6 +384,13 @@ def main() -> None:
         type=Path,
         default=None,
         help="also time one paper-scale epoch (generated here if missing)",
+    )
+    parser.add_argument(
+        "--spatial-data",
+        type=Path,
+        default=None,
+        help="also time the spatial preset's tree model on this spatial dataset "
+        "(generated here if missing)",
     )
     args = parser.parse_args()
     torch.set_flush_denormal(True)
@@ -393,6 +439,8 @@ def main() -> None:
     profile_summary(setup(args.data)[1], samples)
     if args.paper_data is not None:
         paper_epoch(args.paper_data)
+    if args.spatial_data is not None:
+        spatial_rows(args.spatial_data)
 
 
 if __name__ == "__main__":
