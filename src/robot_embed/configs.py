@@ -723,7 +723,7 @@ class RunConfig:
 
 
 # ---------------------------------------------------------------------- design search
-DESIGN_METHODS = ("cma", "random")
+DESIGN_METHODS = ("cma", "gradient", "random")
 #: The most joints a searched arm may have.
 MAX_DESIGN_DOF = 12
 
@@ -775,12 +775,17 @@ class DesignConfig:
         "cma",
         Spec(
             "Search method: CMA-ES on the raw design parameters (one run per DOF, the budget "
-            "shared) or random search.",
+            "shared), gradient descent on the exact kinematics (IK solutions held fixed while "
+            "the link parameters move, re-solved after every --gradient-steps), or random "
+            "search.",
             choices=DESIGN_METHODS,
         ),
     )
     budget: int = spec_field(1000, Spec("Exact evaluations (designs scored).", low=1))
     population: int = spec_field(16, Spec("Designs scored per batched IK call.", low=2))
+    gradient_steps: int = spec_field(
+        10, Spec("The gradient method's Adam steps between two exact scorings.", low=1)
+    )
     ik_restarts: int = spec_field(
         3, Spec("Random restarts of the exact IK for targets not yet reached.", low=0, high=50)
     )

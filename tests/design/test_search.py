@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -5,8 +7,14 @@ import torch
 from robot_embed.configs import DESIGN_METHODS, DesignConfig
 from robot_embed.design import METHODS, Task, search
 from robot_embed.design.report import pareto_front, write_outputs
-from robot_embed.design.search import Evaluated, reached_fraction, solve_designs
-from robot_embed.design.space import Design, decode, sample
+from robot_embed.design.search import (
+    PATIENCE,
+    Evaluated,
+    arm_poses,
+    descend,
+    solve_designs,
+)
+from robot_embed.design.space import Design, decode, prismatic, sample
 from robot_embed.kinematics import forward_kinematics
 from robot_embed.kinematics.ik_setup import IKSettings
 
@@ -36,7 +44,7 @@ def test_a_design_reaches_its_own_workspace_and_a_tiny_one_does_not(known):
     task = _reachable(CONFIG, known, 12, rotation=True)
     tiny = Design(3, known.parameters * 0.01)
     generator = torch.Generator().manual_seed(0)
-    reached = reached_fraction(task, CONFIG, [known, tiny], settings, generator)
+    reached = solve_designs(task, CONFIG, [known, tiny], settings, generator)[2].double().mean(-1)
     assert reached[0] >= 11 / 12 and reached[1] == 0.0
     trees, q, solved = solve_designs(task, CONFIG, [known], settings, generator)
     hit = forward_kinematics(trees[0], q[0, solved[0]]).position[:, -1]
@@ -98,3 +106,48 @@ def test_the_python_api_takes_plain_targets_and_overrides(known):
     result = search(position, CONFIG, method="random", budget=9, seed=3)
     assert len(result.history) == 9 and {r.method for r in result.history} == {"random"}
     assert result.best.n_joints == 3
+
+
+def test_the_gradients_fk_is_the_exact_fk_of_the_decoded_arm():
+    config = DesignConfig(dof=(4,), prismatic=True)
+    designs = sample(config, np.random.default_rng(3), 5)
+    parameters = torch.as_tensor(np.stack([d.parameters for d in designs]))
+    slides = torch.as_tensor(prismatic(config, 4, parameters.numpy()))
+    assert slides.any() and not slides.all()
+    q = torch.rand(5, 7, 4, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    position, rotation = arm_poses(config, 4, parameters, slides, q)
+    for i, design in enumerate(designs):
+        frames = forward_kinematics(decode(config, design), q[i])
+        torch.testing.assert_close(position[i], frames.position[:, -1], rtol=0, atol=1e-12)
+        torch.testing.assert_close(rotation[i], frames.rotation[:, -1], rtol=0, atol=1e-12)
+
+
+def test_descent_with_the_ik_solutions_held_moves_an_arm_onto_its_targets(known):
+    """An arm a few cm off the one whose workspace the targets are on: with the targets'
+    joint positions held, the descent brings its EE closer to every target's."""
+    task = _reachable(CONFIG, known, 16, rotation=True)
+    tree = decode(CONFIG, known)
+    low, high = tree.joint_lower[tree.joint_nodes], tree.joint_upper[tree.joint_nodes]
+    q = torch.as_tensor(low + (high - low) * np.random.default_rng(1).random((16, 3)))[None]
+    off = known.parameters.copy()
+    off[[0, 1, 5, 7]] += 0.03
+    moved = descend(CONFIG, task, [Design(3, off)], q, steps=30)[0]
+    slides = torch.zeros(1, 3, dtype=torch.bool)
+
+    def miss(design: Design) -> float:
+        parameters = torch.as_tensor(design.parameters)[None]
+        position = arm_poses(CONFIG, 3, parameters, slides, q)[0][0]
+        return float(torch.linalg.vector_norm(position - task.position, dim=-1).mean())
+
+    assert miss(Design(3, known.parameters)) < 1e-9
+    assert miss(moved) < 0.5 * miss(Design(3, off))
+    assert moved.parameters[4] == off[4]  # the type gene has no gradient
+
+
+def test_the_gradient_method_redraws_designs_that_stall(known):
+    config = DesignConfig(dof=(3,), budget=8 * (PATIENCE + 3), population=8, ik_restarts=0)
+    config = replace(config, method="gradient", gradient_steps=1)
+    result = search(_reachable(config, known, 4), config)
+    first = {r.design.parameters[4] for r in result.history[:8]}
+    later = {r.design.parameters[4] for r in result.history[8 * (PATIENCE + 1) :]}
+    assert later - first  # new type genes: only a redraw makes them

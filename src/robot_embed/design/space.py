@@ -14,10 +14,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import torch
+from torch import Tensor
 
 from robot_embed.configs import DesignConfig
 from robot_embed.robots.tree import NONE, PRISMATIC, REVOLUTE, KinematicTree
-from robot_embed.robots.urdf import rpy_to_matrix
 
 #: Numbers per joint: offset x, y, z; twist; type gene.
 PER_JOINT = 5
@@ -45,18 +46,30 @@ def bounds(config: DesignConfig, dof: int) -> tuple[np.ndarray, np.ndarray]:
     return low, high
 
 
-def _offsets(config: DesignConfig, design: Design) -> np.ndarray:
-    """(dof + 1, 3) offsets, each clipped to ``max_link``: the joints', then the flange's."""
-    p = design.parameters
-    joints = p[: PER_JOINT * design.dof].reshape(design.dof, PER_JOINT)[:, :3]
-    offsets = np.concatenate([joints, p[None, PER_JOINT * design.dof :]])
-    norm = np.linalg.norm(offsets, axis=1, keepdims=True)
-    return offsets * np.minimum(1.0, config.max_link / np.maximum(norm, 1e-12))
+def geometry(config: DesignConfig, dof: int, parameters: Tensor) -> tuple[Tensor, Tensor]:
+    """The fixed transforms of arms of ``dof`` joints from their parameters (D, 5 dof + 3):
+    offsets (D, dof + 1, 3), each clipped to ``max_link``, and rotations (D, dof + 1, 3, 3),
+    each joint's twist about x (the flange: none). Differentiable in ``parameters`` (the
+    gradient method moves them); :func:`decode` and :func:`size` read the same."""
+    joints = parameters[:, : PER_JOINT * dof].unflatten(1, (dof, PER_JOINT))
+    offsets = torch.cat([joints[..., :3], parameters[:, None, PER_JOINT * dof :]], 1)
+    norm = torch.linalg.vector_norm(offsets, dim=-1, keepdim=True)
+    offsets = offsets * (config.max_link / norm.clamp(min=1e-12)).clamp(max=1.0)
+    twist = torch.cat([joints[..., 3], torch.zeros_like(joints[:, :1, 3])], 1)
+    cos, sin, one, zero = torch.cos(twist), torch.sin(twist), torch.ones_like(twist), 0 * twist
+    rows = [one, zero, zero, zero, cos, -sin, zero, sin, cos]
+    return offsets, torch.stack(rows, -1).unflatten(-1, (3, 3))
+
+
+def _geometry(config: DesignConfig, design: Design) -> tuple[np.ndarray, np.ndarray]:
+    parameters = torch.as_tensor(design.parameters, dtype=torch.float64)[None]
+    offsets, rotations = geometry(config, design.dof, parameters)
+    return offsets[0].numpy(), rotations[0].numpy()
 
 
 def size(config: DesignConfig, design: Design) -> float:
     """Total link length in metres."""
-    return float(np.linalg.norm(_offsets(config, design), axis=1).sum())
+    return float(np.linalg.norm(_geometry(config, design)[0], axis=1).sum())
 
 
 def decode(config: DesignConfig, design: Design, name: str = "design") -> KinematicTree:
@@ -66,12 +79,10 @@ def decode(config: DesignConfig, design: Design, name: str = "design") -> Kinema
             f"expected {width(design.dof)} parameters for {design.dof} joints, "
             f"got {design.parameters.shape}"
         )
-    offsets = _offsets(config, design)
-    genes = design.parameters[: PER_JOINT * design.dof].reshape(design.dof, PER_JOINT)
+    offsets, rotation = _geometry(config, design)
     limit = math.radians(config.joint_limit_deg)
-    slides = config.prismatic & (genes[:, 4] > 0)
+    slides = prismatic(config, design.dof, design.parameters)
     n = design.dof + 1
-    rotation = np.stack([rpy_to_matrix(t, 0.0, 0.0) for t in genes[:, 3]] + [np.eye(3)])
     axis = np.zeros((n, 3))
     axis[:-1, 2] = 1.0
     return KinematicTree(
@@ -84,6 +95,12 @@ def decode(config: DesignConfig, design: Design, name: str = "design") -> Kinema
         joint_upper=np.asarray([config.stroke if s else limit for s in slides] + [0.0]),
         name=name,
     )
+
+
+def prismatic(config: DesignConfig, dof: int, parameters: np.ndarray) -> np.ndarray:
+    """(..., dof) which joints slide: a positive type gene, where the space allows it."""
+    genes = parameters[..., : PER_JOINT * dof].reshape(*parameters.shape[:-1], dof, PER_JOINT)
+    return config.prismatic & (genes[..., 4] > 0)
 
 
 def sample(config: DesignConfig, rng: np.random.Generator, count: int) -> list[Design]:
