@@ -723,7 +723,7 @@ class RunConfig:
 
 
 # ---------------------------------------------------------------------- design search
-DESIGN_METHODS = ("cma", "gradient", "random")
+DESIGN_METHODS = ("cma", "embedding", "gradient", "random")
 #: The most joints a searched arm may have.
 MAX_DESIGN_DOF = 12
 
@@ -775,9 +775,10 @@ class DesignConfig:
         "cma",
         Spec(
             "Search method: CMA-ES on the raw design parameters (one run per DOF, the budget "
-            "shared), gradient descent on the exact kinematics (IK solutions held fixed while "
-            "the link parameters move, re-solved after every --gradient-steps), or random "
-            "search.",
+            "shared), the learned structure-embedding space (an encoder-decoder of designs "
+            "and a reach predictor fit to the exact scores), gradient descent on the exact "
+            "kinematics (IK solutions held fixed while the link parameters move, re-solved "
+            "after every --gradient-steps), or random search.",
             choices=DESIGN_METHODS,
         ),
     )

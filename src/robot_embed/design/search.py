@@ -34,6 +34,7 @@ import torch
 from torch import Tensor
 
 from robot_embed.configs import DESIGN_METHODS, DesignConfig, check_choice
+from robot_embed.design.embedding import embedding_search
 from robot_embed.design.space import (
     Design,
     bounds,
@@ -300,10 +301,7 @@ def descend(
 def _gradient(config: DesignConfig, scorer: ExactScorer, rng: np.random.Generator) -> Iterator[int]:
     # One population per joint count, scored in turn as cma's strategies are: each batch
     # is one IK call on arms of one shape.
-    populations = {
-        dof: [Design(dof, rng.uniform(*bounds(config, dof))) for _ in range(config.population)]
-        for dof in config.dof
-    }
+    populations = {dof: sample(config, rng, config.population, dof) for dof in config.dof}
     seeds: dict[int, Tensor | None] = dict.fromkeys(config.dof)
     best = {dof: [-math.inf] * config.population for dof in config.dof}
     stale = {dof: [0] * config.population for dof in config.dof}
@@ -320,7 +318,7 @@ def _gradient(config: DesignConfig, scorer: ExactScorer, rng: np.random.Generato
             q = scorer.solutions.clone()
             designs[:] = descend(config, scorer.task, designs, q, config.gradient_steps)
             for i in [i for i, count in enumerate(stale[dof]) if count >= PATIENCE]:
-                designs[i] = Design(dof, rng.uniform(*bounds(config, dof)))
+                designs[i] = sample(config, rng, 1, dof)[0]
                 best[dof][i], stale[dof][i], q[i] = -math.inf, 0, 0.0
             seeds[dof] = q
 
@@ -329,6 +327,7 @@ METHODS: dict[str, Callable[[DesignConfig, ExactScorer, np.random.Generator], It
     "random": _random,
     "cma": _cma,
     "gradient": _gradient,
+    "embedding": embedding_search,
 }
 
 

@@ -103,11 +103,10 @@ def prismatic(config: DesignConfig, dof: int, parameters: np.ndarray) -> np.ndar
     return config.prismatic & (genes[..., 4] > 0)
 
 
-def sample(config: DesignConfig, rng: np.random.Generator, count: int) -> list[Design]:
-    """``count`` designs drawn uniformly: a joint count from the range, then every
-    parameter within its bounds."""
-    out = []
-    for dof in rng.choice(np.asarray(config.dof), size=count):
-        low, high = bounds(config, int(dof))
-        out.append(Design(int(dof), rng.uniform(low, high)))
-    return out
+def sample(
+    config: DesignConfig, rng: np.random.Generator, count: int, dof: int | None = None
+) -> list[Design]:
+    """``count`` designs drawn uniformly: a joint count from the range (or ``dof``), then
+    every parameter within its bounds."""
+    counts = rng.choice(np.asarray(config.dof), size=count) if dof is None else [dof] * count
+    return [Design(int(d), rng.uniform(*bounds(config, int(d)))) for d in counts]

@@ -1,0 +1,47 @@
+import numpy as np
+import torch
+
+from robot_embed.configs import DesignConfig
+from robot_embed.design import embedding
+from robot_embed.design.embedding import DesignSpace, ReachPredictor, _propose
+from robot_embed.design.space import sample
+
+CONFIG = DesignConfig(dof=(3, 4))
+
+
+def test_the_decoder_gives_back_the_designs_it_was_trained_on(monkeypatch):
+    monkeypatch.setattr(embedding, "TRAIN_DESIGNS", 512)
+    monkeypatch.setattr(embedding, "TRAIN_STEPS", 300)
+    torch.manual_seed(0)
+    space = DesignSpace(CONFIG)
+    space.fit(np.random.default_rng(0))
+    designs = sample(CONFIG, np.random.default_rng(1), 32, 3)
+    with torch.no_grad():
+        decoded = space.parameters_of(space.encode(designs), 3).double().numpy()
+    wanted = np.stack([d.parameters for d in designs])
+    offsets = [0, 1, 2, 5, 6, 7, 10, 11, 12, 15, 16, 17]
+    error = np.abs(decoded - wanted)[:, offsets].mean()
+    assert error < 0.8 * np.abs(wanted[:, offsets]).mean()  # untrained: about 1.0x
+    assert all(d.parameters.shape == (18,) for d in space.designs(torch.zeros(2, 16), 3))
+
+
+def test_proposals_climb_the_surrogates_objective():
+    torch.manual_seed(0)
+    space, predictor = DesignSpace(CONFIG), ReachPredictor(CONFIG.dof)
+    space.requires_grad_(False)
+    zs = list(torch.randn(40, embedding.EMBEDDING.embedding_dim))
+    scores = np.random.default_rng(0).random(40).tolist()
+
+    def objective(z: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            parameters = space.parameters_of(z, 4).double()
+            offsets = embedding.geometry(CONFIG, 4, parameters)[0]
+            metres = torch.linalg.vector_norm(offsets, dim=-1).sum(-1)
+            return predictor(z, 4).double() - CONFIG.size_weight * metres
+
+    best = torch.stack(zs)[np.argsort(scores)[::-1][: CONFIG.population].copy()]
+    z, designs = _propose(
+        CONFIG, space, predictor, 4, (zs, scores, scores), np.random.default_rng(0)
+    )
+    assert len(designs) == CONFIG.population and all(d.dof == 4 for d in designs)
+    assert objective(z).mean() > objective(best).mean()
