@@ -13,7 +13,10 @@ Suites (targets within 1 mm and 1°):
 A search's trajectory does not depend on its budget (the same seed asks the same designs
 in the same order), so one run to the largest budget gives the best design at every
 smaller one. Prints per suite and method the median over seeds of the best objective,
-its reached fraction and size, and the seconds spent, at each budget.
+its reached fraction and size, and the seconds spent, at each budget; then, per method,
+the exact evaluations and seconds it took to first match the objective that ``cma`` has at
+the largest budget (the median over the seeds that matched it), and the smallest design
+that reached at least 99 % of the targets.
 
     python benchmarks/bench_design.py                                   # 5 seeds, 100 / 1,000
     python benchmarks/bench_design.py --suites kuka --budgets 100,1000,10000
@@ -32,6 +35,7 @@ import torch
 
 from robot_embed.configs import DESIGN_METHODS, DesignConfig, parse_int_set
 from robot_embed.design import Task, search
+from robot_embed.design.search import Evaluated
 from robot_embed.kinematics import forward_kinematics
 from robot_embed.robots import read_urdf
 from robot_embed.robots.real import pybullet_data_path
@@ -88,11 +92,13 @@ def main() -> None:
     print(f"KUKA iiwa: size {kuka_size:.3f} m, 7 DOF; design space: DOF {args.dof}")
     for suite in args.suites.split(","):
         task = suites[suite]
+        histories = {}
         for method in args.methods.split(","):
             runs = []
             for seed in range(args.seeds):
                 config = dataclasses.replace(base, method=method, seed=seed)
                 runs.append(search(task, config).history)
+            histories[method] = runs
             for budget in budgets:
                 best = [max(h[:budget], key=lambda r: r.score) for h in runs]
                 seconds = [h[:budget][-1].seconds for h in runs]
@@ -105,6 +111,26 @@ def main() -> None:
                     f"{len(task.position)} targets)",
                     flush=True,
                 )
+        if "cma" in histories:
+            bar = statistics.median(max(r.score for r in h) for h in histories["cma"])
+            for method, runs in histories.items():
+                print(f"{suite:<6} {method:<9} {matching(runs, bar)}", flush=True)
+
+
+def matching(runs: list[list[Evaluated]], bar: float) -> str:
+    """When the runs first matched ``bar`` (cma's median best), and their smallest design
+    that reached 99 % of the targets."""
+    hits = [next((r for r in h if r.score >= bar - 1e-12), None) for h in runs]
+    matched = [r for r in hits if r is not None]
+    first = (
+        f"matched cma's best ({bar:.3f}) in {len(matched)}/{len(runs)} seeds, after "
+        f"{statistics.median(r.evaluation + 1 for r in matched):,.0f} evaluations and "
+        f"{statistics.median(r.seconds for r in matched):.1f} s (median)"
+        if matched
+        else f"did not match cma's best ({bar:.3f})"
+    )
+    reaching = [min((r.size for r in h if r.reached >= 0.99), default=math.inf) for h in runs]
+    return f"{first}; smallest design reaching 99 %: {min(reaching):.3f} m (best seed)"
 
 
 if __name__ == "__main__":
