@@ -8,6 +8,7 @@ import torch
 from robot_embed.configs import EncoderConfig, RunConfig
 from robot_embed.data import GenerateConfig, generate_dataset
 from robot_embed.data.schema import read_manifest
+from robot_embed.design import embedding
 from robot_embed.robots import KinematicTree, planar_tree
 from robot_embed.robots.real import REAL_ROBOTS, pybullet_data_path
 from robot_embed.training import train
@@ -33,6 +34,15 @@ def random_positions(robot: KinematicTree, count: int, rng: np.random.Generator)
     lower = np.clip(robot.joint_lower[joints], -2.5, 2.5)
     upper = np.clip(robot.joint_upper[joints], -2.5, 2.5)
     return torch.as_tensor(lower + (upper - lower) * rng.random((count, joints.size)))
+
+
+@pytest.fixture(autouse=True)
+def small_design_space_training(monkeypatch):
+    """The design search's embedding method trains its encoder-decoder on a few designs for
+    a few steps: what the search and CLI tests check does not depend on how well it
+    reconstructs (tests/design/test_embedding.py trains it for real)."""
+    monkeypatch.setattr(embedding, "TRAIN_DESIGNS", 64)
+    monkeypatch.setattr(embedding, "TRAIN_STEPS", 10)
 
 
 @pytest.fixture

@@ -772,7 +772,7 @@ class DesignConfig:
         ),
     )
     method: str = spec_field(
-        "cma",
+        "embedding",
         Spec(
             "Search method: CMA-ES on the raw design parameters (one run per DOF, the budget "
             "shared), the learned structure-embedding space (an encoder-decoder of designs "

@@ -3,7 +3,7 @@ import torch
 
 from robot_embed.configs import DesignConfig
 from robot_embed.design import embedding
-from robot_embed.design.embedding import DesignSpace, ReachPredictor, _propose
+from robot_embed.design.embedding import DesignSpace, ReachPredictor, Seen, _propose
 from robot_embed.design.space import sample
 
 CONFIG = DesignConfig(dof=(3, 4))
@@ -29,8 +29,8 @@ def test_proposals_climb_the_surrogates_objective():
     torch.manual_seed(0)
     space, predictor = DesignSpace(CONFIG), ReachPredictor(CONFIG.dof)
     space.requires_grad_(False)
-    zs = list(torch.randn(40, embedding.EMBEDDING.embedding_dim))
-    scores = np.random.default_rng(0).random(40).tolist()
+    zs = torch.randn(40, embedding.EMBEDDING.embedding_dim)
+    scores = torch.rand(40, dtype=torch.float64)
 
     def objective(z: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
@@ -39,9 +39,8 @@ def test_proposals_climb_the_surrogates_objective():
             metres = torch.linalg.vector_norm(offsets, dim=-1).sum(-1)
             return predictor(z, 4).double() - CONFIG.size_weight * metres
 
-    best = torch.stack(zs)[np.argsort(scores)[::-1][: CONFIG.population].copy()]
-    z, designs = _propose(
-        CONFIG, space, predictor, 4, (zs, scores, scores), np.random.default_rng(0)
-    )
+    best = zs[torch.argsort(scores, descending=True)[: CONFIG.population]]
+    seen = Seen(zs, scores.float(), scores)
+    z, designs = _propose(CONFIG, space, predictor, 4, seen, np.random.default_rng(0))
     assert len(designs) == CONFIG.population and all(d.dof == 4 for d in designs)
     assert objective(z).mean() > objective(best).mean()

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -44,8 +45,9 @@ EMBEDDING = EncoderConfig(
 NODE_OUT = 6
 #: Encoder–decoder training: designs drawn, steps, batch.
 TRAIN_DESIGNS, TRAIN_STEPS, TRAIN_BATCH = 1024, 500, 256
-#: The reach predictor's Adam steps after each exact batch, and the search's steps.
-FIT_STEPS, ASCENT_STEPS = 40, 20
+#: The reach predictor's Adam steps after each exact batch (each on at most FIT_BATCH
+#: scored embeddings per DOF), and the search's steps.
+FIT_STEPS, FIT_BATCH, ASCENT_STEPS = 40, 512, 20
 #: Step size and starting noise, both in units of the embeddings' spread.
 ASCENT_LR, NOISE = 0.05, 0.3
 
@@ -145,13 +147,11 @@ def embedding_search(
         predictor = ReachPredictor(config.dof)
     space.fit(rng)
     fitter = torch.optim.Adam(predictor.parameters(), lr=3e-3)
-    seen: dict[int, tuple[list[Tensor], list[float], list[float]]] = {
-        d: ([], [], []) for d in config.dof
-    }
+    generator = torch.Generator().manual_seed(config.seed)
+    seen: dict[int, Seen] = {}
     while True:
         for dof in config.dof:
-            zs, reached, scores = seen[dof]
-            if zs:
+            if dof in seen:
                 z, designs = _propose(config, space, predictor, dof, seen[dof], rng)
             else:  # the first round: random designs, encoded and decoded
                 with torch.no_grad():
@@ -161,21 +161,51 @@ def embedding_search(
             yield len(scorer.history)
             if len(scored) < len(designs):
                 return
-            zs.extend(z[: len(scored)])
-            reached.extend(r.reached for r in scored)
-            scores.extend(r.score for r in scored)
-            _fit(predictor, fitter, seen)
+            batch = Seen(
+                z[: len(scored)],
+                torch.as_tensor([r.reached for r in scored], dtype=torch.float32),
+                torch.as_tensor([r.score for r in scored]),
+            )
+            seen[dof] = seen[dof].extend(batch) if dof in seen else batch
+            _fit(predictor, fitter, seen, generator)
 
 
-def _fit(predictor: ReachPredictor, fitter: torch.optim.Optimizer, seen: dict) -> None:
+@dataclass(frozen=True)
+class Seen:
+    """The exactly scored embeddings of one DOF: z (M, D), reached (M,), score (M,)."""
+
+    z: Tensor
+    reached: Tensor
+    score: Tensor
+
+    def extend(self, other: Seen) -> Seen:
+        return Seen(
+            torch.cat([self.z, other.z]),
+            torch.cat([self.reached, other.reached]),
+            torch.cat([self.score, other.score]),
+        )
+
+
+def _fit(
+    predictor: ReachPredictor,
+    fitter: torch.optim.Optimizer,
+    seen: dict[int, Seen],
+    generator: torch.Generator,
+) -> None:
+    """``FIT_STEPS`` Adam steps of the reach predictor's squared error, each on at most
+    ``FIT_BATCH`` scored embeddings of every DOF (a constant cost per round)."""
     for _ in range(FIT_STEPS):
-        loss = 0.0
-        for dof, (zs, reached, _) in seen.items():
-            if zs:
-                predicted = predictor(torch.stack(zs), dof)
-                loss = loss + (predicted - torch.as_tensor(reached).float()).square().sum()
+        loss = torch.zeros(())
+        for dof, rows in seen.items():
+            count = rows.z.shape[0]
+            pick = (
+                torch.arange(count)
+                if count <= FIT_BATCH
+                else torch.randperm(count, generator=generator)[:FIT_BATCH]
+            )
+            loss = loss + (predictor(rows.z[pick], dof) - rows.reached[pick]).square().sum()
         fitter.zero_grad(set_to_none=True)
-        loss.backward()  # type: ignore[union-attr]
+        loss.backward()
         fitter.step()
 
 
@@ -184,14 +214,13 @@ def _propose(
     space: DesignSpace,
     predictor: ReachPredictor,
     dof: int,
-    seen: tuple[list[Tensor], list[float], list[float]],
+    seen: Seen,
     rng: np.random.Generator,
 ) -> tuple[Tensor, list[Design]]:
     """Embeddings climbed from the best seen for ``dof``, and their decoded designs."""
-    zs, _, scores = seen
-    known = torch.stack(zs)
+    known = seen.z
     spread = known.std(0).clamp(min=1e-3)
-    best = torch.as_tensor(np.argsort(scores)[::-1][: config.population].copy())
+    best = torch.argsort(seen.score, descending=True, stable=True)[: config.population]
     starts = known[best.repeat(math.ceil(config.population / len(best)))[: config.population]]
     noise = torch.as_tensor(rng.standard_normal(starts.shape), dtype=starts.dtype)
     z = (starts + NOISE * spread * noise).requires_grad_()
