@@ -16,9 +16,10 @@ smaller one. Prints per suite and method the median over seeds of the best objec
 its reached fraction and size, and the seconds spent, at each budget; then, per method,
 the exact evaluations and seconds it took to first match the objective that ``cma`` has at
 the largest budget (the median over the seeds that matched it), and the smallest design
-that reached at least 99 % of the targets.
+that reached at least 99 % of the targets. ``--figure`` draws, per suite, every method's
+median best objective against exact evaluations and against seconds.
 
-    python benchmarks/bench_design.py                                   # 5 seeds, 100 / 1,000
+    python benchmarks/bench_design.py --figure docs/design_methods.png  # 5 seeds, 100 / 1,000
     python benchmarks/bench_design.py --suites kuka --budgets 100,1000,10000
     python benchmarks/bench_design.py --seeds 1 --budgets 50 --targets 8   # a smoke run
 """
@@ -29,6 +30,7 @@ import argparse
 import dataclasses
 import math
 import statistics
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -83,6 +85,7 @@ def main() -> None:
     parser.add_argument("--budgets", default="100,1000", help="comma-separated, increasing")
     parser.add_argument("--targets", type=int, default=32, help="targets of the kuka suite")
     parser.add_argument("--dof", default="3-7")
+    parser.add_argument("--figure", type=Path, help="write the convergence figure here (PNG)")
     args = parser.parse_args()
     budgets = [int(b) for b in args.budgets.split(",")]
     torch.set_num_threads(2)
@@ -90,9 +93,10 @@ def main() -> None:
     suites = {"kuka": kuka, "shelf": shelf_suite(), "table": table_suite()}
     base = DesignConfig(dof=parse_int_set(args.dof), budget=max(budgets))
     print(f"KUKA iiwa: size {kuka_size:.3f} m, 7 DOF; design space: DOF {args.dof}")
+    results = {}
     for suite in args.suites.split(","):
         task = suites[suite]
-        histories = {}
+        histories = results[suite] = {}
         for method in args.methods.split(","):
             runs = []
             for seed in range(args.seeds):
@@ -115,6 +119,43 @@ def main() -> None:
             bar = statistics.median(max(r.score for r in h) for h in histories["cma"])
             for method, runs in histories.items():
                 print(f"{suite:<6} {method:<9} {matching(runs, bar)}", flush=True)
+    if args.figure is not None:
+        draw(results, args.figure)
+
+
+def best_so_far(runs: list[list[Evaluated]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(evaluations, the median best objective over the runs after each, the median seconds)."""
+    count = min(len(h) for h in runs)
+    best = np.stack([np.maximum.accumulate([r.score for r in h[:count]]) for h in runs])
+    seconds = np.stack([[r.seconds for r in h[:count]] for h in runs])
+    return np.arange(1, count + 1), np.median(best, 0), np.median(seconds, 0)
+
+
+def draw(results: dict[str, dict[str, list[list[Evaluated]]]], path: Path) -> None:
+    """Per suite: every method's median best objective by evaluations and by seconds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, len(results), figsize=(4.5 * len(results), 6.5), squeeze=False)
+    for column, (suite, histories) in enumerate(results.items()):
+        low = 1.0
+        for method, runs in histories.items():
+            evaluations, best, seconds = best_so_far(runs)
+            axes[0, column].plot(evaluations, best, label=method)
+            axes[1, column].plot(seconds, best, label=method)
+            low = min(low, float(best[len(best) // 10]))  # the last 90 % of the budget shown
+        axes[0, column].set(title=suite, xscale="log", xlabel="exact evaluations")
+        axes[1, column].set(xscale="log", xlabel="seconds")
+        for row in (0, 1):
+            axes[row, column].set_ylim(low - 0.02, 1.0)
+            axes[row, column].set_ylabel("best objective (median of seeds)")
+    axes[0, 0].legend(loc="lower right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    print(f"wrote {path}")
 
 
 def matching(runs: list[list[Evaluated]], bar: float) -> str:

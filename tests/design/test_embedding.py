@@ -4,7 +4,7 @@ import torch
 from robot_embed.configs import DesignConfig
 from robot_embed.design import embedding
 from robot_embed.design.embedding import DesignSpace, ReachPredictor, Seen, _propose
-from robot_embed.design.space import sample
+from robot_embed.design.space import sample, sizes
 
 CONFIG = DesignConfig(dof=(3, 4))
 
@@ -34,9 +34,7 @@ def test_proposals_climb_the_surrogates_objective():
 
     def objective(z: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
-            parameters = space.parameters_of(z, 4).double()
-            offsets = embedding.geometry(CONFIG, 4, parameters)[0]
-            metres = torch.linalg.vector_norm(offsets, dim=-1).sum(-1)
+            metres = sizes(CONFIG, 4, space.parameters_of(z, 4).double())
             return predictor(z, 4).double() - CONFIG.size_weight * metres
 
     best = zs[torch.argsort(scores, descending=True)[: CONFIG.population]]

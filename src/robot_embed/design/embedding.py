@@ -29,7 +29,7 @@ from torch import Tensor, nn
 from robot_embed.batching import StructureTable
 from robot_embed.batching.tree_batch import TreeBatch
 from robot_embed.configs import DesignConfig, EncoderConfig
-from robot_embed.design.space import PER_JOINT, Design, decode, geometry, sample
+from robot_embed.design.space import PER_JOINT, Design, decode, sample, sizes
 from robot_embed.models.encoders import TreeDecoder, TreeEncoder
 from robot_embed.models.message_passing import mlp
 
@@ -226,9 +226,7 @@ def _propose(
     z = (starts + NOISE * spread * noise).requires_grad_()
     ascent = torch.optim.Adam([z], lr=ASCENT_LR * float(spread.mean()))
     for _ in range(ASCENT_STEPS):
-        parameters = space.parameters_of(z, dof).double()
-        offsets = geometry(config, dof, parameters)[0]
-        metres = torch.linalg.vector_norm(offsets, dim=-1).sum(-1)
+        metres = sizes(config, dof, space.parameters_of(z, dof).double())
         objective = predictor(z, dof).double() - config.size_weight * metres
         ascent.zero_grad(set_to_none=True)
         (-objective.sum()).backward()

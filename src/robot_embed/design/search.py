@@ -43,6 +43,7 @@ from robot_embed.design.space import (
     prismatic,
     sample,
     size,
+    sizes,
 )
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import (
@@ -283,10 +284,8 @@ def descend(
                 frobenius = (rotation - task.rotation).square().sum((-2, -1))
                 miss = miss + angle_scale**2 * frobenius / 2  # |R - R*|² = 2 θ² for small θ
             residual = (miss + 1e-12).sqrt()
-            offsets = geometry(config, dof, parameters)[0]
-            metres = torch.linalg.vector_norm(offsets, dim=-1).sum(-1)
             loss = residual / (residual + SOFT_REACH)
-            loss = (loss.mean(-1) + config.size_weight * metres).sum()
+            loss = (loss.mean(-1) + config.size_weight * sizes(config, dof, parameters)).sum()
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()

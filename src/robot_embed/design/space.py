@@ -67,9 +67,16 @@ def _geometry(config: DesignConfig, design: Design) -> tuple[np.ndarray, np.ndar
     return offsets[0].numpy(), rotations[0].numpy()
 
 
+def sizes(config: DesignConfig, dof: int, parameters: Tensor) -> Tensor:
+    """(D,) total link length in metres of arms of ``dof`` joints (D, 5 dof + 3),
+    differentiable."""
+    return torch.linalg.vector_norm(geometry(config, dof, parameters)[0], dim=-1).sum(-1)
+
+
 def size(config: DesignConfig, design: Design) -> float:
     """Total link length in metres."""
-    return float(np.linalg.norm(_geometry(config, design)[0], axis=1).sum())
+    parameters = torch.as_tensor(design.parameters, dtype=torch.float64)[None]
+    return float(sizes(config, design.dof, parameters)[0])
 
 
 def decode(config: DesignConfig, design: Design, name: str = "design") -> KinematicTree:
