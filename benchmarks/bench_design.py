@@ -37,7 +37,7 @@ import torch
 
 from robot_embed.configs import DESIGN_METHODS, DesignConfig, parse_int_set
 from robot_embed.design import Task, search
-from robot_embed.design.search import Evaluated
+from robot_embed.design.scoring import Evaluated
 from robot_embed.kinematics import forward_kinematics
 from robot_embed.robots import read_urdf
 from robot_embed.robots.real import pybullet_data_path

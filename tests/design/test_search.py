@@ -8,7 +8,7 @@ from robot_embed.configs import DESIGN_METHODS, DesignConfig
 from robot_embed.design import METHODS, Task, search
 from robot_embed.design.gradient import PATIENCE, arm_poses, descend
 from robot_embed.design.report import pareto_front, write_outputs
-from robot_embed.design.search import Evaluated, solve_designs
+from robot_embed.design.scoring import Evaluated, solve_designs
 from robot_embed.design.space import Design, decode, prismatic, sample
 from robot_embed.kinematics import forward_kinematics
 from robot_embed.kinematics.ik_setup import IKSettings

@@ -34,7 +34,7 @@ from robot_embed.models.encoders import TreeDecoder, TreeEncoder
 from robot_embed.models.message_passing import mlp
 
 if TYPE_CHECKING:
-    from robot_embed.design.search import ExactScorer
+    from robot_embed.design.scoring import ExactScorer
 
 #: The embedding: its width and the encoder's hidden width (tree message passing, 2 rounds).
 EMBEDDING = EncoderConfig(

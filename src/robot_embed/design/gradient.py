@@ -28,7 +28,7 @@ from robot_embed.kinematics.fk import JointConstants, batch_first, compose
 from robot_embed.kinematics.levels import LevelLayout, level_layout
 
 if TYPE_CHECKING:
-    from robot_embed.design.search import ExactScorer, Task
+    from robot_embed.design.scoring import ExactScorer, Task
 
 #: The residual (metres) at which a target counts as half missed in the gradient's loss.
 SOFT_REACH = 0.05

@@ -16,7 +16,8 @@ import pyarrow.parquet as pq
 import torch
 
 from robot_embed.configs import DesignConfig
-from robot_embed.design.search import Evaluated, SearchResult, Task, ik_settings, solve_designs
+from robot_embed.design.scoring import Evaluated, Task, ik_settings, solve_designs
+from robot_embed.design.search import SearchResult
 from robot_embed.errors import InputError
 from robot_embed.evaluation.report import to_html, to_markdown
 from robot_embed.io import atomic_write, atomic_write_bytes
