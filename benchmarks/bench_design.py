@@ -21,6 +21,7 @@ median best objective against exact evaluations and against seconds.
 
     python benchmarks/bench_design.py --figure docs/design_methods.png  # 5 seeds, 100 / 1,000
     python benchmarks/bench_design.py --suites kuka --budgets 100,1000,10000
+    python benchmarks/bench_design.py --suites kuka --size-weight 0.3 --budgets 1000,10000
     python benchmarks/bench_design.py --seeds 1 --budgets 50 --targets 8   # a smoke run
 """
 
@@ -85,13 +86,21 @@ def main() -> None:
     parser.add_argument("--budgets", default="100,1000", help="comma-separated, increasing")
     parser.add_argument("--targets", type=int, default=32, help="targets of the kuka suite")
     parser.add_argument("--dof", default="3-7")
+    parser.add_argument(
+        "--size-weight",
+        type=float,
+        default=DesignConfig().size_weight,
+        help="the objective's price of a metre of link length",
+    )
     parser.add_argument("--figure", type=Path, help="write the convergence figure here (PNG)")
     args = parser.parse_args()
     budgets = [int(b) for b in args.budgets.split(",")]
     torch.set_num_threads(2)
     kuka, kuka_size = kuka_suite(args.targets)
     suites = {"kuka": kuka, "shelf": shelf_suite(), "table": table_suite()}
-    base = DesignConfig(dof=parse_int_set(args.dof), budget=max(budgets))
+    base = DesignConfig(
+        dof=parse_int_set(args.dof), budget=max(budgets), size_weight=args.size_weight
+    )
     print(f"KUKA iiwa: size {kuka_size:.3f} m, 7 DOF; design space: DOF {args.dof}")
     results = {}
     for suite in args.suites.split(","):
