@@ -94,6 +94,18 @@ def _out_folder(help: str) -> Callable:
     )
 
 
+def _targets_file(required: bool, help: str) -> Callable:
+    """The ``--targets FILE`` option: EE targets as a CSV or Parquet file."""
+    return click.option(
+        "--targets",
+        "targets_file",
+        type=click.Path(dir_okay=False, path_type=Path),
+        default=None,
+        required=required,
+        help=help,
+    )
+
+
 def _pick(options: dict, cls: type, *names: str) -> dict:
     """The entries of ``options`` that are fields of ``cls`` (all of them, or ``names``)."""
     wanted = names or tuple(f.name for f in fields(cls))
@@ -361,12 +373,9 @@ def _loaded(run: Path | None) -> Any:
     help="One EE's target, in the order of `inspect --json`'s end_effectors (repeat per EE): "
     "a position in metres, optionally an orientation as a unit quaternion.",
 )
-@click.option(
-    "--targets",
-    "targets_file",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Many targets: a CSV or Parquet file with columns ee0_x ee0_y ee0_z "
+@_targets_file(
+    False,
+    "Many targets: a CSV or Parquet file with columns ee0_x ee0_y ee0_z "
     "[ee0_qw ee0_qx ee0_qy ee0_qz] and so on for each EE.",
 )
 @click.option("--ee", multiple=True, metavar="LINK", help="End-effector link (repeatable).")
@@ -474,12 +483,9 @@ def embed_command(
 
 
 @cli.command("design")
-@click.option(
-    "--targets",
-    "targets_file",
-    type=click.Path(dir_okay=False, path_type=Path),
-    required=True,
-    help="The task: a CSV or Parquet file of EE targets, columns ee0_x ee0_y ee0_z (metres, "
+@_targets_file(
+    True,
+    "The task: a CSV or Parquet file of EE targets, columns ee0_x ee0_y ee0_z (metres, "
     "base frame) and optionally ee0_qw ee0_qx ee0_qy ee0_qz (a unit quaternion).",
 )
 @_out_folder("New folder for best.urdf, designs.parquet and report.md/html with figures.")

@@ -125,6 +125,7 @@ def gradient_search(
                 better = record.score > best[dof][i] + 1e-9
                 best[dof][i] = max(best[dof][i], record.score)
                 stale[dof][i] = 0 if better else stale[dof][i] + 1
+            assert scorer.solutions is not None
             q = scorer.solutions.clone()
             designs[:] = descend(config, scorer.task, designs, q, config.gradient_steps)
             for i in [i for i, count in enumerate(stale[dof]) if count >= PATIENCE]:

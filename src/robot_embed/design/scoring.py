@@ -83,6 +83,8 @@ class ExactScorer:
         self.settings = ik_settings(config)
         self.generator = torch.Generator().manual_seed(config.seed)
         self.history: list[Evaluated] = []
+        #: The IK solutions (D, T, J) of the last scored batch (the gradient method's start).
+        self.solutions: Tensor | None = None
         self.started = time.perf_counter()
 
     @property
