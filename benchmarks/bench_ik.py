@@ -1,12 +1,20 @@
-"""Exact IK from learned seeds against random seeds: the same targets, the same LM solver.
+"""Learned IK on robots it never saw: its samples scored like IKFlow's, and exact IK from
+its seeds against random seeds (the same targets, the same LM solver).
 
 For every real arm of pybullet_data (none of which any run trained on) and a few held-out
-arms of the run's own dataset, full-pose targets (every EE, position and orientation) come
-from FK of random joint positions inside the limits. The native LM refines random starts,
-the IK decoder's answer ("decoder"), or that answer after the descent through the learned
-FK ("learned") to 1e-6 m and 1e-6 rad; we report the share solved, the LM iterations per
-target (restarts included) and the wall time, which for the model's seeds includes the
-network's passes. One torch thread, like bench_kinematics.
+robots of the run's own dataset, full-pose targets (every EE, position and orientation)
+come from FK of random joint positions inside the limits.
+
+- Samples (a run with --ik-hypotheses > 1): every sample's error by exact FK, the best
+  of K, the share inside the limits, distinct exact solutions from the samples against
+  those of 64 random LM starts (`robot_embed.evaluation.ik_samples`).
+- Seeds: the native LM refines random starts, the IK decoder's answers ("decoder": every
+  hypothesis competes with the random candidates), or those with the top one moved by the
+  descent through the learned FK ("learned") to 1e-6 m and 1e-6 rad; we report the share
+  solved, the LM iterations per target (restarts included) and the wall time, which for
+  the model's seeds includes the network's passes; random starts also run with more
+  restarts: their best success and its time, and their success within each model start's
+  time. One torch thread, like bench_kinematics.
 
     python benchmarks/bench_ik.py                       # the shipped run, 512 targets/robot
     python benchmarks/bench_ik.py --run RUN --data DIR  # a run of yours, with its dataset
@@ -21,49 +29,66 @@ from pathlib import Path
 
 import torch
 
-from robot_embed.data import load_dataset
+from robot_embed.evaluation.ik_samples import score_samples
 from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds
 from robot_embed.kinematics.ik_setup import IKSettings
 from robot_embed.pretrained import default_run
-from robot_embed.robots import KinematicTree, read_urdf
-from robot_embed.robots.real import real_robot_files, robot_label
+from robot_embed.reproduce_spatial import judged_robots
 from robot_embed.runs import load_run
-
-
-def heldout_arms(data_dir: Path, count: int) -> list[KinematicTree]:
-    """Up to ``count`` arms of the dataset that its runs never trained on."""
-    data = load_dataset(data_dir)
-    held = data.structure_test.tolist()
-    arms = [t for t, f, h in zip(data.trees, data.families, held, strict=True) if f == "arm" and h]
-    return arms[:count]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--run", type=Path, default=None, help="spatial train run [shipped]")
-    parser.add_argument("--data", type=Path, default=None, help="its dataset (in-family arms)")
+    parser.add_argument("--data", type=Path, default=None, help="its dataset (in-family robots)")
     parser.add_argument("--targets", type=int, default=512, help="targets per robot")
+    parser.add_argument(
+        "--sample-targets", type=int, default=64, help="targets per robot for the sampling scores"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = parser.parse_args()
     torch.set_num_threads(1)
     run = load_run(args.run or default_run(), "cpu")
-    robots = [(robot_label(p), read_urdf(p)) for p in real_robot_files(("arm",))]
-    if args.data is not None:
-        robots = [(f"in-family {t.name}", t) for t in heldout_arms(args.data, 4)] + robots
+    robots = judged_robots(args.data, {"arm": 4})
     settings = IKSettings()
-    results = {}
+    results: dict[str, dict] = {"seeds": {}, "samples": {}}
+    if run.hypotheses > 1:
+        print(
+            f"{run.hypotheses} samples per target, {args.sample_targets} targets: error by exact "
+            "FK (worst EE), median per sample and of the best; distinct exact solutions "
+            "from the samples and from 64 random LM starts"
+        )
+        print(
+            f"{'robot':36s} {'DOF':>3s} {'mm':>7s} {'deg':>6s} {'best mm':>8s} {'deg':>6s} "
+            f"{'in limits':>9s} {'distinct':>8s} {'random':>6s} {'ms':>6s}"
+        )
+        for name, tree in judged_robots(args.data, {"arm": 4, "hand": 2, "legged": 2}):
+            r = score_samples(run, tree, args.sample_targets, args.seed, run.hypotheses, settings)
+            results["samples"][name] = r
+            print(
+                f"{name:36s} {tree.n_joints:3d} {r['sample_position_mm']:7.1f} "
+                f"{r['sample_rotation_deg']:6.1f} {r['best_position_mm']:8.1f} "
+                f"{r['best_rotation_deg']:6.1f} {r['inside_limits']:9.1%} "
+                f"{r['distinct_from_samples']:8.1f} {r['distinct_from_random']:6.1f} "
+                f"{r['seconds'] * 1e3:6.1f}",
+                flush=True,
+            )
     print(
-        f"{'robot':36s} {'DOF':>3s}"
-        + "".join(f"  {s + ': solved':>16s} {'its':>6s} {'s':>7s}" for s in STARTS)
+        f"\n{'robot':36s} {'DOF':>3s}"
+        + "".join(f"  {s + ': solved':>16s} {'its':>6s} {'s':>6s}" for s in STARTS)
+        + f"  {'random best':>11s} {'s':>6s}"
+        + "".join(f"  {'random @ ' + s + ' s':>18s}" for s in STARTS[1:])
     )
     for name, tree in robots:
         r = compare_seeds(run, tree, args.targets, args.seed, settings)
-        results[name] = r
+        results["seeds"][name] = r
         cells = "".join(
-            f"  {r[s]['solved']:16.1%} {r[s]['mean_iterations']:6.1f} {r[s]['seconds']:7.2f}"
+            f"  {r[s]['solved']:16.1%} {r[s]['mean_iterations']:6.1f} {r[s]['seconds']:6.2f}"
             for s in STARTS
         )
+        cells += f"  {r['random']['best_solved']:11.1%} {r['random']['best_seconds']:6.2f}"
+        cells += "".join(f"  {r[s]['random_at_equal_time']:18.1%}" for s in STARTS[1:])
         print(f"{name:36s} {tree.n_joints:3d}{cells}", flush=True)
     if args.json is not None:
         args.json.write_text(json.dumps(results, indent=2))

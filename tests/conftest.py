@@ -98,10 +98,13 @@ def spatial_config(data: Path, kind: str = "tree", **changes: object) -> RunConf
 
 @pytest.fixture(scope="session")
 def spatial_runs(tmp_path_factory: pytest.TempPathFactory, spatial_dataset: Path) -> Path:
-    """A tree and an MLP multi-task run on the spatial dataset (trained a few steps)."""
+    """A tree and an MLP multi-task run on the spatial dataset (trained a few steps), and
+    a tree run answering 4 IK hypotheses per target (``mixture``)."""
     root = tmp_path_factory.mktemp("spatial_runs")
     for kind in ("tree", "mlp"):
         train(spatial_config(spatial_dataset, kind), root / kind, progress=False)
+    mixture = spatial_config(spatial_dataset, "tree", ik_hypotheses=4)
+    train(mixture, root / "mixture", progress=False)
     return root
 
 

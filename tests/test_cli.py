@@ -563,10 +563,16 @@ def test_every_option_of_a_config_field_has_its_default():
     import click
 
     from robot_embed.cli import cli
-    from robot_embed.configs import DesignConfig, EncoderConfig, GenerateConfig, RunConfig
+    from robot_embed.configs import (
+        DesignConfig,
+        EncoderConfig,
+        GenerateConfig,
+        IKConfig,
+        RunConfig,
+    )
 
     defaults: dict[str, list] = {}
-    for cls in (GenerateConfig, EncoderConfig, RunConfig, DesignConfig):
+    for cls in (GenerateConfig, EncoderConfig, RunConfig, DesignConfig, IKConfig):
         for field in dataclasses.fields(cls):
             if field.default is not dataclasses.MISSING:
                 defaults.setdefault(field.name, []).append(field.default)

@@ -28,9 +28,12 @@ def _reachable(path: str, seed: int, count: int = 1) -> list[list[list[float]]]:
     return torch.cat([position, rotation], -1).tolist()
 
 
-def test_ik_solves_a_real_arm_to_a_micrometre(spatial_runs):
+@pytest.mark.parametrize(
+    ("run_name", "init"), [("tree", "model"), ("mixture", "model"), ("tree", "random")]
+)
+def test_ik_solves_a_real_arm_to_a_micrometre(spatial_runs, run_name, init):
     (target,) = _reachable(KUKA, 0)
-    args = ["ik", KUKA, "--run", str(spatial_runs / "tree"), "--json"]
+    args = ["ik", KUKA, "--run", str(spatial_runs / run_name), "--init", init, "--json"]
     result = run(*args, "--target", *(f"{v:.12g}" for v in target[0]))
     assert result.returncode == 0, result.stderr
     record = json.loads(result.stdout)

@@ -88,6 +88,10 @@ def test_spatial_pipeline_reports_every_real_robot(spatial_toy):
     for result in report["seeding"].values():
         assert set(result) == set(STARTS)
         assert all(0.0 <= result[start]["solved"] <= 1.0 for start in STARTS)
+    # The toy tree run's 4 IK hypotheses, scored on every real arm.
+    assert arms <= set(report["sampling"])
+    assert all(r["samples"] == 4 for r in report["sampling"].values())
+    assert "IK samples (4 per target)" in (spatial_toy / "report.md").read_text()
     assert set(report["finetune"]) == {"finetuned", "scratch"}
     assert set(report["nearest"]) == set(judged)
     for name in ("structure_map.png", "finetuning.png", "learning_curves.png"):
@@ -99,4 +103,4 @@ def test_spatial_pipeline_reports_every_real_robot(spatial_toy):
 def test_spatial_rerun_skips_finished_stages(spatial_toy, capsys):
     reproduce_spatial("spatial-toy", spatial_toy, seed=0, workers=1)
     out = capsys.readouterr().out
-    assert "train-tree: done" in out and "[11/11]" in out
+    assert "train-tree: done" in out and "[12/12]" in out

@@ -85,9 +85,9 @@ def test_descent_moves_the_decoders_answer_toward_the_targets():
         reached = forward_kinematics(robot, q.double()).position[:, robot.end_effectors[0]]
         return float((reached - targets.position[:, 0]).norm(dim=-1).median())
 
-    decoder = run.ik_table(table, index, position, rotation, width, 0)
-    again = run.ik_table(table, index, position, rotation, width, 0)
-    descended = run.ik_table(table, index, position, rotation, width, 100)
+    decoder = run.ik_table(table, index, position, rotation, width, 0)[:, 0]
+    again = run.ik_table(table, index, position, rotation, width, 0)[:, 0]
+    descended = run.ik_table(table, index, position, rotation, width, 100)[:, 0]
     assert torch.equal(decoder, again)
     assert exact_distance(descended) < 0.5 * exact_distance(decoder)
     lower = torch.as_tensor(robot.joint_lower[robot.joint_nodes]).float()
@@ -131,3 +131,45 @@ def test_seeding_comparison_uses_the_same_targets_and_solver(tree_run):
         entry = result[start]
         assert 0.0 <= entry["solved"] <= 1.0 and entry["mean_iterations"] > 0
         assert entry["seconds"] > 0 and np.isfinite(entry["targets_per_second"])
+
+
+@pytest.fixture(scope="module")
+def mixture_run(spatial_runs):
+    return load_run(spatial_runs / "mixture")
+
+
+def test_sample_ik_draws_every_hypothesis_best_scored_first(mixture_run, tree_run):
+    robot = read_urdf(KUKA)
+    _, targets = reachable_targets(robot, 8, seed=3)
+    robots = [robot] * 8
+    samples = mixture_run.sample_ik(robots, targets.position, targets.rotation, k=4)
+    assert samples.shape == (8, 4, robot.n_joints)
+    # Distinct configurations, not one answer repeated.
+    assert float((samples[:, 1:] - samples[:, :1]).abs().amax()) > 1e-3
+    one_shot = mixture_run.inverse_kinematics(
+        robots, targets.position, targets.rotation, descent_steps=0
+    )
+    torch.testing.assert_close(samples[:, 0], one_shot.float())
+    torch.testing.assert_close(
+        mixture_run.sample_ik(robots, targets.position, targets.rotation, k=2), samples[:, :2]
+    )
+    for run, k in ((mixture_run, 5), (tree_run, 2), (mixture_run, 0)):
+        with pytest.raises(InputError, match="IK hypothes"):
+            run.sample_ik(robots, targets.position, targets.rotation, k=k)
+
+
+@pytest.mark.parametrize("init", ["model", "random"])
+def test_every_start_is_refined_to_a_micrometre(mixture_run, init):
+    robot = read_urdf(KUKA)
+    _, targets = reachable_targets(robot, 16, seed=4)
+    result = mixture_run.solve([robot] * 16, targets.position, targets.rotation, init=init)
+    assert bool(result.solved(IKSettings()).all())
+
+
+def test_random_starts_have_no_unrefined_answer(mixture_run):
+    robot = read_urdf(KUKA)
+    _, targets = reachable_targets(robot, 2, seed=4)
+    with pytest.raises(InputError, match="refine=True"):
+        mixture_run.solve([robot] * 2, targets.position, None, refine=False, init="random")
+    with pytest.raises(InputError, match="IK init"):
+        mixture_run.solve([robot] * 2, targets.position, None, init="learned")

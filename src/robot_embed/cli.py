@@ -29,6 +29,7 @@ from robot_embed.configs import (
     DesignConfig,
     EncoderConfig,
     GenerateConfig,
+    IKConfig,
     RunConfig,
     field_spec,
     flag_name,
@@ -386,6 +387,8 @@ def _loaded(run: Path | None) -> Any:
     default=None,
     help="A spatial `train` run [default: the shipped one].",
 )
+@_option(IKConfig, "init")
+@_option(IKConfig, "descent_steps")
 @click.option("--json", "as_json", is_flag=True, help="One JSON object per target, one per line.")
 def ik_command(
     urdf: Path,
@@ -393,6 +396,8 @@ def ik_command(
     targets_file: Path | None,
     ee: tuple[str, ...],
     run_dir: Path | None,
+    init: str,
+    descent_steps: int,
     as_json: bool,
 ) -> None:
     """Solve IK for a robot's URDF: the learned IK seeds the exact LM solver, which refines
@@ -415,7 +420,9 @@ def ik_command(
             )
     position, rotation = target_tensors(rows)
     run = _loaded(run_dir)
-    result = run.solve([robot] * len(rows), position, rotation, refine=True)
+    result = run.solve(
+        [robot] * len(rows), position, rotation, descent_steps=descent_steps, init=init
+    )
     names = robot.dof_names
     for k in range(len(rows)):
         values = dict(
@@ -863,6 +870,7 @@ def pretrain(
 @_option(RunConfig, "w_ik")
 @_option(RunConfig, "loss_weights")
 @_option(RunConfig, "ik_loss")
+@_option(RunConfig, "ik_hypotheses")
 def train_command(
     data_dir: Path,
     out: Path,
@@ -899,7 +907,7 @@ def train_command(
         trained = read_run_config(init_run)
         if trained.stage != "train":
             raise InputError(f"--init: {init_run} is not a `robot-embed train` run")
-        given = _given((*_ENCODER_FIELDS, "features", "raw_angles"))
+        given = _given((*_ENCODER_FIELDS, "features", "raw_angles", "ik_hypotheses"))
         if given:
             raise InputError(
                 f"--init takes the architecture of {init_run}; drop {', '.join(given)}"
@@ -908,6 +916,7 @@ def train_command(
             "structure": trained.structure,
             "pose": trained.pose,
             "max_end_effectors": trained.max_end_effectors,
+            "ik_hypotheses": trained.ik_hypotheses,
         }
     else:
         ees = int(read_manifest(data_dir).get("max_end_effectors", 1))
@@ -915,6 +924,7 @@ def train_command(
             "structure": encoder_for("structure", structure_encoder),
             "pose": encoder_for("pose", pose_encoder),
             "max_end_effectors": ees,
+            "ik_hypotheses": options["ik_hypotheses"],
         }
     config = RunConfig(
         stage="train",

@@ -46,6 +46,8 @@ FEATURE_SETS = ("paper", "spatial")
 TASKS = ("ed", "fb")
 STAGES = ("pretrain", "train")
 IK_LOSSES = ("angles", "ee", "both")
+#: Starts of the exact IK refinement: the model's answers, or random poses alone.
+IK_INITS = ("model", "random")
 LOSS_WEIGHTS = ("paper", "initial")
 LR_SCHEDULES = ("constant", "cosine")
 IK_BACKENDS = ("native", "pybullet")
@@ -282,6 +284,8 @@ class SpatialPreset:
     finetune_steps: int
     ik_targets: int
     tsne_points: int
+    #: IK hypotheses of the tree run (the MLP baseline answers one).
+    ik_hypotheses: int
     ship: bool = False
 
 
@@ -304,6 +308,7 @@ SPATIAL_PRESETS: dict[str, SpatialPreset] = {
         finetune_steps=10,
         ik_targets=16,
         tsne_points=200,
+        ik_hypotheses=4,
     ),
     # At most 30 min on 2 cores; its tree run ships inside the package.
     "spatial": SpatialPreset(
@@ -323,6 +328,7 @@ SPATIAL_PRESETS: dict[str, SpatialPreset] = {
         finetune_steps=600,
         ik_targets=256,
         tsne_points=2000,
+        ik_hypotheses=32,
         ship=True,
     ),
 }
@@ -646,6 +652,15 @@ class RunConfig:
         "angles",
         Spec("IK loss on the angles (paper), on the EE via FK, or both.", choices=IK_LOSSES),
     )
+    ik_hypotheses: int = spec_field(
+        1,
+        Spec(
+            "IK answers per target: 1 is the paper's one-shot decoder; more trains a "
+            "scored mixture with a winner-take-all loss (spatial tree models).",
+            low=1,
+            high=256,
+        ),
+    )
     lr: float = spec_field(
         1e-4, Spec("Adam learning rate (paper: 1e-4).", low=0, high=10, low_open=True)
     )
@@ -686,6 +701,12 @@ class RunConfig:
             raise InputError("the structure encoder must have target 'structure'")
         if self.pose is not None and self.pose.target == "structure":
             raise InputError("the pose encoder needs a pose target")
+        kinds = None if self.structure is None else (self.structure.features, self.structure.kind)
+        if self.ik_hypotheses > 1 and kinds != ("spatial", "tree"):
+            raise InputError(
+                "--ik-hypotheses > 1 needs a spatial tree model (--features spatial --encoder "
+                "tree); the paper's model and the MLP baseline answer IK in one shot"
+            )
         if self.stage == "train" and self.w_fk + self.w_ik == 0 and self.loss_weights == "paper":
             raise InputError("expected --w-fk or --w-ik > 0 (both are 0: nothing to learn)")
 
@@ -726,6 +747,32 @@ class RunConfig:
 DESIGN_METHODS = ("cma", "embedding", "gradient", "random")
 #: The most joints a searched arm may have.
 MAX_DESIGN_DOF = 12
+
+
+@dataclass(frozen=True)
+class IKConfig:
+    """How learned IK starts the exact refinement (`robot-embed ik`, `LoadedRun.solve`)."""
+
+    init: str = spec_field(
+        "model",
+        Spec(
+            "Start the exact LM from the model's answers (every IK hypothesis of the run, "
+            "each competing with the solver's random candidates), or from random poses alone.",
+            choices=IK_INITS,
+        ),
+    )
+    descent_steps: int = spec_field(
+        100,
+        Spec(
+            "Gradient steps through the learned FK on the model's top answer before the "
+            "exact refinement (0: none).",
+            low=0,
+            high=100_000,
+        ),
+    )
+
+    def __post_init__(self) -> None:
+        validate(self)
 
 
 @dataclass(frozen=True)

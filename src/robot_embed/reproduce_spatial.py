@@ -33,6 +33,7 @@ from robot_embed.data.generate import generate_dataset
 from robot_embed.errors import InputError
 from robot_embed.evaluation import figures
 from robot_embed.evaluation.embeddings import tsne
+from robot_embed.evaluation.ik_samples import score_samples
 from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds
 from robot_embed.evaluation.metrics import evaluate_run
 from robot_embed.evaluation.report import Block, write_report
@@ -40,7 +41,7 @@ from robot_embed.io import atomic_write_json
 from robot_embed.kinematics.ik_setup import IKSettings
 from robot_embed.pretrained import PRETRAINED, REFERENCES, References
 from robot_embed.reproduce import Stages, package_versions, prepare_out
-from robot_embed.robots import read_urdf
+from robot_embed.robots import KinematicTree, read_urdf
 from robot_embed.robots.real import (
     JUDGED,
     REAL_ROBOTS,
@@ -55,6 +56,8 @@ from robot_embed.training.loop import train
 RUN_NAMES = ("pretrain-structure-fb", "pretrain-pose-fb", "train-tree", "train-mlp")
 #: The real arm that fine-tuning adapts to.
 FINETUNE_ROBOT = "kuka_iiwa/model.urdf"
+#: Targets per robot whose IK samples are scored.
+SAMPLED_TARGETS = 64
 
 
 def _encoder(preset: SpatialPreset, kind: str, target: str, max_nodes: int) -> EncoderConfig:
@@ -101,6 +104,7 @@ def plan(
         structure_encoder_run=str(runs / "pretrain-structure-fb"),
         pose_encoder_run=str(runs / "pretrain-pose-fb"),
         steps=preset.mtl_steps,
+        ik_hypotheses=preset.ik_hypotheses,
         **training,
         **common,
     )
@@ -148,23 +152,43 @@ def _evaluate(out: Path, runs: Path, data: Path, real: Path) -> dict:
     return results
 
 
+def judged_robots(
+    data_dir: Path | None, per_family: dict[str, int]
+) -> list[tuple[str, KinematicTree]]:
+    """Held-out robots of the dataset (up to ``per_family[f]`` of family f; none without
+    ``data_dir``), then every real arm, by label."""
+    real = [(robot_label(p), read_urdf(p)) for p in real_robot_files(("arm",))]
+    if data_dir is None:
+        return real
+    data = load_dataset(data_dir)
+    held = data.structure_test.tolist()
+    out = []
+    for family, count in per_family.items():
+        members = [
+            t for t, f, h in zip(data.trees, data.families, held, strict=True) if f == family and h
+        ]
+        out += [(f"in-family {t.name}", t) for t in members[:count]]
+    return out + real
+
+
 def _seeding(out: Path, runs: Path, data_dir: Path, preset: SpatialPreset, seed: int) -> dict:
     run = load_run(runs / "train-tree", "cpu")
-    data = load_dataset(data_dir)
-    settings = IKSettings()
-    results: dict = {}
-    heldout = [t for t, held in zip(data.trees, data.structure_test.tolist(), strict=True) if held]
-    arms = [
-        t for t, f in zip(data.trees, data.families, strict=True) if f == "arm" and t in heldout
-    ][:8]
-    for tree in arms:
-        results[f"in-family {tree.name}"] = compare_seeds(
-            run, tree, preset.ik_targets, seed, settings
-        )
-    for path in real_robot_files(("arm",)):
-        tree = read_urdf(path)
-        results[robot_label(path)] = compare_seeds(run, tree, preset.ik_targets, seed, settings)
+    results = {
+        name: compare_seeds(run, tree, preset.ik_targets, seed, IKSettings())
+        for name, tree in judged_robots(data_dir, {"arm": 8})
+    }
     atomic_write_json(out / "ik_seeds.json", results)
+    return results
+
+
+def _sampling(out: Path, runs: Path, data_dir: Path, preset: SpatialPreset, seed: int) -> dict:
+    """IKFlow's scores of the tree run's IK samples (all its hypotheses) per robot."""
+    run = load_run(runs / "train-tree", "cpu")
+    results = {
+        name: score_samples(run, tree, SAMPLED_TARGETS, seed, run.hypotheses, IKSettings())
+        for name, tree in judged_robots(data_dir, {"arm": 4, "hand": 2, "legged": 2})
+    }
+    atomic_write_json(out / "ik_samples.json", results)
     return results
 
 
@@ -310,6 +334,10 @@ def reproduce_spatial(preset_name: str, out: str | Path, seed: int = 0, workers:
             lambda: results.update(seeding=_seeding(out, runs, data_dir, preset, seed)),
         ),
         (
+            "IK samples",
+            lambda: results.update(sampling=_sampling(out, runs, data_dir, preset, seed)),
+        ),
+        (
             "fine-tuning on a real arm",
             lambda: results.update(finetune=_finetune(out, runs, preset, seed, workers)),
         ),
@@ -329,6 +357,7 @@ def reproduce_spatial(preset_name: str, out: str | Path, seed: int = 0, workers:
     for key, name in (
         ("evaluation", "evaluation.json"),
         ("seeding", "ik_seeds.json"),
+        ("sampling", "ik_samples.json"),
         ("finetune", "finetune.json"),
         ("nearest", "nearest.json"),
     ):
@@ -382,7 +411,23 @@ def _seed_row(name: str, result: dict) -> list[str]:
     for start in STARTS:
         r = result[start]
         cells += [f"{r['solved']:.1%}", f"{r['mean_iterations']:.1f}", f"{r['seconds']:.2f}"]
-    return cells
+    best = result["random"]
+    cells += [f"{best['best_solved']:.1%}", f"{best['best_seconds']:.2f}"]
+    return cells + [f"{result[start]['random_at_equal_time']:.1%}" for start in STARTS[1:]]
+
+
+def _sample_row(name: str, r: dict) -> list[str]:
+    return [
+        name,
+        f"{r['sample_position_mm']:.1f}",
+        f"{r['sample_rotation_deg']:.1f}",
+        f"{r['best_position_mm']:.1f}",
+        f"{r['best_rotation_deg']:.1f}",
+        f"{r['inside_limits']:.1%}",
+        f"{r['distinct_from_samples']:.0f}",
+        f"{r['distinct_from_random']:.0f}",
+        f"{r['seconds'] * 1e3:.0f}",
+    ]
 
 
 def spatial_blocks(report: dict) -> list[Block]:
@@ -405,6 +450,8 @@ def spatial_blocks(report: dict) -> list[Block]:
     held = tree["heldout_robots"]["by_family"]
     families = [[f, *_medians(held, f)] for f in held["fk_position_mm"]]
     seeding = [_seed_row(name, r) for name, r in report["seeding"].items()]
+    sampling = [_sample_row(name, r) for name, r in report["sampling"].items()]
+    k = next(iter(report["sampling"].values()))["samples"] if sampling else 1
     finetune = [
         [mode, count, *_medians(m)]
         for mode, by_count in report["finetune"].items()
@@ -423,6 +470,8 @@ def spatial_blocks(report: dict) -> list[Block]:
     seed_headers = ["robots"]
     for start in STARTS:
         seed_headers += [f"{start}: solved", "iterations", "s"]
+    seed_headers += ["random, most restarts: solved", "s"]
+    seed_headers += [f"random within {start}'s time" for start in STARTS[1:]]
     return [
         ("h1", f"robot-embed spatial report ({report['preset']} preset)"),
         ("p", summary),
@@ -447,6 +496,20 @@ def spatial_blocks(report: dict) -> list[Block]:
             "learned FK ('learned'); wall time includes the network.",
         ),
         ("table", seed_headers, seeding),
+        ("h2", f"IK samples ({k} per target)"),
+        (
+            "p",
+            "The tree run's IK hypotheses for full-pose targets, scored as IKFlow scores "
+            "samples: each sample's worst-EE error by exact FK (median), the best of the "
+            f"{k} (least mm + degrees), the share inside the joint limits, the distinct exact "
+            "solutions that LM reaches from the samples against those from 64 random starts, "
+            "and the sampling's time for all targets.",
+        ),
+        (
+            "table",
+            ["robot", "mm", "°", "best mm", "best °", "in limits", "distinct", "random", "ms"],
+            sampling,
+        ),
         ("h2", "Fine-tuning on a real arm"),
         (
             "img",

@@ -10,6 +10,7 @@ import torch
 from torch import Tensor, nn
 
 from robot_embed.batching.tree_batch import StructureTable, TreeBatch, node_features
+from robot_embed.configs import IK_INITS, IKConfig, check_choice
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import Frames, TreeGroup, group_trees
 from robot_embed.kinematics.ik import solve_ik
@@ -27,7 +28,9 @@ CHUNK = 8192
 #: Gradient steps on the joint positions through the model's own FK after its IK decoder:
 #: the decoder's one-shot answer leaves arms' EEs hundreds of mm off, and 100 steps (Adam,
 #: lr 0.1) bring them to about the learned FK's own error (see the spatial report).
-DESCENT_STEPS = 100
+DESCENT_STEPS = IKConfig().descent_steps
+#: How :meth:`LoadedRun.solve` starts the exact refinement by default.
+INIT = IKConfig().init
 _DESCENT_LR = 0.1
 #: Weight of the rotation (first two columns) beside the position in metres.
 _DESCENT_ROTATION_WEIGHT = 0.3
@@ -57,6 +60,11 @@ class LoadedRun:
     def spatial(self) -> bool:
         """A multi-task run of spatial robots (every EE's position and orientation)."""
         return isinstance(self.model, SpatialMultiTaskModel)
+
+    @property
+    def hypotheses(self) -> int:
+        """IK answers per target (1: the paper's one-shot decoder)."""
+        return self.config.ik_hypotheses
 
     def _encoder(self, which: str) -> nn.Module:
         model = self.model
@@ -184,21 +192,51 @@ class LoadedRun:
         rotation: Tensor | None,
         width: int,
         descent_steps: int = DESCENT_STEPS,
+        k: int = 1,
     ) -> Tensor:
-        """The model's joint positions (B, width), zero-padded, for EE targets: positions
-        (B, K, 3) and rotations (B, K, 3, 3) (``None``: positions only): the IK decoder's
-        answer, then ``descent_steps`` of gradient descent through the model's own FK (0:
-        the decoder alone). The paper's planar model answers its primary EE's position in
-        one shot (no descent, no orientation)."""
+        """The model's joint positions (B, k, width), zero-padded, for EE targets:
+        positions (B, K, 3) and rotations (B, K, 3, 3) (``None``: positions only): its ``k``
+        best-scored IK hypotheses, best first (a one-shot model has one: the IK decoder's
+        answer), the first moved by ``descent_steps`` of gradient descent through the
+        model's own FK (0: the decoder alone). The paper's planar model answers its primary
+        EE's position in one shot (no descent, no orientation)."""
+        if not 1 <= k <= self.hypotheses:
+            raise InputError(
+                f"{self.path} answers {self.hypotheses} IK hypothes"
+                f"{'is' if self.hypotheses == 1 else 'es'} per target, asked for k={k}; "
+                "ask for 1 <= k <= that, or train a run with more --ik-hypotheses"
+            )
         if not self.spatial:
             if rotation is not None:
                 raise InputError(
                     f"{self.path} is a planar run: its IK solves the primary EE's position; "
                     "pass rotation=None, or use a spatial run"
                 )
-            return self._planar_ik(table, structure, position[:, 0, :2].float(), width)
+            return self._planar_ik(table, structure, position[:, 0, :2].float(), width)[:, None]
+        out = torch.zeros(structure.numel(), k, width)
+        for rows, poses, targets, hypotheses, fk in self._hypotheses(
+            table, structure, position, rotation, width
+        ):
+            q = hypotheses[:, :k].clone()
+            if descent_steps:
+                q[:, 0] = _descend(fk, poses, q[:, 0], targets, descent_steps)
+            out[rows] = q.cpu()
+        return out
+
+    def _hypotheses(
+        self,
+        table: StructureTable,
+        structure: Tensor,
+        position: Tensor,
+        rotation: Tensor | None,
+        width: int,
+    ) -> Iterator[
+        tuple[slice, TreeBatch, EETargets, Tensor, Callable[[TreeBatch], tuple[Tensor, Tensor]]]
+    ]:
+        """Per chunk: rows, the structure batch, its EE targets, every IK hypothesis's joint
+        positions (B, H, width) ordered by the model's scores (best first), and the
+        learned FK of those trees (for the descent)."""
         model = self._spatial_model()
-        out = torch.zeros(structure.numel(), width)
         for rows, z_s, nodes, inverse, structures in self._spatial_chunks(table, structure):
             poses = table.batch(structure[rows], "structure_spatial").to(self.device)
             graph, rank = poses.flat.ee_graph.cpu(), poses.flat.ee_rank.cpu()
@@ -210,21 +248,22 @@ class LoadedRun:
             )
             has = torch.full((graph.numel(),), rotation is not None)
             targets = EETargets(position[local, rank].float(), rot.float(), has).to(self.device)
-            features = model.inverse_kinematics(z_s, targets, poses)
-            q = poses.joint_angles(features_to_angles(features, "pose_spatial", poses), width)
-            if descent_steps:
-                node_map = structures.root[inverse.to(self.device)][poses.graph] + poses.local
-                fk = partial(model.forward_kinematics, z_s, nodes, node_map)
-                q = _descend(fk, poses, q, targets, descent_steps)
-            out[rows] = q.cpu()
-        return out
+            features, scores = model.inverse_kinematics(z_s, targets, poses)
+            node_q = features_to_angles(features, "pose_spatial", poses)  # (H, N)
+            q = torch.stack([poses.joint_angles(h, width) for h in node_q], 1)
+            if scores is not None:
+                order = scores.argsort(-1, descending=True)
+                q = q.gather(1, order[..., None].expand_as(q))
+            node_map = structures.root[inverse.to(self.device)][poses.graph] + poses.local
+            yield rows, poses, targets, q, partial(model.forward_kinematics, z_s, nodes, node_map)
 
     # ------------------------------------------------------------------ on robots
     @staticmethod
     def _table(robots: Sequence[KinematicTree]) -> tuple[StructureTable, Tensor]:
         if not robots:
             raise InputError("expected at least one robot")
-        return StructureTable(list(robots)), torch.arange(len(robots))
+        trees, index = _unique(robots)
+        return StructureTable(trees), index
 
     def embed_structure(self, robots: Sequence[KinematicTree]) -> Tensor:
         """(R, D) structure embeddings."""
@@ -273,27 +312,63 @@ class LoadedRun:
         refine: bool = True,
         settings: IKSettings | None = None,
         descent_steps: int = DESCENT_STEPS,
+        init: str = INIT,
     ) -> IKResult:
         """The model's IK (see :meth:`inverse_kinematics`) with its residuals measured by
         exact FK: joint positions (R, J), residual (R,) m, angle_residual (R,) rad,
-        iterations (R,) of the refining LM (0 unrefined)."""
+        iterations (R,) of the refining LM (0 unrefined).
+
+        ``init="model"`` seeds the refinement with every hypothesis of the model (the top
+        one moved by the descent; each seed competes with the solver's random candidates
+        on the task error); ``"random"`` skips the model: the exact solver from random
+        starts alone (``refine`` must be on)."""
+        check_choice("IK init", init, IK_INITS)
         table, index = self._table(robots)
-        width, count = max(r.n_joints for r in robots), len(robots)
-        ees = self.ee_slots(robots)
-        # Targets stay in double precision for the exact refinement: a target rounded
-        # to float32 is out of reach to 1e-8 for a robot without spare DOF.
+        position, rotation = self._targets(robots, position, rotation)
+        width = max(r.n_joints for r in robots)
+        seed = None
+        if init == "model":
+            seed = self.ik_table(
+                table, index, position, rotation, width, descent_steps, self.hypotheses
+            )
+        elif not refine:
+            raise InputError("init='random' has no answer to give unrefined: pass refine=True")
+        return refine_ik(robots, seed, position, rotation, refine, settings or IKSettings())
+
+    def sample_ik(
+        self,
+        robots: Sequence[KinematicTree],
+        position: Tensor,
+        rotation: Tensor | None = None,
+        k: int = 1,
+    ) -> Tensor:
+        """(R, k, J) joint positions, zero-padded, in each robot's joint order: the
+        model's ``k`` best-scored IK hypotheses for the targets of :meth:`inverse_kinematics`
+        (one batched pass; no descent, no exact refinement; angles in (-π, π], strokes as
+        decoded, so a sample may lie outside the limits). ``k`` is at most
+        :attr:`hypotheses`."""
+        table, index = self._table(robots)
+        position, rotation = self._targets(robots, position, rotation)
+        width = max(r.n_joints for r in robots)
+        return self.ik_table(table, index, position, rotation, width, 0, k)
+
+    def _targets(
+        self, robots: Sequence[KinematicTree], position: Tensor, rotation: Tensor | None
+    ) -> tuple[Tensor, Tensor | None]:
+        """Targets checked and shaped: (R, K, 3), (R, K, 3, 3) or None, double precision
+        (kept for the exact refinement: a target rounded to float32 is out of reach to
+        1e-8 for a robot without spare DOF)."""
+        count, ees = len(robots), self.ee_slots(robots)
         position = _rows("EE targets", position, count, 3 * ees, True, torch.float64)
-        position = position.view(count, ees, 3)
         if rotation is not None:
             rotation = _rows("EE rotations", rotation, count, 9 * ees, True, torch.float64)
             rotation = rotation.view(count, ees, 3, 3)
-        seed = self.ik_table(table, index, position, rotation, width, descent_steps)
-        return refine_ik(robots, seed, position, rotation, refine, settings or IKSettings())
+        return position.view(count, ees, 3), rotation
 
 
 def refine_ik(
     robots: Sequence[KinematicTree],
-    seed: Tensor,
+    seed: Tensor | None,
     position: Tensor,
     rotation: Tensor | None,
     refine: bool,
@@ -301,11 +376,13 @@ def refine_ik(
 ) -> IKResult:
     """Exact residuals of joint positions ``seed`` (R, J), and with ``refine`` the native
     LM's refinement from them (one batch per topology; random restarts where a seed stalls).
+    Seeds (R, S, J) give S candidate starts per target (unrefined: the first is the answer);
+    ``None`` refines from random starts alone.
 
     Shapes: position (R, K, 3), rotation (R, K, 3, 3) or None, padded past each robot's EEs.
     """
     count = len(robots)
-    out = seed.double().clone()
+    out = torch.zeros(count, max(r.n_joints for r in robots), dtype=torch.float64)
     residual, angle = (
         torch.zeros(count, dtype=torch.float64),
         torch.zeros(count, dtype=torch.float64),
@@ -313,7 +390,8 @@ def refine_ik(
     iterations = torch.zeros(count, dtype=torch.long)
     generator = torch.Generator().manual_seed(REFINE_SEED)
     for members in group_trees(robots):
-        group = TreeGroup.from_trees([robots[i] for i in members])
+        trees, robot = _unique([robots[i] for i in members])
+        group = TreeGroup.from_trees(trees)
         rows = torch.as_tensor(members)
         # Every EE of a spatial run; a planar run targets the primary EE only (K = 1).
         k, j = min(group.end_effectors.numel(), position.shape[1]), group.n_joints
@@ -322,16 +400,31 @@ def refine_ik(
             group.end_effectors[:k],
             None if rotation is None else rotation[rows, :k].double(),
         )
-        robot = torch.arange(len(members))
-        lower = group.lower[:, group.joint_nodes][robot]
-        upper = group.upper[:, group.joint_nodes][robot]
-        start = torch.minimum(torch.maximum(seed[rows, :j].double(), lower), upper)
+        start = None
+        if seed is not None:
+            lower = group.lower[:, group.joint_nodes][robot]
+            upper = group.upper[:, group.joint_nodes][robot]
+            if seed.ndim == 3:
+                lower, upper = lower[:, None], upper[:, None]
+            start = torch.minimum(torch.maximum(seed[rows, ..., :j].double(), lower), upper)
         if refine:
             result = solve_ik(group, robot, targets, generator, settings, seed=start)
             start, iterations[rows] = result.joint_positions, result.iterations
+        elif start is not None and start.ndim == 3:
+            start = start[:, 0]
+        assert start is not None
         out[rows, :j] = start
         residual[rows], angle[rows] = residuals(group, robot, start, targets)
     return IKResult(out, residual, angle, iterations)
+
+
+def _unique(robots: Sequence[KinematicTree]) -> tuple[list[KinematicTree], Tensor]:
+    """The distinct robot objects of ``robots`` in first-seen order, and each entry's index
+    among them (R,): a robot given for many targets is flattened and embedded once."""
+    first: dict[int, int] = {}
+    index = [first.setdefault(id(robot), len(first)) for robot in robots]
+    trees = list({id(robot): robot for robot in robots}.values())
+    return trees, torch.as_tensor(index)
 
 
 def _descend(

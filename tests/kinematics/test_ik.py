@@ -127,6 +127,13 @@ def test_learned_seeds_are_refined_and_an_exact_seed_takes_no_step():
     assert near.solved(IKSettings()).all() and near.iterations.double().mean() < 10
     with pytest.raises(ValueError, match="seeds of shape"):
         solve_ik(group, robot, targets, torch.Generator(), seed=truth[:, :3])
+    # Several seeds per target: the exact one wins wherever it is among them.
+    others = random_joint_positions(group, robot.repeat(3), torch.Generator().manual_seed(9))
+    seeds = others.view(3, 32, -1).transpose(0, 1).clone()
+    where = torch.arange(32) % 3
+    seeds[torch.arange(32), where] = truth
+    many = solve_ik(group, robot, targets, torch.Generator(), seed=seeds)
+    assert torch.all(many.iterations == 0) and torch.equal(many.joint_positions, truth)
 
 
 def test_pybullet_backend_same_interface():

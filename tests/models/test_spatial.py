@@ -10,6 +10,7 @@ from robot_embed.kinematics.fk import batch_first, compose
 from robot_embed.kinematics.table import flat_forward_kinematics
 from robot_embed.models.spatial import (
     SpatialMultiTaskModel,
+    _winners,
     columns6,
     joint_transforms,
     relative_frames,
@@ -74,12 +75,12 @@ def test_rotation_from_6d_is_a_rotation_and_inverts_columns6():
     assert torch.allclose(rotation_from_6d(columns6(r)), r)
 
 
-@pytest.mark.parametrize("kind", ["tree", "mlp"])
-def test_every_parameter_learns_from_the_multitask_loss(spatial_dataset, kind):
+@pytest.mark.parametrize(("kind", "hypotheses"), [("tree", 1), ("tree", 4), ("mlp", 1)])
+def test_every_parameter_learns_from_the_multitask_loss(spatial_dataset, kind, hypotheses):
     """No weight is left without a gradient (DDP runs without find_unused_parameters)."""
     config = spatial_config(spatial_dataset, kind)
     data = load_dataset(spatial_dataset)
-    model = SpatialMultiTaskModel(config.structure, config.pose, (1.0, 1.0), "both", 4)
+    model = SpatialMultiTaskModel(config.structure, config.pose, (1.0, 1.0), "both", 4, hypotheses)
     samples = Samples(config, data, StructureTable(data.trees))
     loss, metrics = model(*samples.inputs(samples.train[:64], 0, torch.device("cpu")))
     loss.backward()
@@ -105,3 +106,25 @@ def test_the_mlp_refuses_robots_with_more_end_effectors_than_slots(spatial_datas
 def test_spatial_model_needs_spatial_features():
     with pytest.raises(InputError, match="spatial features"):
         SpatialMultiTaskModel(EncoderConfig(), EncoderConfig(target="pose"), (1.0, 1.0), "both")
+
+
+def test_the_winner_of_each_tree_is_its_nearest_hypothesis(spatial_dataset):
+    """Winner-take-all picks, per tree, the hypothesis of least summed joint error, and
+    only joint nodes count."""
+    data = load_dataset(spatial_dataset)
+    batch = StructureTable(data.trees).batch(torch.tensor([0, 1]), "structure_spatial")
+    joints = batch.flat.joint_column >= 0
+    difference = torch.ones(3, batch.num_nodes)
+    first = batch.flat.graph == 0
+    difference[2, first & joints] = 0.0  # tree 0: hypothesis 2 is exact
+    difference[1, ~first & joints] = 0.5  # tree 1: hypothesis 1 is nearer
+    difference[0, ~joints] = -100.0  # fixed nodes do not count
+    assert _winners(difference, batch, joints).tolist() == [2, 1]
+
+
+def test_hypotheses_need_a_tree_model(spatial_dataset):
+    config = spatial_config(spatial_dataset, "mlp")
+    with pytest.raises(InputError, match="tree model"):
+        SpatialMultiTaskModel(config.structure, config.pose, (1.0, 1.0), "both", 4, 8)
+    with pytest.raises(InputError, match="spatial tree model"):
+        spatial_config(spatial_dataset, "mlp", ik_hypotheses=8)

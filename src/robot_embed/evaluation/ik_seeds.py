@@ -1,24 +1,29 @@
 """Exact IK from learned seeds against random seeds: the same targets, the same solver.
 
 A learned IK earns its keep as a warm start (cuRobo and PyRoki refine seeds to exact
-solutions): here the native LM refines either the model's answer or random poses to
+solutions): here the native LM refines either the model's answers or random poses to
 1e-6 m and 1e-6 rad, and we count what each start costs: the share solved, LM iterations
 per target (restarts included), and the wall time with the network's forward pass. Both
 draw their random candidates from the refinement's stream (:data:`REFINE_SEED`), and the
 targets from a stream of their own, so that no candidate is a target's own pose.
+
+Random starts also run with :data:`RESTART_LADDER` restarts, which buys success with time:
+each model start is compared with the best random success within its own wall time
+(``random_at_equal_time``), and random starts report their best success over the ladder
+and what it cost (``best_solved``, ``best_seconds``).
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import torch
 
 from robot_embed.kinematics.fk import TreeGroup
-from robot_embed.kinematics.ik import solve_ik
 from robot_embed.kinematics.ik_setup import IKSettings, IKTargets, random_joint_positions
 from robot_embed.robots.tree import KinematicTree
-from robot_embed.runs import DESCENT_STEPS, REFINE_SEED, LoadedRun
+from robot_embed.runs import DESCENT_STEPS, LoadedRun
 from robot_embed.seeds import mixed_seed
 
 #: The starts compared: random poses, the IK decoder's answer, and that answer after the
@@ -26,6 +31,8 @@ from robot_embed.seeds import mixed_seed
 STARTS = ("random", "decoder", "learned")
 #: Tag of the targets' random stream.
 _TARGET_STREAM = 0x1C
+#: Restarts of the random-start solver, from cheapest to most successful.
+RESTART_LADDER = (0, 1, 2, 4, 6, 12, 24)
 
 
 def reachable_targets(tree: KinematicTree, count: int, seed: int) -> tuple[TreeGroup, IKTargets]:
@@ -44,19 +51,31 @@ def compare_seeds(
 ) -> dict[str, dict[str, float]]:
     """{"random": ..., "decoder": ..., "learned": ...}: solved share, mean LM iterations
     and seconds for ``count`` full-pose targets of ``tree``, from random starts, from the
-    IK decoder's answer, and from it after the descent through the learned FK."""
-    group, targets = reachable_targets(tree, count, seed)
-    robot = torch.zeros(count, dtype=torch.long)
-    start = time.perf_counter()
-    generator = torch.Generator().manual_seed(REFINE_SEED)
-    result = solve_ik(group, robot, targets, generator, settings)
-    out = {"random": _summary(result, settings, time.perf_counter() - start)}
-    for name, steps in (("decoder", 0), ("learned", DESCENT_STEPS)):
+    IK decoder's answers (every hypothesis of a mixture), and from them with the top one
+    moved by the descent through the learned FK; see the module docstring for the rest."""
+    _, targets = reachable_targets(tree, count, seed)
+    robots = [tree] * count
+
+    def timed(init: str, steps: int, restarts: int) -> dict[str, float]:
         start = time.perf_counter()
-        learned = run.solve(
-            [tree] * count, targets.position, targets.rotation, True, settings, steps
+        result = run.solve(
+            robots,
+            targets.position,
+            targets.rotation,
+            settings=replace(settings, restarts=restarts),
+            descent_steps=steps,
+            init=init,
         )
-        out[name] = _summary(learned, settings, time.perf_counter() - start)
+        return _summary(result, settings, time.perf_counter() - start)
+
+    ladder = {r: timed("random", 0, r) for r in sorted({*RESTART_LADDER, settings.restarts})}
+    best = max(ladder.values(), key=lambda r: (r["solved"], -r["seconds"]))
+    default = ladder[settings.restarts]
+    out = {"random": {**default, "best_solved": best["solved"], "best_seconds": best["seconds"]}}
+    for name, steps in (("decoder", 0), ("learned", DESCENT_STEPS)):
+        entry = timed("model", steps, settings.restarts)
+        within = [r["solved"] for r in ladder.values() if r["seconds"] <= entry["seconds"]]
+        out[name] = {**entry, "random_at_equal_time": max(within, default=0.0)}
     return out
 
 

@@ -159,7 +159,7 @@ def _ik_errors(
     run's IK for the EE poses ``true_p`` (B, K, 3), ``true_r`` (B, K, 3, 3) (``None``:
     positions only, orientation errors NaN), measured by exact FK (0 past a robot's EEs)."""
     rotation = None if true_r is None else true_r.float()
-    predicted = run.ik_table(table, structure, true_p.float(), rotation, width, descent_steps)
+    predicted = run.ik_table(table, structure, true_p.float(), rotation, width, descent_steps)[:, 0]
     reached_p = true_p.clone()
     reached_r = None if true_r is None else true_r.clone()
     for rows in _chunks(structure.numel()):

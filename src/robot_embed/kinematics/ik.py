@@ -48,15 +48,20 @@ def solve_ik(
     Shapes:
         robot: (B,) index into ``group.trees``; targets: (B, 2) metres (planar, primary EE)
             or :class:`IKTargets`; seed: optional (B, J) starting joint positions (learned
-            seeds), used where their task error is below the best random candidate's;
-            random starts otherwise, and for every restart.
+            seeds), or (B, S, J) for S candidates per sample, used where their task error
+            is below the best random candidate's; random starts otherwise, and for every
+            restart.
         returns :class:`IKResult`: joint positions (B, J), residuals (B,).
     """
     settings = settings or IKSettings()
     check_choice("IK backend", backend, BACKENDS)
-    if seed is not None and seed.shape != (robot.shape[0], group.n_joints):
+    count, width = robot.shape[0], group.n_joints
+    if seed is not None and (
+        seed.ndim not in (2, 3) or (seed.shape[0], seed.shape[-1]) != (count, width)
+    ):
         raise InputError(
-            f"expected seeds of shape ({robot.shape[0]}, {group.n_joints}), got {tuple(seed.shape)}"
+            f"expected seeds of shape ({count}, {width}) or ({count}, S, {width}), "
+            f"got {tuple(seed.shape)}"
         )
     planar = isinstance(targets, Tensor)
     if planar:

@@ -308,10 +308,16 @@ class SpatialSolver:
         count = robot.shape[0]
         candidates = max(CANDIDATES, min(64, _FULL_BATCH // max(count, 1)))
         many = random_joint_positions(self.group, robot.repeat(candidates), generator)
-        wide = s.keep(torch.arange(count).repeat(candidates))
-        cost = self.evaluate(wide, many.T.contiguous())[-1].view(candidates, count)
-        pick = cost.argmin(0) * count + torch.arange(count)
-        return many[pick].T.contiguous()
+        return self.best_of(s, many.view(candidates, count, -1))
+
+    def best_of(self, s: _Samples, candidates: Tensor) -> Tensor:
+        """(J, B) each sample's candidate of least task error among ``candidates``
+        (C, B, J), projected into the limits."""
+        c, count, _ = candidates.shape
+        wide = s.keep(torch.arange(count).repeat(c))
+        q = self.project(wide, candidates.flatten(0, 1).T.to(self.group.dtype).contiguous())
+        cost = self.evaluate(wide, q)[-1].view(c, count)
+        return q[:, cost.argmin(0) * count + torch.arange(count)].contiguous()
 
     def iterate(self, s: _Samples, state: _State) -> _State:
         """One LM iteration of every sample."""
@@ -403,14 +409,32 @@ def solve_spatial(
     seed: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """(joint positions (B, J), position error (B,), angle error (B,), iterations (B,)):
-    LM from the best of several random starts by the task error, or from ``seed`` where it
-    is closer, with up to ``settings.restarts`` random restarts of the samples that stall."""
+    LM from the best of several random starts by the task error, or from a seed where one
+    is closer (``seed``: (B, J), or (B, S, J) for S seeds per sample), with up to
+    ``settings.restarts`` random restarts of the samples that stall."""
     solver = SpatialSolver(group, targets, settings)
     samples = solver.samples(robot, targets)
     start = solver.random_start(samples, robot, generator)
-    if seed is not None:  # a seed competes with the random candidates on the task error
-        seed = solver.project(samples, seed.to(group.dtype).T.contiguous())
-        closer = solver.evaluate(samples, seed)[-1] <= solver.evaluate(samples, start)[-1]
-        start = torch.where(closer, seed, start)
+    if seed is not None:  # seeds compete with the random candidates on the task error
+        seeds = seed.view(robot.shape[0], -1, group.n_joints).transpose(0, 1)
+        start = solver.best_of(samples, torch.cat([seeds.to(start.dtype), start.T[None]]))
     q, pos, ang, iterations = solver.solve(samples, start, generator, robot)
+    return q.T.contiguous(), pos, ang, iterations
+
+
+def solve_from(
+    group: TreeGroup,
+    robot: Tensor,
+    targets: IKTargets,
+    start: Tensor,
+    settings: IKSettings,
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """:func:`solve_spatial`'s outputs for LM from exactly ``start`` (B, J) (projected into
+    the limits; no random candidates compete with it; set ``settings.restarts`` to 0 for
+    no restarts either): where each start leads, as when counting distinct solutions."""
+    solver = SpatialSolver(group, targets, settings)
+    samples = solver.samples(robot, targets)
+    q = solver.project(samples, start.to(group.dtype).T.contiguous())
+    generator = torch.Generator().manual_seed(0)  # for restarts only
+    q, pos, ang, iterations = solver.solve(samples, q, generator, robot)
     return q.T.contiguous(), pos, ang, iterations

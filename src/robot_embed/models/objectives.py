@@ -74,16 +74,17 @@ def fb_objective(
 
 
 def features_to_angles(features: Tensor, target: str, batch: TreeBatch | None = None) -> Tensor:
-    """Decoded pose features (N, F) → joint positions (N,): radians (the turn of revolute
-    and continuous joints), metres (the stroke of prismatic ones, spatial features)."""
+    """Decoded pose features (..., N, F) → joint positions (..., N): radians (the turn of
+    revolute and continuous joints), metres (the stroke of prismatic ones, spatial
+    features). Leading axes are hypotheses of the same nodes."""
     if target == "pose":
-        return torch.atan2(features[:, 0], features[:, 1])
+        return torch.atan2(features[..., 0], features[..., 1])
     if target == "pose_spatial":
         if batch is None:
             raise ValueError("spatial pose features need their batch to tell turns from slides")
-        turn = torch.atan2(features[:, 0], features[:, 1])
-        return torch.where(batch.flat.slides, features[:, 2], turn)
-    return features[:, 0]
+        turn = torch.atan2(features[..., 0], features[..., 1])
+        return torch.where(batch.flat.slides, features[..., 2], turn)
+    return features[..., 0]
 
 
 def batch_end_effector(batch: TreeBatch, node_angles: Tensor) -> Tensor:

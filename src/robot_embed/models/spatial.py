@@ -14,6 +14,17 @@ the pose decoder turns into joint positions; it is also pulled toward the pose e
 embedding of the true pose. The MLP baseline reads zero-padded node features and EE slots
 instead.
 
+A target of an arm has several solutions, and one deterministic answer trained on the
+poses that produced the targets averages them. With ``hypotheses`` H > 1 the tree model's
+decoder answers H joint configurations at once (one message-passing pass; a readout of H
+configurations per node) and a head scores them: a mixture trained with a relaxed
+winner-take-all loss (the hypothesis nearest the true pose takes the loss, so that each
+covers one of its modes) and a cross-entropy on which one won. We chose it over a
+conditional flow or a noise-conditioned decoder because it costs one decoder pass at
+training and at inference (a flow needs its invertible stack, a noise-conditioned decoder
+one pass per draw), and because its scores give the one-shot answer (the top one) and an
+order for seeding the exact solver.
+
 Every EE has a target position; its orientation is optional (training hides it on half
 the samples, so the model takes either).
 """
@@ -39,6 +50,11 @@ _IDENTITY6 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
 _JOINT = 12
 #: Weight of IK's pose-embedding term beside its angle and EE terms.
 LATENT_WEIGHT = 0.1
+#: Relaxed winner-take-all (Rupprecht et al. 2017): the share of the IK loss spread over
+#: every hypothesis, so that none is left untrained; the winner takes the rest.
+RELAXATION = 0.05
+#: Weight of the cross-entropy that teaches the hypothesis scores which one wins.
+SCORE_WEIGHT = 0.1
 
 
 def skew(v: Tensor) -> Tensor:
@@ -97,6 +113,16 @@ def _pose_mae(position: Tensor, rotation: Tensor, true_p: Tensor, true_r: Tensor
     return (position - true_p).abs().mean() + (columns6(rotation) - columns6(true_r)).abs().mean()
 
 
+def _winners(difference: Tensor, batch: TreeBatch, joints: Tensor) -> Tensor:
+    """(B,) each tree's hypothesis nearest its true pose, by the summed joint errors
+    ``difference`` (H, N) over the ``joints`` (N,) mask."""
+    if difference.shape[0] == 1:
+        return difference.new_zeros(batch.num_graphs, dtype=torch.long)
+    per_tree = difference.new_zeros((difference.shape[0], batch.num_graphs))
+    per_tree.index_add_(1, batch.flat.graph[joints], difference[:, joints])
+    return per_tree.argmin(0)
+
+
 class EETargets:
     """Every EE of a batch with its target, flat: rows follow ``flat.ee`` (trees in order,
     EEs in pre-order). Shapes: position (E, 3); rotation (E, 3, 3); has_rotation (E,)."""
@@ -129,6 +155,7 @@ class SpatialMultiTaskModel(nn.Module):
         weights: tuple[float, float],
         ik_loss: str,
         max_end_effectors: int = 1,
+        hypotheses: int = 1,
     ) -> None:
         super().__init__()
         if structure.features != "spatial" or pose.features != "spatial":
@@ -136,6 +163,9 @@ class SpatialMultiTaskModel(nn.Module):
         self.structure_config, self.pose_config = structure, pose
         self.weights, self.ik_loss, self.max_ee = weights, ik_loss, max_end_effectors
         self.tree = structure.kind == "tree"
+        if hypotheses > 1 and not self.tree:
+            raise InputError("IK hypotheses need a tree model; the MLP baseline answers one")
+        self.hypotheses = hypotheses
         d_s, d_p = structure.embedding_dim, pose.embedding_dim
         width = max(structure.hidden_dim, pose.hidden_dim)
         self.structure_encoder = build_encoder(structure)
@@ -146,7 +176,15 @@ class SpatialMultiTaskModel(nn.Module):
             self.target_encoder = TreeEncoder(structure, n_struct + TARGET_FEATURES)
             # The decoder reads each node's structure features and its state in the target
             # encoder (the targets laid on the EEs, spread through the tree).
-            self.pose_decoder = build_decoder(pose, context=n_struct + structure.hidden_dim)
+            context = n_struct + structure.hidden_dim
+            if hypotheses == 1:
+                self.pose_decoder = build_decoder(pose, context=context)
+            else:  # each node's state, then a nonlinear readout of H configurations
+                self.pose_decoder = build_decoder(pose, 2 * pose.hidden_dim, context)
+                self.hypothesis_readout = nn.Sequential(
+                    nn.SiLU(), nn.Linear(2 * pose.hidden_dim, hypotheses * pose.n_features)
+                )
+                self.hypothesis_score = mlp([d_p, width, hypotheses])
             # The tree's FK reads joint positions directly, so nothing here trains the pose
             # encoder: it stays as pretrained, and IK's embedding is pulled toward it.
             self.pose_encoder.requires_grad_(False)
@@ -219,15 +257,18 @@ class SpatialMultiTaskModel(nn.Module):
 
     def inverse_kinematics(
         self, z_structure: Tensor, targets: EETargets, pose_batch: TreeBatch
-    ) -> Tensor:
-        """Predicted pose features (N, F_p) that put every EE of ``pose_batch`` on its target
-        (the pose batch gives the trees; its own features are not read)."""
-        return self._inverse(z_structure, targets, pose_batch)[0]
+    ) -> tuple[Tensor, Tensor | None]:
+        """Predicted pose features (H, N, F_p) of every hypothesis that put the EEs of
+        ``pose_batch`` on their targets (the pose batch gives the trees; its own features
+        are not read), and their scores (B, H) (None for a one-shot model, H = 1)."""
+        features, _, scores = self._inverse(z_structure, targets, pose_batch)
+        return features, scores
 
     def _inverse(
         self, z_structure: Tensor, targets: EETargets, pose_batch: TreeBatch
-    ) -> tuple[Tensor, Tensor]:
-        """(pose features (N, F_p), the pose embedding they decode from (B, D_p))."""
+    ) -> tuple[Tensor, Tensor, Tensor | None]:
+        """(pose features (H, N, F_p), the pose embedding they decode from (B, D_p), the
+        hypotheses' scores (B, H) or None)."""
         self._check_slots(pose_batch)
         flat = pose_batch.flat
         structure_x = spatial_structure_features(flat, z_structure.dtype)
@@ -239,12 +280,16 @@ class SpatialMultiTaskModel(nn.Module):
             )
             z_pose = self.ik_head(torch.cat([z_structure, z_target], -1))
             context = torch.cat([structure_x, states], -1)
-            return self.pose_decoder(z_pose, pose_batch, context), z_pose
+            features = self.pose_decoder(z_pose, pose_batch, context)
+            if self.hypotheses == 1:
+                return features[None], z_pose, None
+            features = self.hypothesis_readout(features).unflatten(-1, (self.hypotheses, -1))
+            return features.transpose(0, 1), z_pose, self.hypothesis_score(z_pose)
         slots = structure_x.new_zeros((pose_batch.num_graphs, self.max_ee, TARGET_FEATURES))
         slots[flat.ee_graph, pose_batch.flat.ee_rank] = targets.features().to(slots.dtype)
         z_target = self.target_encoder(slots.flatten(1))
         z_pose = self.ik_head(torch.cat([z_structure, z_target], -1))
-        return self.pose_decoder(z_pose, pose_batch), z_pose
+        return self.pose_decoder(z_pose, pose_batch)[None], z_pose, None
 
     # ------------------------------------------------------------------ objective
     def forward(
@@ -281,16 +326,22 @@ class SpatialMultiTaskModel(nn.Module):
         fk_rot = (columns6(fk_rotation) - columns6(targets.rotation)).abs().mean()
         if not self.tree:
             fk_loss = fk_pos + fk_rot
-        features, z_predicted = self._inverse(z_structure, targets, pose_batch)
+        features, z_predicted, scores = self._inverse(z_structure, targets, pose_batch)
         # IK predicts the pose embedding that the pose encoder gives the true pose (the
         # paper's IK in embedding space); the MLP baseline's pose encoder trains on it too,
         # the tree model's stays as pretrained (frozen above).
         latent = (z_predicted - self.pose_encoder(pose_batch)).abs().mean()
-        predicted = features_to_angles(features, "pose_spatial", pose_batch)
+        hypotheses = features_to_angles(features, "pose_spatial", pose_batch)  # (H, N)
         difference = torch.where(
-            flat.rotates, wrap_angle(predicted - true_positions), predicted - true_positions
-        )
-        ik_angles = difference[joints].abs().mean()
+            flat.rotates, wrap_angle(hypotheses - true_positions), hypotheses - true_positions
+        ).abs()
+        winner = _winners(difference, pose_batch, joints)
+        nodes = torch.arange(flat.graph.numel(), device=winner.device)
+        predicted = hypotheses[winner[flat.graph], nodes]
+        ik_angles = difference[winner[flat.graph], nodes][joints].mean()
+        angles = ik_angles
+        if scores is not None:  # the relaxed winner-take-all, and which one won
+            angles = (1.0 - RELAXATION) * ik_angles + RELAXATION * difference[:, joints].mean()
         with torch.set_grad_enabled(torch.is_grad_enabled() and self.ik_loss != "angles"):
             q = torch.where(joints, predicted, torch.zeros_like(predicted))
             reached = flat_forward_kinematics(flat, q)
@@ -298,9 +349,9 @@ class SpatialMultiTaskModel(nn.Module):
             miss = (columns6(reached.rotation[flat.ee]) - columns6(targets.rotation)).abs().mean(-1)
             weight = targets.has_rotation.to(miss.dtype)
             ik_rot = (miss * weight).sum() / weight.sum().clamp(min=1)
-        ik = {"angles": ik_angles, "ee": ik_ee + ik_rot, "both": ik_angles + ik_ee + ik_rot}[
-            self.ik_loss
-        ]
+        ik = {"angles": angles, "ee": ik_ee + ik_rot, "both": angles + ik_ee + ik_rot}[self.ik_loss]
+        if scores is not None:
+            ik = ik + SCORE_WEIGHT * nn.functional.cross_entropy(scores, winner)
         w_fk, w_ik = self.weights
         loss = w_fk * fk_loss + w_ik * (ik + LATENT_WEIGHT * latent)
         return loss, {

@@ -58,7 +58,12 @@ def build_model(config: RunConfig) -> nn.Module:
     weights = (config.w_fk, config.w_ik)
     if config.structure.features == "spatial":
         return SpatialMultiTaskModel(
-            config.structure, config.pose, weights, config.ik_loss, config.max_end_effectors
+            config.structure,
+            config.pose,
+            weights,
+            config.ik_loss,
+            config.max_end_effectors,
+            config.ik_hypotheses,
         )
     return MultiTaskModel(config.structure, config.pose, weights, config.ik_loss)
 
@@ -94,7 +99,7 @@ def load_pretrained(model: nn.Module, config: RunConfig) -> None:
     if config.init_run is not None:
         trained = read_run_config(config.init_run)
         mine, theirs = config.settings(), trained.settings()
-        same = ("stage", "structure", "pose", "max_end_effectors")
+        same = ("stage", "structure", "pose", "max_end_effectors", "ik_hypotheses")
         if trained.stage != "train" or any(mine[k] != theirs[k] for k in same):
             raise InputError(
                 f"--init {config.init_run} is not a `robot-embed train` run of this architecture; "
