@@ -31,10 +31,9 @@ import torch
 
 from robot_embed.evaluation.ik_samples import score_samples
 from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds
-from robot_embed.kinematics.ik_setup import IKSettings
 from robot_embed.pretrained import default_run
 from robot_embed.reproduce_spatial import judged_robots
-from robot_embed.runs import load_run
+from robot_embed.runs import SOLVE_SETTINGS, load_run
 
 
 def main() -> None:
@@ -51,7 +50,7 @@ def main() -> None:
     torch.set_num_threads(1)
     run = load_run(args.run or default_run(), "cpu")
     robots = judged_robots(args.data, {"arm": 4})
-    settings = IKSettings()
+    settings = SOLVE_SETTINGS
     results: dict[str, dict] = {"seeds": {}, "samples": {}}
     if run.hypotheses > 1:
         print(

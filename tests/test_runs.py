@@ -116,5 +116,8 @@ def test_bad_ik_targets_are_one_clear_error(runs, targets):
 def test_planar_run_refuses_an_orientation_it_cannot_solve(runs):
     with pytest.raises(ValueError, match="primary EE's position"):
         load_run(runs / "tree").solve(
-            [reacher([0.2, 0.2])], torch.zeros(1, 1, 3), torch.eye(3).expand(1, 1, 3, 3)
+            [reacher([0.2, 0.2])],
+            torch.zeros(1, 1, 3),
+            torch.eye(3).expand(1, 1, 3, 3),
+            init="model",
         )

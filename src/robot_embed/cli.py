@@ -388,6 +388,7 @@ def _loaded(run: Path | None) -> Any:
     help="A spatial `train` run [default: the shipped one].",
 )
 @_option(IKConfig, "init")
+@_option(IKConfig, "restarts")
 @_option(IKConfig, "descent_steps")
 @click.option("--json", "as_json", is_flag=True, help="One JSON object per target, one per line.")
 def ik_command(
@@ -397,11 +398,14 @@ def ik_command(
     ee: tuple[str, ...],
     run_dir: Path | None,
     init: str,
+    restarts: int,
     descent_steps: int,
     as_json: bool,
 ) -> None:
-    """Solve IK for a robot's URDF: the learned IK seeds the exact LM solver, which refines
-    every answer to 1e-6 m (and 1e-6 rad where an orientation is given)."""
+    """Solve IK for a robot's URDF: the exact LM solver, from random starts or seeded by
+    the learned IK (--init model), refines every answer to 1e-6 m (and 1e-6 rad where an
+    orientation is given)."""
+    from robot_embed.kinematics.ik_setup import IKSettings
     from robot_embed.kinematics.targets import parse_target, read_targets, target_tensors
 
     robot = _read_robot(urdf, ee)
@@ -420,9 +424,8 @@ def ik_command(
             )
     position, rotation = target_tensors(rows)
     run = _loaded(run_dir)
-    result = run.solve(
-        [robot] * len(rows), position, rotation, descent_steps=descent_steps, init=init
-    )
+    settings = IKSettings(restarts=restarts)
+    result = run.solve([robot] * len(rows), position, rotation, True, settings, descent_steps, init)
     names = robot.dof_names
     for k in range(len(rows)):
         values = dict(

@@ -751,14 +751,25 @@ MAX_DESIGN_DOF = 12
 
 @dataclass(frozen=True)
 class IKConfig:
-    """How learned IK starts the exact refinement (`robot-embed ik`, `LoadedRun.solve`)."""
+    """How IK of a robot is solved (`robot-embed ik`, `LoadedRun.solve`): where the exact
+    refinement starts and how often it restarts."""
 
     init: str = spec_field(
-        "model",
+        "random",
         Spec(
-            "Start the exact LM from the model's answers (every IK hypothesis of the run, "
-            "each competing with the solver's random candidates), or from random poses alone.",
+            "Start the exact LM from random poses alone, or from the model's answers (every "
+            "IK hypothesis of the run, each competing with the solver's random candidates; "
+            "benchmarks/bench_ik.py finds them no faster on every arm, hence the default).",
             choices=IK_INITS,
+        ),
+    )
+    restarts: int = spec_field(
+        24,
+        Spec(
+            "Restarts of the exact LM for targets not yet solved (bench_ik: 6 solve 94.5 % "
+            "of the xArm6's full-pose targets, 24 solve 99.4 %).",
+            low=0,
+            high=1000,
         ),
     )
     descent_steps: int = spec_field(

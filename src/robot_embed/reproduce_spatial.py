@@ -49,7 +49,7 @@ from robot_embed.robots.real import (
     real_robot_files,
     robot_label,
 )
-from robot_embed.runs import DESCENT_STEPS, load_run
+from robot_embed.runs import DESCENT_STEPS, SOLVE_SETTINGS, load_run
 from robot_embed.training.loop import train
 
 #: The runs of :func:`plan`, in the order they are trained.
@@ -174,7 +174,7 @@ def judged_robots(
 def _seeding(out: Path, runs: Path, data_dir: Path, preset: SpatialPreset, seed: int) -> dict:
     run = load_run(runs / "train-tree", "cpu")
     results = {
-        name: compare_seeds(run, tree, preset.ik_targets, seed, IKSettings())
+        name: compare_seeds(run, tree, preset.ik_targets, seed, SOLVE_SETTINGS)
         for name, tree in judged_robots(data_dir, {"arm": 8})
     }
     atomic_write_json(out / "ik_seeds.json", results)

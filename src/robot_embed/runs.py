@@ -29,8 +29,9 @@ CHUNK = 8192
 #: the decoder's one-shot answer leaves arms' EEs hundreds of mm off, and 100 steps (Adam,
 #: lr 0.1) bring them to about the learned FK's own error (see the spatial report).
 DESCENT_STEPS = IKConfig().descent_steps
-#: How :meth:`LoadedRun.solve` starts the exact refinement by default.
+#: How :meth:`LoadedRun.solve` starts the exact refinement by default, and its restarts.
 INIT = IKConfig().init
+SOLVE_SETTINGS = IKSettings(restarts=IKConfig().restarts)
 _DESCENT_LR = 0.1
 #: Weight of the rotation (first two columns) beside the position in metres.
 _DESCENT_ROTATION_WEIGHT = 0.3
@@ -301,7 +302,7 @@ class LoadedRun:
         native LM with the model's answer and refines it to ``settings`` (1e-6 m and rad by
         default); see :meth:`solve` for the residuals."""
         return self.solve(
-            robots, position, rotation, refine, settings, descent_steps
+            robots, position, rotation, refine, settings, descent_steps, "model"
         ).joint_positions
 
     def solve(
@@ -312,16 +313,20 @@ class LoadedRun:
         refine: bool = True,
         settings: IKSettings | None = None,
         descent_steps: int = DESCENT_STEPS,
-        init: str = INIT,
+        init: str | None = None,
     ) -> IKResult:
-        """The model's IK (see :meth:`inverse_kinematics`) with its residuals measured by
-        exact FK: joint positions (R, J), residual (R,) m, angle_residual (R,) rad,
-        iterations (R,) of the refining LM (0 unrefined).
+        """IK with its residuals measured by exact FK: joint positions (R, J), residual
+        (R,) m, angle_residual (R,) rad, iterations (R,) of the refining LM (0 unrefined).
 
         ``init="model"`` seeds the refinement with every hypothesis of the model (the top
         one moved by the descent; each seed competes with the solver's random candidates
-        on the task error); ``"random"`` skips the model: the exact solver from random
-        starts alone (``refine`` must be on)."""
+        on the task error; see :meth:`inverse_kinematics`); ``"random"`` (the default:
+        ``benchmarks/bench_ik.py`` finds model seeds no faster on every arm) skips the
+        model: the exact solver from random starts alone (``refine`` must be on);
+        ``None`` is the default when refining and the model's answer when not.
+        ``settings`` default to :data:`SOLVE_SETTINGS` (1e-6 m and rad, 24 restarts)."""
+        if init is None:
+            init = INIT if refine else "model"
         check_choice("IK init", init, IK_INITS)
         table, index = self._table(robots)
         position, rotation = self._targets(robots, position, rotation)
@@ -333,7 +338,7 @@ class LoadedRun:
             )
         elif not refine:
             raise InputError("init='random' has no answer to give unrefined: pass refine=True")
-        return refine_ik(robots, seed, position, rotation, refine, settings or IKSettings())
+        return refine_ik(robots, seed, position, rotation, refine, settings or SOLVE_SETTINGS)
 
     def sample_ik(
         self,

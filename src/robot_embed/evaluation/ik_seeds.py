@@ -32,7 +32,7 @@ STARTS = ("random", "decoder", "learned")
 #: Tag of the targets' random stream.
 _TARGET_STREAM = 0x1C
 #: Restarts of the random-start solver, from cheapest to most successful.
-RESTART_LADDER = (0, 1, 2, 4, 6, 12, 24)
+RESTART_LADDER = (0, 2, 6, 12, 24, 48)
 
 
 def reachable_targets(tree: KinematicTree, count: int, seed: int) -> tuple[TreeGroup, IKTargets]:
