@@ -312,10 +312,10 @@ class SpatialSolver:
 
     def best_of(self, s: _Samples, candidates: Tensor) -> Tensor:
         """(J, B) each sample's candidate of least task error among ``candidates``
-        (C, B, J), projected into the limits."""
+        (C, B, J), each inside the limits."""
         c, count, _ = candidates.shape
         wide = s.keep(torch.arange(count).repeat(c))
-        q = self.project(wide, candidates.flatten(0, 1).T.to(self.group.dtype).contiguous())
+        q = candidates.flatten(0, 1).T.contiguous()
         cost = self.evaluate(wide, q)[-1].view(c, count)
         return q[:, cost.argmin(0) * count + torch.arange(count)].contiguous()
 
@@ -416,8 +416,11 @@ def solve_spatial(
     samples = solver.samples(robot, targets)
     start = solver.random_start(samples, robot, generator)
     if seed is not None:  # seeds compete with the random candidates on the task error
-        seeds = seed.view(robot.shape[0], -1, group.n_joints).transpose(0, 1)
-        start = solver.best_of(samples, torch.cat([seeds.to(start.dtype), start.T[None]]))
+        count, width = robot.shape[0], group.n_joints
+        seeds = seed.to(start.dtype).view(count, -1, width).transpose(0, 1)
+        wide = samples.keep(torch.arange(count).repeat(seeds.shape[0]))
+        seeds = solver.project(wide, seeds.flatten(0, 1).T).T.view_as(seeds)
+        start = solver.best_of(samples, torch.cat([seeds, start.T[None]]))
     q, pos, ang, iterations = solver.solve(samples, start, generator, robot)
     return q.T.contiguous(), pos, ang, iterations
 
