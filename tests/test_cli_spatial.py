@@ -205,3 +205,24 @@ def test_finetuning_starts_from_the_run_and_takes_its_architecture(
     other = run(*base, "--hidden-dim", "32", "--init", tree, "--out", str(tmp_path / "x"))
     assert_one_line_error(other, "drop --hidden-dim")
     assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize(
+    ("flag", "value", "needle"),
+    [
+        ("--init", "learned", "--init"),
+        ("--restarts", "-1", "--restarts"),
+        ("--descent-steps", "-3", "--descent-steps"),
+    ],
+)
+def test_ik_refuses_bad_solver_flags_in_one_line(flag, value, needle):
+    (target,) = _reachable(KUKA, 0)
+    result = run("ik", KUKA, flag, value, "--target", *(f"{v:.12g}" for v in target[0]))
+    assert_one_line_error(result, needle)
+
+
+def test_train_refuses_hypotheses_without_a_spatial_tree_model(tiny_dataset, tmp_path):
+    out = tmp_path / "run"
+    result = run("train", "--data", str(tiny_dataset), "--out", str(out), "--ik-hypotheses", "4")
+    assert_one_line_error(result, "spatial tree model")
+    assert not out.exists()

@@ -408,6 +408,7 @@ def ik_command(
     from robot_embed.kinematics.ik_setup import IKSettings
     from robot_embed.kinematics.targets import parse_target, read_targets, target_tensors
 
+    config = IKConfig(init=init, restarts=restarts, descent_steps=descent_steps)
     robot = _read_robot(urdf, ee)
     count = len(robot.end_effectors)
     if bool(targets) == (targets_file is not None):
@@ -424,8 +425,10 @@ def ik_command(
             )
     position, rotation = target_tensors(rows)
     run = _loaded(run_dir)
-    settings = IKSettings(restarts=restarts)
-    result = run.solve([robot] * len(rows), position, rotation, True, settings, descent_steps, init)
+    settings = IKSettings(restarts=config.restarts)
+    result = run.solve(
+        [robot] * len(rows), position, rotation, True, settings, config.descent_steps, config.init
+    )
     names = robot.dof_names
     for k in range(len(rows)):
         values = dict(
@@ -708,7 +711,8 @@ def visualize_poses(run_dir: Path, data_dir: Path, points: int, seed: int, out: 
     show_default=True,
     help="toy: a one-minute check; quick: minutes on a laptop; paper: the paper's scale; "
     "spatial: arms, hands and legged robots judged on the real robots of pybullet_data "
-    "(spatial-toy: its two-minute check).",
+    "(spatial-toy: its two-minute check; spatial-long: its tree model trained 4x longer, "
+    "the run that ships in the package).",
 )
 @_out_folder("Directory for data, runs, figures and the report (resumed if it exists).")
 @click.option("--seed", type=click.IntRange(min=0, max=2**31 - 1), default=0, show_default=True)

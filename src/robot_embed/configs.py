@@ -329,9 +329,13 @@ SPATIAL_PRESETS: dict[str, SpatialPreset] = {
         ik_targets=256,
         tsne_points=2000,
         ik_hypotheses=32,
-        ship=True,
     ),
 }
+# The shipped run: the spatial preset with its tree model trained 4x longer (about 45 min
+# more on 2 cores).
+SPATIAL_PRESETS["spatial-long"] = replace(
+    SPATIAL_PRESETS["spatial"], name="spatial-long", mtl_steps=28_000, ship=True
+)
 
 
 # ---------------------------------------------------------------------- data generation

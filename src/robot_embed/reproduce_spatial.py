@@ -4,9 +4,10 @@ judged on the real robots of ``pybullet_data`` that no run trained on.
 generate (arms 3-7 joints, hands and legged bodies of 2-4 chains; and every real arm,
 hand and legged robot, held out) → pretrain (structure and pose, FB) → multi-task
 training (tree and MLP) → evaluation (in-family held-out robots, every real robot zero-
-shot) → IK from learned vs random seeds → fine-tuning on a real arm (vs from scratch) →
-t-SNE of structure embeddings with the real robots among the random ones → report; the
-full preset also ships its tree run inside the package (``robot_embed/pretrained``).
+shot) → IK from learned vs random seeds → IK samples scored → fine-tuning on a real arm (vs from
+scratch) → t-SNE of structure embeddings with the real robots among the random ones →
+report; the ``spatial-long`` preset also ships its tree run inside the package
+(``robot_embed/pretrained``).
 
 Resumable like the paper pipeline: each stage is recorded in ``DIR/stages.json``.
 """

@@ -398,3 +398,18 @@ def test_workers_die_with_their_parent(tmp_path, sig):
     while time.time() < deadline and any(_alive(w) for w in workers):
         time.sleep(0.2)
     assert not any(_alive(w) for w in workers)
+
+
+def test_the_design_screen_redraws_robots_whose_capsules_always_touch():
+    """A design whose links are shorter than the capsules collides in every pose; the
+    collision check drops such pairs as "always in collision", so the screen must refuse
+    the design itself (as the pilot does), or the generation stops on it later."""
+    from robot_embed.data.poses import per_robot_acceptance
+    from robot_embed.robots.families import random_arm
+
+    rng = np.random.default_rng(3)
+    arm = random_arm(4, rng, "arm")
+    tiny = dataclasses.replace(arm, name="tiny", origin_xyz=arm.origin_xyz * 1e-3)
+    config = GenerateConfig(family="arm", robots_per_joint=1, poses_per_robot=10)
+    rates = per_robot_acceptance([arm, tiny], config, torch.Generator().manual_seed(0))
+    assert rates[0] > 0.5 and rates[1] == 0.0

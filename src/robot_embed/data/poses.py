@@ -243,7 +243,8 @@ def per_robot_acceptance(
     trees: list, config: GenerateConfig, generator: torch.Generator, samples: int = 64
 ) -> np.ndarray:
     """(R,) the fraction of uniform joint-space poses of each robot that the acceptance
-    rule keeps (limits and self-collision): the screen of random robot designs."""
+    rule keeps (limits and self-collision): the screen of random robot designs. A robot
+    whose capsules touch whatever the pose scores 0, as in :func:`acceptance_rate`."""
     from robot_embed.kinematics.fk import group_trees
 
     rates = np.zeros(len(trees))
@@ -253,5 +254,6 @@ def per_robot_acceptance(
         q = random_joint_positions(group, robot, generator)
         pairs = CollisionPairs.from_trees(group.trees, config.capsule_radius)
         kept, _, _ = accept_poses(group, pairs, robot, q, None, config)
-        rates[members] = kept.double().view(len(members), samples).mean(1).numpy()
+        rate = kept.double().view(len(members), samples).mean(1).numpy()
+        rates[members] = np.where(pairs.always.numpy() > MAX_ALWAYS, 0.0, rate)
     return rates

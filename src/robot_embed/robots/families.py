@@ -1,18 +1,26 @@
 """Seeded families of random robots: the paper's reacher, spatial arms, hands, legged bodies.
 
 Every family draws from a NumPy generator only, so a seed fixes the robots exactly. The
-spatial families' ranges are read off the real robots that ``pybullet_data`` ships
+arm family's ranges come from the published kinematic parameters of arms that no
+benchmark here judges (the real robots of ``pybullet_data`` — KUKA iiwa, Franka Panda,
+xArm6 — stay out of them, as they stay out of training): Universal Robots UR5 and UR10,
+ABB IRB 120, Fanuc LR Mate 200iD, Kinova Gen3 (7 DOF) and Rethink Sawyer. The hand and
+legged families' ranges are read off pybullet_data's hands and legged robots
 (``robot-embed inspect`` prints them):
 
-- **arm** — a serial chain like the KUKA iiwa, Franka Panda and xArm6: every joint turns
-  about its local z; consecutive axes are perpendicular (a ±90° turn about x between
-  frames, as in all three) three times in four, else parallel (xArm6's joints 2–3). The
-  base joint sits 0.10–0.35 m up (iiwa 0.158, xArm 0.267, Panda 0.333); each later offset
-  runs along the previous axis or across it, 0.05–0.40 m long (iiwa 0.08–0.22, Panda
-  0–0.38, xArm 0–0.36) or zero one time in five (coincident wrist axes, Panda joints 2
-  and 6), with a lateral step of 3–10 cm one time in four (Panda's 0.0825 and 0.088, xArm's
-  0.054–0.078). Limits ±100–175° (iiwa ±120/±170°, Panda ±105–170°), a continuous wrist
-  one time in twenty, a prismatic stage of 0.1–0.4 m one joint in ten; a 5–20 cm flange.
+- **arm** — a serial chain: every joint turns about its local z; consecutive axes are
+  perpendicular (a ±90° turn about x between frames) three times in four, else parallel
+  (UR5's joints 2–4, IRB 120's and LR Mate's 2–3; Gen3 and Sawyer: never). The base joint
+  sits 0.08–0.35 m up (UR5 0.089, UR10 0.128, Gen3 0.285, IRB 120 0.290, Sawyer 0.317,
+  LR Mate 0.330); each later offset runs along the previous axis or across it, 0.05–0.45 m
+  long (UR5 0.425/0.392, IRB 120 0.270/0.302, LR Mate 0.330/0.335, Gen3 0.21–0.11, Sawyer
+  0.40/0.40/0.17) or zero one time in five (the coincident wrist axes of IRB 120 and LR
+  Mate), with a lateral step of 3–11 cm one time in four (LR Mate 0.050/0.035, IRB 120
+  0.070, Sawyer 0.081, UR5's wrist 0.109/0.095). Limits ±100–175° (IRB 120 ±110–165°, LR
+  Mate ±100–170°, Gen3 ±129–148°), a continuous joint one time in five (Gen3's joints 1,
+  3, 5 and 7; UR's ±360° and IRB 120's ±400° wrist behave as one), a prismatic stage of
+  0.1–0.4 m one joint in ten (no arm above has one: it keeps sliders in the family); a
+  5–20 cm flange (IRB 120 0.072, LR Mate 0.080, UR5 0.082, Sawyer 0.11, Gen3 0.18).
 - **hand** — a palm (the fixed base) with 2–4 fingers of 3–4 joints: abduction about z
   (±15–30°) and flexion about y (knuckle −15…+100°, then 0…+110° per phalanx of
   2.5–5 cm), fingers 3.5 cm apart on a 7–10 cm palm, the first one turned in as a thumb.
@@ -125,20 +133,20 @@ def random_arm(n_joints: int, rng: np.random.Generator, name: str) -> KinematicT
     """One spatial serial arm of the ``arm`` family (see the module docstring)."""
     b = _Builder()
     limit = _deg(rng, 150, 175)
-    node = b.add(-1, REVOLUTE, [0.0, 0.0, rng.uniform(0.10, 0.35)], None, _Z, (-limit, limit))
+    node = b.add(-1, REVOLUTE, [0.0, 0.0, rng.uniform(0.08, 0.35)], None, _Z, (-limit, limit))
     for _ in range(1, n_joints):
         turn = rng.random() < 0.75
         rotation = rpy_to_matrix(rng.choice([-1.0, 1.0]) * math.pi / 2, 0.0, 0.0) if turn else None
         offset = np.zeros(3)
         if rng.random() < 0.8:
             along = _Z if rng.random() < 0.5 else rng.choice([-1.0, 1.0]) * _Y
-            offset += rng.uniform(0.05, 0.40) * along
+            offset += rng.uniform(0.05, 0.45) * along
         if rng.random() < 0.25:
-            offset += rng.choice([-1.0, 1.0]) * rng.uniform(0.03, 0.10) * _X
+            offset += rng.choice([-1.0, 1.0]) * rng.uniform(0.03, 0.11) * _X
         draw = rng.random()
         if draw < 0.1:
             node = b.add(node, PRISMATIC, offset, rotation, _Z, (0.0, rng.uniform(0.1, 0.4)))
-        elif draw < 0.15:
+        elif draw < 0.3:
             node = b.add(node, CONTINUOUS, offset, rotation, _Z)
         else:
             limits = (-_deg(rng, 100, 175), _deg(rng, 100, 175))
