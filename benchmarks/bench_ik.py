@@ -49,7 +49,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     run = load_run(args.run or default_run(), "cpu")
-    robots = judged_robots(args.data, {"arm": 4})
+    robots = judged_robots(args.data, {"arm": 5})
     settings = SOLVE_SETTINGS
     results: dict[str, dict] = {"seeds": {}, "samples": {}}
     if run.hypotheses > 1:
@@ -62,7 +62,7 @@ def main() -> None:
             f"{'robot':36s} {'DOF':>3s} {'mm':>7s} {'deg':>6s} {'best mm':>8s} {'deg':>6s} "
             f"{'in limits':>9s} {'distinct':>8s} {'random':>6s} {'ms':>6s}"
         )
-        for name, tree in judged_robots(args.data, {"arm": 4, "hand": 2, "legged": 2}):
+        for name, tree in judged_robots(args.data, {"arm": 5, "hand": 2, "legged": 2}):
             r = score_samples(run, tree, args.sample_targets, args.seed, run.hypotheses, settings)
             results["samples"][name] = r
             print(

@@ -156,8 +156,9 @@ def _evaluate(out: Path, runs: Path, data: Path, real: Path) -> dict:
 def judged_robots(
     data_dir: Path | None, per_family: dict[str, int]
 ) -> list[tuple[str, KinematicTree]]:
-    """Held-out robots of the dataset (up to ``per_family[f]`` of family f; none without
-    ``data_dir``), then every real arm, by label."""
+    """Held-out robots of the dataset (up to ``per_family[f]`` of family f, spread over
+    its sizes: the dataset lists them by size; none without ``data_dir``), then every real
+    arm, by label."""
     real = [(robot_label(p), read_urdf(p)) for p in real_robot_files(("arm",))]
     if data_dir is None:
         return real
@@ -168,7 +169,8 @@ def judged_robots(
         members = [
             t for t, f, h in zip(data.trees, data.families, held, strict=True) if f == family and h
         ]
-        out += [(f"in-family {t.name}", t) for t in members[:count]]
+        picked = members[:: max(1, len(members) // count)][:count] if count else []
+        out += [(f"in-family {t.name}", t) for t in picked]
     return out + real
 
 
@@ -187,7 +189,7 @@ def _sampling(out: Path, runs: Path, data_dir: Path, preset: SpatialPreset, seed
     run = load_run(runs / "train-tree", "cpu")
     results = {
         name: score_samples(run, tree, SAMPLED_TARGETS, seed, run.hypotheses, IKSettings())
-        for name, tree in judged_robots(data_dir, {"arm": 4, "hand": 2, "legged": 2})
+        for name, tree in judged_robots(data_dir, {"arm": 5, "hand": 2, "legged": 2})
     }
     atomic_write_json(out / "ik_samples.json", results)
     return results

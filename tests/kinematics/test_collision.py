@@ -116,12 +116,17 @@ def test_capsule_distance_matches_pybullet_closest_points(tmp_path):
 def test_spatial_capsules_match_pybullet(tmp_path):
     """3-D capsules of an exported spatial arm against PyBullet's closest points."""
     from robot_embed.robots import sample_family
+    from robot_embed.robots.tree import PRISMATIC
 
     rng = np.random.default_rng(5)
     radius = 0.02
+    # A prismatic link's capsule stretches with its stroke here; a URDF's geometry cannot,
+    # so only arms without one compare.
+    arms = [t for t in sample_family("arm", 6, 4, rng) if PRISMATIC not in t.joint_types]
+    assert len(arms) >= 2
     client = pybullet.connect(pybullet.DIRECT)
     try:
-        for i, tree in enumerate(sample_family("arm", 6, 3, rng)):
+        for i, tree in enumerate(arms):
             path = tmp_path / f"{i}.urdf"
             path.write_text(to_urdf(tree, radius))
             body = pybullet.loadURDF(str(path), useFixedBase=True, physicsClientId=client)

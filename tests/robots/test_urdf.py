@@ -334,7 +334,10 @@ def test_export_of_spatial_trees_loads_with_the_same_fk(tmp_path, family):
             qp = pinocchio.neutral(model)
             for k, node in enumerate(tree.joint_nodes):
                 joint = model.joints[model.getJointId(f"joint_{node}")]
-                qp[joint.idx_q] = q[b, k]
+                if joint.nq == 2:  # continuous joints are (cos, sin) in Pinocchio
+                    qp[joint.idx_q : joint.idx_q + 2] = [np.cos(q[b, k]), np.sin(q[b, k])]
+                else:
+                    qp[joint.idx_q] = q[b, k]
                 pybullet.resetJointState(body, int(node), float(q[b, k]), physicsClientId=client)
             pinocchio.forwardKinematics(model, data, qp)
             pinocchio.updateFramePlacements(model, data)
