@@ -251,7 +251,7 @@ class LoadedRun:
             targets = EETargets(position[local, rank].float(), rot.float(), has).to(self.device)
             features, scores = model.inverse_kinematics(z_s, targets, poses)
             node_q = features_to_angles(features, "pose_spatial", poses)  # (H, N)
-            q = torch.stack([poses.joint_angles(h, width) for h in node_q], 1)
+            q = poses.joint_angles(node_q.T, width).transpose(1, 2)
             if scores is not None:
                 order = scores.argsort(-1, descending=True)
                 q = q.gather(1, order[..., None].expand_as(q))

@@ -146,7 +146,7 @@ class TreeBatch:
         return self.flat.node_positions(joint_angles)
 
     def joint_angles(self, node_angles: Tensor, width: int) -> Tensor:
-        """Per-node positions (N,) → joint positions (B, width), zero-padded."""
+        """Per-node positions (N, ...) → joint positions (B, width, ...), zero-padded."""
         return self.flat.joint_positions(node_angles, width)
 
 

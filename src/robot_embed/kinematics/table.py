@@ -157,8 +157,8 @@ class FlatTrees:
         return q
 
     def joint_positions(self, node_positions: Tensor, width: int) -> Tensor:
-        """Per-node positions (N,) → joint positions (B, width), zero-padded."""
-        out = node_positions.new_zeros((self.num_graphs, width))
+        """Per-node positions (N, ...) → joint positions (B, width, ...), zero-padded."""
+        out = node_positions.new_zeros((self.num_graphs, width, *node_positions.shape[1:]))
         joints = self.joint_column >= 0
         out[self.graph[joints], self.joint_column[joints]] = node_positions[joints]
         return out
