@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import torch
 from torch import Tensor
@@ -86,22 +87,17 @@ def _distinct(
     starts per target (``starts``: (count * k, J), target-major)."""
     count = targets.position.shape[0]
     robot = torch.zeros(count * k, dtype=torch.long)
-    exact = IKSettings(
-        settings.tolerance, settings.angle_tolerance, settings.max_iterations, restarts=0
-    )
+    exact = replace(settings, restarts=0)
     q, position, angle, _ = solve_from(group, robot, _repeat(targets, k), starts, exact)
     solved = ((position <= exact.tolerance) & (angle <= exact.angle_tolerance)).view(count, k)
     wraps = group.wraps[0, group.joint_nodes]
     q = torch.where(wraps, wrap_angle(q), q).view(count, k, -1)
     rotates = group.rotates[0, group.joint_nodes] > 0
-    counts = []
-    for i in range(count):
-        found = q[i][solved[i]]
-        gap = (found[:, None] - found[None]).abs()
-        gap = torch.where(rotates, torch.minimum(gap, 2 * math.pi - gap), gap).amax(-1)
-        kept: list[int] = []
-        for j in range(found.shape[0]):
-            if all(float(gap[j, m]) > DISTINCT_RAD for m in kept):
-                kept.append(j)
-        counts.append(len(kept))
-    return float(torch.tensor(counts, dtype=torch.float64).median())
+    gap = (q[:, :, None] - q[:, None]).abs()  # (count, k, k, J)
+    near = torch.where(rotates, torch.minimum(gap, 2 * math.pi - gap), gap).amax(-1) <= DISTINCT_RAD
+    # Greedy, every target at once: a solution counts unless near one already counted.
+    kept = torch.zeros_like(solved)
+    for j in range(k):
+        kept[:, j] = solved[:, j] & ~(near[:, j] & kept).any(-1)
+    counts = kept.sum(-1)
+    return float(counts.double().median())
