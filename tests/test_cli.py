@@ -554,45 +554,31 @@ def _leaf_commands(group, path=()):
             yield (*path, name), command
 
 
-def test_every_option_of_a_config_field_has_its_default():
-    """Defaults live in the config dataclasses alone: an option named like a field of a
-    config shows that field's default (flags and repeatable options: empty; options parsed
-    by the config's own parser, and None: resolved by the config or the preset)."""
+def test_every_option_is_a_config_field_with_its_default():
+    """Every option of every command is generated from a config field, and shows that
+    field's default: flags and repeatable options are empty, and an option whose default
+    is None while its field has one (a value parsed from text, or left to a preset) says
+    in its help where the default comes from."""
     import dataclasses
 
     import click
 
-    from robot_embed.cli import cli
-    from robot_embed.configs import (
-        DesignConfig,
-        EncoderConfig,
-        GenerateConfig,
-        IKConfig,
-        RunConfig,
-    )
+    from robot_embed.cli import FieldOption, cli
 
-    defaults: dict[str, list] = {}
-    for cls in (GenerateConfig, EncoderConfig, RunConfig, DesignConfig, IKConfig):
-        for field in dataclasses.fields(cls):
-            if field.default is not dataclasses.MISSING:
-                defaults.setdefault(field.name, []).append(field.default)
     checked = 0
     for path, command in _leaf_commands(cli):
         for option in (p for p in command.params if isinstance(p, click.Option)):
-            if option.name not in defaults:
+            if option.name == "help":
                 continue
+            assert isinstance(option, FieldOption), (path, option.name)
+            field, shown = option.field, option.default
             checked += 1
-            shown = option.default
-            if shown is None or option.required:
-                continue
-            if option.is_flag or option.multiple or option.callback is not None:
-                unset = shown in (None, (), False) or "UNSET" in repr(shown)
-                assert unset, (path, option.name, shown)
-                continue
-            assert any(shown == d for d in defaults[option.name]), (
-                path,
-                option.name,
-                shown,
-                defaults[option.name],
-            )
-    assert checked >= 60
+            if field.default is dataclasses.MISSING:
+                assert option.required, (path, option.name)
+            elif shown is None and field.default is not None:
+                assert "[default:" in option.help, (path, option.name)
+            elif option.is_flag or option.multiple:
+                assert shown in (False, ()) and field.default in (False, ()), (path, option.name)
+            elif shown is not None:
+                assert shown == field.default, (path, option.name, shown, field.default)
+    assert checked >= 100

@@ -1,9 +1,10 @@
 """`robot-embed`: a thin command-line layer over the Python API.
 
-Options are built from the config dataclasses of :mod:`robot_embed.configs` (their
-defaults, choices, bounds and help), so the CLI and the API accept the same values.
-Bad input never shows a traceback: it is one line on stderr naming the problem and the
-fix, and exit code 2. Ctrl-C and SIGTERM print the command that resumes the work.
+Every option is generated from a field of a config dataclass of :mod:`robot_embed.configs`
+(its type, default, choices, bounds and help), so the CLI and the API accept the same
+values and no default is written twice. Bad input never shows a traceback: it is one line
+on stderr naming the problem and the fix, and exit code 2. Ctrl-C and SIGTERM print the
+command that resumes the work.
 """
 
 from __future__ import annotations
@@ -15,250 +16,113 @@ import shlex
 import signal
 import sys
 from collections.abc import Callable
-from dataclasses import fields
+from dataclasses import MISSING
 from pathlib import Path
 from types import FrameType
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import click
 
 from robot_embed import __version__
 from robot_embed.configs import (
-    PRESETS,
-    SPATIAL_PRESETS,
     DesignConfig,
     EncoderConfig,
+    EvaluateConfig,
+    FigureConfig,
     GenerateConfig,
     IKConfig,
+    IOConfig,
+    LaunchConfig,
+    ReproduceConfig,
     RunConfig,
-    field_spec,
+    config_field,
     flag_name,
     with_preset,
 )
 from robot_embed.errors import InputError
 from robot_embed.robots.tree import printable
 
-if TYPE_CHECKING:
-    from robot_embed.robots.tree import KinematicTree
-
 
 # ---------------------------------------------------------------------- options from configs
-def _option(cls: type, name: str, flag: str | None = None, **overrides: Any) -> Callable:
-    """A click option for field ``name`` of config class ``cls``: its type, default,
-    choices and help come from the field's :class:`~robot_embed.configs.Spec`."""
-    spec, default = field_spec(cls, name)
-    annotation = str(next(f.type for f in fields(cls) if f.name == name))
-    flag = flag or flag_name(name)
-    kwargs: dict[str, Any] = {"help": spec.help, "default": default, "show_default": True}
+class FieldOption(click.Option):
+    """An option generated from a config field (every option of the CLI is one); ``field``
+    is that dataclass field."""
+
+    def __init__(self, *args: Any, field: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.field = field
+
+
+def _option(config: type, name: str, **overrides: Any) -> Callable:
+    """The click option of field ``name`` of config class ``config``: flag, type, default,
+    choices, bounds and help from the field and its :class:`~robot_embed.configs.Spec`
+    (``overrides``: a command's own help, or a default left to a preset)."""
+    field = config_field(config, name)
+    spec, annotation = field.metadata["spec"], str(field.type)
+    kwargs: dict[str, Any] = {"help": spec.help, "metavar": spec.metavar}
+    kwargs.update(cls=FieldOption, field=field)
+    if field.default is MISSING:
+        kwargs["required"] = True
+    else:
+        kwargs.update(default=field.default, show_default=field.default not in (None, ()))
     if annotation.startswith("bool"):
-        return click.option(flag, name, is_flag=True, help=spec.help)
-    if annotation.startswith("tuple[str"):
-        kwargs.update(multiple=True, default=(), show_default=False, metavar="VALUE")
+        kwargs.update(is_flag=True, show_default=False)
+    elif annotation.startswith("tuple[str"):
+        kwargs["multiple"] = True
+    if spec.path is not None:
+        kwargs["type"] = click.Path(
+            file_okay=spec.path != "dir", dir_okay=spec.path != "file", path_type=Path
+        )
     elif spec.choices is not None:
         kwargs["type"] = click.Choice(spec.choices)
-    elif spec.parse is not None:
+    elif annotation.startswith(("int", "float")):
+        kwargs["type"] = int if annotation.startswith("int") else float
+    flag = spec.flag or flag_name(name)
 
-        def parse(ctx: click.Context, param: click.Parameter, value: str | None) -> Any:
-            if value is None:
-                return None
-            try:
-                return spec.parse(value)  # type: ignore[misc]
-            except InputError as error:
-                raise InputError(f"{flag}: {error}") from None
+    def check(ctx: click.Context, param: click.Parameter, value: Any) -> Any:
+        """The spec's parser and bounds, with the API's message, as the value is read."""
+        try:
+            value = spec.parse(value) if spec.parse and value is not None else value
+        except InputError as error:
+            raise InputError(f"{flag}: {error}") from None
+        spec.check(flag, value)
+        return value
 
-        kwargs.update(type=str, callback=parse, default=None, show_default=False)
-    elif annotation.startswith("int"):
-        kwargs["type"] = int
-    elif annotation.startswith("float"):
-        kwargs["type"] = float
-    if kwargs.get("default") is None:
-        kwargs["show_default"] = False
+    if spec.parse is not None:
+        kwargs.update(type=str, default=None, show_default=False)
+    kwargs["callback"] = check
     kwargs.update(overrides)
     return click.option(flag, name, **kwargs)
 
 
-def _options(*decorators: Callable) -> Callable:
-    """Apply a list of click options (one definition for several commands)."""
+def _options(config: type, *names: str, **overrides: dict[str, Any]) -> Callable:
+    """The options of fields ``names`` of ``config`` (``overrides[name]``: that one's)."""
 
     def apply(function: Callable) -> Callable:
-        for decorator in reversed(decorators):
-            function = decorator(function)
+        for name in reversed(names):
+            function = _option(config, name, **overrides.get(name, {}))(function)
         return function
 
     return apply
 
 
-def _out_folder(help: str) -> Callable:
-    """The ``--out DIR`` option of a command that writes a folder."""
-    return click.option(
-        "--out", type=click.Path(file_okay=False, path_type=Path), required=True, help=help
-    )
+def _out(help: str, **overrides: Any) -> Callable:
+    return _option(IOConfig, "out", help=help, **overrides)
 
 
-def _targets_file(required: bool, help: str) -> Callable:
-    """The ``--targets FILE`` option: EE targets as a CSV or Parquet file."""
-    return click.option(
-        "--targets",
-        "targets_file",
-        type=click.Path(dir_okay=False, path_type=Path),
-        default=None,
-        required=required,
-        help=help,
-    )
+def _data(help: str = IOConfig.__dataclass_fields__["data"].metadata["spec"].help) -> Callable:
+    return _option(IOConfig, "data", help=help)
 
 
-def _pick(options: dict, cls: type, *names: str) -> dict:
-    """The entries of ``options`` that are fields of ``cls`` (all of them, or ``names``)."""
-    wanted = names or tuple(f.name for f in fields(cls))
-    return {k: options[k] for k in wanted if k in options}
-
-
-# ---------------------------------------------------------------------- the group
-@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
-@click.version_option(__version__, prog_name="robot-embed")
-def cli() -> None:
-    """Learn embeddings of robot kinematic structures and motions with tree GNNs.
-
-    The pipeline: `generate` a dataset (planar arms, spatial arms, hands, legged robots,
-    or your own URDFs), `pretrain` structure and pose encoders, `train` them on forward and
-    inverse kinematics, `evaluate` and `visualize` the runs; `reproduce` runs all of it and
-    writes a report. `inspect` prints a URDF's kinematic tree.
-    """
-
-
-_GENERATE_FIELDS = (
-    "family",
-    "joints",
-    "chains",
-    "link_length",
-    "joint_limit_deg",
-    "poses",
-    "ik",
-    "seed",
-    "test_fraction",
-    "heldout_robot_fraction",
-    "tolerance",
-    "capsule_radius",
-    "urdf",
-    "ee",
-)
-
-
-@cli.command()
-@_out_folder(
-    "Dataset directory to create, or to finish or repair (alone, it reuses the "
-    "dataset's own settings)."
-)
-@click.option(
-    "--preset",
-    type=click.Choice(tuple(PRESETS)),
-    default="quick",
-    show_default=True,
-    help="Sizes: "
-    + "; ".join(f"{p.name} {p.robots_per_joint} x {p.poses_per_robot:,}" for p in PRESETS.values())
-    + " (robots per size x poses per robot).",
-)
-@_options(
-    _option(
-        GenerateConfig,
-        "family",
-        default=None,
-        show_default=False,
-        help="Robot family [default: reacher, the paper's; urdf with --urdf].",
-    ),
-    _option(GenerateConfig, "joints"),
-    _option(GenerateConfig, "chains"),
-    _option(
-        GenerateConfig,
-        "robots_per_joint",
-        default=None,
-        help="Robots per joint count "
-        "(per chain count for hand and legged) [default: from --preset].",
-    ),
-    _option(
-        GenerateConfig,
-        "poses_per_robot",
-        default=None,
-        help="Kept poses per robot [default: from --preset].",
-    ),
-    _option(GenerateConfig, "link_length"),
-    _option(GenerateConfig, "joint_limit_deg", "--joint-limit", default=None),
-    _option(GenerateConfig, "poses", default=None),
-    _option(GenerateConfig, "ik"),
-    _option(GenerateConfig, "seed"),
-    _option(GenerateConfig, "test_fraction"),
-    _option(GenerateConfig, "heldout_robot_fraction"),
-    _option(GenerateConfig, "tolerance"),
-    _option(GenerateConfig, "capsule_radius"),
-    _option(GenerateConfig, "urdf", type=click.Path(dir_okay=False), metavar="FILE"),
-    _option(GenerateConfig, "ee", metavar="LINK"),
-)
-@click.option(
-    "--workers",
-    type=click.IntRange(min=1),
-    default=None,
-    help="Processes; the data are byte-identical for any value [default: CPU count].",
-)
-@click.pass_context
-def generate(ctx: click.Context, out: Path, preset: str, workers: int | None, **given: Any) -> None:
-    """Generate robots and their poses (the paper's §IV-A, and spatial families).
-
-    Poses come from IK on targets spread over each robot's workspace (the paper's way,
-    the reacher default) or uniformly from joint space (the spatial default). A pose is
-    kept only if its FK is within --tolerance of the target, it respects the joint limits
-    and no two non-adjacent links collide. Run it again to resume; `--out DIR` alone
-    finishes or repairs a dataset with its own settings.
-    """
-    from tqdm import tqdm
-
-    from robot_embed.data.generate import (
-        check_bounded,
-        check_output_dir,
-        cpu_count,
-        generate_dataset,
-        plan_shards,
-        stored_config,
-    )
-
-    explicit = [
-        name
-        for name in (*_GENERATE_FIELDS, "preset", "robots_per_joint", "poses_per_robot")
-        if ctx.get_parameter_source(name) is not click.core.ParameterSource.DEFAULT
+def _given(names: tuple[str, ...]) -> list[str]:
+    """The flags among the parameters ``names`` that the command line set explicitly."""
+    ctx = click.get_current_context()
+    return [
+        param.opts[0]
+        for param in ctx.command.params
+        if param.name in names
+        and ctx.get_parameter_source(param.name) == click.core.ParameterSource.COMMANDLINE
     ]
-    if not explicit and (out / "manifest.json").exists():
-        config = stored_config(out)
-        click.echo(f"{out}: finishing the dataset with its own settings")
-    else:
-        sized = ("robots_per_joint", "poses_per_robot")
-        values = {k: v for k, v in given.items() if k in (*_GENERATE_FIELDS, *sized)}
-        values = {
-            k: tuple(v) if isinstance(v, tuple) else v
-            for k, v in values.items()
-            if v not in (None, ())
-        }
-        config = GenerateConfig(**with_preset(values, preset))
-    check_output_dir(out, config)
-    check_bounded(config)
-    bar: tqdm | None = None  # drawn once the work starts: a refusal is one line alone
-    poses = 0
-
-    def progress(shards: int, rows: int) -> None:
-        nonlocal bar, poses
-        if bar is None:
-            # disable=None: drawn on a terminal only, so a log holds one line per error
-            bar = tqdm(total=len(plan_shards(config)), desc="generate", unit="shard", disable=None)
-        poses += rows
-        bar.update(shards)
-        bar.set_postfix(poses=poses)
-
-    try:
-        manifest = generate_dataset(out, config, workers or cpu_count(), progress)
-    finally:
-        if bar is not None:
-            bar.close()
-    click.echo(
-        f"wrote {manifest['n_poses']:,} poses of {manifest['n_structures']:,} robots to {out}"
-    )
 
 
 def _echo_json(record: dict) -> None:
@@ -277,65 +141,100 @@ def _echo_json(record: dict) -> None:
     click.echo(json.dumps(finite(record), allow_nan=False))
 
 
-def _read_robot(urdf: Path, ee: tuple[str, ...]) -> KinematicTree:
+def _read_robot(urdf: Path, ee: tuple[str, ...]) -> Any:
     from robot_embed.robots import read_urdf
 
     return read_urdf(urdf, ee)
 
 
+def _loaded(run: Path | None) -> Any:
+    from robot_embed.pretrained import default_run
+    from robot_embed.runs import load_run
+
+    return load_run(run or default_run(), "cpu")
+
+
+# ---------------------------------------------------------------------- the group
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(__version__, prog_name="robot-embed")
+def cli() -> None:
+    """Learn embeddings of robot kinematic structures and motions with tree GNNs.
+
+    The pipeline: `generate` a dataset (planar arms, spatial arms, hands, legged robots,
+    or your own URDFs), `pretrain` structure and pose encoders, `train` them on forward and
+    inverse kinematics, `evaluate` and `visualize` the runs; `reproduce` runs all of it and
+    writes a report. `inspect` prints a URDF's kinematic tree.
+    """
+
+
+_GENERATE = tuple(name for name in GenerateConfig.__dataclass_fields__ if name != "schema_version")
+
+
 @cli.command()
-@click.argument("urdf", type=click.Path(dir_okay=False, path_type=Path))
-@click.option(
-    "--ee",
-    multiple=True,
-    metavar="LINK",
-    help="End-effector link (repeatable) [default: the leaf links after merging fixed joints].",
+@_out(
+    "Dataset directory to create, or to finish or repair (alone, it reuses the dataset's "
+    "own settings)."
 )
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead.")
-def inspect(urdf: Path, ee: tuple[str, ...], as_json: bool) -> None:
+@_option(IOConfig, "preset")
+@_options(
+    GenerateConfig,
+    *_GENERATE,
+    robots_per_joint={"default": None, "show_default": False},
+    poses_per_robot={"default": None, "show_default": False},
+)
+@_option(IOConfig, "workers")
+@click.pass_context
+def generate(ctx: click.Context, out: Path, preset: str, workers: int | None, **given: Any) -> None:
+    """Generate robots and their poses (the paper's §IV-A, and spatial families).
+
+    Poses come from IK on targets spread over each robot's workspace (the paper's way,
+    the reacher default) or uniformly from joint space (the spatial default). A pose is
+    kept only if its FK is within --tolerance of the target, it respects the joint limits
+    and no two non-adjacent links collide. Run it again to resume; `--out DIR` alone
+    finishes or repairs a dataset with its own settings.
+    """
+    from robot_embed.data.generate import cpu_count, generate_with_bar, stored_config
+
+    explicit = [
+        name
+        for name in (*_GENERATE, "preset")
+        if ctx.get_parameter_source(name) is not click.core.ParameterSource.DEFAULT
+    ]
+    if not explicit and (out / "manifest.json").exists():
+        config = stored_config(out)
+        click.echo(f"{out}: finishing the dataset with its own settings")
+    else:
+        values = {k: v for k, v in given.items() if v not in (None, ())}
+        config = GenerateConfig(**with_preset(values, preset))
+    manifest = generate_with_bar(out, config, workers or cpu_count())
+    click.echo(
+        f"wrote {manifest['n_poses']:,} poses of {manifest['n_structures']:,} robots to {out}"
+    )
+
+
+_URDF = click.argument("urdf", type=click.Path(dir_okay=False, path_type=Path))
+
+
+@cli.command()
+@_URDF
+@_options(IOConfig, "ee", "json")
+def inspect(urdf: Path, ee: tuple[str, ...], json: bool) -> None:
     """Print a robot's kinematic tree: joints, end effectors, DOF and reach.
 
     Fixed joints are merged; each movable joint is listed with its type, the joint above
     it, its axis and its limits (degrees for revolute joints, metres for prismatic ones).
     """
-    from robot_embed.robots.tree import describe
+    from robot_embed.robots.tree import describe, describe_lines
 
     summary = describe(_read_robot(urdf, ee))
-    if as_json:
+    if json:
         _echo_json(summary)
-        return
-    name = printable(summary["name"])
-    click.echo(
-        f"{name}: {summary['dof']} DOF, {len(summary['end_effectors'])} end effector(s), "
-        f"{summary['shape']}{', planar' if summary['planar'] else ''}"
-    )
-    click.echo(f"{'joint':<28} {'type':<10} {'parent':<28} {'axis':<21} {'limits':>22}")
-    rows = [(j, "") for j in summary["joints"]] + [
-        (j, f" = {j['multiplier']:g} x {printable(j['follows'])} {j['offset']:+g}")
-        for j in summary["mimic_joints"]
-    ]
-    for joint, mimic in rows:
-        axis = " ".join(f"{v:+.3f}" for v in joint["axis"])
-        scale, unit = (1.0, "m") if joint["type"] == "prismatic" else (180 / math.pi, "deg")
-        if joint["lower"] is None and joint["upper"] is None:
-            limits = "unlimited"
-        else:
-            low = "-inf" if joint["lower"] is None else f"{joint['lower'] * scale:+.1f}"
-            high = "inf" if joint["upper"] is None else f"{joint['upper'] * scale:+.1f}"
-            limits = f"{low}..{high} {unit}"
-        parent = printable(joint["parent"]) if joint["parent"] is not None else "-"
-        click.echo(
-            f"{printable(joint['name']):<28} {joint['type']:<10} {parent:<28} {axis:<21} "
-            f"{limits:>22}{mimic}"
-        )
-    click.echo("end effectors: " + ", ".join(printable(e) for e in summary["end_effectors"]))
-    reach = summary["reach_m"]
-    shown = "unbounded (a prismatic joint without limits)" if reach is None else f"{reach:.4f} m"
-    click.echo(f"reach: {shown} (longest root-to-EE path)")
+    else:
+        click.echo("\n".join(describe_lines(summary)))
 
 
-# ---------------------------------------------------------------------- embed and ik
-class _Numbers(click.Option):
+# ---------------------------------------------------------------------- embed, ik, design
+class _Numbers(FieldOption):
     """An option followed by several numbers (``--target x y z [qw qx qy qz]``): it takes
     the tokens up to the next option."""
 
@@ -356,155 +255,79 @@ class _Numbers(click.Option):
             option.process = greedy
 
 
-def _loaded(run: Path | None) -> Any:
-    from robot_embed.pretrained import default_run
-    from robot_embed.runs import load_run
-
-    return load_run(run or default_run(), "cpu")
-
-
 @cli.command("ik")
-@click.argument("urdf", type=click.Path(dir_okay=False, path_type=Path))
-@click.option(
-    "--target",
-    "targets",
-    cls=_Numbers,
-    multiple=True,
-    metavar="X Y Z [QW QX QY QZ]",
-    help="One EE's target, in the order of `inspect --json`'s end_effectors (repeat per EE): "
-    "a position in metres, optionally an orientation as a unit quaternion.",
-)
-@_targets_file(
-    False,
-    "Many targets: a CSV or Parquet file with columns ee0_x ee0_y ee0_z "
-    "[ee0_qw ee0_qx ee0_qy ee0_qz] and so on for each EE.",
-)
-@click.option("--ee", multiple=True, metavar="LINK", help="End-effector link (repeatable).")
-@click.option(
-    "--run",
-    "run_dir",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="A spatial `train` run [default: the shipped one].",
-)
-@_option(IKConfig, "init")
-@_option(IKConfig, "restarts")
-@_option(IKConfig, "descent_steps")
-@click.option("--json", "as_json", is_flag=True, help="One JSON object per target, one per line.")
+@_URDF
+@_option(IOConfig, "target", cls=_Numbers)
+@_options(IOConfig, "targets", "ee", "run")
+@_options(IKConfig, "init", "restarts", "descent_steps")
+@_option(IOConfig, "json")
 def ik_command(
     urdf: Path,
-    targets: tuple[str, ...],
-    targets_file: Path | None,
+    target: tuple[str, ...],
+    targets: Path | None,
     ee: tuple[str, ...],
-    run_dir: Path | None,
-    init: str,
-    restarts: int,
-    descent_steps: int,
-    as_json: bool,
+    run: Path | None,
+    json: bool,
+    **options: Any,
 ) -> None:
     """Solve IK for a robot's URDF: the exact LM solver, from random starts or seeded by
     the learned IK (--init model), refines every answer to 1e-6 m (and 1e-6 rad where an
     orientation is given)."""
     from robot_embed.kinematics.ik_setup import IKSettings
-    from robot_embed.kinematics.targets import parse_target, read_targets, target_tensors
+    from robot_embed.kinematics.targets import robot_targets, solution_line, solution_records
 
-    config = IKConfig(init=init, restarts=restarts, descent_steps=descent_steps)
+    config = IKConfig(**options)
     robot = _read_robot(urdf, ee)
-    count = len(robot.end_effectors)
-    if bool(targets) == (targets_file is not None):
-        raise InputError("pass one --target per end effector, or --targets FILE")
-    rows = (
-        read_targets(targets_file, count) if targets_file else [[parse_target(t) for t in targets]]
-    )
-    for row in rows:
-        if len(row) != count:
-            links = ", ".join(printable(link) for link in robot.ee_links)
-            raise InputError(
-                f"{count} end effectors ({links}) need {count} targets, got {len(row)}; "
-                "or pick the end effectors to solve for with --ee LINK"
-            )
-    position, rotation = target_tensors(rows)
-    run = _loaded(run_dir)
+    position, rotation = robot_targets(robot, target, targets)
     settings = IKSettings(restarts=config.restarts)
-    result = run.solve(
-        [robot] * len(rows), position, rotation, True, settings, config.descent_steps, config.init
+    robots = [robot] * len(position)
+    result = _loaded(run).solve(
+        robots, position, rotation, True, settings, config.descent_steps, config.init
     )
-    names = robot.dof_names
-    for k in range(len(rows)):
-        values = dict(
-            zip(names, (float(v) for v in result.joint_positions[k, : len(names)]), strict=True)
-        )
-        solved = bool(result.residual[k] <= 1e-6 and result.angle_residual[k] <= 1e-6)
-        if as_json:
-            record = {
-                "joint_positions": values,
-                "residual_m": float(result.residual[k]),
-                "angle_residual_rad": float(result.angle_residual[k]),
-                "solved": solved,
-            }
-            _echo_json(record)
-        else:
-            shown = " ".join(f"{printable(n)}={v:+.6f}" for n, v in values.items())
-            state = "solved" if solved else "not solved"
-            click.echo(f"{state} (residual {float(result.residual[k]):.2e} m): {shown}")
+    for record in solution_records(robot, result):
+        _echo_json(record) if json else click.echo(solution_line(record))
 
 
 @cli.command("embed")
 @click.argument("urdfs", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path))
-@click.option(
-    "--out",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Parquet or CSV file of the embeddings (columns robot, embedding).",
+@_option(
+    IOConfig, "out_file", help="Parquet or CSV file of the embeddings (columns robot, embedding)."
 )
-@click.option(
-    "--run",
-    "run_dir",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="A spatial run [default: the shipped one].",
-)
-@click.option("--ee", multiple=True, metavar="LINK", help="End-effector link (repeatable).")
+@_options(IOConfig, "run", "ee")
 def embed_command(
-    urdfs: tuple[Path, ...], out: Path | None, run_dir: Path | None, ee: tuple[str, ...]
+    urdfs: tuple[Path, ...], out_file: Path | None, run: Path | None, ee: tuple[str, ...]
 ) -> None:
     """Structure embeddings of robots, and each robot's nearest training and real robots."""
-    from robot_embed.pretrained import REFERENCES, References
+    from robot_embed.pretrained import REFERENCES, References, write_embeddings
 
-    if out is not None and out.suffix not in (".parquet", ".csv"):
-        raise InputError(f"--out: expected a .parquet or .csv file (got {out.name})")
+    if out_file is not None and out_file.suffix not in (".parquet", ".csv"):
+        raise InputError(f"--out: expected a .parquet or .csv file (got {out_file.name})")
     robots = [_read_robot(path, ee) for path in urdfs]
-    run = _loaded(run_dir)
-    z = run.embed_structure(robots).numpy()
+    loaded = _loaded(run)
+    z = loaded.embed_structure(robots).numpy()
     names = [str(path) for path in urdfs]
-    if out is not None:
-        _write_embeddings(out, names, z)
-        click.echo(f"wrote {out}")
-    references_path = run.path / REFERENCES
-    references = References.read(references_path) if references_path.is_file() else None
+    if out_file is not None:
+        write_embeddings(out_file, names, z)
+        click.echo(f"wrote {out_file}")
+    path = loaded.path / REFERENCES
+    references = References.read(path) if path.is_file() else None
     for name, robot, row in zip(names, robots, z, strict=True):
-        line = f"{printable(name)} ({printable(robot.name)}, {robot.n_joints} DOF)"
-        if references is not None:
-            for source, label in (
-                ("train", "nearest training robots"),
-                ("real", "nearest real robots"),
-            ):
-                near = references.nearest(row, source)
-                if near:
-                    line += f"; {label}: " + ", ".join(f"{printable(n)} ({d:.3f})" for n, d in near)
-        click.echo(line)
+        near = "" if references is None else references.describe(row)
+        click.echo(f"{printable(name)} ({printable(robot.name)}, {robot.n_joints} DOF){near}")
 
 
 @cli.command("design")
-@_targets_file(
-    True,
-    "The task: a CSV or Parquet file of EE targets, columns ee0_x ee0_y ee0_z (metres, "
+@_option(
+    IOConfig,
+    "targets",
+    required=True,
+    help="The task: a CSV or Parquet file of EE targets, columns ee0_x ee0_y ee0_z (metres, "
     "base frame) and optionally ee0_qw ee0_qx ee0_qy ee0_qz (a unit quaternion).",
 )
-@_out_folder("New folder for best.urdf, designs.parquet and report.md/html with figures.")
-@_options(*(_option(DesignConfig, f.name) for f in fields(DesignConfig)))
-@click.option("--json", "as_json", is_flag=True, help="Print a one-object summary as well.")
-def design_command(targets_file: Path, out: Path, as_json: bool, **options: Any) -> None:
+@_out("New folder for best.urdf, designs.parquet and report.md/html with figures.")
+@_options(DesignConfig, *DesignConfig.__dataclass_fields__)
+@_option(IOConfig, "json", help="Print a one-object summary as well.")
+def design_command(targets: Path, out: Path, json: bool, **options: Any) -> None:
     """Search for the serial arm that reaches a task's targets, judged by exact IK.
 
     Every candidate design is scored on every target by the exact LM IK (joint limits
@@ -512,55 +335,11 @@ def design_command(targets_file: Path, out: Path, as_json: bool, **options: Any)
     and --budget of them are spent. The objective: the reached fraction, then the smaller
     arm (total link length). The best design is written as a URDF.
     """
-    from tqdm import tqdm
-
-    from robot_embed.design.report import check_out, write_outputs
-    from robot_embed.design.search import Task, search
-    from robot_embed.kinematics.targets import read_targets, target_tensors
+    from robot_embed.design.report import design_for, summary_line
 
     config = DesignConfig(**{k: v for k, v in options.items() if v is not None})
-    check_out(out)
-    position, rotation = target_tensors(read_targets(targets_file, 1))
-    task = Task(position[:, 0], None if rotation is None else rotation[:, 0])
-    task.check_reach(config)
-    with tqdm(total=config.budget, desc="design", unit="design", disable=None) as bar:
-        result = search(task, config, progress=lambda done: bar.update(done - bar.n))
-    write_outputs(result, task, config, out)
-    best = result.best_record
-    summary = {
-        "method": config.method,
-        "reached_fraction": best.reached,
-        "size_m": best.size,
-        "dof": best.design.dof,
-        "evaluations": len(result.history),
-        "seconds": result.history[-1].seconds,
-        "best_urdf": str(out / "best.urdf"),
-    }
-    if as_json:
-        _echo_json(summary)
-    else:
-        click.echo(
-            f"best design: {100 * best.reached:.1f}% of {len(position)} targets reached, "
-            f"{best.design.dof} joints, size {best.size:.3f} m ({len(result.history)} exact "
-            f"evaluations, {summary['seconds']:.1f} s); wrote {out}"
-        )
-
-
-def _write_embeddings(out: Path, names: list[str], z: Any) -> None:
-    import pyarrow as pa
-    import pyarrow.csv as pacsv
-    import pyarrow.parquet as pq
-
-    from robot_embed.io import atomic_write
-
-    if out.suffix == ".csv":  # one cell per robot: the numbers separated by spaces
-        table = pa.table(
-            {"robot": names, "embedding": [" ".join(f"{v:.8g}" for v in row) for row in z]}
-        )
-        atomic_write(out, lambda tmp: pacsv.write_csv(table, tmp))
-    else:
-        table = pa.table({"robot": names, "embedding": [row.tolist() for row in z]})
-        atomic_write(out, lambda tmp: pq.write_table(table, tmp))
+    record = design_for(targets, config, out)
+    _echo_json(record) if json else click.echo(summary_line(record, out))
 
 
 # ---------------------------------------------------------------------- visualize
@@ -569,446 +348,177 @@ def visualize() -> None:
     """Draw the paper's figures from a dataset or from runs."""
 
 
-_OUT_PNG = click.option(
-    "--out",
-    type=click.Path(dir_okay=False, path_type=Path),
-    required=True,
-    help="PNG file to write.",
-)
-_DATA = click.option(
-    "--data",
-    "data_dir",
-    type=click.Path(path_type=Path),
-    required=True,
-    help="Dataset directory made by `robot-embed generate`.",
-)
+_PNG = _out("PNG file to write.", type=click.Path(dir_okay=False, path_type=Path))
 
 
 @visualize.command("data")
-@_DATA
-@_OUT_PNG
-@click.option(
-    "--max-points",
-    type=click.IntRange(min=1),
-    default=20_000,
-    show_default=True,
-    help="Poses drawn at most (a random subset).",
-)
-def visualize_data(data_dir: Path, out: Path, max_points: int) -> None:
+@_data()
+@_PNG
+@_option(FigureConfig, "max_points")
+def visualize_data(data: Path, out: Path, **options: Any) -> None:
     """The data-distribution figure: first vs second node feature, by joint count."""
-    from robot_embed.data import load_dataset
-    from robot_embed.evaluation.figures import plot_data_distribution
+    from robot_embed.evaluation.visualize import draw_data
 
-    plot_data_distribution(load_dataset(data_dir), out, max_points=max_points)
+    draw_data(data, out, FigureConfig(**options))
     click.echo(f"wrote {out}")
 
 
 @visualize.command("curves")
-@click.option(
-    "--run",
+@_option(
+    IOConfig,
     "runs",
-    multiple=True,
     required=True,
     metavar="LABEL=RUN",
     help="A run to draw, with its legend label (repeat the option).",
 )
-@click.option(
-    "--metric",
-    default="loss",
-    show_default=True,
-    help="Metric of metrics.csv (loss, fk_mae_m, ik_angle_mae_rad, ...).",
-)
-@click.option("--split", type=click.Choice(["test", "train"]), default="test", show_default=True)
-@_OUT_PNG
-def visualize_curves(runs: tuple[str, ...], metric: str, split: str, out: Path) -> None:
+@_options(FigureConfig, "metric", "split")
+@_PNG
+def visualize_curves(runs: tuple[str, ...], out: Path, **options: Any) -> None:
     """Learning curves of runs on one axis (the paper's Fig. 6 panels)."""
-    from robot_embed.evaluation.figures import plot_learning_curves
+    from robot_embed.evaluation.visualize import draw_curves
 
-    labelled = {}
-    for item in runs:
-        label, sep, path = item.partition("=")
-        if not sep or not Path(path, "metrics.csv").is_file():
-            raise InputError(f"--run expects LABEL=RUN with a run directory (got {item!r})")
-        labelled[label] = Path(path)
-    plot_learning_curves([(metric, metric, labelled)], out, split)
+    draw_curves(runs, out, FigureConfig(**options))
     click.echo(f"wrote {out}")
 
 
 @visualize.command("tsne")
-@click.option(
-    "--run",
+@_option(
+    IOConfig,
     "runs",
-    multiple=True,
     required=True,
     type=click.Path(path_type=Path),
     help="Run whose embeddings to map; repeat for side-by-side columns (ED vs FB, ablations).",
 )
-@_DATA
-@click.option(
-    "--which",
-    type=click.Choice(["structure", "pose"]),
-    default="structure",
-    show_default=True,
-    help="Structure or pose embeddings.",
-)
-@click.option(
-    "--points", type=click.IntRange(min=4), default=2000, show_default=True, help="Points per map."
-)
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
-@_OUT_PNG
-def visualize_tsne(
-    runs: tuple[Path, ...], data_dir: Path, which: str, points: int, seed: int, out: Path
-) -> None:
+@_data()
+@_options(FigureConfig, "which", "points", "seed")
+@_PNG
+def visualize_tsne(runs: tuple[Path, ...], data: Path, out: Path, **options: Any) -> None:
     """t-SNE (openTSNE) of embeddings, by joint count and by the first node's feature."""
-    from robot_embed.batching import StructureTable
-    from robot_embed.data import load_dataset
-    from robot_embed.evaluation.embeddings import study
-    from robot_embed.evaluation.figures import plot_tsne_grid
-    from robot_embed.runs import load_run
+    from robot_embed.evaluation.visualize import draw_tsne
 
-    data = load_dataset(data_dir)
-    table = StructureTable(data.trees)
-    feature = "first link length (m)" if which == "structure" else "first joint angle (rad)"
-    columns = []
-    for run_dir in runs:
-        scores, m = study(load_run(run_dir, "cpu"), data, table, which, seed, points, points)
-        columns.append((run_dir.name, m.points, m.joints, m.first_feature, feature))
-        shown = ", ".join(f"{k} {v:.3f}" for k, v in scores.items())
-        click.echo(f"{run_dir}: {shown}")
-    plot_tsne_grid(columns, out)
+    for line in draw_tsne(runs, data, out, FigureConfig(**options)):
+        click.echo(line)
     click.echo(f"wrote {out}")
 
 
 @visualize.command("poses")
-@click.option("--run", "run_dir", type=click.Path(path_type=Path), required=True)
-@_DATA
-@click.option(
-    "--points", type=click.IntRange(min=4), default=2000, show_default=True, help="Poses mapped."
-)
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
-@_OUT_PNG
-def visualize_poses(run_dir: Path, data_dir: Path, points: int, seed: int, out: Path) -> None:
+@_option(IOConfig, "run", required=True, help="A multi-task run.")
+@_data()
+@_options(FigureConfig, "points", "seed")
+@_PNG
+def visualize_poses(run: Path, data: Path, out: Path, **options: Any) -> None:
     """Arms sampled from both ends of the pose-embedding cluster (paper Fig. 8)."""
-    from robot_embed.batching import StructureTable
-    from robot_embed.data import load_dataset
-    from robot_embed.evaluation.embeddings import probe_poses, study
-    from robot_embed.evaluation.figures import cluster_ends, plot_sampled_poses
-    from robot_embed.runs import load_run
+    from robot_embed.evaluation.visualize import draw_poses
 
-    data = load_dataset(data_dir)
-    _, m = study(
-        load_run(run_dir, "cpu"), data, StructureTable(data.trees), "pose", seed, points, points
-    )
-    plot_sampled_poses(cluster_ends(m, data, probe_poses(data, points, seed)[0]), out)
+    draw_poses(run, data, out, FigureConfig(**options))
     click.echo(f"wrote {out}")
 
 
 @cli.command("reproduce")
-@click.option(
-    "--preset",
-    type=click.Choice((*PRESETS, *SPATIAL_PRESETS)),
-    default="quick",
-    show_default=True,
-    help="toy: a one-minute check; quick: minutes on a laptop; paper: the paper's scale; "
-    "spatial: arms, hands and legged robots judged on the real robots of pybullet_data "
-    "(spatial-toy: its two-minute check; spatial-long: its tree model trained 4x longer, "
-    "the run that ships in the package).",
-)
-@_out_folder("Directory for data, runs, figures and the report (resumed if it exists).")
-@click.option("--seed", type=click.IntRange(min=0, max=2**31 - 1), default=0, show_default=True)
-@click.option(
-    "--workers",
-    type=click.IntRange(min=1),
-    default=2,
-    show_default=True,
-    help="Processes for data generation.",
-)
-def reproduce_command(preset: str, out: Path, seed: int, workers: int) -> None:
+@_option(ReproduceConfig, "preset")
+@_out("Directory for data, runs, figures and the report (resumed if it exists).")
+@_options(ReproduceConfig, "seed", "workers")
+def reproduce_command(out: Path, **options: Any) -> None:
     """Run every experiment of the paper and write DIR/report.{md,html,json}."""
     from robot_embed.reproduce import reproduce
     from robot_embed.reproduce_spatial import reproduce_spatial
 
-    run = reproduce_spatial if preset in SPATIAL_PRESETS else reproduce
-    report = run(preset, out, seed, workers)
+    config = ReproduceConfig(**options)
+    run = reproduce_spatial if config.spatial else reproduce
+    report = run(config.preset, out, config.seed, config.workers)
     minutes = sum(report["wall_seconds"].values()) / 60
     click.echo(f"wrote {out / 'report.md'} and {out / 'report.html'} ({minutes:.1f} min in all)")
 
 
 # ---------------------------------------------------------------------- training
-_ENCODER_FIELDS = (
-    "kind",
-    "embedding_dim",
-    "hidden_dim",
-    "rounds",
-    "schedule",
-    "aggregation",
-    "update",
-    "readout",
-)
-_TRAINING_FIELDS = (
-    "lr",
-    "lr_schedule",
-    "batch_size",
-    "epochs",
-    "steps",
-    "seed",
-    "eval_samples",
-    "checkpoint_every",
-)
-
-_RUN_OPTIONS = _options(
-    _DATA,
-    _out_folder("Run directory to create (config, checkpoint, logs)."),
-    _option(EncoderConfig, "kind", "--encoder"),
-    *(_option(EncoderConfig, name) for name in _ENCODER_FIELDS[1:]),
-    _option(
-        EncoderConfig,
-        "features",
-        default=None,
-        help="Node features: the paper's planar ones, or spatial ones (joint type, axis, "
-        "offset, rotation, limits) [default: spatial for spatial datasets].",
-    ),
-    click.option(
-        "--raw-angles",
-        is_flag=True,
-        help="Pose features are raw angles instead of [sin, cos] (the paper's form).",
-    ),
-    *(_option(RunConfig, name) for name in _TRAINING_FIELDS),
-    click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint."),
-    click.option(
-        "--compile",
-        "compile_steps",
-        is_flag=True,
-        help="Run the training steps through torch.compile (needs a C++ compiler on the "
-        "CPU, Triton on CUDA). On 2 CPU cores eager is faster (0.8x at batch 4096, "
-        "benchmarks/bench_train.py): the tree passes are already fused by hand.",
-    ),
-)
+_ENCODER = ("kind", "embedding_dim", "hidden_dim", "rounds", "schedule", "aggregation")
+_ENCODER += ("update", "readout", "features")
+_TRAINING = ("lr", "lr_schedule", "batch_size", "epochs", "steps", "seed", "eval_samples")
+_TRAINING += ("checkpoint_every",)
 
 
-def _encoder_config(target: str, data_dir: Path, options: dict) -> EncoderConfig:
-    from robot_embed.data.schema import read_manifest
-
-    manifest = read_manifest(data_dir)
-    features = options.get("features") or (
-        "spatial" if manifest["layout"] == "spatial" else "paper"
-    )
-    return EncoderConfig(
-        target=target,
-        max_nodes=int(manifest.get("max_nodes", 1)),
-        features=features,
-        **_pick(options, EncoderConfig, *_ENCODER_FIELDS),
-    )
-
-
-def _given(names: tuple[str, ...]) -> list[str]:
-    """The flags among the parameters ``names`` that the command line set explicitly."""
-    ctx = click.get_current_context()
-    return [
-        param.opts[0]
-        for param in ctx.command.params
-        if param.name in names
-        and ctx.get_parameter_source(param.name) == click.core.ParameterSource.COMMANDLINE
-    ]
+def _run_options(function: Callable) -> Callable:
+    """The options of `pretrain` and `train`: data, run folder, encoders, schedule."""
+    for decorator in reversed(
+        (
+            _data(),
+            _out("Run directory to create (config, checkpoint, logs)."),
+            _options(
+                EncoderConfig,
+                *_ENCODER,
+                features={
+                    "default": None,
+                    "show_default": False,
+                    "help": "Node features: the paper's planar ones, or spatial ones (joint "
+                    "type, axis, offset, rotation, limits) [default: spatial for spatial "
+                    "datasets].",
+                },
+            ),
+            _option(LaunchConfig, "raw_angles"),
+            _options(RunConfig, *_TRAINING),
+            _options(LaunchConfig, "resume", "compile"),
+        )
+    ):
+        function = decorator(function)
+    return function
 
 
 def _report(metrics: dict) -> None:
-    shown = ", ".join(f"{k}={v:.4g}" for k, v in metrics.items())
-    click.echo(f"final test metrics: {shown}")
+    click.echo("final test metrics: " + ", ".join(f"{k}={v:.4g}" for k, v in metrics.items()))
 
 
 @cli.command()
-@_RUN_OPTIONS
-@click.option(
-    "--target",
-    type=click.Choice(["structure", "pose"]),
-    required=True,
-    help="Pretrain the structure encoder or the pose encoder.",
-)
+@_run_options
+@_option(LaunchConfig, "target")
 @_option(RunConfig, "task")
 def pretrain(
-    data_dir: Path,
-    out: Path,
-    target: str,
-    raw_angles: bool,
-    resume: bool,
-    compile_steps: bool,
-    **options: Any,
+    data: Path, out: Path, target: str, resume: bool, compile: bool, **options: Any
 ) -> None:
     """Pretrain one encoder by reconstruction (paper §III-B): ED or FB."""
     from robot_embed.training import train
+    from robot_embed.training.config import pretrain_config
 
-    feature = "structure" if target == "structure" else ("pose_raw" if raw_angles else "pose")
-    encoder = _encoder_config(feature, data_dir, options)
-    config = RunConfig(
-        stage="pretrain",
-        data=str(data_dir),
-        structure=encoder if target == "structure" else None,
-        pose=None if target == "structure" else encoder,
-        task=options["task"],
-        **_pick(options, RunConfig, *_TRAINING_FIELDS),
-    )
-    _report(train(config, out, resume=resume, compile=compile_steps))
+    config = pretrain_config(data, target, options.pop("raw_angles"), options)
+    _report(train(config, out, resume=resume, compile=compile))
+
+
+_TRAIN = ("structure_encoder_run", "pose_encoder_run", "init_run", "freeze_encoders", "w_fk")
+_TRAIN += ("w_ik", "loss_weights", "ik_loss", "ik_hypotheses")
 
 
 @cli.command("train")
-@_RUN_OPTIONS
-@click.option(
-    "--structure-encoder",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="Start the structure encoder from this pretraining run (its architecture).",
-)
-@click.option(
-    "--pose-encoder",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="Start the pose encoder (and, from ED, the pose decoder) from this run.",
-)
-@click.option(
-    "--init",
-    "init_run",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="Fine-tune: start every weight (and take the architecture) from this trained run.",
-)
-@_option(RunConfig, "freeze_encoders")
-@_option(RunConfig, "w_fk")
-@_option(RunConfig, "w_ik")
-@_option(RunConfig, "loss_weights")
-@_option(RunConfig, "ik_loss")
-@_option(RunConfig, "ik_hypotheses")
-def train_command(
-    data_dir: Path,
-    out: Path,
-    raw_angles: bool,
-    resume: bool,
-    compile_steps: bool,
-    structure_encoder: Path | None,
-    pose_encoder: Path | None,
-    init_run: Path | None,
-    **options: Any,
-) -> None:
+@_run_options
+@_options(RunConfig, *_TRAIN)
+def train_command(data: Path, out: Path, resume: bool, compile: bool, **options: Any) -> None:
     """Multi-task training of FK and IK on structure and pose embeddings (paper §III-C).
 
     On a spatial dataset the heads predict every end effector's position and orientation;
     `--init RUN` fine-tunes a trained run on new data (a user's robot: `generate --urdf`).
     """
-    from robot_embed.data.schema import read_manifest
-    from robot_embed.training import read_run_config, train
+    from robot_embed.training import train
+    from robot_embed.training.config import train_config
 
-    def encoder_for(which: str, run: Path | None) -> EncoderConfig:
-        if run is not None:
-            pre = read_run_config(run)
-            found = pre.encoder.target if pre.stage == "pretrain" else "training"
-            if (found == "structure") != (which == "structure") or pre.stage != "pretrain":
-                raise InputError(
-                    f"--{which}-encoder: {run} is a {found} run; pass a "
-                    f"`robot-embed pretrain --target {which}` run"
-                )
-            return pre.encoder
-        target = which if which == "structure" else ("pose_raw" if raw_angles else "pose")
-        return _encoder_config(target, data_dir, options)
-
-    if init_run is not None:
-        trained = read_run_config(init_run)
-        if trained.stage != "train":
-            raise InputError(f"--init: {init_run} is not a `robot-embed train` run")
-        given = _given((*_ENCODER_FIELDS, "features", "raw_angles", "ik_hypotheses"))
-        if given:
-            raise InputError(
-                f"--init takes the architecture of {init_run}; drop {', '.join(given)}"
-            )
-        architecture = {
-            "structure": trained.structure,
-            "pose": trained.pose,
-            "max_end_effectors": trained.max_end_effectors,
-            "ik_hypotheses": trained.ik_hypotheses,
-        }
-    else:
-        ees = int(read_manifest(data_dir).get("max_end_effectors", 1))
-        architecture = {
-            "structure": encoder_for("structure", structure_encoder),
-            "pose": encoder_for("pose", pose_encoder),
-            "max_end_effectors": ees,
-            "ik_hypotheses": options["ik_hypotheses"],
-        }
-    config = RunConfig(
-        stage="train",
-        data=str(data_dir),
-        **architecture,
-        structure_encoder_run=None if structure_encoder is None else str(structure_encoder),
-        pose_encoder_run=None if pose_encoder is None else str(pose_encoder),
-        init_run=None if init_run is None else str(init_run),
-        **_pick(options, RunConfig, "freeze_encoders", "w_fk", "w_ik", "loss_weights", "ik_loss"),
-        **_pick(options, RunConfig, *_TRAINING_FIELDS),
-    )
-    _report(train(config, out, resume=resume, compile=compile_steps))
+    given = _given((*_ENCODER, "raw_angles", "ik_hypotheses"))
+    config = train_config(data, options.pop("raw_angles"), options, given)
+    _report(train(config, out, resume=resume, compile=compile))
 
 
 @cli.command()
-@click.option(
-    "--run",
-    "run_dir",
-    type=click.Path(path_type=Path),
-    required=True,
-    help="Run directory made by `pretrain` or `train`.",
-)
-@click.option(
-    "--data",
-    "data_dir",
-    type=click.Path(path_type=Path),
-    required=True,
-    help="Dataset to score it on.",
-)
-@click.option(
-    "--split",
-    type=click.Choice(["test", "train", "all"]),
-    default="test",
-    show_default=True,
-    help="Which poses (the 8:2 split).",
-)
-@click.option(
-    "--structures",
-    type=click.Choice(["train", "test", "all"]),
-    default="train",
-    show_default=True,
-    help="Robots seen in training, held-out robots, or all (for a dataset of new robots).",
-)
-@click.option(
-    "--out",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Metrics file [default: RUN/metrics.json].",
-)
-def evaluate(run_dir: Path, data_dir: Path, split: str, structures: str, out: Path | None) -> None:
+@_option(IOConfig, "run", required=True, help="Run directory made by `pretrain` or `train`.")
+@_data("Dataset to score it on.")
+@_options(EvaluateConfig, "split", "structures")
+@_option(IOConfig, "out_file", help="Metrics file [default: RUN/metrics.json].")
+def evaluate(run: Path, data: Path, out_file: Path | None, **options: Any) -> None:
     """Score a run: FK/IK errors per EE in mm and degrees (overall, per family, joint count
     and robot; the same keys for every run) or a pretraining run's reconstruction MAE."""
-    from robot_embed.evaluation.metrics import evaluate_run
+    from robot_embed.evaluation.metrics import evaluate_run, summary_line
 
-    metrics = evaluate_run(run_dir, data_dir, split, structures, out)
+    config = EvaluateConfig(**options)
+    metrics = evaluate_run(run, data, config.split, config.structures, out_file)
     if not metrics["trained_on_this_dataset"]:
-        click.echo(f"note: {run_dir} was trained on another dataset; every robot here is unseen")
-    if "fk_position_mm" in metrics:
-        parts = [
-            f"{name} {median:.2f} {unit}"
-            for key, name, unit in (
-                ("fk_position_mm", "FK position", "mm"),
-                ("fk_rotation_deg", "FK rotation", "deg"),
-                ("ik_decoder_position_mm", "IK (decoder) position", "mm"),
-                ("ik_decoder_rotation_deg", "IK (decoder) rotation", "deg"),
-                ("ik_position_mm", "IK position", "mm"),
-                ("ik_rotation_deg", "IK rotation", "deg"),
-            )
-            if (median := metrics[key]["overall"]["median"]) is not None
-        ]
-        click.echo(
-            "median per end effector: " + "; ".join(parts) + f" ({metrics['n_samples']:,} poses)"
-        )
-    else:
-        shown = ", ".join(f"{k} {v:.4g}" for k, v in metrics["reconstruction_mae"].items())
-        click.echo(f"reconstruction MAE: {shown} ({metrics['n_samples']:,} samples)")
-    click.echo(f"wrote {out or run_dir / 'metrics.json'}")
+        click.echo(f"note: {run} was trained on another dataset; every robot here is unseen")
+    click.echo(summary_line(metrics))
+    click.echo(f"wrote {out_file or run / 'metrics.json'}")
 
 
 # ---------------------------------------------------------------------- entry point

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import MISSING, asdict, dataclass, field, fields, replace
+from pathlib import PurePath
 from typing import Any
 
 from robot_embed.errors import InputError
@@ -73,6 +74,7 @@ class Spec:
     ``low``/``high`` bound numbers (``*_open``: strictly); tuples of numbers are checked
     element by element. ``parse`` turns a CLI string into the field's value.
     ``families`` restricts a data field to some robot families (``None`` on the others).
+    A field without a default is a required option.
     """
 
     help: str
@@ -83,6 +85,11 @@ class Spec:
     choices: tuple[str, ...] | None = None
     parse: Callable[[str], Any] | None = None
     families: tuple[str, ...] | None = None
+    #: The CLI's view: the flag (default ``--field-name``), the placeholder in ``--help``,
+    #: and, for a path, what it names (``file``, ``dir`` or ``any``).
+    flag: str | None = None
+    metavar: str | None = None
+    path: str | None = None
 
     def bounds(self) -> str:
         if self.low is not None and self.high is not None:
@@ -95,7 +102,7 @@ class Spec:
         return "finite"
 
     def check(self, flag: str, value: object) -> None:
-        if value is None:
+        if value is None or self.path is not None:
             return
         if self.choices is not None:
             check_choice(flag, value, self.choices)
@@ -103,7 +110,7 @@ class Spec:
         if isinstance(value, bool) or not isinstance(value, int | float | tuple):
             return
         for item in value if isinstance(value, tuple) else (value,):
-            if isinstance(item, str):
+            if isinstance(item, str | PurePath):
                 continue
             if (
                 not isinstance(item, int | float)
@@ -124,8 +131,12 @@ def _num(value: float) -> str:
     return str(int(value)) if float(value).is_integer() else repr(value)
 
 
+#: The default of a field that must be given (a required option).
+REQUIRED: Any = MISSING
+
+
 def spec_field(default: Any, spec: Spec) -> Any:
-    """A dataclass field with its :class:`Spec`."""
+    """A dataclass field with its :class:`Spec` (``REQUIRED``: no default)."""
     return field(default=default, metadata={"spec": spec})
 
 
@@ -138,15 +149,14 @@ def validate(config: object) -> None:
     for f in fields(config):  # type: ignore[arg-type]
         spec = f.metadata.get("spec")
         if spec is not None:
-            spec.check(flag_name(f.name), getattr(config, f.name))
+            spec.check(spec.flag or flag_name(f.name), getattr(config, f.name))
 
 
-def field_spec(cls: type, name: str) -> tuple[Spec, Any]:
-    """(spec, default) of field ``name`` of config class ``cls``, for the CLI."""
+def config_field(cls: type, name: str) -> Any:
+    """The dataclass field ``name`` of config class ``cls`` (its type, default and spec)."""
     for f in fields(cls):
         if f.name == name:
-            default = None if f.default is MISSING else f.default
-            return f.metadata["spec"], default
+            return f
     raise KeyError(name)
 
 
@@ -361,7 +371,7 @@ class GenerateConfig:
     giving one to a family it does not apply to is an error.
     """
 
-    family: str = spec_field("reacher", Spec("Robot family.", choices=FAMILIES))
+    family: str = spec_field("reacher", Spec("Robot family (--urdf sets urdf).", choices=FAMILIES))
     joints: tuple[int, ...] | None = spec_field(
         None,
         Spec(
@@ -383,9 +393,16 @@ class GenerateConfig:
         ),
     )
     robots_per_joint: int = spec_field(
-        200, Spec("Robots per joint count (per chain count for hand and legged).", low=1)
+        200,
+        Spec(
+            "Robots per joint count (per chain count for hand and legged) "
+            "[default: the --preset's].",
+            low=1,
+        ),
     )
-    poses_per_robot: int = spec_field(500, Spec("Kept poses per robot.", low=1))
+    poses_per_robot: int = spec_field(
+        500, Spec("Kept poses per robot [default: the --preset's].", low=1)
+    )
     link_length: tuple[float, float] | None = spec_field(
         None,
         Spec(
@@ -405,6 +422,7 @@ class GenerateConfig:
             high=180,
             low_open=True,
             families=("reacher",),
+            flag="--joint-limit",
         ),
     )
     poses: str | None = spec_field(
@@ -460,10 +478,11 @@ class GenerateConfig:
         ),
     )
     urdf: tuple[str, ...] = spec_field(
-        (), Spec("The user's own robots (URDF files); sets --family urdf.")
+        (), Spec("The user's own robots (URDF files); sets --family urdf.", metavar="FILE")
     )
     ee: tuple[str, ...] = spec_field(
-        (), Spec("End-effector links of the --urdf robots [default: the leaf links].")
+        (),
+        Spec("End-effector links of the --urdf robots [default: the leaf links].", metavar="LINK"),
     )
     schema_version: int = field(default=DATA_SCHEMA_VERSION)
 
@@ -482,8 +501,9 @@ class GenerateConfig:
             value = getattr(self, f.name)
             if self.family not in spec.families:
                 if value is not None:
+                    flag = spec.flag or flag_name(f.name)
                     raise InputError(
-                        f"{flag_name(f.name)} applies to the {' and '.join(spec.families)} "
+                        f"{flag} applies to the {' and '.join(spec.families)} "
                         f"famil{'y' if len(spec.families) == 1 else 'ies'}, not to {self.family}"
                     )
             elif value is None:
@@ -563,7 +583,10 @@ class EncoderConfig:
     """
 
     kind: str = spec_field(
-        "tree", Spec("Tree message passing, or the paper's MLP baseline.", choices=ENCODERS)
+        "tree",
+        Spec(
+            "Tree message passing, or the paper's MLP baseline.", choices=ENCODERS, flag="--encoder"
+        ),
     )
     target: str = spec_field("structure", Spec("Node features encoded.", choices=TARGETS))
     embedding_dim: int = spec_field(8, Spec("Size of the embeddings (paper: 8).", low=1, high=4096))
@@ -642,9 +665,30 @@ class RunConfig:
     task: str = spec_field(
         "ed", Spec("Encoder-decoder reconstruction, or fill-in-the-blank.", choices=TASKS)
     )
-    structure_encoder_run: str | None = None
-    pose_encoder_run: str | None = None
-    init_run: str | None = None
+    structure_encoder_run: str | None = spec_field(
+        None,
+        Spec(
+            "Start the structure encoder from this pretraining run (its architecture).",
+            flag="--structure-encoder",
+            path="any",
+        ),
+    )
+    pose_encoder_run: str | None = spec_field(
+        None,
+        Spec(
+            "Start the pose encoder (and, from ED, the pose decoder) from this run.",
+            flag="--pose-encoder",
+            path="any",
+        ),
+    )
+    init_run: str | None = spec_field(
+        None,
+        Spec(
+            "Fine-tune: start every weight (and take the architecture) from this trained run.",
+            flag="--init",
+            path="any",
+        ),
+    )
     freeze_encoders: bool = spec_field(False, Spec("Keep both encoders fixed."))
     loss_weights: str = spec_field(
         "paper",
@@ -864,3 +908,152 @@ class DesignConfig:
         flange too, and every prismatic stroke out."""
         most = max(self.dof)
         return (most + 1) * self.max_link + (most * self.stroke if self.prismatic else 0.0)
+
+
+# ---------------------------------------------------------------------- the command line
+#: Which runs and robots `evaluate` scores.
+SPLITS = ("test", "train", "all")
+STRUCTURE_SETS = ("train", "test", "all")
+EMBEDDINGS = ("structure", "pose")
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """Which poses and robots a run is scored on (`robot-embed evaluate`)."""
+
+    split: str = spec_field("test", Spec("Which poses (the 8:2 split).", choices=SPLITS))
+    structures: str = spec_field(
+        "train",
+        Spec(
+            "Robots seen in training, held-out robots, or all (for a dataset of new robots).",
+            choices=STRUCTURE_SETS,
+        ),
+    )
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+@dataclass(frozen=True)
+class FigureConfig:
+    """What the figures of `robot-embed visualize` draw."""
+
+    max_points: int = spec_field(20_000, Spec("Poses drawn at most (a random subset).", low=1))
+    points: int = spec_field(2000, Spec("Points mapped per t-SNE or pose study.", low=4))
+    which: str = spec_field("structure", Spec("Structure or pose embeddings.", choices=EMBEDDINGS))
+    metric: str = spec_field(
+        "loss", Spec("Metric of metrics.csv (loss, fk_mae_m, ik_angle_mae_rad, ...).")
+    )
+    split: str = spec_field("test", Spec("Learning curves of the split.", choices=SPLITS[:2]))
+    seed: int = spec_field(0, Spec("Seed of the subset drawn.", low=0, high=2**31 - 1))
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    """One `robot-embed reproduce`: the preset (planar or spatial), the seed and the
+    processes of data generation."""
+
+    preset: str = spec_field(
+        "quick",
+        Spec(
+            "toy: a one-minute check; quick: minutes on a laptop; paper: the paper's scale; "
+            "spatial: arms, hands and legged robots judged on the real robots of pybullet_data "
+            "(spatial-toy: its two-minute check; spatial-long: its tree model trained 4x "
+            "longer, the run that ships in the package).",
+            choices=(*PRESETS, *SPATIAL_PRESETS),
+        ),
+    )
+    seed: int = spec_field(0, Spec("Seed of everything random.", low=0, high=2**31 - 1))
+    workers: int = spec_field(2, Spec("Processes for data generation.", low=1))
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    @property
+    def spatial(self) -> bool:
+        return self.preset in SPATIAL_PRESETS
+
+
+@dataclass(frozen=True, kw_only=True)
+class IOConfig:
+    """What a command reads and writes, and how it prints: the options that are no
+    component's settings (each command takes those it needs, some with their own help)."""
+
+    data: str = spec_field(
+        REQUIRED, Spec("Dataset directory made by `robot-embed generate`.", path="any")
+    )
+    out: str = spec_field(REQUIRED, Spec("Where to write.", path="any"))
+    out_file: str | None = spec_field(
+        None, Spec("A file to write as well [default: none].", flag="--out", path="file")
+    )
+    run: str | None = spec_field(
+        None, Spec("A spatial `train` run [default: the shipped one].", path="any")
+    )
+    runs: tuple[str, ...] = spec_field(
+        (), Spec("Runs (repeat the option).", flag="--run", metavar="RUN")
+    )
+    ee: tuple[str, ...] = spec_field(
+        (),
+        Spec(
+            "End-effector link (repeatable) [default: the leaf links after merging fixed joints].",
+            metavar="LINK",
+        ),
+    )
+    target: tuple[str, ...] = spec_field(
+        (),
+        Spec(
+            "One EE's target, in the order of `inspect --json`'s end_effectors (repeat per "
+            "EE): a position in metres, optionally an orientation as a unit quaternion.",
+            metavar="X Y Z [QW QX QY QZ]",
+        ),
+    )
+    targets: str | None = spec_field(
+        None,
+        Spec(
+            "Many targets: a CSV or Parquet file with columns ee0_x ee0_y ee0_z "
+            "[ee0_qw ee0_qx ee0_qy ee0_qz] and so on for each EE.",
+            path="file",
+        ),
+    )
+    json: bool = spec_field(False, Spec("Print JSON: one object per result, one per line."))
+    workers: int | None = spec_field(
+        None,
+        Spec("Processes; the data are byte-identical for any value [default: CPU count].", low=1),
+    )
+    preset: str = spec_field(
+        "quick",
+        Spec(
+            "Sizes: "
+            + "; ".join(
+                f"{p.name} {p.robots_per_joint} x {p.poses_per_robot:,}" for p in PRESETS.values()
+            )
+            + " (robots per size x poses per robot).",
+            choices=tuple(PRESETS),
+        ),
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class LaunchConfig:
+    """How `pretrain` and `train` start a run: not saved with it, or saved in another form
+    (``raw_angles`` becomes the pose encoder's target, ``target`` the encoder pretrained)."""
+
+    target: str = spec_field(
+        REQUIRED,
+        Spec("Pretrain the structure encoder or the pose encoder.", choices=EMBEDDINGS),
+    )
+    raw_angles: bool = spec_field(
+        False, Spec("Pose features are raw angles instead of [sin, cos] (the paper's form).")
+    )
+    resume: bool = spec_field(False, Spec("Continue the run in --out from its checkpoint."))
+    compile: bool = spec_field(
+        False,
+        Spec(
+            "Run the training steps through torch.compile (needs a C++ compiler on the CPU, "
+            "Triton on CUDA). On 2 CPU cores eager is faster (0.8x at batch 4096, "
+            "benchmarks/bench_train.py): the tree passes are already fused by hand."
+        ),
+    )

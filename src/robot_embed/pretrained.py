@@ -17,6 +17,7 @@ import pyarrow.parquet as pq
 
 from robot_embed.errors import InputError
 from robot_embed.io import atomic_write
+from robot_embed.robots.tree import printable
 
 #: Where the shipped run lives (inside the installed package).
 PRETRAINED = Path(__file__).parent / "pretrained" / "spatial"
@@ -77,3 +78,34 @@ class References:
         distance = np.linalg.norm(self.embedding[rows] - z[None, :], axis=1)
         order = np.argsort(distance, kind="stable")[:count]
         return [(self.names[rows[k]], float(distance[k])) for k in order]
+
+    def describe(self, z: np.ndarray) -> str:
+        """The nearest training and real robots to embedding ``z``, as `embed` prints them."""
+        parts = []
+        for source, label in (
+            ("train", "nearest training robots"),
+            ("real", "nearest real robots"),
+        ):
+            near = self.nearest(z, source)
+            if near:
+                parts.append(
+                    f"; {label}: " + ", ".join(f"{printable(n)} ({d:.3f})" for n, d in near)
+                )
+        return "".join(parts)
+
+
+def write_embeddings(out: Path, names: list[str], z: np.ndarray) -> None:
+    """Embeddings ``z`` (R, D) of robots ``names`` as Parquet (a list column) or CSV (the
+    numbers of a robot in one cell, separated by spaces), by ``out``'s suffix."""
+    import pyarrow.csv as pacsv
+
+    if out.suffix not in (".parquet", ".csv"):
+        raise InputError(f"--out: expected a .parquet or .csv file (got {out.name})")
+    if out.suffix == ".csv":
+        table = pa.table(
+            {"robot": names, "embedding": [" ".join(f"{v:.8g}" for v in row) for row in z]}
+        )
+        atomic_write(out, lambda tmp: pacsv.write_csv(table, tmp))
+    else:
+        table = pa.table({"robot": names, "embedding": [row.tolist() for row in z]})
+        atomic_write(out, lambda tmp: pq.write_table(table, tmp))

@@ -427,6 +427,31 @@ def generate_dataset(
         raise
 
 
+def generate_with_bar(out: Path, config: GenerateConfig, workers: int) -> dict:
+    """:func:`generate_dataset` with a progress bar (`robot-embed generate`), drawn on a
+    terminal only and once the work starts: a refusal is one line alone."""
+    from tqdm import tqdm
+
+    check_output_dir(out, config)
+    check_bounded(config)
+    bar: tqdm | None = None
+    poses = 0
+
+    def progress(shards: int, rows: int) -> None:
+        nonlocal bar, poses
+        if bar is None:
+            bar = tqdm(total=len(plan_shards(config)), desc="generate", unit="shard", disable=None)
+        poses += rows
+        bar.update(shards)
+        bar.set_postfix(poses=poses)
+
+    try:
+        return generate_dataset(out, config, workers, progress)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
 def _generate(
     out: Path,
     config: GenerateConfig,

@@ -17,11 +17,12 @@ import torch
 
 from robot_embed.configs import DesignConfig
 from robot_embed.design.scoring import Evaluated, Task, ik_settings, solve_designs
-from robot_embed.design.search import SearchResult
+from robot_embed.design.search import SearchResult, search
 from robot_embed.errors import InputError
 from robot_embed.evaluation.report import to_html, to_markdown
 from robot_embed.io import atomic_write, atomic_write_bytes
 from robot_embed.kinematics import forward_kinematics
+from robot_embed.kinematics.targets import read_targets, target_tensors
 from robot_embed.robots.urdf import to_urdf
 
 
@@ -186,3 +187,43 @@ def _write(result: SearchResult, task: Task, config: DesignConfig, out: Path) ->
     ]
     atomic_write_bytes(out / "report.md", to_markdown(blocks).encode())
     atomic_write_bytes(out / "report.html", to_html(blocks).encode())
+
+
+def design_for(targets: Path, config: DesignConfig, out: Path) -> dict:
+    """`robot-embed design`: search for the arm that reaches the targets of file
+    ``targets`` (a progress bar on a terminal), write the folder ``out`` and return
+    :func:`summary`'s record."""
+    from tqdm import tqdm
+
+    check_out(out)
+    position, rotation = target_tensors(read_targets(targets, 1))
+    task = Task(position[:, 0], None if rotation is None else rotation[:, 0])
+    task.check_reach(config)
+    with tqdm(total=config.budget, desc="design", unit="design", disable=None) as bar:
+        result = search(task, config, progress=lambda done: bar.update(done - bar.n))
+    write_outputs(result, task, config, out)
+    return summary(result, config, out) | {"targets": len(position)}
+
+
+def summary(result: SearchResult, config: DesignConfig, out: Path) -> dict:
+    """`robot-embed design --json`'s one object: the best design and what it cost."""
+    best = result.best_record
+    return {
+        "method": config.method,
+        "reached_fraction": best.reached,
+        "size_m": best.size,
+        "dof": best.design.dof,
+        "evaluations": len(result.history),
+        "seconds": result.history[-1].seconds,
+        "best_urdf": str(out / "best.urdf"),
+    }
+
+
+def summary_line(record: dict, out: Path) -> str:
+    """:func:`design_for`'s record as the line `robot-embed design` prints."""
+    return (
+        f"best design: {100 * record['reached_fraction']:.1f}% of {record['targets']} targets "
+        "reached, "
+        f"{record['dof']} joints, size {record['size_m']:.3f} m ({record['evaluations']} exact "
+        f"evaluations, {record['seconds']:.1f} s); wrote {out}"
+    )

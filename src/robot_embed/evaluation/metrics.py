@@ -228,3 +228,24 @@ def evaluate_run(
     target = Path(out) if out is not None else Path(run_dir) / "metrics.json"
     atomic_write_json(target, metrics)
     return metrics
+
+
+def summary_line(metrics: dict) -> str:
+    """One line of :func:`evaluate_run`'s metrics: the medians per end effector of a
+    multi-task run, or a pretraining run's reconstruction errors."""
+    if "fk_position_mm" not in metrics:
+        shown = ", ".join(f"{k} {v:.4g}" for k, v in metrics["reconstruction_mae"].items())
+        return f"reconstruction MAE: {shown} ({metrics['n_samples']:,} samples)"
+    parts = [
+        f"{name} {median:.2f} {unit}"
+        for key, name, unit in (
+            ("fk_position_mm", "FK position", "mm"),
+            ("fk_rotation_deg", "FK rotation", "deg"),
+            ("ik_decoder_position_mm", "IK (decoder) position", "mm"),
+            ("ik_decoder_rotation_deg", "IK (decoder) rotation", "deg"),
+            ("ik_position_mm", "IK position", "mm"),
+            ("ik_rotation_deg", "IK rotation", "deg"),
+        )
+        if (median := metrics[key]["overall"]["median"]) is not None
+    ]
+    return "median per end effector: " + "; ".join(parts) + f" ({metrics['n_samples']:,} poses)"

@@ -12,7 +12,8 @@ from torch import Tensor
 
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import quaternion_to_matrix
-from robot_embed.robots.tree import printable
+from robot_embed.kinematics.ik_setup import IKResult
+from robot_embed.robots.tree import KinematicTree, printable
 
 _AXES = ("x", "y", "z", "qw", "qx", "qy", "qz")
 
@@ -94,3 +95,47 @@ def target_tensors(
     if bool((torch.linalg.vector_norm(quaternion, dim=-1) < 1e-9).any()):
         raise InputError(f"{flag}: a quaternion of zero length is no orientation")
     return position, quaternion_to_matrix(quaternion)
+
+
+def robot_targets(
+    robot: KinematicTree, target: tuple[str, ...], targets: Path | None
+) -> tuple[Tensor, Tensor | None]:
+    """The targets of `robot-embed ik`: one ``--target`` per EE of ``robot``, or a file of
+    them (``--targets``), as :func:`target_tensors`; refused unless every row has one
+    target per EE."""
+    count = len(robot.end_effectors)
+    if bool(target) == (targets is not None):
+        raise InputError("pass one --target per end effector, or --targets FILE")
+    rows = read_targets(targets, count) if targets else [[parse_target(t) for t in target]]
+    if any(len(row) != count for row in rows):
+        links = ", ".join(printable(link) for link in robot.ee_links)
+        raise InputError(
+            f"{count} end effectors ({links}) need {count} targets, got {len(rows[0])}; "
+            "or pick the end effectors to solve for with --ee LINK"
+        )
+    return target_tensors(rows)
+
+
+def solution_records(robot: KinematicTree, result: IKResult, tolerance: float = 1e-6) -> list:
+    """One record per target of an IK ``result`` on ``robot``: joint positions by name, the
+    residuals and whether both are within ``tolerance`` (what `robot-embed ik` prints)."""
+    records = []
+    for k in range(result.joint_positions.shape[0]):
+        q = (float(v) for v in result.joint_positions[k, : robot.n_joints])
+        residual, angle = float(result.residual[k]), float(result.angle_residual[k])
+        records.append(
+            {
+                "joint_positions": dict(zip(robot.dof_names, q, strict=True)),
+                "residual_m": residual,
+                "angle_residual_rad": angle,
+                "solved": residual <= tolerance and angle <= tolerance,
+            }
+        )
+    return records
+
+
+def solution_line(record: dict) -> str:
+    """A record of :func:`solution_records` as one line of text."""
+    shown = " ".join(f"{printable(n)}={v:+.6f}" for n, v in record["joint_positions"].items())
+    state = "solved" if record["solved"] else "not solved"
+    return f"{state} (residual {record['residual_m']:.2e} m): {shown}"

@@ -505,3 +505,37 @@ def describe(tree: KinematicTree) -> dict:
         "planar": tree.is_planar,
         "reach_m": reach if math.isfinite(reach) else None,
     }
+
+
+def describe_lines(summary: dict) -> list[str]:
+    """:func:`describe`'s data as the table ``robot-embed inspect`` prints: one line per
+    joint (degrees for revolute joints, metres for prismatic ones), then the EEs and reach."""
+    name = printable(summary["name"])
+    lines = [
+        f"{name}: {summary['dof']} DOF, {len(summary['end_effectors'])} end effector(s), "
+        f"{summary['shape']}{', planar' if summary['planar'] else ''}",
+        f"{'joint':<28} {'type':<10} {'parent':<28} {'axis':<21} {'limits':>22}",
+    ]
+    rows = [(j, "") for j in summary["joints"]] + [
+        (j, f" = {j['multiplier']:g} x {printable(j['follows'])} {j['offset']:+g}")
+        for j in summary["mimic_joints"]
+    ]
+    for joint, mimic in rows:
+        axis = " ".join(f"{v:+.3f}" for v in joint["axis"])
+        scale, unit = (1.0, "m") if joint["type"] == "prismatic" else (180 / math.pi, "deg")
+        if joint["lower"] is None and joint["upper"] is None:
+            limits = "unlimited"
+        else:
+            low = "-inf" if joint["lower"] is None else f"{joint['lower'] * scale:+.1f}"
+            high = "inf" if joint["upper"] is None else f"{joint['upper'] * scale:+.1f}"
+            limits = f"{low}..{high} {unit}"
+        parent = printable(joint["parent"]) if joint["parent"] is not None else "-"
+        lines.append(
+            f"{printable(joint['name']):<28} {joint['type']:<10} {parent:<28} {axis:<21} "
+            f"{limits:>22}{mimic}"
+        )
+    lines.append("end effectors: " + ", ".join(printable(e) for e in summary["end_effectors"]))
+    reach = summary["reach_m"]
+    shown = "unbounded (a prismatic joint without limits)" if reach is None else f"{reach:.4f} m"
+    lines.append(f"reach: {shown} (longest root-to-EE path)")
+    return lines
