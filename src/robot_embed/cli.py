@@ -9,14 +9,11 @@ command that resumes the work.
 
 from __future__ import annotations
 
-import json
 import logging
-import math
 import shlex
 import signal
 import sys
 from collections.abc import Callable
-from dataclasses import MISSING
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -35,83 +32,20 @@ from robot_embed.configs import (
     LaunchConfig,
     ReproduceConfig,
     RunConfig,
-    config_field,
-    flag_name,
     with_preset,
 )
 from robot_embed.errors import InputError
+from robot_embed.io import json_line
+from robot_embed.options import NumbersOption, option, options
 from robot_embed.robots.tree import printable
 
 
-# ---------------------------------------------------------------------- options from configs
-class FieldOption(click.Option):
-    """An option generated from a config field (every option of the CLI is one); ``field``
-    is that dataclass field."""
-
-    def __init__(self, *args: Any, field: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.field = field
-
-
-def _option(config: type, name: str, **overrides: Any) -> Callable:
-    """The click option of field ``name`` of config class ``config``: flag, type, default,
-    choices, bounds and help from the field and its :class:`~robot_embed.configs.Spec`
-    (``overrides``: a command's own help, or a default left to a preset)."""
-    field = config_field(config, name)
-    spec, annotation = field.metadata["spec"], str(field.type)
-    kwargs: dict[str, Any] = {"help": spec.help, "metavar": spec.metavar}
-    kwargs.update(cls=FieldOption, field=field)
-    if field.default is MISSING:
-        kwargs["required"] = True
-    else:
-        kwargs.update(default=field.default, show_default=field.default not in (None, ()))
-    if annotation.startswith("bool"):
-        kwargs.update(is_flag=True, show_default=False)
-    elif annotation.startswith("tuple[str"):
-        kwargs["multiple"] = True
-    if spec.path is not None:
-        kwargs["type"] = click.Path(
-            file_okay=spec.path != "dir", dir_okay=spec.path != "file", path_type=Path
-        )
-    elif spec.choices is not None:
-        kwargs["type"] = click.Choice(spec.choices)
-    elif annotation.startswith(("int", "float")):
-        kwargs["type"] = int if annotation.startswith("int") else float
-    flag = spec.flag or flag_name(name)
-
-    def check(ctx: click.Context, param: click.Parameter, value: Any) -> Any:
-        """The spec's parser and bounds, with the API's message, as the value is read."""
-        try:
-            value = spec.parse(value) if spec.parse and value is not None else value
-        except InputError as error:
-            raise InputError(f"{flag}: {error}") from None
-        spec.check(flag, value)
-        return value
-
-    if spec.parse is not None:
-        kwargs.update(type=str, default=None, show_default=False)
-    kwargs["callback"] = check
-    kwargs.update(overrides)
-    return click.option(flag, name, **kwargs)
-
-
-def _options(config: type, *names: str, **overrides: dict[str, Any]) -> Callable:
-    """The options of fields ``names`` of ``config`` (``overrides[name]``: that one's)."""
-
-    def apply(function: Callable) -> Callable:
-        for name in reversed(names):
-            function = _option(config, name, **overrides.get(name, {}))(function)
-        return function
-
-    return apply
-
-
 def _out(help: str, **overrides: Any) -> Callable:
-    return _option(IOConfig, "out", help=help, **overrides)
+    return option(IOConfig, "out", help=help, **overrides)
 
 
 def _data(help: str = IOConfig.__dataclass_fields__["data"].metadata["spec"].help) -> Callable:
-    return _option(IOConfig, "data", help=help)
+    return option(IOConfig, "data", help=help)
 
 
 def _given(names: tuple[str, ...]) -> list[str]:
@@ -125,33 +59,10 @@ def _given(names: tuple[str, ...]) -> list[str]:
     ]
 
 
-def _echo_json(record: dict) -> None:
-    """One line of standard JSON: a value that is not finite (an overflowed residual) is
-    ``null``, never ``Infinity`` or ``NaN``."""
-
-    def finite(value: Any) -> Any:
-        if isinstance(value, float):
-            return value if math.isfinite(value) else None
-        if isinstance(value, dict):
-            return {k: finite(v) for k, v in value.items()}
-        if isinstance(value, list | tuple):
-            return [finite(v) for v in value]
-        return value
-
-    click.echo(json.dumps(finite(record), allow_nan=False))
-
-
 def _read_robot(urdf: Path, ee: tuple[str, ...]) -> Any:
     from robot_embed.robots import read_urdf
 
     return read_urdf(urdf, ee)
-
-
-def _loaded(run: Path | None) -> Any:
-    from robot_embed.pretrained import default_run
-    from robot_embed.runs import load_run
-
-    return load_run(run or default_run(), "cpu")
 
 
 # ---------------------------------------------------------------------- the group
@@ -175,16 +86,15 @@ _GENERATE = tuple(name for name in GenerateConfig.__dataclass_fields__ if name !
     "Dataset directory to create, or to finish or repair (alone, it reuses the dataset's "
     "own settings)."
 )
-@_option(IOConfig, "preset")
-@_options(
+@option(IOConfig, "preset")
+@options(
     GenerateConfig,
     *_GENERATE,
     robots_per_joint={"default": None, "show_default": False},
     poses_per_robot={"default": None, "show_default": False},
 )
-@_option(IOConfig, "workers")
-@click.pass_context
-def generate(ctx: click.Context, out: Path, preset: str, workers: int | None, **given: Any) -> None:
+@option(IOConfig, "workers")
+def generate(out: Path, preset: str, workers: int | None, **given: Any) -> None:
     """Generate robots and their poses (the paper's §IV-A, and spatial families).
 
     Poses come from IK on targets spread over each robot's workspace (the paper's way,
@@ -195,12 +105,7 @@ def generate(ctx: click.Context, out: Path, preset: str, workers: int | None, **
     """
     from robot_embed.data.generate import cpu_count, generate_with_bar, stored_config
 
-    explicit = [
-        name
-        for name in (*_GENERATE, "preset")
-        if ctx.get_parameter_source(name) is not click.core.ParameterSource.DEFAULT
-    ]
-    if not explicit and (out / "manifest.json").exists():
+    if not _given((*_GENERATE, "preset")) and (out / "manifest.json").exists():
         config = stored_config(out)
         click.echo(f"{out}: finishing the dataset with its own settings")
     else:
@@ -217,7 +122,7 @@ _URDF = click.argument("urdf", type=click.Path(dir_okay=False, path_type=Path))
 
 @cli.command()
 @_URDF
-@_options(IOConfig, "ee", "json")
+@options(IOConfig, "ee", "json")
 def inspect(urdf: Path, ee: tuple[str, ...], json: bool) -> None:
     """Print a robot's kinematic tree: joints, end effectors, DOF and reach.
 
@@ -228,39 +133,18 @@ def inspect(urdf: Path, ee: tuple[str, ...], json: bool) -> None:
 
     summary = describe(_read_robot(urdf, ee))
     if json:
-        _echo_json(summary)
+        click.echo(json_line(summary))
     else:
         click.echo("\n".join(describe_lines(summary)))
 
 
 # ---------------------------------------------------------------------- embed, ik, design
-class _Numbers(FieldOption):
-    """An option followed by several numbers (``--target x y z [qw qx qy qz]``): it takes
-    the tokens up to the next option."""
-
-    def add_to_parser(self, parser: Any, ctx: click.Context) -> None:
-        super().add_to_parser(parser, ctx)
-        for name in self.opts:
-            option = parser._long_opt.get(name) or parser._short_opt.get(name)
-            if option is None:
-                continue
-            process = option.process
-
-            def greedy(value: str, state: Any, process: Callable = process) -> None:
-                values = [value]
-                while state.rargs and not state.rargs[0].startswith("--"):
-                    values.append(state.rargs.pop(0))
-                process(" ".join(values), state)
-
-            option.process = greedy
-
-
 @cli.command("ik")
 @_URDF
-@_option(IOConfig, "target", cls=_Numbers)
-@_options(IOConfig, "targets", "ee", "run")
-@_options(IKConfig, "init", "restarts", "descent_steps")
-@_option(IOConfig, "json")
+@option(IOConfig, "target", cls=NumbersOption)
+@options(IOConfig, "targets", "ee", "run")
+@options(IKConfig, "init", "restarts", "descent_steps")
+@option(IOConfig, "json")
 def ik_command(
     urdf: Path,
     target: tuple[str, ...],
@@ -268,42 +152,43 @@ def ik_command(
     ee: tuple[str, ...],
     run: Path | None,
     json: bool,
-    **options: Any,
+    **values: Any,
 ) -> None:
     """Solve IK for a robot's URDF: the exact LM solver, from random starts or seeded by
     the learned IK (--init model), refines every answer to 1e-6 m (and 1e-6 rad where an
     orientation is given)."""
     from robot_embed.kinematics.ik_setup import IKSettings
     from robot_embed.kinematics.targets import robot_targets, solution_line, solution_records
+    from robot_embed.pretrained import load_shipped
 
-    config = IKConfig(**options)
+    config = IKConfig(**values)
     robot = _read_robot(urdf, ee)
     position, rotation = robot_targets(robot, target, targets)
     settings = IKSettings(restarts=config.restarts)
     robots = [robot] * len(position)
-    result = _loaded(run).solve(
+    result = load_shipped(run).solve(
         robots, position, rotation, True, settings, config.descent_steps, config.init
     )
     for record in solution_records(robot, result):
-        _echo_json(record) if json else click.echo(solution_line(record))
+        click.echo(json_line(record) if json else solution_line(record))
 
 
 @cli.command("embed")
 @click.argument("urdfs", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path))
-@_option(
+@option(
     IOConfig, "out_file", help="Parquet or CSV file of the embeddings (columns robot, embedding)."
 )
-@_options(IOConfig, "run", "ee")
+@options(IOConfig, "run", "ee")
 def embed_command(
     urdfs: tuple[Path, ...], out_file: Path | None, run: Path | None, ee: tuple[str, ...]
 ) -> None:
     """Structure embeddings of robots, and each robot's nearest training and real robots."""
-    from robot_embed.pretrained import REFERENCES, References, write_embeddings
+    from robot_embed.pretrained import REFERENCES, References, load_shipped, write_embeddings
 
     if out_file is not None and out_file.suffix not in (".parquet", ".csv"):
         raise InputError(f"--out: expected a .parquet or .csv file (got {out_file.name})")
     robots = [_read_robot(path, ee) for path in urdfs]
-    loaded = _loaded(run)
+    loaded = load_shipped(run)
     z = loaded.embed_structure(robots).numpy()
     names = [str(path) for path in urdfs]
     if out_file is not None:
@@ -317,7 +202,7 @@ def embed_command(
 
 
 @cli.command("design")
-@_option(
+@option(
     IOConfig,
     "targets",
     required=True,
@@ -325,9 +210,9 @@ def embed_command(
     "base frame) and optionally ee0_qw ee0_qx ee0_qy ee0_qz (a unit quaternion).",
 )
 @_out("New folder for best.urdf, designs.parquet and report.md/html with figures.")
-@_options(DesignConfig, *DesignConfig.__dataclass_fields__)
-@_option(IOConfig, "json", help="Print a one-object summary as well.")
-def design_command(targets: Path, out: Path, json: bool, **options: Any) -> None:
+@options(DesignConfig, *DesignConfig.__dataclass_fields__)
+@option(IOConfig, "json", help="Print a one-object summary as well.")
+def design_command(targets: Path, out: Path, json: bool, **values: Any) -> None:
     """Search for the serial arm that reaches a task's targets, judged by exact IK.
 
     Every candidate design is scored on every target by the exact LM IK (joint limits
@@ -337,9 +222,9 @@ def design_command(targets: Path, out: Path, json: bool, **options: Any) -> None
     """
     from robot_embed.design.report import design_for, summary_line
 
-    config = DesignConfig(**{k: v for k, v in options.items() if v is not None})
+    config = DesignConfig(**{k: v for k, v in values.items() if v is not None})
     record = design_for(targets, config, out)
-    _echo_json(record) if json else click.echo(summary_line(record, out))
+    click.echo(json_line(record) if json else summary_line(record, out))
 
 
 # ---------------------------------------------------------------------- visualize
@@ -354,76 +239,64 @@ _PNG = _out("PNG file to write.", type=click.Path(dir_okay=False, path_type=Path
 @visualize.command("data")
 @_data()
 @_PNG
-@_option(FigureConfig, "max_points")
-def visualize_data(data: Path, out: Path, **options: Any) -> None:
+@option(FigureConfig, "max_points")
+def visualize_data(data: Path, out: Path, **values: Any) -> None:
     """The data-distribution figure: first vs second node feature, by joint count."""
     from robot_embed.evaluation.visualize import draw_data
 
-    draw_data(data, out, FigureConfig(**options))
+    draw_data(data, out, FigureConfig(**values))
     click.echo(f"wrote {out}")
 
 
 @visualize.command("curves")
-@_option(
-    IOConfig,
-    "runs",
-    required=True,
-    metavar="LABEL=RUN",
-    help="A run to draw, with its legend label (repeat the option).",
-)
-@_options(FigureConfig, "metric", "split")
+@option(IOConfig, "labelled_runs")
+@options(FigureConfig, "metric", "split")
 @_PNG
-def visualize_curves(runs: tuple[str, ...], out: Path, **options: Any) -> None:
+def visualize_curves(labelled_runs: tuple[str, ...], out: Path, **values: Any) -> None:
     """Learning curves of runs on one axis (the paper's Fig. 6 panels)."""
     from robot_embed.evaluation.visualize import draw_curves
 
-    draw_curves(runs, out, FigureConfig(**options))
+    draw_curves(labelled_runs, out, FigureConfig(**values))
     click.echo(f"wrote {out}")
 
 
 @visualize.command("tsne")
-@_option(
-    IOConfig,
-    "runs",
-    required=True,
-    type=click.Path(path_type=Path),
-    help="Run whose embeddings to map; repeat for side-by-side columns (ED vs FB, ablations).",
-)
+@option(IOConfig, "runs")
 @_data()
-@_options(FigureConfig, "which", "points", "seed")
+@options(FigureConfig, "which", "points", "seed")
 @_PNG
-def visualize_tsne(runs: tuple[Path, ...], data: Path, out: Path, **options: Any) -> None:
+def visualize_tsne(runs: tuple[Path, ...], data: Path, out: Path, **values: Any) -> None:
     """t-SNE (openTSNE) of embeddings, by joint count and by the first node's feature."""
     from robot_embed.evaluation.visualize import draw_tsne
 
-    for line in draw_tsne(runs, data, out, FigureConfig(**options)):
+    for line in draw_tsne(runs, data, out, FigureConfig(**values)):
         click.echo(line)
     click.echo(f"wrote {out}")
 
 
 @visualize.command("poses")
-@_option(IOConfig, "run", required=True, help="A multi-task run.")
+@option(IOConfig, "run", required=True, help="A multi-task run.")
 @_data()
-@_options(FigureConfig, "points", "seed")
+@options(FigureConfig, "points", "seed")
 @_PNG
-def visualize_poses(run: Path, data: Path, out: Path, **options: Any) -> None:
+def visualize_poses(run: Path, data: Path, out: Path, **values: Any) -> None:
     """Arms sampled from both ends of the pose-embedding cluster (paper Fig. 8)."""
     from robot_embed.evaluation.visualize import draw_poses
 
-    draw_poses(run, data, out, FigureConfig(**options))
+    draw_poses(run, data, out, FigureConfig(**values))
     click.echo(f"wrote {out}")
 
 
 @cli.command("reproduce")
-@_option(ReproduceConfig, "preset")
+@option(ReproduceConfig, "preset")
 @_out("Directory for data, runs, figures and the report (resumed if it exists).")
-@_options(ReproduceConfig, "seed", "workers")
-def reproduce_command(out: Path, **options: Any) -> None:
+@options(ReproduceConfig, "seed", "workers")
+def reproduce_command(out: Path, **values: Any) -> None:
     """Run every experiment of the paper and write DIR/report.{md,html,json}."""
     from robot_embed.reproduce import reproduce
     from robot_embed.reproduce_spatial import reproduce_spatial
 
-    config = ReproduceConfig(**options)
+    config = ReproduceConfig(**values)
     run = reproduce_spatial if config.spatial else reproduce
     report = run(config.preset, out, config.seed, config.workers)
     minutes = sum(report["wall_seconds"].values()) / 60
@@ -443,20 +316,10 @@ def _run_options(function: Callable) -> Callable:
         (
             _data(),
             _out("Run directory to create (config, checkpoint, logs)."),
-            _options(
-                EncoderConfig,
-                *_ENCODER,
-                features={
-                    "default": None,
-                    "show_default": False,
-                    "help": "Node features: the paper's planar ones, or spatial ones (joint "
-                    "type, axis, offset, rotation, limits) [default: spatial for spatial "
-                    "datasets].",
-                },
-            ),
-            _option(LaunchConfig, "raw_angles"),
-            _options(RunConfig, *_TRAINING),
-            _options(LaunchConfig, "resume", "compile"),
+            options(EncoderConfig, *_ENCODER, features={"default": None}),
+            option(LaunchConfig, "raw_angles"),
+            options(RunConfig, *_TRAINING),
+            options(LaunchConfig, "resume", "compile"),
         )
     ):
         function = decorator(function)
@@ -469,16 +332,16 @@ def _report(metrics: dict) -> None:
 
 @cli.command()
 @_run_options
-@_option(LaunchConfig, "target")
-@_option(RunConfig, "task")
+@option(LaunchConfig, "target")
+@option(RunConfig, "task")
 def pretrain(
-    data: Path, out: Path, target: str, resume: bool, compile: bool, **options: Any
+    data: Path, out: Path, target: str, resume: bool, compile: bool, **values: Any
 ) -> None:
     """Pretrain one encoder by reconstruction (paper §III-B): ED or FB."""
     from robot_embed.training import train
     from robot_embed.training.config import pretrain_config
 
-    config = pretrain_config(data, target, options.pop("raw_angles"), options)
+    config = pretrain_config(data, target, values.pop("raw_angles"), values)
     _report(train(config, out, resume=resume, compile=compile))
 
 
@@ -488,8 +351,8 @@ _TRAIN += ("w_ik", "loss_weights", "ik_loss", "ik_hypotheses")
 
 @cli.command("train")
 @_run_options
-@_options(RunConfig, *_TRAIN)
-def train_command(data: Path, out: Path, resume: bool, compile: bool, **options: Any) -> None:
+@options(RunConfig, *_TRAIN)
+def train_command(data: Path, out: Path, resume: bool, compile: bool, **values: Any) -> None:
     """Multi-task training of FK and IK on structure and pose embeddings (paper §III-C).
 
     On a spatial dataset the heads predict every end effector's position and orientation;
@@ -499,21 +362,21 @@ def train_command(data: Path, out: Path, resume: bool, compile: bool, **options:
     from robot_embed.training.config import train_config
 
     given = _given((*_ENCODER, "raw_angles", "ik_hypotheses"))
-    config = train_config(data, options.pop("raw_angles"), options, given)
+    config = train_config(data, values.pop("raw_angles"), values, given)
     _report(train(config, out, resume=resume, compile=compile))
 
 
 @cli.command()
-@_option(IOConfig, "run", required=True, help="Run directory made by `pretrain` or `train`.")
+@option(IOConfig, "run", required=True, help="Run directory made by `pretrain` or `train`.")
 @_data("Dataset to score it on.")
-@_options(EvaluateConfig, "split", "structures")
-@_option(IOConfig, "out_file", help="Metrics file [default: RUN/metrics.json].")
-def evaluate(run: Path, data: Path, out_file: Path | None, **options: Any) -> None:
+@options(EvaluateConfig, "split", "structures")
+@option(IOConfig, "out_file", help="Metrics file [default: RUN/metrics.json].")
+def evaluate(run: Path, data: Path, out_file: Path | None, **values: Any) -> None:
     """Score a run: FK/IK errors per EE in mm and degrees (overall, per family, joint count
     and robot; the same keys for every run) or a pretraining run's reconstruction MAE."""
     from robot_embed.evaluation.metrics import evaluate_run, summary_line
 
-    config = EvaluateConfig(**options)
+    config = EvaluateConfig(**values)
     metrics = evaluate_run(run, data, config.split, config.structures, out_file)
     if not metrics["trained_on_this_dataset"]:
         click.echo(f"note: {run} was trained on another dataset; every robot here is unseen")

@@ -613,7 +613,7 @@ class EncoderConfig:
         "paper",
         Spec(
             "Node features: the paper's planar ones, or spatial ones (joint type, axis, offset, "
-            "rotation, limits) for any robot.",
+            "rotation, limits) for any robot [default: the dataset's kind].",
             choices=FEATURE_SETS,
         ),
     )
@@ -993,7 +993,21 @@ class IOConfig:
         None, Spec("A spatial `train` run [default: the shipped one].", path="any")
     )
     runs: tuple[str, ...] = spec_field(
-        (), Spec("Runs (repeat the option).", flag="--run", metavar="RUN")
+        REQUIRED,
+        Spec(
+            "Run whose embeddings to map; repeat for side-by-side columns (ED vs FB, ablations).",
+            flag="--run",
+            metavar="RUN",
+            path="any",
+        ),
+    )
+    labelled_runs: tuple[str, ...] = spec_field(
+        REQUIRED,
+        Spec(
+            "A run to draw, with its legend label (repeat the option).",
+            flag="--run",
+            metavar="LABEL=RUN",
+        ),
     )
     ee: tuple[str, ...] = spec_field(
         (),

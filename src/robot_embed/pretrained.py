@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow as pa
@@ -18,6 +19,9 @@ import pyarrow.parquet as pq
 from robot_embed.errors import InputError
 from robot_embed.io import atomic_write
 from robot_embed.robots.tree import printable
+
+if TYPE_CHECKING:
+    from robot_embed.runs import LoadedRun
 
 #: Where the shipped run lives (inside the installed package).
 PRETRAINED = Path(__file__).parent / "pretrained" / "spatial"
@@ -32,6 +36,13 @@ def default_run() -> Path:
             "`robot-embed train` run on spatial data, or `reproduce --preset spatial`)"
         )
     return PRETRAINED
+
+
+def load_shipped(run: Path | None) -> LoadedRun:
+    """The run at ``run``, or the shipped one, on the CPU."""
+    from robot_embed.runs import load_run
+
+    return load_run(run or default_run(), "cpu")
 
 
 @dataclass
