@@ -159,7 +159,7 @@ def main() -> None:
         return
     paper = PRESETS["paper"]
     planar = GenerateConfig(
-        robots_per_joint=paper.robots_per_joint, poses_per_robot=paper.poses_per_robot
+        robots_per_joint=paper.robots_per_size, poses_per_robot=paper.poses_per_robot
     )
     scale("planar paper scale", planar, args.workers, 120)
     spatial = GenerateConfig(family="arm", robots_per_joint=1000, poses_per_robot=10_000)

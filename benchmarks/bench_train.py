@@ -38,9 +38,9 @@ from torch_geometric.nn import MessagePassing
 
 from robot_embed.batching import StructureTable
 from robot_embed.batching.tree_batch import TreeBatch
-from robot_embed.configs import SPATIAL_PRESETS
+from robot_embed.configs import PRESETS
 from robot_embed.data import GenerateConfig, generate_dataset, load_dataset
-from robot_embed.data.generate import PRESETS, read_manifest
+from robot_embed.data.generate import read_manifest
 from robot_embed.models import EncoderConfig, TreeMessagePassing, TreeSchedule
 from robot_embed.models.message_passing import module_by_module
 from robot_embed.reproduce_spatial import plan
@@ -304,7 +304,12 @@ def profile_summary(model: nn.Module, samples: Samples, batch: int = 4096) -> No
 def paper_epoch(path: Path) -> None:
     if not (path / "manifest.json").exists():
         print(f"generating the paper-scale dataset into {path} ...")
-        generate_dataset(path, GenerateConfig(**PRESETS["paper"]), workers=2)
+        paper = PRESETS["paper"]
+        sizes = {
+            "robots_per_joint": paper.robots_per_size,
+            "poses_per_robot": paper.poses_per_robot,
+        }
+        generate_dataset(path, GenerateConfig(**sizes), workers=2)
     data = load_dataset(path)
     config = paper_model(path, 4096, epochs=1, checkpoint_every=10**9)
     with tempfile.TemporaryDirectory() as out:
@@ -328,7 +333,7 @@ def spatial_rows(path: Path) -> None:
         print(f"generating a spatial-family dataset into {path} ...")
         generated = GenerateConfig(family="spatial", robots_per_joint=20, poses_per_robot=500)
         generate_dataset(path, generated, workers=2)
-    preset = SPATIAL_PRESETS["spatial"]
+    preset = PRESETS["spatial"]
     config = plan(preset, path, path / "runs", 0, read_manifest(path))["train-tree"]
     config = replace(config, structure_encoder_run=None, pose_encoder_run=None)
     data = load_dataset(path)

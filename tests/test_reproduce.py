@@ -4,7 +4,6 @@ import pytest
 
 from robot_embed.evaluation.ik_seeds import STARTS
 from robot_embed.reproduce import PRESETS, reproduce
-from robot_embed.reproduce_spatial import reproduce_spatial
 from robot_embed.robots.real import JUDGED, real_robot_files, robot_label
 
 FIGURES = [
@@ -62,14 +61,18 @@ def test_other_flags_refused(toy_reproduce):
 
 def test_presets_scale():
     quick, paper = PRESETS["quick"], PRESETS["paper"]
-    assert (quick.robots_per_joint, quick.poses_per_robot) == (200, 500)
-    assert (paper.robots_per_joint, paper.poses_per_robot, paper.lr) == (1000, 10_000, 1e-4)
+    assert (quick.robots_per_size, quick.poses_per_robot) == (200, 500)
+    assert (paper.robots_per_size, paper.poses_per_robot, paper.lr) == (1000, 10_000, 1e-4)
+    # One preset type for both pipelines; the shipped run is the spatial one trained longer.
+    assert {p.pipeline for p in PRESETS.values()} == {"paper", "spatial"}
+    long, spatial = PRESETS["spatial-long"], PRESETS["spatial"]
+    assert long.ship and not spatial.ship and long.mtl_steps == 4 * spatial.mtl_steps
 
 
 @pytest.fixture(scope="module")
 def spatial_toy(tmp_path_factory):
     out = tmp_path_factory.mktemp("spatial") / "toy"
-    reproduce_spatial("spatial-toy", out, seed=0, workers=1)
+    reproduce("spatial-toy", out, seed=0, workers=1)
     return out
 
 
@@ -101,6 +104,6 @@ def test_spatial_pipeline_reports_every_real_robot(spatial_toy):
 
 
 def test_spatial_rerun_skips_finished_stages(spatial_toy, capsys):
-    reproduce_spatial("spatial-toy", spatial_toy, seed=0, workers=1)
+    reproduce("spatial-toy", spatial_toy, seed=0, workers=1)
     out = capsys.readouterr().out
     assert "train-tree: done" in out and "[12/12]" in out

@@ -294,11 +294,9 @@ def visualize_poses(run: Path, data: Path, out: Path, **values: Any) -> None:
 def reproduce_command(out: Path, **values: Any) -> None:
     """Run every experiment of the paper and write DIR/report.{md,html,json}."""
     from robot_embed.reproduce import reproduce
-    from robot_embed.reproduce_spatial import reproduce_spatial
 
     config = ReproduceConfig(**values)
-    run = reproduce_spatial if config.spatial else reproduce
-    report = run(config.preset, out, config.seed, config.workers)
+    report = reproduce(config.preset, out, config.seed, config.workers)
     minutes = sum(report["wall_seconds"].values()) / 60
     click.echo(f"wrote {out / 'report.md'} and {out / 'report.html'} ({minutes:.1f} min in all)")
 

@@ -192,15 +192,21 @@ def _show_set(values: tuple[int, ...]) -> str:
 
 
 # ---------------------------------------------------------------------- presets
+#: The pipelines of `reproduce`: the paper's planar experiments, or the spatial ones.
+PIPELINES = ("paper", "spatial")
+
+
 @dataclass(frozen=True)
 class Preset:
-    """Sizes and schedules of one scale of the pipeline (`generate --preset`, `reproduce`)."""
+    """Sizes and schedules of one scale of one pipeline (`reproduce --preset`; its sizes
+    are `generate --preset`'s). Steps and batches are per run: the structure and pose
+    pretraining and the multi-task training; a field of one pipeline alone is ignored by
+    the other (the paper's runs keep the paper's encoder sizes)."""
 
     name: str
-    robots_per_joint: int
+    pipeline: str
+    robots_per_size: int
     poses_per_robot: int
-    unseen_robots: int
-    unseen_poses: int
     structure_steps: int
     structure_batch: int
     pose_steps: int
@@ -208,20 +214,55 @@ class Preset:
     mtl_steps: int
     mtl_batch: int
     lr: float
-    large_steps: int
-    large_hidden: int = 64
-    large_embedding: int = 16
     tsne_points: int = 2000
-    probe_poses: int = 3000
+    # The paper's pipeline: robots of joint counts never trained on, a wider tree run, and
+    # the poses its pose-embedding figures are drawn from.
     joints: tuple[int, ...] = (2, 3, 4)
     unseen_joints: tuple[int, ...] = (5, 6)
+    unseen_robots: int = 0
+    unseen_poses: int = 0
+    large_steps: int = 0
+    large_hidden: int = 64
+    large_embedding: int = 16
+    probe_poses: int = 3000
+    # The spatial pipeline: the real robots' poses, the encoders, the MLP baseline's
+    # steps, fine-tuning on a real arm, the IK targets and hypotheses, and shipping.
+    real_poses: int = 0
+    hidden: int = 32
+    embedding: int = 16
+    rounds: int = 1
+    baseline_steps: int = 0
+    finetune_poses: tuple[int, ...] = ()
+    finetune_steps: int = 0
+    ik_targets: int = 0
+    #: IK hypotheses of the tree run (the MLP baseline answers one).
+    ik_hypotheses: int = 1
+    ship: bool = False
+
+    def __post_init__(self) -> None:
+        check_choice("pipeline", self.pipeline, PIPELINES)
+
+
+def _spatial(name: str, pretrain_steps: int, batch: int, **sizes: Any) -> Preset:
+    """A spatial preset: one batch size and one pretraining length for every run."""
+    return Preset(
+        name=name,
+        pipeline="spatial",
+        structure_steps=pretrain_steps,
+        structure_batch=batch,
+        pose_steps=pretrain_steps,
+        pose_batch=batch,
+        mtl_batch=batch,
+        **sizes,
+    )
 
 
 PRESETS: dict[str, Preset] = {
     # A one-minute check that every stage runs (not a result).
     "toy": Preset(
         name="toy",
-        robots_per_joint=12,
+        pipeline="paper",
+        robots_per_size=12,
         poses_per_robot=60,
         unseen_robots=4,
         unseen_poses=30,
@@ -239,7 +280,8 @@ PRESETS: dict[str, Preset] = {
     # About 7 minutes on 2 cores; lr 1e-3 makes up for the few steps (the paper: 1e-4).
     "quick": Preset(
         name="quick",
-        robots_per_joint=200,
+        pipeline="paper",
+        robots_per_size=200,
         poses_per_robot=500,
         unseen_robots=40,
         unseen_poses=250,
@@ -256,7 +298,8 @@ PRESETS: dict[str, Preset] = {
     # 4 epochs of multi-task training. 71.4 min end to end on 2 cores (see the README).
     "paper": Preset(
         name="paper",
-        robots_per_joint=1000,
+        pipeline="paper",
+        robots_per_size=1000,
         poses_per_robot=10_000,
         unseen_robots=200,
         unseen_poses=1000,
@@ -271,80 +314,46 @@ PRESETS: dict[str, Preset] = {
         tsne_points=5000,
         probe_poses=10_000,
     ),
-}
-
-
-@dataclass(frozen=True)
-class SpatialPreset:
-    """Sizes and schedules of the spatial pipeline (`reproduce --preset spatial`)."""
-
-    name: str
-    robots_per_size: int
-    poses_per_robot: int
-    real_poses: int
-    pretrain_steps: int
-    mtl_steps: int
-    baseline_steps: int
-    batch: int
-    lr: float
-    hidden: int
-    embedding: int
-    rounds: int
-    finetune_poses: tuple[int, ...]
-    finetune_steps: int
-    ik_targets: int
-    tsne_points: int
-    #: IK hypotheses of the tree run (the MLP baseline answers one).
-    ik_hypotheses: int
-    ship: bool = False
-
-
-SPATIAL_PRESETS: dict[str, SpatialPreset] = {
-    # A two-minute check that every stage runs (not a result).
-    "spatial-toy": SpatialPreset(
-        name="spatial-toy",
+    # A two-minute check that every stage of the spatial pipeline runs (not a result).
+    "spatial-toy": _spatial(
+        "spatial-toy",
+        pretrain_steps=10,
+        batch=128,
         robots_per_size=4,
         poses_per_robot=40,
         real_poses=40,
-        pretrain_steps=10,
         mtl_steps=30,
         baseline_steps=20,
-        batch=128,
         lr=1e-3,
         hidden=16,
         embedding=8,
-        rounds=1,
         finetune_poses=(40, 160),
         finetune_steps=10,
         ik_targets=16,
         tsne_points=200,
         ik_hypotheses=4,
     ),
-    # At most 30 min on 2 cores; its tree run ships inside the package.
-    "spatial": SpatialPreset(
-        name="spatial",
+    # At most 30 min on 2 cores.
+    "spatial": _spatial(
+        "spatial",
+        pretrain_steps=600,
+        batch=512,
         robots_per_size=60,
         poses_per_robot=1000,
         real_poses=1000,
-        pretrain_steps=600,
         mtl_steps=7000,
         baseline_steps=2500,
-        batch=512,
         lr=1e-3,
-        hidden=32,
-        embedding=16,
-        rounds=1,
         finetune_poses=(1000, 10_000, 100_000),
         finetune_steps=600,
         ik_targets=256,
-        tsne_points=2000,
         ik_hypotheses=32,
     ),
 }
 # The shipped run: the spatial preset with its tree model trained 4x longer (about 45 min
 # more on 2 cores).
-SPATIAL_PRESETS["spatial-long"] = replace(
-    SPATIAL_PRESETS["spatial"], name="spatial-long", mtl_steps=28_000, ship=True
+PRESETS["spatial-long"] = replace(
+    PRESETS["spatial"], name="spatial-long", mtl_steps=28_000, ship=True
 )
 
 
@@ -563,13 +572,15 @@ class GenerateConfig:
 
 
 def with_preset(config_fields: dict[str, Any], preset: str) -> dict[str, Any]:
-    """Fill ``robots_per_joint`` and ``poses_per_robot`` left as ``None`` from a preset."""
+    """Fill ``robots_per_joint`` and ``poses_per_robot`` left as ``None`` from a preset's
+    sizes."""
     check_choice("--preset", preset, tuple(PRESETS))
     chosen = PRESETS[preset]
     out = dict(config_fields)
-    for key in ("robots_per_joint", "poses_per_robot"):
+    sizes = {"robots_per_joint": chosen.robots_per_size, "poses_per_robot": chosen.poses_per_robot}
+    for key, value in sizes.items():
         if out.get(key) is None:
-            out[key] = getattr(chosen, key)
+            out[key] = value
     return out
 
 
@@ -963,7 +974,7 @@ class ReproduceConfig:
             "spatial: arms, hands and legged robots judged on the real robots of pybullet_data "
             "(spatial-toy: its two-minute check; spatial-long: its tree model trained 4x "
             "longer, the run that ships in the package).",
-            choices=(*PRESETS, *SPATIAL_PRESETS),
+            choices=tuple(PRESETS),
         ),
     )
     seed: int = spec_field(0, Spec("Seed of everything random.", low=0, high=2**31 - 1))
@@ -971,10 +982,6 @@ class ReproduceConfig:
 
     def __post_init__(self) -> None:
         validate(self)
-
-    @property
-    def spatial(self) -> bool:
-        return self.preset in SPATIAL_PRESETS
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -1042,7 +1049,7 @@ class IOConfig:
         Spec(
             "Sizes: "
             + "; ".join(
-                f"{p.name} {p.robots_per_joint} x {p.poses_per_robot:,}" for p in PRESETS.values()
+                f"{p.name} {p.robots_per_size} x {p.poses_per_robot:,}" for p in PRESETS.values()
             )
             + " (robots per size x poses per robot).",
             choices=tuple(PRESETS),

@@ -1,12 +1,12 @@
-"""`robot-embed reproduce`: the paper's experiments end to end, resumable, with a report.
+"""`robot-embed reproduce`: one driver for every pipeline, resumable, with a report.
 
-generate → pretrain (structure and pose; ED and FB; tree and MLP) → message-passing
-ablation → multi-task training (tree, MLP, and a larger tree) → evaluation (seen robots,
-held-out robots, unseen joint counts) → embedding scores and t-SNE → figures → report.
-
-Every stage leaves its results on disk and is recorded in ``DIR/stages.json`` with its
-wall time; run the same command again after an interruption and finished stages are
-skipped, runs continue from their checkpoints and the dataset from its shards.
+A preset (:data:`robot_embed.configs.PRESETS`) names its pipeline — the paper's planar
+experiments (:mod:`robot_embed.reproduce_paper`) or the spatial ones
+(:mod:`robot_embed.reproduce_spatial`) — and its sizes. The pipeline turns the preset
+into a list of stages; this driver runs them in order, records each in ``DIR/stages.json``
+with its wall time, and writes ``DIR/report.{json,md,html}``. Run the same command again
+after an interruption: finished stages are skipped, runs continue from their checkpoints
+and datasets from their shards.
 """
 
 from __future__ import annotations
@@ -15,33 +15,20 @@ import json
 import platform
 import time
 from collections.abc import Callable
-from dataclasses import replace
 from importlib.metadata import version
 from pathlib import Path
+from types import ModuleType
 
 import torch
 
 from robot_embed import __version__
-from robot_embed.batching.tree_batch import StructureTable
-from robot_embed.configs import PRESETS, EncoderConfig, GenerateConfig, Preset, RunConfig
-from robot_embed.data.dataset import RobotDataset, load_dataset, read_manifest
-from robot_embed.data.generate import generate_dataset
+from robot_embed.configs import PRESETS, ReproduceConfig, check_choice
+from robot_embed.data.dataset import read_manifest
 from robot_embed.errors import InputError
-from robot_embed.evaluation import embeddings as emb
-from robot_embed.evaluation import figures
-from robot_embed.evaluation.metrics import evaluate_run
 from robot_embed.evaluation.report import write_report
 from robot_embed.io import atomic_write_json
-from robot_embed.runs import load_run
-from robot_embed.training.loop import train
 
-LINK, ANGLE = "first link length (m)", "first joint angle (rad)"
-ABLATION = {
-    "down": ("down", 1),
-    "1 round trip": ("down-up", 1),
-    "2 round trips": ("down-up", 2),
-    "3 round trips": ("down-up", 3),
-}
+__all__ = ["PRESETS", "Stages", "reproduce"]
 
 
 class Stages:
@@ -86,204 +73,6 @@ class Stages:
         return {k: round(v["seconds"], 1) for k, v in self.state["stages"].items()}
 
 
-def _encoder(kind: str, target: str, max_nodes: int, **changes: object) -> EncoderConfig:
-    return replace(EncoderConfig(kind=kind, target=target, max_nodes=max_nodes), **changes)
-
-
-def plan_runs(preset: Preset, data: Path, runs: Path, seed: int) -> dict[str, RunConfig]:
-    """Every run of the pipeline by name, in the order they are trained."""
-    max_nodes = max(preset.joints) + 1
-    plan: dict[str, RunConfig] = {}
-    for target in ("structure", "pose"):
-        steps = preset.structure_steps if target == "structure" else preset.pose_steps
-        batch = preset.structure_batch if target == "structure" else preset.pose_batch
-        for kind in ("tree", "mlp"):
-            for task in ("ed", "fb"):
-                encoder = _encoder(kind, target, max_nodes)
-                plan[f"pretrain-{target}-{kind}-{task}"] = RunConfig(
-                    stage="pretrain",
-                    data=str(data),
-                    task=task,
-                    lr=preset.lr,
-                    steps=steps,
-                    batch_size=batch,
-                    seed=seed,
-                    eval_samples=5000,
-                    **{target: encoder},
-                )
-    for label, (schedule, rounds) in ABLATION.items():
-        if label == "2 round trips":
-            continue  # the main tree FB structure run
-        readout = "mean" if schedule == "down" else "root"
-        encoder = _encoder(
-            "tree", "structure", max_nodes, schedule=schedule, rounds=rounds, readout=readout
-        )
-        plan[f"ablation-{schedule}-{rounds}"] = RunConfig(
-            stage="pretrain",
-            data=str(data),
-            structure=encoder,
-            task="fb",
-            lr=preset.lr,
-            steps=preset.structure_steps,
-            batch_size=preset.structure_batch,
-            seed=seed,
-        )
-    for kind in ("tree", "mlp"):
-        plan[f"train-{kind}"] = RunConfig(
-            stage="train",
-            data=str(data),
-            structure=_encoder(kind, "structure", max_nodes),
-            pose=_encoder(kind, "pose", max_nodes),
-            structure_encoder_run=str(runs / f"pretrain-structure-{kind}-fb"),
-            pose_encoder_run=str(runs / f"pretrain-pose-{kind}-fb"),
-            lr=preset.lr,
-            steps=preset.mtl_steps,
-            batch_size=preset.mtl_batch,
-            seed=seed,
-            eval_samples=5000,
-        )
-    wide = {"hidden_dim": preset.large_hidden, "embedding_dim": preset.large_embedding}
-    plan["train-tree-large"] = RunConfig(
-        stage="train",
-        data=str(data),
-        structure=_encoder("tree", "structure", max_nodes, **wide),
-        pose=_encoder("tree", "pose", max_nodes, **wide),
-        ik_loss="ee",
-        w_fk=1.0,
-        w_ik=1.0,
-        lr=preset.lr,
-        lr_schedule="cosine",
-        steps=preset.large_steps,
-        batch_size=preset.mtl_batch,
-        seed=seed,
-        eval_samples=5000,
-    )
-    return plan
-
-
-def ablation_run(runs: Path, label: str) -> Path:
-    schedule, rounds = ABLATION[label]
-    if label == "2 round trips":
-        return runs / "pretrain-structure-tree-fb"
-    return runs / f"ablation-{schedule}-{rounds}"
-
-
-def _evaluations(out: Path, runs: Path, data: Path, unseen: Path) -> dict:
-    """FK/IK errors of the multi-task runs: seen robots, held-out robots, new joint counts."""
-    results: dict = {}
-    for name in ("train-tree", "train-mlp", "train-tree-large"):
-        run = runs / name
-        entry = {
-            "seen_robots": evaluate_run(run, data, "test", "train", out=run / "metrics.json"),
-            "heldout_robots": evaluate_run(
-                run, data, "all", "test", out=run / "metrics_heldout.json"
-            ),
-        }
-        try:
-            entry["unseen_joint_counts"] = evaluate_run(
-                run, unseen, "all", "all", out=run / "metrics_unseen.json"
-            )
-        except InputError as error:  # the MLP cannot take larger robots
-            entry["unseen_joint_counts"] = {"not_applicable": str(error)}
-        results[name] = entry
-    atomic_write_json(out / "evaluation.json", results)
-    return results
-
-
-def _embedding_study(out: Path, runs: Path, data: RobotDataset, seed: int, preset: Preset) -> dict:
-    """Scores, t-SNE maps and the figures built on them."""
-    table = StructureTable(data.trees)
-    scores: dict = {}
-    maps: dict[str, emb.TsneMap] = {}
-
-    def study(key: str, run_dir: Path, which: str) -> None:
-        run = load_run(run_dir, device="cpu")
-        scores[key], maps[key] = emb.study(
-            run, data, table, which, seed, preset.tsne_points, preset.probe_poses
-        )
-
-    for kind in ("tree", "mlp"):
-        study(f"structure/train-{kind}", runs / f"train-{kind}", "structure")
-        study(f"pose/train-{kind}", runs / f"train-{kind}", "pose")
-        for task in ("ed", "fb"):
-            study(
-                f"structure/pretrain-{kind}-{task}",
-                runs / f"pretrain-structure-{kind}-{task}",
-                "structure",
-            )
-            study(f"pose/pretrain-{kind}-{task}", runs / f"pretrain-pose-{kind}-{task}", "pose")
-    for label in ABLATION:
-        study(f"ablation/{label}", ablation_run(runs, label), "structure")
-    atomic_write_json(out / "embeddings.json", scores)
-
-    def column(key: str, title: str, feature: str) -> tuple:
-        m = maps[key]
-        return (title, m.points, m.joints, m.first_feature, feature)
-
-    figures.plot_tsne_grid(
-        [
-            column("structure/train-tree", "(a-1) structure, tree", LINK),
-            column("structure/train-mlp", "(a-2) structure, MLP", LINK),
-            column("pose/train-tree", "(b-1) pose, tree", ANGLE),
-            column("pose/train-mlp", "(b-2) pose, MLP", ANGLE),
-        ],
-        out / "tsne_embeddings.png",
-    )
-    figures.plot_tsne_grid(
-        [
-            column("structure/pretrain-tree-ed", "(a) ED, structure", LINK),
-            column("structure/pretrain-tree-fb", "(b) FB, structure", LINK),
-            column("pose/pretrain-tree-ed", "(c) ED, pose", ANGLE),
-            column("pose/pretrain-tree-fb", "(d) FB, pose", ANGLE),
-        ],
-        out / "ed_vs_fb.png",
-    )
-    figures.plot_tsne_grid(
-        [
-            column(f"ablation/{label}", f"({chr(97 + i)}) {label}", LINK)
-            for i, label in enumerate(ABLATION)
-        ],
-        out / "ablation.png",
-    )
-    _sampled_poses(out, maps["pose/train-tree"], data, seed, preset)
-    return scores
-
-
-def _sampled_poses(
-    out: Path, pose_map: emb.TsneMap, data: RobotDataset, seed: int, preset: Preset
-) -> None:
-    """Poses at both ends of the pose-embedding cluster's long axis (paper Fig. 8)."""
-    figures.plot_sampled_poses(
-        figures.cluster_ends(pose_map, data, emb.probe_poses(data, preset.probe_poses, seed)[0]),
-        out / "sampled_poses.png",
-    )
-
-
-def _learning_curves(out: Path, runs: Path) -> None:
-    def pair(stem: str) -> dict[str, Path]:
-        return {
-            f"{kind} {task.upper()}": runs / f"{stem}-{kind}-{task}"
-            for kind in ("tree", "mlp")
-            for task in ("ed", "fb")
-        }
-
-    mtl = {
-        "tree": runs / "train-tree",
-        "MLP": runs / "train-mlp",
-        "tree (large)": runs / "train-tree-large",
-    }
-    figures.plot_learning_curves(
-        [
-            ("(a) structure pretraining", "loss", pair("pretrain-structure")),
-            ("(b) pose pretraining", "loss", pair("pretrain-pose")),
-            ("(c) multi-task: FK", "fk_mae_m", mtl),
-            ("(d) multi-task: IK (angles)", "ik_angle_mae_rad", mtl),
-            ("(e) multi-task: IK (EE through FK)", "ik_ee_mae_m", mtl),
-        ],
-        out / "learning_curves.png",
-    )
-
-
 def package_versions() -> dict[str, str]:
     names = ("torch", "numpy", "pyarrow", "pybullet", "openTSNE", "scikit-learn", "matplotlib")
     found = {name: version(name) for name in names}
@@ -302,79 +91,46 @@ def prepare_out(out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
 
 
-def reproduce(preset_name: str, out: str | Path, seed: int = 0, workers: int = 2) -> dict:
-    """Run the whole pipeline into ``out``; returns the report's numbers."""
-    if preset_name not in PRESETS:
-        raise InputError(f"unknown preset {preset_name!r}; expected one of {', '.join(PRESETS)}")
+def _pipeline(name: str) -> ModuleType:
+    """The module of pipeline ``name``: its ``stages``, ``planned`` runs, ``SAVED``
+    results, report ``extra`` and ``blocks``."""
+    from robot_embed import reproduce_paper, reproduce_spatial
+
+    return {"paper": reproduce_paper, "spatial": reproduce_spatial}[name]
+
+
+def reproduce(
+    preset_name: str,
+    out: str | Path,
+    seed: int = ReproduceConfig.seed,
+    workers: int = ReproduceConfig.workers,
+) -> dict:
+    """Run the pipeline of preset ``preset_name`` into ``out``; returns the report's
+    numbers."""
+    check_choice("preset", preset_name, tuple(PRESETS))
+    ReproduceConfig(preset_name, seed, workers)
     preset, out = PRESETS[preset_name], Path(out)
+    pipeline = _pipeline(preset.pipeline)
     prepare_out(out)
-    data_dir, unseen_dir, runs = out / "data", out / "data_unseen", out / "runs"
     stages = Stages(out, preset_name, seed)
-    generate = GenerateConfig(
-        joints=preset.joints,
-        robots_per_joint=preset.robots_per_joint,
-        poses_per_robot=preset.poses_per_robot,
-        seed=seed,
-    )
-    unseen = GenerateConfig(
-        joints=preset.unseen_joints,
-        robots_per_joint=preset.unseen_robots,
-        poses_per_robot=preset.unseen_poses,
-        seed=seed + 1,
-        heldout_robot_fraction=0.0,
-    )
-    plan = plan_runs(preset, data_dir, runs, seed)
-    total = 6 + len(plan)
-    stages.run("generate", lambda: generate_dataset(data_dir, generate, workers), total, 1)
-    stages.run(
-        "generate unseen joint counts",
-        lambda: generate_dataset(unseen_dir, unseen, workers),
-        total,
-        2,
-    )
-    data = load_dataset(data_dir)
-    stages.run(
-        "data figure",
-        lambda: figures.plot_data_distribution(data, out / "data_distribution.png"),
-        total,
-        3,
-    )
-    for number, (name, config) in enumerate(plan.items(), start=4):
-        resume = (runs / name / "config.json").exists()
-        stages.run(
-            name,
-            lambda c=config, n=name, r=resume: train(c, runs / n, resume=r, data=data),
-            total,
-            number,
-        )
-    evaluation: dict = {}
-    scores: dict = {}
-    number = 4 + len(plan)
-    stages.run(
-        "evaluate",
-        lambda: evaluation.update(_evaluations(out, runs, data_dir, unseen_dir)),
-        total,
-        number,
-    )
-    stages.run(
-        "embeddings and t-SNE",
-        lambda: scores.update(_embedding_study(out, runs, data, seed, preset)),
-        total,
-        number + 1,
-    )
-    stages.run("learning curves", lambda: _learning_curves(out, runs), total, number + 2)
-    evaluation = evaluation or json.loads((out / "evaluation.json").read_text())
-    scores = scores or json.loads((out / "embeddings.json").read_text())
+    results: dict = {}
+    work = pipeline.stages(preset, out, seed, workers, results)
+    for number, (name, step) in enumerate(work, start=1):
+        stages.run(name, step, len(work), number)
+    for key, name in pipeline.SAVED.items():
+        if key not in results:  # done by an earlier, interrupted invocation
+            results[key] = json.loads((out / name).read_text())
+    manifest = read_manifest(out / "data")
     report = {
         "preset": preset_name,
         "seed": seed,
         "versions": package_versions(),
         "machine": {"cpus": torch.get_num_threads(), "cuda": torch.cuda.is_available()},
-        "dataset": {k: read_manifest(data_dir)[k] for k in ("n_structures", "n_poses", "config")},
-        "runs": {name: config.to_json() for name, config in plan.items()},
-        "evaluation": evaluation,
-        "embeddings": scores,
+        "dataset": {k: manifest[k] for k in ("n_structures", "n_poses", "config")},
+        **pipeline.extra(preset, out),
+        "runs": {name: c.to_json() for name, c in pipeline.planned(preset, out, seed).items()},
+        **results,
         "wall_seconds": stages.seconds,
     }
-    write_report(out, report)
+    write_report(out, report, pipeline.blocks)
     return report

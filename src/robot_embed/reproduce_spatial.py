@@ -1,20 +1,20 @@
-"""`robot-embed reproduce --preset spatial`: embeddings and learned FK/IK of spatial robots,
-judged on the real robots of ``pybullet_data`` that no run trained on.
+"""The spatial pipeline of `robot-embed reproduce --preset spatial`: embeddings and
+learned FK/IK of spatial robots, judged on the real robots of ``pybullet_data`` that no
+run trained on.
 
 generate (arms 3-7 joints, hands and legged bodies of 2-4 chains; and every real arm,
 hand and legged robot, held out) → pretrain (structure and pose, FB) → multi-task
 training (tree and MLP) → evaluation (in-family held-out robots, every real robot zero-
-shot) → IK from learned vs random seeds → IK samples scored → fine-tuning on a real arm (vs from
-scratch) → t-SNE of structure embeddings with the real robots among the random ones →
+shot) → IK from learned vs random seeds → IK samples scored → fine-tuning on a real arm
+(vs from scratch) → t-SNE of structure embeddings with the real robots among the random ones →
 report; the ``spatial-long`` preset also ships its tree run inside the package
 (``robot_embed/pretrained``).
 
-Resumable like the paper pipeline: each stage is recorded in ``DIR/stages.json``.
+Its stages run under the one driver, :func:`robot_embed.reproduce.reproduce`.
 """
 
 from __future__ import annotations
 
-import json
 import shutil
 from collections.abc import Callable
 from dataclasses import replace
@@ -22,13 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robot_embed.configs import (
-    SPATIAL_PRESETS,
-    EncoderConfig,
-    GenerateConfig,
-    RunConfig,
-    SpatialPreset,
-)
+from robot_embed.configs import EncoderConfig, GenerateConfig, Preset, RunConfig
 from robot_embed.data.dataset import load_dataset, read_manifest
 from robot_embed.data.generate import generate_dataset
 from robot_embed.errors import InputError
@@ -37,11 +31,10 @@ from robot_embed.evaluation.embeddings import tsne
 from robot_embed.evaluation.ik_samples import score_samples
 from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds
 from robot_embed.evaluation.metrics import evaluate_run
-from robot_embed.evaluation.report import Block, write_report
+from robot_embed.evaluation.report import Block
 from robot_embed.io import atomic_write_json
 from robot_embed.kinematics.ik_setup import IKSettings
 from robot_embed.pretrained import PRETRAINED, REFERENCES, References
-from robot_embed.reproduce import Stages, package_versions, prepare_out
 from robot_embed.robots import KinematicTree, read_urdf
 from robot_embed.robots.real import (
     JUDGED,
@@ -61,7 +54,7 @@ FINETUNE_ROBOT = "kuka_iiwa/model.urdf"
 SAMPLED_TARGETS = 64
 
 
-def _encoder(preset: SpatialPreset, kind: str, target: str, max_nodes: int) -> EncoderConfig:
+def _encoder(preset: Preset, kind: str, target: str, max_nodes: int) -> EncoderConfig:
     return EncoderConfig(
         kind=kind,
         target=target,
@@ -73,23 +66,23 @@ def _encoder(preset: SpatialPreset, kind: str, target: str, max_nodes: int) -> E
     )
 
 
-def plan(
-    preset: SpatialPreset, data: Path, runs: Path, seed: int, manifest: dict
-) -> dict[str, RunConfig]:
+def plan(preset: Preset, data: Path, runs: Path, seed: int, manifest: dict) -> dict[str, RunConfig]:
     """Every run by name, in the order they are trained."""
     nodes, ees = int(manifest["max_nodes"]), int(manifest["max_end_effectors"])
-    common = {
-        "data": str(data),
-        "lr": preset.lr,
-        "batch_size": preset.batch,
-        "seed": seed,
-        "eval_samples": 4000,
-    }
+    common = {"data": str(data), "lr": preset.lr, "seed": seed, "eval_samples": 4000}
     out: dict[str, RunConfig] = {}
-    for target in ("structure", "pose"):
+    for target, steps, batch in (
+        ("structure", preset.structure_steps, preset.structure_batch),
+        ("pose", preset.pose_steps, preset.pose_batch),
+    ):
         encoder = _encoder(preset, "tree", target, nodes)
         out[f"pretrain-{target}-fb"] = RunConfig(
-            stage="pretrain", task="fb", steps=preset.pretrain_steps, **{target: encoder}, **common
+            stage="pretrain",
+            task="fb",
+            steps=steps,
+            batch_size=batch,
+            **{target: encoder},
+            **common,
         )
     training = {
         "ik_loss": "both",
@@ -97,6 +90,7 @@ def plan(
         "w_ik": 1.0,
         "lr_schedule": "cosine",
         "max_end_effectors": ees,
+        "batch_size": preset.mtl_batch,
     }
     out["train-tree"] = RunConfig(
         stage="train",
@@ -174,7 +168,7 @@ def judged_robots(
     return out + real
 
 
-def _seeding(out: Path, runs: Path, data_dir: Path, preset: SpatialPreset, seed: int) -> dict:
+def _seeding(out: Path, runs: Path, data_dir: Path, preset: Preset, seed: int) -> dict:
     run = load_run(runs / "train-tree", "cpu")
     results = {
         name: compare_seeds(run, tree, preset.ik_targets, seed, SOLVE_SETTINGS)
@@ -184,7 +178,7 @@ def _seeding(out: Path, runs: Path, data_dir: Path, preset: SpatialPreset, seed:
     return results
 
 
-def _sampling(out: Path, runs: Path, data_dir: Path, preset: SpatialPreset, seed: int) -> dict:
+def _sampling(out: Path, runs: Path, data_dir: Path, preset: Preset, seed: int) -> dict:
     """IKFlow's scores of the tree run's IK samples (all its hypotheses) per robot."""
     run = load_run(runs / "train-tree", "cpu")
     results = {
@@ -195,7 +189,7 @@ def _sampling(out: Path, runs: Path, data_dir: Path, preset: SpatialPreset, seed
     return results
 
 
-def _finetune(out: Path, runs: Path, preset: SpatialPreset, seed: int, workers: int) -> dict:
+def _finetune(out: Path, runs: Path, preset: Preset, seed: int, workers: int) -> dict:
     """Error on one real arm vs the number of its poses trained on: fine-tuned from the
     tree run, or trained from scratch with the same steps."""
     urdf = str(pybullet_data_path() / FINETUNE_ROBOT)
@@ -230,7 +224,7 @@ def _finetune(out: Path, runs: Path, preset: SpatialPreset, seed: int, workers: 
 
 
 def _embeddings(
-    out: Path, runs: Path, data_dir: Path, real_dir: Path, preset: SpatialPreset, seed: int
+    out: Path, runs: Path, data_dir: Path, real_dir: Path, preset: Preset, seed: int
 ) -> dict:
     """Embed every robot (training and real), write the references the package ships, the
     t-SNE map, and each real robot's nearest training robots."""
@@ -290,10 +284,28 @@ def _ship(runs: Path) -> None:
     staging.rename(PRETRAINED)
 
 
-def reproduce_spatial(preset_name: str, out: str | Path, seed: int = 0, workers: int = 2) -> dict:
-    """Run the spatial pipeline into ``out``; returns the report's numbers."""
-    preset, out = SPATIAL_PRESETS[preset_name], Path(out)
-    prepare_out(out)
+#: Results of stages, by report key, and the file each stage leaves them in.
+SAVED = {
+    "evaluation": "evaluation.json",
+    "seeding": "ik_seeds.json",
+    "sampling": "ik_samples.json",
+    "finetune": "finetune.json",
+    "nearest": "nearest.json",
+}
+
+
+def planned(preset: Preset, out: Path, seed: int) -> dict[str, RunConfig]:
+    """The runs of the pipeline in ``out``, planned once its dataset (its tree sizes)
+    exists."""
+    data = out / "data"
+    return plan(preset, data, out / "runs", seed, read_manifest(data))
+
+
+def stages(
+    preset: Preset, out: Path, seed: int, workers: int, results: dict
+) -> list[tuple[str, Callable[[], object]]]:
+    """The pipeline's stages in order, each a name and its work; the work of a stage in
+    :data:`SAVED` also puts its results into ``results``."""
     data_dir, real_dir, runs = out / "data", out / "data_real", out / "runs"
     family = GenerateConfig(
         family="spatial",
@@ -306,18 +318,10 @@ def reproduce_spatial(preset_name: str, out: str | Path, seed: int = 0, workers:
         poses_per_robot=preset.real_poses,
         seed=seed + 1,
     )
-    results: dict = {}
-    planned: dict[str, RunConfig] = {}
-
-    def run_config(name: str) -> RunConfig:
-        """The run's config, planned once the dataset (its tree sizes) exists."""
-        if not planned:
-            planned.update(plan(preset, data_dir, runs, seed, read_manifest(data_dir)))
-        return planned[name]
 
     def train_run(name: str) -> None:
         resume = (runs / name / "config.json").exists()
-        train(run_config(name), runs / name, resume=resume, progress=False)
+        train(planned(preset, out, seed)[name], runs / name, resume=resume, progress=False)
 
     def curves() -> None:
         compared = {"tree": runs / "train-tree", "MLP": runs / "train-mlp"}
@@ -354,30 +358,12 @@ def reproduce_spatial(preset_name: str, out: str | Path, seed: int = 0, workers:
     ]
     if preset.ship:
         work.append(("ship the tree run in the package", lambda: _ship(runs)))
-    stages = Stages(out, preset_name, seed)
-    for number, (name, step) in enumerate(work, start=1):
-        stages.run(name, step, len(work), number)
-    for key, name in (
-        ("evaluation", "evaluation.json"),
-        ("seeding", "ik_seeds.json"),
-        ("sampling", "ik_samples.json"),
-        ("finetune", "finetune.json"),
-        ("nearest", "nearest.json"),
-    ):
-        if key not in results:  # done by an earlier, interrupted invocation
-            results[key] = json.loads((out / name).read_text())
-    report = {
-        "preset": preset_name,
-        "seed": seed,
-        "versions": package_versions(),
-        "dataset": {k: read_manifest(data_dir)[k] for k in ("n_structures", "n_poses", "config")},
-        "real_robots": [robot_label(p) for p in real_robot_files(JUDGED)],
-        "runs": {name: run_config(name).to_json() for name in RUN_NAMES},
-        **results,
-        "wall_seconds": stages.seconds,
-    }
-    write_report(out, report, spatial_blocks)
-    return report
+    return work
+
+
+def extra(preset: Preset, out: Path) -> dict:
+    """What the report holds beyond the shared header and the stages' results."""
+    return {"real_robots": [robot_label(p) for p in real_robot_files(JUDGED)]}
 
 
 _ERRORS = (
@@ -535,3 +521,6 @@ def spatial_blocks(report: dict) -> list[Block]:
         ("h2", "Versions"),
         ("table", ["package", "version"], [[k, v] for k, v in report["versions"].items()]),
     ]
+
+
+blocks = spatial_blocks

@@ -1,0 +1,305 @@
+"""The paper's pipeline of `robot-embed reproduce`: its experiments end to end.
+
+generate → pretrain (structure and pose; ED and FB; tree and MLP) → message-passing
+ablation → multi-task training (tree, MLP, and a larger tree) → evaluation (seen robots,
+held-out robots, unseen joint counts) → embedding scores and t-SNE → figures → report.
+
+Every stage leaves its results on disk and is recorded in ``DIR/stages.json`` with its
+wall time; run the same command again after an interruption and finished stages are
+skipped, runs continue from their checkpoints and the dataset from its shards.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+
+from robot_embed.batching.tree_batch import StructureTable
+from robot_embed.configs import EncoderConfig, GenerateConfig, Preset, RunConfig
+from robot_embed.data.dataset import RobotDataset, load_dataset
+from robot_embed.data.generate import generate_dataset
+from robot_embed.errors import InputError
+from robot_embed.evaluation import embeddings as emb
+from robot_embed.evaluation import figures
+from robot_embed.evaluation.metrics import evaluate_run
+from robot_embed.evaluation.report import blocks as report_blocks
+from robot_embed.io import atomic_write_json
+from robot_embed.runs import load_run
+from robot_embed.training.loop import train
+
+LINK, ANGLE = "first link length (m)", "first joint angle (rad)"
+ABLATION = {
+    "down": ("down", 1),
+    "1 round trip": ("down-up", 1),
+    "2 round trips": ("down-up", 2),
+    "3 round trips": ("down-up", 3),
+}
+
+
+def _encoder(kind: str, target: str, max_nodes: int, **changes: object) -> EncoderConfig:
+    return replace(EncoderConfig(kind=kind, target=target, max_nodes=max_nodes), **changes)
+
+
+def plan_runs(preset: Preset, data: Path, runs: Path, seed: int) -> dict[str, RunConfig]:
+    """Every run of the pipeline by name, in the order they are trained."""
+    max_nodes = max(preset.joints) + 1
+    plan: dict[str, RunConfig] = {}
+    for target in ("structure", "pose"):
+        steps = preset.structure_steps if target == "structure" else preset.pose_steps
+        batch = preset.structure_batch if target == "structure" else preset.pose_batch
+        for kind in ("tree", "mlp"):
+            for task in ("ed", "fb"):
+                encoder = _encoder(kind, target, max_nodes)
+                plan[f"pretrain-{target}-{kind}-{task}"] = RunConfig(
+                    stage="pretrain",
+                    data=str(data),
+                    task=task,
+                    lr=preset.lr,
+                    steps=steps,
+                    batch_size=batch,
+                    seed=seed,
+                    eval_samples=5000,
+                    **{target: encoder},
+                )
+    for label, (schedule, rounds) in ABLATION.items():
+        if label == "2 round trips":
+            continue  # the main tree FB structure run
+        readout = "mean" if schedule == "down" else "root"
+        encoder = _encoder(
+            "tree", "structure", max_nodes, schedule=schedule, rounds=rounds, readout=readout
+        )
+        plan[f"ablation-{schedule}-{rounds}"] = RunConfig(
+            stage="pretrain",
+            data=str(data),
+            structure=encoder,
+            task="fb",
+            lr=preset.lr,
+            steps=preset.structure_steps,
+            batch_size=preset.structure_batch,
+            seed=seed,
+        )
+    for kind in ("tree", "mlp"):
+        plan[f"train-{kind}"] = RunConfig(
+            stage="train",
+            data=str(data),
+            structure=_encoder(kind, "structure", max_nodes),
+            pose=_encoder(kind, "pose", max_nodes),
+            structure_encoder_run=str(runs / f"pretrain-structure-{kind}-fb"),
+            pose_encoder_run=str(runs / f"pretrain-pose-{kind}-fb"),
+            lr=preset.lr,
+            steps=preset.mtl_steps,
+            batch_size=preset.mtl_batch,
+            seed=seed,
+            eval_samples=5000,
+        )
+    wide = {"hidden_dim": preset.large_hidden, "embedding_dim": preset.large_embedding}
+    plan["train-tree-large"] = RunConfig(
+        stage="train",
+        data=str(data),
+        structure=_encoder("tree", "structure", max_nodes, **wide),
+        pose=_encoder("tree", "pose", max_nodes, **wide),
+        ik_loss="ee",
+        w_fk=1.0,
+        w_ik=1.0,
+        lr=preset.lr,
+        lr_schedule="cosine",
+        steps=preset.large_steps,
+        batch_size=preset.mtl_batch,
+        seed=seed,
+        eval_samples=5000,
+    )
+    return plan
+
+
+def ablation_run(runs: Path, label: str) -> Path:
+    schedule, rounds = ABLATION[label]
+    if label == "2 round trips":
+        return runs / "pretrain-structure-tree-fb"
+    return runs / f"ablation-{schedule}-{rounds}"
+
+
+def _evaluations(out: Path, runs: Path, data: Path, unseen: Path) -> dict:
+    """FK/IK errors of the multi-task runs: seen robots, held-out robots, new joint counts."""
+    results: dict = {}
+    for name in ("train-tree", "train-mlp", "train-tree-large"):
+        run = runs / name
+        entry = {
+            "seen_robots": evaluate_run(run, data, "test", "train", out=run / "metrics.json"),
+            "heldout_robots": evaluate_run(
+                run, data, "all", "test", out=run / "metrics_heldout.json"
+            ),
+        }
+        try:
+            entry["unseen_joint_counts"] = evaluate_run(
+                run, unseen, "all", "all", out=run / "metrics_unseen.json"
+            )
+        except InputError as error:  # the MLP cannot take larger robots
+            entry["unseen_joint_counts"] = {"not_applicable": str(error)}
+        results[name] = entry
+    atomic_write_json(out / "evaluation.json", results)
+    return results
+
+
+def _embedding_study(out: Path, runs: Path, data: RobotDataset, seed: int, preset: Preset) -> dict:
+    """Scores, t-SNE maps and the figures built on them."""
+    table = StructureTable(data.trees)
+    scores: dict = {}
+    maps: dict[str, emb.TsneMap] = {}
+
+    def study(key: str, run_dir: Path, which: str) -> None:
+        run = load_run(run_dir, device="cpu")
+        scores[key], maps[key] = emb.study(
+            run, data, table, which, seed, preset.tsne_points, preset.probe_poses
+        )
+
+    for kind in ("tree", "mlp"):
+        study(f"structure/train-{kind}", runs / f"train-{kind}", "structure")
+        study(f"pose/train-{kind}", runs / f"train-{kind}", "pose")
+        for task in ("ed", "fb"):
+            study(
+                f"structure/pretrain-{kind}-{task}",
+                runs / f"pretrain-structure-{kind}-{task}",
+                "structure",
+            )
+            study(f"pose/pretrain-{kind}-{task}", runs / f"pretrain-pose-{kind}-{task}", "pose")
+    for label in ABLATION:
+        study(f"ablation/{label}", ablation_run(runs, label), "structure")
+    atomic_write_json(out / "embeddings.json", scores)
+
+    def column(key: str, title: str, feature: str) -> tuple:
+        m = maps[key]
+        return (title, m.points, m.joints, m.first_feature, feature)
+
+    figures.plot_tsne_grid(
+        [
+            column("structure/train-tree", "(a-1) structure, tree", LINK),
+            column("structure/train-mlp", "(a-2) structure, MLP", LINK),
+            column("pose/train-tree", "(b-1) pose, tree", ANGLE),
+            column("pose/train-mlp", "(b-2) pose, MLP", ANGLE),
+        ],
+        out / "tsne_embeddings.png",
+    )
+    figures.plot_tsne_grid(
+        [
+            column("structure/pretrain-tree-ed", "(a) ED, structure", LINK),
+            column("structure/pretrain-tree-fb", "(b) FB, structure", LINK),
+            column("pose/pretrain-tree-ed", "(c) ED, pose", ANGLE),
+            column("pose/pretrain-tree-fb", "(d) FB, pose", ANGLE),
+        ],
+        out / "ed_vs_fb.png",
+    )
+    figures.plot_tsne_grid(
+        [
+            column(f"ablation/{label}", f"({chr(97 + i)}) {label}", LINK)
+            for i, label in enumerate(ABLATION)
+        ],
+        out / "ablation.png",
+    )
+    _sampled_poses(out, maps["pose/train-tree"], data, seed, preset)
+    return scores
+
+
+def _sampled_poses(
+    out: Path, pose_map: emb.TsneMap, data: RobotDataset, seed: int, preset: Preset
+) -> None:
+    """Poses at both ends of the pose-embedding cluster's long axis (paper Fig. 8)."""
+    figures.plot_sampled_poses(
+        figures.cluster_ends(pose_map, data, emb.probe_poses(data, preset.probe_poses, seed)[0]),
+        out / "sampled_poses.png",
+    )
+
+
+def _learning_curves(out: Path, runs: Path) -> None:
+    def pair(stem: str) -> dict[str, Path]:
+        return {
+            f"{kind} {task.upper()}": runs / f"{stem}-{kind}-{task}"
+            for kind in ("tree", "mlp")
+            for task in ("ed", "fb")
+        }
+
+    mtl = {
+        "tree": runs / "train-tree",
+        "MLP": runs / "train-mlp",
+        "tree (large)": runs / "train-tree-large",
+    }
+    figures.plot_learning_curves(
+        [
+            ("(a) structure pretraining", "loss", pair("pretrain-structure")),
+            ("(b) pose pretraining", "loss", pair("pretrain-pose")),
+            ("(c) multi-task: FK", "fk_mae_m", mtl),
+            ("(d) multi-task: IK (angles)", "ik_angle_mae_rad", mtl),
+            ("(e) multi-task: IK (EE through FK)", "ik_ee_mae_m", mtl),
+        ],
+        out / "learning_curves.png",
+    )
+
+
+def planned(preset: Preset, out: Path, seed: int) -> dict[str, RunConfig]:
+    """The runs of the pipeline in ``out``."""
+    return plan_runs(preset, out / "data", out / "runs", seed)
+
+
+#: Results of stages, by report key, and the file each stage leaves them in.
+SAVED = {"evaluation": "evaluation.json", "embeddings": "embeddings.json"}
+
+
+def stages(
+    preset: Preset, out: Path, seed: int, workers: int, results: dict
+) -> list[tuple[str, Callable[[], object]]]:
+    """The pipeline's stages in order, each a name and its work; the work of a stage in
+    :data:`SAVED` also puts its results into ``results``."""
+    data_dir, unseen_dir, runs = out / "data", out / "data_unseen", out / "runs"
+    generate = GenerateConfig(
+        joints=preset.joints,
+        robots_per_joint=preset.robots_per_size,
+        poses_per_robot=preset.poses_per_robot,
+        seed=seed,
+    )
+    unseen = GenerateConfig(
+        joints=preset.unseen_joints,
+        robots_per_joint=preset.unseen_robots,
+        poses_per_robot=preset.unseen_poses,
+        seed=seed + 1,
+        heldout_robot_fraction=0.0,
+    )
+    loaded: list[RobotDataset] = []
+
+    def data() -> RobotDataset:
+        """The dataset, loaded once it exists and then kept."""
+        if not loaded:
+            loaded.append(load_dataset(data_dir))
+        return loaded[0]
+
+    def train_run(name: str, config: RunConfig) -> None:
+        train(config, runs / name, resume=(runs / name / "config.json").exists(), data=data())
+
+    return [
+        ("generate", lambda: generate_dataset(data_dir, generate, workers)),
+        ("generate unseen joint counts", lambda: generate_dataset(unseen_dir, unseen, workers)),
+        (
+            "data figure",
+            lambda: figures.plot_data_distribution(data(), out / "data_distribution.png"),
+        ),
+        *(
+            (name, lambda n=name, c=config: train_run(n, c))
+            for name, config in plan_runs(preset, data_dir, runs, seed).items()
+        ),
+        (
+            "evaluate",
+            lambda: results.update(evaluation=_evaluations(out, runs, data_dir, unseen_dir)),
+        ),
+        (
+            "embeddings and t-SNE",
+            lambda: results.update(embeddings=_embedding_study(out, runs, data(), seed, preset)),
+        ),
+        ("learning curves", lambda: _learning_curves(out, runs)),
+    ]
+
+
+def extra(preset: Preset, out: Path) -> dict:
+    """What the report holds beyond the shared header and the stages' results."""
+    return {}
+
+
+blocks = report_blocks
