@@ -31,6 +31,8 @@ the samples, so the model takes either).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from torch import Tensor, nn
 
@@ -291,7 +293,41 @@ class SpatialMultiTaskModel(nn.Module):
         z_pose = self.ik_head(torch.cat([z_structure, z_target], -1))
         return self.pose_decoder(z_pose, pose_batch)[None], z_pose, None
 
-    # ------------------------------------------------------------------ objective
+    # ------------------------------------------------------------------ predictions
+    def predict(
+        self,
+        structure_batch: TreeBatch,
+        inverse: Tensor,
+        pose_batch: TreeBatch,
+        targets: EETargets,
+    ) -> Predictions:
+        """Everything :func:`spatial_objective` scores, for the pose trees ``pose_batch``
+        (``inverse`` (B,): each one's tree in ``structure_batch``) and their EE
+        ``targets``."""
+        z_unique, nodes = self.embed_structures(structure_batch)
+        z_structure = z_unique[inverse]
+        flat = pose_batch.flat
+        links = None
+        if self.tree:
+            node_map = structure_batch.root[inverse][pose_batch.graph] + pose_batch.local
+            frames, rotation, translation = self.node_frames(
+                z_structure, nodes, node_map, pose_batch
+            )
+            fk_position, fk_rotation = frames.position[flat.ee], frames.rotation[flat.ee]
+            links = (frames, rotation, translation)
+        else:
+            fk_position, fk_rotation = self._mlp_forward_kinematics(z_structure, pose_batch)
+        features, z_predicted, scores = self._inverse(z_structure, targets, pose_batch)
+        return Predictions(
+            fk_position,
+            fk_rotation,
+            links,
+            features,
+            scores,
+            z_predicted,
+            self.pose_encoder(pose_batch),
+        )
+
     def forward(
         self,
         structure_batch: TreeBatch,
@@ -300,65 +336,98 @@ class SpatialMultiTaskModel(nn.Module):
         true_positions: Tensor,
         targets: EETargets,
     ) -> tuple[Tensor, dict[str, float]]:
-        """Shapes: inverse (B,) pose tree → structure tree; true_positions (N,) node positions."""
-        z_unique, nodes = self.embed_structures(structure_batch)
-        z_structure = z_unique[inverse]
-        node_map = structure_batch.root[inverse][pose_batch.graph] + pose_batch.local
-        flat = pose_batch.flat
-        joints = flat.joint_column >= 0
-        if self.tree:
-            frames, rotation, translation = self.node_frames(
-                z_structure, nodes, node_map, pose_batch
-            )
-            fk_position, fk_rotation = frames.position[flat.ee], frames.rotation[flat.ee]
-            # Every link is supervised, in the base frame and in its parent's: each joint's
-            # transform gets its own signal, whatever the joints before it predict (exact FK
-            # of the true pose gives both).
-            with torch.no_grad():
-                q = torch.where(joints, true_positions, torch.zeros_like(true_positions))
-                exact = flat_forward_kinematics(flat, q.to(frames.position.dtype))
-                local_r, local_t = relative_frames(exact, flat.parent)
-            fk_loss = _pose_mae(frames.position, frames.rotation, exact.position, exact.rotation)
-            fk_loss = fk_loss + _pose_mae(translation, rotation, local_t, local_r)
-        else:
-            fk_position, fk_rotation = self._mlp_forward_kinematics(z_structure, pose_batch)
-        fk_pos = (fk_position - targets.position).abs().mean()
-        fk_rot = (columns6(fk_rotation) - columns6(targets.rotation)).abs().mean()
-        if not self.tree:
-            fk_loss = fk_pos + fk_rot
-        features, z_predicted, scores = self._inverse(z_structure, targets, pose_batch)
-        # IK predicts the pose embedding that the pose encoder gives the true pose (the
-        # paper's IK in embedding space); the MLP baseline's pose encoder trains on it too,
-        # the tree model's stays as pretrained (frozen above).
-        latent = (z_predicted - self.pose_encoder(pose_batch)).abs().mean()
-        hypotheses = features_to_angles(features, "pose_spatial", pose_batch)  # (H, N)
-        difference = torch.where(
-            flat.rotates, wrap_angle(hypotheses - true_positions), hypotheses - true_positions
-        ).abs()
-        winner = _winners(difference, pose_batch, joints)
-        nodes = torch.arange(flat.graph.numel(), device=winner.device)
-        predicted = hypotheses[winner[flat.graph], nodes]
-        ik_angles = difference[winner[flat.graph], nodes][joints].mean()
-        angles = ik_angles
-        if scores is not None:  # the relaxed winner-take-all, and which one won
-            angles = (1.0 - RELAXATION) * ik_angles + RELAXATION * difference[:, joints].mean()
-        with torch.set_grad_enabled(torch.is_grad_enabled() and self.ik_loss != "angles"):
-            q = torch.where(joints, predicted, torch.zeros_like(predicted))
-            reached = flat_forward_kinematics(flat, q)
-            ik_ee = (reached.position[flat.ee] - targets.position).abs().mean()
-            miss = (columns6(reached.rotation[flat.ee]) - columns6(targets.rotation)).abs().mean(-1)
-            weight = targets.has_rotation.to(miss.dtype)
-            ik_rot = (miss * weight).sum() / weight.sum().clamp(min=1)
-        ik = {"angles": angles, "ee": ik_ee + ik_rot, "both": angles + ik_ee + ik_rot}[self.ik_loss]
-        if scores is not None:
-            ik = ik + SCORE_WEIGHT * nn.functional.cross_entropy(scores, winner)
-        w_fk, w_ik = self.weights
-        loss = w_fk * fk_loss + w_ik * (ik + LATENT_WEIGHT * latent)
-        return loss, {
-            "loss": loss.item(),
-            "fk_mae_m": fk_pos.item(),
-            "fk_rotation_mae": fk_rot.item(),
-            "ik_angle_mae_rad": ik_angles.item(),
-            "ik_ee_mae_m": ik_ee.item(),
-            "ik_latent_mae": latent.item(),
-        }
+        """``(loss, metrics)`` like every objective: :func:`spatial_objective` of
+        :meth:`predict`. ``true_positions`` (N,) are the node positions of the true poses."""
+        predictions = self.predict(structure_batch, inverse, pose_batch, targets)
+        return spatial_objective(
+            predictions, pose_batch, true_positions, targets, self.weights, self.ik_loss
+        )
+
+
+@dataclass
+class Predictions:
+    """What the spatial model predicts for a batch of poses and their EE targets.
+
+    Shapes: fk_position (E, 3) and fk_rotation (E, 3, 3) of every EE; links (tree model;
+    ``None`` for the MLP baseline): every node's predicted frame, and its transform in its
+    parent's frame (rotation (N, 3, 3), translation (N, 3)); ik_features (H, N, F_p) of
+    every IK hypothesis and their scores (B, H) (``None`` for one); z_ik (B, D_p) the pose
+    embedding IK decodes from and z_pose (B, D_p) the pose encoder's of the true pose.
+    """
+
+    fk_position: Tensor
+    fk_rotation: Tensor
+    links: tuple[Frames, Tensor, Tensor] | None
+    ik_features: Tensor
+    scores: Tensor | None
+    z_ik: Tensor
+    z_pose: Tensor
+
+
+def spatial_objective(
+    predictions: Predictions,
+    pose_batch: TreeBatch,
+    true_positions: Tensor,
+    targets: EETargets,
+    weights: tuple[float, float],
+    ik_loss: str,
+) -> tuple[Tensor, dict[str, float]]:
+    """The spatial multi-task loss and its metrics: w_FK · FK + w_IK · (IK + a pull of IK's
+    pose embedding toward the true pose's).
+
+    FK: the tree model's every link, in the base frame and in its parent's (each joint's
+    transform gets its own signal, whatever the joints before it predict; exact FK of the
+    true pose gives both), or the MLP baseline's EE poses. IK: on the joint positions of
+    the hypothesis nearest the true pose (relaxed winner-take-all over H > 1, with a
+    cross-entropy teaching the scores which one won), on the EE poses it reaches by exact
+    FK, or both (``ik_loss``); the EE terms are metrics otherwise.
+    """
+    p, flat = predictions, pose_batch.flat
+    joints = flat.joint_column >= 0
+    fk_pos = (p.fk_position - targets.position).abs().mean()
+    fk_rot = (columns6(p.fk_rotation) - columns6(targets.rotation)).abs().mean()
+    if p.links is not None:
+        frames, rotation, translation = p.links
+        with torch.no_grad():
+            q = torch.where(joints, true_positions, torch.zeros_like(true_positions))
+            exact = flat_forward_kinematics(flat, q.to(frames.position.dtype))
+            local_r, local_t = relative_frames(exact, flat.parent)
+        fk_loss = _pose_mae(frames.position, frames.rotation, exact.position, exact.rotation)
+        fk_loss = fk_loss + _pose_mae(translation, rotation, local_t, local_r)
+    else:
+        fk_loss = fk_pos + fk_rot
+    # IK predicts the pose embedding that the pose encoder gives the true pose (the
+    # paper's IK in embedding space); the MLP baseline's pose encoder trains on it too,
+    # the tree model's stays as pretrained (frozen).
+    latent = (p.z_ik - p.z_pose).abs().mean()
+    hypotheses = features_to_angles(p.ik_features, "pose_spatial", pose_batch)  # (H, N)
+    difference = torch.where(
+        flat.rotates, wrap_angle(hypotheses - true_positions), hypotheses - true_positions
+    ).abs()
+    winner = _winners(difference, pose_batch, joints)
+    nodes = torch.arange(flat.graph.numel(), device=winner.device)
+    predicted = hypotheses[winner[flat.graph], nodes]
+    ik_angles = difference[winner[flat.graph], nodes][joints].mean()
+    angles = ik_angles
+    if p.scores is not None:  # the relaxed winner-take-all, and which one won
+        angles = (1.0 - RELAXATION) * ik_angles + RELAXATION * difference[:, joints].mean()
+    with torch.set_grad_enabled(torch.is_grad_enabled() and ik_loss != "angles"):
+        q = torch.where(joints, predicted, torch.zeros_like(predicted))
+        reached = flat_forward_kinematics(flat, q)
+        ik_ee = (reached.position[flat.ee] - targets.position).abs().mean()
+        miss = (columns6(reached.rotation[flat.ee]) - columns6(targets.rotation)).abs().mean(-1)
+        weight = targets.has_rotation.to(miss.dtype)
+        ik_rot = (miss * weight).sum() / weight.sum().clamp(min=1)
+    ik = {"angles": angles, "ee": ik_ee + ik_rot, "both": angles + ik_ee + ik_rot}[ik_loss]
+    if p.scores is not None:
+        ik = ik + SCORE_WEIGHT * nn.functional.cross_entropy(p.scores, winner)
+    w_fk, w_ik = weights
+    loss = w_fk * fk_loss + w_ik * (ik + LATENT_WEIGHT * latent)
+    return loss, {
+        "loss": loss.item(),
+        "fk_mae_m": fk_pos.item(),
+        "fk_rotation_mae": fk_rot.item(),
+        "ik_angle_mae_rad": ik_angles.item(),
+        "ik_ee_mae_m": ik_ee.item(),
+        "ik_latent_mae": latent.item(),
+    }
