@@ -60,17 +60,19 @@ class PyGTreeMessagePassing(MessagePassing):
         return self.source.message(h_j)
 
     def forward(self, h: Tensor, batch: TreeBatch) -> Tensor:  # type: ignore[override]
-        levels = range(1, len(batch.levels))
+        levels = range(1, len(batch.flat.layout.levels))
         if self.source.direction == "up":
             levels = reversed(levels)
         for d in levels:
-            nodes = batch.levels[d].nodes
-            parents = batch.parent[nodes]
+            nodes = batch.flat.layout.levels[d].nodes
+            parents = batch.flat.parent[nodes]
             if self.source.direction == "down":
                 edges, receivers = torch.stack([parents, nodes]), nodes
             else:
                 edges = torch.stack([nodes, parents])
-                receivers = batch.levels[d - 1].nodes[batch.levels[d].receivers]
+                receivers = batch.flat.layout.levels[d - 1].nodes[
+                    batch.flat.layout.levels[d].receivers
+                ]
             aggregated = self.propagate(edges, h=h)  # (N, H), zero where nothing arrives
             h = h.index_copy(0, receivers, self.source._update(h[receivers], aggregated[receivers]))
         return h
@@ -107,7 +109,7 @@ def edge_loop_forward(model: nn.Module, samples: Samples, index: int) -> Tensor:
 
     def run_schedule(schedule: nn.Module, h: Tensor, batch: TreeBatch) -> Tensor:
         rows = list(h.unbind(0))
-        parents = batch.parent.tolist()
+        parents = batch.flat.parent.tolist()
         for step in schedule.steps:
             if step.direction == "down":
                 for node in range(1, len(rows)):
@@ -125,18 +127,20 @@ def edge_loop_forward(model: nn.Module, samples: Samples, index: int) -> Tensor:
 
     def encode(encoder: nn.Module, batch: TreeBatch) -> Tensor:
         h = run_schedule(encoder.schedule, encoder.project(batch.x), batch)
-        return encoder.readout(h[batch.root])
+        return encoder.readout(h[batch.flat.root])
 
     z_s = encode(model.structure_encoder, structure)[inverse]
     ee_pred = model.fk_head(torch.cat([z_s, encode(model.pose_encoder, poses)], -1))
     decoder = model.pose_decoder
     z_p = model.ik_head(torch.cat([z_s, ee], -1))
-    is_root = (poses.parent < 0).float()
-    position = torch.stack([poses.is_end_effector.float(), is_root, poses.depth.float() / 8], -1)
-    h = decoder.project(torch.cat([z_p[poses.graph], position], -1))
+    is_root = (poses.flat.parent < 0).float()
+    position = torch.stack(
+        [poses.flat.is_end_effector.float(), is_root, poses.flat.depth.float() / 8], -1
+    )
+    h = decoder.project(torch.cat([z_p[poses.flat.graph], position], -1))
     features = decoder.out(run_schedule(decoder.schedule, h, poses))
     predicted = torch.atan2(features[:, 0], features[:, 1])
-    joints = poses.joint_column >= 0
+    joints = poses.flat.joint_column >= 0
     ik = torch.remainder(predicted - true_angles + torch.pi, 2 * torch.pi) - torch.pi
     return 5.0 * (ee_pred - ee).abs().mean() + 0.5 * ik[joints].abs().mean()
 

@@ -177,7 +177,7 @@ class LoadedRun:
         model = self._spatial_model()
         for rows, z_s, nodes, inverse, structures in self._spatial_chunks(table, structure):
             poses = table.batch(structure[rows], "pose_spatial", positions[rows]).to(self.device)
-            node_map = structures.root[inverse.to(self.device)][poses.graph] + poses.local
+            node_map = poses.rows_in(structures, inverse.to(self.device))
             p, r = model.forward_kinematics(z_s, nodes, node_map, poses)
             graph = poses.flat.ee_graph.cpu() + rows.start
             rank = poses.flat.ee_rank.cpu()
@@ -255,7 +255,7 @@ class LoadedRun:
             if scores is not None:
                 order = scores.argsort(-1, descending=True)
                 q = q.gather(1, order[..., None].expand_as(q))
-            node_map = structures.root[inverse.to(self.device)][poses.graph] + poses.local
+            node_map = poses.rows_in(structures, inverse.to(self.device))
             yield rows, poses, targets, q, partial(model.forward_kinematics, z_s, nodes, node_map)
 
     # ------------------------------------------------------------------ on robots

@@ -81,12 +81,12 @@ def test_tree_encoder_takes_any_size(fork):
 
 def test_reconstruction_nodes_and_blanks(fork):
     batch = _batch("structure", fork)
-    assert not reconstruction_nodes(batch, "structure")[batch.root].any()
+    assert not reconstruction_nodes(batch, "structure")[batch.flat.root].any()
     pose = _batch("pose", fork)
-    assert not reconstruction_nodes(pose, "pose")[pose.is_end_effector].any()
+    assert not reconstruction_nodes(pose, "pose")[pose.flat.is_end_effector].any()
     blanks = pick_blanks(pose, "pose", torch.Generator().manual_seed(1))
-    assert pose.graph[blanks].tolist() == [0, 1, 2, 3]
-    assert torch.all(pose.joint_column[blanks] >= 0)
+    assert pose.flat.graph[blanks].tolist() == [0, 1, 2, 3]
+    assert torch.all(pose.flat.joint_column[blanks] >= 0)
 
 
 def test_multitask_forward(fork):

@@ -50,11 +50,11 @@ def test_batched_equals_tree_by_tree(fork, aggregation, direction):
     table = StructureTable(trees)
     order = torch.tensor([2, 0, 1, 1])
     batch = table.batch(order)
-    assert batch.levels[1].chain and not batch.levels[2].chain
-    h = torch.randn(batch.num_nodes, 6)
+    assert batch.flat.layout.levels[1].chain and not batch.flat.layout.levels[2].chain
+    h = torch.randn(batch.flat.num_nodes, 6)
     out = _run(layer, h, batch)
     for b, s in enumerate(order.tolist()):
-        rows = batch.graph == b
+        rows = batch.flat.graph == b
         expected = _reference(layer, h[rows], trees[s].parents.tolist())
         torch.testing.assert_close(out[rows], expected, atol=1e-6, rtol=1e-5)
         single = table.batch(torch.tensor([s]))
@@ -102,7 +102,7 @@ def test_gradcheck_float64(fork):
     for aggregation in ("mean", "gru"):
         layer = TreeMessagePassing(3, "up", aggregation).double()
         down = TreeMessagePassing(3, "down").double()
-        h = torch.randn(batch.num_nodes, 3, dtype=torch.float64, requires_grad=True)
+        h = torch.randn(batch.flat.num_nodes, 3, dtype=torch.float64, requires_grad=True)
         assert torch.autograd.gradcheck(
             lambda x, up=layer, dn=down: _run(up, _run(dn, x, batch), batch), (h,)
         )
@@ -131,8 +131,8 @@ def test_fused_pass_matches_module_by_module_with_gradients(fork, aggregation, d
     assert layer.fused
     table = StructureTable(_trees(fork))
     batch = table.batch(torch.tensor([1, 2, 0, 1, 2]), dtype=torch.float64)
-    h = torch.randn(5, batch.num_nodes, dtype=torch.float64, requires_grad=True)
-    weight = torch.randn(5, batch.num_nodes, dtype=torch.float64)
+    h = torch.randn(5, batch.flat.num_nodes, dtype=torch.float64, requires_grad=True)
+    weight = torch.randn(5, batch.flat.num_nodes, dtype=torch.float64)
 
     def run(fused: bool) -> tuple[torch.Tensor, list[torch.Tensor]]:
         layer.zero_grad()
@@ -161,7 +161,7 @@ def test_fused_pass_gradcheck_weights(fork):
         layer = TreeMessagePassing(3, direction, aggregation).double()
         params = [p.detach().clone().requires_grad_() for p in layer.parameters()]
         names = [n for n, _ in layer.named_parameters()]
-        h = torch.randn(3, batch.num_nodes, dtype=torch.float64, requires_grad=True)
+        h = torch.randn(3, batch.flat.num_nodes, dtype=torch.float64, requires_grad=True)
 
         def run(x, *weights, layer=layer, names=names):
             state = dict(zip(names, weights, strict=True))

@@ -114,7 +114,7 @@ def test_the_winner_of_each_tree_is_its_nearest_hypothesis(spatial_dataset):
     data = load_dataset(spatial_dataset)
     batch = StructureTable(data.trees).batch(torch.tensor([0, 1]), "structure_spatial")
     joints = batch.flat.joint_column >= 0
-    difference = torch.ones(3, batch.num_nodes)
+    difference = torch.ones(3, batch.flat.num_nodes)
     first = batch.flat.graph == 0
     difference[2, first & joints] = 0.0  # tree 0: hypothesis 2 is exact
     difference[1, ~first & joints] = 0.5  # tree 1: hypothesis 1 is nearer

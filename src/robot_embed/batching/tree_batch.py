@@ -20,7 +20,6 @@ from torch import Tensor
 
 from robot_embed.configs import FEATURES, check_choice
 from robot_embed.errors import InputError
-from robot_embed.kinematics.levels import Level
 from robot_embed.kinematics.table import FlatTrees, RobotTable
 from robot_embed.robots.tree import JOINT_TYPES, KinematicTree
 
@@ -59,51 +58,6 @@ class TreeBatch:
     primary_ee: Tensor
     max_nodes: int
 
-    # The flat trees' arrays under the names the models read.
-    @property
-    def parent(self) -> Tensor:
-        return self.flat.parent
-
-    @property
-    def graph(self) -> Tensor:
-        return self.flat.graph
-
-    @property
-    def root(self) -> Tensor:
-        return self.flat.root
-
-    @property
-    def local(self) -> Tensor:
-        return self.flat.local
-
-    @property
-    def depth(self) -> Tensor:
-        return self.flat.depth
-
-    @property
-    def structure(self) -> Tensor:
-        return self.flat.structure
-
-    @property
-    def is_end_effector(self) -> Tensor:
-        return self.flat.is_end_effector
-
-    @property
-    def joint_column(self) -> Tensor:
-        return self.flat.joint_column
-
-    @property
-    def levels(self) -> list[Level]:
-        return self.flat.layout.levels
-
-    @property
-    def num_graphs(self) -> int:
-        return self.flat.num_graphs
-
-    @property
-    def num_nodes(self) -> int:
-        return self.flat.num_nodes
-
     def with_x(self, x: Tensor) -> TreeBatch:
         """The same trees with other node features."""
         return replace(self, x=x)
@@ -127,19 +81,27 @@ class TreeBatch:
     def merge_roots(self, roots: Tensor) -> Tensor:
         """(B, ...) rows of level 0 (level order) → (B, ...) in tree order."""
         layout = self.flat.layout
+        flat = self.flat
         return _PermuteRows.apply(
-            roots, layout.position[self.root], self.graph[layout.levels[0].nodes]
+            roots, layout.position[flat.root], flat.graph[layout.levels[0].nodes]
         )
 
     def to_padded(self, values: Tensor, width: int | None = None) -> Tensor:
         """(N, F) → (B, width, F), zeros where a tree has fewer nodes (width: max_nodes)."""
-        out = values.new_zeros((self.num_graphs, width or self.max_nodes, values.shape[-1]))
-        out[self.graph, self.local] = values
+        flat = self.flat
+        out = values.new_zeros((flat.num_graphs, width or self.max_nodes, values.shape[-1]))
+        out[flat.graph, flat.local] = values
         return out
 
     def from_padded(self, padded: Tensor) -> Tensor:
         """(B, max_nodes, F) → (N, F)."""
-        return padded[self.graph, self.local]
+        return padded[self.flat.graph, self.flat.local]
+
+    def rows_in(self, trees: TreeBatch, tree: Tensor) -> Tensor:
+        """(N,) each node's row among the nodes of ``trees``, where this batch's tree b is
+        ``trees``' tree ``tree[b]`` (the same robot: poses of robots embedded once)."""
+        flat = self.flat
+        return trees.flat.root[tree][flat.graph] + flat.local
 
     def node_angles(self, joint_angles: Tensor) -> Tensor:
         """Joint positions (B, J) → per-node positions (N,), 0 at nodes without a joint."""

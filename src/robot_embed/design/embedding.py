@@ -117,7 +117,7 @@ class DesignSpace(nn.Module):
             index = torch.randint(len(designs), (TRAIN_BATCH,), generator=generator)
             batch = table.batch(index, "structure_spatial")
             error = (self.decoder(self.encoder(batch), batch) - wanted[batch.flat.source]).square()
-            error[batch.is_end_effector, 3:] = 0.0  # the flange has an offset only
+            error[batch.flat.is_end_effector, 3:] = 0.0  # the flange has an offset only
             optimizer.zero_grad(set_to_none=True)
             error.mean().backward()
             optimizer.step()

@@ -22,8 +22,8 @@ __all__ = [
 
 
 def _graph_mean(h: Tensor, batch: TreeBatch) -> Tensor:
-    out = h.new_zeros((batch.num_graphs, h.shape[-1]))
-    index = batch.graph[:, None].expand_as(h)
+    out = h.new_zeros((batch.flat.num_graphs, h.shape[-1]))
+    index = batch.flat.graph[:, None].expand_as(h)
     return out.scatter_reduce(0, index, h, reduce="mean", include_self=False)
 
 
@@ -61,7 +61,7 @@ class TreeEncoder(nn.Module):
 
     def _readout(self, levels: Tensor, batch: TreeBatch) -> Tensor:
         if self.config.readout == "root":  # level 0: the roots
-            return batch.merge_roots(self.readout(levels[:, : batch.num_graphs].t()))
+            return batch.merge_roots(self.readout(levels[:, : batch.flat.num_graphs].t()))
         return self.readout(_graph_mean(batch.from_levels(levels.t()), batch))
 
     def forward(self, batch: TreeBatch, blank: Tensor | None = None) -> Tensor:
@@ -94,18 +94,19 @@ class TreeDecoder(nn.Module):
         self.out = nn.Linear(hidden, out_features)
 
     def forward(self, z: Tensor, batch: TreeBatch, context: Tensor | None = None) -> Tensor:
-        is_root = (batch.parent < 0).to(z.dtype)
+        is_root = (batch.flat.parent < 0).to(z.dtype)
         position = torch.stack(
-            [batch.is_end_effector.to(z.dtype), is_root, batch.depth.to(z.dtype) / 8.0], -1
+            [batch.flat.is_end_effector.to(z.dtype), is_root, batch.flat.depth.to(z.dtype) / 8.0],
+            -1,
         )
         data = position if context is None else torch.cat([position, context], -1)
-        graph = batch.graph[batch.flat.layout.order]
+        graph = batch.flat.graph[batch.flat.layout.order]
         h = columns(self.project, torch.cat([z[graph], batch.to_levels(data)], -1))
         return batch.from_levels(self.out(self.schedule(h, batch).t()))
 
 
 def _check_width(batch: TreeBatch, max_nodes: int) -> None:
-    largest = int(batch.local.max()) + 1 if batch.num_nodes else 0
+    largest = int(batch.flat.local.max()) + 1 if batch.flat.num_nodes else 0
     if largest > max_nodes:
         raise InputError(
             f"the MLP baseline was built for robots of up to {max_nodes} nodes "

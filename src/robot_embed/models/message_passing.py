@@ -110,7 +110,7 @@ class TreeMessagePassing(nn.Module):
     def _aggregate(self, messages: Tensor, batch: TreeBatch, d: int) -> Tensor:
         """Reduce the (K_d, H) messages of level ``d`` into (K_{d-1}, H), zero where a
         node of level ``d - 1`` has no children."""
-        level, above = batch.levels[d], batch.levels[d - 1]
+        level, above = batch.flat.layout.levels[d], batch.flat.layout.levels[d - 1]
         empty = messages.new_zeros((above.size, messages.shape[-1]))
         if self.child_gru is not None:
             receivers, slot, rank = level.receivers, level.slot, level.rank
@@ -153,18 +153,20 @@ class TreeMessagePassing(nn.Module):
         out = list(levels)
         if self.direction == "down":
             for d in range(1, len(out)):
-                senders = batch.levels[d].parents_of(out[d - 1], 0)
+                senders = batch.flat.layout.levels[d].parents_of(out[d - 1], 0)
                 out[d] = self._update(out[d], self.message(senders))
             return out
         for d in range(len(out) - 1, 0, -1):
             m, above = self.message(out[d]), out[d - 1]
-            if batch.levels[d].chain and self.child_gru is None:
+            if batch.flat.layout.levels[d].chain and self.child_gru is None:
                 # One child each, on the first rows: any symmetric reduction is the identity.
                 k = m.shape[0]
                 out[d - 1] = torch.cat([self._update(above[:k], m), above[k:]])
             else:
                 updated = self._update(above, self._aggregate(m, batch, d))
-                out[d - 1] = torch.where(batch.levels[d - 1].n_children > 0, updated, above)
+                out[d - 1] = torch.where(
+                    batch.flat.layout.levels[d - 1].n_children > 0, updated, above
+                )
         return out
 
 

@@ -25,10 +25,10 @@ def reconstruction_nodes(batch: TreeBatch, target: str) -> Tensor:
     the root, whose link length is 0 by definition; spatial structures: every node, a root
     has an offset; poses: the joints, leaves have no angle)."""
     if target == "structure":
-        return batch.parent >= 0
+        return batch.flat.parent >= 0
     if target == "structure_spatial":
-        return torch.ones_like(batch.parent, dtype=torch.bool)
-    return batch.joint_column >= 0
+        return torch.ones_like(batch.flat.parent, dtype=torch.bool)
+    return batch.flat.joint_column >= 0
 
 
 def _per_feature(error: Tensor, target: str, prefix: str) -> dict[str, float]:
@@ -51,9 +51,9 @@ def ed_objective(
 def pick_blanks(batch: TreeBatch, target: str, generator: torch.Generator) -> Tensor:
     """(B,) global index of one random candidate node per tree."""
     candidates = torch.nonzero(reconstruction_nodes(batch, target)).squeeze(-1)
-    counts = torch.bincount(batch.graph[candidates], minlength=batch.num_graphs)
+    counts = torch.bincount(batch.flat.graph[candidates], minlength=batch.flat.num_graphs)
     first = torch.cumsum(counts, 0) - counts
-    u = torch.rand(batch.num_graphs, generator=generator).to(counts.device)
+    u = torch.rand(batch.flat.num_graphs, generator=generator).to(counts.device)
     return candidates[first + (u * counts).long().clamp(max=counts - 1)]
 
 
@@ -64,7 +64,7 @@ def fb_objective(
     target: str,
     blanks: Tensor,
 ) -> tuple[Tensor, dict[str, float]]:
-    blank = torch.zeros(batch.num_nodes, dtype=torch.bool, device=batch.x.device)
+    blank = torch.zeros(batch.flat.num_nodes, dtype=torch.bool, device=batch.x.device)
     blank[blanks] = True
     whole, blanked = encoder(batch), encoder(batch, blank)  # (B, D) each
     prediction = head(torch.cat([whole, blanked], dim=-1))  # (B, F)
@@ -90,7 +90,7 @@ def features_to_angles(features: Tensor, target: str, batch: TreeBatch | None = 
 def batch_end_effector(batch: TreeBatch, node_angles: Tensor) -> Tensor:
     """FK of the primary EE of every tree in the plane: node angles (N,) → (B, 2),
     differentiable."""
-    q = torch.where(batch.joint_column >= 0, node_angles, torch.zeros_like(node_angles))
+    q = torch.where(batch.flat.joint_column >= 0, node_angles, torch.zeros_like(node_angles))
     position = flat_forward_kinematics(batch.flat, q).position  # (N, 3)
     return position[batch.primary_ee, :2]
 
@@ -107,7 +107,7 @@ def mtl_objective(
 ) -> tuple[Tensor, dict[str, float]]:
     """Shapes: fk_prediction (B, 2); ik_features (N, F); true_angles (N,); ee (B, 2)."""
     fk = (fk_prediction - ee).abs().mean()
-    joints = pose_batch.joint_column >= 0
+    joints = pose_batch.flat.joint_column >= 0
     predicted = features_to_angles(ik_features, target, pose_batch)
     ik_angles = wrap_angle(predicted - true_angles)[joints].abs().mean()
     with torch.set_grad_enabled(torch.is_grad_enabled() and ik_loss != "angles"):

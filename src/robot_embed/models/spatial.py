@@ -119,8 +119,8 @@ def _winners(difference: Tensor, batch: TreeBatch, joints: Tensor) -> Tensor:
     """(B,) each tree's hypothesis nearest its true pose, by the summed joint errors
     ``difference`` (H, N) over the ``joints`` (N,) mask."""
     if difference.shape[0] == 1:
-        return difference.new_zeros(batch.num_graphs, dtype=torch.long)
-    per_tree = difference.new_zeros((difference.shape[0], batch.num_graphs))
+        return difference.new_zeros(batch.flat.num_graphs, dtype=torch.long)
+    per_tree = difference.new_zeros((difference.shape[0], batch.flat.num_graphs))
     per_tree.index_add_(1, batch.flat.graph[joints], difference[:, joints])
     return per_tree.argmin(0)
 
@@ -275,7 +275,7 @@ class SpatialMultiTaskModel(nn.Module):
         flat = pose_batch.flat
         structure_x = spatial_structure_features(flat, z_structure.dtype)
         if self.tree:
-            laid = structure_x.new_zeros((pose_batch.num_nodes, TARGET_FEATURES))
+            laid = structure_x.new_zeros((pose_batch.flat.num_nodes, TARGET_FEATURES))
             laid[flat.ee] = targets.features().to(laid.dtype)
             z_target, states = self.target_encoder.encode(
                 pose_batch.with_x(torch.cat([structure_x, laid], -1))
@@ -287,7 +287,7 @@ class SpatialMultiTaskModel(nn.Module):
                 return features[None], z_pose, None
             features = self.hypothesis_readout(features).unflatten(-1, (self.hypotheses, -1))
             return features.transpose(0, 1), z_pose, self.hypothesis_score(z_pose)
-        slots = structure_x.new_zeros((pose_batch.num_graphs, self.max_ee, TARGET_FEATURES))
+        slots = structure_x.new_zeros((pose_batch.flat.num_graphs, self.max_ee, TARGET_FEATURES))
         slots[flat.ee_graph, pose_batch.flat.ee_rank] = targets.features().to(slots.dtype)
         z_target = self.target_encoder(slots.flatten(1))
         z_pose = self.ik_head(torch.cat([z_structure, z_target], -1))
@@ -309,7 +309,7 @@ class SpatialMultiTaskModel(nn.Module):
         flat = pose_batch.flat
         links = None
         if self.tree:
-            node_map = structure_batch.root[inverse][pose_batch.graph] + pose_batch.local
+            node_map = pose_batch.rows_in(structure_batch, inverse)
             frames, rotation, translation = self.node_frames(
                 z_structure, nodes, node_map, pose_batch
             )

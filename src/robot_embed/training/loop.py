@@ -204,7 +204,7 @@ class Samples:
         position = data.ee_position[rows, rank]
         rotation = quaternion_to_matrix(data.ee_quaternion[rows, rank])
         generator = torch.Generator().manual_seed(stream_seed(self.config.seed, "blanks", step))
-        keep = torch.rand(poses.num_graphs, generator=generator) < 0.5
+        keep = torch.rand(poses.flat.num_graphs, generator=generator) < 0.5
         return EETargets(position, rotation, keep[graph])
 
     def _blanks(self, batch: TreeBatch, target: str, step: int) -> Tensor | None:
