@@ -12,6 +12,7 @@ import numpy as np
 import torch
 from matplotlib.figure import Figure
 
+from robot_embed.configs import FigureConfig
 from robot_embed.data.dataset import RobotDataset
 from robot_embed.evaluation.embeddings import TsneMap
 from robot_embed.io import atomic_write
@@ -44,7 +45,10 @@ def _scatter_by_joints(ax: plt.Axes, x: np.ndarray, y: np.ndarray, joints: np.nd
 
 
 def plot_data_distribution(
-    dataset: RobotDataset, out: str | Path, max_points: int = 20_000, seed: int = 0
+    dataset: RobotDataset,
+    out: str | Path,
+    max_points: int = FigureConfig.max_points,
+    seed: int = FigureConfig.seed,
 ) -> Path:
     """First vs second node feature, coloured by joint count (the paper's Fig. 5):
     (a) structures: link lengths 1 and 2; (b) poses: joint angles 1 and 2."""

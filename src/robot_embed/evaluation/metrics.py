@@ -9,6 +9,7 @@ import torch
 from torch import Tensor
 
 from robot_embed.batching.tree_batch import StructureTable
+from robot_embed.configs import EvaluateConfig
 from robot_embed.data.dataset import RobotDataset, load_dataset
 from robot_embed.data.schema import manifest_id
 from robot_embed.errors import InputError
@@ -180,8 +181,8 @@ def _ik_errors(
 def evaluate_run(
     run_dir: str | Path,
     data_dir: str | Path,
-    split: str = "test",
-    structures: str = "train",
+    split: str = EvaluateConfig.split,
+    structures: str = EvaluateConfig.structures,
     out: str | Path | None = None,
 ) -> dict:
     """Evaluate ``run_dir`` on ``data_dir`` and write the metrics (``RUN/metrics.json``).
