@@ -16,9 +16,8 @@ from robot_embed.kinematics.fk import Frames, TreeGroup, group_trees
 from robot_embed.kinematics.ik import solve_ik
 from robot_embed.kinematics.ik_setup import IKResult, IKSettings, IKTargets, residuals
 from robot_embed.models.multitask import MultiTaskModel
-from robot_embed.models.objectives import features_to_angles
 from robot_embed.models.pretraining import ReconstructionModel
-from robot_embed.models.spatial import EETargets, SpatialMultiTaskModel, columns6
+from robot_embed.models.spatial import EETargets, columns6
 from robot_embed.robots.tree import KinematicTree
 from robot_embed.training.checkpoint import load_weights
 from robot_embed.training.config import RunConfig, read_run_config
@@ -59,8 +58,9 @@ class LoadedRun:
     # ------------------------------------------------------------------ table-level
     @property
     def spatial(self) -> bool:
-        """A multi-task run of spatial robots (every EE's position and orientation)."""
-        return isinstance(self.model, SpatialMultiTaskModel)
+        """A multi-task run of spatial robots (every EE's position and orientation), not
+        the paper's planar setup (the primary EE in the plane)."""
+        return isinstance(self.model, MultiTaskModel) and not self.model.paper
 
     @property
     def hypotheses(self) -> int:
@@ -69,7 +69,7 @@ class LoadedRun:
 
     def _encoder(self, which: str) -> nn.Module:
         model = self.model
-        if isinstance(model, MultiTaskModel | SpatialMultiTaskModel):
+        if isinstance(model, MultiTaskModel):
             return model.structure_encoder if which == "structure" else model.pose_encoder
         assert isinstance(model, ReconstructionModel)
         trained = "structure" if model.config.target == "structure" else "pose"
@@ -83,7 +83,7 @@ class LoadedRun:
     def _feature_key(self, which: str) -> str:
         """The node features of the ``which`` encoder (a key of ``FEATURES``)."""
         model = self.model
-        if isinstance(model, MultiTaskModel | SpatialMultiTaskModel):
+        if isinstance(model, MultiTaskModel):
             config = model.structure_config if which == "structure" else model.pose_config
             return config.feature_key
         return model.config.feature_key
@@ -110,51 +110,19 @@ class LoadedRun:
             out.append(encoder(batch).cpu())
         return torch.cat(out) if out else torch.empty(0)
 
-    @torch.no_grad()
-    def _planar_fk(self, table: StructureTable, structure: Tensor, angles: Tensor) -> Tensor:
-        """(B, 2) the paper model's primary EE position."""
-        model = self._multitask("forward kinematics")
-        z_s = self.embed_table(table, structure, "structure").to(self.device)
-        out = []
-        for start in range(0, structure.numel(), CHUNK):
-            rows = slice(start, start + CHUNK)
-            poses = table.batch(structure[rows], model.pose_config.feature_key, angles[rows])
-            out.append(model.predict_ee(z_s[rows], poses.to(self.device)).cpu())
-        return torch.cat(out)
-
-    @torch.no_grad()
-    def _planar_ik(
-        self, table: StructureTable, structure: Tensor, ee: Tensor, width: int
-    ) -> Tensor:
-        """(B, width) the paper model's joint angles for primary EE positions (B, 2)."""
-        model = self._multitask("inverse kinematics")
-        z_s = self.embed_table(table, structure, "structure").to(self.device)
-        out = []
-        for start in range(0, structure.numel(), CHUNK):
-            rows = slice(start, start + CHUNK)
-            batch = table.batch(structure[rows], "structure").to(self.device)
-            node_angles = model.predict_angles(z_s[rows], ee[rows].to(self.device), batch)
-            out.append(batch.joint_angles(node_angles, width).cpu())
-        return torch.cat(out)
-
-    def _spatial_model(self) -> SpatialMultiTaskModel:
-        if not isinstance(self.model, SpatialMultiTaskModel):
-            raise InputError(
-                f"{self.path} is not a spatial multi-task run; train one with --features spatial"
-            )
-        return self.model
-
-    def _spatial_chunks(
+    def _chunks(
         self, table: StructureTable, structure: Tensor
-    ) -> Iterator[tuple[slice, Tensor, Tensor | None, Tensor, StructureTable]]:
-        """Per chunk: rows, per-sample structure embeddings, node states, node map."""
-        model = self._spatial_model()
+    ) -> Iterator[tuple[slice, Tensor, Tensor | None, Tensor, TreeBatch]]:
+        """Per chunk: its rows, per-sample structure embeddings, node states, and each
+        sample's row among the chunk's distinct structures (embedded once), their batch."""
+        model = self._multitask("forward and inverse kinematics")
         for start in range(0, structure.numel(), CHUNK):
             rows = slice(start, start + CHUNK)
             unique, inverse = torch.unique(structure[rows], return_inverse=True)
-            structures = table.batch(unique, "structure_spatial").to(self.device)
+            structures = table.batch(unique, self._feature_key("structure")).to(self.device)
             z_unique, nodes = model.embed_structures(structures)
-            yield rows, z_unique[inverse.to(self.device)], nodes, inverse, structures
+            inverse = inverse.to(self.device)
+            yield rows, z_unique[inverse], nodes, inverse, structures
 
     def ee_slots(self, robots: Sequence[KinematicTree]) -> int:
         """How many EEs of these robots the model predicts: every one, or the primary EE
@@ -168,20 +136,16 @@ class LoadedRun:
         """The model's EE poses for joint positions (B, J): (positions (B, width, 3),
         rotations (B, width, 3, 3)), zero-padded past each robot's EEs. The paper's planar
         model fills the primary EE's slot, z = 0, and predicts no rotation (NaN)."""
+        model = self._multitask("forward kinematics")
         out_p = torch.zeros(structure.numel(), width, 3)
         out_r = torch.zeros(structure.numel(), width, 3, 3)
-        if not self.spatial:
-            out_p[:, 0, :2] = self._planar_fk(table, structure, positions)
-            out_r[:, 0] = torch.nan
-            return out_p, out_r
-        model = self._spatial_model()
-        for rows, z_s, nodes, inverse, structures in self._spatial_chunks(table, structure):
-            poses = table.batch(structure[rows], "pose_spatial", positions[rows]).to(self.device)
-            node_map = poses.rows_in(structures, inverse.to(self.device))
+        pose_key = self._feature_key("pose")
+        for rows, z_s, nodes, inverse, structures in self._chunks(table, structure):
+            poses = table.batch(structure[rows], pose_key, positions[rows]).to(self.device)
+            node_map = poses.rows_in(structures, inverse)
             p, r = model.forward_kinematics(z_s, nodes, node_map, poses)
-            graph = poses.flat.ee_graph.cpu() + rows.start
-            rank = poses.flat.ee_rank.cpu()
-            out_p[graph, rank], out_r[graph, rank] = p.cpu(), r.cpu()
+            graph, rank = (v.cpu() for v in model.end_effectors(poses))
+            out_p[graph + rows.start, rank], out_r[graph + rows.start, rank] = p.cpu(), r.cpu()
         return out_p, out_r
 
     @torch.no_grad()
@@ -207,19 +171,17 @@ class LoadedRun:
                 f"{'is' if self.hypotheses == 1 else 'es'} per target, asked for k={k}; "
                 "ask for 1 <= k <= that, or train a run with more --ik-hypotheses"
             )
-        if not self.spatial:
-            if rotation is not None:
-                raise InputError(
-                    f"{self.path} is a planar run: its IK solves the primary EE's position; "
-                    "pass rotation=None, or use a spatial run"
-                )
-            return self._planar_ik(table, structure, position[:, 0, :2].float(), width)[:, None]
+        if not self.spatial and rotation is not None:
+            raise InputError(
+                f"{self.path} is a planar run: its IK solves the primary EE's position; "
+                "pass rotation=None, or use a spatial run"
+            )
         out = torch.zeros(structure.numel(), k, width)
         for rows, poses, targets, hypotheses, fk in self._hypotheses(
             table, structure, position, rotation, width
         ):
             q = hypotheses[:, :k].clone()
-            if descent_steps:
+            if descent_steps and self.spatial:  # the paper's model answers in one shot
                 q[:, 0] = _descend(fk, poses, q[:, 0], targets, descent_steps)
             out[rows] = q.cpu()
         return out
@@ -237,10 +199,11 @@ class LoadedRun:
         """Per chunk: rows, the structure batch, its EE targets, every IK hypothesis's joint
         positions (B, H, width) ordered by the model's scores (best first), and the
         learned FK of those trees (for the descent)."""
-        model = self._spatial_model()
-        for rows, z_s, nodes, inverse, structures in self._spatial_chunks(table, structure):
-            poses = table.batch(structure[rows], "structure_spatial").to(self.device)
-            graph, rank = poses.flat.ee_graph.cpu(), poses.flat.ee_rank.cpu()
+        model = self._multitask("inverse kinematics")
+        structure_key = self._feature_key("structure")
+        for rows, z_s, nodes, inverse, structures in self._chunks(table, structure):
+            poses = table.batch(structure[rows], structure_key).to(self.device)
+            graph, rank = (v.cpu() for v in model.end_effectors(poses))
             local = graph + rows.start
             rot = (
                 torch.eye(3).expand(graph.numel(), 3, 3)
@@ -249,13 +212,12 @@ class LoadedRun:
             )
             has = torch.full((graph.numel(),), rotation is not None)
             targets = EETargets(position[local, rank].float(), rot.float(), has).to(self.device)
-            features, scores = model.inverse_kinematics(z_s, targets, poses)
-            node_q = features_to_angles(features, "pose_spatial", poses)  # (H, N)
+            node_q, scores = model.inverse_kinematics(z_s, targets, poses)  # (H, N)
             q = poses.joint_angles(node_q.T, width).transpose(1, 2)
             if scores is not None:
                 order = scores.argsort(-1, descending=True)
                 q = q.gather(1, order[..., None].expand_as(q))
-            node_map = poses.rows_in(structures, inverse.to(self.device))
+            node_map = poses.rows_in(structures, inverse)
             yield rows, poses, targets, q, partial(model.forward_kinematics, z_s, nodes, node_map)
 
     # ------------------------------------------------------------------ on robots
@@ -504,7 +466,7 @@ def load_run(path: str | Path, device: torch.device | str | None = None) -> Load
     config = read_run_config(path)
     model = build_model(config)
     state = load_weights(path, model)
-    if isinstance(model, MultiTaskModel | SpatialMultiTaskModel):
+    if isinstance(model, MultiTaskModel):
         model.weights = tuple(state["weights"])
     target = torch.device(device) if device is not None else default_device()
     return LoadedRun(path, config, model.to(target), target)

@@ -6,6 +6,7 @@ from safetensors.torch import load_file, save_file
 from robot_embed.batching import StructureTable
 from robot_embed.models import EncoderConfig, MultiTaskModel, ReconstructionModel, build_encoder
 from robot_embed.models.objectives import pick_blanks, reconstruction_nodes
+from robot_embed.models.spatial import EETargets
 from robot_embed.robots import reacher, sample_reachers
 
 CONFIGS = [
@@ -97,9 +98,9 @@ def test_multitask_forward(fork):
     angles = torch.rand(3, 3)
     poses = table.batch(structure, "pose", angles)
     unique, inverse = torch.unique(structure, return_inverse=True)
-    loss, metrics = model(
-        table.batch(unique), inverse, poses, poses.node_angles(angles), torch.rand(3, 2)
-    )
+    ee = torch.cat([torch.rand(3, 2), torch.zeros(3, 1)], -1)  # the primary EE, z = 0
+    targets = EETargets(ee, torch.eye(3).expand(3, 3, 3), torch.zeros(3, dtype=torch.bool))
+    loss, metrics = model(table.batch(unique), inverse, poses, poses.node_angles(angles), targets)
     assert set(metrics) == {"loss", "fk_mae_m", "ik_angle_mae_rad", "ik_ee_mae_m"}
     loss.backward()
     assert model.structure_encoder.project.weight.grad is not None

@@ -8,14 +8,14 @@ from robot_embed.data import load_dataset
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import batch_first, compose
 from robot_embed.kinematics.table import flat_forward_kinematics
+from robot_embed.models.multitask import MultiTaskModel
 from robot_embed.models.spatial import (
-    SpatialMultiTaskModel,
-    _winners,
     columns6,
     joint_transforms,
     relative_frames,
     rotation_from_6d,
     skew,
+    winners,
 )
 from robot_embed.robots import read_urdf
 from robot_embed.robots.families import random_arm, random_hand, random_legged
@@ -80,7 +80,7 @@ def test_every_parameter_learns_from_the_multitask_loss(spatial_dataset, kind, h
     """No weight is left without a gradient (DDP runs without find_unused_parameters)."""
     config = spatial_config(spatial_dataset, kind)
     data = load_dataset(spatial_dataset)
-    model = SpatialMultiTaskModel(config.structure, config.pose, (1.0, 1.0), "both", 4, hypotheses)
+    model = MultiTaskModel(config.structure, config.pose, (1.0, 1.0), "both", 4, hypotheses)
     samples = Samples(config, data, StructureTable(data.trees))
     loss, metrics = model(*samples.inputs(samples.train[:64], 0, torch.device("cpu")))
     loss.backward()
@@ -92,7 +92,7 @@ def test_every_parameter_learns_from_the_multitask_loss(spatial_dataset, kind, h
 
 def test_the_mlp_refuses_robots_with_more_end_effectors_than_slots(spatial_dataset):
     config = spatial_config(spatial_dataset, "mlp")
-    model = SpatialMultiTaskModel(config.structure, config.pose, (1.0, 1.0), "both", 1)
+    model = MultiTaskModel(config.structure, config.pose, (1.0, 1.0), "both", 1)
     hand = random_hand(3, np.random.default_rng(0), "hand")
     table = StructureTable([hand])
     batch = table.batch(
@@ -103,9 +103,10 @@ def test_the_mlp_refuses_robots_with_more_end_effectors_than_slots(spatial_datas
         model.forward_kinematics(z, None, torch.zeros(0, dtype=torch.long), batch)
 
 
-def test_spatial_model_needs_spatial_features():
-    with pytest.raises(InputError, match="spatial features"):
-        SpatialMultiTaskModel(EncoderConfig(), EncoderConfig(target="pose"), (1.0, 1.0), "both")
+def test_both_encoders_need_the_same_features():
+    spatial = EncoderConfig(target="pose", features="spatial")
+    with pytest.raises(InputError, match="the same node features"):
+        MultiTaskModel(EncoderConfig(), spatial, (1.0, 1.0), "both")
 
 
 def test_the_winner_of_each_tree_is_its_nearest_hypothesis(spatial_dataset):
@@ -119,12 +120,12 @@ def test_the_winner_of_each_tree_is_its_nearest_hypothesis(spatial_dataset):
     difference[2, first & joints] = 0.0  # tree 0: hypothesis 2 is exact
     difference[1, ~first & joints] = 0.5  # tree 1: hypothesis 1 is nearer
     difference[0, ~joints] = -100.0  # fixed nodes do not count
-    assert _winners(difference, batch, joints).tolist() == [2, 1]
+    assert winners(difference, batch, joints).tolist() == [2, 1]
 
 
 def test_hypotheses_need_a_tree_model(spatial_dataset):
     config = spatial_config(spatial_dataset, "mlp")
     with pytest.raises(InputError, match="tree model"):
-        SpatialMultiTaskModel(config.structure, config.pose, (1.0, 1.0), "both", 4, 8)
+        MultiTaskModel(config.structure, config.pose, (1.0, 1.0), "both", 4, 8)
     with pytest.raises(InputError, match="spatial tree model"):
         spatial_config(spatial_dataset, "mlp", ik_hypotheses=8)

@@ -1,29 +1,79 @@
-"""Multi-task learning of forward and inverse kinematics on shared embeddings (paper §III-C).
+"""Multi-task learning of forward and inverse kinematics on shared embeddings (paper §III-C),
+for any robot: one model, whose setup the encoders' config (saved with the run) chooses.
 
-FK: MLP([z_structure, z_pose]) → EE. IK: MLP([z_structure, EE]) → ẑ_pose → pose decoder →
-joint angles. Both encoders (and the pose decoder) may start from pretraining runs.
+- **The paper's** (node features ``paper``: the planar reacher): FK is an MLP of the pooled
+  structure and pose embeddings, ``[z_s, z_p]`` → the primary EE's (x, y); IK an MLP of
+  ``[z_s, (x, y)]`` → a pose embedding that the pose decoder turns into joint angles.
+- **Spatial, tree** (node features ``spatial``, tree encoders): every EE's position and
+  orientation. The paper's heads read one pooled embedding per robot, so their error grows
+  with the chain (the planar larger tree: 2 / 13 / 49 mm for 2 / 3 / 4 joints). Here the FK
+  head reads each node's state in the structure encoder (not its raw features: the FK loss
+  is what teaches the encoder each joint's geometry), predicts the joint's parameters
+  (fixed rotation, axis, offset), applies the one formula of every joint type
+  (:func:`~robot_embed.models.spatial.joint_transforms`) to the joint's sin, cos and stroke,
+  and composes the results along the tree exactly as FK does: the network learns what one
+  joint is, the tree adds them up, for any number of joints or branches. IK keeps the
+  paper's shape: targets (laid on the EE nodes and encoded by message passing) and the
+  structure embedding map to a pose embedding that the pose decoder turns into joint
+  positions; it is also pulled toward the pose encoder's embedding of the true pose.
+- **Spatial, MLP baseline**: the paper's pooled heads, one slot per EE (position and
+  orientation), reading zero-padded node features and EE slots.
+
+A target of an arm has several solutions, and one deterministic answer trained on the
+poses that produced the targets averages them. With ``hypotheses`` H > 1 the spatial tree
+model's decoder answers H joint configurations at once (one message-passing pass; a
+readout of H configurations per node) and a head scores them: a mixture trained with a
+relaxed winner-take-all loss (the hypothesis nearest the true pose takes the loss, so that
+each covers one of its modes) and a cross-entropy on which one won. We chose it over a
+conditional flow or a noise-conditioned decoder because it costs one decoder pass at
+training and at inference (a flow needs its invertible stack, a noise-conditioned decoder
+one pass per draw), and because its scores give the one-shot answer (the top one) and an
+order for seeding the exact solver.
+
+Every spatial EE has a target position; its orientation is optional (training hides it on
+half the samples, so the model takes either). The model predicts (:meth:`predict`);
+:func:`multitask_objective` beside it scores the predictions.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from torch import Tensor, nn
 
-from robot_embed.batching.tree_batch import TreeBatch
-from robot_embed.models.encoders import EncoderConfig, build_decoder, build_encoder
+from robot_embed.batching.tree_batch import TreeBatch, spatial_structure_features
+from robot_embed.configs import EncoderConfig
+from robot_embed.errors import InputError
+from robot_embed.kinematics.fk import Frames, batch_first, compose, wrap_angle
+from robot_embed.kinematics.table import flat_forward_kinematics
+from robot_embed.models.encoders import TreeEncoder, build_decoder, build_encoder
 from robot_embed.models.message_passing import mlp
-from robot_embed.models.objectives import features_to_angles, mtl_objective
+from robot_embed.models.objectives import features_to_angles
+from robot_embed.models.spatial import (
+    IDENTITY6,
+    JOINT_PARAMETERS,
+    LATENT_WEIGHT,
+    RELAXATION,
+    SCORE_WEIGHT,
+    TARGET_FEATURES,
+    EETargets,
+    columns6,
+    joint_transforms,
+    pose_mae,
+    relative_frames,
+    rotation_from_6d,
+    winners,
+)
 
 
 class MultiTaskModel(nn.Module):
-    """Structure and pose encoders with FK and IK heads.
+    """Structure and pose encoders with FK and IK heads, in the setup of the encoders'
+    node features and kind (see the module's docstring).
 
-    ``forward`` returns ``(loss, metrics)``. The structure embedding is computed once per
-    distinct structure of a batch (``structure_batch``) and gathered by ``inverse``.
-
-    Shapes:
-        structure_batch: U trees; inverse (B,) into them; pose_batch: B trees;
-        true_angles (N,) node angles of pose_batch; ee (B, 2).
+    ``forward`` returns ``(loss, metrics)`` like every objective. ``max_end_effectors`` is
+    the spatial MLP baseline's number of EE slots (tree models take any number; the paper's
+    heads predict the primary EE).
     """
 
     def __init__(
@@ -32,52 +82,321 @@ class MultiTaskModel(nn.Module):
         pose: EncoderConfig,
         weights: tuple[float, float],
         ik_loss: str,
+        max_end_effectors: int = 1,
+        hypotheses: int = 1,
     ) -> None:
         super().__init__()
+        if structure.features != pose.features:
+            raise InputError(
+                f"both encoders need the same node features (structure: {structure.features}, "
+                f"pose: {pose.features})"
+            )
         self.structure_config, self.pose_config = structure, pose
-        self.weights, self.ik_loss = weights, ik_loss
+        self.weights, self.ik_loss, self.max_ee = weights, ik_loss, max_end_effectors
+        #: The paper's setup: the primary EE in the plane, pooled heads.
+        self.paper = structure.features == "paper"
+        #: The spatial tree setup: FK composed along the tree, targets on the tree.
+        self.tree = structure.kind == "tree" and not self.paper
+        if hypotheses > 1 and not self.tree:
+            raise InputError(
+                "IK hypotheses need a spatial tree model; the paper's model and the MLP "
+                "baseline answer one"
+            )
+        self.hypotheses = hypotheses
         d_s, d_p = structure.embedding_dim, pose.embedding_dim
         width = max(structure.hidden_dim, pose.hidden_dim)
         self.structure_encoder = build_encoder(structure)
         self.pose_encoder = build_encoder(pose)
-        self.fk_head = mlp([d_s + d_p, width, width, 2])
-        self.ik_head = mlp([d_s + 2, width, width, d_p])
-        self.pose_decoder = build_decoder(pose)
+        if self.paper:
+            self.fk_head = mlp([d_s + d_p, width, width, 2])
+            self.ik_head = mlp([d_s + 2, width, width, d_p])
+            self.pose_decoder = build_decoder(pose)
+            return
+        n_struct = structure.n_features
+        if self.tree:
+            self.fk_head = mlp([structure.hidden_dim + d_s, width, width, JOINT_PARAMETERS])
+            self.target_encoder = TreeEncoder(structure, n_struct + TARGET_FEATURES)
+            # The decoder reads each node's structure features and its state in the target
+            # encoder (the targets laid on the EEs, spread through the tree).
+            context = n_struct + structure.hidden_dim
+            if hypotheses == 1:
+                self.pose_decoder = build_decoder(pose, context=context)
+            else:  # each node's state, then a nonlinear readout of H configurations
+                self.pose_decoder = build_decoder(pose, 2 * pose.hidden_dim, context)
+                self.hypothesis_readout = nn.Sequential(
+                    nn.SiLU(), nn.Linear(2 * pose.hidden_dim, hypotheses * pose.n_features)
+                )
+                self.hypothesis_score = mlp([d_p, width, hypotheses])
+            # The tree's FK reads joint positions directly, so nothing here trains the pose
+            # encoder: it stays as pretrained, and IK's embedding is pulled toward it.
+            self.pose_encoder.requires_grad_(False)
+        else:
+            self.fk_head = mlp([d_s + d_p, width, width, 9 * max_end_effectors])
+            self.target_encoder = mlp([TARGET_FEATURES * max_end_effectors, width, d_s])
+            self.pose_decoder = build_decoder(pose)
+        # The target encoder embeds into the structure embedding's width.
+        self.ik_head = mlp([2 * d_s, width, width, d_p])
 
-    def embed_structures(self, structure_batch: TreeBatch, inverse: Tensor) -> Tensor:
-        return self.structure_encoder(structure_batch)[inverse]  # (B, D_s)
+    # ------------------------------------------------------------------ pieces
+    def _check_slots(self, batch: TreeBatch) -> None:
+        flat = batch.flat
+        slotted = not self.tree and not self.paper
+        if slotted and flat.ee.numel() and int(flat.ee_rank.max()) >= self.max_ee:
+            raise InputError(
+                f"the MLP baseline was built for robots of up to {self.max_ee} end effectors; "
+                "use a tree model for this robot"
+            )
 
-    def predict_ee(self, z_structure: Tensor, pose_batch: TreeBatch) -> Tensor:
-        z_pose = self.pose_encoder(pose_batch)
-        return self.fk_head(torch.cat([z_structure, z_pose], dim=-1))  # (B, 2)
+    def end_effectors(self, batch: TreeBatch) -> tuple[Tensor, Tensor]:
+        """The EEs the model predicts, as (tree (E,), rank among its EEs (E,)): every EE of
+        every tree, or each tree's primary EE alone for the paper's heads."""
+        if self.paper:
+            trees = torch.arange(batch.flat.num_graphs, device=batch.primary_ee.device)
+            return trees, torch.zeros_like(trees)
+        return batch.flat.ee_graph, batch.flat.ee_rank
 
-    def predict_pose_features(
-        self, z_structure: Tensor, ee: Tensor, pose_batch: TreeBatch
-    ) -> Tensor:
-        z_pose = self.ik_head(torch.cat([z_structure, ee], dim=-1))  # (B, D_p)
-        return self.pose_decoder(z_pose, pose_batch)  # (N, F)
+    def embed_structures(self, structure_batch: TreeBatch) -> tuple[Tensor, Tensor | None]:
+        """(embeddings (U, D_s), node states (N_u, H) for the spatial tree model, else None)."""
+        if self.tree:
+            return self.structure_encoder.encode(structure_batch)
+        return self.structure_encoder(structure_batch), None
 
-    def predict_angles(self, z_structure: Tensor, ee: Tensor, pose_batch: TreeBatch) -> Tensor:
-        """(N,) node angles that put each tree's EE at ``ee``."""
-        features = self.predict_pose_features(z_structure, ee, pose_batch)
+    def forward_kinematics(
+        self,
+        z_structure: Tensor,
+        structure_nodes: Tensor | None,
+        node_map: Tensor,
+        pose_batch: TreeBatch,
+    ) -> tuple[Tensor, Tensor]:
+        """Predicted poses of the EEs of :meth:`end_effectors`: positions (E, 3), rotations
+        (E, 3, 3) (the paper's heads: z = 0 and no rotation, NaN).
+
+        ``z_structure`` (B, D_s) per pose tree; ``node_map`` (N,) the row of each pose node
+        in the structure batch's nodes (its node states ``structure_nodes``).
+        """
+        if self.tree:
+            frames, _, _ = self.node_frames(z_structure, structure_nodes, node_map, pose_batch)
+            ee = pose_batch.flat.ee
+            return frames.position[ee], frames.rotation[ee]
+        self._check_slots(pose_batch)
+        out = self.fk_head(torch.cat([z_structure, self.pose_encoder(pose_batch)], -1))
+        if self.paper:
+            position = torch.cat([out, out.new_zeros(out.shape[0], 1)], -1)
+            return position, out.new_full((out.shape[0], 3, 3), torch.nan)
+        slots = out.view(-1, self.max_ee, 9)[pose_batch.flat.ee_graph, pose_batch.flat.ee_rank]
+        return slots[:, 6:], rotation_from_6d(slots[:, :6] + slots.new_tensor(IDENTITY6))
+
+    def node_frames(
+        self,
+        z_structure: Tensor,
+        structure_nodes: Tensor | None,
+        node_map: Tensor,
+        pose_batch: TreeBatch,
+    ) -> tuple[Frames, Tensor, Tensor]:
+        """The spatial tree model's predicted frame of every node of ``pose_batch``
+        (arguments as :meth:`forward_kinematics`): learned joint transforms composed along
+        the tree; with those transforms (each node in its parent's frame: rotation
+        (N, 3, 3), translation (N, 3))."""
+        assert structure_nodes is not None
+        flat = pose_batch.flat
+        states = torch.cat([structure_nodes[node_map], z_structure[flat.graph]], -1)
+        rotation, translation = joint_transforms(self.fk_head(states), pose_batch.x)
+        frames = batch_first(*compose(rotation.permute(1, 2, 0), translation.T, flat.layout))
+        return frames, rotation, translation
+
+    def inverse_kinematics(
+        self, z_structure: Tensor, targets: EETargets, pose_batch: TreeBatch
+    ) -> tuple[Tensor, Tensor | None]:
+        """Node positions (H, N) of every IK hypothesis that puts the EEs of
+        :meth:`end_effectors` on their ``targets`` (rows in that order; the pose batch gives
+        the trees, its own features are not read), and their scores (B, H) (None for a
+        one-shot model, H = 1)."""
+        features, _, scores = self._inverse(z_structure, targets, pose_batch)
+        return self._positions(features, pose_batch), scores
+
+    def _positions(self, features: Tensor, pose_batch: TreeBatch) -> Tensor:
+        """Decoded pose features (H, N, F_p) → node positions (H, N)."""
         return features_to_angles(features, self.pose_config.feature_key, pose_batch)
+
+    def _inverse(
+        self, z_structure: Tensor, targets: EETargets, pose_batch: TreeBatch
+    ) -> tuple[Tensor, Tensor, Tensor | None]:
+        """(pose features (H, N, F_p), the pose embedding they decode from (B, D_p), the
+        hypotheses' scores (B, H) or None)."""
+        if self.paper:
+            z_pose = self.ik_head(torch.cat([z_structure, targets.position[:, :2]], -1))
+            return self.pose_decoder(z_pose, pose_batch)[None], z_pose, None
+        self._check_slots(pose_batch)
+        flat = pose_batch.flat
+        structure_x = spatial_structure_features(flat, z_structure.dtype)
+        if self.tree:
+            laid = structure_x.new_zeros((flat.num_nodes, TARGET_FEATURES))
+            laid[flat.ee] = targets.features().to(laid.dtype)
+            z_target, states = self.target_encoder.encode(
+                pose_batch.with_x(torch.cat([structure_x, laid], -1))
+            )
+            z_pose = self.ik_head(torch.cat([z_structure, z_target], -1))
+            context = torch.cat([structure_x, states], -1)
+            features = self.pose_decoder(z_pose, pose_batch, context)
+            if self.hypotheses == 1:
+                return features[None], z_pose, None
+            features = self.hypothesis_readout(features).unflatten(-1, (self.hypotheses, -1))
+            return features.transpose(0, 1), z_pose, self.hypothesis_score(z_pose)
+        slots = structure_x.new_zeros((flat.num_graphs, self.max_ee, TARGET_FEATURES))
+        slots[flat.ee_graph, flat.ee_rank] = targets.features().to(slots.dtype)
+        z_target = self.target_encoder(slots.flatten(1))
+        z_pose = self.ik_head(torch.cat([z_structure, z_target], -1))
+        return self.pose_decoder(z_pose, pose_batch)[None], z_pose, None
+
+    # ------------------------------------------------------------------ predictions
+    def predict(
+        self,
+        structure_batch: TreeBatch,
+        inverse: Tensor,
+        pose_batch: TreeBatch,
+        targets: EETargets,
+    ) -> Predictions:
+        """Everything :func:`multitask_objective` scores, for the pose trees ``pose_batch``
+        (``inverse`` (B,): each one's tree in ``structure_batch``) and the targets of their
+        EEs (rows as :meth:`end_effectors`)."""
+        z_unique, nodes = self.embed_structures(structure_batch)
+        z_structure = z_unique[inverse]
+        node_map = pose_batch.rows_in(structure_batch, inverse)
+        links = None
+        if self.tree:
+            frames, rotation, translation = self.node_frames(
+                z_structure, nodes, node_map, pose_batch
+            )
+            ee = pose_batch.flat.ee
+            fk_position, fk_rotation = frames.position[ee], frames.rotation[ee]
+            links = (frames, rotation, translation)
+        else:
+            fk_position, fk_rotation = self.forward_kinematics(
+                z_structure, nodes, node_map, pose_batch
+            )
+        features, z_ik, scores = self._inverse(z_structure, targets, pose_batch)
+        return Predictions(
+            self.paper,
+            fk_position,
+            fk_rotation,
+            links,
+            self._positions(features, pose_batch),
+            scores,
+            None if self.paper else z_ik,
+            None if self.paper else self.pose_encoder(pose_batch),
+        )
 
     def forward(
         self,
         structure_batch: TreeBatch,
         inverse: Tensor,
         pose_batch: TreeBatch,
-        true_angles: Tensor,
-        ee: Tensor,
+        true_positions: Tensor,
+        targets: EETargets,
     ) -> tuple[Tensor, dict[str, float]]:
-        z_structure = self.embed_structures(structure_batch, inverse)
-        return mtl_objective(
-            self.predict_ee(z_structure, pose_batch),
-            self.predict_pose_features(z_structure, ee, pose_batch),
-            pose_batch,
-            true_angles,
-            ee,
-            self.pose_config.feature_key,
-            self.weights,
-            self.ik_loss,
+        """``(loss, metrics)``: :func:`multitask_objective` of :meth:`predict`.
+        ``true_positions`` (N,) are the node positions of the true poses."""
+        predictions = self.predict(structure_batch, inverse, pose_batch, targets)
+        return multitask_objective(
+            predictions, pose_batch, true_positions, targets, self.weights, self.ik_loss
         )
+
+
+@dataclass
+class Predictions:
+    """What the model predicts for a batch of poses and their EE targets.
+
+    Shapes: fk_position (E, 3) and fk_rotation (E, 3, 3) of the EEs the model predicts
+    (``paper``: each tree's primary EE, z = 0, no rotation); links (spatial tree model,
+    else ``None``): every node's predicted frame, and its transform in its parent's frame
+    (rotation (N, 3, 3), translation (N, 3)); ik_positions (H, N) the node positions of
+    every IK hypothesis and their scores (B, H) (``None`` for one); z_ik (B, D_p) the pose
+    embedding IK decodes from and z_pose (B, D_p) the pose encoder's of the true pose (both
+    ``None`` in the paper's setup, which has no pull between them).
+    """
+
+    paper: bool
+    fk_position: Tensor
+    fk_rotation: Tensor
+    links: tuple[Frames, Tensor, Tensor] | None
+    ik_positions: Tensor
+    scores: Tensor | None
+    z_ik: Tensor | None
+    z_pose: Tensor | None
+
+
+def multitask_objective(
+    predictions: Predictions,
+    pose_batch: TreeBatch,
+    true_positions: Tensor,
+    targets: EETargets,
+    weights: tuple[float, float],
+    ik_loss: str,
+) -> tuple[Tensor, dict[str, float]]:
+    """The multi-task loss and its metrics: w_FK · FK + w_IK · IK (paper §III-C), and in
+    the spatial setups a pull of IK's pose embedding toward the true pose's inside the IK
+    term.
+
+    FK: the mean absolute error of the predicted EE poses (the paper's: the primary EE's
+    x and y), or the spatial tree model's every link, in the base frame and in its parent's
+    (each joint's transform gets its own signal, whatever the joints before it predict;
+    exact FK of the true pose gives both). IK: on the joint positions of the hypothesis
+    nearest the true pose (relaxed winner-take-all over H > 1, with a cross-entropy
+    teaching the scores which one won), on the EE poses it reaches by exact FK, or both
+    (``ik_loss``); the EE terms are metrics otherwise.
+    """
+    p, flat = predictions, pose_batch.flat
+    joints = flat.joint_column >= 0
+    dims = 2 if p.paper else 3  # the paper's EE lies in the plane
+    fk_pos = (p.fk_position[:, :dims] - targets.position[:, :dims]).abs().mean()
+    metrics: dict[str, Tensor] = {}
+    if p.links is not None:
+        frames, rotation, translation = p.links
+        with torch.no_grad():
+            q = torch.where(joints, true_positions, torch.zeros_like(true_positions))
+            exact = flat_forward_kinematics(flat, q.to(frames.position.dtype))
+            local_r, local_t = relative_frames(exact, flat.parent)
+        fk_loss = pose_mae(frames.position, frames.rotation, exact.position, exact.rotation)
+        fk_loss = fk_loss + pose_mae(translation, rotation, local_t, local_r)
+    else:
+        fk_loss = fk_pos
+    if not p.paper:
+        metrics["fk_rotation_mae"] = (
+            (columns6(p.fk_rotation) - columns6(targets.rotation)).abs().mean()
+        )
+        if p.links is None:
+            fk_loss = fk_loss + metrics["fk_rotation_mae"]
+    difference = torch.where(
+        flat.rotates, wrap_angle(p.ik_positions - true_positions), p.ik_positions - true_positions
+    ).abs()
+    winner = winners(difference, pose_batch, joints)
+    nodes = torch.arange(flat.graph.numel(), device=winner.device)
+    predicted = p.ik_positions[winner[flat.graph], nodes]
+    ik_angles = difference[winner[flat.graph], nodes][joints].mean()
+    angles = ik_angles
+    if p.scores is not None:  # the relaxed winner-take-all, and which one won
+        angles = (1.0 - RELAXATION) * ik_angles + RELAXATION * difference[:, joints].mean()
+    rows = pose_batch.primary_ee if p.paper else flat.ee
+    with torch.set_grad_enabled(torch.is_grad_enabled() and ik_loss != "angles"):
+        q = torch.where(joints, predicted, torch.zeros_like(predicted))
+        reached = flat_forward_kinematics(flat, q)
+        ik_ee = (reached.position[rows, :dims] - targets.position[:, :dims]).abs().mean()
+        ee, both = ik_ee, angles + ik_ee
+        if not p.paper:  # and the orientations given
+            miss = (columns6(reached.rotation[rows]) - columns6(targets.rotation)).abs().mean(-1)
+            weight = targets.has_rotation.to(miss.dtype)
+            ik_rot = (miss * weight).sum() / weight.sum().clamp(min=1)
+            ee, both = ee + ik_rot, both + ik_rot
+    ik = {"angles": angles, "ee": ee, "both": both}[ik_loss]
+    if p.scores is not None:
+        ik = ik + SCORE_WEIGHT * nn.functional.cross_entropy(p.scores, winner)
+    if p.z_ik is not None and p.z_pose is not None:
+        # IK predicts the pose embedding that the pose encoder gives the true pose (the
+        # paper's IK in embedding space); the MLP baseline's pose encoder trains on it too,
+        # the tree model's stays as pretrained (frozen).
+        metrics["ik_latent_mae"] = (p.z_ik - p.z_pose).abs().mean()
+        ik = ik + LATENT_WEIGHT * metrics["ik_latent_mae"]
+    w_fk, w_ik = weights
+    loss = w_fk * fk_loss + w_ik * ik
+    metrics |= {"fk_mae_m": fk_pos, "ik_angle_mae_rad": ik_angles, "ik_ee_mae_m": ik_ee}
+    return loss, {"loss": loss.item(), **{k: v.item() for k, v in sorted(metrics.items())}}

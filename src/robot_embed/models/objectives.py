@@ -3,8 +3,8 @@
 - ED: reconstruct every node's features from the embedding (paper Fig. 2a).
 - FB: hide one random node per tree; the same encoder embeds the whole and the blanked
   tree, and an MLP predicts the hidden features (paper Fig. 2b).
-- MTL: w_FK · MAE(FK) + w_IK · MAE(IK) (paper §III-C); the IK term on the angles (paper),
-  on the EE through differentiable FK, or both.
+- MTL (:func:`robot_embed.models.multitask.multitask_objective`, beside its model):
+  w_FK · MAE(FK) + w_IK · MAE(IK) (paper §III-C).
 """
 
 from __future__ import annotations
@@ -14,10 +14,8 @@ from torch import Tensor
 
 from robot_embed.batching.tree_batch import TreeBatch
 from robot_embed.configs import FEATURES, IK_LOSSES
-from robot_embed.kinematics.fk import wrap_angle
-from robot_embed.kinematics.table import flat_forward_kinematics
 
-__all__ = ["IK_LOSSES", "ed_objective", "fb_objective", "mtl_objective", "pick_blanks"]
+__all__ = ["IK_LOSSES", "ed_objective", "fb_objective", "pick_blanks"]
 
 
 def reconstruction_nodes(batch: TreeBatch, target: str) -> Tensor:
@@ -85,39 +83,3 @@ def features_to_angles(features: Tensor, target: str, batch: TreeBatch | None = 
         turn = torch.atan2(features[..., 0], features[..., 1])
         return torch.where(batch.flat.slides, features[..., 2], turn)
     return features[..., 0]
-
-
-def batch_end_effector(batch: TreeBatch, node_angles: Tensor) -> Tensor:
-    """FK of the primary EE of every tree in the plane: node angles (N,) → (B, 2),
-    differentiable."""
-    q = torch.where(batch.flat.joint_column >= 0, node_angles, torch.zeros_like(node_angles))
-    position = flat_forward_kinematics(batch.flat, q).position  # (N, 3)
-    return position[batch.primary_ee, :2]
-
-
-def mtl_objective(
-    fk_prediction: Tensor,
-    ik_features: Tensor,
-    pose_batch: TreeBatch,
-    true_angles: Tensor,
-    ee: Tensor,
-    target: str,
-    weights: tuple[float, float],
-    ik_loss: str,
-) -> tuple[Tensor, dict[str, float]]:
-    """Shapes: fk_prediction (B, 2); ik_features (N, F); true_angles (N,); ee (B, 2)."""
-    fk = (fk_prediction - ee).abs().mean()
-    joints = pose_batch.flat.joint_column >= 0
-    predicted = features_to_angles(ik_features, target, pose_batch)
-    ik_angles = wrap_angle(predicted - true_angles)[joints].abs().mean()
-    with torch.set_grad_enabled(torch.is_grad_enabled() and ik_loss != "angles"):
-        ik_ee = (batch_end_effector(pose_batch, predicted) - ee).abs().mean()  # else a metric
-    ik = {"angles": ik_angles, "ee": ik_ee, "both": ik_angles + ik_ee}[ik_loss]
-    w_fk, w_ik = weights
-    loss = w_fk * fk + w_ik * ik
-    return loss, {
-        "loss": loss.item(),
-        "fk_mae_m": fk.item(),
-        "ik_angle_mae_rad": ik_angles.item(),
-        "ik_ee_mae_m": ik_ee.item(),
-    }

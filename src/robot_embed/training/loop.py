@@ -31,7 +31,7 @@ from robot_embed.kinematics.fk import quaternion_to_matrix
 from robot_embed.models.multitask import MultiTaskModel
 from robot_embed.models.objectives import pick_blanks
 from robot_embed.models.pretraining import ReconstructionModel
-from robot_embed.models.spatial import EETargets, SpatialMultiTaskModel
+from robot_embed.models.spatial import EETargets
 from robot_embed.seeds import stream_seed
 from robot_embed.training.checkpoint import (
     has_checkpoint,
@@ -55,17 +55,14 @@ def build_model(config: RunConfig) -> nn.Module:
     if config.stage == "pretrain":
         return ReconstructionModel(config.encoder, config.task)
     assert config.structure is not None and config.pose is not None
-    weights = (config.w_fk, config.w_ik)
-    if config.structure.features == "spatial":
-        return SpatialMultiTaskModel(
-            config.structure,
-            config.pose,
-            weights,
-            config.ik_loss,
-            config.max_end_effectors,
-            config.ik_hypotheses,
-        )
-    return MultiTaskModel(config.structure, config.pose, weights, config.ik_loss)
+    return MultiTaskModel(
+        config.structure,
+        config.pose,
+        (config.w_fk, config.w_ik),
+        config.ik_loss,
+        config.max_end_effectors,
+        config.ik_hypotheses,
+    )
 
 
 def check_features(config: RunConfig, data: RobotDataset) -> None:
@@ -90,7 +87,7 @@ def check_features(config: RunConfig, data: RobotDataset) -> None:
 
 
 def is_multitask(model: nn.Module) -> bool:
-    return isinstance(model, MultiTaskModel | SpatialMultiTaskModel)
+    return isinstance(model, MultiTaskModel)
 
 
 def load_pretrained(model: nn.Module, config: RunConfig) -> None:
@@ -177,28 +174,23 @@ class Samples:
         assert config.structure is not None
         structures = table.batch(unique, config.structure.feature_key).to(device)
         poses = table.batch(structure, config.pose.feature_key, angles)
-        true_angles = poses.node_angles(angles)
-        if config.structure.features == "spatial":
-            return (
-                structures,
-                inverse.to(device),
-                poses.to(device),
-                true_angles.to(device),
-                self._ee_targets(index, poses, step).to(device),
-            )
         return (
             structures,
             inverse.to(device),
             poses.to(device),
-            true_angles.to(device),
-            data.ee[index].to(device),
+            poses.node_angles(angles).to(device),
+            self._ee_targets(index, poses, step).to(device),
         )
 
     def _ee_targets(self, index: Tensor, poses: TreeBatch, step: int) -> EETargets:
         """Every EE's stored pose as its target, flat; the orientation kept on half the
-        trees (drawn from a generator seeded by the step), so IK learns both modes."""
+        trees (drawn from a generator seeded by the step), so IK learns both modes. A
+        planar dataset stores each robot's primary EE's position (z = 0): its target."""
         data = self.data
-        assert data.ee_quaternion is not None
+        if data.ee_quaternion is None:
+            rotation = torch.eye(3).expand(index.numel(), 3, 3)
+            no = torch.zeros(index.numel(), dtype=torch.bool)
+            return EETargets(data.ee_position[index, 0], rotation, no)
         graph, rank = poses.flat.ee_graph, poses.flat.ee_rank
         rows = index[graph]
         position = data.ee_position[rows, rank]
