@@ -15,9 +15,9 @@ from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import Frames, TreeGroup, group_trees
 from robot_embed.kinematics.ik import solve_ik
 from robot_embed.kinematics.ik_setup import IKResult, IKSettings, IKTargets, residuals
+from robot_embed.models.heads import EETargets, columns6
 from robot_embed.models.multitask import MultiTaskModel
 from robot_embed.models.pretraining import ReconstructionModel
-from robot_embed.models.spatial import EETargets, columns6
 from robot_embed.robots.tree import KinematicTree
 from robot_embed.training.checkpoint import load_weights
 from robot_embed.training.config import RunConfig, read_run_config

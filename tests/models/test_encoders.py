@@ -5,8 +5,8 @@ from safetensors.torch import load_file, save_file
 
 from robot_embed.batching import StructureTable
 from robot_embed.models import EncoderConfig, MultiTaskModel, ReconstructionModel, build_encoder
+from robot_embed.models.heads import EETargets
 from robot_embed.models.objectives import pick_blanks, reconstruction_nodes
-from robot_embed.models.spatial import EETargets
 from robot_embed.robots import reacher, sample_reachers
 
 CONFIGS = [

@@ -10,7 +10,7 @@ for any robot: one model, whose setup the encoders' config (saved with the run) 
   head reads each node's state in the structure encoder (not its raw features: the FK loss
   is what teaches the encoder each joint's geometry), predicts the joint's parameters
   (fixed rotation, axis, offset), applies the one formula of every joint type
-  (:func:`~robot_embed.models.spatial.joint_transforms`) to the joint's sin, cos and stroke,
+  (:func:`~robot_embed.models.heads.joint_transforms`) to the joint's sin, cos and stroke,
   and composes the results along the tree exactly as FK does: the network learns what one
   joint is, the tree adds them up, for any number of joints or branches. IK keeps the
   paper's shape: targets (laid on the EE nodes and encoded by message passing) and the
@@ -48,9 +48,7 @@ from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import Frames, batch_first, compose, wrap_angle
 from robot_embed.kinematics.table import flat_forward_kinematics
 from robot_embed.models.encoders import TreeEncoder, build_decoder, build_encoder
-from robot_embed.models.message_passing import mlp
-from robot_embed.models.objectives import features_to_angles
-from robot_embed.models.spatial import (
+from robot_embed.models.heads import (
     IDENTITY6,
     JOINT_PARAMETERS,
     LATENT_WEIGHT,
@@ -65,6 +63,8 @@ from robot_embed.models.spatial import (
     rotation_from_6d,
     winners,
 )
+from robot_embed.models.message_passing import mlp
+from robot_embed.models.objectives import features_to_angles
 
 
 class MultiTaskModel(nn.Module):

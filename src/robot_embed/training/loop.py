@@ -28,10 +28,10 @@ from robot_embed.data.schema import manifest_id
 from robot_embed.errors import InputError, check_same_settings
 from robot_embed.io import atomic_write, atomic_write_json
 from robot_embed.kinematics.fk import quaternion_to_matrix
+from robot_embed.models.heads import EETargets
 from robot_embed.models.multitask import MultiTaskModel
 from robot_embed.models.objectives import pick_blanks
 from robot_embed.models.pretraining import ReconstructionModel
-from robot_embed.models.spatial import EETargets
 from robot_embed.seeds import stream_seed
 from robot_embed.training.checkpoint import (
     has_checkpoint,

@@ -8,8 +8,7 @@ from robot_embed.data import load_dataset
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import batch_first, compose
 from robot_embed.kinematics.table import flat_forward_kinematics
-from robot_embed.models.multitask import MultiTaskModel
-from robot_embed.models.spatial import (
+from robot_embed.models.heads import (
     columns6,
     joint_transforms,
     relative_frames,
@@ -17,6 +16,7 @@ from robot_embed.models.spatial import (
     skew,
     winners,
 )
+from robot_embed.models.multitask import MultiTaskModel
 from robot_embed.robots import read_urdf
 from robot_embed.robots.families import random_arm, random_hand, random_legged
 from robot_embed.training.loop import Samples

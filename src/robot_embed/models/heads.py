@@ -1,5 +1,6 @@
-"""The spatial setup's pieces: joint transforms from learned parameters, rotations in
-6-D, frames relative to a parent, EE targets as node inputs, winner-take-all picks.
+"""The pieces of the spatial multi-task heads: joint transforms from learned parameters,
+rotations in 6-D, frames relative to a parent, EE targets as node inputs, winner-take-all
+picks.
 
 :class:`~robot_embed.models.multitask.MultiTaskModel` composes them; they are kept apart
 because the learned FK's formula (:func:`joint_transforms`) and the 6-D rotations are used
