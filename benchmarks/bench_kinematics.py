@@ -27,7 +27,7 @@ import torch
 
 from common import best_of
 from robot_embed.kinematics import RobotTable, TreeGroup, flat_forward_kinematics
-from robot_embed.kinematics.fk import group_trees
+from robot_embed.kinematics.fk import tree_groups
 from robot_embed.kinematics.ik import solve_ik
 from robot_embed.kinematics.ik_setup import IKSettings, IKTargets, random_joint_positions, residuals
 from robot_embed.kinematics.pybullet_ik import pybullet_client, pybullet_robot, solve_pybullet
@@ -212,8 +212,7 @@ def mixed(robots: int, per_robot: int) -> None:
     print("IK of the EE position at 1e-6 on the same mixed robots")
     start = time.perf_counter()
     solved = 0
-    for members in group_trees(trees):
-        group = TreeGroup.from_trees([trees[i] for i in members])
+    for members, group in tree_groups(trees):
         robot = torch.arange(len(members)).repeat_interleave(per_robot)
         truth = random_joint_positions(group, robot, torch.Generator().manual_seed(4))
         targets = IKTargets(

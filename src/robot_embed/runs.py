@@ -213,7 +213,7 @@ class LoadedRun:
             has = torch.full((graph.numel(),), rotation is not None)
             targets = EETargets(position[local, rank].float(), rot.float(), has).to(self.device)
             node_q, scores = model.inverse_kinematics(z_s, targets, poses)  # (H, N)
-            q = poses.joint_angles(node_q.T, width).transpose(1, 2)
+            q = poses.flat.joint_positions(node_q.T, width).transpose(1, 2)
             if scores is not None:
                 order = scores.argsort(-1, descending=True)
                 q = q.gather(1, order[..., None].expand_as(q))

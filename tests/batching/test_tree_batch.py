@@ -65,4 +65,4 @@ def test_pose_features_and_padding(fork):
     padded = batch.to_padded(batch.x)
     assert padded.shape == (2, 5, 2) and torch.all(padded[0, 3:] == 0)
     assert torch.equal(batch.from_padded(padded), batch.x)
-    torch.testing.assert_close(batch.joint_angles(q, 3), angles)
+    torch.testing.assert_close(batch.flat.joint_positions(q, 3), angles)

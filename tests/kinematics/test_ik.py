@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from robot_embed.kinematics import TreeGroup
-from robot_embed.kinematics.fk import group_trees
+from robot_embed.kinematics.fk import tree_groups
 from robot_embed.kinematics.ik import solve_ik
 from robot_embed.kinematics.ik_setup import (
     IKSettings,
@@ -95,8 +95,7 @@ def test_spatial_ik_on_kuka_respects_limits(orientation):
 def test_several_robots_and_end_effectors_in_one_batch():
     rng = np.random.default_rng(0)
     for trees in (sample_family("arm", 5, 4, rng), sample_family("legged", 4, 3, rng)):
-        for members in group_trees(trees):
-            group = TreeGroup.from_trees([trees[i] for i in members])
+        for members, group in tree_groups(trees):
             robot = torch.arange(len(members)).repeat_interleave(32)
             targets = _reachable(group, robot, orientation=False)
             settings = IKSettings(restarts=10)

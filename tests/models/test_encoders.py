@@ -100,7 +100,9 @@ def test_multitask_forward(fork):
     unique, inverse = torch.unique(structure, return_inverse=True)
     ee = torch.cat([torch.rand(3, 2), torch.zeros(3, 1)], -1)  # the primary EE, z = 0
     targets = EETargets(ee, torch.eye(3).expand(3, 3, 3), torch.zeros(3, dtype=torch.bool))
-    loss, metrics = model(table.batch(unique), inverse, poses, poses.node_angles(angles), targets)
+    loss, metrics = model(
+        table.batch(unique), inverse, poses, poses.flat.node_positions(angles), targets
+    )
     assert set(metrics) == {"loss", "fk_mae_m", "ik_angle_mae_rad", "ik_ee_mae_m"}
     loss.backward()
     assert model.structure_encoder.project.weight.grad is not None

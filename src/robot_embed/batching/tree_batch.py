@@ -103,14 +103,6 @@ class TreeBatch:
         flat = self.flat
         return trees.flat.root[tree][flat.graph] + flat.local
 
-    def node_angles(self, joint_angles: Tensor) -> Tensor:
-        """Joint positions (B, J) → per-node positions (N,), 0 at nodes without a joint."""
-        return self.flat.node_positions(joint_angles)
-
-    def joint_angles(self, node_angles: Tensor, width: int) -> Tensor:
-        """Per-node positions (N, ...) → joint positions (B, width, ...), zero-padded."""
-        return self.flat.joint_positions(node_angles, width)
-
 
 class StructureTable:
     """All structures flattened once; :meth:`batch` gathers a :class:`TreeBatch`.
@@ -177,7 +169,7 @@ def node_features(
         return spatial_structure_features(flat, dtype)
     if joint_angles is None:
         raise InputError(f"target {target!r} needs joint angles")
-    q = batch.node_angles(joint_angles.to(dtype))
+    q = batch.flat.node_positions(joint_angles.to(dtype))
     if target == "pose":
         return torch.stack([torch.sin(q), torch.cos(q)], -1)
     if target == "pose_spatial":

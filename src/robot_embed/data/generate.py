@@ -46,7 +46,7 @@ from robot_embed.data.schema import (
 from robot_embed.data.workers import run_parallel
 from robot_embed.errors import InputError, check_same_settings
 from robot_embed.io import atomic_write, atomic_write_bytes, atomic_write_json, sha256_file
-from robot_embed.kinematics.fk import TreeGroup, group_trees
+from robot_embed.kinematics.fk import tree_groups
 from robot_embed.robots.families import sample_family, sample_reachers
 from robot_embed.robots.real import robot_label
 from robot_embed.robots.tree import JOINT_TYPES, PRISMATIC, KinematicTree, printable
@@ -231,10 +231,9 @@ def _list_array(values: np.ndarray) -> pa.ListArray:
 def shard_poses(config: GenerateConfig, shard: Shard, trees: list[KinematicTree]) -> Poses:
     """The kept poses of a shard's robots: one group per topology, each with its own
     generator, results in robot order."""
-    groups = group_trees(trees)
+    groups = tree_groups(trees)
     parts: list[tuple[np.ndarray, Poses]] = []
-    for g, members in enumerate(groups):
-        group = TreeGroup.from_trees([trees[i] for i in members])
+    for g, (members, group) in enumerate(groups):
         if len(groups) == 1 and not config.spatial:  # the planar shards' own formula
             seed = stream_seed(config.seed, "shard", shard.index)
         else:
@@ -385,8 +384,7 @@ def check_feasible(config: GenerateConfig, trees: list[KinematicTree], labels: l
     generator = torch.Generator().manual_seed(mixed_seed(config.seed, 3))
     for label in dict.fromkeys(labels):
         members = [i for i, s in enumerate(labels) if s == label][:4]
-        for group_members in group_trees([trees[i] for i in members]):
-            group = TreeGroup.from_trees([trees[members[i]] for i in group_members])
+        for _, group in tree_groups([trees[i] for i in members]):
             rate = acceptance_rate(group, config, generator)
             if rate < MIN_ACCEPTANCE:
                 what = group.trees[0].name

@@ -25,7 +25,7 @@ from torch import Tensor
 from robot_embed.configs import GenerateConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics.collision import CollisionPairs, self_collides
-from robot_embed.kinematics.fk import TreeGroup, matrix_to_quaternion
+from robot_embed.kinematics.fk import TreeGroup, matrix_to_quaternion, tree_groups
 from robot_embed.kinematics.ik import solve_ik
 from robot_embed.kinematics.ik_setup import IKSettings, IKTargets, random_joint_positions
 from robot_embed.kinematics.planar_ik import sample_targets, workspace_radii
@@ -245,11 +245,8 @@ def per_robot_acceptance(
     """(R,) the fraction of uniform joint-space poses of each robot that the acceptance
     rule keeps (limits and self-collision): the screen of random robot designs. A robot
     whose capsules touch whatever the pose scores 0, as in :func:`acceptance_rate`."""
-    from robot_embed.kinematics.fk import group_trees
-
     rates = np.zeros(len(trees))
-    for members in group_trees(trees):
-        group = TreeGroup.from_trees([trees[i] for i in members])
+    for members, group in tree_groups(trees):
         robot = torch.arange(len(members)).repeat_interleave(samples)
         q = random_joint_positions(group, robot, generator)
         pairs = CollisionPairs.from_trees(group.trees, config.capsule_radius)

@@ -14,7 +14,7 @@ from torch import Tensor
 from robot_embed.configs import DesignConfig
 from robot_embed.design.space import Design, decode, size
 from robot_embed.errors import InputError
-from robot_embed.kinematics.fk import TreeGroup, group_trees
+from robot_embed.kinematics.fk import tree_groups
 from robot_embed.kinematics.ik import solve_ik
 from robot_embed.kinematics.ik_setup import IKSettings, IKTargets, require_finite
 from robot_embed.robots.tree import KinematicTree
@@ -131,8 +131,7 @@ def solve_designs(
     count, widest = len(task.position), max(d.dof for d in designs)
     q = torch.zeros(len(designs), count, widest, dtype=torch.float64)
     solved = torch.zeros(len(designs), count, dtype=torch.bool)
-    for members in group_trees(trees):
-        group = TreeGroup.from_trees([trees[i] for i in members])
+    for members, group in tree_groups(trees):
         robot = torch.arange(len(members)).repeat_interleave(count)
         rotation = None
         if task.rotation is not None:

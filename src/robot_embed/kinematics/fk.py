@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
+from functools import cached_property
 
 import numpy as np
 import torch
@@ -306,6 +307,31 @@ def planar_to_frames(heading: Tensor, x: Tensor, y: Tensor) -> Frames:
 
 
 # ---------------------------------------------------------------------- robots as tensors
+def joints_to_nodes(
+    q: Tensor,
+    joint_nodes: Tensor,
+    n_nodes: int,
+    mimic: tuple[Tensor, Tensor, Tensor, Tensor] | None = None,
+    dim: int = -1,
+) -> Tensor:
+    """Joint positions → node positions along axis ``dim``: each joint's value at its
+    node, 0 at nodes without a joint, and ``mimic = (nodes, sources, multiplier, offset)``
+    driving ``nodes`` by ``multiplier · q[sources] + offset``.
+
+    The one map from joints to nodes, for every layout: a dense group's (B, J) → (B, N)
+    (``dim=-1``), the LM solver's (J, B) → (N, B) (``dim=0``), a flat batch's
+    (J_total,) → (N_total,). Differentiable in ``q``.
+    """
+    shape = list(q.shape)
+    shape[dim] = n_nodes
+    nodes = q.new_zeros(shape).index_copy(dim, joint_nodes, q)
+    if mimic is not None and mimic[0].numel():
+        mimic_nodes, sources, multiplier, offset = mimic
+        driven = nodes.index_select(dim, sources) * multiplier + offset
+        nodes = nodes.index_copy(dim, mimic_nodes, driven)
+    return nodes
+
+
 def tree_layout(tree: KinematicTree) -> LevelLayout:
     """The level layout of one tree's nodes (levels in pre-order)."""
     return level_layout(
@@ -424,20 +450,32 @@ class TreeGroup:
         """Every joint has finite limits (no unbounded prismatic joint)."""
         return bool(torch.isfinite(self.lower).all() and torch.isfinite(self.upper).all())
 
+    @cached_property
+    def mimic_nodes(self) -> Tensor:
+        """(M,) the nodes of mimic joints."""
+        return torch.nonzero(self.mimic_source >= 0).squeeze(-1)
+
     @property
     def has_mimic(self) -> bool:
-        return bool((self.mimic_source >= 0).any())
+        return bool(self.mimic_nodes.numel())
+
+    def mimic(self, robot: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """The mimic map of :func:`joints_to_nodes` for robots ``robot`` (B,), the mimic
+        nodes last: (M,), (M,), (B, M), (B, M)."""
+        nodes = self.mimic_nodes
+        return (
+            nodes,
+            self.mimic_source[nodes],
+            self.mimic_multiplier[:, nodes].index_select(0, robot),
+            self.mimic_offset[:, nodes].index_select(0, robot),
+        )
 
     def node_positions(self, robot: Tensor, joint_positions: Tensor) -> Tensor:
         """(B, J) joint positions → (B, N) node positions: mimic joints follow their
         source, ``none`` nodes are 0."""
-        q = joint_positions.new_zeros((*joint_positions.shape[:-1], self.n_nodes))
-        q[..., self.joint_nodes] = joint_positions
-        if self.has_mimic:
-            mimic = self.mimic_source >= 0
-            driven = q[..., self.mimic_source.clamp(min=0)] * self.mimic_multiplier[robot]
-            q = torch.where(mimic, driven + self.mimic_offset[robot], q)
-        return q
+        return joints_to_nodes(
+            joint_positions, self.joint_nodes, self.n_nodes, self.mimic(robot), dim=-1
+        )
 
     def sample_constants(self, robot: Tensor) -> JointConstants:
         """The joint constants of each sample's robot, broadcast (not gathered) when every
@@ -510,3 +548,14 @@ def group_trees(trees: Sequence[KinematicTree]) -> list[list[int]]:
     for i, tree in enumerate(trees):
         groups.setdefault(group_key(tree), []).append(i)
     return list(groups.values())
+
+
+def tree_groups(
+    trees: Sequence[KinematicTree], dtype: torch.dtype = torch.float64
+) -> list[tuple[list[int], TreeGroup]]:
+    """``trees`` as dense groups: (indices into ``trees``, their :class:`TreeGroup`) for
+    each :func:`group_key`, in first-seen order."""
+    return [
+        (members, TreeGroup.from_trees([trees[i] for i in members], dtype=dtype))
+        for members in group_trees(trees)
+    ]

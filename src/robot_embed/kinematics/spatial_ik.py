@@ -23,7 +23,7 @@ from dataclasses import dataclass, fields, replace
 import torch
 from torch import Tensor
 
-from robot_embed.kinematics.fk import JointConstants, TreeGroup, wrap_angle
+from robot_embed.kinematics.fk import JointConstants, TreeGroup, joints_to_nodes, wrap_angle
 from robot_embed.kinematics.ik_setup import (
     IKSettings,
     IKTargets,
@@ -158,10 +158,11 @@ class SpatialSolver:
         self.ees = targets.end_effectors
         self.orientation = targets.rotation is not None
         self.mask = group.ancestors[:, self.ees].T.to(group.dtype)[..., None]  # (K, N, 1)
-        self.mimic_nodes = torch.nonzero(group.mimic_source >= 0).squeeze(-1)
+        self.mimic_nodes = group.mimic_nodes
+        self.mimic_sources = group.mimic_source[self.mimic_nodes]
         column = torch.full((group.n_nodes,), -1, dtype=torch.long)
         column[group.joint_nodes] = torch.arange(group.n_joints)
-        self.mimic_columns = column[group.mimic_source[self.mimic_nodes]]
+        self.mimic_columns = column[self.mimic_sources]
         self.slides = bool(group.slides.any())
         # Where each EE sits in the level layout: (level, row).
         where = {
@@ -174,15 +175,14 @@ class SpatialSolver:
     def samples(self, robot: Tensor, targets: IKTargets) -> _Samples:
         g, joints = self.group, self.group.joint_nodes
         rotation = targets.rotation
+        _, _, multiplier, offset = g.mimic(robot)
         return _Samples(
             constants=g.sample_constants(robot),
             wraps=g.wraps.index_select(0, robot)[:, joints].T.contiguous(),
             lower=g.lower.index_select(0, robot)[:, joints].T.contiguous(),
             upper=g.upper.index_select(0, robot)[:, joints].T.contiguous(),
-            multiplier=g.mimic_multiplier.index_select(0, robot)[
-                :, self.mimic_nodes
-            ].T.contiguous(),
-            offset=g.mimic_offset.index_select(0, robot)[:, self.mimic_nodes].T.contiguous(),
+            multiplier=multiplier.T.contiguous(),
+            offset=offset.T.contiguous(),
             target_position=targets.position.to(g.dtype).permute(2, 1, 0).contiguous(),
             target_rotation=None
             if rotation is None
@@ -192,12 +192,8 @@ class SpatialSolver:
     def node_positions(self, s: _Samples, q: Tensor) -> Tensor:
         """(J, B) joint positions → (N, B) node positions."""
         g = self.group
-        nodes = q.new_zeros((g.n_nodes, q.shape[1]))
-        nodes[g.joint_nodes] = q
-        if self.mimic_nodes.numel():
-            source = nodes[g.mimic_source[self.mimic_nodes]]
-            nodes[self.mimic_nodes] = source * s.multiplier + s.offset
-        return nodes
+        mimic = (self.mimic_nodes, self.mimic_sources, s.multiplier, s.offset)
+        return joints_to_nodes(q, g.joint_nodes, g.n_nodes, mimic, dim=0)
 
     def kinematics(self, s: _Samples, q: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """What LM needs of FK at joint positions ``q`` (J, B): world joint axes and node

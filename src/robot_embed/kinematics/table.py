@@ -26,6 +26,7 @@ from robot_embed.kinematics.fk import (
     JointConstants,
     batch_first,
     compose,
+    joints_to_nodes,
     planar_frames,
     planar_to_frames,
 )
@@ -143,23 +144,35 @@ class FlatTrees:
         }
         return replace(self, **moved)
 
+    @cached_property
+    def joint_nodes(self) -> Tensor:
+        """(J_total,) the nodes with a joint position, trees in order."""
+        return torch.nonzero(self.joint_column >= 0).squeeze(-1)
+
+    @cached_property
+    def mimic_nodes(self) -> Tensor:
+        """(M,) the nodes of mimic joints."""
+        return torch.nonzero(self.mimic_source >= 0).squeeze(-1)
+
     def node_positions(self, joint_positions: Tensor) -> Tensor:
         """Joint positions (B, J) zero-padded → per-node positions (N,): 0 at nodes without
         a joint, mimic joints following their source."""
-        column = self.joint_column.clamp(min=0)
-        q = joint_positions[self.graph, column]
-        q = torch.where(self.joint_column >= 0, q, torch.zeros_like(q))
-        mimic = self.mimic_source >= 0
-        if bool(mimic.any()):
-            multiplier, offset = self.mimic_multiplier.to(q.dtype), self.mimic_offset.to(q.dtype)
-            driven = q[self.mimic_source.clamp(min=0)] * multiplier + offset
-            q = torch.where(mimic, driven, q)
-        return q
+        joints, nodes = self.joint_nodes, self.mimic_nodes
+        q = joint_positions[self.graph[joints], self.joint_column[joints]]
+        mimic = None
+        if nodes.numel():
+            mimic = (
+                nodes,
+                self.mimic_source[nodes],
+                self.mimic_multiplier[nodes].to(q.dtype),
+                self.mimic_offset[nodes].to(q.dtype),
+            )
+        return joints_to_nodes(q, joints, self.num_nodes, mimic, dim=0)
 
     def joint_positions(self, node_positions: Tensor, width: int) -> Tensor:
         """Per-node positions (N, ...) → joint positions (B, width, ...), zero-padded."""
         out = node_positions.new_zeros((self.num_graphs, width, *node_positions.shape[1:]))
-        joints = self.joint_column >= 0
+        joints = self.joint_nodes
         out[self.graph[joints], self.joint_column[joints]] = node_positions[joints]
         return out
 

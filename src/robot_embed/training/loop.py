@@ -178,7 +178,7 @@ class Samples:
             structures,
             inverse.to(device),
             poses.to(device),
-            poses.node_angles(angles).to(device),
+            poses.flat.node_positions(angles).to(device),
             self._ee_targets(index, poses, step).to(device),
         )
 
