@@ -103,9 +103,10 @@ def to_pyg(model: nn.Module) -> nn.Module:
 
 def edge_loop_forward(model: nn.Module, samples: Samples, index: int) -> Tensor:
     """The loss of one sample, with a Python loop over the edges of each tree."""
-    structure, inverse, poses, true_angles, ee = samples.inputs(
+    structure, inverse, poses, true_angles, targets = samples.inputs(
         torch.tensor([index]), 0, torch.device("cpu")
     )
+    ee = targets.position[:, :2]  # the paper's model: the primary EE in the plane
 
     def run_schedule(schedule: nn.Module, h: Tensor, batch: TreeBatch) -> Tensor:
         rows = list(h.unbind(0))
