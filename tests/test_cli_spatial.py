@@ -8,7 +8,8 @@ import pyarrow.parquet as pq
 import pytest
 import torch
 
-from robot_embed.kinematics.fk import forward_kinematics, matrix_to_quaternion
+from robot_embed.kinematics.fk import matrix_to_quaternion
+from robot_embed.kinematics.table import forward_kinematics
 from robot_embed.robots import read_urdf
 from robot_embed.robots.real import pybullet_data_path
 from tests.conftest import random_positions

@@ -8,8 +8,8 @@ from robot_embed import load_run
 from robot_embed.batching.tree_batch import StructureTable
 from robot_embed.errors import InputError
 from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds, reachable_targets
-from robot_embed.kinematics.fk import forward_kinematics
 from robot_embed.kinematics.ik_setup import IKSettings, random_joint_positions
+from robot_embed.kinematics.table import forward_kinematics
 from robot_embed.pretrained import default_run
 from robot_embed.robots import read_urdf
 from robot_embed.robots.real import pybullet_data_path

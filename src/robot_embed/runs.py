@@ -12,9 +12,10 @@ from torch import Tensor, nn
 from robot_embed.batching.tree_batch import StructureTable, TreeBatch, node_features
 from robot_embed.configs import IK_INITS, IKConfig, check_choice
 from robot_embed.errors import InputError
-from robot_embed.kinematics.fk import Frames, TreeGroup, group_trees
+from robot_embed.kinematics.fk import Frames
 from robot_embed.kinematics.ik import solve_ik
 from robot_embed.kinematics.ik_setup import IKResult, IKSettings, IKTargets, residuals
+from robot_embed.kinematics.table import TreeGroup, group_trees
 from robot_embed.models.heads import EETargets, columns6
 from robot_embed.models.multitask import MultiTaskModel
 from robot_embed.models.pretraining import ReconstructionModel

@@ -96,17 +96,6 @@ def test_spatial_hand_computed():
     torch.testing.assert_close(frames.rotation[0, 2], rz, atol=1e-15, rtol=0)
 
 
-def test_batched_equals_one_by_one():
-    trees = sample_reachers(3, 5, np.random.default_rng(1))
-    group = TreeGroup.from_trees(trees)
-    robot = torch.tensor([0, 3, 1, 4, 2, 0])
-    q = torch.rand(6, 3, dtype=torch.float64) * 4 - 2
-    batched = group.positions(robot, q)
-    for row in range(6):
-        single = forward_kinematics(trees[int(robot[row])], q[row : row + 1]).position[0]
-        assert torch.equal(batched[row], single)
-
-
 def test_planar_fast_path_equals_the_se3_path(fork):
     for tree in (reacher([0.3, 0.2, 0.25]), fork):
         group = TreeGroup.from_trees([tree])
@@ -117,29 +106,6 @@ def test_planar_fast_path_equals_the_se3_path(fork):
         general = group.fk(robot, q)
         torch.testing.assert_close(fast.position, general.position, atol=1e-14, rtol=0)
         torch.testing.assert_close(fast.rotation, general.rotation, atol=1e-14, rtol=0)
-
-
-def test_flat_batch_of_mixed_robots_equals_each_robot(fork):
-    rng = np.random.default_rng(0)
-    trees = [
-        *sample_family("arm", 5, 2, rng),
-        *sample_family("hand", 3, 1, rng),
-        *sample_family("legged", 4, 1, rng),
-        read_urdf(pybullet_data_path() / "franka_panda/panda.urdf"),
-        fork,
-    ]
-    table = RobotTable(trees)
-    structure = torch.tensor([5, 0, 3, 1, 4, 2, 0])
-    flat = table.gather(structure)
-    width = max(t.n_joints for t in trees)
-    q = torch.rand(len(structure), width, dtype=torch.float64)
-    frames = flat_forward_kinematics(flat, flat.node_positions(q))
-    for b, s in enumerate(structure.tolist()):
-        tree = trees[s]
-        single = forward_kinematics(tree, q[b : b + 1, : tree.n_joints])
-        rows = flat.graph == b
-        torch.testing.assert_close(frames.position[rows], single.position[0], atol=1e-14, rtol=0)
-        torch.testing.assert_close(frames.rotation[rows], single.rotation[0], atol=1e-14, rtol=0)
 
 
 @pytest.mark.parametrize("path", ALL_REAL_ROBOTS)

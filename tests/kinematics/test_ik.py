@@ -5,7 +5,6 @@ import pytest
 import torch
 
 from robot_embed.kinematics import TreeGroup
-from robot_embed.kinematics.fk import tree_groups
 from robot_embed.kinematics.ik import solve_ik
 from robot_embed.kinematics.ik_setup import (
     IKSettings,
@@ -15,6 +14,7 @@ from robot_embed.kinematics.ik_setup import (
 )
 from robot_embed.kinematics.planar_ik import levenberg_marquardt, sample_targets, workspace_radii
 from robot_embed.kinematics.spatial_ik import cholesky_solve
+from robot_embed.kinematics.table import tree_groups
 from robot_embed.robots import reacher, read_urdf, sample_family, sample_reachers
 from tests.conftest import pybullet_data_path
 

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from robot_embed.kinematics.fk import forward_kinematics
+from robot_embed.kinematics.table import forward_kinematics
 from robot_embed.robots.families import FAMILY_SAMPLERS, reframe, sample_family
 
 

@@ -46,7 +46,7 @@ from robot_embed.data.schema import (
 from robot_embed.data.workers import run_parallel
 from robot_embed.errors import InputError, check_same_settings
 from robot_embed.io import atomic_write, atomic_write_bytes, atomic_write_json, sha256_file
-from robot_embed.kinematics.fk import tree_groups
+from robot_embed.kinematics.table import tree_groups
 from robot_embed.robots.families import sample_family, sample_reachers
 from robot_embed.robots.real import robot_label
 from robot_embed.robots.tree import JOINT_TYPES, PRISMATIC, KinematicTree, printable

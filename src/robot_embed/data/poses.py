@@ -25,10 +25,11 @@ from torch import Tensor
 from robot_embed.configs import GenerateConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics.collision import CollisionPairs, self_collides
-from robot_embed.kinematics.fk import TreeGroup, matrix_to_quaternion, tree_groups
+from robot_embed.kinematics.fk import matrix_to_quaternion
 from robot_embed.kinematics.ik import solve_ik
 from robot_embed.kinematics.ik_setup import IKSettings, IKTargets, random_joint_positions
 from robot_embed.kinematics.planar_ik import sample_targets, workspace_radii
+from robot_embed.kinematics.table import TreeGroup, tree_groups
 
 #: Collision checks run in chunks of this many poses (bounded memory).
 CHECK_CHUNK = 32_768

@@ -14,9 +14,9 @@ from torch import Tensor
 from robot_embed.configs import DesignConfig
 from robot_embed.design.space import Design, decode, size
 from robot_embed.errors import InputError
-from robot_embed.kinematics.fk import tree_groups
 from robot_embed.kinematics.ik import solve_ik
 from robot_embed.kinematics.ik_setup import IKSettings, IKTargets, require_finite
+from robot_embed.kinematics.table import tree_groups
 from robot_embed.robots.tree import KinematicTree
 
 

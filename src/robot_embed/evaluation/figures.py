@@ -16,7 +16,7 @@ from robot_embed.configs import FigureConfig
 from robot_embed.data.dataset import RobotDataset
 from robot_embed.evaluation.embeddings import TsneMap
 from robot_embed.io import atomic_write
-from robot_embed.kinematics.fk import forward_kinematics
+from robot_embed.kinematics.table import forward_kinematics
 
 JOINT_COLOURS = {2: "tab:blue", 3: "tab:orange", 4: "tab:green", 5: "tab:red", 6: "tab:purple"}
 

@@ -21,7 +21,7 @@ import torch
 from torch import Tensor
 
 from robot_embed.evaluation.ik_seeds import reachable_targets
-from robot_embed.kinematics.fk import TreeGroup, wrap_angle
+from robot_embed.kinematics.fk import wrap_angle
 from robot_embed.kinematics.ik_setup import (
     IKSettings,
     IKTargets,
@@ -29,6 +29,7 @@ from robot_embed.kinematics.ik_setup import (
     residuals,
 )
 from robot_embed.kinematics.spatial_ik import solve_from
+from robot_embed.kinematics.table import TreeGroup
 from robot_embed.robots.tree import KinematicTree
 from robot_embed.runs import REFINE_SEED, LoadedRun
 

@@ -20,8 +20,8 @@ from dataclasses import replace
 
 import torch
 
-from robot_embed.kinematics.fk import TreeGroup
 from robot_embed.kinematics.ik_setup import IKSettings, IKTargets, random_joint_positions
+from robot_embed.kinematics.table import TreeGroup
 from robot_embed.robots.tree import KinematicTree
 from robot_embed.runs import DESCENT_STEPS, LoadedRun
 from robot_embed.seeds import mixed_seed

@@ -1,14 +1,27 @@
 """Batched forward and inverse kinematics, workspaces and self-collision."""
 
-from robot_embed.kinematics.fk import Frames, TreeGroup, forward_kinematics, wrap_angle
-from robot_embed.kinematics.table import FlatTrees, RobotTable, flat_forward_kinematics
+from robot_embed.kinematics.fk import Frames, wrap_angle
+from robot_embed.kinematics.ik import solve_ik
+from robot_embed.kinematics.ik_setup import IKSettings, IKTargets
+from robot_embed.kinematics.table import (
+    FlatTrees,
+    RobotTable,
+    TreeGroup,
+    flat_forward_kinematics,
+    forward_kinematics,
+    tree_groups,
+)
 
 __all__ = [
     "FlatTrees",
     "Frames",
+    "IKSettings",
+    "IKTargets",
     "RobotTable",
     "TreeGroup",
     "flat_forward_kinematics",
     "forward_kinematics",
+    "solve_ik",
+    "tree_groups",
     "wrap_angle",
 ]

@@ -52,8 +52,8 @@ class CollisionPairs:
         pairs = cls._structural(trees)
         if radius <= 0 or pairs.valid.shape[1] == 0:
             return pairs
-        from robot_embed.kinematics.fk import TreeGroup
         from robot_embed.kinematics.ik_setup import random_joint_positions
+        from robot_embed.kinematics.table import TreeGroup
 
         group = TreeGroup.from_trees(trees)
         robot = torch.arange(len(trees)).repeat_interleave(_ALWAYS_SAMPLES)

@@ -26,17 +26,12 @@ batch of mixed trees (``(N_total,)``).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, fields
-from functools import cached_property
 
-import numpy as np
 import torch
 from torch import Tensor
 
-from robot_embed.errors import InputError
-from robot_embed.kinematics.levels import LevelLayout, level_layout
-from robot_embed.robots.tree import CONTINUOUS, PRISMATIC, REVOLUTE, KinematicTree
+from robot_embed.kinematics.levels import LevelLayout
 
 
 @dataclass
@@ -214,6 +209,12 @@ class JointConstants:
             *(getattr(self, f.name).to(device=device, dtype=dtype) for f in fields(self))
         )
 
+    def unflatten(self, n_nodes: int, n_robots: int) -> JointConstants:
+        """A node-major trailing axis of ``n_nodes · n_robots`` as (node, robot) axes."""
+        return JointConstants(
+            *(getattr(self, f.name).unflatten(-1, (n_nodes, n_robots)) for f in fields(self))
+        )
+
     def keep(self, rows: Tensor) -> JointConstants:
         """Rows of the trailing axis, unless it broadcasts (size 1)."""
         if self.rotates.shape[-1] == 1:
@@ -330,232 +331,3 @@ def joints_to_nodes(
         driven = nodes.index_select(dim, sources) * multiplier + offset
         nodes = nodes.index_copy(dim, mimic_nodes, driven)
     return nodes
-
-
-def tree_layout(tree: KinematicTree) -> LevelLayout:
-    """The level layout of one tree's nodes (levels in pre-order)."""
-    return level_layout(
-        torch.tensor(tree.parents), torch.tensor(tree.depth), torch.arange(tree.n_nodes)
-    )
-
-
-def group_key(tree: KinematicTree) -> tuple:
-    """Trees with equal keys batch densely in one :class:`TreeGroup`: the same parents, the
-    same DOF nodes and the same mimic sources (joint types and geometry may differ)."""
-    return (tree.topology_key, tuple(tree.joint_nodes.tolist()), tuple(tree.mimic_source.tolist()))
-
-
-@dataclass
-class TreeGroup:
-    """Trees of one :func:`group_key` as dense tensors: the unit that IK and FK batch over.
-
-    Shapes (R robots, N nodes, J joints, K end effectors):
-        constants: :class:`JointConstants` with the robot axis last;
-        origin_xyz, axis: (R, N, 3); origin_rotation: (R, N, 3, 3);
-        rotates, slides, wraps: (R, N) masks of revolute+continuous, prismatic and
-            continuous nodes; lower, upper: (R, N); mimic_multiplier, mimic_offset: (R, N);
-        parents, mimic_source: (N,); joint_nodes: (J,); end_effectors: (K,);
-        link_lengths, frame_yaw, link_direction: (R, N), for the planar fast path.
-    """
-
-    trees: list[KinematicTree]
-    parents: Tensor
-    layout: LevelLayout
-    chain: bool
-    planar: bool
-    constants: JointConstants
-    origin_xyz: Tensor
-    origin_rotation: Tensor
-    axis: Tensor
-    rotates: Tensor
-    slides: Tensor
-    wraps: Tensor
-    lower: Tensor
-    upper: Tensor
-    mimic_source: Tensor
-    mimic_multiplier: Tensor
-    mimic_offset: Tensor
-    joint_nodes: Tensor
-    end_effectors: Tensor
-    ancestors: Tensor
-    link_lengths: Tensor
-    frame_yaw: Tensor
-    link_direction: Tensor
-
-    @classmethod
-    def from_trees(
-        cls, trees: Sequence[KinematicTree], dtype: torch.dtype = torch.float64
-    ) -> TreeGroup:
-        if not trees:
-            raise InputError("expected at least one robot")
-        first = trees[0]
-        if any(group_key(t) != group_key(first) for t in trees):
-            raise InputError("expected robots of one topology in a TreeGroup; group them first")
-
-        def stack(key: str) -> Tensor:
-            return torch.as_tensor(np.stack([getattr(t, key) for t in trees]), dtype=dtype)
-
-        types = np.stack([t.joint_types for t in trees])
-        rotates = torch.as_tensor((types == REVOLUTE) | (types == CONTINUOUS), dtype=dtype)
-        slides = torch.as_tensor(types == PRISMATIC, dtype=dtype)
-        origin_xyz, origin_rotation = stack("origin_xyz"), stack("origin_rotation")
-        axis = stack("axis")
-        return cls(
-            trees=list(trees),
-            parents=torch.tensor(first.parents),
-            layout=tree_layout(first),
-            chain=first.is_chain,
-            planar=all(t.is_planar for t in trees),
-            constants=JointConstants.from_arrays(
-                origin_rotation, origin_xyz, axis, rotates, slides
-            ),
-            origin_xyz=origin_xyz,
-            origin_rotation=origin_rotation,
-            axis=axis,
-            rotates=rotates,
-            slides=slides,
-            wraps=torch.as_tensor(types == CONTINUOUS),
-            lower=stack("joint_lower"),
-            upper=stack("joint_upper"),
-            mimic_source=torch.tensor(first.mimic_source),
-            mimic_multiplier=stack("mimic_multiplier"),
-            mimic_offset=stack("mimic_offset"),
-            joint_nodes=torch.tensor(first.joint_nodes),
-            end_effectors=torch.tensor(first.end_effectors),
-            ancestors=torch.tensor(first.ancestor_matrix),
-            link_lengths=stack("link_lengths"),
-            frame_yaw=stack("frame_yaw"),
-            link_direction=stack("link_direction"),
-        )
-
-    @property
-    def n_nodes(self) -> int:
-        return int(self.parents.shape[0])
-
-    @property
-    def n_joints(self) -> int:
-        return int(self.joint_nodes.shape[0])
-
-    @property
-    def dtype(self) -> torch.dtype:
-        return self.origin_xyz.dtype
-
-    @property
-    def ee(self) -> int:
-        """The primary EE (planar datasets and planar IK)."""
-        return int(self.end_effectors[0])
-
-    @property
-    def bounded(self) -> bool:
-        """Every joint has finite limits (no unbounded prismatic joint)."""
-        return bool(torch.isfinite(self.lower).all() and torch.isfinite(self.upper).all())
-
-    @cached_property
-    def mimic_nodes(self) -> Tensor:
-        """(M,) the nodes of mimic joints."""
-        return torch.nonzero(self.mimic_source >= 0).squeeze(-1)
-
-    @property
-    def has_mimic(self) -> bool:
-        return bool(self.mimic_nodes.numel())
-
-    def mimic(self, robot: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """The mimic map of :func:`joints_to_nodes` for robots ``robot`` (B,), the mimic
-        nodes last: (M,), (M,), (B, M), (B, M)."""
-        nodes = self.mimic_nodes
-        return (
-            nodes,
-            self.mimic_source[nodes],
-            self.mimic_multiplier[:, nodes].index_select(0, robot),
-            self.mimic_offset[:, nodes].index_select(0, robot),
-        )
-
-    def node_positions(self, robot: Tensor, joint_positions: Tensor) -> Tensor:
-        """(B, J) joint positions → (B, N) node positions: mimic joints follow their
-        source, ``none`` nodes are 0."""
-        return joints_to_nodes(
-            joint_positions, self.joint_nodes, self.n_nodes, self.mimic(robot), dim=-1
-        )
-
-    def sample_constants(self, robot: Tensor) -> JointConstants:
-        """The joint constants of each sample's robot, broadcast (not gathered) when every
-        sample has the same robot."""
-        if len(self.trees) == 1:
-            return self.constants
-        if robot.numel() and bool((robot == robot[0]).all()):
-            return self.constants.take(robot[:1])
-        return self.constants.take(robot)
-
-    def frames(self, robot: Tensor, q: Tensor) -> Frames:
-        """Every node's frame for (robot index (B,), node positions (B, N))."""
-        if self.planar:
-            return planar_to_frames(*self.planar_frames(robot, q))
-        rotation, position = self.sample_constants(robot).local(q.T.contiguous())
-        return batch_first(*compose(rotation, position, self.layout))
-
-    def planar_frames(self, robot: Tensor, q: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """Headings and positions (B, N) each, for planar groups."""
-        return planar_frames(
-            q,
-            self.link_lengths.index_select(0, robot),
-            self.frame_yaw.index_select(0, robot),
-            self.link_direction.index_select(0, robot),
-            self.parents,
-            self.layout,
-            self.chain,
-        )
-
-    def fk(self, robot: Tensor, joint_positions: Tensor) -> Frames:
-        """(B, N) frames for joint positions (B, J)."""
-        return self.frames(robot, self.node_positions(robot, joint_positions))
-
-    def positions(self, robot: Tensor, joint_positions: Tensor) -> Tensor:
-        """(B, N, 3) node positions for joint positions (B, J)."""
-        q = self.node_positions(robot, joint_positions)
-        if self.planar:  # positions only: no rotation matrices
-            _, x, y = self.planar_frames(robot, q)
-            return torch.stack([x, y, torch.zeros_like(x)], -1)
-        return self.frames(robot, q).position
-
-    def within_limits(self, robot: Tensor, q_nodes: Tensor) -> Tensor:
-        """(B,) bool: every node position inside its limits (continuous joints: any)."""
-        lower, upper = self.lower.index_select(0, robot), self.upper.index_select(0, robot)
-        return ((q_nodes >= lower) & (q_nodes <= upper)).all(-1)
-
-
-def forward_kinematics(tree: KinematicTree, joint_positions: Tensor) -> Frames:
-    """Frames of every node of ``tree`` for a batch of joint positions.
-
-    Shapes:
-        joint_positions: (B, J), radians or metres, joints in pre-order (``tree.joint_nodes``;
-            ``tree.dof_names`` names them).
-        returns: rotation (B, N, 3, 3), position (B, N, 3) metres in the base frame;
-            ``[:, tree.end_effectors]`` are the EEs.
-    """
-    if joint_positions.ndim != 2 or joint_positions.shape[-1] != tree.n_joints:
-        raise InputError(
-            f"expected joint positions of shape (B, {tree.n_joints}), "
-            f"got {tuple(joint_positions.shape)}"
-        )
-    group = TreeGroup.from_trees([tree], dtype=joint_positions.dtype)
-    robot = torch.zeros(joint_positions.shape[0], dtype=torch.long)
-    return group.fk(robot, joint_positions)
-
-
-def group_trees(trees: Sequence[KinematicTree]) -> list[list[int]]:
-    """Indices of ``trees`` grouped by :func:`group_key`, groups in first-seen order."""
-    groups: dict[tuple, list[int]] = {}
-    for i, tree in enumerate(trees):
-        groups.setdefault(group_key(tree), []).append(i)
-    return list(groups.values())
-
-
-def tree_groups(
-    trees: Sequence[KinematicTree], dtype: torch.dtype = torch.float64
-) -> list[tuple[list[int], TreeGroup]]:
-    """``trees`` as dense groups: (indices into ``trees``, their :class:`TreeGroup`) for
-    each :func:`group_key`, in first-seen order."""
-    return [
-        (members, TreeGroup.from_trees([trees[i] for i in members], dtype=dtype))
-        for members in group_trees(trees)
-    ]

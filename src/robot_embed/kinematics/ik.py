@@ -20,7 +20,7 @@ from torch import Tensor
 
 from robot_embed.configs import IK_BACKENDS, check_choice
 from robot_embed.errors import InputError
-from robot_embed.kinematics.fk import TreeGroup, wrap_angle
+from robot_embed.kinematics.fk import wrap_angle
 from robot_embed.kinematics.ik_setup import (
     IKResult,
     IKSettings,
@@ -30,6 +30,7 @@ from robot_embed.kinematics.ik_setup import (
 )
 from robot_embed.kinematics.planar_ik import solve_planar
 from robot_embed.kinematics.spatial_ik import solve_spatial
+from robot_embed.kinematics.table import TreeGroup
 
 BACKENDS = IK_BACKENDS
 

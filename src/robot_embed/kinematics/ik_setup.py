@@ -9,7 +9,7 @@ import torch
 from torch import Tensor
 
 from robot_embed.errors import InputError
-from robot_embed.kinematics.fk import TreeGroup
+from robot_embed.kinematics.table import TreeGroup
 
 #: Where a prismatic joint has no limits, random starts and poses lie within ± this (m).
 UNBOUNDED_STROKE = 1.0

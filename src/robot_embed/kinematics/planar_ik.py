@@ -17,8 +17,9 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from robot_embed.kinematics.fk import TreeGroup, planar_frames, wrap_angle
+from robot_embed.kinematics.fk import planar_frames, wrap_angle
 from robot_embed.kinematics.ik_setup import IKSettings, random_node_angles
+from robot_embed.kinematics.table import TreeGroup
 
 _MAX_DAMPING = 1e4
 

@@ -30,13 +30,14 @@ import torch
 from torch import Tensor
 
 from robot_embed.errors import InputError
-from robot_embed.kinematics.fk import TreeGroup, wrap_angle
+from robot_embed.kinematics.fk import wrap_angle
 from robot_embed.kinematics.ik_setup import (
     IKSettings,
     IKTargets,
     random_joint_positions,
     residuals,
 )
+from robot_embed.kinematics.table import TreeGroup
 from robot_embed.robots.tree import KinematicTree
 from robot_embed.robots.urdf import to_urdf
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass, fields, replace
 import torch
 from torch import Tensor
 
-from robot_embed.kinematics.fk import JointConstants, TreeGroup, joints_to_nodes, wrap_angle
+from robot_embed.kinematics.fk import JointConstants, joints_to_nodes, wrap_angle
 from robot_embed.kinematics.ik_setup import (
     IKSettings,
     IKTargets,
@@ -31,6 +31,7 @@ from robot_embed.kinematics.ik_setup import (
     random_joint_positions,
     rotation_error_soa,
 )
+from robot_embed.kinematics.table import TreeGroup
 
 _MAX_DAMPING = 1e6
 _STALL_WINDOW = 8

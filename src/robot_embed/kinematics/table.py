@@ -1,13 +1,21 @@
-"""Many robots flattened once into node tensors; any batch of them gathered in a few ops.
+"""Robots as tensors: every robot of a list flattened once, and the two layouts read from it.
 
 :class:`RobotTable` concatenates the per-node arrays of every robot of a dataset (or of
-any list of robots). :meth:`RobotTable.gather` turns a batch of robot indices into a
-:class:`FlatTrees`: B trees of mixed shapes as N nodes with global parent indices and a
-level layout, built with a handful of vectorised ops (no Python loop over samples or
-nodes); the spatial joint data (fixed transforms, axes, limits, mimic, FK constants) are
-gathered on first use, so a batch that never reads them (the planar models' training
-step) does not pay for them. FK of such a flat batch is one batched composition per depth level
-(:func:`flat_forward_kinematics`); models' message passing walks the same layout.
+any list of robots): the one flattening of :class:`~robot_embed.robots.tree.KinematicTree`
+(Pinocchio's model, for many robots). Everything that computes reads it in one of two
+layouts:
+
+- :meth:`RobotTable.group` → :class:`TreeGroup`: robots of one topology as dense (R, N)
+  tensors, the unit that exact FK, IK, collision checks and dataset generation batch over;
+- :meth:`RobotTable.gather` → :class:`FlatTrees`: a batch of B trees of mixed shapes as N
+  nodes with global parent indices and a level layout, built with a handful of vectorised
+  ops (no Python loop over samples or nodes), for the models and their metrics. The spatial
+  joint data (fixed transforms, axes, limits, mimic, FK constants) are gathered on first
+  use, so a batch that never reads them (the planar models' training step) does not pay
+  for them.
+
+FK of either is one batched composition per depth level (:mod:`robot_embed.kinematics.fk`),
+or the planar kernels where every robot of the batch is planar (``planar``).
 """
 
 from __future__ import annotations
@@ -299,3 +307,227 @@ class RobotTable:
             source=source,
             table=self,
         )
+
+    def group(self, rows: Sequence[int], dtype: torch.dtype = torch.float64) -> TreeGroup:
+        """Robots ``rows`` of one :func:`group_key` as a dense :class:`TreeGroup`, read
+        from this table's columns."""
+        trees = [self.trees[i] for i in rows]
+        if not trees:
+            raise InputError("expected at least one robot")
+        first = trees[0]
+        if any(group_key(t) != group_key(first) for t in trees):
+            raise InputError("expected robots of one topology in a TreeGroup; group them first")
+        index = self.offset[list(rows)][:, None] + torch.arange(first.n_nodes)  # (R, N)
+        n_nodes, n_robots = first.n_nodes, len(trees)
+        constants = self.constants.take(index.T.reshape(-1)).to(dtype=dtype)
+        types = self.joint_type[index]
+
+        def take(column: Tensor) -> Tensor:
+            return column[index].to(dtype)
+
+        return TreeGroup(
+            trees=trees,
+            parents=torch.tensor(first.parents),
+            layout=tree_layout(first),
+            chain=first.is_chain,
+            planar=all(t.is_planar for t in trees),
+            constants=constants.unflatten(n_nodes, n_robots),
+            rotates=((types == REVOLUTE) | (types == CONTINUOUS)).to(dtype),
+            slides=(types == PRISMATIC).to(dtype),
+            wraps=types == CONTINUOUS,
+            lower=take(self.joint_lower),
+            upper=take(self.joint_upper),
+            mimic_source=torch.tensor(first.mimic_source),
+            mimic_multiplier=take(self.mimic_multiplier),
+            mimic_offset=take(self.mimic_offset),
+            joint_nodes=torch.tensor(first.joint_nodes),
+            end_effectors=torch.tensor(first.end_effectors),
+            ancestors=torch.tensor(first.ancestor_matrix),
+            link_lengths=take(self.link_lengths),
+            frame_yaw=take(self.frame_yaw),
+            link_direction=take(self.link_direction),
+        )
+
+
+# ---------------------------------------------------------------------- dense groups
+def tree_layout(tree: KinematicTree) -> LevelLayout:
+    """The level layout of one tree's nodes (levels in pre-order)."""
+    return level_layout(
+        torch.tensor(tree.parents), torch.tensor(tree.depth), torch.arange(tree.n_nodes)
+    )
+
+
+def group_key(tree: KinematicTree) -> tuple:
+    """Trees with equal keys batch densely in one :class:`TreeGroup`: the same parents, the
+    same DOF nodes and the same mimic sources (joint types and geometry may differ)."""
+    return (tree.topology_key, tuple(tree.joint_nodes.tolist()), tuple(tree.mimic_source.tolist()))
+
+
+@dataclass
+class TreeGroup:
+    """Trees of one :func:`group_key` as dense tensors: the unit that IK and FK batch over.
+
+    Shapes (R robots, N nodes, J joints, K end effectors):
+        constants: :class:`JointConstants` with the robot axis last (fixed transforms, axes);
+        rotates, slides, wraps: (R, N) masks of revolute+continuous, prismatic and
+            continuous nodes; lower, upper: (R, N); mimic_multiplier, mimic_offset: (R, N);
+        parents, mimic_source: (N,); joint_nodes: (J,); end_effectors: (K,);
+        link_lengths, frame_yaw, link_direction: (R, N), for the planar fast path.
+    """
+
+    trees: list[KinematicTree]
+    parents: Tensor
+    layout: LevelLayout
+    chain: bool
+    planar: bool
+    constants: JointConstants
+    rotates: Tensor
+    slides: Tensor
+    wraps: Tensor
+    lower: Tensor
+    upper: Tensor
+    mimic_source: Tensor
+    mimic_multiplier: Tensor
+    mimic_offset: Tensor
+    joint_nodes: Tensor
+    end_effectors: Tensor
+    ancestors: Tensor
+    link_lengths: Tensor
+    frame_yaw: Tensor
+    link_direction: Tensor
+
+    @classmethod
+    def from_trees(
+        cls, trees: Sequence[KinematicTree], dtype: torch.dtype = torch.float64
+    ) -> TreeGroup:
+        """``trees`` (one :func:`group_key`) as a group: a view of their :class:`RobotTable`."""
+        return RobotTable(trees).group(range(len(trees)), dtype)
+
+    @property
+    def n_nodes(self) -> int:
+        return int(self.parents.shape[0])
+
+    @property
+    def n_joints(self) -> int:
+        return int(self.joint_nodes.shape[0])
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self.constants.offset.dtype
+
+    @property
+    def ee(self) -> int:
+        """The primary EE (planar datasets and planar IK)."""
+        return int(self.end_effectors[0])
+
+    @property
+    def bounded(self) -> bool:
+        """Every joint has finite limits (no unbounded prismatic joint)."""
+        return bool(torch.isfinite(self.lower).all() and torch.isfinite(self.upper).all())
+
+    @cached_property
+    def mimic_nodes(self) -> Tensor:
+        """(M,) the nodes of mimic joints."""
+        return torch.nonzero(self.mimic_source >= 0).squeeze(-1)
+
+    @property
+    def has_mimic(self) -> bool:
+        return bool(self.mimic_nodes.numel())
+
+    def mimic(self, robot: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """The mimic map of :func:`joints_to_nodes` for robots ``robot`` (B,), the mimic
+        nodes last: (M,), (M,), (B, M), (B, M)."""
+        nodes = self.mimic_nodes
+        return (
+            nodes,
+            self.mimic_source[nodes],
+            self.mimic_multiplier[:, nodes].index_select(0, robot),
+            self.mimic_offset[:, nodes].index_select(0, robot),
+        )
+
+    def node_positions(self, robot: Tensor, joint_positions: Tensor) -> Tensor:
+        """(B, J) joint positions → (B, N) node positions: mimic joints follow their
+        source, ``none`` nodes are 0."""
+        mimic = self.mimic(robot) if self.has_mimic else None
+        return joints_to_nodes(joint_positions, self.joint_nodes, self.n_nodes, mimic, dim=-1)
+
+    def sample_constants(self, robot: Tensor) -> JointConstants:
+        """The joint constants of each sample's robot, broadcast (not gathered) when every
+        sample has the same robot."""
+        if len(self.trees) == 1:
+            return self.constants
+        if robot.numel() and bool((robot == robot[0]).all()):
+            return self.constants.take(robot[:1])
+        return self.constants.take(robot)
+
+    def frames(self, robot: Tensor, q: Tensor) -> Frames:
+        """Every node's frame for (robot index (B,), node positions (B, N))."""
+        if self.planar:
+            return planar_to_frames(*self.planar_frames(robot, q))
+        rotation, position = self.sample_constants(robot).local(q.T.contiguous())
+        return batch_first(*compose(rotation, position, self.layout))
+
+    def planar_frames(self, robot: Tensor, q: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Headings and positions (B, N) each, for planar groups."""
+        return planar_frames(
+            q,
+            self.link_lengths.index_select(0, robot),
+            self.frame_yaw.index_select(0, robot),
+            self.link_direction.index_select(0, robot),
+            self.parents,
+            self.layout,
+            self.chain,
+        )
+
+    def fk(self, robot: Tensor, joint_positions: Tensor) -> Frames:
+        """(B, N) frames for joint positions (B, J)."""
+        return self.frames(robot, self.node_positions(robot, joint_positions))
+
+    def positions(self, robot: Tensor, joint_positions: Tensor) -> Tensor:
+        """(B, N, 3) node positions for joint positions (B, J)."""
+        q = self.node_positions(robot, joint_positions)
+        if self.planar:  # positions only: no rotation matrices
+            _, x, y = self.planar_frames(robot, q)
+            return torch.stack([x, y, torch.zeros_like(x)], -1)
+        return self.frames(robot, q).position
+
+    def within_limits(self, robot: Tensor, q_nodes: Tensor) -> Tensor:
+        """(B,) bool: every node position inside its limits (continuous joints: any)."""
+        lower, upper = self.lower.index_select(0, robot), self.upper.index_select(0, robot)
+        return ((q_nodes >= lower) & (q_nodes <= upper)).all(-1)
+
+
+def forward_kinematics(tree: KinematicTree, joint_positions: Tensor) -> Frames:
+    """Frames of every node of ``tree`` for a batch of joint positions.
+
+    Shapes:
+        joint_positions: (B, J), radians or metres, joints in pre-order (``tree.joint_nodes``;
+            ``tree.dof_names`` names them).
+        returns: rotation (B, N, 3, 3), position (B, N, 3) metres in the base frame;
+            ``[:, tree.end_effectors]`` are the EEs.
+    """
+    if joint_positions.ndim != 2 or joint_positions.shape[-1] != tree.n_joints:
+        raise InputError(
+            f"expected joint positions of shape (B, {tree.n_joints}), "
+            f"got {tuple(joint_positions.shape)}"
+        )
+    group = TreeGroup.from_trees([tree], dtype=joint_positions.dtype)
+    robot = torch.zeros(joint_positions.shape[0], dtype=torch.long)
+    return group.fk(robot, joint_positions)
+
+
+def group_trees(trees: Sequence[KinematicTree]) -> list[list[int]]:
+    """Indices of ``trees`` grouped by :func:`group_key`, groups in first-seen order."""
+    groups: dict[tuple, list[int]] = {}
+    for i, tree in enumerate(trees):
+        groups.setdefault(group_key(tree), []).append(i)
+    return list(groups.values())
+
+
+def tree_groups(
+    trees: Sequence[KinematicTree], dtype: torch.dtype = torch.float64
+) -> list[tuple[list[int], TreeGroup]]:
+    """``trees`` as dense groups: (indices into ``trees``, their :class:`TreeGroup`) for
+    each :func:`group_key`, in first-seen order."""
+    table = RobotTable(trees)
+    return [(members, table.group(members, dtype)) for members in group_trees(trees)]
