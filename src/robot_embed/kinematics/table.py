@@ -320,7 +320,7 @@ class RobotTable:
         index = self.offset[list(rows)][:, None] + torch.arange(first.n_nodes)  # (R, N)
         n_nodes, n_robots = first.n_nodes, len(trees)
         constants = self.constants.take(index.T.reshape(-1)).to(dtype=dtype)
-        types = self.joint_type[index]
+        constants = constants.unflatten(n_nodes, n_robots)
 
         def take(column: Tensor) -> Tensor:
             return column[index].to(dtype)
@@ -330,11 +330,11 @@ class RobotTable:
             parents=torch.tensor(first.parents),
             layout=tree_layout(first),
             chain=first.is_chain,
-            planar=all(t.is_planar for t in trees),
-            constants=constants.unflatten(n_nodes, n_robots),
-            rotates=((types == REVOLUTE) | (types == CONTINUOUS)).to(dtype),
-            slides=(types == PRISMATIC).to(dtype),
-            wraps=types == CONTINUOUS,
+            planar=bool(self.planar[list(rows)].all()),
+            constants=constants,
+            rotates=constants.rotates.T,
+            slides=constants.slides.T,
+            wraps=self.joint_type[index] == CONTINUOUS,
             lower=take(self.joint_lower),
             upper=take(self.joint_upper),
             mimic_source=torch.tensor(first.mimic_source),
