@@ -27,6 +27,13 @@ def test_bench_train_variants_agree_on_one_batch(tiny_dataset, monkeypatch):
             ["--robots", "2", "--targets-per-robot", "50", "--skip-scale"],
             "native / fastest PyBullet",
         ),
+        ("bench_ik.py", ["--targets", "8", "--sample-targets", "4"], "random best"),
+        (
+            "bench_design.py",
+            ["--suites", "table", "--methods", "cma,gradient", "--seeds", "1"]
+            + ["--budgets", "16,32", "--dof", "3"],
+            "smallest design reaching 99 %",
+        ),
     ],
 )
 def test_benchmark_runs_at_its_smallest(script, args, expected):

@@ -1,3 +1,4 @@
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -6,10 +7,10 @@ import torch
 
 from robot_embed.configs import DESIGN_METHODS, DesignConfig
 from robot_embed.design import METHODS, Task, search
-from robot_embed.design.gradient import PATIENCE, arm_poses, descend
+from robot_embed.design.gradient import PATIENCE, SHRINK_PENALTY, arm_poses, descend
 from robot_embed.design.report import pareto_front, write_outputs
 from robot_embed.design.scoring import Evaluated, solve_designs
-from robot_embed.design.space import Design, decode, prismatic, sample
+from robot_embed.design.space import Design, decode, prismatic, sample, size
 from robot_embed.kinematics import forward_kinematics
 from robot_embed.kinematics.ik_setup import IKSettings
 
@@ -126,7 +127,7 @@ def test_descent_with_the_ik_solutions_held_moves_an_arm_onto_its_targets(known)
     q = torch.as_tensor(low + (high - low) * np.random.default_rng(1).random((16, 3)))[None]
     off = known.parameters.copy()
     off[[0, 1, 5, 7]] += 0.03
-    moved = descend(CONFIG, task, [Design(3, off)], q, steps=30)[0]
+    moved = descend(CONFIG, task, [Design(3, off)], q, steps=30)[0][0]
     slides = torch.zeros(1, 3, dtype=torch.bool)
 
     def miss(design: Design) -> float:
@@ -137,6 +138,23 @@ def test_descent_with_the_ik_solutions_held_moves_an_arm_onto_its_targets(known)
     assert miss(Design(3, known.parameters)) < 1e-9
     assert miss(moved) < 0.5 * miss(Design(3, off))
     assert moved.parameters[4] == off[4]  # the type gene has no gradient
+
+
+def test_a_design_that_reaches_every_target_shrinks_and_still_reaches_them(known):
+    """The shrink phase moves links and joint positions together: the arm gets smaller
+    and stays on every target; the reach phase holds its joint positions."""
+    task = _reachable(CONFIG, known, 4)
+    tree = decode(CONFIG, known)
+    low, high = tree.joint_lower[tree.joint_nodes], tree.joint_upper[tree.joint_nodes]
+    q = torch.as_tensor(low + (high - low) * np.random.default_rng(1).random((4, 3)))
+    q = q.expand(2, -1, -1)
+    penalty = torch.tensor([math.nan, SHRINK_PENALTY])
+    moved, moved_q = descend(CONFIG, task, [known, known], q, steps=5, penalty=penalty)
+    assert torch.equal(moved_q[0], q[0])
+    assert size(CONFIG, moved[1]) < size(CONFIG, known) - 0.01
+    parameters = torch.as_tensor(moved[1].parameters)[None]
+    position = arm_poses(CONFIG, 3, parameters, torch.zeros(1, 3, dtype=torch.bool), moved_q[1:])
+    assert torch.linalg.vector_norm(position[0][0] - task.position, dim=-1).max() < 1e-3
 
 
 def test_the_gradient_method_redraws_designs_that_stall(known):
