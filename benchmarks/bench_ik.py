@@ -33,7 +33,7 @@ from robot_embed.evaluation.ik_samples import score_samples
 from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds
 from robot_embed.pretrained import default_run
 from robot_embed.reproduce_spatial import judged_robots
-from robot_embed.runs import SOLVE_SETTINGS, load_run
+from robot_embed.runs import DESCENT_STEPS, SOLVE_SETTINGS, load_run
 
 
 def main() -> None:
@@ -53,26 +53,30 @@ def main() -> None:
     settings = SOLVE_SETTINGS
     results: dict[str, dict] = {"seeds": {}, "samples": {}}
     if run.hypotheses > 1:
-        print(
-            f"{run.hypotheses} samples per target, {args.sample_targets} targets: error by exact "
-            "FK (worst EE), median per sample and of the best; distinct exact solutions "
-            "from the samples and from 64 random LM starts"
-        )
-        print(
-            f"{'robot':36s} {'DOF':>3s} {'mm':>7s} {'deg':>6s} {'best mm':>8s} {'deg':>6s} "
-            f"{'in limits':>9s} {'distinct':>8s} {'random':>6s} {'ms':>6s}"
-        )
-        for name, tree in judged_robots(args.data, {"arm": 5, "hand": 2, "legged": 2}):
-            r = score_samples(run, tree, args.sample_targets, args.seed, run.hypotheses, settings)
-            results["samples"][name] = r
+        modes = {"one pass": 0, f"each moved by {DESCENT_STEPS} descent steps": DESCENT_STEPS}
+        for mode, steps in modes.items():
             print(
-                f"{name:36s} {tree.n_joints:3d} {r['sample_position_mm']:7.1f} "
-                f"{r['sample_rotation_deg']:6.1f} {r['best_position_mm']:8.1f} "
-                f"{r['best_rotation_deg']:6.1f} {r['inside_limits']:9.1%} "
-                f"{r['distinct_from_samples']:8.1f} {r['distinct_from_random']:6.1f} "
-                f"{r['seconds'] * 1e3:6.1f}",
-                flush=True,
+                f"{run.hypotheses} samples per target ({mode}), {args.sample_targets} targets: "
+                "error by exact FK (worst EE), median per sample and of the best; distinct "
+                "exact solutions from the samples and from 64 random LM starts"
             )
+            print(
+                f"{'robot':36s} {'DOF':>3s} {'mm':>7s} {'deg':>6s} {'best mm':>8s} {'deg':>6s} "
+                f"{'in limits':>9s} {'distinct':>8s} {'random':>6s} {'ms':>6s}"
+            )
+            scores = results["samples"][mode] = {}
+            for name, tree in judged_robots(args.data, {"arm": 5, "hand": 2, "legged": 2}):
+                k = run.hypotheses
+                r = score_samples(run, tree, args.sample_targets, args.seed, k, settings, steps)
+                scores[name] = r
+                print(
+                    f"{name:36s} {tree.n_joints:3d} {r['sample_position_mm']:7.1f} "
+                    f"{r['sample_rotation_deg']:6.1f} {r['best_position_mm']:8.1f} "
+                    f"{r['best_rotation_deg']:6.1f} {r['inside_limits']:9.1%} "
+                    f"{r['distinct_from_samples']:8.1f} {r['distinct_from_random']:6.1f} "
+                    f"{r['seconds'] * 1e3:6.1f}",
+                    flush=True,
+                )
     print(
         f"\n{'robot':36s} {'DOF':>3s}"
         + "".join(f"  {s + ': solved':>16s} {'its':>6s} {'s':>6s}" for s in STARTS)

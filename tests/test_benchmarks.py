@@ -30,8 +30,18 @@ def test_bench_train_variants_agree_on_one_batch(tiny_dataset, monkeypatch):
         ("bench_ik.py", ["--targets", "8", "--sample-targets", "4"], "random best"),
         (
             "bench_design.py",
-            ["--suites", "table", "--methods", "cma,gradient", "--seeds", "1"]
-            + ["--budgets", "16,32", "--dof", "3"],
+            [
+                "--suites",
+                "table",
+                "--methods",
+                "cma,gradient",
+                "--seeds",
+                "1",
+                "--dof",
+                "3",
+                "--budgets",
+                "16,32",
+            ],
             "smallest design reaching 99 %",
         ),
     ],

@@ -7,8 +7,9 @@ import torch
 from robot_embed import load_run
 from robot_embed.batching.tree_batch import StructureTable
 from robot_embed.errors import InputError
+from robot_embed.evaluation.ik_samples import _repeat
 from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds, reachable_targets
-from robot_embed.kinematics.ik_setup import IKSettings, random_joint_positions
+from robot_embed.kinematics.ik_setup import IKSettings, random_joint_positions, residuals
 from robot_embed.kinematics.table import forward_kinematics
 from robot_embed.pretrained import default_run
 from robot_embed.robots import read_urdf
@@ -142,7 +143,7 @@ def test_sample_ik_draws_every_hypothesis_best_scored_first(mixture_run, tree_ru
     robot = read_urdf(KUKA)
     _, targets = reachable_targets(robot, 8, seed=3)
     robots = [robot] * 8
-    samples = mixture_run.sample_ik(robots, targets.position, targets.rotation, k=4)
+    samples = mixture_run.sample_ik(robots, targets.position, targets.rotation, 4, 0)
     assert samples.shape == (8, 4, robot.n_joints)
     # Distinct configurations, not one answer repeated.
     assert float((samples[:, 1:] - samples[:, :1]).abs().amax()) > 1e-3
@@ -151,11 +152,35 @@ def test_sample_ik_draws_every_hypothesis_best_scored_first(mixture_run, tree_ru
     )
     torch.testing.assert_close(samples[:, 0], one_shot.float())
     torch.testing.assert_close(
-        mixture_run.sample_ik(robots, targets.position, targets.rotation, k=2), samples[:, :2]
+        mixture_run.sample_ik(robots, targets.position, targets.rotation, 2, 0), samples[:, :2]
     )
     for run, k in ((mixture_run, 5), (tree_run, 2), (mixture_run, 0)):
         with pytest.raises(InputError, match="IK hypothes"):
             run.sample_ik(robots, targets.position, targets.rotation, k=k)
+
+
+def test_every_sample_descends_in_one_batch_as_the_top_one_does_alone():
+    """Copy i of a target takes hypothesis i: the top sample moved with the others is the
+    one-shot answer moved alone; the shipped run's samples end nearer by exact FK and
+    inside the limits."""
+    run, robot = load_run(default_run()), read_urdf(KUKA)
+    group, targets = reachable_targets(robot, 8, seed=3)
+    robots, steps = [robot] * 8, 20
+    raw = run.sample_ik(robots, targets.position, targets.rotation, 4, 0)
+    moved = run.sample_ik(robots, targets.position, targets.rotation, 4, steps)
+    alone = run.inverse_kinematics(robots, targets.position, targets.rotation, descent_steps=steps)
+    # Equal up to Adam's epsilon against a loss averaged over 32 samples instead of 8; a
+    # wrong hypothesis would be radians off.
+    torch.testing.assert_close(moved[:, 0], alone.float(), atol=2e-3, rtol=0)
+    assert float((moved[:, 1:] - moved[:, :1]).abs().amax()) > 0.1  # not one hypothesis
+
+    def error(q: torch.Tensor) -> torch.Tensor:
+        index = torch.zeros(32, dtype=torch.long)
+        return residuals(group, index, q.flatten(0, 1).double(), _repeat(targets, 4))[0]
+
+    assert float(error(moved).median()) < 0.5 * float(error(raw).median())
+    lower, upper = group.lower[0, group.joint_nodes], group.upper[0, group.joint_nodes]
+    assert bool(((moved >= lower - 1e-6) & (moved <= upper + 1e-6)).all())
 
 
 @pytest.mark.parametrize("init", ["model", "random"])

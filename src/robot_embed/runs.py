@@ -159,13 +159,14 @@ class LoadedRun:
         width: int,
         descent_steps: int = DESCENT_STEPS,
         k: int = 1,
+        every: bool = False,
     ) -> Tensor:
         """The model's joint positions (B, k, width), zero-padded, for EE targets:
         positions (B, K, 3) and rotations (B, K, 3, 3) (``None``: positions only): its ``k``
         best-scored IK hypotheses, best first (a one-shot model has one: the IK decoder's
-        answer), the first moved by ``descent_steps`` of gradient descent through the
-        model's own FK (0: the decoder alone). The paper's planar model answers its primary
-        EE's position in one shot (no descent, no orientation)."""
+        answer), the first (``every``: each of them) moved by ``descent_steps`` of gradient
+        descent through the model's own FK (0: the decoder alone). The paper's planar model
+        answers its primary EE's position in one shot (no descent, no orientation)."""
         if not 1 <= k <= self.hypotheses:
             raise InputError(
                 f"{self.path} answers {self.hypotheses} IK hypothes"
@@ -177,15 +178,22 @@ class LoadedRun:
                 f"{self.path} is a planar run: its IK solves the primary EE's position; "
                 "pass rotation=None, or use a spatial run"
             )
-        out = torch.zeros(structure.numel(), k, width)
+        count, copies = structure.numel(), k if every and descent_steps else 1
+        if copies > 1:  # each target once per hypothesis: one descent moves them all
+            structure, position = structure.repeat_interleave(k), position.repeat_interleave(k, 0)
+            rotation = None if rotation is None else rotation.repeat_interleave(k, 0)
+        out = torch.zeros(structure.numel(), k // copies, width)
         for rows, poses, targets, hypotheses, fk in self._hypotheses(
             table, structure, position, rotation, width
         ):
             q = hypotheses[:, :k].clone()
+            if copies > 1:  # copy i of a target takes its hypothesis i
+                copy = torch.arange(q.shape[0])
+                q = q[copy, (copy + rows.start) % k, None]
             if descent_steps and self.spatial:  # the paper's model answers in one shot
                 q[:, 0] = _descend(fk, poses, q[:, 0], targets, descent_steps)
             out[rows] = q.cpu()
-        return out
+        return out.view(count, k, width)
 
     def _hypotheses(
         self,
@@ -309,16 +317,18 @@ class LoadedRun:
         position: Tensor,
         rotation: Tensor | None = None,
         k: int = 1,
+        descent_steps: int = DESCENT_STEPS,
     ) -> Tensor:
         """(R, k, J) joint positions, zero-padded, in each robot's joint order: the
         model's ``k`` best-scored IK hypotheses for the targets of :meth:`inverse_kinematics`
-        (one batched pass; no descent, no exact refinement; angles in (-π, π], strokes as
-        decoded, so a sample may lie outside the limits). ``k`` is at most
-        :attr:`hypotheses`."""
+        from one batched pass, each then moved by ``descent_steps`` of gradient descent
+        through the model's own FK, all k in one batch, inside the limits (0: the pass
+        alone: angles in (-π, π], strokes as decoded, so a sample may lie outside the
+        limits). No exact kinematics. ``k`` is at most :attr:`hypotheses`."""
         table, index = self._table(robots)
         position, rotation = self._targets(robots, position, rotation)
         width = max(r.n_joints for r in robots)
-        return self.ik_table(table, index, position, rotation, width, 0, k)
+        return self.ik_table(table, index, position, rotation, width, descent_steps, k, True)
 
     def _targets(
         self, robots: Sequence[KinematicTree], position: Tensor, rotation: Tensor | None

@@ -31,7 +31,7 @@ from robot_embed.kinematics.ik_setup import (
 from robot_embed.kinematics.spatial_ik import solve_from
 from robot_embed.kinematics.table import TreeGroup
 from robot_embed.robots.tree import KinematicTree
-from robot_embed.runs import REFINE_SEED, LoadedRun
+from robot_embed.runs import DESCENT_STEPS, REFINE_SEED, LoadedRun
 
 #: Two exact solutions are distinct when some joint differs by more than this (rad or m).
 DISTINCT_RAD = 0.05
@@ -40,14 +40,21 @@ RANDOM_STARTS = 64
 
 
 def score_samples(
-    run: LoadedRun, tree: KinematicTree, count: int, seed: int, k: int, settings: IKSettings
+    run: LoadedRun,
+    tree: KinematicTree,
+    count: int,
+    seed: int,
+    k: int,
+    settings: IKSettings,
+    descent_steps: int = DESCENT_STEPS,
 ) -> dict[str, float]:
     """Medians over ``count`` targets of ``tree``: per-sample and best-of-``k`` errors,
     the share of samples inside the limits, distinct exact solutions from the samples and
-    from :data:`RANDOM_STARTS` random starts, and the sampling's seconds."""
+    from :data:`RANDOM_STARTS` random starts, and the sampling's seconds (the samples as
+    :meth:`LoadedRun.sample_ik` draws them with ``descent_steps``)."""
     group, targets = reachable_targets(tree, count, seed)
     start = time.perf_counter()
-    samples = run.sample_ik([tree] * count, targets.position, targets.rotation, k)
+    samples = run.sample_ik([tree] * count, targets.position, targets.rotation, k, descent_steps)
     seconds = time.perf_counter() - start
     q = samples[..., : tree.n_joints].double().flatten(0, 1)  # (count * k, J), target-major
     robot = torch.zeros(count * k, dtype=torch.long)
