@@ -895,14 +895,16 @@ class DesignConfig:
             "shared), the learned structure-embedding space (an encoder-decoder of designs "
             "and a reach predictor fit to the exact scores), gradient descent on the exact "
             "kinematics (IK solutions held fixed while the link parameters move, re-solved "
-            "after every --gradient-steps), or random search.",
+            "after every --gradient-steps; a design that reaches every target then shrinks, "
+            "its joint positions moving with its links), or random search.",
             choices=DESIGN_METHODS,
         ),
     )
     budget: int = spec_field(1000, Spec("Exact evaluations (designs scored).", low=1))
     population: int = spec_field(16, Spec("Designs scored per batched IK call.", low=2))
     gradient_steps: int = spec_field(
-        10, Spec("The gradient method's Adam steps between two exact scorings.", low=1)
+        10,
+        Spec("The gradient method's Adam steps between two exact scorings (reach phase).", low=1),
     )
     ik_restarts: int = spec_field(
         3, Spec("Random restarts of the exact IK for targets not yet reached.", low=0, high=50)

@@ -46,7 +46,9 @@ GRADIENT_LR = 0.02
 #: The shrink's price of a squared residual (per m², summed over the targets) at the
 #: start: it holds every target while the size falls (tripled after a shrink that lost one).
 SHRINK_PENALTY = 1e3
-#: The shrink's Adam steps on the normalised parameters and on the joint positions.
+#: The shrink's Adam step on the normalised parameters and on the joint positions, and
+#: its steps between two exact scorings (slower and longer than the reach's: it must not
+#: lose a target on the way).
 SHRINK_LR = 3e-3
 SHRINK_Q_LR = 5 * SHRINK_LR
 SHRINK_STEPS = 100
@@ -146,11 +148,11 @@ def descend(
     steps: int,
     penalty: Tensor | None = None,
 ) -> tuple[list[Design], Tensor]:
-    """``designs`` after ``steps`` Adam steps each, and their joint positions: the designs
-    with ``penalty`` (D,) NaN on the reach loss, their IK solutions ``q`` (D, T, J) held
-    fixed; the others (designs that reach every target) shrink, their joint positions
-    moving to keep each target reached (the loss: size + ``penalty`` × squared
-    residuals summed)."""
+    """``designs`` moved, and their joint positions: the designs with ``penalty`` (D,) NaN
+    by ``steps`` Adam steps on the reach loss, their IK solutions ``q`` (D, T, J) held
+    fixed; the others (designs that reach every target) by :data:`SHRINK_STEPS` on the
+    shrink loss (size + ``penalty`` × squared residuals summed), their joint positions
+    moving to keep each target reached."""
     out, q = list(designs), q.clone()
     penalty = torch.full((len(designs),), math.nan) if penalty is None else penalty
     for dof in sorted({d.dof for d in designs}):

@@ -35,6 +35,8 @@ from robot_embed.runs import DESCENT_STEPS, REFINE_SEED, LoadedRun
 
 #: Two exact solutions are distinct when some joint differs by more than this (rad or m).
 DISTINCT_RAD = 0.05
+#: A sample is inside its limits to this (rad or m): float32 rounding of a clamped value.
+LIMIT_SLACK = 1e-6
 #: Random LM starts per target that the samples' distinct solutions are compared with.
 RANDOM_STARTS = 64
 
@@ -64,7 +66,8 @@ def score_samples(
     best = (mm + degrees).argmin(1, keepdim=True)
     lower = group.lower[0, group.joint_nodes]
     upper = group.upper[0, group.joint_nodes]
-    inside = ((q >= lower - 1e-9) & (q <= upper + 1e-9)).all(-1)
+    # To float32's resolution: a sample the descent clamped to a limit is stored in float32.
+    inside = ((q >= lower - LIMIT_SLACK) & (q <= upper + LIMIT_SLACK)).all(-1)
     rng = torch.Generator().manual_seed(REFINE_SEED)
     starts = random_joint_positions(
         group, torch.zeros(count * RANDOM_STARTS, dtype=torch.long), rng
