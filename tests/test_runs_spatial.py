@@ -181,6 +181,8 @@ def test_every_sample_descends_in_one_batch_as_the_top_one_does_alone():
     assert float(error(moved).median()) < 0.5 * float(error(raw).median())
     lower, upper = group.lower[0, group.joint_nodes], group.upper[0, group.joint_nodes]
     assert bool(((moved >= lower - 1e-6) & (moved <= upper + 1e-6)).all())
+    with pytest.raises(InputError, match="descent_steps"):
+        run.sample_ik(robots, targets.position, targets.rotation, 4, -1)
 
 
 @pytest.mark.parametrize("init", ["model", "random"])

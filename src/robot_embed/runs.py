@@ -325,6 +325,8 @@ class LoadedRun:
         through the model's own FK, all k in one batch, inside the limits (0: the pass
         alone: angles in (-π, π], strokes as decoded, so a sample may lie outside the
         limits). No exact kinematics. ``k`` is at most :attr:`hypotheses`."""
+        if descent_steps < 0:
+            raise InputError(f"descent_steps must be >= 0, got {descent_steps}")
         table, index = self._table(robots)
         position, rotation = self._targets(robots, position, rotation)
         width = max(r.n_joints for r in robots)
