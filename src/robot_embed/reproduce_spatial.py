@@ -488,7 +488,8 @@ def spatial_blocks(report: dict) -> list[Block]:
         ("h2", f"IK samples ({k} per target)"),
         (
             "p",
-            "The tree run's IK hypotheses for full-pose targets, scored as IKFlow scores "
+            "The tree run's IK hypotheses for full-pose targets, each moved by the descent "
+            "through the model's own FK, scored as IKFlow scores "
             "samples: each sample's worst-EE error by exact FK (median), the best of the "
             f"{k} (least mm + degrees), the share inside the joint limits, the distinct exact "
             "solutions that LM reaches from the samples against those from 64 random starts, "

@@ -3,7 +3,8 @@ K, the share inside the joint limits, and how many distinct solutions the sample
 
 For one robot and full-pose targets from FK of random joint positions (the stream of
 :func:`~robot_embed.evaluation.ik_seeds.reachable_targets`), the model draws K joint
-configurations per target in one batched pass (:meth:`LoadedRun.sample_ik`). A sample's
+configurations per target (:meth:`LoadedRun.sample_ik`: one batched pass, every sample
+then moved by the descent through the model's own FK unless ``descent_steps=0``). A sample's
 error is its worst EE's (position in mm, rotation in degrees); the best of K is the sample
 of least mm + degrees. Diversity counts distinct exact solutions: LM from each sample
 alone (no random candidates, no restarts) to 1e-6, then solutions further apart than
