@@ -39,7 +39,7 @@ import torch
 from robot_embed.configs import DESIGN_METHODS, DesignConfig, parse_int_set
 from robot_embed.design import Task, search
 from robot_embed.design.scoring import Evaluated
-from robot_embed.kinematics import forward_kinematics
+from robot_embed.kinematics.targets import random_targets
 from robot_embed.robots import read_urdf
 from robot_embed.robots.real import pybullet_data_path
 from robot_embed.robots.urdf import rpy_to_matrix
@@ -48,16 +48,12 @@ from robot_embed.robots.urdf import rpy_to_matrix
 def kuka_suite(count: int) -> tuple[Task, float]:
     """Full poses of the KUKA iiwa, and its size (sum of its offsets' lengths)."""
     kuka = read_urdf(pybullet_data_path() / "kuka_iiwa/model.urdf")
-    joints = kuka.joint_nodes
-    low, high = kuka.joint_lower[joints], kuka.joint_upper[joints]
-    q = torch.as_tensor(low + (high - low) * np.random.default_rng(0).random((count, low.size)))
-    frames = forward_kinematics(kuka, q)
-    ee = kuka.end_effectors[0]
-    path = [ee]
+    position, rotation = random_targets(kuka, count, 0)  # `inspect --poses COUNT` writes them
+    path = [kuka.end_effectors[0]]
     while kuka.parents[path[-1]] >= 0:
         path.append(int(kuka.parents[path[-1]]))
     size = float(np.linalg.norm(kuka.origin_xyz[path], axis=1).sum())
-    return Task(frames.position[:, ee], frames.rotation[:, ee]), size
+    return Task(position[:, 0], rotation[:, 0]), size
 
 
 def _grid(xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, rotation: np.ndarray) -> Task:

@@ -95,8 +95,25 @@ def test_ik_takes_one_target_per_ee_and_many_from_a_file(spatial_runs, tmp_path)
     records = [json.loads(line) for line in result.stdout.splitlines()]
     assert len(records) == 3 and all(r["residual_m"] <= 1e-6 for r in records)
     one_short = run("ik", A1, "--run", str(spatial_runs / "tree"), "--target", "0.1", "0", "0")
-    assert_one_line_error(one_short, "4 end effectors")
+    assert_one_line_error(one_short, "4 end effector(s)")
     assert "--ee LINK" in one_short.stderr
+    path.write_text("ee0_x,ee0_y,ee0_z\n0.1,0,0\n")  # a file of the first EE alone
+    first_only = run("ik", A1, "--run", str(spatial_runs / "tree"), "--targets", str(path))
+    assert_one_line_error(first_only, "needs the columns ee1_x")
+    assert "--ee LINK" in first_only.stderr
+
+
+def test_inspect_writes_full_pose_targets_that_ik_solves(spatial_runs, tmp_path):
+    path = tmp_path / "feet.csv"
+    written = run("inspect", A1, "--poses", "3", "--seed", "5", "--out", str(path))
+    assert written.returncode == 0, written.stderr
+    assert "wrote 3 targets (4 EE(s))" in written.stderr
+    args = ["ik", A1, "--run", str(spatial_runs / "tree"), "--json", "--targets", str(path)]
+    result = run(*args)
+    assert result.returncode == 0, result.stderr
+    records = [json.loads(line) for line in result.stdout.splitlines()]
+    assert len(records) == 3 and all(r["solved"] for r in records)  # 4 feet, full poses
+    assert_one_line_error(run("inspect", A1, "--poses", "3"), "go together")
 
 
 @pytest.mark.parametrize(
@@ -107,6 +124,7 @@ def test_ik_takes_one_target_per_ee_and_many_from_a_file(spatial_runs, tmp_path)
         # an EE the robot does not have
         (("ee0_x", "ee0_y", "ee0_z", "ee1_x", "ee1_y", "ee1_z"), "do not use: ee1_x"),
         (("ee0_x", "ee0_y", "ee0_z", "ee0_rw"), "do not use: ee0_rw"),
+        (("ee0_x", "ee0_y", "ee0_z", "ee0_x"), "ee0_x more than once"),
     ],
 )
 def test_ik_refuses_target_columns_it_would_not_use(spatial_runs, tmp_path, columns, needle):

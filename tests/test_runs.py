@@ -113,11 +113,17 @@ def test_bad_ik_targets_are_one_clear_error(runs, targets):
         load_run(runs / "tree").inverse_kinematics([reacher([0.2, 0.2])], targets)
 
 
-def test_planar_run_refuses_an_orientation_it_cannot_solve(runs):
-    with pytest.raises(ValueError, match="primary EE's position"):
-        load_run(runs / "tree").solve(
-            [reacher([0.2, 0.2])],
-            torch.zeros(1, 1, 3),
-            torch.eye(3).expand(1, 1, 3, 3),
-            init="model",
-        )
+@pytest.mark.parametrize("init", ["model", "random"])
+def test_planar_run_solves_every_ee_and_orientation_exactly(runs, fork, init):
+    run = load_run(runs / "tree")
+    q = torch.tensor([[0.3, -0.4, 0.5, 0.2]])[:, : fork.n_joints].double()
+    frames = forward_kinematics(fork, q)
+    ees = list(fork.end_effectors)
+    assert len(ees) == 2
+    position, rotation = frames.position[:, ees], frames.rotation[:, ees]
+    # the paper's model seeds the primary EE's position; the exact LM solves the rest
+    result = run.solve([fork], position, rotation, init=init)
+    assert result.joint_positions.shape == (1, fork.n_joints)
+    assert float(result.residual[0]) <= 1e-6 and float(result.angle_residual[0]) <= 1e-6
+    with pytest.raises(ValueError, match="primary EE's position"):  # its own answer cannot
+        run.inverse_kinematics([fork], position[:, :1], rotation[:, :1])

@@ -122,16 +122,21 @@ _URDF = click.argument("urdf", type=click.Path(dir_okay=False, path_type=Path))
 
 @cli.command()
 @_URDF
-@options(IOConfig, "ee", "json")
-def inspect(urdf: Path, ee: tuple[str, ...], json: bool) -> None:
+@options(IOConfig, "ee", "json", "poses", "poses_seed")
+@option(IOConfig, "out_file", help="The targets file of --poses (.csv or .parquet).")
+def inspect(urdf: Path, ee: tuple[str, ...], json: bool, **poses: Any) -> None:
     """Print a robot's kinematic tree: joints, end effectors, DOF and reach.
 
     Fixed joints are merged; each movable joint is listed with its type, the joint above
     it, its axis and its limits (degrees for revolute joints, metres for prismatic ones).
     """
+    from robot_embed.kinematics.targets import write_random_targets
     from robot_embed.robots.tree import describe, describe_lines
 
-    summary = describe(_read_robot(urdf, ee))
+    robot = _read_robot(urdf, ee)
+    if written := write_random_targets(robot, **poses):
+        click.echo(written, err=True)
+    summary = describe(robot)
     if json:
         click.echo(json_line(summary))
     else:

@@ -1042,6 +1042,17 @@ class IOConfig:
         ),
     )
     json: bool = spec_field(False, Spec("Print JSON: one object per result, one per line."))
+    poses: int | None = spec_field(
+        None,
+        Spec(
+            "Write every EE's full pose at this many random joint positions inside the "
+            "limits to --out, a targets file for `ik` and `design` [default: none].",
+            low=1,
+        ),
+    )
+    poses_seed: int = spec_field(
+        0, Spec("Seed of those joint positions.", flag="--seed", low=0, high=2**31 - 1)
+    )
     workers: int | None = spec_field(
         None,
         Spec("Processes; the data are byte-identical for any value [default: CPU count].", low=1),

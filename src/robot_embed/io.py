@@ -30,7 +30,8 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 
 def atomic_write_json(path: Path, payload: Any) -> None:
-    text = json.dumps(payload, indent=2, sort_keys=True) + "\n"
+    """``payload`` as standard JSON (a value that is not finite is ``null``), atomically."""
+    text = json.dumps(finite_json(payload), indent=2, sort_keys=True, allow_nan=False) + "\n"
     atomic_write_bytes(path, text.encode())
 
 
@@ -42,17 +43,18 @@ def sha256_file(path: Path, chunk: int = 1 << 22) -> str:
     return digest.hexdigest()
 
 
+def finite_json(value: Any) -> Any:
+    """``value`` with every float that is not finite (an overflowed residual, a NaN
+    metric) as ``None``, so that it is standard JSON, never ``Infinity`` or ``NaN``."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_json(v) for v in value]
+    return value
+
+
 def json_line(record: Any) -> str:
-    """``record`` as one line of standard JSON: a value that is not finite (an overflowed
-    residual) is ``null``, never ``Infinity`` or ``NaN``."""
-
-    def finite(value: Any) -> Any:
-        if isinstance(value, float):
-            return value if math.isfinite(value) else None
-        if isinstance(value, dict):
-            return {k: finite(v) for k, v in value.items()}
-        if isinstance(value, list | tuple):
-            return [finite(v) for v in value]
-        return value
-
-    return json.dumps(finite(record), allow_nan=False)
+    """``record`` as one line of standard JSON (see :func:`finite_json`)."""
+    return json.dumps(finite_json(record), allow_nan=False)

@@ -300,12 +300,16 @@ class LoadedRun:
             init = INIT if refine else "model"
         check_choice("IK init", init, IK_INITS)
         table, index = self._table(robots)
-        position, rotation = self._targets(robots, position, rotation)
+        # The exact refinement solves every EE; the model seeds from those it predicts.
+        ees = max(len(r.end_effectors) for r in robots) if refine else None
+        position, rotation = self._targets(robots, position, rotation, ees)
         width = max(r.n_joints for r in robots)
         seed = None
         if init == "model":
+            slots = self.ee_slots(robots)
+            told = None if rotation is None or (refine and not self.spatial) else rotation
             seed = self.ik_table(
-                table, index, position, rotation, width, descent_steps, self.hypotheses
+                table, index, position[:, :slots], told, width, descent_steps, self.hypotheses
             )
         elif not refine:
             raise InputError("init='random' has no answer to give unrefined: pass refine=True")
@@ -333,12 +337,16 @@ class LoadedRun:
         return self.ik_table(table, index, position, rotation, width, descent_steps, k, True)
 
     def _targets(
-        self, robots: Sequence[KinematicTree], position: Tensor, rotation: Tensor | None
+        self,
+        robots: Sequence[KinematicTree],
+        position: Tensor,
+        rotation: Tensor | None,
+        ees: int | None = None,
     ) -> tuple[Tensor, Tensor | None]:
-        """Targets checked and shaped: (R, K, 3), (R, K, 3, 3) or None, double precision
-        (kept for the exact refinement: a target rounded to float32 is out of reach to
-        1e-8 for a robot without spare DOF)."""
-        count, ees = len(robots), self.ee_slots(robots)
+        """Targets of ``ees`` EEs (default: those the model predicts) checked and shaped:
+        (R, K, 3), (R, K, 3, 3) or None, double precision (kept for the exact refinement:
+        a target rounded to float32 is out of reach to 1e-8 for a robot without spare DOF)."""
+        count, ees = len(robots), ees or self.ee_slots(robots)
         position = _rows("EE targets", position, count, 3 * ees, True, torch.float64)
         if rotation is not None:
             rotation = _rows("EE rotations", rotation, count, 9 * ees, True, torch.float64)

@@ -1,18 +1,22 @@
 """EE targets as users give them: ``x y z [qw qx qy qz]`` per EE, one row per target,
 typed on the command line or in a CSV or Parquet file (columns ``ee{k}_x`` ...
-``ee{k}_qz``). One reader for every command that takes targets (``ik``, ``design``)."""
+``ee{k}_qz``). One reader for every command that takes targets (``ik``, ``design``), and
+one writer (``inspect --poses``: the full poses of random joint positions)."""
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
 
+import numpy as np
 import torch
 from torch import Tensor
 
 from robot_embed.errors import InputError
-from robot_embed.kinematics.fk import quaternion_to_matrix
-from robot_embed.kinematics.ik_setup import IKResult
+from robot_embed.io import atomic_write
+from robot_embed.kinematics.fk import matrix_to_quaternion, quaternion_to_matrix
+from robot_embed.kinematics.ik_setup import UNBOUNDED_STROKE, IKResult
+from robot_embed.kinematics.table import forward_kinematics
 from robot_embed.robots.tree import KinematicTree, printable
 
 _AXES = ("x", "y", "z", "qw", "qx", "qy", "qz")
@@ -31,10 +35,13 @@ def parse_target(text: str, flag: str = "--target") -> list[float]:
     return values
 
 
-def read_targets(path: Path, ees: int, flag: str = "--targets") -> list[list[list[float]]]:
+def read_targets(
+    path: Path, ees: int, flag: str = "--targets", fewer: str = ""
+) -> list[list[list[float]]]:
     """Rows of per-EE targets from a CSV or Parquet file: columns ee{k}_x, ee{k}_y, ee{k}_z
     (metres) and optionally all of ee{k}_qw, ee{k}_qx, ee{k}_qy, ee{k}_qz for each EE k;
-    no other columns."""
+    no other columns, none twice. ``fewer``: how the caller solves for fewer EEs (named
+    where a file lacks some EE's columns)."""
     import pyarrow as pa
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
@@ -46,6 +53,11 @@ def read_targets(path: Path, ees: int, flag: str = "--targets") -> list[list[lis
     if table.num_rows == 0:
         raise InputError(f"{flag}: {path} holds no targets (one row per target)")
     given = set(table.column_names)
+    if len(given) < table.num_columns:
+        twice = sorted({n for n in table.column_names if table.column_names.count(n) > 1})
+        raise InputError(
+            f"{flag}: {path} has the column {printable(twice[0])} more than once; keep one"
+        )
     known = {f"ee{k}_{c}" for k in range(ees) for c in _AXES}
     if given - known:
         extra = ", ".join(sorted(printable(str(n)) for n in given - known)[:4])
@@ -58,7 +70,10 @@ def read_targets(path: Path, ees: int, flag: str = "--targets") -> list[list[lis
         names = [f"ee{k}_{c}" for c in "xyz"]
         rotation = [f"ee{k}_q{c}" for c in "wxyz"]
         if any(n not in given for n in names):
-            raise InputError(f"{flag}: {path} needs the columns {', '.join(names)}")
+            raise InputError(
+                f"{flag}: {path} needs the columns {', '.join(names)} (a target for each of "
+                f"the {ees} end effector(s)){fewer}"
+            )
         present = [n for n in rotation if n in given]
         if present and len(present) < 4:
             missing = ", ".join(n for n in rotation if n not in given)
@@ -97,6 +112,54 @@ def target_tensors(
     return position, quaternion_to_matrix(quaternion)
 
 
+def random_targets(robot: KinematicTree, count: int, seed: int) -> tuple[Tensor, Tensor]:
+    """Full poses of every EE at ``count`` joint positions drawn uniformly inside the limits
+    (± :data:`UNBOUNDED_STROKE` m where a prismatic joint has none) from numpy's generator
+    of ``seed``, so every target is reachable. Shapes: (count, K, 3), (count, K, 3, 3)."""
+    joints = robot.joint_nodes
+    low, high = robot.joint_lower[joints], robot.joint_upper[joints]
+    low = np.where(np.isfinite(low), low, -UNBOUNDED_STROKE)
+    high = np.where(np.isfinite(high), high, UNBOUNDED_STROKE)
+    q = low + (high - low) * np.random.default_rng(seed).random((count, low.size))
+    frames, ees = forward_kinematics(robot, torch.as_tensor(q)), robot.end_effectors.tolist()
+    return frames.position[:, ees], frames.rotation[:, ees]
+
+
+def write_targets(path: Path, position: Tensor, rotation: Tensor | None) -> None:
+    """Targets (T, K, 3) and (T, K, 3, 3) or ``None`` as the file :func:`read_targets`
+    reads (CSV, or Parquet by the suffix), every float in full precision, atomically."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    if path.suffix not in (".csv", ".parquet"):
+        raise InputError(f"--out: expected a .csv or .parquet file (got {printable(path.name)})")
+    columns = {}
+    quaternion = None if rotation is None else matrix_to_quaternion(rotation)
+    for k in range(position.shape[1]):
+        for i, axis in enumerate("xyz"):
+            columns[f"ee{k}_{axis}"] = position[:, k, i].tolist()
+        if quaternion is not None:
+            for i, axis in enumerate(_AXES[3:]):
+                columns[f"ee{k}_{axis}"] = quaternion[:, k, i].tolist()
+    table = pa.table(columns)
+    write = pq.write_table if path.suffix == ".parquet" else pacsv.write_csv
+    atomic_write(path, lambda tmp: write(table, tmp))
+
+
+def write_random_targets(
+    robot: KinematicTree, out_file: Path | None, poses: int | None, poses_seed: int
+) -> str:
+    """`inspect --poses N --seed S --out FILE`: :func:`random_targets` written by
+    :func:`write_targets`; what was written (nothing where neither is given)."""
+    if (poses is None) != (out_file is None):
+        raise InputError("--poses N and --out FILE go together: the targets file to write")
+    if out_file is None or poses is None:
+        return ""
+    write_targets(out_file, *random_targets(robot, poses, poses_seed))
+    return f"wrote {poses:,} targets ({len(robot.end_effectors)} EE(s)) to {out_file}"
+
+
 def robot_targets(
     robot: KinematicTree, target: tuple[str, ...], targets: Path | None
 ) -> tuple[Tensor, Tensor | None]:
@@ -106,12 +169,17 @@ def robot_targets(
     count = len(robot.end_effectors)
     if bool(target) == (targets is not None):
         raise InputError("pass one --target per end effector, or --targets FILE")
-    rows = read_targets(targets, count) if targets else [[parse_target(t) for t in target]]
+    links = ", ".join(printable(link) for link in robot.ee_links)
+    fewer = f"; or pick the end effectors ({links}) to solve for with --ee LINK"
+    rows = (
+        read_targets(targets, count, fewer=fewer)
+        if targets
+        else [[parse_target(t) for t in target]]
+    )
     if any(len(row) != count for row in rows):
-        links = ", ".join(printable(link) for link in robot.ee_links)
         raise InputError(
-            f"{count} end effectors ({links}) need {count} targets, got {len(rows[0])}; "
-            "or pick the end effectors to solve for with --ee LINK"
+            f"{count} end effector(s) ({links}) need {count} target(s), got {len(rows[0])}"
+            + fewer.replace(f" ({links})", "")
         )
     return target_tensors(rows)
 
