@@ -2,6 +2,7 @@ import json
 
 import pytest
 
+from robot_embed.configs import EncoderConfig
 from robot_embed.evaluation.ik_seeds import STARTS
 from robot_embed.reproduce import PRESETS, reproduce
 from robot_embed.robots.real import JUDGED, real_robot_files, robot_label
@@ -67,6 +68,9 @@ def test_presets_scale():
     assert {p.pipeline for p in PRESETS.values()} == {"paper", "spatial"}
     long, spatial = PRESETS["spatial-long"], PRESETS["spatial"]
     assert long.ship and not spatial.ship and long.mtl_steps == 4 * spatial.mtl_steps
+    for preset in PRESETS.values():  # encoder sizes named as EncoderConfig names them
+        for overrides in (preset.encoder, preset.large_encoder):
+            assert EncoderConfig(**dict(overrides)).hidden_dim == dict(overrides)["hidden_dim"]
 
 
 @pytest.fixture(scope="module")

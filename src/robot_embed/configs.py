@@ -222,15 +222,18 @@ class Preset:
     unseen_robots: int = 0
     unseen_poses: int = 0
     large_steps: int = 0
-    large_hidden: int = 64
-    large_embedding: int = 16
+    #: The wider tree run's encoders: overrides of :class:`EncoderConfig`'s fields by name.
+    large_encoder: tuple[tuple[str, Any], ...] = (("hidden_dim", 64), ("embedding_dim", 16))
     probe_poses: int = 3000
     # The spatial pipeline: the real robots' poses, the encoders, the MLP baseline's
     # steps, fine-tuning on a real arm, the IK targets and hypotheses, and shipping.
     real_poses: int = 0
-    hidden: int = 32
-    embedding: int = 16
-    rounds: int = 1
+    #: The encoders of every spatial run: overrides of :class:`EncoderConfig`'s fields.
+    encoder: tuple[tuple[str, Any], ...] = (
+        ("hidden_dim", 32),
+        ("embedding_dim", 16),
+        ("rounds", 1),
+    )
     baseline_steps: int = 0
     finetune_poses: tuple[int, ...] = ()
     finetune_steps: int = 0
@@ -325,8 +328,7 @@ PRESETS: dict[str, Preset] = {
         mtl_steps=30,
         baseline_steps=20,
         lr=1e-3,
-        hidden=16,
-        embedding=8,
+        encoder=(("hidden_dim", 16), ("embedding_dim", 8), ("rounds", 1)),
         finetune_poses=(40, 160),
         finetune_steps=10,
         ik_targets=16,

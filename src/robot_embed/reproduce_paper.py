@@ -93,7 +93,7 @@ def plan_runs(preset: Preset, data: Path, runs: Path, seed: int) -> dict[str, Ru
             seed=seed,
             eval_samples=5000,
         )
-    wide = {"hidden_dim": preset.large_hidden, "embedding_dim": preset.large_embedding}
+    wide = dict(preset.large_encoder)
     plan["train-tree-large"] = RunConfig(
         stage="train",
         data=str(data),

@@ -55,15 +55,8 @@ SAMPLED_TARGETS = 64
 
 
 def _encoder(preset: Preset, kind: str, target: str, max_nodes: int) -> EncoderConfig:
-    return EncoderConfig(
-        kind=kind,
-        target=target,
-        features="spatial",
-        hidden_dim=preset.hidden,
-        embedding_dim=preset.embedding,
-        rounds=preset.rounds,
-        max_nodes=max_nodes,
-    )
+    fixed = {"kind": kind, "target": target, "features": "spatial", "max_nodes": max_nodes}
+    return EncoderConfig(**fixed, **dict(preset.encoder))
 
 
 def plan(preset: Preset, data: Path, runs: Path, seed: int, manifest: dict) -> dict[str, RunConfig]:
