@@ -194,6 +194,9 @@ def _show_set(values: tuple[int, ...]) -> str:
 # ---------------------------------------------------------------------- presets
 #: The pipelines of `reproduce`: the paper's planar experiments, or the spatial ones.
 PIPELINES = ("paper", "spatial")
+#: Points of a t-SNE map (`visualize tsne --points`, and every preset's but the ones that
+#: say otherwise).
+TSNE_POINTS = 2000
 
 
 @dataclass(frozen=True)
@@ -214,7 +217,7 @@ class Preset:
     mtl_steps: int
     mtl_batch: int
     lr: float
-    tsne_points: int = 2000
+    tsne_points: int = TSNE_POINTS
     # The paper's pipeline: robots of joint counts never trained on, a wider tree run, and
     # the poses its pose-embedding figures are drawn from.
     joints: tuple[int, ...] = (2, 3, 4)
@@ -954,7 +957,7 @@ class FigureConfig:
     """What the figures of `robot-embed visualize` draw."""
 
     max_points: int = spec_field(20_000, Spec("Poses drawn at most (a random subset).", low=1))
-    points: int = spec_field(2000, Spec("Points mapped per t-SNE or pose study.", low=4))
+    points: int = spec_field(TSNE_POINTS, Spec("Points mapped per t-SNE or pose study.", low=4))
     which: str = spec_field("structure", Spec("Structure or pose embeddings.", choices=EMBEDDINGS))
     metric: str = spec_field(
         "loss", Spec("Metric of metrics.csv (loss, fk_mae_m, ik_angle_mae_rad, ...).")

@@ -146,10 +146,11 @@ def study(
     table: StructureTable,
     which: str,
     seed: int,
-    tsne_points: int = 2000,
-    probe_count: int = 3000,
+    tsne_points: int,
+    probe_count: int,
 ) -> tuple[dict[str, float], TsneMap]:
-    """Scores and the t-SNE map of a run's structure or pose embeddings."""
+    """Scores and the t-SNE map of a run's structure or pose embeddings: at most
+    ``tsne_points`` mapped; poses of ``probe_count`` robots (``which="pose"``)."""
     if which == "structure":
         s = structure_set(run, data, table)
     else:
