@@ -14,7 +14,9 @@ come from FK of random joint positions inside the limits.
   solved, the LM iterations per target (restarts included) and the wall time, which for
   the model's seeds includes the network's passes; random starts also run with more
   restarts: their best success and its time, and their success within each model start's
-  time. One torch thread, like bench_kinematics.
+  time. Then where the wall time goes: the targets that random starts need the most
+  iterations for, and how often a single start converges on them, from the model's
+  hypotheses or from random poses. One torch thread, like bench_kinematics.
 
     python benchmarks/bench_ik.py                       # the shipped run, 512 targets/robot
     python benchmarks/bench_ik.py --run RUN --data DIR  # a run of yours, with its dataset
@@ -24,13 +26,13 @@ come from FK of random joint positions inside the limits.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import torch
 
 from robot_embed.evaluation.ik_samples import score_samples
-from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds
+from robot_embed.evaluation.ik_seeds import HARD_ITERATIONS, STARTS, compare_seeds, hard_targets
+from robot_embed.io import atomic_write_json
 from robot_embed.pretrained import default_run
 from robot_embed.reproduce_spatial import judged_robots
 from robot_embed.runs import DESCENT_STEPS, SOLVE_SETTINGS, load_run
@@ -93,8 +95,25 @@ def main() -> None:
         cells += f"  {r['random']['best_solved']:11.1%} {r['random']['best_seconds']:6.2f}"
         cells += "".join(f"  {r[s]['random_at_equal_time']:18.1%}" for s in STARTS[1:])
         print(f"{name:36s} {tree.n_joints:3d}{cells}", flush=True)
+    print(
+        f"\nwhere the time goes: targets random starts need > {HARD_ITERATIONS} LM iterations "
+        "for, the solver's loop against the median target, and on those targets the share "
+        "of single starts that converge"
+    )
+    print(
+        f"{'robot':36s} {'hard':>5s} {'loop its':>8s} {'median':>6s} {'model':>6s} {'random':>6s}"
+    )
+    results["hard"] = {}
+    for name, tree in robots:
+        h = results["hard"][name] = hard_targets(run, tree, args.targets, args.seed, settings)
+        print(
+            f"{name:36s} {h['hard']:5.0f} {h['loop_iterations']:8.0f} "
+            f"{h['median_iterations']:6.0f} {h['converge_from_model']:6.1%} "
+            f"{h['converge_from_random']:6.1%}",
+            flush=True,
+        )
     if args.json is not None:
-        args.json.write_text(json.dumps(results, indent=2))
+        atomic_write_json(args.json, results)
 
 
 if __name__ == "__main__":

@@ -11,6 +11,10 @@ Random starts also run with :data:`RESTART_LADDER` restarts, which buys success 
 each model start is compared with the best random success within its own wall time
 (``random_at_equal_time``), and random starts report their best success over the ladder
 and what it cost (``best_solved``, ``best_seconds``).
+
+Where the time goes (:func:`hard_targets`): the batched solver iterates until its last
+target ends, so a few targets that need restart after restart set the wall time. A seed
+wins only if it converges on those more often than a random start does; we count it.
 """
 
 from __future__ import annotations
@@ -21,9 +25,10 @@ from dataclasses import replace
 import torch
 
 from robot_embed.kinematics.ik_setup import IKSettings, IKTargets, random_joint_positions
+from robot_embed.kinematics.spatial_ik import solve_from
 from robot_embed.kinematics.table import TreeGroup
 from robot_embed.robots.tree import KinematicTree
-from robot_embed.runs import DESCENT_STEPS, LoadedRun
+from robot_embed.runs import DESCENT_STEPS, REFINE_SEED, LoadedRun
 from robot_embed.seeds import mixed_seed
 
 #: The starts compared: random poses, the IK decoder's answer, and that answer after the
@@ -33,6 +38,8 @@ STARTS = ("random", "decoder", "learned")
 _TARGET_STREAM = 0x1C
 #: Restarts of the random-start solver, from cheapest to most successful.
 RESTART_LADDER = (0, 2, 6, 12, 24, 48)
+#: A target is hard where random starts need more LM iterations than this (restarts included).
+HARD_ITERATIONS = 100
 
 
 def reachable_targets(tree: KinematicTree, count: int, seed: int) -> tuple[TreeGroup, IKTargets]:
@@ -76,6 +83,44 @@ def compare_seeds(
         entry = timed("model", steps, settings.restarts)
         within = [r["solved"] for r in ladder.values() if r["seconds"] <= entry["seconds"]]
         out[name] = {**entry, "random_at_equal_time": max(within, default=0.0)}
+    return out
+
+
+def hard_targets(
+    run: LoadedRun, tree: KinematicTree, count: int, seed: int, settings: IKSettings
+) -> dict[str, float]:
+    """The targets of :func:`compare_seeds` that random starts need more than
+    :data:`HARD_ITERATIONS` LM iterations for, the solver's iterations (its loop runs
+    until the last target ends) against the median target's, and on the hard targets the
+    share of single starts (no restarts) that reach the tolerance: from each of the model's
+    hypotheses (the pass alone) and from as many random poses."""
+    group, targets = reachable_targets(tree, count, seed)
+    result = run.solve([tree] * count, targets.position, targets.rotation, settings=settings)
+    hard = torch.nonzero(result.iterations > HARD_ITERATIONS).squeeze(-1)
+    out = {
+        "hard": float(hard.numel()),
+        "loop_iterations": float(result.iterations.max()),
+        "median_iterations": float(result.iterations.double().median()),
+    }
+    if not hard.numel():
+        return {**out, "converge_from_model": float("nan"), "converge_from_random": float("nan")}
+    k, rotation = run.hypotheses, targets.rotation[hard]
+    samples = run.sample_ik([tree] * hard.numel(), targets.position[hard], rotation, k, 0)
+    robot = torch.zeros(hard.numel() * k, dtype=torch.long)
+    generator = torch.Generator().manual_seed(REFINE_SEED)
+    repeated = IKTargets(
+        targets.position[hard].repeat_interleave(k, 0),
+        targets.end_effectors,
+        rotation.repeat_interleave(k, 0),
+    )
+    single = replace(settings, restarts=0)
+    for name, starts in (
+        ("model", samples[..., : tree.n_joints].reshape(-1, tree.n_joints)),
+        ("random", random_joint_positions(group, robot, generator)),
+    ):
+        _, position, angle, _ = solve_from(group, robot, repeated, starts, single)
+        reached = (position <= single.tolerance) & (angle <= single.angle_tolerance)
+        out[f"converge_from_{name}"] = float(reached.double().mean())
     return out
 
 
