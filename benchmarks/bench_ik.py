@@ -32,7 +32,7 @@ import torch
 
 from robot_embed.evaluation.ik_samples import score_samples
 from robot_embed.evaluation.ik_seeds import HARD_ITERATIONS, STARTS, compare_seeds, hard_targets
-from robot_embed.io import atomic_write_json
+from robot_embed.io import atomic_write_json, finite_json
 from robot_embed.pretrained import default_run
 from robot_embed.reproduce_spatial import judged_robots
 from robot_embed.runs import DESCENT_STEPS, SOLVE_SETTINGS, load_run
@@ -113,7 +113,7 @@ def main() -> None:
             flush=True,
         )
     if args.json is not None:
-        atomic_write_json(args.json, results)
+        atomic_write_json(args.json, finite_json(results))  # standard JSON: NaN as null
 
 
 if __name__ == "__main__":

@@ -157,10 +157,10 @@ def test_ik_refuses_bad_targets_in_one_line(spatial_runs, target, needle):
     assert_one_line_error(result, needle)
 
 
-def test_ik_with_a_planar_run_seeds_positions_and_refuses_orientations(runs_planar):
-    """One LoadedRun for every run: the paper's planar model seeds a position target of
-    any robot (the exact LM refines it); it predicts no orientation, so it refuses to seed
-    one; random starts need no model and solve it."""
+def test_ik_with_a_planar_run_seeds_positions_and_solves_orientations(runs_planar):
+    """One LoadedRun for every run: the paper's planar model seeds a target of any robot
+    from its position (it predicts no orientation) and the exact LM solves the whole pose;
+    random starts need no model and solve it too."""
     (target,) = _reachable(KUKA, 5)
     args = ["ik", KUKA, "--run", str(runs_planar), "--json", "--target"]
     seeded = [*args[:-1], "--init", "model", "--target"]
@@ -168,7 +168,7 @@ def test_ik_with_a_planar_run_seeds_positions_and_refuses_orientations(runs_plan
     assert result.returncode == 0, result.stderr
     assert json.loads(result.stdout)["residual_m"] <= 1e-6
     oriented = run(*seeded, *(f"{v:.12g}" for v in target[0]))
-    assert_one_line_error(oriented, "is a planar run")
+    assert oriented.returncode == 0 and json.loads(oriented.stdout)["solved"], oriented.stderr
     solved = run(*args, *(f"{v:.12g}" for v in target[0]))
     assert solved.returncode == 0 and json.loads(solved.stdout)["solved"]
 

@@ -30,8 +30,9 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 
 def atomic_write_json(path: Path, payload: Any) -> None:
-    """``payload`` as standard JSON (a value that is not finite is ``null``), atomically."""
-    text = json.dumps(finite_json(payload), indent=2, sort_keys=True, allow_nan=False) + "\n"
+    """``payload`` as JSON, atomically; a NaN stays NaN (Python's JSON reads it back), so
+    that the files a run resumes from and checks (checkpoint state, results) round-trip."""
+    text = json.dumps(payload, indent=2, sort_keys=True) + "\n"
     atomic_write_bytes(path, text.encode())
 
 

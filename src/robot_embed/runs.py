@@ -268,10 +268,11 @@ class LoadedRun:
         """(R, J) joint positions, zero-padded, in each robot's joint order, that put its
         EEs on the targets: ``position`` (R, K, 3) of every EE and optionally ``rotation``
         (R, K, 3, 3). A spatial run's IK decoder's answer is moved by ``descent_steps`` of
-        gradient descent through its own FK; a planar run (the paper's model) solves its
+        gradient descent through its own FK; a planar run (the paper's model) answers its
         primary EE's position (K = 1, z = 0), no orientation. ``refine`` seeds the exact
         native LM with the model's answer and refines it to ``settings`` (1e-6 m and rad by
-        default); see :meth:`solve` for the residuals."""
+        default) on every EE's target, orientations included (K = every EE, for any run);
+        see :meth:`solve` for the residuals."""
         return self.solve(
             robots, position, rotation, refine, settings, descent_steps, "model"
         ).joint_positions
@@ -324,11 +325,12 @@ class LoadedRun:
         descent_steps: int = DESCENT_STEPS,
     ) -> Tensor:
         """(R, k, J) joint positions, zero-padded, in each robot's joint order: the
-        model's ``k`` best-scored IK hypotheses for the targets of :meth:`inverse_kinematics`
-        from one batched pass, each then moved by ``descent_steps`` of gradient descent
-        through the model's own FK, all k in one batch, inside the limits (0: the pass
-        alone: angles in (-π, π], strokes as decoded, so a sample may lie outside the
-        limits). No exact kinematics. ``k`` is at most :attr:`hypotheses`."""
+        model's ``k`` best-scored IK hypotheses for targets of the EEs it predicts
+        (:meth:`ee_slots`; every EE for a spatial run) from one batched pass, each then
+        moved by ``descent_steps`` of gradient descent through the model's own FK, all k
+        in one batch, inside the limits (0: the pass alone: angles in (-π, π], strokes as
+        decoded, so a sample may lie outside the limits). No exact kinematics. ``k`` is at
+        most :attr:`hypotheses`."""
         if descent_steps < 0:
             raise InputError(f"descent_steps must be >= 0, got {descent_steps}")
         table, index = self._table(robots)
@@ -346,8 +348,9 @@ class LoadedRun:
         """Targets of ``ees`` EEs (default: those the model predicts) checked and shaped:
         (R, K, 3), (R, K, 3, 3) or None, double precision (kept for the exact refinement:
         a target rounded to float32 is out of reach to 1e-8 for a robot without spare DOF)."""
+        name = "EE targets" if ees is None else "EE targets (one per EE: the exact LM solves all)"
         count, ees = len(robots), ees or self.ee_slots(robots)
-        position = _rows("EE targets", position, count, 3 * ees, True, torch.float64)
+        position = _rows(name, position, count, 3 * ees, True, torch.float64)
         if rotation is not None:
             rotation = _rows("EE rotations", rotation, count, 9 * ees, True, torch.float64)
             rotation = rotation.view(count, ees, 3, 3)
@@ -381,7 +384,7 @@ def refine_ik(
         trees, robot = _unique([robots[i] for i in members])
         group = TreeGroup.from_trees(trees)
         rows = torch.as_tensor(members)
-        # Every EE of a spatial run; a planar run targets the primary EE only (K = 1).
+        # The targets given: every EE (a refinement), or the model's slots (its answer).
         k, j = min(group.end_effectors.numel(), position.shape[1]), group.n_joints
         targets = IKTargets(
             position[rows, :k].double(),

@@ -150,7 +150,8 @@ def study(
     probe_count: int,
 ) -> tuple[dict[str, float], TsneMap]:
     """Scores and the t-SNE map of a run's structure or pose embeddings: at most
-    ``tsne_points`` mapped; poses of ``probe_count`` robots (``which="pose"``)."""
+    ``tsne_points`` mapped; ``which="pose"``: ``probe_count`` training and as many test
+    poses."""
     if which == "structure":
         s = structure_set(run, data, table)
     else:

@@ -27,6 +27,7 @@ import torch
 from robot_embed.kinematics.ik_setup import IKSettings, IKTargets, random_joint_positions
 from robot_embed.kinematics.spatial_ik import solve_from
 from robot_embed.kinematics.table import TreeGroup
+from robot_embed.kinematics.targets import random_targets
 from robot_embed.robots.tree import KinematicTree
 from robot_embed.runs import DESCENT_STEPS, REFINE_SEED, LoadedRun
 from robot_embed.seeds import mixed_seed
@@ -44,13 +45,10 @@ HARD_ITERATIONS = 100
 
 def reachable_targets(tree: KinematicTree, count: int, seed: int) -> tuple[TreeGroup, IKTargets]:
     """Full-pose targets of every EE, from FK of random joint positions inside the limits
-    (a stream of ``seed`` apart from the solvers' candidates)."""
+    (:func:`random_targets`, on a stream of ``seed`` apart from the solvers' candidates)."""
     group = TreeGroup.from_trees([tree])
-    robot = torch.zeros(count, dtype=torch.long)
-    generator = torch.Generator().manual_seed(mixed_seed(seed, _TARGET_STREAM))
-    q = random_joint_positions(group, robot, generator)
-    frames = group.fk(robot, q)[group.end_effectors]
-    return group, IKTargets(frames.position, group.end_effectors, frames.rotation)
+    position, rotation = random_targets(tree, count, mixed_seed(seed, _TARGET_STREAM))
+    return group, IKTargets(position, group.end_effectors, rotation)
 
 
 def compare_seeds(

@@ -152,8 +152,10 @@ def write_random_targets(
 ) -> str:
     """`inspect --poses N --seed S --out FILE`: :func:`random_targets` written by
     :func:`write_targets`; what was written (nothing where neither is given)."""
-    if (poses is None) != (out_file is None):
-        raise InputError("--poses N and --out FILE go together: the targets file to write")
+    if (poses is None) != (out_file is None) or (poses is None and poses_seed):
+        raise InputError(
+            "--poses N, --out FILE (and --seed S) go together: the targets file to write"
+        )
     if out_file is None or poses is None:
         return ""
     write_targets(out_file, *random_targets(robot, poses, poses_seed))
