@@ -67,7 +67,8 @@ def test_presets_scale():
     # One preset type for both pipelines; the shipped run is the spatial one trained longer.
     assert {p.pipeline for p in PRESETS.values()} == {"paper", "spatial"}
     long, spatial = PRESETS["spatial-long"], PRESETS["spatial"]
-    assert long.ship and not spatial.ship and long.mtl_steps == 4 * spatial.mtl_steps
+    assert long.ship and not spatial.ship and long.mtl_steps == 6 * spatial.mtl_steps
+    assert long.robots_per_size == 2 * spatial.robots_per_size
     for preset in PRESETS.values():  # encoder sizes named as EncoderConfig names them
         for overrides in (preset.encoder, preset.large_encoder):
             assert EncoderConfig(**dict(overrides)).hidden_dim == dict(overrides)["hidden_dim"]

@@ -355,10 +355,10 @@ PRESETS: dict[str, Preset] = {
         ik_hypotheses=32,
     ),
 }
-# The shipped run: the spatial preset with its tree model trained 4x longer (about 45 min
-# more on 2 cores).
+# The shipped run: the spatial preset with twice the robots and its tree model trained 6x
+# longer (about 75 min in all on 2 cores).
 PRESETS["spatial-long"] = replace(
-    PRESETS["spatial"], name="spatial-long", mtl_steps=28_000, ship=True
+    PRESETS["spatial"], name="spatial-long", robots_per_size=120, mtl_steps=42_000, ship=True
 )
 
 
@@ -979,8 +979,8 @@ class ReproduceConfig:
         Spec(
             "toy: a one-minute check; quick: minutes on a laptop; paper: the paper's scale; "
             "spatial: arms, hands and legged robots judged on the real robots of pybullet_data "
-            "(spatial-toy: its two-minute check; spatial-long: its tree model trained 4x "
-            "longer, the run that ships in the package).",
+            "(spatial-toy: its two-minute check; spatial-long: 2x the robots, its tree model "
+            "trained 6x longer, the run that ships in the package).",
             choices=tuple(PRESETS),
         ),
     )
