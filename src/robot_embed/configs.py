@@ -828,10 +828,10 @@ class IKConfig:
         ),
     )
     restarts: int = spec_field(
-        24,
+        48,
         Spec(
             "Restarts of the exact LM for targets not yet solved (bench_ik: 6 solve 94.5 % "
-            "of the xArm6's full-pose targets, 24 solve 99.4 %).",
+            "of the xArm6's full-pose targets, 24 solve 99.6 %, 48 solve 99.9 %).",
             low=0,
             high=1000,
         ),

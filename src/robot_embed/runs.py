@@ -296,7 +296,7 @@ class LoadedRun:
         ``benchmarks/bench_ik.py`` finds model seeds no faster on every arm) skips the
         model: the exact solver from random starts alone (``refine`` must be on);
         ``None`` is the default when refining and the model's answer when not.
-        ``settings`` default to :data:`SOLVE_SETTINGS` (1e-6 m and rad, 24 restarts)."""
+        ``settings`` default to :data:`SOLVE_SETTINGS` (1e-6 m and rad, 48 restarts)."""
         if init is None:
             init = INIT if refine else "model"
         check_choice("IK init", init, IK_INITS)
