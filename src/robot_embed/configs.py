@@ -1053,6 +1053,7 @@ class IOConfig:
             "Write every EE's full pose at this many random joint positions inside the "
             "limits to --out, a targets file for `ik` and `design` [default: none].",
             low=1,
+            high=1_000_000,
         ),
     )
     poses_seed: int = spec_field(
