@@ -102,15 +102,11 @@ def hard_targets(
     }
     if not hard.numel():
         return {**out, "converge_from_model": float("nan"), "converge_from_random": float("nan")}
-    k, rotation = run.hypotheses, targets.rotation[hard]
-    samples = run.sample_ik([tree] * hard.numel(), targets.position[hard], rotation, k, 0)
+    k, chosen = run.hypotheses, targets.rows(hard)
+    samples = run.sample_ik([tree] * hard.numel(), chosen.position, chosen.rotation, k, 0)
     robot = torch.zeros(hard.numel() * k, dtype=torch.long)
     generator = torch.Generator().manual_seed(REFINE_SEED)
-    repeated = IKTargets(
-        targets.position[hard].repeat_interleave(k, 0),
-        targets.end_effectors,
-        rotation.repeat_interleave(k, 0),
-    )
+    repeated = targets.rows(hard.repeat_interleave(k))  # each target once per start
     single = replace(settings, restarts=0)
     for name, starts in (
         ("model", samples[..., : tree.n_joints].reshape(-1, tree.n_joints)),

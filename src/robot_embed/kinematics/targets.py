@@ -172,16 +172,16 @@ def robot_targets(
     if bool(target) == (targets is not None):
         raise InputError("pass one --target per end effector, or --targets FILE")
     links = ", ".join(printable(link) for link in robot.ee_links)
-    fewer = f"; or pick the end effectors ({links}) to solve for with --ee LINK"
+    pick = "to solve for with --ee LINK"
     rows = (
-        read_targets(targets, count, fewer=fewer)
+        read_targets(targets, count, fewer=f"; or pick the end effectors ({links}) {pick}")
         if targets
         else [[parse_target(t) for t in target]]
     )
     if any(len(row) != count for row in rows):
         raise InputError(
-            f"{count} end effector(s) ({links}) need {count} target(s), got {len(rows[0])}"
-            + fewer.replace(f" ({links})", "")
+            f"{count} end effector(s) ({links}) need {count} target(s), got {len(rows[0])}; "
+            f"or pick the end effectors {pick}"
         )
     return target_tensors(rows)
 
