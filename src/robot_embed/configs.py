@@ -44,6 +44,9 @@ FEATURES = {
 TARGETS = ("structure", "pose", "pose_raw")
 #: Feature sets: the paper's planar ones, or the spatial ones of any robot.
 FEATURE_SETS = ("paper", "spatial")
+#: The node features that a dataset of each layout trains: the paper's planar ones
+#: predict the primary EE in the plane; spatial ones every EE's pose.
+LAYOUT_FEATURES = {"planar": "paper", "spatial": "spatial"}
 TASKS = ("ed", "fb")
 STAGES = ("pretrain", "train")
 IK_LOSSES = ("angles", "ee", "both")
@@ -183,12 +186,6 @@ def parse_range(text: str) -> tuple[float, float]:
     except ValueError:
         raise InputError(f"expected LOW:HIGH, like 0.1:0.4 (got {text!r})") from None
     return low, high
-
-
-def _show_set(values: tuple[int, ...]) -> str:
-    if len(values) > 2 and values == tuple(range(values[0], values[-1] + 1)):
-        return f"{values[0]}-{values[-1]}"
-    return ",".join(str(v) for v in values)
 
 
 # ---------------------------------------------------------------------- presets

@@ -58,10 +58,11 @@ class LoadedRun:
 
     # ------------------------------------------------------------------ table-level
     @property
-    def spatial(self) -> bool:
-        """A multi-task run of spatial robots (every EE's position and orientation), not
-        the paper's planar setup (the primary EE in the plane)."""
-        return isinstance(self.model, MultiTaskModel) and not self.model.paper
+    def paper(self) -> bool:
+        """A multi-task run in the paper's setup (its model's option of that name: the
+        primary EE's position in the plane, answered in one shot), not the spatial one
+        (every EE's position and orientation)."""
+        return isinstance(self.model, MultiTaskModel) and self.model.paper
 
     @property
     def hypotheses(self) -> int:
@@ -128,7 +129,7 @@ class LoadedRun:
     def ee_slots(self, robots: Sequence[KinematicTree]) -> int:
         """How many EEs of these robots the model predicts: every one, or the primary EE
         alone for the paper's pooled FK head."""
-        return max(len(r.end_effectors) for r in robots) if self.spatial else 1
+        return 1 if self.paper else max(len(r.end_effectors) for r in robots)
 
     @torch.no_grad()
     def ee_poses_table(
@@ -173,7 +174,7 @@ class LoadedRun:
                 f"{'is' if self.hypotheses == 1 else 'es'} per target, asked for k={k}; "
                 "ask for 1 <= k <= that, or train a run with more --ik-hypotheses"
             )
-        if not self.spatial and rotation is not None:
+        if self.paper and rotation is not None:
             raise InputError(
                 f"{self.path} is a planar run: its IK solves the primary EE's position; "
                 "pass rotation=None, or use a spatial run"
@@ -190,7 +191,7 @@ class LoadedRun:
             if copies > 1:  # copy i of a target takes its hypothesis i
                 copy = torch.arange(q.shape[0])
                 q = q[copy, (copy + rows.start) % k, None]
-            if descent_steps and self.spatial:  # the paper's model answers in one shot
+            if descent_steps and not self.paper:  # the paper's model answers in one shot
                 q[:, 0] = _descend(fk, poses, q[:, 0], targets, descent_steps)
             out[rows] = q.cpu()
         return out.view(count, k, width)
@@ -308,7 +309,7 @@ class LoadedRun:
         seed = None
         if init == "model":
             slots = self.ee_slots(robots)
-            told = None if rotation is None or (refine and not self.spatial) else rotation
+            told = None if rotation is None or (refine and self.paper) else rotation
             seed = self.ik_table(
                 table, index, position[:, :slots], told, width, descent_steps, self.hypotheses
             )

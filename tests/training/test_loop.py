@@ -212,3 +212,19 @@ def test_fused_adam_matches_foreach_adam():
     for fused, foreach, before in zip(*runs, start, strict=True):
         assert (fused.detach() - before).abs().max() > 1e-3  # it moved
         torch.testing.assert_close(fused.detach(), foreach.detach())
+
+
+def test_features_of_the_other_layout_are_refused(tmp_path, tiny_dataset, spatial_dataset):
+    """A planar dataset trains the paper's features and a spatial one spatial features;
+    the other way round is one line naming the flag, before anything is written."""
+    from robot_embed.errors import InputError
+
+    spatial = EncoderConfig(features="spatial", max_nodes=16)
+    planar = _mtl(tiny_dataset, structure=spatial, pose=dataclasses.replace(spatial, target="pose"))
+    with pytest.raises(InputError, match="planar dataset: train it with --features paper"):
+        train(planar, tmp_path / "planar")
+    paper = EncoderConfig(max_nodes=16)
+    mixed = _mtl(spatial_dataset, structure=paper, pose=dataclasses.replace(paper, target="pose"))
+    with pytest.raises(InputError, match="spatial dataset: train it with --features spatial"):
+        train(mixed, tmp_path / "spatial")
+    assert not any(tmp_path.iterdir())

@@ -80,7 +80,7 @@ def kinematics_errors(
     table = table or StructureTable(data.trees)
     structure = data.pose_structure[index]
     true_p, true_r, valid = _truth(data, index)
-    slots = 1 if not run.spatial else true_p.shape[1]
+    slots = 1 if run.paper else true_p.shape[1]
     true_p, true_r, valid = true_p[:, :slots], true_r[:, :slots], valid[:, :slots]
     fk_p, fk_r = run.ee_poses_table(table, structure, data.joint_positions[index], slots)
     degrees = 180.0 / torch.pi
@@ -88,13 +88,13 @@ def kinematics_errors(
         "fk_position_mm": torch.linalg.vector_norm(fk_p.double() - true_p, dim=-1) * 1e3,
         "fk_rotation_deg": rotation_error(true_r, fk_r.double())[1] * degrees,
     }
-    rotation = true_r if run.spatial else None  # the paper's IK is given positions only
+    rotation = None if run.paper else true_r  # the paper's IK is given positions only
     decoded, values["ik_decoder_position_mm"], values["ik_decoder_rotation_deg"] = _ik_errors(
         run, table, structure, true_p, rotation, data.max_joints, 0
     )
     nan = torch.full_like(true_p[..., 0], torch.nan)
     values["ik_position_mm"], values["ik_rotation_deg"] = nan, nan.clone()
-    if run.spatial:
+    if not run.paper:
         subset = torch.randperm(index.numel(), generator=torch.Generator().manual_seed(0))
         subset = subset[:DESCENT_POSES].sort().values
         _, values["ik_position_mm"][subset], values["ik_rotation_deg"][subset] = _ik_errors(

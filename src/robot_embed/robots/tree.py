@@ -345,9 +345,6 @@ class KinematicTree:
         """Link names of the EEs, in pre-order."""
         return tuple(self.link_names[i] for i in self.end_effectors)
 
-    def joint_name(self, i: int) -> str:
-        return self.joint_names[i]
-
     # ---------------------------------------------------------------- comparisons
     _GEOMETRY = (
         "parents",

@@ -7,7 +7,7 @@ import json
 from dataclasses import fields
 from pathlib import Path
 
-from robot_embed.configs import RUN_FORMAT, EncoderConfig, RunConfig
+from robot_embed.configs import LAYOUT_FEATURES, RUN_FORMAT, EncoderConfig, RunConfig
 from robot_embed.data.schema import read_manifest
 from robot_embed.errors import InputError
 
@@ -38,9 +38,7 @@ def _encoder(target: str, data: Path, options: dict) -> EncoderConfig:
     """A new encoder of ``target`` for dataset ``data``: its features follow the dataset's
     layout unless ``options`` name them; its input width is the dataset's largest robot."""
     manifest = read_manifest(data)
-    features = options.get("features") or (
-        "spatial" if manifest["layout"] == "spatial" else "paper"
-    )
+    features = options.get("features") or LAYOUT_FEATURES[manifest["layout"]]
     picked = {f.name: options[f.name] for f in fields(EncoderConfig) if f.name in options}
     picked.update(target=target, features=features, max_nodes=int(manifest.get("max_nodes", 1)))
     return EncoderConfig(**picked)

@@ -22,7 +22,7 @@ from torch import Tensor, nn
 from tqdm import tqdm
 
 from robot_embed.batching.tree_batch import StructureTable, TreeBatch
-from robot_embed.configs import RunConfig
+from robot_embed.configs import LAYOUT_FEATURES, RunConfig
 from robot_embed.data.dataset import RobotDataset, load_dataset
 from robot_embed.data.schema import manifest_id
 from robot_embed.errors import InputError, check_same_settings
@@ -70,16 +70,14 @@ def check_features(config: RunConfig, data: RobotDataset) -> None:
     spatial ones every EE's pose, which only spatial datasets store."""
     if config.stage != "train" or config.structure is None:
         return
-    spatial = config.structure.features == "spatial"
-    if spatial and not data.spatial:
+    features = LAYOUT_FEATURES[data.layout]
+    if config.structure.features != features:
         raise InputError(
-            f"{data.path} is a planar dataset: train it with the paper's features "
-            "(drop --features spatial)"
+            f"{data.path} is a {data.layout} dataset: train it with --features {features}"
         )
-    if data.spatial and not spatial:
-        raise InputError(f"{data.path} holds spatial robots: train it with --features spatial")
     most = int(data.n_ee.max())
-    if spatial and config.structure.kind == "mlp" and most > config.max_end_effectors:
+    slotted = features != "paper" and config.structure.kind == "mlp"  # a slot per EE
+    if slotted and most > config.max_end_effectors:
         raise InputError(
             f"{data.path} has robots with {most} end effectors; the MLP baseline was given "
             f"{config.max_end_effectors} slots (--max-end-effectors)"
