@@ -30,11 +30,11 @@ import torch
 from common import peak_memory
 from robot_embed.configs import PRESETS, GenerateConfig
 from robot_embed.data import generate_dataset
-from robot_embed.data.poses import accept_poses
+from robot_embed.data.poses import accept_poses, generation_ik
 from robot_embed.kinematics import TreeGroup, wrap_angle
 from robot_embed.kinematics.collision import CollisionPairs
 from robot_embed.kinematics.ik import solve_ik
-from robot_embed.kinematics.ik_setup import IKSettings, planar_targets
+from robot_embed.kinematics.ik_setup import planar_targets
 from robot_embed.kinematics.planar_ik import sample_targets, workspace_radii
 from robot_embed.kinematics.pybullet_ik import solve_pybullet
 from robot_embed.robots import sample_reachers
@@ -60,7 +60,7 @@ def compare(n_joints: int, robots: int, targets_per_robot: int, seed: int) -> No
     r_min, r_max = workspace_radii(group, generator)
     robot = torch.arange(robots).repeat_interleave(targets_per_robot)
     targets = sample_targets(r_min[robot], r_max[robot], generator)
-    settings = IKSettings(tolerance=config.tolerance)
+    settings = generation_ik(config)
 
     def measure(name: str, solve: object) -> float:
         start = time.perf_counter()

@@ -30,12 +30,13 @@ from pathlib import Path
 
 import torch
 
+from robot_embed.configs import IKConfig
 from robot_embed.evaluation.ik_samples import score_samples
 from robot_embed.evaluation.ik_seeds import HARD_ITERATIONS, STARTS, compare_seeds, hard_targets
 from robot_embed.io import atomic_write_json, finite_json
 from robot_embed.pretrained import default_run
 from robot_embed.reproduce_spatial import judged_robots
-from robot_embed.runs import DESCENT_STEPS, SOLVE_SETTINGS, load_run
+from robot_embed.runs import DESCENT_STEPS, load_run
 
 
 def main() -> None:
@@ -52,7 +53,7 @@ def main() -> None:
     torch.set_num_threads(1)
     run = load_run(args.run or default_run(), "cpu")
     robots = judged_robots(args.data, {"arm": 5})
-    settings = SOLVE_SETTINGS
+    settings = IKConfig()
     results: dict[str, dict] = {"seeds": {}, "samples": {}}
     if run.hypotheses > 1:
         modes = {"one pass": 0, f"each moved by {DESCENT_STEPS} descent steps": DESCENT_STEPS}

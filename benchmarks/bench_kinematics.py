@@ -26,14 +26,17 @@ import pytorch_kinematics as pk
 import torch
 
 from common import best_of
+from robot_embed.configs import IKConfig
+from robot_embed.data.poses import GENERATION_RESTARTS
 from robot_embed.kinematics import RobotTable, TreeGroup, flat_forward_kinematics
 from robot_embed.kinematics.ik import solve_ik
-from robot_embed.kinematics.ik_setup import IKSettings, IKTargets, random_joint_positions, residuals
+from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions, residuals
 from robot_embed.kinematics.pybullet_ik import pybullet_client, pybullet_robot, solve_pybullet
 from robot_embed.kinematics.table import tree_groups
 from robot_embed.robots import KinematicTree, read_urdf, sample_family, to_urdf
 
-SETTINGS = IKSettings()
+#: The exact IK's settings in every row: 6 restarts, as dataset generation uses.
+SETTINGS = IKConfig(restarts=GENERATION_RESTARTS)
 
 
 def judged(

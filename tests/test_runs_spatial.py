@@ -6,10 +6,11 @@ import torch
 
 from robot_embed import load_run
 from robot_embed.batching.tree_batch import StructureTable
+from robot_embed.configs import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.evaluation.ik_samples import _repeat
 from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds, reachable_targets
-from robot_embed.kinematics.ik_setup import IKSettings, random_joint_positions, residuals
+from robot_embed.kinematics.ik_setup import random_joint_positions, residuals
 from robot_embed.kinematics.table import forward_kinematics
 from robot_embed.pretrained import default_run
 from robot_embed.robots import read_urdf
@@ -127,7 +128,7 @@ def test_seeding_targets_are_not_among_the_solvers_random_candidates():
 
 def test_seeding_comparison_uses_the_same_targets_and_solver(tree_run):
     robot = read_urdf(PANDA)
-    result = compare_seeds(tree_run, robot, 32, 0, IKSettings())
+    result = compare_seeds(tree_run, robot, 32, 0, IKConfig())
     for start in STARTS:
         entry = result[start]
         assert 0.0 <= entry["solved"] <= 1.0 and entry["mean_iterations"] > 0
@@ -190,7 +191,7 @@ def test_every_start_is_refined_to_a_micrometre(mixture_run, init):
     robot = read_urdf(KUKA)
     _, targets = reachable_targets(robot, 16, seed=4)
     result = mixture_run.solve([robot] * 16, targets.position, targets.rotation, init=init)
-    assert bool(result.solved(IKSettings()).all())
+    assert bool(result.solved(IKConfig()).all())
 
 
 def test_random_starts_have_no_unrefined_answer(mixture_run):

@@ -162,17 +162,16 @@ def ik_command(
     """Solve IK for a robot's URDF: the exact LM solver, from random starts or seeded by
     the learned IK (--init model), refines every answer to 1e-6 m (and 1e-6 rad where an
     orientation is given)."""
-    from robot_embed.kinematics.ik_setup import IKSettings
+
     from robot_embed.kinematics.targets import robot_targets, solution_line, solution_records
     from robot_embed.pretrained import load_shipped
 
     config = IKConfig(**values)
     robot = _read_robot(urdf, ee)
     position, rotation = robot_targets(robot, target, targets)
-    settings = IKSettings(restarts=config.restarts)
     robots = [robot] * len(position)
     result = load_shipped(run).solve(
-        robots, position, rotation, True, settings, config.descent_steps, config.init
+        robots, position, rotation, True, config, config.descent_steps, config.init
     )
     for record in solution_records(robot, result):
         click.echo(json_line(record) if json else solution_line(record))

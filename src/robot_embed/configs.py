@@ -812,8 +812,25 @@ MAX_DESIGN_DOF = 12
 
 @dataclass(frozen=True)
 class IKConfig:
-    """How IK of a robot is solved (`robot-embed ik`, `LoadedRun.solve`): where the exact
-    refinement starts and how often it restarts."""
+    """How IK is solved: the exact solvers' settings (every backend; ``tolerance`` bounds
+    |FK(q) - target| in metres and ``angle_tolerance`` the rotation error in radians where
+    an orientation is asked, and the native solvers iterate well past them; ``restarts``
+    fresh random starts for the targets still unsolved), and for `robot-embed ik` and
+    `LoadedRun.solve` where the exact refinement starts. Bulk work sets its own restarts:
+    dataset generation (a target left unsolved is dropped) and design search."""
+
+    tolerance: float = spec_field(
+        1e-6, Spec("Position tolerance of a solved target, metres.", low=0, low_open=True)
+    )
+    angle_tolerance: float = spec_field(
+        1e-6, Spec("Rotation tolerance of a solved target, radians.", low=0, low_open=True)
+    )
+    max_iterations: int = spec_field(
+        40, Spec("LM iterations of one start before it counts as stalled.", low=1)
+    )
+    initial_damping: float = spec_field(
+        1e-3, Spec("LM damping of a fresh start.", low=0, low_open=True)
+    )
 
     init: str = spec_field(
         "random",

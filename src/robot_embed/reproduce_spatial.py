@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robot_embed.configs import EncoderConfig, GenerateConfig, Preset, RunConfig
+from robot_embed.configs import EncoderConfig, GenerateConfig, IKConfig, Preset, RunConfig
 from robot_embed.data.dataset import load_dataset, read_manifest
 from robot_embed.data.generate import generate_dataset
 from robot_embed.errors import InputError
@@ -33,7 +33,6 @@ from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds
 from robot_embed.evaluation.metrics import evaluate_run
 from robot_embed.evaluation.report import Block
 from robot_embed.io import atomic_write_json
-from robot_embed.kinematics.ik_setup import IKSettings
 from robot_embed.pretrained import PRETRAINED, REFERENCES, References
 from robot_embed.robots import KinematicTree, read_urdf
 from robot_embed.robots.real import (
@@ -43,7 +42,7 @@ from robot_embed.robots.real import (
     real_robot_files,
     robot_label,
 )
-from robot_embed.runs import DESCENT_STEPS, SOLVE_SETTINGS, load_run
+from robot_embed.runs import DESCENT_STEPS, load_run
 from robot_embed.training.loop import train
 
 #: The runs of :func:`plan`, in the order they are trained.
@@ -164,7 +163,7 @@ def judged_robots(
 def _seeding(out: Path, runs: Path, data_dir: Path, preset: Preset, seed: int) -> dict:
     run = load_run(runs / "train-tree", "cpu")
     results = {
-        name: compare_seeds(run, tree, preset.ik_targets, seed, SOLVE_SETTINGS)
+        name: compare_seeds(run, tree, preset.ik_targets, seed, IKConfig())
         for name, tree in judged_robots(data_dir, {"arm": 8})
     }
     atomic_write_json(out / "ik_seeds.json", results)
@@ -175,7 +174,7 @@ def _sampling(out: Path, runs: Path, data_dir: Path, preset: Preset, seed: int) 
     """IKFlow's scores of the tree run's IK samples (all its hypotheses) per robot."""
     run = load_run(runs / "train-tree", "cpu")
     results = {
-        name: score_samples(run, tree, SAMPLED_TARGETS, seed, run.hypotheses, IKSettings())
+        name: score_samples(run, tree, SAMPLED_TARGETS, seed, run.hypotheses, IKConfig())
         for name, tree in judged_robots(data_dir, {"arm": 5, "hand": 2, "legged": 2})
     }
     atomic_write_json(out / "ik_samples.json", results)

@@ -14,7 +14,7 @@ from robot_embed.configs import IK_INITS, IKConfig, check_choice
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import Frames
 from robot_embed.kinematics.ik import solve_ik
-from robot_embed.kinematics.ik_setup import IKResult, IKSettings, IKTargets, residuals
+from robot_embed.kinematics.ik_setup import IKResult, IKTargets, residuals
 from robot_embed.kinematics.table import TreeGroup, group_trees
 from robot_embed.models.heads import EETargets, columns6
 from robot_embed.models.multitask import MultiTaskModel
@@ -31,7 +31,6 @@ CHUNK = 8192
 DESCENT_STEPS = IKConfig().descent_steps
 #: How :meth:`LoadedRun.solve` starts the exact refinement by default, and its restarts.
 INIT = IKConfig().init
-SOLVE_SETTINGS = IKSettings(restarts=IKConfig().restarts)
 _DESCENT_LR = 0.1
 #: Weight of the rotation (first two columns) beside the position in metres.
 _DESCENT_ROTATION_WEIGHT = 0.3
@@ -263,7 +262,7 @@ class LoadedRun:
         position: Tensor,
         rotation: Tensor | None = None,
         refine: bool = False,
-        settings: IKSettings | None = None,
+        settings: IKConfig | None = None,
         descent_steps: int = DESCENT_STEPS,
     ) -> Tensor:
         """(R, J) joint positions, zero-padded, in each robot's joint order, that put its
@@ -284,7 +283,7 @@ class LoadedRun:
         position: Tensor,
         rotation: Tensor | None = None,
         refine: bool = True,
-        settings: IKSettings | None = None,
+        settings: IKConfig | None = None,
         descent_steps: int = DESCENT_STEPS,
         init: str | None = None,
     ) -> IKResult:
@@ -297,7 +296,7 @@ class LoadedRun:
         ``benchmarks/bench_ik.py`` finds model seeds no faster on every arm) skips the
         model: the exact solver from random starts alone (``refine`` must be on);
         ``None`` is the default when refining and the model's answer when not.
-        ``settings`` default to :data:`SOLVE_SETTINGS` (1e-6 m and rad, 48 restarts)."""
+        ``settings`` default to :class:`IKConfig`'s (1e-6 m and rad, 48 restarts)."""
         if init is None:
             init = INIT if refine else "model"
         check_choice("IK init", init, IK_INITS)
@@ -315,7 +314,7 @@ class LoadedRun:
             )
         elif not refine:
             raise InputError("init='random' has no answer to give unrefined: pass refine=True")
-        return refine_ik(robots, seed, position, rotation, refine, settings or SOLVE_SETTINGS)
+        return refine_ik(robots, seed, position, rotation, refine, settings or IKConfig())
 
     def sample_ik(
         self,
@@ -364,7 +363,7 @@ def refine_ik(
     position: Tensor,
     rotation: Tensor | None,
     refine: bool,
-    settings: IKSettings,
+    settings: IKConfig,
 ) -> IKResult:
     """Exact residuals of joint positions ``seed`` (R, J), and with ``refine`` the native
     LM's refinement from them (one batch per topology; random restarts where a seed stalls).

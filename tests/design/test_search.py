@@ -5,14 +5,13 @@ import numpy as np
 import pytest
 import torch
 
-from robot_embed.configs import DESIGN_METHODS, DesignConfig
+from robot_embed.configs import DESIGN_METHODS, DesignConfig, IKConfig
 from robot_embed.design import METHODS, Task, search
 from robot_embed.design.gradient import PATIENCE, SHRINK_PENALTY, arm_poses, descend
 from robot_embed.design.report import pareto_front, write_outputs
 from robot_embed.design.scoring import Evaluated, solve_designs
 from robot_embed.design.space import Design, decode, prismatic, sample, size
 from robot_embed.kinematics import forward_kinematics
-from robot_embed.kinematics.ik_setup import IKSettings
 
 CONFIG = DesignConfig(dof=(3,), budget=32, population=8, ik_restarts=1)
 
@@ -36,7 +35,7 @@ def test_every_method_of_the_config_has_an_implementation():
 
 
 def test_a_design_reaches_its_own_workspace_and_a_tiny_one_does_not(known):
-    settings = IKSettings(tolerance=1e-3, angle_tolerance=np.radians(1), restarts=2)
+    settings = IKConfig(tolerance=1e-3, angle_tolerance=np.radians(1), restarts=2)
     task = _reachable(CONFIG, known, 12, rotation=True)
     tiny = Design(3, known.parameters * 0.01)
     generator = torch.Generator().manual_seed(0)

@@ -2,10 +2,11 @@
 
 import math
 
+from robot_embed.configs import IKConfig
 from robot_embed.evaluation import ik_seeds
 from robot_embed.robots import read_urdf
 from robot_embed.robots.real import pybullet_data_path
-from robot_embed.runs import SOLVE_SETTINGS, load_run
+from robot_embed.runs import load_run
 
 
 def test_hard_targets_counts_the_slow_ones_and_single_start_success(spatial_runs, monkeypatch):
@@ -13,11 +14,11 @@ def test_hard_targets_counts_the_slow_ones_and_single_start_success(spatial_runs
         load_run(spatial_runs / "mixture"),
         read_urdf(pybullet_data_path() / "kuka_iiwa/model.urdf"),
     )
-    none = ik_seeds.hard_targets(run, kuka, 6, 0, SOLVE_SETTINGS)
+    none = ik_seeds.hard_targets(run, kuka, 6, 0, IKConfig())
     assert none["hard"] == 0 and math.isnan(none["converge_from_model"])
     assert none["loop_iterations"] >= none["median_iterations"] > 0
     monkeypatch.setattr(ik_seeds, "HARD_ITERATIONS", 0)  # every target is hard
-    every = ik_seeds.hard_targets(run, kuka, 6, 0, SOLVE_SETTINGS)
+    every = ik_seeds.hard_targets(run, kuka, 6, 0, IKConfig())
     assert every["hard"] == 6
     # 24 single random starts on reachable KUKA poses: some converge, not all
     assert 0 < every["converge_from_random"] < 1

@@ -4,14 +4,10 @@ import numpy as np
 import pytest
 import torch
 
+from robot_embed.configs import IKConfig
 from robot_embed.kinematics import TreeGroup
 from robot_embed.kinematics.ik import solve_ik
-from robot_embed.kinematics.ik_setup import (
-    IKSettings,
-    IKTargets,
-    random_joint_positions,
-    rotation_error,
-)
+from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions, rotation_error
 from robot_embed.kinematics.planar_ik import levenberg_marquardt, sample_targets, workspace_radii
 from robot_embed.kinematics.spatial_ik import cholesky_solve
 from robot_embed.kinematics.table import tree_groups
@@ -56,7 +52,7 @@ def test_unequal_two_link_arm_converges_with_adaptive_damping():
     robot = torch.zeros(200, dtype=torch.long)
     q0 = torch.zeros(200, 3, dtype=torch.float64)
     q0[:, 1] = 2.5  # folded start
-    _, err = levenberg_marquardt(group, robot, targets, q0, IKSettings(restarts=0))
+    _, err = levenberg_marquardt(group, robot, targets, q0, IKConfig(restarts=0))
     assert err.max() <= 1e-6
 
 
@@ -77,7 +73,7 @@ def test_spatial_ik_on_kuka_respects_limits(orientation):
     group = TreeGroup.from_trees([tree])
     robot = torch.zeros(256, dtype=torch.long)
     targets = _reachable(group, robot, orientation)
-    settings = IKSettings()
+    settings = IKConfig()
     result = solve_ik(group, robot, targets, torch.Generator().manual_seed(1), settings)
     assert result.solved(settings).double().mean() >= 0.99
     q = result.joint_positions
@@ -98,7 +94,7 @@ def test_several_robots_and_end_effectors_in_one_batch():
         for members, group in tree_groups(trees):
             robot = torch.arange(len(members)).repeat_interleave(32)
             targets = _reachable(group, robot, orientation=False)
-            settings = IKSettings(restarts=10)
+            settings = IKConfig(restarts=10)
             result = solve_ik(group, robot, targets, torch.Generator().manual_seed(2), settings)
             assert result.solved(settings).double().mean() >= 0.95
 
@@ -108,7 +104,7 @@ def test_mimic_joints_follow_their_source():
     group = TreeGroup.from_trees([panda])
     robot = torch.zeros(64, dtype=torch.long)
     targets = _reachable(group, robot, orientation=False)
-    settings = IKSettings(restarts=10)
+    settings = IKConfig(restarts=10)
     result = solve_ik(group, robot, targets, torch.Generator().manual_seed(3), settings)
     assert result.solved(settings).double().mean() >= 0.9
 
@@ -123,7 +119,7 @@ def test_learned_seeds_are_refined_and_an_exact_seed_takes_no_step():
     exact = solve_ik(group, robot, targets, torch.Generator(), seed=truth)
     assert torch.all(exact.iterations == 0) and torch.equal(exact.joint_positions, truth)
     near = solve_ik(group, robot, targets, torch.Generator(), seed=truth + 0.05)
-    assert near.solved(IKSettings()).all() and near.iterations.double().mean() < 10
+    assert near.solved(IKConfig()).all() and near.iterations.double().mean() < 10
     with pytest.raises(ValueError, match="seeds of shape"):
         solve_ik(group, robot, targets, torch.Generator(), seed=truth[:, :3])
     # Several seeds per target: the exact one wins wherever it is among them.
@@ -169,7 +165,7 @@ def test_unknown_backend_and_bad_targets():
     with pytest.raises(ValueError, match="finite IK targets"):
         IKTargets(torch.full((1, 1, 3), math.nan), torch.tensor([2]))
     with pytest.raises(ValueError, match="tolerance > 0"):
-        IKSettings(tolerance=math.nan)
+        IKConfig(tolerance=math.nan)
 
 
 def test_workspace_radii_of_two_link_arm():

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import torch
 
+from robot_embed.configs import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics import (
     RobotTable,
@@ -10,7 +11,7 @@ from robot_embed.kinematics import (
     forward_kinematics,
     tree_groups,
 )
-from robot_embed.kinematics.ik_setup import IKSettings, IKTargets
+from robot_embed.kinematics.ik_setup import IKTargets
 from robot_embed.kinematics.spatial_ik import SpatialSolver
 from robot_embed.robots import read_urdf, sample_family, sample_reachers
 from tests.conftest import pybullet_data_path
@@ -95,5 +96,5 @@ def test_every_layout_maps_joints_to_nodes_alike():
     assert torch.equal(flat.node_positions(q).view(4, -1), dense)
     ee = group.end_effectors[:1]
     targets = IKTargets(torch.zeros(4, 1, 3, dtype=torch.float64), ee)
-    solver = SpatialSolver(group, targets, IKSettings())
+    solver = SpatialSolver(group, targets, IKConfig())
     assert torch.equal(solver.node_positions(solver.samples(robot, targets), q.T).T, dense)

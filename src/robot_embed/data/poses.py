@@ -22,12 +22,12 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from robot_embed.configs import GenerateConfig
+from robot_embed.configs import GenerateConfig, IKConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics.collision import CollisionPairs, self_collides
 from robot_embed.kinematics.fk import matrix_to_quaternion
 from robot_embed.kinematics.ik import solve_ik
-from robot_embed.kinematics.ik_setup import IKSettings, IKTargets, random_joint_positions
+from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions
 from robot_embed.kinematics.planar_ik import sample_targets, workspace_radii
 from robot_embed.kinematics.table import TreeGroup, tree_groups
 
@@ -50,6 +50,16 @@ class Poses:
     joint_positions: np.ndarray
     ee_position: np.ndarray
     ee_quaternion: np.ndarray | None
+
+
+#: Restarts of the exact LM while generating data: a target it leaves unsolved is dropped
+#: and another drawn, so a few are enough (a dataset's bytes depend on this number).
+GENERATION_RESTARTS = 6
+
+
+def generation_ik(config: GenerateConfig) -> IKConfig:
+    """The exact IK settings that dataset generation solves its targets with."""
+    return IKConfig(tolerance=config.tolerance, restarts=GENERATION_RESTARTS)
 
 
 def accept_poses(
@@ -158,7 +168,7 @@ def _draw(
     their targets (``None`` in joint-space sampling)."""
     if config.poses == "joint":
         return random_joint_positions(group, robot, generator), None
-    settings = IKSettings(tolerance=config.tolerance)
+    settings = generation_ik(config)
     if radii is not None:  # the planar pipeline: the annulus of the primary EE
         targets = sample_targets(radii[0][robot], radii[1][robot], generator)
         return solve_ik(

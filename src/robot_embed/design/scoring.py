@@ -11,11 +11,11 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from robot_embed.configs import DesignConfig
+from robot_embed.configs import DesignConfig, IKConfig
 from robot_embed.design.space import Design, decode, size
 from robot_embed.errors import InputError
 from robot_embed.kinematics.ik import solve_ik
-from robot_embed.kinematics.ik_setup import IKSettings, IKTargets, require_finite
+from robot_embed.kinematics.ik_setup import IKTargets, require_finite
 from robot_embed.kinematics.table import tree_groups
 from robot_embed.robots.tree import KinematicTree
 
@@ -64,9 +64,9 @@ class BudgetSpent(Exception):
     """The scorer refused a batch: the budget of exact evaluations is used up."""
 
 
-def ik_settings(config: DesignConfig) -> IKSettings:
+def ik_settings(config: DesignConfig) -> IKConfig:
     """The exact IK's settings for a search: its tolerance is what "reached" means."""
-    return IKSettings(
+    return IKConfig(
         tolerance=config.tolerance_mm * 1e-3,
         angle_tolerance=math.radians(config.tolerance_deg),
         restarts=config.ik_restarts,
@@ -120,7 +120,7 @@ def solve_designs(
     task: Task,
     config: DesignConfig,
     designs: list[Design],
-    settings: IKSettings,
+    settings: IKConfig,
     generator: torch.Generator,
     seeds: Tensor | None = None,
 ) -> tuple[list[KinematicTree], Tensor, Tensor]:

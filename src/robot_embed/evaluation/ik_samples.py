@@ -21,14 +21,10 @@ from dataclasses import replace
 import torch
 from torch import Tensor
 
+from robot_embed.configs import IKConfig
 from robot_embed.evaluation.ik_seeds import reachable_targets
 from robot_embed.kinematics.fk import wrap_angle
-from robot_embed.kinematics.ik_setup import (
-    IKSettings,
-    IKTargets,
-    random_joint_positions,
-    residuals,
-)
+from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions, residuals
 from robot_embed.kinematics.spatial_ik import solve_from
 from robot_embed.kinematics.table import TreeGroup
 from robot_embed.robots.tree import KinematicTree
@@ -48,7 +44,7 @@ def score_samples(
     count: int,
     seed: int,
     k: int,
-    settings: IKSettings,
+    settings: IKConfig,
     descent_steps: int = DESCENT_STEPS,
 ) -> dict[str, float]:
     """Medians over ``count`` targets of ``tree``: per-sample and best-of-``k`` errors,
@@ -93,7 +89,7 @@ def _repeat(targets: IKTargets, k: int) -> IKTargets:
 
 
 def _distinct(
-    group: TreeGroup, targets: IKTargets, starts: Tensor, k: int, settings: IKSettings
+    group: TreeGroup, targets: IKTargets, starts: Tensor, k: int, settings: IKConfig
 ) -> float:
     """Median over targets of the distinct exact solutions that LM reaches from ``k``
     starts per target (``starts``: (count * k, J), target-major)."""

@@ -24,7 +24,8 @@ from dataclasses import replace
 
 import torch
 
-from robot_embed.kinematics.ik_setup import IKSettings, IKTargets, random_joint_positions
+from robot_embed.configs import IKConfig
+from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions
 from robot_embed.kinematics.spatial_ik import solve_from
 from robot_embed.kinematics.table import TreeGroup
 from robot_embed.kinematics.targets import random_targets
@@ -52,7 +53,7 @@ def reachable_targets(tree: KinematicTree, count: int, seed: int) -> tuple[TreeG
 
 
 def compare_seeds(
-    run: LoadedRun, tree: KinematicTree, count: int, seed: int, settings: IKSettings
+    run: LoadedRun, tree: KinematicTree, count: int, seed: int, settings: IKConfig
 ) -> dict[str, dict[str, float]]:
     """{"random": ..., "decoder": ..., "learned": ...}: solved share, mean LM iterations
     and seconds for ``count`` full-pose targets of ``tree``, from random starts, from the
@@ -85,7 +86,7 @@ def compare_seeds(
 
 
 def hard_targets(
-    run: LoadedRun, tree: KinematicTree, count: int, seed: int, settings: IKSettings
+    run: LoadedRun, tree: KinematicTree, count: int, seed: int, settings: IKConfig
 ) -> dict[str, float]:
     """The targets of :func:`compare_seeds` that random starts need more than
     :data:`HARD_ITERATIONS` LM iterations for, the solver's iterations (its loop runs
@@ -118,7 +119,7 @@ def hard_targets(
     return out
 
 
-def _summary(result: object, settings: IKSettings, seconds: float) -> dict[str, float]:
+def _summary(result: object, settings: IKConfig, seconds: float) -> dict[str, float]:
     solved = result.solved(settings)  # type: ignore[attr-defined]
     iterations = result.iterations.double()  # type: ignore[attr-defined]
     return {

@@ -1,8 +1,9 @@
 """Batched forward and inverse kinematics, workspaces and self-collision."""
 
+from robot_embed.configs import IKConfig
 from robot_embed.kinematics.fk import Frames, wrap_angle
 from robot_embed.kinematics.ik import solve_ik
-from robot_embed.kinematics.ik_setup import IKSettings, IKTargets
+from robot_embed.kinematics.ik_setup import IKTargets
 from robot_embed.kinematics.table import (
     FlatTrees,
     RobotTable,
@@ -15,7 +16,7 @@ from robot_embed.kinematics.table import (
 __all__ = [
     "FlatTrees",
     "Frames",
-    "IKSettings",
+    "IKConfig",
     "IKTargets",
     "RobotTable",
     "TreeGroup",

@@ -18,16 +18,10 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from robot_embed.configs import IK_BACKENDS, check_choice
+from robot_embed.configs import IK_BACKENDS, IKConfig, check_choice
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import wrap_angle
-from robot_embed.kinematics.ik_setup import (
-    IKResult,
-    IKSettings,
-    IKTargets,
-    planar_targets,
-    residuals,
-)
+from robot_embed.kinematics.ik_setup import IKResult, IKTargets, planar_targets, residuals
 from robot_embed.kinematics.planar_ik import solve_planar
 from robot_embed.kinematics.spatial_ik import solve_spatial
 from robot_embed.kinematics.table import TreeGroup
@@ -40,7 +34,7 @@ def solve_ik(
     robot: Tensor,
     targets: Tensor | IKTargets,
     generator: torch.Generator,
-    settings: IKSettings | None = None,
+    settings: IKConfig | None = None,
     backend: str = "native",
     seed: Tensor | None = None,
 ) -> IKResult:
@@ -54,7 +48,7 @@ def solve_ik(
             restart.
         returns :class:`IKResult`: joint positions (B, J), residuals (B,).
     """
-    settings = settings or IKSettings()
+    settings = settings or IKConfig()
     check_choice("IK backend", backend, BACKENDS)
     count, width = robot.shape[0], group.n_joints
     if seed is not None and (

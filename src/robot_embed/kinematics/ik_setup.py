@@ -1,42 +1,19 @@
-"""What every IK solver shares: settings, targets, results, random starts, rotation errors."""
+"""What every IK solver shares: targets, results, random starts, rotation errors (their
+settings: :class:`robot_embed.configs.IKConfig`)."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
+from robot_embed.configs import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics.table import TreeGroup
 
 #: Where a prismatic joint has no limits, random starts and poses lie within ± this (m).
 UNBOUNDED_STROKE = 1.0
-
-
-@dataclass(frozen=True)
-class IKSettings:
-    """Solver settings shared by every backend.
-
-    ``tolerance`` bounds |FK(q) − target| in metres and ``angle_tolerance`` the rotation
-    error in radians (where orientation is asked); the native solvers iterate well past
-    them. ``restarts`` fresh random starts are tried for the samples still unsolved.
-    """
-
-    tolerance: float = 1e-6
-    angle_tolerance: float = 1e-6
-    max_iterations: int = 40
-    restarts: int = 6
-    initial_damping: float = 1e-3
-
-    def __post_init__(self) -> None:
-        for name in ("tolerance", "angle_tolerance", "initial_damping"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise InputError(f"expected an IK {name.replace('_', ' ')} > 0 (got {value})")
-        if self.max_iterations < 1 or self.restarts < 0:
-            raise InputError("expected max_iterations >= 1 and restarts >= 0")
 
 
 def require_finite(position: Tensor, rotation: Tensor | None, what: str) -> None:
@@ -93,7 +70,7 @@ class IKResult:
     angle_residual: Tensor
     iterations: Tensor
 
-    def solved(self, settings: IKSettings) -> Tensor:
+    def solved(self, settings: IKConfig) -> Tensor:
         return (self.residual <= settings.tolerance) & (
             self.angle_residual <= settings.angle_tolerance
         )

@@ -17,8 +17,9 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from robot_embed.configs import IKConfig
 from robot_embed.kinematics.fk import planar_frames, wrap_angle
-from robot_embed.kinematics.ik_setup import IKSettings, random_node_angles
+from robot_embed.kinematics.ik_setup import random_node_angles
 from robot_embed.kinematics.table import TreeGroup
 
 _MAX_DAMPING = 1e4
@@ -78,7 +79,7 @@ def levenberg_marquardt(
     robot: Tensor,
     targets: Tensor,
     q: Tensor,
-    settings: IKSettings,
+    settings: IKConfig,
 ) -> tuple[Tensor, Tensor]:
     """Refine node angles ``q`` (B, N) towards ``targets`` (B, 2).
 
@@ -164,7 +165,7 @@ def solve_planar(
     robot: Tensor,
     targets: Tensor,
     generator: torch.Generator,
-    settings: IKSettings,
+    settings: IKConfig,
 ) -> Tensor:
     q, err = levenberg_marquardt(
         group, robot, targets, initial_guess(group, robot, targets, generator), settings
@@ -192,7 +193,7 @@ def workspace_radii(
     """
     count = len(group.trees)
     robot = torch.arange(count).repeat_interleave(starts)
-    settings = IKSettings(max_iterations=60, restarts=0)
+    settings = IKConfig(max_iterations=60, restarts=0)
     radii = []
     for far in (0.0, 1e3):
         targets = torch.zeros(robot.shape[0], 2, dtype=group.link_lengths.dtype)

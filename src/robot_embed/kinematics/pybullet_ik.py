@@ -29,14 +29,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from robot_embed.configs import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import wrap_angle
-from robot_embed.kinematics.ik_setup import (
-    IKSettings,
-    IKTargets,
-    random_joint_positions,
-    residuals,
-)
+from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions, residuals
 from robot_embed.kinematics.table import TreeGroup
 from robot_embed.robots.tree import KinematicTree
 from robot_embed.robots.urdf import to_urdf
@@ -83,7 +79,7 @@ def solve_pybullet(
     robot: Tensor,
     targets: IKTargets,
     generator: torch.Generator,
-    settings: IKSettings,
+    settings: IKConfig,
     max_iterations: int = MAX_ITERATIONS,
     residual_threshold: float = 1e-12,
 ) -> Tensor:

@@ -23,9 +23,9 @@ from dataclasses import dataclass, fields, replace
 import torch
 from torch import Tensor
 
+from robot_embed.configs import IKConfig
 from robot_embed.kinematics.fk import JointConstants, joints_to_nodes, wrap_angle
 from robot_embed.kinematics.ik_setup import (
-    IKSettings,
     IKTargets,
     norm0,
     random_joint_positions,
@@ -154,7 +154,7 @@ class _State:
 class SpatialSolver:
     """LM for the targets of one :class:`IKTargets` on one :class:`TreeGroup`."""
 
-    def __init__(self, group: TreeGroup, targets: IKTargets, settings: IKSettings) -> None:
+    def __init__(self, group: TreeGroup, targets: IKTargets, settings: IKConfig) -> None:
         self.group, self.settings = group, settings
         self.ees = targets.end_effectors
         self.orientation = targets.rotation is not None
@@ -402,7 +402,7 @@ def solve_spatial(
     robot: Tensor,
     targets: IKTargets,
     generator: torch.Generator,
-    settings: IKSettings,
+    settings: IKConfig,
     seed: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """(joint positions (B, J), position error (B,), angle error (B,), iterations (B,)):
@@ -427,7 +427,7 @@ def solve_from(
     robot: Tensor,
     targets: IKTargets,
     start: Tensor,
-    settings: IKSettings,
+    settings: IKConfig,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """:func:`solve_spatial`'s outputs for LM from exactly ``start`` (B, J) (projected into
     the limits; no random candidates compete with it; set ``settings.restarts`` to 0 for
