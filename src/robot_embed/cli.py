@@ -162,7 +162,6 @@ def ik_command(
     """Solve IK for a robot's URDF: the exact LM solver, from random starts or seeded by
     the learned IK (--init model), refines every answer to 1e-6 m (and 1e-6 rad where an
     orientation is given)."""
-
     from robot_embed.kinematics.targets import robot_targets, solution_line, solution_records
     from robot_embed.pretrained import load_shipped
 
