@@ -361,7 +361,6 @@ PRESETS["spatial-long"] = replace(
 
 # ---------------------------------------------------------------------- data generation
 DATA_SCHEMA_VERSION = 2
-_SPATIAL = ("arm", "hand", "legged", "spatial", "urdf")
 #: Family defaults of the fields that are ``None`` until resolved.
 FAMILY_DEFAULTS: dict[str, dict[str, Any]] = {
     "reacher": {"joints": (2, 3, 4), "link_length": (0.1, 0.4), "joint_limit_deg": 170.0},
@@ -369,7 +368,6 @@ FAMILY_DEFAULTS: dict[str, dict[str, Any]] = {
     "hand": {"chains": (2, 3, 4)},
     "legged": {"chains": (2, 3, 4)},
     "spatial": {"joints": (3, 4, 5, 6, 7), "chains": (2, 3, 4)},
-    "urdf": {},
 }
 DEFAULT_POSES = {"reacher": "workspace"}  # the paper; the spatial families: "joint"
 
@@ -542,14 +540,13 @@ class GenerateConfig:
     @property
     def spatial(self) -> bool:
         """Stored in the spatial layout (everything but the paper's planar reacher)."""
-        return self.family in _SPATIAL
+        return self.family != "reacher"
 
     def groups(self) -> list[tuple[str, int, str]]:
         """(family, size, label) of each group of ``robots_per_joint`` robots, in order:
         joint counts of arms and reachers, chain counts of hands and legged bodies (the
-        label counts them in the manifest; the spatial mix prefixes the family)."""
-        if self.family == "urdf":
-            return [("urdf", 1, "urdf")]
+        label counts them in the manifest; the spatial mix prefixes the family; none for
+        robots read from URDF)."""
         joints, chains = self.joints or (), self.chains or ()
         if self.family == "spatial":
             parts = [("arm", n) for n in joints] + [
@@ -651,9 +648,6 @@ class EncoderConfig:
     @property
     def n_features(self) -> int:
         return len(FEATURES[self.feature_key])
-
-    def to_json(self) -> dict:
-        return asdict(self)
 
 
 # ---------------------------------------------------------------------- training runs

@@ -41,25 +41,25 @@ def _encoder(kind: str, target: str, max_nodes: int, **changes: object) -> Encod
     return replace(EncoderConfig(kind=kind, target=target, max_nodes=max_nodes), **changes)
 
 
-def plan_runs(preset: Preset, data: Path, runs: Path, seed: int) -> dict[str, RunConfig]:
-    """Every run of the pipeline by name, in the order they are trained."""
-    max_nodes = max(preset.joints) + 1
+def planned(preset: Preset, out: Path, seed: int) -> dict[str, RunConfig]:
+    """Every run of the pipeline in ``out`` by name, in the order they are trained."""
+    runs, max_nodes = out / "runs", max(preset.joints) + 1
+    common = {"data": str(out / "data"), "lr": preset.lr, "seed": seed}
     plan: dict[str, RunConfig] = {}
-    for target in ("structure", "pose"):
-        steps = preset.structure_steps if target == "structure" else preset.pose_steps
-        batch = preset.structure_batch if target == "structure" else preset.pose_batch
+    for target, steps, batch in (
+        ("structure", preset.structure_steps, preset.structure_batch),
+        ("pose", preset.pose_steps, preset.pose_batch),
+    ):
         for kind in ("tree", "mlp"):
             for task in ("ed", "fb"):
                 encoder = _encoder(kind, target, max_nodes)
                 plan[f"pretrain-{target}-{kind}-{task}"] = RunConfig(
                     stage="pretrain",
-                    data=str(data),
                     task=task,
-                    lr=preset.lr,
                     steps=steps,
                     batch_size=batch,
-                    seed=seed,
                     eval_samples=5000,
+                    **common,
                     **{target: encoder},
                 )
     for label, (schedule, rounds) in ABLATION.items():
@@ -71,43 +71,37 @@ def plan_runs(preset: Preset, data: Path, runs: Path, seed: int) -> dict[str, Ru
         )
         plan[f"ablation-{schedule}-{rounds}"] = RunConfig(
             stage="pretrain",
-            data=str(data),
             structure=encoder,
             task="fb",
-            lr=preset.lr,
             steps=preset.structure_steps,
             batch_size=preset.structure_batch,
-            seed=seed,
+            **common,
         )
     for kind in ("tree", "mlp"):
         plan[f"train-{kind}"] = RunConfig(
             stage="train",
-            data=str(data),
             structure=_encoder(kind, "structure", max_nodes),
             pose=_encoder(kind, "pose", max_nodes),
             structure_encoder_run=str(runs / f"pretrain-structure-{kind}-fb"),
             pose_encoder_run=str(runs / f"pretrain-pose-{kind}-fb"),
-            lr=preset.lr,
             steps=preset.mtl_steps,
             batch_size=preset.mtl_batch,
-            seed=seed,
             eval_samples=5000,
+            **common,
         )
     wide = dict(preset.large_encoder)
     plan["train-tree-large"] = RunConfig(
         stage="train",
-        data=str(data),
         structure=_encoder("tree", "structure", max_nodes, **wide),
         pose=_encoder("tree", "pose", max_nodes, **wide),
         ik_loss="ee",
         w_fk=1.0,
         w_ik=1.0,
-        lr=preset.lr,
         lr_schedule="cosine",
         steps=preset.large_steps,
         batch_size=preset.mtl_batch,
-        seed=seed,
         eval_samples=5000,
+        **common,
     )
     return plan
 
@@ -196,18 +190,11 @@ def _embedding_study(out: Path, runs: Path, data: RobotDataset, seed: int, prese
         ],
         out / "ablation.png",
     )
-    _sampled_poses(out, maps["pose/train-tree"], data, seed, preset)
+    # Poses at both ends of the pose-embedding cluster's long axis (paper Fig. 8).
+    probes = emb.probe_poses(data, preset.probe_poses, seed)[0]
+    ends = figures.cluster_ends(maps["pose/train-tree"], data, probes)
+    figures.plot_sampled_poses(ends, out / "sampled_poses.png")
     return scores
-
-
-def _sampled_poses(
-    out: Path, pose_map: emb.TsneMap, data: RobotDataset, seed: int, preset: Preset
-) -> None:
-    """Poses at both ends of the pose-embedding cluster's long axis (paper Fig. 8)."""
-    figures.plot_sampled_poses(
-        figures.cluster_ends(pose_map, data, emb.probe_poses(data, preset.probe_poses, seed)[0]),
-        out / "sampled_poses.png",
-    )
 
 
 def _learning_curves(out: Path, runs: Path) -> None:
@@ -233,11 +220,6 @@ def _learning_curves(out: Path, runs: Path) -> None:
         ],
         out / "learning_curves.png",
     )
-
-
-def planned(preset: Preset, out: Path, seed: int) -> dict[str, RunConfig]:
-    """The runs of the pipeline in ``out``."""
-    return plan_runs(preset, out / "data", out / "runs", seed)
 
 
 #: Results of stages, by report key, and the file each stage leaves them in.
@@ -283,7 +265,7 @@ def stages(
         ),
         *(
             (name, lambda n=name, c=config: train_run(n, c))
-            for name, config in plan_runs(preset, data_dir, runs, seed).items()
+            for name, config in planned(preset, out, seed).items()
         ),
         (
             "evaluate",

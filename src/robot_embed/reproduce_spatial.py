@@ -30,7 +30,7 @@ from robot_embed.evaluation import figures
 from robot_embed.evaluation.embeddings import tsne
 from robot_embed.evaluation.ik_samples import score_samples
 from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds
-from robot_embed.evaluation.metrics import evaluate_run
+from robot_embed.evaluation.metrics import ERRORS, evaluate_run
 from robot_embed.evaluation.report import Block
 from robot_embed.io import atomic_write_json
 from robot_embed.pretrained import PRETRAINED, REFERENCES, References
@@ -116,7 +116,7 @@ def _summaries(metrics: dict) -> dict:
     }
 
 
-def _evaluate(out: Path, runs: Path, data: Path, real: Path) -> dict:
+def _evaluate(runs: Path, data: Path, real: Path) -> dict:
     results: dict = {}
     for name in ("train-tree", "train-mlp"):
         run = runs / name
@@ -135,7 +135,6 @@ def _evaluate(out: Path, runs: Path, data: Path, real: Path) -> dict:
         except InputError as error:  # the MLP refuses robots larger than it was built for
             entry["real_robots"] = {"not_applicable": str(error)}
         results[name] = entry
-    atomic_write_json(out / "evaluation.json", results)
     return results
 
 
@@ -160,25 +159,21 @@ def judged_robots(
     return out + real
 
 
-def _seeding(out: Path, runs: Path, data_dir: Path, preset: Preset, seed: int) -> dict:
+def _seeding(runs: Path, data_dir: Path, preset: Preset, seed: int) -> dict:
     run = load_run(runs / "train-tree", "cpu")
-    results = {
+    return {
         name: compare_seeds(run, tree, preset.ik_targets, seed, IKConfig())
         for name, tree in judged_robots(data_dir, {"arm": 8})
     }
-    atomic_write_json(out / "ik_seeds.json", results)
-    return results
 
 
-def _sampling(out: Path, runs: Path, data_dir: Path, preset: Preset, seed: int) -> dict:
+def _sampling(runs: Path, data_dir: Path, seed: int) -> dict:
     """IKFlow's scores of the tree run's IK samples (all its hypotheses) per robot."""
     run = load_run(runs / "train-tree", "cpu")
-    results = {
+    return {
         name: score_samples(run, tree, SAMPLED_TARGETS, seed, run.hypotheses, IKConfig())
         for name, tree in judged_robots(data_dir, {"arm": 5, "hand": 2, "legged": 2})
     }
-    atomic_write_json(out / "ik_samples.json", results)
-    return results
 
 
 def _finetune(out: Path, runs: Path, preset: Preset, seed: int, workers: int) -> dict:
@@ -210,7 +205,6 @@ def _finetune(out: Path, runs: Path, preset: Preset, seed: int, workers: int) ->
             train(config, run, resume=(run / "config.json").exists(), progress=False)
             metrics = evaluate_run(run, test_dir, "all", "all", run / "metrics_test.json")
             results.setdefault(mode, {})[str(count)] = _summaries(metrics)["overall"]
-    atomic_write_json(out / "finetune.json", results)
     figures.plot_finetuning(results, out / "finetuning.png")
     return results
 
@@ -250,7 +244,6 @@ def _embeddings(
         name: references.nearest(row, "train", 3)
         for name, row in zip(references.names[len(z) :], z_real, strict=True)
     }
-    atomic_write_json(out / "nearest.json", nearest)
     return nearest
 
 
@@ -323,28 +316,32 @@ def stages(
         ]
         figures.plot_learning_curves(panels, out / "learning_curves.png")
 
+    def saved(key: str, work: Callable[[], dict]) -> Callable[[], None]:
+        """``work``, its results kept under ``key`` and written to its :data:`SAVED` file."""
+
+        def run() -> None:
+            results[key] = work()
+            atomic_write_json(out / SAVED[key], results[key])
+
+        return run
+
     work: list[tuple[str, Callable[[], object]]] = [
         ("generate spatial families", lambda: generate_dataset(data_dir, family, workers)),
         ("generate real robots (held out)", lambda: generate_dataset(real_dir, real, workers)),
         *((name, lambda n=name: train_run(n)) for name in RUN_NAMES),
-        ("evaluate", lambda: results.update(evaluation=_evaluate(out, runs, data_dir, real_dir))),
+        ("evaluate", saved("evaluation", lambda: _evaluate(runs, data_dir, real_dir))),
         (
             "IK from learned seeds",
-            lambda: results.update(seeding=_seeding(out, runs, data_dir, preset, seed)),
+            saved("seeding", lambda: _seeding(runs, data_dir, preset, seed)),
         ),
-        (
-            "IK samples",
-            lambda: results.update(sampling=_sampling(out, runs, data_dir, preset, seed)),
-        ),
+        ("IK samples", saved("sampling", lambda: _sampling(runs, data_dir, seed))),
         (
             "fine-tuning on a real arm",
-            lambda: results.update(finetune=_finetune(out, runs, preset, seed, workers)),
+            saved("finetune", lambda: _finetune(out, runs, preset, seed, workers)),
         ),
         (
             "embeddings and t-SNE",
-            lambda: results.update(
-                nearest=_embeddings(out, runs, data_dir, real_dir, preset, seed)
-            ),
+            saved("nearest", lambda: _embeddings(out, runs, data_dir, real_dir, preset, seed)),
         ),
         ("learning curves", curves),
     ]
@@ -358,14 +355,7 @@ def extra(preset: Preset, out: Path) -> dict:
     return {"real_robots": [robot_label(p) for p in real_robot_files(JUDGED)]}
 
 
-_ERRORS = (
-    "fk_position_mm",
-    "fk_rotation_deg",
-    "ik_decoder_position_mm",
-    "ik_decoder_rotation_deg",
-    "ik_position_mm",
-    "ik_rotation_deg",
-)
+_ERRORS = tuple(key for key, _, _ in ERRORS)
 _ERROR_HEADERS = [
     "FK pos (mm)",
     "FK rot (deg)",
@@ -377,7 +367,7 @@ _ERROR_HEADERS = [
 
 
 def _medians(by_key: dict, *index: str) -> list[str]:
-    """The four error medians of one entry (``by_key[error][*index]``), formatted."""
+    """The six error medians of one entry (``by_key[error][*index]``), formatted."""
     out = []
     for error in _ERRORS:
         entry = by_key[error]

@@ -81,14 +81,6 @@ class LoadedRun:
             )
         return model.encoder
 
-    def _feature_key(self, which: str) -> str:
-        """The node features of the ``which`` encoder (a key of ``FEATURES``)."""
-        model = self.model
-        if isinstance(model, MultiTaskModel):
-            config = model.structure_config if which == "structure" else model.pose_config
-            return config.feature_key
-        return model.config.feature_key
-
     def _multitask(self, what: str) -> MultiTaskModel:
         if not isinstance(self.model, MultiTaskModel):
             raise InputError(
@@ -102,7 +94,7 @@ class LoadedRun:
     ) -> Tensor:
         """(B, D) structure (``which="structure"``) or pose embeddings."""
         encoder = self._encoder(which)
-        target = self._feature_key(which)
+        target = encoder.config.feature_key
         out = []
         for start in range(0, structure.numel(), CHUNK):
             rows = slice(start, start + CHUNK)
@@ -120,7 +112,7 @@ class LoadedRun:
         for start in range(0, structure.numel(), CHUNK):
             rows = slice(start, start + CHUNK)
             unique, inverse = torch.unique(structure[rows], return_inverse=True)
-            structures = table.batch(unique, self._feature_key("structure")).to(self.device)
+            structures = table.batch(unique, model.structure_config.feature_key).to(self.device)
             z_unique, nodes = model.embed_structures(structures)
             inverse = inverse.to(self.device)
             yield rows, z_unique[inverse], nodes, inverse, structures
@@ -140,7 +132,7 @@ class LoadedRun:
         model = self._multitask("forward kinematics")
         out_p = torch.zeros(structure.numel(), width, 3)
         out_r = torch.zeros(structure.numel(), width, 3, 3)
-        pose_key = self._feature_key("pose")
+        pose_key = model.pose_config.feature_key
         for rows, z_s, nodes, inverse, structures in self._chunks(table, structure):
             poses = table.batch(structure[rows], pose_key, positions[rows]).to(self.device)
             node_map = poses.rows_in(structures, inverse)
@@ -209,7 +201,7 @@ class LoadedRun:
         positions (B, H, width) ordered by the model's scores (best first), and the
         learned FK of those trees (for the descent)."""
         model = self._multitask("inverse kinematics")
-        structure_key = self._feature_key("structure")
+        structure_key = model.structure_config.feature_key
         for rows, z_s, nodes, inverse, structures in self._chunks(table, structure):
             poses = table.batch(structure[rows], structure_key).to(self.device)
             graph, rank = (v.cpu() for v in model.end_effectors(poses))
@@ -463,12 +455,8 @@ def _rows(
         raise InputError(f"expected {name} as a tensor of numbers") from None
     if value.ndim > 2:
         value = value.flatten(1)
-    wide = (
-        value.shape[1] == width
-        if exact and value.ndim == 2
-        else value.ndim == 2 and value.shape[1] >= width
-    )
-    if value.ndim != 2 or value.shape[0] != rows or not wide:
+    bad = value.ndim != 2 or value.shape[0] != rows
+    if bad or (value.shape[1] != width if exact else value.shape[1] < width):
         want = f"({rows}, {width})" if exact else f"({rows}, >= {width})"
         raise InputError(f"expected {name} of shape {want}, got {tuple(value.shape)}")
     if not bool(torch.isfinite(value).all()):

@@ -20,6 +20,7 @@ same bytes as a clean run. Every write is a temporary file renamed into place, a
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 import os
 import shutil
@@ -45,7 +46,7 @@ from robot_embed.data.schema import (
 )
 from robot_embed.data.workers import run_parallel
 from robot_embed.errors import InputError, check_same_settings
-from robot_embed.io import atomic_write, atomic_write_bytes, atomic_write_json, sha256_file
+from robot_embed.io import atomic_write_bytes, atomic_write_json, sha256_file
 from robot_embed.kinematics.table import tree_groups
 from robot_embed.robots.families import sample_family, sample_reachers
 from robot_embed.robots.real import robot_label
@@ -79,9 +80,7 @@ class Shard:
 # ---------------------------------------------------------------------- robots
 def urdf_sources(config: GenerateConfig) -> dict[str, str]:
     """sha256 of each of the user's URDF files (they are part of the generation)."""
-    import hashlib
-
-    return {path: hashlib.sha256(read_urdf_bytes(path)).hexdigest() for path in config.urdf}
+    return {path: _sha256(read_urdf_bytes(path)) for path in config.urdf}
 
 
 def make_structures(
@@ -100,7 +99,7 @@ def make_structures(
         ]
         labels = ["urdf"] * len(trees)
         families = ["urdf"] * len(trees)
-    for family, size, label in config.groups() if config.family != "urdf" else ():
+    for family, size, label in config.groups():
         count = config.robots_per_joint
         if family == "reacher":
             assert config.link_length is not None and config.joint_limit_deg is not None
@@ -180,28 +179,23 @@ def plan_shards(config: GenerateConfig, labels: list[str] | None = None) -> list
 def structures_table(
     trees: list[KinematicTree], split: np.ndarray, families: list[str], config: GenerateConfig
 ) -> pa.Table:
-    ids = np.arange(len(trees), dtype=np.int64)
-    joints = np.asarray([t.n_joints for t in trees], dtype=np.int64)
+    """The structures table of ``trees`` in the layout of ``config`` (the schema orders
+    the columns)."""
+    columns: dict = {
+        "structure_id": np.arange(len(trees), dtype=np.int64),
+        "n_joints": np.asarray([t.n_joints for t in trees], dtype=np.int64),
+        "parents": [t.parents.tolist() for t in trees],
+        "joint_lower": [t.joint_lower.tolist() for t in trees],
+        "joint_upper": [t.joint_upper.tolist() for t in trees],
+        "split_structure": split.tolist(),
+    }
     if not config.spatial:
-        structures, _ = SCHEMAS["planar"]
-        columns: dict = {
-            "structure_id": ids,
-            "n_joints": joints,
-            "parents": [t.parents.tolist() for t in trees],
-            "link_lengths": [t.link_lengths.tolist() for t in trees],
-            "link_angles": [t.frame_yaw.tolist() for t in trees],
-            "joint_lower": [t.joint_lower.tolist() for t in trees],
-            "joint_upper": [t.joint_upper.tolist() for t in trees],
-            "split_structure": split.tolist(),
-        }
-        return pa.table(columns, schema=structures)
-    structures, _ = SCHEMAS["spatial"]
-    columns = {
-        "structure_id": ids,
+        columns["link_lengths"] = [t.link_lengths.tolist() for t in trees]
+        columns["link_angles"] = [t.frame_yaw.tolist() for t in trees]
+        return pa.table(columns, schema=SCHEMAS["planar"][0])
+    columns |= {
         "name": [t.name for t in trees],
         "family": families,
-        "n_joints": joints,
-        "parents": [t.parents.tolist() for t in trees],
         "joint_types": [[JOINT_TYPES[k] for k in t.joint_types] for t in trees],
         "node_joint_names": [list(t.joint_names) for t in trees],
         "node_link_names": [list(t.link_names) for t in trees],
@@ -210,14 +204,11 @@ def structures_table(
         "origin_xyz": [t.origin_xyz.reshape(-1).tolist() for t in trees],
         "origin_rotation": [t.origin_rotation.reshape(-1).tolist() for t in trees],
         "axis": [t.axis.reshape(-1).tolist() for t in trees],
-        "joint_lower": [t.joint_lower.tolist() for t in trees],
-        "joint_upper": [t.joint_upper.tolist() for t in trees],
         "mimic_source": [t.mimic_source.tolist() for t in trees],
         "mimic_multiplier": [t.mimic_multiplier.tolist() for t in trees],
         "mimic_offset": [t.mimic_offset.tolist() for t in trees],
-        "split_structure": split.tolist(),
     }
-    return pa.table(columns, schema=structures)
+    return pa.table(columns, schema=SCHEMAS["spatial"][0])
 
 
 # ---------------------------------------------------------------------- shards
@@ -241,13 +232,11 @@ def shard_poses(config: GenerateConfig, shard: Shard, trees: list[KinematicTree]
         generator = torch.Generator().manual_seed(seed)
         parts.append((np.asarray(members), generate_poses(group, config, generator)))
     robot = np.concatenate([members[p.robot] for members, p in parts])
+    if len(parts) == 1:
+        return dataclasses.replace(parts[0][1], robot=robot)
     order = np.argsort(robot, kind="stable")
     width = max(p.joint_positions.shape[1] for _, p in parts)
     ees = max(p.ee_position.shape[1] for _, p in parts)
-    if len(parts) == 1:
-        return Poses(
-            robot, parts[0][1].joint_positions, parts[0][1].ee_position, parts[0][1].ee_quaternion
-        )
 
     def padded(key: str, shape: tuple[int, ...]) -> np.ndarray:
         blocks = []
@@ -272,30 +261,22 @@ def build_shard(
     poses = shard_poses(config, shard, trees)
     split_rng = np.random.default_rng([config.seed, 1, shard.index])
     split = np.where(split_rng.random(poses.robot.shape[0]) < config.test_fraction, "test", "train")
-    ids = np.asarray(shard.structure_ids, dtype=np.int64)[poses.robot]
-    metadata = {GENERATION_KEY: generation.encode()}
-    if not config.spatial:
-        _, schema = SCHEMAS["planar"]
-        columns: dict = {
-            "structure_id": ids,
-            "joint_angles": _list_array(poses.joint_positions),
-            "ee_x": poses.ee_position[:, 0, 0],
-            "ee_y": poses.ee_position[:, 0, 1],
-            "split": split.tolist(),
-        }
-        return pa.table(columns, schema=schema.with_metadata(metadata))
-    _, schema = SCHEMAS["spatial"]
-    joints = [trees[i].n_joints for i in range(len(trees))]
-    ees = [len(trees[i].end_effectors) for i in range(len(trees))]
-    local = poses.robot
-    columns = {
-        "structure_id": ids,
-        "joint_positions": _ragged(poses.joint_positions, np.asarray(joints)[local], 1),
-        "ee_xyz": _ragged(poses.ee_position, np.asarray(ees)[local], 3),
-        "ee_quat_wxyz": _ragged(poses.ee_quaternion, np.asarray(ees)[local], 4),
+    columns: dict = {
+        "structure_id": np.asarray(shard.structure_ids, dtype=np.int64)[poses.robot],
         "split": split.tolist(),
     }
-    return pa.table(columns, schema=schema.with_metadata(metadata))
+    if not config.spatial:
+        columns["joint_angles"] = _list_array(poses.joint_positions)
+        columns["ee_x"] = poses.ee_position[:, 0, 0]
+        columns["ee_y"] = poses.ee_position[:, 0, 1]
+    else:
+        joints = np.asarray([t.n_joints for t in trees])[poses.robot]
+        ees = np.asarray([len(t.end_effectors) for t in trees])[poses.robot]
+        columns["joint_positions"] = _ragged(poses.joint_positions, joints, 1)
+        columns["ee_xyz"] = _ragged(poses.ee_position, ees, 3)
+        columns["ee_quat_wxyz"] = _ragged(poses.ee_quaternion, ees, 4)
+    _, schema = SCHEMAS["spatial" if config.spatial else "planar"]
+    return pa.table(columns, schema=schema.with_metadata({GENERATION_KEY: generation.encode()}))
 
 
 def _ragged(values: np.ndarray | None, counts: np.ndarray, width: int) -> pa.ListArray:
@@ -311,14 +292,9 @@ def _ragged(values: np.ndarray | None, counts: np.ndarray, width: int) -> pa.Lis
 
 def _write_table(table: pa.Table, path: Path) -> str:
     """Write ``table`` atomically; returns the sha256 of the bytes written."""
-    digest = {}
-
-    def write(tmp: Path) -> None:
-        pq.write_table(table, tmp, compression="zstd")
-        digest["sha256"] = sha256_file(tmp)
-
-    atomic_write(path, write)
-    return digest["sha256"]
+    data = _table_bytes(table)
+    atomic_write_bytes(path, data)
+    return _sha256(data)
 
 
 def _run_shard(
@@ -555,8 +531,6 @@ def _table_bytes(table: pa.Table) -> bytes:
 
 
 def _sha256(data: bytes) -> str:
-    import hashlib
-
     return hashlib.sha256(data).hexdigest()
 
 

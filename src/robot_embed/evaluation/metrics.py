@@ -26,6 +26,17 @@ DESCENT_POSES = 2048
 CHUNK = 65536
 
 
+#: The errors of a multi-task run, each per EE: its key, name and unit.
+ERRORS = (
+    ("fk_position_mm", "FK position", "mm"),
+    ("fk_rotation_deg", "FK rotation", "deg"),
+    ("ik_decoder_position_mm", "IK (decoder) position", "mm"),
+    ("ik_decoder_rotation_deg", "IK (decoder) rotation", "deg"),
+    ("ik_position_mm", "IK position", "mm"),
+    ("ik_rotation_deg", "IK rotation", "deg"),
+)
+
+
 def summary(values: Tensor) -> dict[str, float | None]:
     """{median, p90, mean} of a 1-D tensor (``None`` each for no values)."""
     v = values.double()
@@ -62,9 +73,7 @@ def _truth(data: RobotDataset, index: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     return data.ee_position[index].double(), rotation, valid
 
 
-def kinematics_errors(
-    run: LoadedRun, data: RobotDataset, index: Tensor, table: StructureTable | None = None
-) -> dict:
+def kinematics_errors(run: LoadedRun, data: RobotDataset, index: Tensor) -> dict:
     """Errors of a multi-task run on the poses ``index``, the same keys for every run, one
     value per EE that the model predicts: FK position (mm) and orientation (degrees); IK
     given each EE's pose, the position and orientation (exact FK of the predicted joint
@@ -77,7 +86,7 @@ def kinematics_errors(
     The paper's planar model predicts its primary EE's position only: its rotations,
     descent and orientation targets are absent (``None`` summaries).
     """
-    table = table or StructureTable(data.trees)
+    table = StructureTable(data.trees)
     structure = data.pose_structure[index]
     true_p, true_r, valid = _truth(data, index)
     slots = 1 if run.paper else true_p.shape[1]
@@ -126,12 +135,6 @@ def _grouped(data: RobotDataset, values: Tensor, robots: Tensor) -> dict:
     }
 
 
-def _chunks(count: int) -> list[slice]:
-    """Rows in blocks of :data:`CHUNK` poses: a whole dataset's nodes at once would take
-    gigabytes."""
-    return [slice(start, start + CHUNK) for start in range(0, count, CHUNK)]
-
-
 def _joint_error(
     table: StructureTable, predicted: Tensor, true: Tensor, structure: Tensor, joints: Tensor
 ) -> Tensor:
@@ -163,7 +166,8 @@ def _ik_errors(
     predicted = run.ik_table(table, structure, true_p.float(), rotation, width, descent_steps)[:, 0]
     reached_p = true_p.clone()
     reached_r = None if true_r is None else true_r.clone()
-    for rows in _chunks(structure.numel()):
+    for start in range(0, structure.numel(), CHUNK):  # all nodes at once: gigabytes
+        rows = slice(start, start + CHUNK)
         flat = table.robots.gather(structure[rows])
         frames = flat_forward_kinematics(flat, flat.node_positions(predicted[rows].double()))
         rank = flat.ee_rank
@@ -239,14 +243,7 @@ def summary_line(metrics: dict) -> str:
         return f"reconstruction MAE: {shown} ({metrics['n_samples']:,} samples)"
     parts = [
         f"{name} {median:.2f} {unit}"
-        for key, name, unit in (
-            ("fk_position_mm", "FK position", "mm"),
-            ("fk_rotation_deg", "FK rotation", "deg"),
-            ("ik_decoder_position_mm", "IK (decoder) position", "mm"),
-            ("ik_decoder_rotation_deg", "IK (decoder) rotation", "deg"),
-            ("ik_position_mm", "IK position", "mm"),
-            ("ik_rotation_deg", "IK rotation", "deg"),
-        )
+        for key, name, unit in ERRORS
         if (median := metrics[key]["overall"]["median"]) is not None
     ]
     return "median per end effector: " + "; ".join(parts) + f" ({metrics['n_samples']:,} poses)"

@@ -228,19 +228,14 @@ class RobotTable:
         self.height = torch.as_tensor([t.height for t in trees])
         self.n_joints = torch.as_tensor([t.n_joints for t in trees])
         self.max_joints = int(self.n_joints.max())
-        self.n_ee = torch.as_tensor([len(t.end_effectors) for t in trees])
         self.planar = torch.as_tensor([t.is_planar for t in trees])
-        columns, mimic = [], []
+        columns = []
         for t in trees:
             column = np.full(t.n_nodes, -1, dtype=np.int64)
             column[t.joint_nodes] = np.arange(t.n_joints)
             columns.append(column)
-            mimic.append(t.mimic_source)
         self.joint_column = torch.from_numpy(np.concatenate(columns))
-        self.mimic_source = torch.from_numpy(np.concatenate(mimic))
-        types = _cat(trees, "joint_types")
-        self.joint_type = types
-        self.is_end_effector = _cat(trees, "is_end_effector")
+        self.joint_type = types = _cat(trees, "joint_types")
         self.constants = JointConstants.from_arrays(
             _cat(trees, "origin_rotation"),
             _cat(trees, "origin_xyz"),
@@ -249,6 +244,8 @@ class RobotTable:
             (types == PRISMATIC).double(),
         )
         for key in (
+            "is_end_effector",
+            "mimic_source",
             "origin_xyz",
             "origin_rotation",
             "axis",

@@ -84,10 +84,6 @@ def check_features(config: RunConfig, data: RobotDataset) -> None:
         )
 
 
-def is_multitask(model: nn.Module) -> bool:
-    return isinstance(model, MultiTaskModel)
-
-
 def load_pretrained(model: nn.Module, config: RunConfig) -> None:
     """Initialise every weight from ``config.init_run`` (fine-tuning), or the encoders (and,
     from a pose ED run whose decoder fits, the pose decoder) from pretraining runs."""
@@ -339,7 +335,7 @@ def train(
     model = build_model(config)
     state = {"step": 0, "weights": [config.w_fk, config.w_ik], "wall_seconds": 0.0}
     fresh = not (resume and has_checkpoint(out))
-    if fresh and is_multitask(model):
+    if fresh and isinstance(model, MultiTaskModel):
         load_pretrained(model, config)
     elif not fresh:
         state = load_weights(out, model)
@@ -353,7 +349,7 @@ def train(
     optimizer = torch.optim.Adam(parameters, lr=config.lr, fused=True)
     if not fresh:
         load_training_state(out, optimizer)
-    if is_multitask(model):
+    if isinstance(model, MultiTaskModel):
         if fresh and config.loss_weights == "initial":
             state["weights"] = _initial_weights(model, samples, device)
         model.weights = tuple(state["weights"])
