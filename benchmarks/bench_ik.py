@@ -21,11 +21,13 @@ come from FK of random joint positions inside the limits.
     python benchmarks/bench_ik.py                       # the shipped run, 512 targets/robot
     python benchmarks/bench_ik.py --run RUN --data DIR  # a run of yours, with its dataset
     python benchmarks/bench_ik.py --targets 64          # a smoke run
+    python benchmarks/bench_ik.py --robot xarm/xarm6_robot  # one robot (repeatable)
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 import torch
@@ -39,6 +41,11 @@ from robot_embed.reproduce_spatial import judged_robots
 from robot_embed.runs import DESCENT_STEPS, load_run
 
 
+def _share(value: float) -> str:
+    """A share as a percentage, or n/a where there was nothing to count."""
+    return "   n/a" if math.isnan(value) else f"{value:6.1%}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--run", type=Path, default=None, help="spatial train run [shipped]")
@@ -49,10 +56,20 @@ def main() -> None:
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
+    parser.add_argument(
+        "--robot", action="append", metavar="LABEL", help="only these robots (repeatable)"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     run = load_run(args.run or default_run(), "cpu")
     robots = judged_robots(args.data, {"arm": 5})
+    sampled = judged_robots(args.data, {"arm": 5, "hand": 2, "legged": 2})
+    if args.robot:
+        labels = [name for name, _ in sampled]
+        if unknown := sorted(set(args.robot) - set(labels)):
+            parser.error(f"no robot {', '.join(unknown)}; choose from {', '.join(labels)}")
+        robots = [(name, tree) for name, tree in robots if name in args.robot]
+        sampled = [(name, tree) for name, tree in sampled if name in args.robot]
     settings = IKConfig()
     results: dict[str, dict] = {"seeds": {}, "samples": {}}
     if run.hypotheses > 1:
@@ -68,7 +85,7 @@ def main() -> None:
                 f"{'in limits':>9s} {'distinct':>8s} {'random':>6s} {'ms':>6s}"
             )
             scores = results["samples"][mode] = {}
-            for name, tree in judged_robots(args.data, {"arm": 5, "hand": 2, "legged": 2}):
+            for name, tree in sampled:
                 k = run.hypotheses
                 r = score_samples(run, tree, args.sample_targets, args.seed, k, settings, steps)
                 scores[name] = r
@@ -109,8 +126,8 @@ def main() -> None:
         h = results["hard"][name] = hard_targets(run, tree, args.targets, args.seed, settings)
         print(
             f"{name:36s} {h['hard']:5.0f} {h['loop_iterations']:8.0f} "
-            f"{h['median_iterations']:6.0f} {h['converge_from_model']:6.1%} "
-            f"{h['converge_from_random']:6.1%}",
+            f"{h['median_iterations']:6.0f} {_share(h['converge_from_model'])} "
+            f"{_share(h['converge_from_random'])}",
             flush=True,
         )
     if args.json is not None:

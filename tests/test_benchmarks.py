@@ -27,7 +27,11 @@ def test_bench_train_variants_agree_on_one_batch(tiny_dataset, monkeypatch):
             ["--robots", "2", "--targets-per-robot", "50", "--skip-scale"],
             "native / fastest PyBullet",
         ),
-        ("bench_ik.py", ["--targets", "8", "--sample-targets", "4"], "random best"),
+        (
+            "bench_ik.py",
+            ["--targets", "8", "--sample-targets", "4", "--robot", "kuka_iiwa/model"],
+            "random best",
+        ),
         (
             "bench_design.py",
             [
