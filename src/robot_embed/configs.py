@@ -238,6 +238,8 @@ class Preset:
     finetune_poses: tuple[int, ...] = ()
     finetune_steps: int = 0
     ik_targets: int = 0
+    #: Targets per robot whose IK samples are scored.
+    sample_targets: int = 64
     #: IK hypotheses of the tree run (the MLP baseline answers one).
     ik_hypotheses: int = 1
     ship: bool = False
@@ -331,7 +333,8 @@ PRESETS: dict[str, Preset] = {
         encoder=(("hidden_dim", 16), ("embedding_dim", 8), ("rounds", 1)),
         finetune_poses=(40, 160),
         finetune_steps=10,
-        ik_targets=16,
+        ik_targets=8,
+        sample_targets=8,
         tsne_points=200,
         ik_hypotheses=4,
     ),

@@ -49,8 +49,6 @@ from robot_embed.training.loop import train
 RUN_NAMES = ("pretrain-structure-fb", "pretrain-pose-fb", "train-tree", "train-mlp")
 #: The real arm that fine-tuning adapts to.
 FINETUNE_ROBOT = "kuka_iiwa/model.urdf"
-#: Targets per robot whose IK samples are scored.
-SAMPLED_TARGETS = 64
 
 
 def _encoder(preset: Preset, kind: str, target: str, max_nodes: int) -> EncoderConfig:
@@ -167,11 +165,11 @@ def _seeding(runs: Path, data_dir: Path, preset: Preset, seed: int) -> dict:
     }
 
 
-def _sampling(runs: Path, data_dir: Path, seed: int) -> dict:
+def _sampling(runs: Path, data_dir: Path, preset: Preset, seed: int) -> dict:
     """IKFlow's scores of the tree run's IK samples (all its hypotheses) per robot."""
     run = load_run(runs / "train-tree", "cpu")
     return {
-        name: score_samples(run, tree, SAMPLED_TARGETS, seed, run.hypotheses, IKConfig())
+        name: score_samples(run, tree, preset.sample_targets, seed, run.hypotheses, IKConfig())
         for name, tree in judged_robots(data_dir, {"arm": 5, "hand": 2, "legged": 2})
     }
 
@@ -334,7 +332,7 @@ def stages(
             "IK from learned seeds",
             saved("seeding", lambda: _seeding(runs, data_dir, preset, seed)),
         ),
-        ("IK samples", saved("sampling", lambda: _sampling(runs, data_dir, seed))),
+        ("IK samples", saved("sampling", lambda: _sampling(runs, data_dir, preset, seed))),
         (
             "fine-tuning on a real arm",
             saved("finetune", lambda: _finetune(out, runs, preset, seed, workers)),
