@@ -166,6 +166,9 @@ def test_unknown_backend_and_bad_targets():
         IKTargets(torch.full((1, 1, 3), math.nan), torch.tensor([2]))
     with pytest.raises(ValueError, match="tolerance > 0"):
         IKConfig(tolerance=math.nan)
+    for bad in ({"max_iterations": 0}, {"restarts": -1}, {"initial_damping": math.inf}):
+        with pytest.raises(ValueError, match=next(iter(bad)).replace("_", "-")):
+            IKConfig(**bad)
 
 
 def test_workspace_radii_of_two_link_arm():
