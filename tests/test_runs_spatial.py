@@ -192,6 +192,13 @@ def test_every_start_is_refined_to_a_micrometre(mixture_run, init):
     _, targets = reachable_targets(robot, 16, seed=4)
     result = mixture_run.solve([robot] * 16, targets.position, targets.rotation, init=init)
     assert bool(result.solved(IKConfig()).all())
+    # The settings' own init and descent steps are what a call without them uses.
+    told = IKConfig(init=init, descent_steps=3)
+    same = mixture_run.solve([robot] * 16, targets.position, targets.rotation, settings=told)
+    again = mixture_run.solve(
+        [robot] * 16, targets.position, targets.rotation, settings=told, descent_steps=3, init=init
+    )
+    torch.testing.assert_close(same.joint_positions, again.joint_positions, rtol=0, atol=0)
 
 
 def test_random_starts_have_no_unrefined_answer(mixture_run):

@@ -169,9 +169,7 @@ def ik_command(
     robot = _read_robot(urdf, ee)
     position, rotation = robot_targets(robot, target, targets)
     robots = [robot] * len(position)
-    result = load_shipped(run).solve(
-        robots, position, rotation, True, config, config.descent_steps, config.init
-    )
+    result = load_shipped(run).solve(robots, position, rotation, True, config)
     for record in solution_records(robot, result):
         click.echo(json_line(record) if json else solution_line(record))
 

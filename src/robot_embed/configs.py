@@ -807,7 +807,7 @@ DESIGN_METHODS = ("cma", "embedding", "gradient", "random")
 MAX_DESIGN_DOF = 12
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class IKConfig:
     """How IK is solved: the exact solvers' settings (every backend; ``tolerance`` bounds
     |FK(q) - target| in metres and ``angle_tolerance`` the rotation error in radians where

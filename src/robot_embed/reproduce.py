@@ -99,6 +99,18 @@ def _pipeline(name: str) -> ModuleType:
     return {"paper": reproduce_paper, "spatial": reproduce_spatial}[name]
 
 
+def _kept(
+    step: Callable[[], object], out: Path, key: str, file: str, results: dict
+) -> Callable[[], None]:
+    """``step``, its results kept in ``results[key]`` and written to ``out / file``."""
+
+    def run() -> None:
+        results[key] = step()
+        atomic_write_json(out / file, results[key])
+
+    return run
+
+
 def reproduce(
     preset_name: str,
     out: str | Path,
@@ -114,12 +126,13 @@ def reproduce(
     prepare_out(out)
     stages = Stages(out, preset_name, seed)
     results: dict = {}
-    work = pipeline.stages(preset, out, seed, workers, results)
+    work = pipeline.stages(preset, out, seed, workers)
     for number, (name, step) in enumerate(work, start=1):
-        stages.run(name, step, len(work), number)
-    for key, name in pipeline.SAVED.items():
+        kept = _kept(step, out, *pipeline.SAVED[name], results) if name in pipeline.SAVED else step
+        stages.run(name, kept, len(work), number)
+    for key, file in pipeline.SAVED.values():
         if key not in results:  # done by an earlier, interrupted invocation
-            results[key] = json.loads((out / name).read_text())
+            results[key] = json.loads((out / file).read_text())
     manifest = read_manifest(out / "data")
     report = {
         "preset": preset_name,

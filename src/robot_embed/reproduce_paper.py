@@ -24,7 +24,6 @@ from robot_embed.evaluation import embeddings as emb
 from robot_embed.evaluation import figures
 from robot_embed.evaluation.metrics import evaluate_run
 from robot_embed.evaluation.report import blocks as report_blocks
-from robot_embed.io import atomic_write_json
 from robot_embed.runs import load_run
 from robot_embed.training.loop import train
 
@@ -113,7 +112,7 @@ def ablation_run(runs: Path, label: str) -> Path:
     return runs / f"ablation-{schedule}-{rounds}"
 
 
-def _evaluations(out: Path, runs: Path, data: Path, unseen: Path) -> dict:
+def _evaluations(runs: Path, data: Path, unseen: Path) -> dict:
     """FK/IK errors of the multi-task runs: seen robots, held-out robots, new joint counts."""
     results: dict = {}
     for name in ("train-tree", "train-mlp", "train-tree-large"):
@@ -131,7 +130,6 @@ def _evaluations(out: Path, runs: Path, data: Path, unseen: Path) -> dict:
         except InputError as error:  # the MLP cannot take larger robots
             entry["unseen_joint_counts"] = {"not_applicable": str(error)}
         results[name] = entry
-    atomic_write_json(out / "evaluation.json", results)
     return results
 
 
@@ -159,7 +157,6 @@ def _embedding_study(out: Path, runs: Path, data: RobotDataset, seed: int, prese
             study(f"pose/pretrain-{kind}-{task}", runs / f"pretrain-pose-{kind}-{task}", "pose")
     for label in ABLATION:
         study(f"ablation/{label}", ablation_run(runs, label), "structure")
-    atomic_write_json(out / "embeddings.json", scores)
 
     def column(key: str, title: str, feature: str) -> tuple:
         m = maps[key]
@@ -222,15 +219,19 @@ def _learning_curves(out: Path, runs: Path) -> None:
     )
 
 
-#: Results of stages, by report key, and the file each stage leaves them in.
-SAVED = {"evaluation": "evaluation.json", "embeddings": "embeddings.json"}
+#: The stages whose work returns results: their key in the report and the file they are
+#: kept in.
+SAVED = {
+    "evaluate": ("evaluation", "evaluation.json"),
+    "embeddings and t-SNE": ("embeddings", "embeddings.json"),
+}
 
 
 def stages(
-    preset: Preset, out: Path, seed: int, workers: int, results: dict
+    preset: Preset, out: Path, seed: int, workers: int
 ) -> list[tuple[str, Callable[[], object]]]:
-    """The pipeline's stages in order, each a name and its work; the work of a stage in
-    :data:`SAVED` also puts its results into ``results``."""
+    """The pipeline's stages in order, each a name and its work (the work of a stage in
+    :data:`SAVED` returns its results)."""
     data_dir, unseen_dir, runs = out / "data", out / "data_unseen", out / "runs"
     generate = GenerateConfig(
         joints=preset.joints,
@@ -267,14 +268,8 @@ def stages(
             (name, lambda n=name, c=config: train_run(n, c))
             for name, config in planned(preset, out, seed).items()
         ),
-        (
-            "evaluate",
-            lambda: results.update(evaluation=_evaluations(out, runs, data_dir, unseen_dir)),
-        ),
-        (
-            "embeddings and t-SNE",
-            lambda: results.update(embeddings=_embedding_study(out, runs, data(), seed, preset)),
-        ),
+        ("evaluate", lambda: _evaluations(runs, data_dir, unseen_dir)),
+        ("embeddings and t-SNE", lambda: _embedding_study(out, runs, data(), seed, preset)),
         ("learning curves", lambda: _learning_curves(out, runs)),
     ]
 

@@ -32,7 +32,6 @@ from robot_embed.evaluation.ik_samples import score_samples
 from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds
 from robot_embed.evaluation.metrics import ERRORS, evaluate_run
 from robot_embed.evaluation.report import Block
-from robot_embed.io import atomic_write_json
 from robot_embed.pretrained import PRETRAINED, REFERENCES, References
 from robot_embed.robots import KinematicTree, read_urdf
 from robot_embed.robots.real import (
@@ -267,13 +266,14 @@ def _ship(runs: Path) -> None:
     staging.rename(PRETRAINED)
 
 
-#: Results of stages, by report key, and the file each stage leaves them in.
+#: The stages whose work returns results: their key in the report and the file they are
+#: kept in.
 SAVED = {
-    "evaluation": "evaluation.json",
-    "seeding": "ik_seeds.json",
-    "sampling": "ik_samples.json",
-    "finetune": "finetune.json",
-    "nearest": "nearest.json",
+    "evaluate": ("evaluation", "evaluation.json"),
+    "IK from learned seeds": ("seeding", "ik_seeds.json"),
+    "IK samples": ("sampling", "ik_samples.json"),
+    "fine-tuning on a real arm": ("finetune", "finetune.json"),
+    "embeddings and t-SNE": ("nearest", "nearest.json"),
 }
 
 
@@ -285,10 +285,10 @@ def planned(preset: Preset, out: Path, seed: int) -> dict[str, RunConfig]:
 
 
 def stages(
-    preset: Preset, out: Path, seed: int, workers: int, results: dict
+    preset: Preset, out: Path, seed: int, workers: int
 ) -> list[tuple[str, Callable[[], object]]]:
-    """The pipeline's stages in order, each a name and its work; the work of a stage in
-    :data:`SAVED` also puts its results into ``results``."""
+    """The pipeline's stages in order, each a name and its work (the work of a stage in
+    :data:`SAVED` returns its results)."""
     data_dir, real_dir, runs = out / "data", out / "data_real", out / "runs"
     family = GenerateConfig(
         family="spatial",
@@ -314,32 +314,17 @@ def stages(
         ]
         figures.plot_learning_curves(panels, out / "learning_curves.png")
 
-    def saved(key: str, work: Callable[[], dict]) -> Callable[[], None]:
-        """``work``, its results kept under ``key`` and written to its :data:`SAVED` file."""
-
-        def run() -> None:
-            results[key] = work()
-            atomic_write_json(out / SAVED[key], results[key])
-
-        return run
-
     work: list[tuple[str, Callable[[], object]]] = [
         ("generate spatial families", lambda: generate_dataset(data_dir, family, workers)),
         ("generate real robots (held out)", lambda: generate_dataset(real_dir, real, workers)),
         *((name, lambda n=name: train_run(n)) for name in RUN_NAMES),
-        ("evaluate", saved("evaluation", lambda: _evaluate(runs, data_dir, real_dir))),
-        (
-            "IK from learned seeds",
-            saved("seeding", lambda: _seeding(runs, data_dir, preset, seed)),
-        ),
-        ("IK samples", saved("sampling", lambda: _sampling(runs, data_dir, preset, seed))),
-        (
-            "fine-tuning on a real arm",
-            saved("finetune", lambda: _finetune(out, runs, preset, seed, workers)),
-        ),
+        ("evaluate", lambda: _evaluate(runs, data_dir, real_dir)),
+        ("IK from learned seeds", lambda: _seeding(runs, data_dir, preset, seed)),
+        ("IK samples", lambda: _sampling(runs, data_dir, preset, seed)),
+        ("fine-tuning on a real arm", lambda: _finetune(out, runs, preset, seed, workers)),
         (
             "embeddings and t-SNE",
-            saved("nearest", lambda: _embeddings(out, runs, data_dir, real_dir, preset, seed)),
+            lambda: _embeddings(out, runs, data_dir, real_dir, preset, seed),
         ),
         ("learning curves", curves),
     ]

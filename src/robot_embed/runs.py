@@ -29,8 +29,6 @@ CHUNK = 8192
 #: the decoder's one-shot answer leaves arms' EEs hundreds of mm off, and 100 steps (Adam,
 #: lr 0.1) bring them to about the learned FK's own error (see the spatial report).
 DESCENT_STEPS = IKConfig().descent_steps
-#: How :meth:`LoadedRun.solve` starts the exact refinement by default, and its restarts.
-INIT = IKConfig().init
 _DESCENT_LR = 0.1
 #: Weight of the rotation (first two columns) beside the position in metres.
 _DESCENT_ROTATION_WEIGHT = 0.3
@@ -276,7 +274,7 @@ class LoadedRun:
         rotation: Tensor | None = None,
         refine: bool = True,
         settings: IKConfig | None = None,
-        descent_steps: int = DESCENT_STEPS,
+        descent_steps: int | None = None,
         init: str | None = None,
     ) -> IKResult:
         """IK with its residuals measured by exact FK: joint positions (R, J), residual
@@ -287,10 +285,14 @@ class LoadedRun:
         on the task error; see :meth:`inverse_kinematics`); ``"random"`` (the default:
         ``benchmarks/bench_ik.py`` finds model seeds no faster on every arm) skips the
         model: the exact solver from random starts alone (``refine`` must be on);
-        ``None`` is the default when refining and the model's answer when not.
-        ``settings`` default to :class:`IKConfig`'s (1e-6 m and rad, 48 restarts)."""
+        ``None`` is ``settings.init`` when refining and the model's answer when not;
+        ``descent_steps`` ``None`` is ``settings.descent_steps``. ``settings`` default to
+        :class:`IKConfig`'s (1e-6 m and rad, 48 restarts, random starts, 100 steps)."""
+        settings = settings or IKConfig()
         if init is None:
-            init = INIT if refine else "model"
+            init = settings.init if refine else "model"
+        if descent_steps is None:
+            descent_steps = settings.descent_steps
         check_choice("IK init", init, IK_INITS)
         table, index = self._table(robots)
         # The exact refinement solves every EE; the model seeds from those it predicts.
@@ -306,7 +308,7 @@ class LoadedRun:
             )
         elif not refine:
             raise InputError("init='random' has no answer to give unrefined: pass refine=True")
-        return refine_ik(robots, seed, position, rotation, refine, settings or IKConfig())
+        return refine_ik(robots, seed, position, rotation, refine, settings)
 
     def sample_ik(
         self,

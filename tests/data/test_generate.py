@@ -142,7 +142,7 @@ def test_spatial_family_bytes_whatever_workers_and_exact(tmp_path):
     generate_dataset(two, SPATIAL, workers=2)
     assert _data_bytes(one) == _data_bytes(two)
     data = load_dataset(one, dtype=torch.float64)
-    assert data.spatial and data.ee_quaternion is not None
+    assert data.layout == "spatial" and data.ee_quaternion is not None
     from robot_embed.kinematics import forward_kinematics
 
     for s, tree in enumerate(data.trees):

@@ -58,10 +58,6 @@ class RobotDataset:
         return str(self.manifest["layout"])
 
     @property
-    def spatial(self) -> bool:
-        return self.layout == "spatial"
-
-    @property
     def joint_angles(self) -> Tensor:
         """The planar pipeline's name for ``joint_positions``."""
         return self.joint_positions

@@ -38,7 +38,9 @@ def solve_ik(
     backend: str = "native",
     seed: Tensor | None = None,
 ) -> IKResult:
-    """Joint positions that put each sample's EEs on their targets.
+    """Joint positions that put each sample's EEs on their targets, to ``settings``
+    (default :class:`IKConfig`'s: 1e-6 m and rad, 48 restarts; bulk work such as dataset
+    generation passes its own).
 
     Shapes:
         robot: (B,) index into ``group.trees``; targets: (B, 2) metres (planar, primary EE)
