@@ -253,12 +253,13 @@ class LoadedRun:
         rotation: Tensor | None = None,
         refine: bool = False,
         settings: IKConfig | None = None,
-        descent_steps: int = DESCENT_STEPS,
+        descent_steps: int | None = None,
     ) -> Tensor:
         """(R, J) joint positions, zero-padded, in each robot's joint order, that put its
         EEs on the targets: ``position`` (R, K, 3) of every EE and optionally ``rotation``
-        (R, K, 3, 3). A spatial run's IK decoder's answer is moved by ``descent_steps`` of
-        gradient descent through its own FK; a planar run (the paper's model) answers its
+        (R, K, 3, 3). A spatial run's IK decoder's answer is moved by ``descent_steps``
+        (``None``: ``settings.descent_steps``, 100 by default) of gradient descent through
+        its own FK; a planar run (the paper's model) answers its
         primary EE's position (K = 1, z = 0), no orientation. ``refine`` seeds the exact
         native LM with the model's answer and refines it to ``settings`` (1e-6 m and rad by
         default) on every EE's target, orientations included (K = every EE, for any run);
