@@ -4,6 +4,8 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 QUICK_OUT ?= runs/quick
+# Real MJCF models for the tests (their heavy dependencies are never installed or imported).
+MJCF_TEST_DATA := gymnasium dm_control robosuite
 
 .PHONY: setup test lint reproduce bench clean
 
@@ -13,6 +15,7 @@ $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -c requirements.lock -e '.[dev]'
+	$(BIN)/python -m pip install --quiet --no-deps -c requirements.lock $(MJCF_TEST_DATA)
 	touch $(STAMP)
 
 lint: setup

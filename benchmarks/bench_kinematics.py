@@ -9,6 +9,10 @@ and every IK answer is judged by one rule: this library's float64 FK within 1e-6
    (all link frames); IK of the full pose from random starts.
 2. A mixed batch of 1,000 random spatial arms (3-7 joints): ours in one flat batch (FK) or
    one batch per topology (IK); the others loop over the robots.
+3. MJCF robots, batch 4096: robosuite's Panda and dm_control's CMU humanoid (56 hinges on
+   a floating base), the pose of every body and site, ours (float64, one batch) against
+   MuJoCo's own ``mj_kinematics`` looped over the batch (MuJoCo has no batched kinematics;
+   its ``rollout`` steps the whole dynamics), and the time to read each file.
 
     python benchmarks/bench_kinematics.py            # about 5 min
     python benchmarks/bench_kinematics.py --quick    # smaller batches, a smoke run
@@ -28,12 +32,21 @@ import torch
 from common import best_of
 from robot_embed.configs import IKConfig
 from robot_embed.data.poses import GENERATION_RESTARTS
-from robot_embed.kinematics import RobotTable, TreeGroup, flat_forward_kinematics
+from robot_embed.kinematics import RobotTable, TreeGroup, flat_forward_kinematics, frame_poses
 from robot_embed.kinematics.ik import solve_ik
 from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions, residuals
 from robot_embed.kinematics.pybullet_ik import pybullet_client, pybullet_robot, solve_pybullet
 from robot_embed.kinematics.table import tree_groups
-from robot_embed.robots import KinematicTree, read_urdf, sample_family, to_urdf
+from robot_embed.robots import (
+    KinematicTree,
+    qpos_from_joint_positions,
+    read_mjcf,
+    read_urdf,
+    sample_family,
+    to_urdf,
+)
+from robot_embed.robots.mjcf import load_mujoco
+from robot_embed.robots.real import mjcf_model_files
 
 #: The exact IK's settings in every row: 6 restarts, as dataset generation uses.
 SETTINGS = IKConfig(restarts=GENERATION_RESTARTS)
@@ -243,6 +256,50 @@ def mixed(robots: int, per_robot: int) -> None:
     print(f"  -> ours / PyBullet: {ours / theirs:.1f}x")
 
 
+#: The MJCF rows' robots: (label, the file's path inside its wheel).
+MJCF_ROBOTS = (
+    ("robosuite Panda", "robosuite/models/assets/robots/panda/robot.xml"),
+    ("dm_control CMU humanoid", "dm_control/suite/humanoid_CMU.xml"),
+)
+
+
+def mjcf(batch: int) -> None:
+    import mujoco
+
+    files = {str(path).split("site-packages/")[-1]: path for path in mjcf_model_files()}
+    for label, name in MJCF_ROBOTS:
+        if name not in files:
+            print(f"{label}: its wheel is not installed (make setup installs it); skipped")
+            continue
+        path = files[name]
+        read = best_of(lambda path=path: read_mjcf(path))
+        tree, model = read_mjcf(path), load_mujoco(path)
+        rng = np.random.default_rng(0)
+        joints = tree.joint_nodes
+        low = np.clip(tree.joint_lower[joints], -np.pi, np.pi)
+        high = np.clip(tree.joint_upper[joints], -np.pi, np.pi)
+        q = low + (high - low) * rng.random((batch, joints.size))
+        qpos = qpos_from_joint_positions(tree, q)
+        q_torch = torch.as_tensor(q)
+        frames = tree.source.frame_names
+        print(f"{label} ({tree.n_joints} DOF, {len(frames)} bodies and sites, nq {model.nq}):")
+        print(f"  read the file (read_mjcf)                     {read * 1e3:9.1f} ms")
+        ours = report(
+            "FK ours, every body and site, float64",
+            batch,
+            best_of(lambda q_torch=q_torch, tree=tree: frame_poses(tree, q_torch)),
+        )
+        data = mujoco.MjData(model)
+
+        def loop(model: object = model, data: object = data, qpos: np.ndarray = qpos) -> None:
+            for row in qpos:
+                data.qpos[:] = row
+                mujoco.mj_kinematics(model, data)
+
+        theirs = report("FK MuJoCo mj_kinematics (a loop over poses)", batch, best_of(loop))
+        print(f"  -> ours / MuJoCo: {ours / theirs:.1f}x")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small batches: a smoke run")
@@ -251,6 +308,7 @@ def main() -> None:
     batch = 512 if args.quick else 4096
     kuka(batch, 64 if args.quick else 512)
     mixed(100 if args.quick else 1000, 4)
+    mjcf(batch)
 
 
 if __name__ == "__main__":

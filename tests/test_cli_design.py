@@ -6,7 +6,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from robot_embed.kinematics import forward_kinematics
-from robot_embed.robots import read_urdf
+from robot_embed.robots import read_mjcf, read_urdf
 from robot_embed.robots.real import pybullet_data_path
 from tests.conftest import random_positions
 from tests.test_cli import assert_one_line_error, run
@@ -37,6 +37,7 @@ def test_design_writes_the_best_arm_and_every_design(targets, tmp_path):
     names = {p.name for p in out.iterdir()}
     assert names == {
         "best.urdf",
+        "best.xml",
         "designs.parquet",
         "report.md",
         "report.html",
@@ -50,6 +51,8 @@ def test_design_writes_the_best_arm_and_every_design(targets, tmp_path):
     assert table.column("reached_fraction")[row].as_py() == summary["reached_fraction"]
     arm = read_urdf(out / "best.urdf")
     assert arm.n_joints == 4
+    mjcf = read_mjcf(out / "best.xml")  # the same arm for MuJoCo (FK: tests/robots)
+    assert mjcf.dof_names == arm.dof_names and mjcf.ee_links == arm.ee_links
     assert "Pareto front" in (out / "report.md").read_text()
     again = run("design", "--targets", targets, "--out", out, *SMALL)
     assert_one_line_error(again, "not empty")

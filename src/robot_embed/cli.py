@@ -59,10 +59,10 @@ def _given(names: tuple[str, ...]) -> list[str]:
     ]
 
 
-def _read_robot(urdf: Path, ee: tuple[str, ...]) -> Any:
-    from robot_embed.robots import read_urdf
+def _read_robot(path: Path, ee: tuple[str, ...]) -> Any:
+    from robot_embed.robots.files import read_robot
 
-    return read_urdf(urdf, ee)
+    return read_robot(path, ee)
 
 
 # ---------------------------------------------------------------------- the group
@@ -72,9 +72,10 @@ def cli() -> None:
     """Learn embeddings of robot kinematic structures and motions with tree GNNs.
 
     The pipeline: `generate` a dataset (planar arms, spatial arms, hands, legged robots,
-    or your own URDFs), `pretrain` structure and pose encoders, `train` them on forward and
-    inverse kinematics, `evaluate` and `visualize` the runs; `reproduce` runs all of it and
-    writes a report. `inspect` prints a URDF's kinematic tree.
+    or your own URDF and MJCF files), `pretrain` structure and pose encoders, `train` them
+    on forward and inverse kinematics, `evaluate` and `visualize` the runs; `reproduce`
+    runs all of it and writes a report. `inspect` prints a robot file's (URDF or MJCF)
+    kinematic tree.
     """
 
 
@@ -117,25 +118,45 @@ def generate(out: Path, preset: str, workers: int | None, **given: Any) -> None:
     )
 
 
-_URDF = click.argument("urdf", type=click.Path(dir_okay=False, path_type=Path))
+_ROBOT = click.argument("robot_file", type=click.Path(dir_okay=False, path_type=Path))
 
 
 @cli.command()
-@_URDF
-@options(IOConfig, "ee", "json", "poses", "poses_seed")
+@_ROBOT
+@options(IOConfig, "ee", "json", "graph", "poses", "poses_seed")
 @option(IOConfig, "out_file", help="The targets file of --poses (.csv or .parquet).")
-def inspect(urdf: Path, ee: tuple[str, ...], json: bool, **poses: Any) -> None:
-    """Print a robot's kinematic tree: joints, end effectors, DOF and reach.
+@option(IOConfig, "run", help="With --graph: a spatial run whose embeddings to add.")
+def inspect(
+    robot_file: Path,
+    ee: tuple[str, ...],
+    json: bool,
+    graph: bool,
+    run: Path | None,
+    **poses: Any,
+) -> None:
+    """Print a robot's kinematic tree (a URDF or MJCF file): joints, end effectors, DOF and
+    reach.
 
     Fixed joints are merged; each movable joint is listed with its type, the joint above
     it, its axis and its limits (degrees for revolute joints, metres for prismatic ones).
+    An MJCF model's ball joints are three Euler-angle joints, its floating base is the
+    root body, and what the tree leaves out (closed-chain constraints, loose objects) is
+    listed.
     """
     from robot_embed.kinematics.targets import write_random_targets
     from robot_embed.robots.tree import describe, describe_lines
 
-    robot = _read_robot(urdf, ee)
+    robot = _read_robot(robot_file, ee)
+    if run is not None and not graph:
+        raise InputError("--run adds embeddings to --graph; pass --graph as well")
     if written := write_random_targets(robot, **poses):
         click.echo(written, err=True)
+    if graph:
+        from robot_embed.morphology import morphology
+        from robot_embed.runs import load_run
+
+        click.echo(json_line(morphology(robot, None if run is None else load_run(run))))
+        return
     summary = describe(robot)
     if json:
         click.echo(json_line(summary))
@@ -145,13 +166,13 @@ def inspect(urdf: Path, ee: tuple[str, ...], json: bool, **poses: Any) -> None:
 
 # ---------------------------------------------------------------------- embed, ik, design
 @cli.command("ik")
-@_URDF
+@_ROBOT
 @option(IOConfig, "target", cls=NumbersOption)
 @options(IOConfig, "targets", "ee", "run")
 @options(IKConfig, "init", "restarts", "descent_steps")
 @option(IOConfig, "json")
 def ik_command(
-    urdf: Path,
+    robot_file: Path,
     target: tuple[str, ...],
     targets: Path | None,
     ee: tuple[str, ...],
@@ -159,14 +180,16 @@ def ik_command(
     json: bool,
     **values: Any,
 ) -> None:
-    """Solve IK for a robot's URDF: the exact LM solver, from random starts or seeded by
-    the learned IK (--init model), refines every answer to 1e-6 m (and 1e-6 rad where an
-    orientation is given)."""
+    """Solve IK for a robot (URDF or MJCF): the exact LM solver, from random starts or
+    seeded by the learned IK (--init model), refines every answer to 1e-6 m (and 1e-6 rad
+    where an orientation is given). For an MJCF robot each answer also gives MuJoCo's qpos
+    by joint name (a ball joint's quaternion w x y z), ready for MjData.qpos; targets are
+    in the base frame (a floating base: the root body's)."""
     from robot_embed.kinematics.targets import robot_targets, solution_line, solution_records
     from robot_embed.pretrained import load_shipped
 
     config = IKConfig(**values)
-    robot = _read_robot(urdf, ee)
+    robot = _read_robot(robot_file, ee)
     position, rotation = robot_targets(robot, target, targets)
     robots = [robot] * len(position)
     result = load_shipped(run).solve(robots, position, rotation, True, config)
@@ -175,23 +198,26 @@ def ik_command(
 
 
 @cli.command("embed")
-@click.argument("urdfs", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path))
+@click.argument(
+    "robot_files", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path)
+)
 @option(
     IOConfig, "out_file", help="Parquet or CSV file of the embeddings (columns robot, embedding)."
 )
 @options(IOConfig, "run", "ee")
 def embed_command(
-    urdfs: tuple[Path, ...], out_file: Path | None, run: Path | None, ee: tuple[str, ...]
+    robot_files: tuple[Path, ...], out_file: Path | None, run: Path | None, ee: tuple[str, ...]
 ) -> None:
-    """Structure embeddings of robots, and each robot's nearest training and real robots."""
+    """Structure embeddings of robots (URDF or MJCF files), and each robot's nearest
+    training and real robots."""
     from robot_embed.pretrained import REFERENCES, References, load_shipped, write_embeddings
 
     if out_file is not None and out_file.suffix not in (".parquet", ".csv"):
         raise InputError(f"--out: expected a .parquet or .csv file (got {out_file.name})")
-    robots = [_read_robot(path, ee) for path in urdfs]
+    robots = [_read_robot(path, ee) for path in robot_files]
     loaded = load_shipped(run)
     z = loaded.embed_structure(robots).numpy()
-    names = [str(path) for path in urdfs]
+    names = [str(path) for path in robot_files]
     if out_file is not None:
         write_embeddings(out_file, names, z)
         click.echo(f"wrote {out_file}")
@@ -210,7 +236,9 @@ def embed_command(
     help="The task: a CSV or Parquet file of EE targets, columns ee0_x ee0_y ee0_z (metres, "
     "base frame) and optionally ee0_qw ee0_qx ee0_qy ee0_qz (a unit quaternion).",
 )
-@_out("New folder for best.urdf, designs.parquet and report.md/html with figures.")
+@_out(
+    "New folder for best.urdf and best.xml (MJCF), designs.parquet and report.md/html with figures."
+)
 @options(DesignConfig, *DesignConfig.__dataclass_fields__)
 @option(IOConfig, "json", help="Print a one-object summary as well.")
 def design_command(targets: Path, out: Path, json: bool, **values: Any) -> None:

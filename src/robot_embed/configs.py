@@ -93,6 +93,8 @@ class Spec:
     flag: str | None = None
     metavar: str | None = None
     path: str | None = None
+    #: Other flags the option also answers to (an older name kept working).
+    aliases: tuple[str, ...] = ()
 
     def bounds(self) -> str:
         if self.low is not None and self.high is not None:
@@ -490,11 +492,22 @@ class GenerateConfig:
         ),
     )
     urdf: tuple[str, ...] = spec_field(
-        (), Spec("The user's own robots (URDF files); sets --family urdf.", metavar="FILE")
+        (),
+        Spec(
+            "The user's own robots (URDF or MJCF files, repeatable; --urdf is the same); "
+            "sets --family urdf.",
+            flag="--robot",
+            aliases=("--urdf",),
+            metavar="FILE",
+        ),
     )
     ee: tuple[str, ...] = spec_field(
         (),
-        Spec("End-effector links of the --urdf robots [default: the leaf links].", metavar="LINK"),
+        Spec(
+            "End effectors of the --robot robots: links, MJCF bodies or sites [default: the "
+            "leaf links].",
+            metavar="LINK",
+        ),
     )
     schema_version: int = field(default=DATA_SCHEMA_VERSION)
 
@@ -503,9 +516,9 @@ class GenerateConfig:
         if self.urdf and self.family != "urdf":
             object.__setattr__(self, "family", "urdf")
         if self.family == "urdf" and not self.urdf:
-            raise InputError("--family urdf needs robots: pass --urdf FILE (repeatable)")
+            raise InputError("--family urdf needs robots: pass --robot FILE (repeatable)")
         if self.ee and self.family != "urdf":
-            raise InputError("--ee picks end effectors of --urdf robots; pass --urdf FILE")
+            raise InputError("--ee picks end effectors of --robot robots; pass --robot FILE")
         for f in fields(self):
             spec = f.metadata.get("spec")
             if spec is None or spec.families is None:
@@ -1058,6 +1071,14 @@ class IOConfig:
         ),
     )
     json: bool = spec_field(False, Spec("Print JSON: one object per result, one per line."))
+    graph: bool = spec_field(
+        False,
+        Spec(
+            "Print the robot's morphology as one JSON document: nodes and edges, per-joint "
+            "descriptors, the shortest-path matrix, MuJoCo's qpos/qvel/actuator index maps "
+            "(MJCF), and with --run the learned structure embedding and node states."
+        ),
+    )
     poses: int | None = spec_field(
         None,
         Spec(

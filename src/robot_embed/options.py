@@ -65,7 +65,7 @@ def option(config: type, name: str, **overrides: Any) -> Callable:
         kwargs.update(type=str, default=None, show_default=False)
     kwargs["callback"] = check
     kwargs.update(overrides)
-    return click.option(flag, name, **kwargs)
+    return click.option(flag, *spec.aliases, name, **kwargs)
 
 
 def options(config: type, *names: str, **overrides: dict[str, Any]) -> Callable:

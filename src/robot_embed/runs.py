@@ -232,6 +232,19 @@ class LoadedRun:
         table, index = self._table(robots)
         return self.embed_table(table, index, "structure")
 
+    @torch.no_grad()
+    def embed_nodes(self, robot: KinematicTree) -> tuple[Tensor, Tensor]:
+        """The structure embedding (D,) of one robot and its nodes' final message-passing
+        states (N, H), nodes in the robot's pre-order (a tree encoder's; the MLP baseline
+        has no nodes)."""
+        encoder = self._encoder("structure")
+        if not hasattr(encoder, "encode"):
+            raise InputError(f"{self.path} has an MLP structure encoder; it has no node states")
+        table, index = self._table([robot])
+        batch = table.batch(index, encoder.config.feature_key).to(self.device)
+        z, nodes = encoder.encode(batch)
+        return z[0].cpu(), nodes.cpu()
+
     def embed_pose(self, robots: Sequence[KinematicTree], angles: Tensor) -> Tensor:
         """(R, D) pose embeddings of ``angles`` (R, J)."""
         table, index = self._table(robots)
@@ -288,7 +301,9 @@ class LoadedRun:
         model: the exact solver from random starts alone (``refine`` must be on);
         ``None`` is ``settings.init`` when refining and the model's answer when not;
         ``descent_steps`` ``None`` is ``settings.descent_steps``. ``settings`` default to
-        :class:`IKConfig`'s (1e-6 m and rad, 48 restarts, random starts, 100 steps)."""
+        :class:`IKConfig`'s (1e-6 m and rad, 48 restarts, random starts, 100 steps).
+        ``.qpos(robots)`` of the result answers an MJCF robot's every joint by MuJoCo's
+        name, ready for ``MjData.qpos``."""
         settings = settings or IKConfig()
         if init is None:
             init = settings.init if refine else "model"

@@ -362,3 +362,31 @@ def test_reacher_export_is_byte_identical_to_the_planar_pipelines():
     text = to_urdf(reacher([0.3, 0.2, 0.25]))
     digest = hashlib.sha256(text.encode()).hexdigest()
     assert digest == "0e57a3ecbe57d0aca3d62a3f305f3007547678cf9d444162b38e99a6cf768baf"
+
+
+def test_portable_urdf_loads_without_errors_in_urdfdom_and_mujoco(tmp_path, fork):
+    """urdfdom (Pinocchio) prints "Could not parse collision element" for PyBullet's
+    <capsule>; the portable spelling (cylinder and end spheres) it reads, as MuJoCo's URDF
+    compiler does, with the same kinematics."""
+    import subprocess
+    import sys
+
+    import mujoco
+
+    path = tmp_path / "fork.urdf"
+    path.write_text(to_urdf(fork, 0.02, portable=True))
+    script = (
+        "import sys, pinocchio as pin; m = pin.buildModelFromUrdf(sys.argv[1]); "
+        "g = pin.buildGeomFromUrdf(m, sys.argv[1], pin.GeometryType.COLLISION); print(g.ngeoms)"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", script, str(path)], capture_output=True, text=True, timeout=60
+    )
+    assert result.returncode == 0 and "Error" not in result.stderr, result.stderr
+    links = np.flatnonzero(fork.link_lengths)
+    starts = len(set(fork.parents[links].tolist()))  # one sphere where a body's links start
+    assert int(result.stdout) == 2 * links.size + starts  # a cylinder and end sphere a link
+    model = mujoco.MjModel.from_xml_path(str(path))
+    assert model.njnt == fork.n_joints
+    capsule = to_urdf(fork, 0.02)
+    assert "<capsule" in capsule and "<capsule" not in path.read_text()

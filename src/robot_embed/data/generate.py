@@ -49,9 +49,10 @@ from robot_embed.errors import InputError, check_same_settings
 from robot_embed.io import atomic_write_bytes, atomic_write_json, sha256_file
 from robot_embed.kinematics.table import tree_groups
 from robot_embed.robots.families import sample_family, sample_reachers
+from robot_embed.robots.files import read_robot
 from robot_embed.robots.real import robot_label
 from robot_embed.robots.tree import JOINT_TYPES, PRISMATIC, KinematicTree, printable
-from robot_embed.robots.urdf import read_urdf, read_urdf_bytes, to_urdf
+from robot_embed.robots.urdf import read_urdf_bytes, to_urdf
 from robot_embed.seeds import mixed_seed, stream_seed
 
 #: About this many poses go into one shard.
@@ -94,7 +95,7 @@ def make_structures(
     families: list[str] = []
     if config.family == "urdf":  # named by their files: URDF robot names repeat ("physics")
         trees = [
-            dataclasses.replace(read_urdf(path, config.ee), name=robot_label(path))
+            dataclasses.replace(read_robot(path, config.ee), name=robot_label(path))
             for path in config.urdf
         ]
         labels = ["urdf"] * len(trees)
@@ -119,14 +120,15 @@ def check_bounded(config: GenerateConfig) -> None:
     itself draws such a stroke within ±``UNBOUNDED_STROKE`` (the spatial study's real
     robots: the 2-D biped's world rail)."""
     for path in config.urdf:
-        tree = read_urdf(path, config.ee)
+        tree = read_robot(path, config.ee)
         stroke = tree.joint_upper - tree.joint_lower
         unbounded = np.flatnonzero((tree.joint_types == PRISMATIC) & ~np.isfinite(stroke))
         if unbounded.size:
             name = printable(tree.joint_names[unbounded[0]])
             raise InputError(
                 f"{path}: prismatic joint '{name}' has no bounded stroke to draw poses from; "
-                "give it <limit lower=... upper=...> with lower < upper"
+                "give it a bounded range (URDF: <limit lower=... upper=...>, lower < upper; "
+                "MJCF: range=... on a limited joint)"
             )
 
 

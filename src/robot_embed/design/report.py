@@ -1,6 +1,7 @@
-"""What a design search leaves in its folder: ``best.urdf``, ``designs.parquet`` (every
-evaluated design) and ``report.md`` / ``report.html`` with its figures, all written at
-the end and atomically (an interrupted search leaves nothing half-written)."""
+"""What a design search leaves in its folder: ``best.urdf`` and ``best.xml`` (MJCF),
+``designs.parquet`` (every evaluated design) and ``report.md`` / ``report.html`` with its
+figures, all written at the end and atomically (an interrupted search leaves nothing
+half-written)."""
 
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ from robot_embed.evaluation.report import to_html, to_markdown
 from robot_embed.io import atomic_write, atomic_write_bytes
 from robot_embed.kinematics import forward_kinematics
 from robot_embed.kinematics.targets import read_targets, target_tensors
+from robot_embed.robots.mjcf import to_mjcf
 from robot_embed.robots.urdf import to_urdf
 
 
@@ -137,7 +139,8 @@ def write_outputs(result: SearchResult, task: Task, config: DesignConfig, out: P
 
 
 def _write(result: SearchResult, task: Task, config: DesignConfig, out: Path) -> None:
-    atomic_write_bytes(out / "best.urdf", to_urdf(result.best).encode())
+    atomic_write_bytes(out / "best.urdf", to_urdf(result.best, portable=True).encode())
+    atomic_write_bytes(out / "best.xml", to_mjcf(result.best).encode())  # the same, for MuJoCo
     table = designs_table(result.history)
     atomic_write(out / "designs.parquet", lambda tmp: pq.write_table(table, tmp))
     convergence, drawing = _figures(result, task, config, out)
@@ -216,6 +219,7 @@ def summary(result: SearchResult, config: DesignConfig, out: Path) -> dict:
         "evaluations": len(result.history),
         "seconds": result.history[-1].seconds,
         "best_urdf": str(out / "best.urdf"),
+        "best_mjcf": str(out / "best.xml"),
     }
 
 

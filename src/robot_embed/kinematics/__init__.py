@@ -10,6 +10,7 @@ from robot_embed.kinematics.table import (
     TreeGroup,
     flat_forward_kinematics,
     forward_kinematics,
+    frame_poses,
     tree_groups,
 )
 
@@ -22,6 +23,7 @@ __all__ = [
     "TreeGroup",
     "flat_forward_kinematics",
     "forward_kinematics",
+    "frame_poses",
     "solve_ik",
     "tree_groups",
     "wrap_angle",

@@ -3,7 +3,9 @@ settings: :class:`robot_embed.configs.IKConfig`)."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -11,6 +13,8 @@ from torch import Tensor
 from robot_embed.configs import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics.table import TreeGroup
+from robot_embed.robots.mjcf import qpos_record
+from robot_embed.robots.tree import KinematicTree
 
 #: Where a prismatic joint has no limits, random starts and poses lie within ± this (m).
 UNBOUNDED_STROKE = 1.0
@@ -79,6 +83,16 @@ class IKResult:
     def joint_angles(self) -> Tensor:
         """The planar pipeline's name for ``joint_positions``."""
         return self.joint_positions
+
+    def qpos(self, robots: Sequence[KinematicTree]) -> list[dict[str, Any] | None]:
+        """Each answer as MuJoCo's joints by name (a number, a ball's quaternion
+        ``w x y z``, the floating base's 7 numbers at its rest pose), ready for
+        ``MjData.qpos``; ``None`` for a robot not read from MJCF."""
+        q = self.joint_positions.detach().double().cpu().numpy()
+        return [
+            None if robot.source is None else qpos_record(robot, q[k : k + 1, : robot.n_joints])
+            for k, robot in enumerate(robots)
+        ]
 
 
 def sampling_bounds(group: TreeGroup, robot: Tensor) -> tuple[Tensor, Tensor]:

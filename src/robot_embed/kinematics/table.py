@@ -20,6 +20,7 @@ or the planar kernels where every robot of the batch is planar (``planar``).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 from functools import cached_property
@@ -37,9 +38,10 @@ from robot_embed.kinematics.fk import (
     joints_to_nodes,
     planar_frames,
     planar_to_frames,
+    quaternion_to_matrix,
 )
 from robot_embed.kinematics.levels import LevelLayout, level_layout
-from robot_embed.robots.tree import CONTINUOUS, PRISMATIC, REVOLUTE, KinematicTree
+from robot_embed.robots.tree import CONTINUOUS, PRISMATIC, REVOLUTE, KinematicTree, printable
 
 
 class _FromTable:
@@ -508,9 +510,53 @@ def forward_kinematics(tree: KinematicTree, joint_positions: Tensor) -> Frames:
             f"expected joint positions of shape (B, {tree.n_joints}), "
             f"got {tuple(joint_positions.shape)}"
         )
-    group = TreeGroup.from_trees([tree], dtype=joint_positions.dtype)
+    group = _one_group(tree, joint_positions.dtype)
     robot = torch.zeros(joint_positions.shape[0], dtype=torch.long)
     return group.fk(robot, joint_positions)
+
+
+@functools.lru_cache(maxsize=64)
+def _one_group(tree: KinematicTree, dtype: torch.dtype) -> TreeGroup:
+    """The dense group of one tree (kept: a batch of poses of one robot is the common call,
+    and flattening costs as much as FK of a few thousand poses)."""
+    return TreeGroup.from_trees([tree], dtype=dtype)
+
+
+def frame_poses(
+    tree: KinematicTree, joint_positions: Tensor, base_pose: Tensor | None = None
+) -> Frames:
+    """Poses of every frame the robot's file names (:attr:`KinematicTree.source`: MJCF
+    bodies and sites, in ``tree.source.frame_names`` order) for a batch of joint positions.
+
+    Shapes:
+        joint_positions: (B, J) as :func:`forward_kinematics`.
+        base_pose: (B, 7) or (7,) ``x y z qw qx qy qz``, the floating base's pose in the
+            world (MuJoCo's free-joint qpos); ``None``: the base frame.
+        returns: rotation (B, F, 3, 3), position (B, F, 3) metres.
+    """
+    if tree.source is None:
+        raise InputError(f"{printable(tree.name)} names no frames (it was not read from MJCF)")
+    source = tree.source
+    nodes = forward_kinematics(tree, joint_positions)
+    batch, dtype = joint_positions.shape[0], joint_positions.dtype
+    eye = torch.eye(3, dtype=dtype).expand(batch, 1, 3, 3)
+    rotation = torch.cat([eye, nodes.rotation], 1)  # node -1 (the base) first
+    position = torch.cat([torch.zeros(batch, 1, 3, dtype=dtype), nodes.position], 1)
+    owner = torch.as_tensor(source.frame_node + 1)
+    local_r = torch.as_tensor(source.frame_rotation, dtype=dtype)
+    local_t = torch.as_tensor(source.frame_xyz, dtype=dtype)
+    r, p = rotation[:, owner], position[:, owner]  # (B, F, 3, 3), (B, F, 3)
+    # 3x3 products as broadcast sums: batched matmuls of 3x3 are several times slower
+    frames = Frames(
+        (r[..., :, :, None] * local_r[:, None]).sum(-2), p + (r * local_t[:, None]).sum(-1)
+    )
+    if base_pose is None:
+        return frames
+    pose = torch.as_tensor(base_pose, dtype=dtype).expand(batch, 7)
+    r0 = quaternion_to_matrix(pose[:, 3:])[:, None]
+    return Frames(
+        r0 @ frames.rotation, pose[:, None, :3] + (r0 @ frames.position[..., None])[..., 0]
+    )
 
 
 def group_trees(trees: Sequence[KinematicTree]) -> list[list[int]]:

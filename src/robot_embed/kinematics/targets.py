@@ -188,19 +188,22 @@ def robot_targets(
 
 def solution_records(robot: KinematicTree, result: IKResult, tolerance: float = 1e-6) -> list:
     """One record per target of an IK ``result`` on ``robot``: joint positions by name, the
-    residuals and whether both are within ``tolerance`` (what `robot-embed ik` prints)."""
+    residuals and whether both are within ``tolerance`` (what `robot-embed ik` prints); an
+    MJCF robot's record also has ``qpos``, MuJoCo's joints by name (:meth:`IKResult.qpos`)."""
     records = []
+    qpos = result.qpos([robot] * result.joint_positions.shape[0])
     for k in range(result.joint_positions.shape[0]):
         q = (float(v) for v in result.joint_positions[k, : robot.n_joints])
         residual, angle = float(result.residual[k]), float(result.angle_residual[k])
-        records.append(
-            {
-                "joint_positions": dict(zip(robot.dof_names, q, strict=True)),
-                "residual_m": residual,
-                "angle_residual_rad": angle,
-                "solved": residual <= tolerance and angle <= tolerance,
-            }
-        )
+        record = {
+            "joint_positions": dict(zip(robot.dof_names, q, strict=True)),
+            "residual_m": residual,
+            "angle_residual_rad": angle,
+            "solved": residual <= tolerance and angle <= tolerance,
+        }
+        if qpos[k] is not None:
+            record["qpos"] = qpos[k]
+        records.append(record)
     return records
 
 

@@ -81,3 +81,35 @@ def robot_label(path: str | Path) -> str:
     """A short unique label of a robot file: its folder and stem (``kuka_iiwa/model``)."""
     path = Path(path)
     return f"{path.parent.name}/{path.stem}" if path.parent.name else path.stem
+
+
+#: The Python packages whose wheels carry real MJCF models (the tests' and benchmarks'
+#: MuJoCo robots; installed ``--no-deps`` as data, their code never imported).
+MJCF_PACKAGES = ("gymnasium", "dm_control", "robosuite")
+
+
+def mjcf_model_files(packages: tuple[str, ...] = MJCF_PACKAGES) -> list[Path]:
+    """Every ``.xml`` file of the installed ``packages``' wheels (located through
+    ``importlib.metadata``, nothing imported), in a fixed order; none if not installed."""
+    from importlib import metadata
+
+    files: list[Path] = []
+    for package in packages:
+        try:
+            distribution = metadata.distribution(package)
+        except metadata.PackageNotFoundError:
+            continue
+        names = sorted(str(f) for f in distribution.files or () if str(f).endswith(".xml"))
+        files += [Path(str(distribution.locate_file(name))) for name in names]
+    return files
+
+
+def mjcf_label(path: str | Path) -> str:
+    """A short label of a wheel's model file: its package and the path below it
+    (``robosuite/robots/panda/robot``)."""
+    parts = Path(path).with_suffix("").parts
+    for package in MJCF_PACKAGES:
+        if package in parts:
+            rest = [p for p in parts[parts.index(package) + 1 :] if p not in ("models", "assets")]
+            return "/".join([package, *rest])
+    return robot_label(path)

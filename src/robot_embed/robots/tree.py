@@ -67,6 +67,61 @@ def _frozen(array: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
+class SourceMap:
+    """How a robot file's own joints and frames map onto a tree's nodes (MJCF: MuJoCo's).
+
+    Joints, in the file's order (MuJoCo's joint ids): ``joint_names``, ``joint_kinds``
+    (``hinge``, ``slide``, ``ball``, ``free``), ``joint_nodes`` (the nodes each one drives:
+    one, or three for a ball, whose Euler angles are three nodes; none for the floating
+    base, a loose object or a joint of a branch that leads to no EE) and ``qpos0`` (each
+    joint's rest qpos, what a joint the tree does not hold is given). ``base``: the body of
+    the floating base (a free joint at the root), or ``None`` for a fixed base.
+
+    Frames (every body and site the robot carries): ``frame_names``, ``frame_kinds``
+    (``body`` or ``site``), and each frame's pose in the frame of its node
+    ``frame_node`` (-1: the base frame): ``frame_rotation`` (F, 3, 3), ``frame_xyz`` (F, 3).
+
+    Actuators: ``actuator_names`` and ``actuator_joint``, the index into ``joint_names`` of
+    the joint each one drives (-1 where it drives a tendon, site or body).
+
+    ``left_out``: what the file holds that the tree does not (constraints, objects), one
+    phrase each.
+    """
+
+    joint_names: tuple[str, ...]
+    joint_kinds: tuple[str, ...]
+    joint_nodes: tuple[tuple[int, ...], ...]
+    qpos0: tuple[tuple[float, ...], ...]
+    frame_names: tuple[str, ...]
+    frame_kinds: tuple[str, ...]
+    frame_node: np.ndarray
+    frame_rotation: np.ndarray
+    frame_xyz: np.ndarray
+    base: str | None = None
+    left_out: tuple[str, ...] = ()
+    actuator_names: tuple[str, ...] = ()
+    actuator_joint: tuple[int, ...] = ()
+
+    @property
+    def nq(self) -> int:
+        """Numbers in the file's qpos (a ball 4, a free joint 7, others 1)."""
+        return sum(len(q) for q in self.qpos0)
+
+    @property
+    def qpos_address(self) -> tuple[int, ...]:
+        """Each joint's first index into qpos (MuJoCo's ``jnt_qposadr``)."""
+        widths = [len(q) for q in self.qpos0]
+        return tuple(sum(widths[:j]) for j in range(len(widths)))
+
+    @property
+    def dof_address(self) -> tuple[int, ...]:
+        """Each joint's first index into qvel (MuJoCo's ``jnt_dofadr``: a free joint has 6
+        velocities, a ball 3, others 1)."""
+        widths = [{"free": 6, "ball": 3}.get(kind, 1) for kind in self.joint_kinds]
+        return tuple(sum(widths[:j]) for j in range(len(widths)))
+
+
+@dataclass(frozen=True, eq=False)
 class KinematicTree:
     """A kinematic tree, nodes in pre-order (parent before child).
 
@@ -81,6 +136,7 @@ class KinematicTree:
         mimic_source: (N,) node that drives a mimic joint, -1 elsewhere;
             mimic_multiplier, mimic_offset: (N,).
         joint_names, link_names: N names (URDF joint, and the link it moves or the EE link).
+        source: how the file's joints and frames map onto the nodes (MJCF), or ``None``.
     """
 
     parents: np.ndarray
@@ -96,6 +152,7 @@ class KinematicTree:
     joint_names: tuple[str, ...] | None = None
     link_names: tuple[str, ...] | None = None
     name: str = "robot"
+    source: SourceMap | None = None
 
     def __post_init__(self) -> None:
         parents = np.asarray(self.parents, dtype=np.int64).reshape(-1)
@@ -460,7 +517,8 @@ def describe(tree: KinematicTree) -> dict:
     ``parent`` (the nearest movable ancestor's joint, ``None`` at the base), ``axis`` and
     ``lower``/``upper`` (``None`` where unlimited); ``mimic_joints`` follow one of them;
     ``end_effectors`` are link names in pre-order; ``reach_m`` is :attr:`KinematicTree.reach`
-    (``None`` if unbounded).
+    (``None`` if unbounded). A robot read from MJCF adds ``mujoco``: its ``njnt`` and ``nq``,
+    the ``floating_base`` body (or ``None``) and ``left_out``, what the tree does not hold.
     """
 
     def parent_joint(i: int) -> str | None:
@@ -492,7 +550,21 @@ def describe(tree: KinematicTree) -> dict:
         for i in np.flatnonzero(tree.mimic_source >= 0)
     ]
     reach = tree.reach
+    source = tree.source
+    extra = (
+        {}
+        if source is None
+        else {
+            "mujoco": {
+                "njnt": len(source.joint_names),
+                "nq": source.nq,
+                "floating_base": source.base,
+                "left_out": list(source.left_out),
+            }
+        }
+    )
     return {
+        **extra,
         "name": tree.name,
         "dof": tree.n_joints,
         "joints": [joint(int(i)) for i in tree.joint_nodes],
@@ -535,4 +607,12 @@ def describe_lines(summary: dict) -> list[str]:
     reach = summary["reach_m"]
     shown = "unbounded (a prismatic joint without limits)" if reach is None else f"{reach:.4f} m"
     lines.append(f"reach: {shown} (longest root-to-EE path)")
+    if "mujoco" in summary:
+        mj = summary["mujoco"]
+        base = mj["floating_base"]
+        lines.append(
+            f"MuJoCo: {mj['njnt']} joints, nq {mj['nq']}; base: "
+            + (f"floating ('{printable(base)}', kinematics relative to it)" if base else "fixed")
+        )
+        lines += [f"left out: {printable(phrase)}" for phrase in mj["left_out"]]
     return lines

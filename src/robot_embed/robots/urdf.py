@@ -42,11 +42,11 @@ from defusedxml import DefusedXmlException
 
 from robot_embed.errors import InputError
 from robot_embed.io import atomic_write_bytes
+from robot_embed.robots.assembly import Node, build_tree, preorder
 from robot_embed.robots.real import pybullet_data_path
 from robot_embed.robots.tree import (
     CONTINUOUS,
     JOINT_TYPES,
-    NONE,
     PRISMATIC,
     REVOLUTE,
     UNLIMITED,
@@ -115,8 +115,15 @@ def _axis(value: float) -> str:
     return str(int(value)) if float(value).is_integer() else _f(value)
 
 
-def to_urdf(tree: KinematicTree, capsule_radius: float = DEFAULT_CAPSULE_RADIUS) -> str:
-    """The URDF text of ``tree`` (PyBullet loads it with ``useFixedBase=True``)."""
+def to_urdf(
+    tree: KinematicTree, capsule_radius: float = DEFAULT_CAPSULE_RADIUS, portable: bool = False
+) -> str:
+    """The URDF text of ``tree`` (PyBullet loads it with ``useFixedBase=True``).
+
+    Each link's collision is a capsule: PyBullet's ``<capsule>`` (exact in its collision
+    queries: the self-collision tests compare with it), or with ``portable`` the standard
+    spelling of the same solid, a cylinder along the link and a sphere at each end, which
+    urdfdom (Pinocchio) and MuJoCo's URDF compiler read too (``<capsule>`` is not URDF)."""
     r = _f(capsule_radius)
     children: dict[int, list[int]] = {i: [] for i in range(-1, tree.n_nodes)}
     for i in range(tree.n_nodes):
@@ -144,12 +151,21 @@ def to_urdf(tree: KinematicTree, capsule_radius: float = DEFAULT_CAPSULE_RADIUS)
             yaw = math.atan2(offset[1], offset[0])
             pitch = math.atan2(math.hypot(offset[0], offset[1]), offset[2])  # z onto the link
             center = " ".join(_f(0.5 * v) for v in offset)
+            origin = f'      <origin xyz="{center}" rpy="0.0 {_f(pitch)} {_f(yaw)}"/>\n'
+            shape = "cylinder" if portable else "capsule"
             geoms.append(
-                "    <collision>\n"
-                f'      <origin xyz="{center}" rpy="0.0 {_f(pitch)} {_f(yaw)}"/>\n'
-                f'      <geometry><capsule radius="{r}" length="{_f(length)}"/></geometry>\n'
+                f"    <collision>\n{origin}"
+                f'      <geometry><{shape} radius="{r}" length="{_f(length)}"/></geometry>\n'
                 "    </collision>"
             )
+            if portable:
+                end = " ".join(_f(v) for v in offset)
+                geoms.append(
+                    f'    <collision><origin xyz="{end}"/>'
+                    f'<geometry><sphere radius="{r}"/></geometry></collision>'
+                )
+        if portable and geoms:  # the links' common start
+            geoms.append(f'    <collision><geometry><sphere radius="{r}"/></geometry></collision>')
         return geoms
 
     base = capsules(-1)
@@ -368,15 +384,6 @@ def parse_urdf(
     )
 
 
-class _Node:
-    """A node under construction: its parent node, origin (R, t), joint and link."""
-
-    def __init__(
-        self, parent: int, r: np.ndarray, t: np.ndarray, joint: _Joint | None, link: str
-    ) -> None:
-        self.parent, self.r, self.t, self.joint, self.link = parent, r, t, joint, link
-
-
 def _assemble(
     name: str,
     base: str,
@@ -391,7 +398,7 @@ def _assemble(
     by_parent: dict[str, list[_Joint]] = {}
     for joint in joints:
         by_parent.setdefault(str(joint.parent), []).append(joint)
-    nodes: list[_Node] = []
+    nodes: list[Node] = []
     # Where each link sits: (owner node, -1 for the base; its frame in the owner's frame).
     frame: dict[str, tuple[int, np.ndarray, np.ndarray]] = {base: (-1, np.eye(3), np.zeros(3))}
     stack = [base]
@@ -404,7 +411,7 @@ def _assemble(
             if joint.kind == "fixed":
                 frame[child] = (owner, r_j, t_j)
             else:
-                nodes.append(_Node(owner, r_j, t_j, joint, child))
+                nodes.append(Node(owner, r_j, t_j, joint, child))
                 if len(nodes) > MAX_NODES:
                     raise InputError(f"{source}: more than {MAX_NODES} joints; not supported")
                 frame[child] = (len(nodes) - 1, np.eye(3), np.zeros(3))
@@ -452,75 +459,9 @@ def _assemble(
                 f"{source}: {others} fixed to the body of '{printable(same[0])}'; one end "
                 f"effector there, '{printable(same[0])}' (--ee LINK picks another)"
             )
-    nodes += [_Node(frame[link][0], frame[link][1], frame[link][2], None, link) for link in chosen]
-    return _tree(name, base, _preorder(nodes, len(nodes) - len(chosen), base), source)
-
-
-def _preorder(nodes: list[_Node], first_ee: int, base: str) -> list[_Node]:
-    """The nodes on a path to an EE, in pre-order (siblings in file order, EEs last), with
-    ``parent`` rewritten as an index into the result; a branching base gets a root node."""
-    keep = [False] * len(nodes)
-    for ee in range(first_ee, len(nodes)):
-        node = ee
-        while node >= 0 and not keep[node]:
-            keep[node] = True
-            node = nodes[node].parent
-    children: dict[int, list[int]] = {-1: []}
-    for i, n in enumerate(nodes):
-        if keep[i]:
-            children.setdefault(n.parent, []).append(i)
-            children.setdefault(i, [])
-    laid: list[_Node] = []
-    new_index = {-1: -1}
-    if len(children[-1]) > 1:  # a branching base is a `none` node of its own
-        laid.append(_Node(-1, np.eye(3), np.zeros(3), None, base))
-        new_index[-1] = 0
-    stack = list(reversed(children[-1]))
-    while stack:
-        i = stack.pop()
-        n = nodes[i]
-        new_index[i] = len(laid)
-        laid.append(_Node(new_index[n.parent], n.r, n.t, n.joint, n.link))
-        stack.extend(reversed(children[i]))
-    return laid
-
-
-def _tree(name: str, base: str, laid: list[_Node], source: str) -> KinematicTree:
-    """Arrays of the laid-out nodes; mimic joints resolved to their master's node."""
-    joint_index = {n.joint.name: k for k, n in enumerate(laid) if n.joint is not None}
-    mimic_source = np.full(len(laid), -1)
-    multiplier, offset = np.ones(len(laid)), np.zeros(len(laid))
-    for k, n in enumerate(laid):
-        if n.joint is None or n.joint.mimic is None:
-            continue
-        master, multiplier[k], offset[k] = n.joint.mimic
-        where = f"{source}: mimic joint '{printable(n.joint.name)}'"
-        if master not in joint_index:
-            raise InputError(
-                f"{where} follows '{printable(master)}', which is not a movable joint on a "
-                "path to an end effector"
-            )
-        master_joint = laid[joint_index[master]].joint
-        if master_joint is not None and master_joint.mimic is not None:
-            raise InputError(
-                f"{where} follows another mimic joint; point it at the joint that drives both"
-            )
-        mimic_source[k] = joint_index[master]
-    return KinematicTree(
-        parents=np.asarray([n.parent for n in laid]),
-        joint_types=np.asarray([NONE if n.joint is None else _MOVABLE[n.joint.kind] for n in laid]),
-        origin_xyz=np.stack([n.t for n in laid]),
-        origin_rotation=np.stack([n.r for n in laid]),
-        axis=np.stack([np.zeros(3) if n.joint is None else n.joint.axis for n in laid]),
-        joint_lower=np.asarray([0.0 if n.joint is None else n.joint.limits[0] for n in laid]),
-        joint_upper=np.asarray([0.0 if n.joint is None else n.joint.limits[1] for n in laid]),
-        mimic_source=mimic_source,
-        mimic_multiplier=multiplier,
-        mimic_offset=offset,
-        joint_names=tuple(n.link if n.joint is None else n.joint.name for n in laid),
-        link_names=tuple(n.link for n in laid),
-        name=name,
-    )
+    nodes += [Node(frame[link][0], frame[link][1], frame[link][2], None, link) for link in chosen]
+    laid, _ = preorder(nodes, len(nodes) - len(chosen), base)
+    return build_tree(name, laid, source)
 
 
 def read_urdf_bytes(path: str | Path) -> bytes:

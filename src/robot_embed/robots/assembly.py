@@ -1,0 +1,124 @@
+"""One assembly of a kinematic tree from any robot file's parsed joints.
+
+Each reader (URDF, MJCF) turns its file into :class:`Node` records — a parent, the fixed
+transform from the parent's joint frame, the joint that moves the node (``None`` at an EE)
+and a link name — and :func:`preorder` and :func:`build_tree` lay them out as the arrays of
+:class:`~robot_embed.robots.tree.KinematicTree`: pruned to the paths to the EEs, in
+pre-order, mimic joints resolved to the node that drives them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from robot_embed.errors import InputError
+from robot_embed.robots.tree import JOINT_TYPES, NONE, KinematicTree, SourceMap, printable
+
+
+class Joint(Protocol):
+    """What a reader's joint gives the tree: ``kind`` is a movable name of
+    :data:`~robot_embed.robots.tree.JOINT_TYPES`; ``mimic`` is (driving joint's name,
+    multiplier, offset) or ``None``."""
+
+    name: str
+    kind: str
+    axis: np.ndarray
+    limits: tuple[float, float]
+    mimic: tuple[str, float, float] | None
+
+
+@dataclass
+class MovableJoint:
+    """A joint as a reader builds it (the fields of :class:`Joint`)."""
+
+    name: str
+    kind: str
+    axis: np.ndarray
+    limits: tuple[float, float]
+    mimic: tuple[str, float, float] | None = field(default=None)
+
+
+class Node:
+    """A node under construction: its parent node, origin (R, t), joint and link."""
+
+    def __init__(
+        self, parent: int, r: np.ndarray, t: np.ndarray, joint: Joint | None, link: str
+    ) -> None:
+        self.parent, self.r, self.t, self.joint, self.link = parent, r, t, joint, link
+
+
+def preorder(nodes: list[Node], first_ee: int, base: str) -> tuple[list[Node], dict[int, int]]:
+    """The nodes on a path to an EE, in pre-order (siblings in file order, EEs last), with
+    ``parent`` rewritten as an index into the result; a branching base gets a root node.
+    Also returns where each kept node went (``-1`` stays ``-1``: the base frame)."""
+    keep = [False] * len(nodes)
+    for ee in range(first_ee, len(nodes)):
+        node = ee
+        while node >= 0 and not keep[node]:
+            keep[node] = True
+            node = nodes[node].parent
+    children: dict[int, list[int]] = {-1: []}
+    for i, n in enumerate(nodes):
+        if keep[i]:
+            children.setdefault(n.parent, []).append(i)
+            children.setdefault(i, [])
+    laid: list[Node] = []
+    new_index = {-1: -1}
+    if len(children[-1]) > 1:  # a branching base is a `none` node of its own
+        laid.append(Node(-1, np.eye(3), np.zeros(3), None, base))
+        new_index[-1] = 0
+    stack = list(reversed(children[-1]))
+    while stack:
+        i = stack.pop()
+        n = nodes[i]
+        new_index[i] = len(laid)
+        laid.append(Node(new_index[n.parent], n.r, n.t, n.joint, n.link))
+        stack.extend(reversed(children[i]))
+    new_index[-1] = -1  # the base frame itself (a branching root node sits at its origin)
+    return laid, new_index
+
+
+def build_tree(
+    name: str, laid: list[Node], source: str, source_map: SourceMap | None = None
+) -> KinematicTree:
+    """Arrays of the laid-out nodes; mimic joints resolved to their master's node."""
+    joint_index = {n.joint.name: k for k, n in enumerate(laid) if n.joint is not None}
+    mimic_source = np.full(len(laid), -1)
+    multiplier, offset = np.ones(len(laid)), np.zeros(len(laid))
+    for k, n in enumerate(laid):
+        if n.joint is None or n.joint.mimic is None:
+            continue
+        master, multiplier[k], offset[k] = n.joint.mimic
+        where = f"{source}: mimic joint '{printable(n.joint.name)}'"
+        if master not in joint_index:
+            raise InputError(
+                f"{where} follows '{printable(master)}', which is not a movable joint on a "
+                "path to an end effector"
+            )
+        master_joint = laid[joint_index[master]].joint
+        if master_joint is not None and master_joint.mimic is not None:
+            raise InputError(
+                f"{where} follows another mimic joint; point it at the joint that drives both"
+            )
+        mimic_source[k] = joint_index[master]
+    return KinematicTree(
+        parents=np.asarray([n.parent for n in laid]),
+        joint_types=np.asarray(
+            [NONE if n.joint is None else JOINT_TYPES.index(n.joint.kind) for n in laid]
+        ),
+        origin_xyz=np.stack([n.t for n in laid]),
+        origin_rotation=np.stack([n.r for n in laid]),
+        axis=np.stack([np.zeros(3) if n.joint is None else n.joint.axis for n in laid]),
+        joint_lower=np.asarray([0.0 if n.joint is None else n.joint.limits[0] for n in laid]),
+        joint_upper=np.asarray([0.0 if n.joint is None else n.joint.limits[1] for n in laid]),
+        mimic_source=mimic_source,
+        mimic_multiplier=multiplier,
+        mimic_offset=offset,
+        joint_names=tuple(n.link if n.joint is None else n.joint.name for n in laid),
+        link_names=tuple(n.link for n in laid),
+        name=name,
+        source=source_map,
+    )

@@ -1,0 +1,37 @@
+"""One way in for every robot file: :func:`read_robot` picks the reader (URDF or MJCF)."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from pathlib import Path
+
+from robot_embed.robots.mjcf import read_mjcf
+from robot_embed.robots.tree import KinematicTree
+from robot_embed.robots.urdf import read_urdf, read_urdf_bytes
+
+#: Suffixes that name their format; any other file is told by its root element.
+_SUFFIXES = {".urdf": "urdf", ".mjcf": "mjcf"}
+_ROOT = re.compile(rb"<\s*(mujoco|robot)[\s/>]")
+_SKIPPED = re.compile(rb"<\?.*?\?>|<!--.*?-->", re.S)
+
+
+def robot_format(path: str | Path) -> str:
+    """``"urdf"`` or ``"mjcf"``: by the suffix (``.urdf``, ``.mjcf``), else by the file's
+    root element (``<robot>`` or ``<mujoco>``; a URDF saved as ``.xml`` is a URDF).
+    Unknown content, and what is not a regular file (a pipe is read once), is read as
+    URDF, whose reader names what it found."""
+    known = _SUFFIXES.get(Path(path).suffix.lower())
+    if known is not None or not Path(path).is_file():  # a pipe or device is read once, as URDF
+        return known or "urdf"
+    head = _SKIPPED.sub(b"", read_urdf_bytes(path)[: 1 << 16])
+    match = _ROOT.search(head)
+    return "mjcf" if match is not None and match.group(1) == b"mujoco" else "urdf"
+
+
+def read_robot(path: str | Path, ee: Sequence[str] = ()) -> KinematicTree:
+    """The robot of a URDF or MJCF file (:func:`~robot_embed.robots.urdf.read_urdf`,
+    :func:`~robot_embed.robots.mjcf.read_mjcf`); ``ee``: links, bodies or sites to use as
+    end effectors instead of the leaves."""
+    reader = read_mjcf if robot_format(path) == "mjcf" else read_urdf
+    return reader(path, ee)

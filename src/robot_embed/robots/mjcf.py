@@ -1,0 +1,778 @@
+"""MJCF import: the robot of a MuJoCo model, read from MuJoCo's own compiled model.
+
+MuJoCo compiles the XML (defaults and ``childclass``, degrees or radians, Euler sequences,
+the five spellings of an orientation, ``<include>``, ``autolimits``); this module reads the
+compiled arrays (``body_pos``, ``body_quat``, ``jnt_pos``, ``jnt_axis``, ``qpos0``,
+``jnt_range``) and never the raw XML's numbers, so every spelling means what it means to
+MuJoCo, and ``mj_kinematics`` is the truth the tests compare against.
+
+The joint positions are MuJoCo's ``qpos``, so simulator data feeds in as it is:
+
+- a ``hinge`` turns about its own ``pos`` (the pivot) by ``qpos - ref``; a ``slide`` moves
+  by ``qpos - ref``: the node's fixed transform holds the pivot and ``-ref``, so the node's
+  joint position *is* qpos (limits: ``range`` where limited; an unlimited hinge is
+  continuous, an unlimited slide unbounded);
+- several joints in one body are applied in order, as MuJoCo does: one node each;
+- a ``ball`` (4 qpos numbers, a unit quaternion ``w x y z``) is three continuous nodes
+  about the body's x, y and z axes in turn (intrinsic x-y-z Euler angles). Why: every
+  algorithm (FK, the LM's Jacobian, the models' per-node features) stays one Rodrigues
+  formula per node, and every rotation has such angles, so the map is exact both ways
+  (:func:`qpos_from_joint_positions`, :func:`joint_positions_from_qpos`); the price is the
+  Euler angles' singularity at a middle angle of ±90°, where the LM's damping carries it
+  through. A ball's ``range`` (a cone) is not a box of Euler angles and is not enforced;
+- a ``free`` joint at the robot's root is the floating base: kinematics are relative to
+  that body, whose pose (qpos's 7 numbers) places them in the world
+  (:func:`robot_embed.kinematics.frame_poses`' ``base_pose``). A free body that carries no
+  other joint is a loose object, not part of the robot;
+- ``equality joint`` couplings that are linear are mimic joints (URDF's); ``connect`` and
+  ``weld`` (closed chains) and nonlinear couplings are left out: the robot is its spanning
+  tree, and one warning line names every constraint left out (``inspect --json`` lists
+  them under ``left_out``).
+
+End effectors are the leaf bodies (as URDF's leaf links), or any bodies and sites named by
+``end_effectors`` (MJCF marks tool frames with sites). Missing mesh, texture, height-field
+and skin files do not stop a load: kinematics needs no geometry, so each is replaced by a
+placeholder, and one warning line says so. Hostile input is refused in one line: files
+over :data:`MAX_MJCF_BYTES` (with their includes), DTDs and entities, an ``<include>`` that
+leaves the model's folder or loops, a model MuJoCo cannot compile (its message), a model
+without joints.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+from xml.etree.ElementTree import Element, ParseError
+from xml.sax.saxutils import quoteattr
+
+import defusedxml.ElementTree as SafeET
+import numpy as np
+from defusedxml import DefusedXmlException
+
+from robot_embed.errors import InputError
+from robot_embed.robots.assembly import MovableJoint, Node, build_tree, preorder
+from robot_embed.robots.tree import (
+    CONTINUOUS,
+    NONE,
+    PRISMATIC,
+    UNLIMITED,
+    KinematicTree,
+    SourceMap,
+    printable,
+)
+
+#: A model file and its includes larger than this together are refused (a Menagerie robot
+#: is well under 1 MB); at most this many bytes + 1 are read of any one file.
+MAX_MJCF_BYTES = 16 << 20
+MAX_INCLUDES = 256
+#: MuJoCo's joint type codes (``mjtJoint``), compared as ints: its enums are not hashable
+#: like ints inside ``x in (...)``.
+FREE, BALL, SLIDE, HINGE = 0, 1, 2, 3
+_KINDS = {FREE: "free", BALL: "ball", SLIDE: "slide", HINGE: "hinge"}
+_EQ_KINDS = {0: "connect", 1: "weld", 2: "joint", 3: "tendon", 4: "flex", 7: "distance"}
+_EQ_JOINT = 2
+#: Actuator transmissions through a joint (``mjTRN_JOINT``, ``mjTRN_JOINTINPARENT``).
+_BY_JOINT = (0, 1)
+_BALL_AXES = np.eye(3)
+
+_log = logging.getLogger(__name__)
+
+
+# ---------------------------------------------------------------------- rotations
+def quaternion_matrix(quaternion: np.ndarray) -> np.ndarray:
+    """(..., 4) quaternions ``w x y z`` (normalised here) → (..., 3, 3) rotations."""
+    q = np.asarray(quaternion, dtype=np.float64)
+    w, x, y, z = np.moveaxis(q / np.linalg.norm(q, axis=-1, keepdims=True), -1, 0)
+    return np.stack(
+        [
+            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+        ],
+        -1,
+    ).reshape(*q.shape[:-1], 3, 3)  # fmt: skip
+
+
+def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
+    """(3, 3) rotation by ``angle`` about the unit ``axis`` (Rodrigues)."""
+    x, y, z = axis
+    skew = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + math.sin(angle) * skew + (1 - math.cos(angle)) * (skew @ skew)
+
+
+def euler_from_quaternion(quaternion: np.ndarray) -> np.ndarray:
+    """(..., 4) unit quaternions → (..., 3) intrinsic x-y-z Euler angles (a, b, c), with
+    ``R = Rx(a) · Ry(b) · Rz(c)``, b in [-π/2, π/2] (at b = ±π/2 the turn is put in a)."""
+    r = quaternion_matrix(quaternion)
+    b = np.arcsin(np.clip(r[..., 0, 2], -1.0, 1.0))
+    locked = np.hypot(r[..., 0, 0], r[..., 0, 1]) < 1e-12
+    a = np.where(
+        locked, np.arctan2(r[..., 2, 1], r[..., 1, 1]), np.arctan2(-r[..., 1, 2], r[..., 2, 2])
+    )
+    c = np.where(locked, 0.0, np.arctan2(-r[..., 0, 1], r[..., 0, 0]))
+    return np.stack([a, b, c], -1)
+
+
+def quaternion_from_euler(angles: np.ndarray) -> np.ndarray:
+    """(..., 3) intrinsic x-y-z Euler angles → (..., 4) unit quaternions ``w x y z``
+    (w ≥ 0): the inverse of :func:`euler_from_quaternion`."""
+    half = 0.5 * np.asarray(angles, dtype=np.float64)
+    c, s = np.cos(half), np.sin(half)
+    zero = np.zeros_like(c[..., 0])
+    q = np.stack([c[..., 0], s[..., 0], zero, zero], -1)
+    for k, index in ((1, 2), (2, 3)):
+        turn = np.stack([c[..., k], zero, zero, zero], -1)
+        turn[..., index] = s[..., k]
+        q = _multiply(q, turn)
+    return np.where(q[..., :1] < 0, -q, q)
+
+
+def _multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton products of (..., 4) quaternions ``w x y z``."""
+    pw, px, py, pz = np.moveaxis(p, -1, 0)
+    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
+    return np.stack(
+        [
+            pw * qw - px * qx - py * qy - pz * qz,
+            pw * qx + px * qw + py * qz - pz * qy,
+            pw * qy - px * qz + py * qw + pz * qx,
+            pw * qz + px * qy - py * qx + pz * qw,
+        ],
+        -1,
+    )
+
+
+# ---------------------------------------------------------------------- files
+def xml_root(data: bytes, source: str, kind: str = "robot file") -> Element:
+    """The root element of a robot file's XML, parsed safely (no DTD, no entities)."""
+    if b"\x00" in data:
+        raise InputError(f"{source}: contains a NUL byte; a {kind} is XML text")
+    try:
+        return SafeET.fromstring(
+            data.removeprefix(b"\xef\xbb\xbf").lstrip(), forbid_dtd=True, forbid_entities=True
+        )
+    except DefusedXmlException:
+        raise InputError(
+            f"{source}: DTDs and entities are not allowed in a {kind}; remove the <!DOCTYPE>"
+        ) from None
+    except ParseError as error:
+        raise InputError(f"{source}: malformed XML ({error})") from None
+
+
+def _read_capped(path: Path, budget: int, what: str) -> bytes:
+    try:
+        if path.is_dir():
+            raise InputError(f"{path}: is a directory; pass an {what} file")
+        with path.open("rb") as handle:
+            data = handle.read(budget + 1)
+    except OSError as error:
+        raise InputError(f"{path}: cannot read the {what} ({error.strerror})") from None
+    if len(data) > budget:
+        raise InputError(
+            f"{path}: the model and its includes are larger than {MAX_MJCF_BYTES} bytes; "
+            "refusing it"
+        )
+    return data
+
+
+def _check_includes(path: Path, data: bytes) -> None:
+    """Every ``<include>`` of the model, and theirs, names a file inside the model's folder
+    and none includes itself; the files together stay under :data:`MAX_MJCF_BYTES`."""
+    folder = path.resolve().parent
+    budget = MAX_MJCF_BYTES - len(data)
+    count = 0
+
+    def visit(current: Path, text: bytes, chain: tuple[Path, ...]) -> None:
+        nonlocal budget, count
+        for element in xml_root(text, str(current), "MJCF model").iter("include"):
+            name = element.get("file")
+            if not name:
+                raise InputError(f"{current}: an <include> needs file=...")
+            target = (folder / name).resolve()
+            if not target.is_relative_to(folder):
+                raise InputError(
+                    f"{current}: <include file='{printable(name)}'> leaves the model's folder "
+                    f"{folder}; copy the file beside the model"
+                )
+            if target in chain:
+                raise InputError(
+                    f"{current}: <include file='{printable(name)}'> includes itself (a loop)"
+                )
+            count += 1
+            if count > MAX_INCLUDES:
+                raise InputError(f"{path}: more than {MAX_INCLUDES} includes; not a robot model")
+            if not target.is_file():
+                raise InputError(
+                    f"{current}: <include file='{printable(name)}'> names no file ({target})"
+                )
+            included = _read_capped(target, budget, "MJCF include")
+            budget -= len(included)
+            visit(target, included, (*chain, target))
+
+    visit(path, data, (path.resolve(),))
+
+
+def _asset_path(spec: Any, directory: str, file: str) -> Path:
+    base = Path(spec.modelfiledir or ".")
+    return Path(file) if os.path.isabs(file) else base / (directory or "") / file
+
+
+def _placeholders(spec: Any, source: str) -> None:
+    """Replace the mesh, texture, height-field and skin files that are absent by
+    placeholders (kinematics needs no geometry), saying so in one line."""
+    import mujoco
+
+    missing = []
+    absent_meshes = set()
+    for mesh in list(spec.meshes):
+        if mesh.file and not _asset_path(spec, spec.meshdir, mesh.file).is_file():
+            missing.append(mesh.file)
+            absent_meshes.add(mesh.name)
+            spec.delete(mesh)
+    for geom in spec.geoms if absent_meshes else ():
+        if geom.meshname in absent_meshes:  # a small sphere where the mesh was
+            geom.type, geom.meshname = mujoco.mjtGeom.mjGEOM_SPHERE, ""
+            geom.size = [0.01, 0.0, 0.0]
+    for texture in spec.textures:
+        files = [texture.file, *texture.cubefiles]
+        absent = [f for f in files if f and not _asset_path(spec, spec.texturedir, f).is_file()]
+        if absent:
+            missing.extend(absent)
+            texture.file = ""
+            texture.cubefiles = [""] * len(texture.cubefiles)
+            texture.builtin = mujoco.mjtBuiltin.mjBUILTIN_FLAT
+            texture.width = texture.height = 2
+    for field in spec.hfields:
+        if field.file and not _asset_path(spec, spec.meshdir, field.file).is_file():
+            missing.append(field.file)
+            field.file = ""
+            field.nrow = field.ncol = 2
+            field.userdata = [0.0] * 4
+    for skin in list(spec.skins):
+        if skin.file and not _asset_path(spec, spec.meshdir, skin.file).is_file():
+            missing.append(skin.file)
+            spec.delete(skin)
+    if missing:
+        shown = ", ".join(printable(f) for f in missing[:3])
+        more = f" and {len(missing) - 3} more" if len(missing) > 3 else ""
+        _log.warning(
+            f"{source}: {len(missing)} asset file(s) absent ({shown}{more}); kinematics "
+            "needs no geometry, so placeholders stand in for them"
+        )
+
+
+def _mujoco_message(error: Exception) -> str:
+    """MuJoCo's error as one line."""
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    return printable("; ".join(lines)).removeprefix("Error: ").replace("XML Error: ", "")
+
+
+def compile_spec(spec: Any, source: str) -> Any:
+    """MuJoCo's model of ``spec`` (placeholders for absent assets; a moving body without
+    mass, which only dynamics cares about, given a tiny one)."""
+    _placeholders(spec, source)
+    try:
+        with warnings.catch_warnings():  # MuJoCo's deprecation notes are not the user's
+            warnings.simplefilter("ignore")
+            return spec.compile()
+    except ValueError as error:
+        if "mass and inertia of moving bodies" not in str(error):
+            raise InputError(
+                f"{source}: MuJoCo cannot compile the model ({_mujoco_message(error)})"
+            ) from None
+    spec.compiler.boundmass, spec.compiler.boundinertia = 1e-9, 1e-12
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return spec.compile()
+    except ValueError as error:
+        raise InputError(
+            f"{source}: MuJoCo cannot compile the model ({_mujoco_message(error)})"
+        ) from None
+
+
+def load_mujoco(path: str | Path) -> Any:
+    """MuJoCo's compiled model (``MjModel``) of an MJCF file, checked as :func:`read_mjcf`
+    checks it: the model the tests and benchmarks compare the library against."""
+    import mujoco
+
+    path = Path(path)
+    data = _read_capped(path, MAX_MJCF_BYTES, "MJCF model")
+    root = xml_root(data, str(path), "MJCF model")
+    if root.tag != "mujoco":
+        hint = "; it is a URDF: read it with read_urdf or read_robot" if root.tag == "robot" else ""
+        raise InputError(
+            f"{path}: expected an MJCF model (a <mujoco> root element), got "
+            f"<{printable(str(root.tag))}>{hint}"
+        )
+    _check_includes(path, data)
+    try:
+        spec = (
+            mujoco.MjSpec.from_file(str(path))
+            if path.is_file()
+            else mujoco.MjSpec.from_string(data.decode("utf-8", "replace"))
+        )
+    except ValueError as error:
+        raise InputError(
+            f"{path}: MuJoCo cannot read the model ({_mujoco_message(error)})"
+        ) from None
+    return compile_spec(spec, str(path))
+
+
+def parse_mjcf(
+    text: str | bytes, source: str = "MJCF", end_effectors: Sequence[str] = ()
+) -> KinematicTree:
+    """The robot of MJCF text (no ``<include>``: read a file with :func:`read_mjcf`)."""
+    import mujoco
+
+    data = text.encode() if isinstance(text, str) else bytes(text)
+    if len(data) > MAX_MJCF_BYTES:
+        raise InputError(f"{source}: larger than {MAX_MJCF_BYTES} bytes; refusing it")
+    root = xml_root(data, source, "MJCF model")
+    if root.tag != "mujoco":
+        raise InputError(f"{source}: expected a <mujoco> root element, got <{printable(root.tag)}>")
+    if root.find(".//include") is not None:
+        raise InputError(f"{source}: <include> needs the model's folder; read it with read_mjcf")
+    try:
+        spec = mujoco.MjSpec.from_string(data.decode("utf-8", "replace"))
+    except ValueError as error:
+        raise InputError(
+            f"{source}: MuJoCo cannot read the model ({_mujoco_message(error)})"
+        ) from None
+    return model_tree(compile_spec(spec, source), source, end_effectors)
+
+
+def read_mjcf(path: str | Path, ee: Sequence[str] = ()) -> KinematicTree:
+    """The robot of an MJCF file (see the module docstring); ``ee``: body or site names to
+    use as end effectors instead of the leaf bodies.
+
+    Raises:
+        InputError: hostile or malformed input, or a model with no robot in it.
+    """
+    return model_tree(load_mujoco(path), str(path), ee)
+
+
+# ---------------------------------------------------------------------- the tree
+class _Names:
+    """MuJoCo's names of a model's objects; an unnamed one is ``<kind><id>``."""
+
+    def __init__(self, model: Any) -> None:
+        import mujoco
+
+        self.model, self.mujoco = model, mujoco
+
+    def __call__(self, kind: str, index: int) -> str:
+        enum = getattr(self.mujoco.mjtObj, f"mjOBJ_{kind.upper()}")
+        return self.mujoco.mj_id2name(self.model, enum, index) or f"{kind}{index}"
+
+
+def _robot_roots(model: Any, source: str, name: _Names) -> tuple[list[int], int | None, list[str]]:
+    """The world's children that make the robot, the floating base body (or ``None``) and
+    what is left out. The robot: the subtree with the most hinge, slide and ball joints, and
+    every other fixed subtree beside a fixed one; free bodies without such joints are loose
+    objects."""
+    types = model.jnt_type.astype(int)
+    roots = model.body_rootid[model.jnt_bodyid]
+    counts: dict[int, int] = {}
+    for root, kind in zip(roots.tolist(), types.tolist(), strict=True):
+        counts[root] = counts.get(root, 0) + (kind != FREE)
+    if model.njnt == 0:
+        raise InputError(f"{source}: the model has no joints; nothing moves (not a robot)")
+    floating = {int(model.jnt_bodyid[j]) for j in np.flatnonzero(types == FREE)}
+    moving = [r for r in sorted(counts) if counts[r] > 0]
+    if not moving:
+        raise InputError(
+            f"{source}: every joint is the free joint of a loose object; a robot needs "
+            "hinge, slide or ball joints"
+        )
+    best = max(moving, key=lambda r: counts[r])
+    chosen = [best] if best in floating else [r for r in moving if r not in floating]
+    left = [
+        f"the loose object '{printable(name('body', r))}' (a free body)"
+        if counts[r] == 0
+        else f"the floating body '{printable(name('body', r))}' and its {counts[r]} joint(s)"
+        for r in sorted(counts)
+        if r not in chosen and r in floating
+    ]
+    return chosen, best if best in floating else None, left
+
+
+def model_tree(model: Any, source: str, end_effectors: Sequence[str] = ()) -> KinematicTree:
+    """The robot of a compiled MuJoCo model (``MjModel``); see the module docstring."""
+    name = _Names(model)
+    roots, floating, left_out = _robot_roots(model, source, name)
+    types = model.jnt_type.astype(int)
+    nodes: list[Node] = []
+    joint_nodes: dict[int, list[int]] = {}
+    # Where each body's frame sits: (owner node, -1 the base; rotation, offset in it).
+    frame: dict[int, tuple[int, np.ndarray, np.ndarray]] = {0: (-1, np.eye(3), np.zeros(3))}
+    with_joints = set(model.body_rootid[model.jnt_bodyid].tolist())
+    for b in range(1, model.nbody):
+        root = int(model.body_rootid[b])
+        # outside the robot: a subtree without joints is part of the world (a fixed
+        # robot's base frame); any other is left out
+        if root not in roots and (floating is not None or root in with_joints):
+            continue
+        parent = int(model.body_parentid[b])
+        if b == floating:
+            frame[b] = (-1, np.eye(3), np.zeros(3))
+            continue
+        owner, r, t = frame[parent]
+        t = t + r @ model.body_pos[b]
+        r = r @ quaternion_matrix(model.body_quat[b])
+        link = name("body", b)
+        for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b]):
+            joint, kind = name("joint", j), int(types[j])
+            pivot = model.jnt_pos[j].astype(np.float64)
+            ref = float(model.qpos0[model.jnt_qposadr[j]])
+            axis = model.jnt_axis[j] / np.linalg.norm(model.jnt_axis[j])
+            if kind == BALL:
+                first = len(nodes)
+                for k, letter in enumerate("xyz"):
+                    origin = (r, t + r @ pivot) if k == 0 else (np.eye(3), np.zeros(3))
+                    spec = MovableJoint(
+                        f"{joint}:{letter}", "continuous", _BALL_AXES[k], (-UNLIMITED, UNLIMITED)
+                    )
+                    nodes.append(Node(owner if k == 0 else len(nodes) - 1, *origin, spec, link))
+                joint_nodes[j] = [first, first + 1, first + 2]
+                owner, r, t = len(nodes) - 1, np.eye(3), -pivot
+                continue
+            limited = bool(model.jnt_limited[j])
+            low, high = (float(v) for v in model.jnt_range[j])
+            if kind == HINGE:
+                spec = MovableJoint(
+                    joint,
+                    "revolute" if limited else "continuous",
+                    axis,
+                    (low, high) if limited else (-UNLIMITED, UNLIMITED),
+                )
+                nodes.append(
+                    Node(owner, r @ axis_angle_matrix(axis, -ref), t + r @ pivot, spec, link)
+                )
+                residual = -pivot
+            else:
+                spec = MovableJoint(
+                    joint, "prismatic", axis, (low, high) if limited else (-math.inf, math.inf)
+                )
+                nodes.append(Node(owner, r, t - ref * (r @ axis), spec, link))
+                residual = np.zeros(3)
+            joint_nodes[j] = [len(nodes) - 1]
+            owner, r, t = len(nodes) - 1, np.eye(3), residual
+        frame[b] = (owner, r, t)
+    if not nodes:
+        raise InputError(f"{source}: the robot has no movable joint")
+    left_out += _couplings(model, source, name, nodes, joint_nodes)
+    sites = {
+        s: (frame[b][0], frame[b][1] @ quaternion_matrix(model.site_quat[s]),
+            frame[b][2] + frame[b][1] @ model.site_pos[s])
+        for s in range(model.nsite)
+        if (b := int(model.site_bodyid[s])) in frame and (b != 0 or floating is None)
+    }  # fmt: skip
+    bodies = {b: f for b, f in frame.items() if b != 0}
+    chosen = _end_effectors(model, source, name, bodies, sites, end_effectors, nodes)
+    first_ee = len(nodes)
+    for _, (owner, r, t), link in chosen:
+        nodes.append(Node(owner, r, t, None, link))
+    base = name("body", floating) if floating is not None else name("body", 0)
+    laid, where = preorder(nodes, first_ee, base)
+    if left_out:  # one line for all: the robot is the spanning tree of what it holds
+        _log.warning(f"{source}: left out {len(left_out)}: " + "; ".join(left_out))
+    source_map = _source_map(model, name, where, joint_nodes, bodies, sites, floating, left_out)
+    title = model.names.split(b"\x00", 1)[0].decode("utf-8", "replace") or Path(source).stem
+    return build_tree(title, laid, source, source_map)
+
+
+def _couplings(
+    model: Any, source: str, name: _Names, nodes: list[Node], joint_nodes: dict[int, list[int]]
+) -> list[str]:
+    """Linear ``equality joint`` couplings become mimic joints (``q1 = m · q2 + offset``);
+    the phrases naming every other constraint, left out of the tree."""
+    left = []
+    for e in range(model.neq):
+        kind = int(model.eq_type[e])
+        label = f"equality {_EQ_KINDS.get(kind, str(kind))} '{printable(name('equality', e))}'"
+        if not model.eq_active0[e]:
+            continue
+        a, b = int(model.eq_obj1id[e]), int(model.eq_obj2id[e])
+        c = model.eq_data[e, :5].astype(np.float64)
+        linear = kind == _EQ_JOINT and b >= 0 and not c[2:].any()
+        if not linear or a not in joint_nodes or b not in joint_nodes:
+            why = "a closed chain" if kind in (0, 1) else "not a linear coupling of two joints"
+            left.append(f"{label} ({why})")
+            continue
+        follower, driver = nodes[joint_nodes[a][0]], nodes[joint_nodes[b][0]]
+        if (
+            len(joint_nodes[a]) > 1
+            or len(joint_nodes[b]) > 1
+            or follower.joint.mimic
+            or (driver.joint.mimic)
+        ):
+            left.append(f"{label} (couples a ball joint or a coupled joint)")
+            continue
+        ref_a = float(model.qpos0[model.jnt_qposadr[a]])
+        ref_b = float(model.qpos0[model.jnt_qposadr[b]])
+        follower.joint.mimic = (driver.joint.name, float(c[1]), ref_a + c[0] - c[1] * ref_b)
+    return left
+
+
+def _end_effectors(
+    model: Any,
+    source: str,
+    name: _Names,
+    bodies: dict[int, tuple[int, np.ndarray, np.ndarray]],
+    sites: dict[int, tuple[int, np.ndarray, np.ndarray]],
+    chosen: Sequence[str],
+    nodes: list[Node],
+) -> list[tuple[int, tuple[int, np.ndarray, np.ndarray], str]]:
+    """(id, frame, name) of each EE: the bodies and sites named by ``chosen``, or the leaf
+    bodies that a joint moves (several fixed to one node: the first; a leaf with geometry
+    fixed to a node that moves further joints is part of that body, as in URDF)."""
+    if chosen:
+        frames = {name("body", b): f for b, f in bodies.items()}
+        frames.update({name("site", s): f for s, f in sites.items()})
+        out = []
+        for label in dict.fromkeys(chosen):
+            if label not in frames:
+                known = ", ".join(printable(n) for n in list(frames)[:8])
+                raise InputError(
+                    f"{source}: --ee '{printable(label)}' is no body or site of the robot "
+                    f"(some are: {known})"
+                )
+            if frames[label][0] < 0:
+                raise InputError(
+                    f"{source}: --ee '{printable(label)}' is part of the fixed base; "
+                    "no joint moves it"
+                )
+            out.append((0, frames[label], label))
+        return out
+    has_child = {int(model.body_parentid[b]) for b in bodies}
+    moves_more = {n.parent for n in nodes}
+    leaves: dict[int, tuple[int, tuple[int, np.ndarray, np.ndarray], str]] = {}
+    for b, f in bodies.items():
+        if b in has_child or f[0] < 0 or f[0] in leaves:
+            continue
+        if f[0] in moves_more and model.body_geomnum[b] and not model.body_jntnum[b]:
+            continue
+        leaves[f[0]] = (b, f, name("body", b))
+    if not leaves:
+        raise InputError(f"{source}: no body that a joint moves is a leaf; name one with --ee")
+    return list(leaves.values())
+
+
+def _source_map(
+    model: Any,
+    name: _Names,
+    where: dict[int, int],
+    joint_nodes: dict[int, list[int]],
+    bodies: dict[int, tuple[int, np.ndarray, np.ndarray]],
+    sites: dict[int, tuple[int, np.ndarray, np.ndarray]],
+    floating: int | None,
+    left_out: list[str],
+) -> SourceMap:
+    """The :class:`SourceMap` of the laid-out tree (``where``: old node → new node)."""
+    widths = {FREE: 7, BALL: 4, SLIDE: 1, HINGE: 1}
+    joints = range(model.njnt)
+    qpos0 = tuple(
+        tuple(float(v) for v in model.qpos0[a : a + widths[int(model.jnt_type[j])]])
+        for j, a in zip(joints, model.jnt_qposadr.tolist(), strict=True)
+    )
+    frames = [
+        (kind, name(kind, i), f)
+        for kind, table in (("body", bodies), ("site", sites))
+        for i, f in table.items()
+        if f[0] in where
+    ]
+    return SourceMap(
+        joint_names=tuple(name("joint", j) for j in joints),
+        joint_kinds=tuple(_KINDS[int(model.jnt_type[j])] for j in joints),
+        joint_nodes=tuple(
+            tuple(where[n] for n in joint_nodes.get(j, []) if n in where) for j in joints
+        ),
+        qpos0=qpos0,
+        frame_names=tuple(f[1] for f in frames),
+        frame_kinds=tuple(f[0] for f in frames),
+        frame_node=np.asarray([where[f[2][0]] for f in frames], dtype=np.int64),
+        frame_rotation=np.stack([f[2][1] for f in frames]).reshape(-1, 3, 3),
+        frame_xyz=np.stack([f[2][2] for f in frames]).reshape(-1, 3),
+        base=None if floating is None else name("body", floating),
+        left_out=tuple(left_out),
+        actuator_names=tuple(name("actuator", a) for a in range(model.nu)),
+        actuator_joint=tuple(
+            int(model.actuator_trnid[a, 0]) if int(model.actuator_trntype[a]) in _BY_JOINT else -1
+            for a in range(model.nu)
+        ),
+    )
+
+
+# ---------------------------------------------------------------------- qpos
+def _source(tree: KinematicTree) -> SourceMap:
+    if tree.source is None:
+        raise InputError(f"{printable(tree.name)} was not read from an MJCF file; it has no qpos")
+    return tree.source
+
+
+def node_positions(tree: KinematicTree, joint_positions: np.ndarray) -> np.ndarray:
+    """(B, N) every node's position from the (B, DOF) joint positions (mimic joints follow
+    their driver; EE leaves 0)."""
+    q = np.asarray(joint_positions, dtype=np.float64)
+    nodes = np.zeros((q.shape[0], tree.n_nodes))
+    nodes[:, tree.joint_nodes] = q
+    mimic = np.flatnonzero(tree.mimic_source >= 0)
+    nodes[:, mimic] = (
+        tree.mimic_multiplier[mimic] * nodes[:, tree.mimic_source[mimic]] + tree.mimic_offset[mimic]
+    )
+    return nodes
+
+
+def qpos_from_joint_positions(
+    tree: KinematicTree, joint_positions: np.ndarray, base_pose: np.ndarray | None = None
+) -> np.ndarray:
+    """MuJoCo's (B, nq) qpos of (B, DOF) joint positions: hinges and slides as they are,
+    a ball's three Euler angles as its quaternion, mimic joints from their driver, the
+    floating base at ``base_pose`` (7: x y z qw qx qy qz; its rest pose if ``None``) and
+    every joint the tree does not hold at its rest qpos."""
+    source = _source(tree)
+    nodes = node_positions(tree, np.atleast_2d(joint_positions))
+    columns = []
+    for kind, driven, rest in zip(
+        source.joint_kinds, source.joint_nodes, source.qpos0, strict=True
+    ):
+        if kind == "free" and source.base is not None and base_pose is not None and not driven:
+            columns.append(np.broadcast_to(np.asarray(base_pose, np.float64), (len(nodes), 7)))
+        elif not driven:
+            columns.append(np.broadcast_to(np.asarray(rest), (len(nodes), len(rest))))
+        elif kind == "ball":
+            columns.append(quaternion_from_euler(nodes[:, list(driven)]))
+        else:
+            columns.append(nodes[:, list(driven)])
+    return np.concatenate(columns, axis=1) if columns else np.zeros((len(nodes), 0))
+
+
+def joint_positions_from_qpos(tree: KinematicTree, qpos: np.ndarray) -> np.ndarray:
+    """The (B, DOF) joint positions of MuJoCo's (B, nq) qpos (the inverse of
+    :func:`qpos_from_joint_positions` on the joints the tree holds; mimic joints' qpos is
+    ignored, as their driver sets them)."""
+    source = _source(tree)
+    qpos = np.atleast_2d(np.asarray(qpos, dtype=np.float64))
+    if qpos.shape[1] != source.nq:
+        raise InputError(f"expected qpos of {source.nq} numbers per row, got {qpos.shape[1]}")
+    nodes = np.zeros((qpos.shape[0], tree.n_nodes))
+    column = 0
+    for kind, driven, rest in zip(
+        source.joint_kinds, source.joint_nodes, source.qpos0, strict=True
+    ):
+        width = len(rest)
+        if driven:
+            values = qpos[:, column : column + width]
+            nodes[:, list(driven)] = euler_from_quaternion(values) if kind == "ball" else values
+        column += width
+    return nodes[:, tree.joint_nodes]
+
+
+def qpos_record(tree: KinematicTree, joint_positions: np.ndarray) -> dict[str, Any]:
+    """One pose as MuJoCo's joints by name: a number, or a ball's or free joint's list of
+    qpos numbers (what ``ik --json`` answers for an MJCF robot)."""
+    source = _source(tree)
+    qpos = qpos_from_joint_positions(tree, joint_positions)[0]
+    record: dict[str, Any] = {}
+    column = 0
+    for joint, rest in zip(source.joint_names, source.qpos0, strict=True):
+        values = [float(v) for v in qpos[column : column + len(rest)]]
+        record[joint] = values[0] if len(values) == 1 else values
+        column += len(rest)
+    return record
+
+
+# ---------------------------------------------------------------------- export
+def _numbers(values: np.ndarray) -> str:
+    return " ".join(repr(float(v) + 0.0) for v in np.ravel(values))
+
+
+def to_mjcf(tree: KinematicTree, capsule_radius: float = 0.01) -> str:
+    """The MJCF text of ``tree``: one body per node (its fixed transform as ``pos`` and
+    ``quat``, its joint a hinge or slide at the body's origin, ``range`` where limited), a
+    capsule per outgoing link (mass for the simulator), EE leaves as bare bodies with a
+    site of the same name, mimic joints as ``equality joint`` couplings. MuJoCo compiles it with the
+    library's FK, joint positions equal to its qpos (a test)."""
+    from scipy.spatial.transform import Rotation
+
+    quaternions = Rotation.from_matrix(tree.origin_rotation).as_quat(scalar_first=True)
+    children: dict[int, list[int]] = {i: [] for i in range(-1, tree.n_nodes)}
+    for i in range(tree.n_nodes):
+        children[int(tree.parents[i])].append(i)
+    radius = repr(float(capsule_radius))
+
+    def body_name(i: int) -> str:
+        return printable(tree.link_names[i]) if tree.is_end_effector[i] else f"body_{i}"
+
+    def joint_name(i: int) -> str:
+        return printable(tree.joint_names[i])
+
+    def geoms(i: int, indent: str) -> list[str]:
+        lines = []
+        for c in children[i]:
+            if tree.link_lengths[c] > 0:
+                lines.append(
+                    f'{indent}<geom type="capsule" size="{radius}" '
+                    f'fromto="0 0 0 {_numbers(tree.origin_xyz[c])}"/>'
+                )
+        return lines or [f'{indent}<geom type="sphere" size="{radius}"/>']
+
+    def body(i: int, depth: int) -> list[str]:
+        indent = "  " * depth
+        head = (
+            f'{indent}<body name={quoteattr(body_name(i))} pos="{_numbers(tree.origin_xyz[i])}" '
+            f'quat="{_numbers(quaternions[i])}">'
+        )
+        lines = [head]
+        kind = int(tree.joint_types[i])
+        if kind != NONE:
+            limited = kind != CONTINUOUS and np.isfinite(tree.joint_lower[i])
+            low, high = tree.joint_lower[i], tree.joint_upper[i]
+            high = max(high, np.nextafter(low, np.inf))  # MuJoCo refuses a locked range
+            limits = f' limited="true" range="{_numbers([low, high])}"' if limited else ""
+            joint_type = "slide" if kind == PRISMATIC else "hinge"
+            lines.append(
+                f'{indent}  <joint name={quoteattr(joint_name(i))} type="{joint_type}" '
+                f'axis="{_numbers(tree.axis[i])}"{limits}/>'
+            )
+        if tree.is_end_effector[i]:  # a bare frame: a tool point, no geometry
+            lines.append(f"{indent}  <site name={quoteattr(body_name(i))}/>")
+        else:
+            lines += geoms(i, indent + "  ")
+        for c in children[i]:
+            lines += body(c, depth + 1)
+        return [*lines, f"{indent}</body>"]
+
+    lines = [
+        f"<mujoco model={quoteattr(printable(tree.name))}>",
+        '  <compiler angle="radian" autolimits="false"/>',
+        '  <default><joint limited="false"/></default>',
+        "  <worldbody>",
+        *body(0, 2),
+        "  </worldbody>",
+    ]
+    mimic = np.flatnonzero(tree.mimic_source >= 0)
+    if mimic.size:
+        lines.append("  <equality>")
+        lines += [
+            f"    <joint joint1={quoteattr(joint_name(i))} "
+            f"joint2={quoteattr(joint_name(int(tree.mimic_source[i])))} "
+            f'polycoef="{_numbers([tree.mimic_offset[i], tree.mimic_multiplier[i], 0, 0, 0])}"/>'
+            for i in mimic
+        ]
+        lines.append("  </equality>")
+    lines.append("</mujoco>")
+    return "\n".join(lines) + "\n"
+
+
+def write_mjcf(tree: KinematicTree, path: str | Path, capsule_radius: float = 0.01) -> None:
+    """Write ``tree``'s MJCF atomically (temporary file + rename)."""
+    from robot_embed.io import atomic_write_bytes
+
+    atomic_write_bytes(Path(path), to_mjcf(tree, capsule_radius).encode())

@@ -1,0 +1,465 @@
+"""MJCF import, judged against MuJoCo's own ``mj_kinematics``: every model of the offline
+wheels of gymnasium, dm_control and robosuite (test data, installed ``--no-deps``), and a
+synthetic model for each orientation spelling, compiler setting and joint case."""
+
+import logging
+import math
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from robot_embed.errors import InputError
+from robot_embed.kinematics import forward_kinematics, frame_poses
+from robot_embed.kinematics.against_mujoco import mujoco_deviation, mujoco_frames
+from robot_embed.robots import (
+    joint_positions_from_qpos,
+    parse_mjcf,
+    qpos_from_joint_positions,
+    read_mjcf,
+    read_robot,
+    robot_format,
+    to_mjcf,
+    to_urdf,
+)
+from robot_embed.robots.mjcf import (
+    FREE,
+    MAX_MJCF_BYTES,
+    euler_from_quaternion,
+    load_mujoco,
+    model_tree,
+    qpos_record,
+    quaternion_from_euler,
+)
+from robot_embed.robots.real import mjcf_model_files
+from tests.conftest import branching_tree
+
+MODELS = mjcf_model_files()
+SAMPLES = 64
+
+
+def _random_joint_positions(tree, rng, count=SAMPLES):
+    joints = tree.joint_nodes
+    low = np.where(np.isfinite(tree.joint_lower[joints]), tree.joint_lower[joints], -1.0)
+    high = np.where(np.isfinite(tree.joint_upper[joints]), tree.joint_upper[joints], 1.0)
+    return low + (high - low) * rng.random((count, joints.size))
+
+
+def _random_base(rng, count=SAMPLES):
+    quaternion = rng.normal(size=(count, 4))
+    return np.concatenate([rng.normal(size=(count, 3)), quaternion], 1)
+
+
+def assert_matches_mujoco(model, tree, seed=0, tolerance=1e-9):
+    """The tree's FK of every body and site equals MuJoCo's, at random joint positions
+    mapped to qpos and (where no joint is coupled) at random qpos mapped to joint
+    positions; the joint map matches MuJoCo's joints."""
+    source, rng = tree.source, np.random.default_rng(seed)
+    names = [
+        mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or f"joint{j}"
+        for j in range(model.njnt)
+    ]
+    assert source.joint_names == tuple(names)
+    assert source.nq == model.nq
+    held = [n for nodes in source.joint_nodes for n in nodes]
+    assert held == sorted(held)  # MuJoCo's joint order is the tree's pre-order
+    q = _random_joint_positions(tree, rng)
+    base = _random_base(rng) if source.base is not None else None
+    assert mujoco_deviation(model, tree, q, base) <= tolerance
+    if np.any(tree.mimic_source >= 0):
+        return
+    # The other way: MuJoCo's qpos (random unit quaternions for balls) into joint positions.
+    qpos = np.concatenate(
+        [
+            qpos_from_joint_positions(tree, q[i : i + 1], None if base is None else base[i])
+            for i in range(len(q))
+        ]
+    )
+    for kind, at in zip(source.joint_kinds, source.qpos_address, strict=True):
+        if kind == "ball":
+            turn = rng.normal(size=(len(q), 4))
+            qpos[:, at : at + 4] = turn / np.linalg.norm(turn, axis=1, keepdims=True)
+    back = joint_positions_from_qpos(tree, qpos)
+    position, rotation = mujoco_frames(model, tree, qpos)
+    base = None if base is None else torch.as_tensor(base)
+    again = frame_poses(tree, torch.as_tensor(back), base)
+    assert np.abs(again.position.numpy() - position).max() <= tolerance
+    assert np.abs(again.rotation.numpy() - rotation).max() <= tolerance
+
+
+def _expected_bodies(model, tree):
+    """Bodies the robot's frames must cover: all but the world, the loose objects and,
+    for a floating robot, what lies outside its subtree."""
+    roots = model.body_rootid
+    loose = {int(model.jnt_bodyid[j]) for j in range(model.njnt) if model.jnt_type[j] == FREE}
+    if tree.source.base is not None:
+        base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, tree.source.base)
+        return {b for b in range(1, model.nbody) if roots[b] == base}
+    return {b for b in range(1, model.nbody) if roots[b] not in loose}
+
+
+@pytest.mark.skipif(
+    not MODELS,
+    reason="the MJCF test data (gymnasium, dm_control, robosuite) "
+    "is not installed: `make setup` installs it",
+)
+def test_every_wheel_model_loads_exactly_or_is_refused_for_a_reason():
+    loaded, refused = 0, {}
+    for path in MODELS:
+        try:
+            model = load_mujoco(path)
+        except InputError as error:
+            refused[path] = str(error)
+            continue
+        movable = [j for j in range(model.njnt) if model.jnt_type[j] != FREE]
+        if not movable:
+            with pytest.raises(InputError, match="no joints|free joint of a loose object"):
+                model_tree(model, str(path))
+            refused[path] = "no joints"
+            continue
+        tree = model_tree(model, str(path))
+        assert_matches_mujoco(model, tree)
+        bodies = sum(k == "body" for k in tree.source.frame_kinds)
+        assert bodies == len(_expected_bodies(model, tree)), path
+        loaded += 1
+    # What MuJoCo itself cannot read or compile (fragments, schemas, broken test files)
+    # is refused with MuJoCo's message or the include that is missing.
+    for path, why in refused.items():
+        assert (
+            why == "no joints"
+            or "MuJoCo cannot" in why
+            or "MJCF model" in why
+            or ("names no file" in why)
+        ), (path, why)
+    assert loaded >= 60  # of 137 files in the pinned wheels: 81 robots
+
+
+# ---------------------------------------------------------------------- synthetic models
+def _model(body: str, head: str = "", extra: str = "") -> str:
+    return f"<mujoco>{head}<worldbody>{body}</worldbody>{extra}</mujoco>"
+
+
+def _check(xml: str, **kwargs):
+    tree = parse_mjcf(xml, **kwargs)
+    model = mujoco.MjModel.from_xml_string(xml)
+    assert_matches_mujoco(model, tree)
+    return tree, model
+
+
+_GEOM = '<geom size="0.05"/>'
+_CHAIN = (
+    '<body name="a" {orient} pos="0.1 0.2 0.3"><joint name="j1" axis="0 1 0" pos="0 0 0.1"/>'
+    + _GEOM
+    + '<body name="b" pos="0.3 0 0" {orient}><joint name="j2" axis="1 1 0"/>'
+    + _GEOM
+    + '<site name="tip" pos="0.2 0 0" {orient}/></body></body>'
+)
+
+
+@pytest.mark.parametrize(
+    "orient",
+    [
+        'quat="0.9 0.1 -0.3 0.2"',
+        'axisangle="1 2 3 40"',
+        'euler="10 -20 30"',
+        'xyaxes="1 1 0 -1 1 1"',
+        'zaxis="1 -1 2"',
+    ],
+)
+@pytest.mark.parametrize("angle", ["degree", "radian"])
+@pytest.mark.parametrize("eulerseq", ["xyz", "ZYX", "zxy"])
+def test_every_orientation_spelling_and_angle_unit(orient, angle, eulerseq):
+    if "euler=" not in orient and eulerseq != "xyz":
+        return  # the sequence changes euler alone
+    head = f'<compiler angle="{angle}" eulerseq="{eulerseq}"/>'
+    tree, _ = _check(_model(_CHAIN.format(orient=orient), head))
+    assert tree.dof_names == ("j1", "j2")
+
+
+def test_defaults_childclass_and_autolimits():
+    head = (
+        '<compiler autolimits="true"/><default><default class="arm">'
+        '<joint axis="0 0 1" range="-30 60" pos="0.05 0 0"/><geom size="0.04"/></default>'
+        "</default>"
+    )
+    body = (
+        '<body name="base" childclass="arm"><joint name="j1"/><geom/>'
+        '<body name="link" pos="0.4 0 0"><joint name="j2" axis="0 1 0"/><geom/></body></body>'
+    )
+    tree, _ = _check(_model(body, head))
+    assert tree.joint_types[tree.joint_nodes].tolist() == [1, 1]  # autolimits: limited
+    assert np.allclose(tree.joint_upper[tree.joint_nodes], math.radians(60))
+    assert np.allclose(tree.axis[tree.joint_nodes[0]], [0, 0, 1])
+
+
+def test_include_resolves_in_the_models_folder(tmp_path):
+    (tmp_path / "parts").mkdir()
+    (tmp_path / "parts" / "arm.xml").write_text(
+        "<mujoco><worldbody>" + _CHAIN.format(orient="") + "</worldbody></mujoco>"
+    )
+    main = tmp_path / "robot.xml"
+    main.write_text('<mujoco><include file="parts/arm.xml"/></mujoco>')
+    tree = read_mjcf(main)
+    assert_matches_mujoco(load_mujoco(main), tree)
+    assert tree.ee_links == ("tip",) or tree.ee_links == ("b",)
+
+
+def test_hinge_turns_about_its_pivot_from_ref_and_slide_moves_from_ref():
+    body = (
+        '<body name="a" pos="0 0 0.5"><joint name="h" axis="0 0 1" pos="0.2 0 0" ref="30" '
+        'range="-90 90"/>' + _GEOM + '<body name="b" pos="0.4 0 0"><joint name="s" '
+        'type="slide" axis="1 0 0" ref="0.1" range="-0.2 0.3"/>' + _GEOM + "</body></body>"
+    )
+    tree, _ = _check(_model(body))
+    # at qpos = ref the bodies are at their rest frames (qpos0)
+    frames = frame_poses(tree, torch.tensor([[math.radians(30), 0.1]], dtype=torch.float64))
+    b = tree.source.frame_names.index("b")
+    assert np.allclose(frames.position[0, b].numpy(), [0.4, 0, 0.5])
+    assert tree.joint_lower[tree.joint_nodes].tolist() == pytest.approx([-math.pi / 2, -0.2])
+
+
+def test_several_joints_in_one_body_apply_in_order():
+    body = (
+        '<body name="hip" pos="0 0 1"><joint name="rz" axis="0 0 1" pos="0 0 0.1"/>'
+        '<joint name="ry" axis="0 1 0" pos="0.05 0 0"/><joint name="sx" type="slide" axis="1 0 0"/>'
+        '<joint name="rx" axis="1 0 0" pos="0 0.1 0"/>'
+        + _GEOM
+        + '<body name="foot" pos="0 0 -0.5">'
+        + _GEOM
+        + "</body></body>"
+    )
+    tree, _ = _check(_model(body))
+    assert tree.dof_names == ("rz", "ry", "sx", "rx")
+    assert tree.is_chain
+
+
+def test_ball_joint_is_three_euler_nodes_with_an_exact_map_to_its_quaternion():
+    body = (
+        '<body name="upper" pos="0 0 1"><joint name="shoulder" type="ball" pos="0 0 0.1"/>'
+        + _GEOM
+        + '<body name="lower" pos="0 0 -0.3"><joint name="elbow" axis="0 1 0"/>'
+        + _GEOM
+        + '<site name="hand" pos="0 0 -0.3"/></body></body>'
+    )
+    tree, model = _check(_model(body), end_effectors=["hand"])
+    assert tree.dof_names == ("shoulder:x", "shoulder:y", "shoulder:z", "elbow")
+    assert model.nq == 5 and tree.source.nq == 5
+    quaternion = np.random.default_rng(1).normal(size=(200, 4))
+    quaternion /= np.linalg.norm(quaternion, axis=1, keepdims=True)
+    quaternion *= np.sign(quaternion[:, :1])
+    assert np.allclose(quaternion_from_euler(euler_from_quaternion(quaternion)), quaternion)
+    locked = quaternion_from_euler(np.array([[0.3, math.pi / 2, -0.2]]))
+    again = quaternion_from_euler(euler_from_quaternion(locked))
+    assert np.allclose(again, locked)  # the gimbal lock maps to the same rotation
+    record = qpos_record(tree, np.array([[0.1, 0.2, 0.3, 0.4]]))
+    assert set(record) == {"shoulder", "elbow"} and len(record["shoulder"]) == 4
+
+
+def test_free_root_is_the_floating_base_and_free_objects_are_left_out(caplog):
+    body = (
+        '<body name="torso" pos="0 0 1.2" euler="0 0 40"><freejoint name="root"/>'
+        + _GEOM
+        + '<body name="thigh" pos="0.1 0 -0.2"><joint name="hip" axis="0 1 0"/>'
+        + _GEOM
+        + "</body></body>"
+        '<body name="box" pos="1 1 0"><freejoint/><geom size="0.1"/></body>'
+    )
+    with caplog.at_level(logging.WARNING, logger="robot_embed"):
+        tree, model = _check(_model(body))
+    assert tree.source.base == "torso" and tree.dof_names == ("hip",)
+    assert any("left out 1: the loose object 'box'" in r.getMessage() for r in caplog.records)
+    # relative kinematics by default: the root body is the base frame
+    frames = frame_poses(tree, torch.zeros(1, 1, dtype=torch.float64))
+    torso = tree.source.frame_names.index("torso")
+    assert np.allclose(frames.position[0, torso].numpy(), 0.0)
+    qpos = qpos_from_joint_positions(tree, np.zeros((1, 1)))
+    assert np.allclose(qpos[0, :7], model.qpos0[:7])  # the base held at its rest pose
+
+
+def test_linear_joint_equality_is_a_mimic_joint_and_constraints_are_named(caplog):
+    body = (
+        '<body name="a"><joint name="drive" axis="0 0 1" ref="10"/>'
+        + _GEOM
+        + '<body name="b" pos="0.3 0 0"><joint name="follow" axis="0 0 1" ref="-5"/>'
+        + _GEOM
+        + '<body name="c" pos="0.2 0 0"><joint name="free_j" axis="0 1 0"/>'
+        + _GEOM
+        + "</body></body></body>"
+    )
+    extra = (
+        '<equality><joint name="couple" joint1="follow" joint2="drive" polycoef="0.1 -0.5 0 0 0"/>'
+        '<connect name="loop" body1="a" body2="c" anchor="0 0 0"/></equality>'
+    )
+    with caplog.at_level(logging.WARNING, logger="robot_embed"):
+        tree, model = _check(_model(body, extra=extra))
+    assert tree.dof_names == ("drive", "free_j")
+    follow = tree.joint_names.index("follow")
+    assert tree.mimic_multiplier[follow] == -0.5
+    # q_follow - ref_f = c0 + c1 (q_drive - ref_d): MuJoCo's equality residual is 0
+    data = mujoco.MjData(model)
+    data.qpos[:] = qpos_from_joint_positions(tree, np.array([[0.7, 0.2]]))[0]
+    mujoco.mj_forward(model, data)
+    joint_rows = model.eq_type[data.efc_id[: data.nefc]] == 2
+    assert np.abs(data.efc_pos[: data.nefc][joint_rows]).max() < 1e-12
+    assert tree.source.left_out == ("equality connect 'loop' (a closed chain)",)
+    assert any("left out 1: equality connect 'loop'" in r.getMessage() for r in caplog.records)
+
+
+def test_site_and_body_end_effectors_by_name():
+    xml = _model(_CHAIN.format(orient='euler="10 20 30"'))
+    tree = parse_mjcf(xml, end_effectors=["tip", "a"])
+    assert tree.ee_links == ("a", "tip") or set(tree.ee_links) == {"a", "tip"}
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    q = np.array([[0.4, -0.8]])
+    data.qpos[:] = qpos_from_joint_positions(tree, q)[0]
+    mujoco.mj_kinematics(model, data)
+    frames = forward_kinematics(tree, torch.as_tensor(q))
+    tip = tree.end_effectors[list(tree.ee_links).index("tip")]
+    assert np.allclose(frames.position[0, tip].numpy(), data.site_xpos[0], atol=1e-12)
+    assert np.allclose(frames.rotation[0, tip].numpy().ravel(), data.site_xmat[0], atol=1e-12)
+
+
+def test_missing_meshes_and_textures_do_not_stop_a_load(tmp_path, caplog):
+    path = tmp_path / "arm.xml"
+    path.write_text(
+        '<mujoco><asset><mesh name="m" file="nowhere/link.stl"/>'
+        '<texture name="t" type="2d" file="gone.png"/><material name="mat" texture="t"/>'
+        '</asset><worldbody><body name="a"><joint name="j" axis="0 0 1"/>'
+        '<geom type="mesh" mesh="m" material="mat"/><body name="b" pos="0.3 0 0">'
+        '<geom size="0.02"/></body></body></worldbody></mujoco>'
+    )
+    with caplog.at_level(logging.WARNING, logger="robot_embed"):
+        tree = read_mjcf(path)
+    assert tree.dof_names == ("j",)
+    assert any("2 asset file(s) absent" in r.getMessage() for r in caplog.records)
+
+
+# ---------------------------------------------------------------------- bad input
+def test_read_robot_picks_the_reader_by_suffix_and_content(tmp_path):
+    urdf_as_xml = tmp_path / "fork.xml"
+    urdf_as_xml.write_text(to_urdf(branching_tree()))
+    assert robot_format(urdf_as_xml) == "urdf"
+    assert read_robot(urdf_as_xml).n_joints == branching_tree().n_joints
+    mjcf = tmp_path / "arm.xml"
+    mjcf.write_text(
+        '<?xml version="1.0"?>\n<!-- a <robot> of MuJoCo -->\n' + _model(_CHAIN.format(orient=""))
+    )
+    assert robot_format(mjcf) == "mjcf"
+    assert read_robot(mjcf).dof_names == ("j1", "j2")
+    assert robot_format(tmp_path / "x.mjcf") == "mjcf"
+
+
+@pytest.mark.parametrize(
+    ("xml", "message"),
+    [
+        ("<mujoco><worldbody><body><geom size='x'/></body></worldbody></mujoco>", "MuJoCo cannot"),
+        ("<mujoco><worldbody><body><geom size='.1'/></body></worldbody></mujoco>", "no joints"),
+        (
+            "<mujoco><worldbody><body><freejoint/><geom size='.1'/></body></worldbody></mujoco>",
+            "free joint of a loose object",
+        ),
+        (
+            '<!DOCTYPE m [<!ENTITY e "x">]><mujoco model="&e;"/>',
+            "DTDs and entities are not allowed",
+        ),
+        ("<robot name='r'/>", "expected a <mujoco> root"),
+        ("<mujoco><worldbody>", "malformed XML"),
+    ],
+)
+def test_bad_models_are_one_line_errors(xml, message):
+    with pytest.raises(InputError, match=message) as error:
+        parse_mjcf(xml)
+    assert "\n" not in str(error.value)
+
+
+def test_an_ee_that_names_no_body_or_site_lists_some():
+    with pytest.raises(InputError, match=r"--ee 'hand' is no body or site.*some are: .*tip"):
+        parse_mjcf(_model(_CHAIN.format(orient="")), end_effectors=["hand"])
+
+
+def test_includes_that_leave_the_folder_or_loop_and_huge_files_are_refused(tmp_path):
+    inner = tmp_path / "model"
+    inner.mkdir()
+    (tmp_path / "secret.xml").write_text("<mujoco/>")
+    escape = inner / "escape.xml"
+    escape.write_text('<mujoco><include file="../secret.xml"/></mujoco>')
+    with pytest.raises(InputError, match="leaves the model's folder"):
+        read_mjcf(escape)
+    loop = inner / "loop.xml"
+    loop.write_text('<mujoco><include file="other.xml"/></mujoco>')
+    (inner / "other.xml").write_text('<mujoco><include file="loop.xml"/></mujoco>')
+    with pytest.raises(InputError, match="includes itself"):
+        read_mjcf(loop)
+    huge = inner / "huge.xml"
+    with huge.open("wb") as handle:
+        handle.truncate(100 << 20)  # 100 MB (sparse)
+    with pytest.raises(InputError, match=f"larger than {MAX_MJCF_BYTES} bytes"):
+        read_mjcf(huge)
+
+
+# ---------------------------------------------------------------------- export
+def _export_cases():
+    from robot_embed.robots import read_urdf, sample_family
+    from robot_embed.robots.real import real_robot_files
+
+    rng = np.random.default_rng(0)
+    trees = [*sample_family("arm", 5, 2, rng), *sample_family("hand", 8, 1, rng), branching_tree()]
+    return trees + [read_urdf(p) for p in real_robot_files(("arm", "hand"))]
+
+
+def test_written_mjcf_compiles_in_mujoco_with_the_same_fk():
+    rng = np.random.default_rng(2)
+    for tree in _export_cases():
+        xml = to_mjcf(tree)
+        model = mujoco.MjModel.from_xml_string(xml)
+        back = model_tree(model, tree.name)
+        assert back.dof_names == tree.dof_names and back.ee_links == tree.ee_links
+        q = torch.as_tensor(_random_joint_positions(tree, rng, 16))
+        ours = forward_kinematics(tree, q)[tree.end_effectors.tolist()]
+        # MuJoCo itself, at the same joint positions as qpos: every EE's site
+        data = mujoco.MjData(model)
+        for row in range(len(q)):
+            data.qpos[:] = qpos_from_joint_positions(back, q[row : row + 1].numpy())[0]
+            mujoco.mj_kinematics(model, data)
+            sites = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, n) for n in tree.ee_links]
+            assert np.abs(data.site_xpos[sites] - ours.position[row].numpy()).max() < 1e-9
+            rotation = data.site_xmat[sites].reshape(-1, 3, 3)
+            assert np.abs(rotation - ours.rotation[row].numpy()).max() < 1e-9
+
+
+def test_morphology_index_maps_match_mujoco():
+    from robot_embed.morphology import hop_distances, morphology
+
+    names = {
+        "robosuite/robots/panda/robot",
+        "dm_control/suite/humanoid_CMU",
+        "dm_control/suite/quadruped",
+    }
+    from robot_embed.robots.real import mjcf_label
+
+    chosen = [p for p in MODELS if mjcf_label(p) in names]
+    if len(chosen) < len(names):
+        pytest.skip("the MJCF test data is not installed: `make setup` installs it")
+    for path in chosen:
+        model = load_mujoco(path)
+        tree = model_tree(model, str(path))
+        graph = morphology(tree)
+        maps = graph["mujoco"]
+        assert list(tree.source.qpos_address) == model.jnt_qposadr.tolist()
+        assert list(tree.source.dof_address) == model.jnt_dofadr.tolist()
+        assert maps["nq"] == model.nq and maps["nv"] == model.nv and maps["nu"] == model.nu
+        for j in range(model.njnt):
+            nodes = maps["qpos_nodes"][model.jnt_qposadr[j]]
+            if model.jnt_type[j] in (2, 3):  # hinge, slide: its one node has its name
+                assert [tree.joint_names[n] for n in nodes] == [tree.source.joint_names[j]]
+            assert maps["qvel_nodes"][model.jnt_dofadr[j]] == nodes
+        for a, actuator in enumerate(maps["actuators"]):
+            if model.actuator_trntype[a] == 0:
+                joint = int(model.actuator_trnid[a, 0])
+                assert actuator["joint"] == tree.source.joint_names[joint]
+        hops = np.asarray(graph["shortest_path"])
+        assert hops.shape == (tree.n_nodes, tree.n_nodes) and (hops == hops.T).all()
+        assert all(hops[p, c] == 1 for p, c in graph["edges"])
+        assert (hop_distances(tree)[0] == tree.depth).all()  # from the root: the depth

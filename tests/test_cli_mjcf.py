@@ -1,0 +1,111 @@
+"""Every command that takes a robot file, on MJCF files: inspect, ik (answers as MuJoCo's
+qpos), embed, generate, and their one-line refusals."""
+
+import json
+
+import mujoco
+import numpy as np
+import pytest
+
+from robot_embed.data import load_dataset
+from robot_embed.robots import reacher, to_urdf
+from tests.test_cli import assert_one_line_error, run
+
+#: A floating torso with a ball shoulder, a hinge elbow, a tool site, a loose box and a
+#: closed-chain constraint the tree leaves out.
+ARM = """<mujoco model="ballarm">
+  <compiler angle="degree"/>
+  <worldbody>
+    <body name="torso" pos="0 0 1" euler="0 0 30">
+      <freejoint name="root"/>
+      <geom size="0.1"/>
+      <body name="upper" pos="0.1 0 0">
+        <joint name="shoulder" type="ball" pos="0 0 0.02"/>
+        <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03"/>
+        <body name="lower" pos="0.3 0 0">
+          <joint name="elbow" axis="0 1 0" range="-120 120" ref="10"/>
+          <geom type="capsule" fromto="0 0 0 0.25 0 0" size="0.03"/>
+          <site name="grip_site" pos="0.25 0 0"/>
+        </body>
+      </body>
+    </body>
+    <body name="box" pos="1 0 0"><freejoint/><geom size="0.05"/></body>
+  </worldbody>
+  <equality><connect body1="torso" body2="lower" anchor="0 0 0"/></equality>
+</mujoco>
+"""
+
+
+@pytest.fixture
+def arm(tmp_path):
+    path = tmp_path / "arm.xml"
+    path.write_text(ARM)
+    return path
+
+
+def test_inspect_an_mjcf_robot_says_what_it_left_out(arm):
+    result = run("inspect", arm, "--ee", "grip_site")
+    assert result.returncode == 0, result.stderr
+    assert "shoulder:x" in result.stdout and "elbow" in result.stdout
+    assert "floating ('torso'" in result.stdout
+    warnings = result.stderr.strip().splitlines()
+    assert len(warnings) == 1 and "left out 2: the loose object 'box'" in warnings[0]
+    summary = json.loads(run("inspect", arm, "--ee", "grip_site", "--json").stdout)
+    assert summary["mujoco"] == {
+        "njnt": 4,
+        "nq": 7 + 4 + 1 + 7,
+        "floating_base": "torso",
+        "left_out": [
+            "the loose object 'box' (a free body)",
+            "equality connect 'equality0' (a closed chain)",
+        ],
+    }
+    graph = json.loads(run("inspect", arm, "--ee", "grip_site", "--graph").stdout)
+    assert graph["mujoco"]["qpos_nodes"][7:12] == [[0, 1, 2]] * 4 + [[3]]
+
+
+def test_ik_answers_mujocos_qpos_by_joint_name(arm, tmp_path):
+    targets = tmp_path / "targets.csv"
+    made = run("inspect", arm, "--ee", "grip_site", "--poses", "3", "--out", targets)
+    assert made.returncode == 0, made.stderr
+    result = run("ik", arm, "--ee", "grip_site", "--targets", targets, "--json")
+    assert result.returncode == 0, result.stderr
+    records = [json.loads(line) for line in result.stdout.splitlines()]
+    assert len(records) == 3 and all(r["solved"] for r in records)
+    model = mujoco.MjModel.from_xml_path(str(arm))
+    data = mujoco.MjData(model)
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "grip_site")
+    rows = np.loadtxt(targets, delimiter=",", skiprows=1)
+    for record, row in zip(records, rows, strict=True):
+        qpos = record["qpos"]
+        assert list(qpos) == ["root", "shoulder", "elbow", "joint3"]
+        assert len(qpos["shoulder"]) == 4 and len(qpos["root"]) == 7
+        data.qpos[:] = np.concatenate([np.atleast_1d(v) for v in qpos.values()])
+        mujoco.mj_kinematics(model, data)
+        # the targets are in the floating base's frame; the answer holds it at its rest pose
+        base, turn = data.xpos[1], data.xmat[1].reshape(3, 3)
+        assert np.abs(turn.T @ (data.site_xpos[site] - base) - row[:3]).max() < 1e-6
+
+
+def test_generate_embed_and_refusals_take_mjcf_files(arm, tmp_path):
+    urdf = tmp_path / "reacher.urdf"
+    urdf.write_text(to_urdf(reacher([0.3, 0.2])))
+    out = tmp_path / "data"
+    result = run(
+        "generate", "--out", out, "--robot", arm, "--urdf", urdf, "--poses-per-robot", "30"
+    )
+    assert result.returncode == 0, result.stderr
+    assert [t.n_joints for t in load_dataset(out).trees] == [4, 2]
+    embedded = run("embed", arm, urdf)
+    assert embedded.returncode == 0, embedded.stderr
+    assert "ballarm, 4 DOF" in embedded.stdout
+    assert_one_line_error(run("inspect", arm, "--ee", "hand"), "is no body or site")
+    broken = tmp_path / "broken.xml"
+    broken.write_text(
+        "<mujoco><worldbody><body><joint/><geom size='x'/></body></worldbody></mujoco>"
+    )
+    assert_one_line_error(run("ik", broken, "--target", "0 0 0"), "MuJoCo cannot")
+    escape = tmp_path / "inner" / "escape.xml"
+    escape.parent.mkdir()
+    escape.write_text('<mujoco><include file="../arm.xml"/></mujoco>')
+    assert_one_line_error(run("inspect", escape), "leaves the model's folder")
