@@ -109,3 +109,13 @@ def test_generate_embed_and_refusals_take_mjcf_files(arm, tmp_path):
     escape.parent.mkdir()
     escape.write_text('<mujoco><include file="../arm.xml"/></mujoco>')
     assert_one_line_error(run("inspect", escape), "leaves the model's folder")
+
+
+def test_mujocos_warnings_leave_no_log_file_in_the_users_folder(tmp_path):
+    path = tmp_path / "old.xml"
+    path.write_text(
+        ARM.replace('<compiler angle="degree"/>', '<compiler angle="degree" settotalmass="3"/>')
+    )
+    result = run("inspect", path, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old.xml"]  # no MUJOCO_LOG.TXT

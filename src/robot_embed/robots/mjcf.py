@@ -272,6 +272,22 @@ def _mujoco_message(error: Exception) -> str:
     return printable("; ".join(lines)).removeprefix("Error: ").replace("XML Error: ", "")
 
 
+def _spec(model: Path | str, source: str) -> Any:
+    """MuJoCo's parse of a file (a path) or of XML text (a string). MuJoCo's own warnings
+    go to this module's debug log, not into a ``MUJOCO_LOG.TXT`` in the user's folder."""
+    import mujoco
+
+    mujoco.set_mju_user_warning(lambda message: _log.debug(f"{source}: MuJoCo: {message}"))
+    try:
+        if isinstance(model, Path):
+            return mujoco.MjSpec.from_file(str(model))
+        return mujoco.MjSpec.from_string(model)
+    except ValueError as error:
+        raise InputError(
+            f"{source}: MuJoCo cannot read the model ({_mujoco_message(error)})"
+        ) from None
+
+
 def compile_spec(spec: Any, source: str) -> Any:
     """MuJoCo's model of ``spec`` (placeholders for absent assets; a moving body without
     mass, which only dynamics cares about, given a tiny one)."""
@@ -299,7 +315,6 @@ def compile_spec(spec: Any, source: str) -> Any:
 def load_mujoco(path: str | Path) -> Any:
     """MuJoCo's compiled model (``MjModel``) of an MJCF file, checked as :func:`read_mjcf`
     checks it: the model the tests and benchmarks compare the library against."""
-    import mujoco
 
     path = Path(path)
     data = _read_capped(path, MAX_MJCF_BYTES, "MJCF model")
@@ -311,24 +326,14 @@ def load_mujoco(path: str | Path) -> Any:
             f"<{printable(str(root.tag))}>{hint}"
         )
     _check_includes(path, data)
-    try:
-        spec = (
-            mujoco.MjSpec.from_file(str(path))
-            if path.is_file()
-            else mujoco.MjSpec.from_string(data.decode("utf-8", "replace"))
-        )
-    except ValueError as error:
-        raise InputError(
-            f"{path}: MuJoCo cannot read the model ({_mujoco_message(error)})"
-        ) from None
-    return compile_spec(spec, str(path))
+    text = None if path.is_file() else data.decode("utf-8", "replace")
+    return compile_spec(_spec(path if text is None else text, str(path)), str(path))
 
 
 def parse_mjcf(
     text: str | bytes, source: str = "MJCF", end_effectors: Sequence[str] = ()
 ) -> KinematicTree:
     """The robot of MJCF text (no ``<include>``: read a file with :func:`read_mjcf`)."""
-    import mujoco
 
     data = text.encode() if isinstance(text, str) else bytes(text)
     if len(data) > MAX_MJCF_BYTES:
@@ -338,12 +343,7 @@ def parse_mjcf(
         raise InputError(f"{source}: expected a <mujoco> root element, got <{printable(root.tag)}>")
     if root.find(".//include") is not None:
         raise InputError(f"{source}: <include> needs the model's folder; read it with read_mjcf")
-    try:
-        spec = mujoco.MjSpec.from_string(data.decode("utf-8", "replace"))
-    except ValueError as error:
-        raise InputError(
-            f"{source}: MuJoCo cannot read the model ({_mujoco_message(error)})"
-        ) from None
+    spec = _spec(data.decode("utf-8", "replace"), source)
     return model_tree(compile_spec(spec, source), source, end_effectors)
 
 
