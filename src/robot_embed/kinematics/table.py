@@ -538,17 +538,21 @@ def frame_poses(
         raise InputError(f"{printable(tree.name)} names no frames (it was not read from MJCF)")
     source = tree.source
     nodes = forward_kinematics(tree, joint_positions)
+    # Composed in the kernel's layout, batch last ((3, 3, N, B): elementwise ops over the
+    # batch; batched 3x3 matmuls and batch-first gathers are several times slower).
     batch, dtype = joint_positions.shape[0], joint_positions.dtype
-    eye = torch.eye(3, dtype=dtype).expand(batch, 1, 3, 3)
-    rotation = torch.cat([eye, nodes.rotation], 1)  # node -1 (the base) first
-    position = torch.cat([torch.zeros(batch, 1, 3, dtype=dtype), nodes.position], 1)
-    owner = torch.as_tensor(source.frame_node + 1)
-    local_r = torch.as_tensor(source.frame_rotation, dtype=dtype)
-    local_t = torch.as_tensor(source.frame_xyz, dtype=dtype)
-    r, p = rotation[:, owner], position[:, owner]  # (B, F, 3, 3), (B, F, 3)
-    # 3x3 products as broadcast sums: batched matmuls of 3x3 are several times slower
-    frames = Frames(
-        (r[..., :, :, None] * local_r[:, None]).sum(-2), p + (r * local_t[:, None]).sum(-1)
+    rotation = nodes.rotation.permute(2, 3, 1, 0)  # (3, 3, N, B)
+    position = nodes.position.permute(2, 1, 0)  # (3, N, B)
+    eye = torch.eye(3, dtype=dtype)[:, :, None, None].expand(3, 3, 1, batch)
+    rotation = torch.cat([rotation, eye], 2)  # node -1 (the base) last
+    position = torch.cat([position, torch.zeros(3, 1, batch, dtype=dtype)], 1)
+    owner = torch.as_tensor(np.where(source.frame_node < 0, tree.n_nodes, source.frame_node))
+    local_r = torch.as_tensor(source.frame_rotation, dtype=dtype).permute(1, 2, 0)  # (3, 3, F)
+    local_t = torch.as_tensor(source.frame_xyz, dtype=dtype).T  # (3, F)
+    r, p = rotation[:, :, owner], position[:, owner]  # (3, 3, F, B), (3, F, B)
+    frames = batch_first(
+        sum(r[:, k, None] * local_r[k, None, :, :, None] for k in range(3)),
+        p + sum(r[:, k] * local_t[k, None, :, None] for k in range(3)),
     )
     if base_pose is None:
         return frames
