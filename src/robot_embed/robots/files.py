@@ -8,7 +8,7 @@ from pathlib import Path
 
 from robot_embed.robots.mjcf import read_mjcf
 from robot_embed.robots.tree import KinematicTree
-from robot_embed.robots.urdf import read_urdf, read_urdf_bytes
+from robot_embed.robots.urdf import read_urdf, read_urdf_bytes, shipped_path
 
 #: Suffixes that name their format; any other file is told by its root element.
 _SUFFIXES = {".urdf": "urdf", ".mjcf": "mjcf"}
@@ -32,6 +32,8 @@ def robot_format(path: str | Path) -> str:
 def read_robot(path: str | Path, ee: Sequence[str] = ()) -> KinematicTree:
     """The robot of a URDF or MJCF file (:func:`~robot_embed.robots.urdf.read_urdf`,
     :func:`~robot_embed.robots.mjcf.read_mjcf`); ``ee``: links, bodies or sites to use as
-    end effectors instead of the leaves."""
+    end effectors instead of the leaves. A relative path that is not here may name a file
+    of ``pybullet_data`` (:func:`~robot_embed.robots.urdf.shipped_path`)."""
+    path = shipped_path(path)
     reader = read_mjcf if robot_format(path) == "mjcf" else read_urdf
     return reader(path, ee)

@@ -464,16 +464,24 @@ def _assemble(
     return build_tree(name, laid, source)
 
 
-def read_urdf_bytes(path: str | Path) -> bytes:
-    """At most :data:`MAX_URDF_BYTES` + 1 bytes of ``path`` (files, pipes and devices). A
-    relative path that is not here but names a file of ``pybullet_data``
-    (``kuka_iiwa/model.urdf``) reads that file, and says so."""
+def shipped_path(path: str | Path) -> Path:
+    """``path``, or where a relative path that is not here names a file of
+    ``pybullet_data`` (``kuka_iiwa/model.urdf``, ``mjcf/humanoid.xml``): that file, said in
+    one warning line."""
     path = Path(path)
     if not path.is_absolute() and not path.exists():
         shipped = pybullet_data_path() / path
         if shipped.is_file():
             _note(f"{path} is not in {Path.cwd()}; reading pybullet_data's {shipped}")
-            path = shipped
+            return shipped
+    return path
+
+
+def read_urdf_bytes(path: str | Path) -> bytes:
+    """At most :data:`MAX_URDF_BYTES` + 1 bytes of ``path`` (files, pipes and devices). A
+    relative path that is not here but names a file of ``pybullet_data``
+    (``kuka_iiwa/model.urdf``) reads that file, and says so."""
+    path = shipped_path(path)
     try:
         if path.is_dir():
             raise InputError(f"{path}: is a directory; pass a URDF file")
