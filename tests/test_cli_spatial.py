@@ -34,7 +34,8 @@ def _reachable(path: str, seed: int, count: int = 1) -> list[list[list[float]]]:
 )
 def test_ik_solves_a_real_arm_to_a_micrometre(spatial_runs, run_name, init):
     (target,) = _reachable(KUKA, 0)
-    args = ["ik", KUKA, "--run", str(spatial_runs / run_name), "--init", init, "--json"]
+    seeded = ["--run", str(spatial_runs / run_name)] if init == "model" else []
+    args = ["ik", KUKA, *seeded, "--init", init, "--json"]
     result = run(*args, "--target", *(f"{v:.12g}" for v in target[0]))
     assert result.returncode == 0, result.stderr
     record = json.loads(result.stdout)
@@ -55,7 +56,7 @@ def test_ik_keeps_the_targets_full_precision(spatial_runs, tmp_path):
         writer = csv.writer(handle)
         writer.writerow([f"ee0_{c}" for c in ("x", "y", "z", "qw", "qx", "qy", "qz")])
         writer.writerows(targets)
-    args = ["ik", path, "--run", str(spatial_runs / "tree"), "--json", "--targets", str(file)]
+    args = ["ik", path, "--json", "--targets", str(file)]
     result = run(*args)
     assert result.returncode == 0, result.stderr
     records = [json.loads(line) for line in result.stdout.splitlines()]
@@ -75,7 +76,7 @@ def test_ik_keeps_the_targets_full_precision(spatial_runs, tmp_path):
 def test_ik_refuses_empty_and_foreign_target_files(spatial_runs, tmp_path, text, needle):
     path = tmp_path / "targets.csv"
     path.write_text(text)
-    result = run("ik", KUKA, "--run", str(spatial_runs / "tree"), "--targets", str(path))
+    result = run("ik", KUKA, "--targets", str(path))
     assert_one_line_error(result, needle)
 
 
@@ -89,16 +90,16 @@ def test_ik_takes_one_target_per_ee_and_many_from_a_file(spatial_runs, tmp_path)
         writer = csv.writer(handle)
         writer.writerow(columns)
         writer.writerows([[v for t in row for v in t[:3]] for row in targets])
-    args = ["ik", A1, "--run", str(spatial_runs / "tree"), "--json", "--targets", str(path)]
+    args = ["ik", A1, "--json", "--targets", str(path)]
     result = run(*args)
     assert result.returncode == 0, result.stderr
     records = [json.loads(line) for line in result.stdout.splitlines()]
     assert len(records) == 3 and all(r["residual_m"] <= 1e-6 for r in records)
-    one_short = run("ik", A1, "--run", str(spatial_runs / "tree"), "--target", "0.1", "0", "0")
+    one_short = run("ik", A1, "--target", "0.1", "0", "0")
     assert_one_line_error(one_short, "4 end effector(s)")
     assert "--ee LINK" in one_short.stderr
     path.write_text("ee0_x,ee0_y,ee0_z\n0.1,0,0\n")  # a file of the first EE alone
-    first_only = run("ik", A1, "--run", str(spatial_runs / "tree"), "--targets", str(path))
+    first_only = run("ik", A1, "--targets", str(path))
     assert_one_line_error(first_only, "needs the columns ee1_x")
     assert "--ee LINK" in first_only.stderr
 
@@ -108,7 +109,7 @@ def test_inspect_writes_full_pose_targets_that_ik_solves(spatial_runs, tmp_path)
     written = run("inspect", A1, "--poses", "3", "--seed", "5", "--out", str(path))
     assert written.returncode == 0, written.stderr
     assert "wrote 3 targets (4 EE(s))" in written.stderr
-    args = ["ik", A1, "--run", str(spatial_runs / "tree"), "--json", "--targets", str(path)]
+    args = ["ik", A1, "--json", "--targets", str(path)]
     result = run(*args)
     assert result.returncode == 0, result.stderr
     records = [json.loads(line) for line in result.stdout.splitlines()]
@@ -130,12 +131,12 @@ def test_inspect_writes_full_pose_targets_that_ik_solves(spatial_runs, tmp_path)
 def test_ik_refuses_target_columns_it_would_not_use(spatial_runs, tmp_path, columns, needle):
     path = tmp_path / "targets.csv"
     path.write_text(",".join(columns) + "\n" + ",".join(["0.1"] * len(columns)) + "\n")
-    result = run("ik", KUKA, "--run", str(spatial_runs / "tree"), "--targets", str(path))
+    result = run("ik", KUKA, "--targets", str(path))
     assert_one_line_error(result, needle)
 
 
 def test_ik_json_is_standard_json_when_a_residual_overflows(spatial_runs):
-    args = ["ik", KUKA, "--run", str(spatial_runs / "tree"), "--json"]
+    args = ["ik", KUKA, "--json"]
     result = run(*args, "--target", "1e308", "-1e308", "1e308")
     assert result.returncode == 0, result.stderr
     assert "Infinity" not in result.stdout and "NaN" not in result.stdout
@@ -153,7 +154,7 @@ def test_ik_json_is_standard_json_when_a_residual_overflows(spatial_runs):
     ],
 )
 def test_ik_refuses_bad_targets_in_one_line(spatial_runs, target, needle):
-    result = run("ik", KUKA, "--run", str(spatial_runs / "tree"), "--target", *target)
+    result = run("ik", KUKA, "--target", *target)
     assert_one_line_error(result, needle)
 
 
@@ -162,8 +163,8 @@ def test_ik_with_a_planar_run_seeds_positions_and_solves_orientations(runs_plana
     from its position (it predicts no orientation) and the exact LM solves the whole pose;
     random starts need no model and solve it too."""
     (target,) = _reachable(KUKA, 5)
-    args = ["ik", KUKA, "--run", str(runs_planar), "--json", "--target"]
-    seeded = [*args[:-1], "--init", "model", "--target"]
+    args = ["ik", KUKA, "--json", "--target"]
+    seeded = [*args[:-1], "--run", str(runs_planar), "--init", "model", "--target"]
     result = run(*seeded, *(f"{v:.12g}" for v in target[0][:3]))
     assert result.returncode == 0, result.stderr
     assert json.loads(result.stdout)["residual_m"] <= 1e-6
@@ -232,6 +233,7 @@ def test_finetuning_starts_from_the_run_and_takes_its_architecture(
         ("--init", "learned", "--init"),
         ("--restarts", "-1", "--restarts"),
         ("--descent-steps", "-3", "--descent-steps"),
+        ("--run", "runs/any", "add --init model"),  # random starts need no trained run
     ],
 )
 def test_ik_refuses_bad_solver_flags_in_one_line(flag, value, needle):

@@ -10,12 +10,12 @@ from robot_embed.configs import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.evaluation.ik_samples import _repeat
 from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds, reachable_targets
+from robot_embed.kinematics.ik import REFINE_SEED
 from robot_embed.kinematics.ik_setup import random_joint_positions, residuals
 from robot_embed.kinematics.table import forward_kinematics
 from robot_embed.pretrained import default_run
 from robot_embed.robots import read_urdf
 from robot_embed.robots.real import pybullet_data_path
-from robot_embed.runs import REFINE_SEED
 
 PANDA = pybullet_data_path() / "franka_panda/panda.urdf"
 A1 = pybullet_data_path() / "a1/a1.urdf"

@@ -143,14 +143,15 @@ def inspect(
     root body, and what the tree leaves out (closed-chain constraints, loose objects) is
     listed.
     """
-    from robot_embed.kinematics.targets import write_random_targets
     from robot_embed.robots.tree import describe, describe_lines
 
     robot = _read_robot(robot_file, ee)
     if run is not None and not graph:
         raise InputError("--run adds embeddings to --graph; pass --graph as well")
-    if written := write_random_targets(robot, **poses):
-        click.echo(written, err=True)
+    if any(v not in (None, 0) for v in poses.values()):  # torch only for the targets
+        from robot_embed.kinematics.targets import write_random_targets
+
+        click.echo(write_random_targets(robot, **poses), err=True)
     if graph:
         from robot_embed.morphology import morphology
         from robot_embed.runs import load_run
@@ -185,14 +186,21 @@ def ik_command(
     where an orientation is given). For an MJCF robot each answer also gives MuJoCo's qpos
     by joint name (a ball joint's quaternion w x y z), ready for MjData.qpos; targets are
     in the base frame (a floating base: the root body's)."""
+    from robot_embed.kinematics.ik import solve_robots
     from robot_embed.kinematics.targets import robot_targets, solution_line, solution_records
-    from robot_embed.pretrained import load_shipped
 
     config = IKConfig(**values)
+    if run is not None and config.init != "model":
+        raise InputError("--run seeds the solver with a model's answers: add --init model")
     robot = _read_robot(robot_file, ee)
     position, rotation = robot_targets(robot, target, targets)
     robots = [robot] * len(position)
-    result = load_shipped(run).solve(robots, position, rotation, True, config)
+    if config.init == "model":
+        from robot_embed.pretrained import load_shipped
+
+        result = load_shipped(run).solve(robots, position, rotation, True, config)
+    else:  # the exact solver alone: no trained run is loaded
+        result = solve_robots(robots, position, rotation, config)
     for record in solution_records(robot, result):
         click.echo(json_line(record) if json else solution_line(record))
 

@@ -13,9 +13,8 @@ from robot_embed.batching.tree_batch import StructureTable, TreeBatch, node_feat
 from robot_embed.configs import IK_INITS, IKConfig, check_choice
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import Frames
-from robot_embed.kinematics.ik import solve_ik
-from robot_embed.kinematics.ik_setup import IKResult, IKTargets, residuals
-from robot_embed.kinematics.table import TreeGroup, group_trees
+from robot_embed.kinematics.ik import solve_robots, unique_robots
+from robot_embed.kinematics.ik_setup import IKResult
 from robot_embed.models.heads import EETargets, columns6
 from robot_embed.models.multitask import MultiTaskModel
 from robot_embed.models.pretraining import ReconstructionModel
@@ -32,10 +31,9 @@ DESCENT_STEPS = IKConfig().descent_steps
 _DESCENT_LR = 0.1
 #: Weight of the rotation (first two columns) beside the position in metres.
 _DESCENT_ROTATION_WEIGHT = 0.3
+
+
 #: Seed of the random starts of IK refinement (restarts where a learned seed stalls).
-REFINE_SEED = 0
-
-
 class LoadedRun:
     """A run's model in evaluation mode.
 
@@ -224,7 +222,7 @@ class LoadedRun:
     def _table(robots: Sequence[KinematicTree]) -> tuple[StructureTable, Tensor]:
         if not robots:
             raise InputError("expected at least one robot")
-        trees, index = _unique(robots)
+        trees, index = unique_robots(robots)
         return StructureTable(trees), index
 
     def embed_structure(self, robots: Sequence[KinematicTree]) -> Tensor:
@@ -324,7 +322,7 @@ class LoadedRun:
             )
         elif not refine:
             raise InputError("init='random' has no answer to give unrefined: pass refine=True")
-        return refine_ik(robots, seed, position, rotation, refine, settings)
+        return solve_robots(robots, position, rotation, settings, seed, refine)
 
     def sample_ik(
         self,
@@ -365,67 +363,6 @@ class LoadedRun:
             rotation = _rows("EE rotations", rotation, count, 9 * ees, True, torch.float64)
             rotation = rotation.view(count, ees, 3, 3)
         return position.view(count, ees, 3), rotation
-
-
-def refine_ik(
-    robots: Sequence[KinematicTree],
-    seed: Tensor | None,
-    position: Tensor,
-    rotation: Tensor | None,
-    refine: bool,
-    settings: IKConfig,
-) -> IKResult:
-    """Exact residuals of joint positions ``seed`` (R, J), and with ``refine`` the native
-    LM's refinement from them (one batch per topology; random restarts where a seed stalls).
-    Seeds (R, S, J) give S candidate starts per target (unrefined: the first is the answer);
-    ``None`` refines from random starts alone.
-
-    Shapes: position (R, K, 3), rotation (R, K, 3, 3) or None, padded past each robot's EEs.
-    """
-    count = len(robots)
-    out = torch.zeros(count, max(r.n_joints for r in robots), dtype=torch.float64)
-    residual, angle = (
-        torch.zeros(count, dtype=torch.float64),
-        torch.zeros(count, dtype=torch.float64),
-    )
-    iterations = torch.zeros(count, dtype=torch.long)
-    generator = torch.Generator().manual_seed(REFINE_SEED)
-    for members in group_trees(robots):
-        trees, robot = _unique([robots[i] for i in members])
-        group = TreeGroup.from_trees(trees)
-        rows = torch.as_tensor(members)
-        # The targets given: every EE (a refinement), or the model's slots (its answer).
-        k, j = min(group.end_effectors.numel(), position.shape[1]), group.n_joints
-        targets = IKTargets(
-            position[rows, :k].double(),
-            group.end_effectors[:k],
-            None if rotation is None else rotation[rows, :k].double(),
-        )
-        start = None
-        if seed is not None:
-            lower = group.lower[:, group.joint_nodes][robot]
-            upper = group.upper[:, group.joint_nodes][robot]
-            if seed.ndim == 3:
-                lower, upper = lower[:, None], upper[:, None]
-            start = torch.minimum(torch.maximum(seed[rows, ..., :j].double(), lower), upper)
-        if refine:
-            result = solve_ik(group, robot, targets, generator, settings, seed=start)
-            start, iterations[rows] = result.joint_positions, result.iterations
-        elif start is not None and start.ndim == 3:
-            start = start[:, 0]
-        assert start is not None
-        out[rows, :j] = start
-        residual[rows], angle[rows] = residuals(group, robot, start, targets)
-    return IKResult(out, residual, angle, iterations)
-
-
-def _unique(robots: Sequence[KinematicTree]) -> tuple[list[KinematicTree], Tensor]:
-    """The distinct robot objects of ``robots`` in first-seen order, and each entry's index
-    among them (R,): a robot given for many targets is flattened and embedded once."""
-    first: dict[int, int] = {}
-    index = [first.setdefault(id(robot), len(first)) for robot in robots]
-    trees = list({id(robot): robot for robot in robots}.values())
-    return trees, torch.as_tensor(index)
 
 
 def _descend(

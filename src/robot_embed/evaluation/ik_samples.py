@@ -24,11 +24,12 @@ from torch import Tensor
 from robot_embed.configs import IKConfig
 from robot_embed.evaluation.ik_seeds import reachable_targets
 from robot_embed.kinematics.fk import wrap_angle
+from robot_embed.kinematics.ik import REFINE_SEED
 from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions, residuals
 from robot_embed.kinematics.spatial_ik import solve_from
 from robot_embed.kinematics.table import TreeGroup
 from robot_embed.robots.tree import KinematicTree
-from robot_embed.runs import DESCENT_STEPS, REFINE_SEED, LoadedRun
+from robot_embed.runs import DESCENT_STEPS, LoadedRun
 
 #: Two exact solutions are distinct when some joint differs by more than this (rad or m).
 DISTINCT_RAD = 0.05

@@ -25,12 +25,13 @@ from dataclasses import replace
 import torch
 
 from robot_embed.configs import IKConfig
+from robot_embed.kinematics.ik import REFINE_SEED
 from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions
 from robot_embed.kinematics.spatial_ik import solve_from
 from robot_embed.kinematics.table import TreeGroup
 from robot_embed.kinematics.targets import random_targets
 from robot_embed.robots.tree import KinematicTree
-from robot_embed.runs import DESCENT_STEPS, REFINE_SEED, LoadedRun
+from robot_embed.runs import DESCENT_STEPS, LoadedRun
 from robot_embed.seeds import mixed_seed
 
 #: The starts compared: random poses, the IK decoder's answer, and that answer after the

@@ -15,6 +15,8 @@ dtype, so one acceptance rule judges them all.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from torch import Tensor
 
@@ -24,9 +26,12 @@ from robot_embed.kinematics.fk import wrap_angle
 from robot_embed.kinematics.ik_setup import IKResult, IKTargets, planar_targets, residuals
 from robot_embed.kinematics.planar_ik import solve_planar
 from robot_embed.kinematics.spatial_ik import solve_spatial
-from robot_embed.kinematics.table import TreeGroup
+from robot_embed.kinematics.table import TreeGroup, group_trees
+from robot_embed.robots.tree import KinematicTree
 
 BACKENDS = IK_BACKENDS
+#: The seed of the random starts of :func:`solve_robots` (a fixed answer for fixed input).
+REFINE_SEED = 0
 
 
 def solve_ik(
@@ -85,3 +90,69 @@ def solve_ik(
         joint_positions = torch.where(wraps, wrap_angle(joint_positions), joint_positions)
     position, angle = residuals(group, robot, joint_positions, spatial_targets)
     return IKResult(joint_positions, position, angle, iterations)
+
+
+def solve_robots(
+    robots: Sequence[KinematicTree],
+    position: Tensor,
+    rotation: Tensor | None = None,
+    settings: IKConfig | None = None,
+    seed: Tensor | None = None,
+    refine: bool = True,
+) -> IKResult:
+    """Exact IK of any robots (a mix of topologies) to their EEs' targets: the native LM
+    from random starts, or from learned seeds ``seed`` (R, J), or (R, S, J) for S candidate
+    starts per target, with random restarts where a start stalls; one batch per topology.
+    ``refine=False`` measures the seeds alone (unrefined: the first is the answer).
+    ``settings`` default to :class:`IKConfig`'s (1e-6 m and rad, 48 restarts). This is the
+    way in from robots (``robot-embed ik``, :meth:`LoadedRun.solve`); :func:`solve_ik` is
+    the same solver on one :class:`TreeGroup`.
+
+    Shapes: position (R, K, 3), rotation (R, K, 3, 3) or None, padded past each robot's EEs;
+    returns joint positions (R, J) zero-padded, residuals (R,).
+    """
+    settings = settings or IKConfig()
+    count = len(robots)
+    out = torch.zeros(count, max(r.n_joints for r in robots), dtype=torch.float64)
+    residual, angle = (
+        torch.zeros(count, dtype=torch.float64),
+        torch.zeros(count, dtype=torch.float64),
+    )
+    iterations = torch.zeros(count, dtype=torch.long)
+    generator = torch.Generator().manual_seed(REFINE_SEED)
+    for members in group_trees(robots):
+        trees, robot = unique_robots([robots[i] for i in members])
+        group = TreeGroup.from_trees(trees)
+        rows = torch.as_tensor(members)
+        # The targets given: every EE (a refinement), or the model's slots (its answer).
+        k, j = min(group.end_effectors.numel(), position.shape[1]), group.n_joints
+        targets = IKTargets(
+            position[rows, :k].double(),
+            group.end_effectors[:k],
+            None if rotation is None else rotation[rows, :k].double(),
+        )
+        start = None
+        if seed is not None:
+            lower = group.lower[:, group.joint_nodes][robot]
+            upper = group.upper[:, group.joint_nodes][robot]
+            if seed.ndim == 3:
+                lower, upper = lower[:, None], upper[:, None]
+            start = torch.minimum(torch.maximum(seed[rows, ..., :j].double(), lower), upper)
+        if refine:
+            result = solve_ik(group, robot, targets, generator, settings, seed=start)
+            start, iterations[rows] = result.joint_positions, result.iterations
+        elif start is not None and start.ndim == 3:
+            start = start[:, 0]
+        assert start is not None
+        out[rows, :j] = start
+        residual[rows], angle[rows] = residuals(group, robot, start, targets)
+    return IKResult(out, residual, angle, iterations)
+
+
+def unique_robots(robots: Sequence[KinematicTree]) -> tuple[list[KinematicTree], Tensor]:
+    """The distinct robot objects of ``robots`` in first-seen order, and each entry's index
+    among them (R,): a robot given for many targets is flattened and embedded once."""
+    first: dict[int, int] = {}
+    index = [first.setdefault(id(robot), len(first)) for robot in robots]
+    trees = list({id(robot): robot for robot in robots}.values())
+    return trees, torch.as_tensor(index)
