@@ -16,6 +16,11 @@ $(STAMP): pyproject.toml requirements.lock
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -c requirements.lock -e '.[dev]'
 	$(BIN)/python -m pip install --quiet --no-deps -c requirements.lock $(MJCF_TEST_DATA)
+	@# The viewer's browser test drives Debian's Chromium (Playwright downloads no browser);
+	@# without root or apt-get the test is skipped with its reason.
+	@command -v chromium >/dev/null || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null && \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium \
+		>/dev/null; } || echo "chromium not installed: the viewer's browser test will be skipped"
 	touch $(STAMP)
 
 lint: setup

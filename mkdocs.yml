@@ -20,6 +20,7 @@ nav:
       - evaluate: commands/evaluate.md
       - visualize: commands/visualize.md
       - reproduce: commands/reproduce.md
+      - view: commands/view.md
   - Python:
       - Tour: python.md
       - API reference: api.md

@@ -4,6 +4,7 @@ import json
 
 import pyarrow.parquet as pq
 import pytest
+import torch
 
 from robot_embed.kinematics import forward_kinematics
 from robot_embed.robots import read_mjcf, read_urdf
@@ -39,6 +40,8 @@ def test_design_writes_the_best_arm_and_every_design(targets, tmp_path):
         "best.urdf",
         "best.xml",
         "designs.parquet",
+        "targets.csv",
+        "design.json",
         "report.md",
         "report.html",
         "convergence.png",
@@ -51,8 +54,11 @@ def test_design_writes_the_best_arm_and_every_design(targets, tmp_path):
     assert table.column("reached_fraction")[row].as_py() == summary["reached_fraction"]
     arm = read_urdf(out / "best.urdf")
     assert arm.n_joints == 4
-    mjcf = read_mjcf(out / "best.xml")  # the same arm for MuJoCo (FK: tests/robots)
-    assert mjcf.dof_names == arm.dof_names and mjcf.ee_links == arm.ee_links
+    mjcf = read_mjcf(out / "best.xml")  # the same arm for MuJoCo
+    q = torch.rand(16, arm.n_joints, dtype=torch.float64)
+    ees = (mjcf.end_effectors.tolist(), arm.end_effectors.tolist())
+    a, b = forward_kinematics(mjcf, q)[ees[0]], forward_kinematics(arm, q)[ees[1]]
+    assert torch.allclose(a.position, b.position, atol=1e-9)
     assert "Pareto front" in (out / "report.md").read_text()
     again = run("design", "--targets", targets, "--out", out, *SMALL)
     assert_one_line_error(again, "not empty")

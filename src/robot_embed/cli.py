@@ -264,6 +264,51 @@ def design_command(targets: Path, out: Path, json: bool, **values: Any) -> None:
     click.echo(json_line(record) if json else summary_line(record, out))
 
 
+@cli.command("view")
+@click.argument("robot_file", required=False, type=click.Path(dir_okay=False, path_type=Path))
+@options(IOConfig, "run", "ee", "port", "design")
+@option(IOConfig, "data", required=False, help="A dataset to browse instead of a robot.")
+def view_command(
+    robot_file: Path | None,
+    run: Path | None,
+    ee: tuple[str, ...],
+    port: int,
+    design: Path | None,
+    data: Path | None,
+) -> None:
+    """Show a robot (URDF or MJCF), a design search or a dataset in the browser.
+
+    ROBOT: a slider per joint, the exact FK's end-effector frames and a draggable target
+    per EE solved live by the exact IK; with --run (default: the shipped run) the learned
+    FK beside the exact one with its error, IK samples as ghosts and the nearest robots.
+    --design DIR: the Pareto front's arms among their targets. --data DIR: a dataset's
+    robots and stored poses. Serves on http://127.0.0.1:PORT until Ctrl-C.
+    """
+    import time
+
+    from robot_embed.view import DataViewer, DesignViewer, Viewer
+
+    if sum(x is not None for x in (robot_file, design, data)) != 1:
+        raise InputError("pass one of: a robot file, --design DIR or --data DIR")
+    if design is not None:
+        viewer: Any = DesignViewer(design, port)
+    elif data is not None:
+        viewer = DataViewer(data, port)
+    else:
+        from robot_embed.pretrained import PRETRAINED, load_shipped
+
+        assert robot_file is not None
+        robot = _read_robot(robot_file, ee)
+        shipped = run is not None or (PRETRAINED / "config.json").is_file()
+        viewer = Viewer(robot, load_shipped(run) if shipped else None, port)
+    click.echo(f"serving on http://127.0.0.1:{viewer.port} (Ctrl-C stops)")
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        viewer.stop()
+
+
 # ---------------------------------------------------------------------- visualize
 @cli.group()
 def visualize() -> None:

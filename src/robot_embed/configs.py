@@ -1095,6 +1095,12 @@ class IOConfig:
         None,
         Spec("Processes; the data are byte-identical for any value [default: CPU count].", low=1),
     )
+    port: int = spec_field(
+        8080, Spec("Local port to serve on (the next free one if it is taken).", low=1, high=65535)
+    )
+    design: str | None = spec_field(
+        None, Spec("A `robot-embed design` folder to show instead of a robot.", path="dir")
+    )
     preset: str = spec_field(
         "quick",
         Spec(

@@ -32,7 +32,7 @@ from robot_embed.robots.mjcf import (
     qpos_record,
     quaternion_from_euler,
 )
-from robot_embed.robots.real import mjcf_model_files
+from robot_embed.robots.real import mjcf_label, mjcf_model_files
 from tests.conftest import branching_tree
 
 MODELS = mjcf_model_files()
@@ -463,3 +463,27 @@ def test_morphology_index_maps_match_mujoco():
         assert hops.shape == (tree.n_nodes, tree.n_nodes) and (hops == hops.T).all()
         assert all(hops[p, c] == 1 for p, c in graph["edges"])
         assert (hop_distances(tree)[0] == tree.depth).all()  # from the root: the depth
+
+
+def test_leaving_the_geometry_out_moves_no_frame():
+    """Meshes and textures are not loaded: on robots with many meshes, every body and site
+    is where MuJoCo puts it when it loads them all."""
+    chosen = [
+        p
+        for p in MODELS
+        if mjcf_label(p) in ("robosuite/robots/sawyer/robot", "robosuite/robots/gr1/robot")
+    ]
+    if len(chosen) < 2:
+        pytest.skip("the MJCF test data is not installed: `make setup` installs it")
+    rng = np.random.default_rng(4)
+    for path in chosen:
+        full, ours = mujoco.MjModel.from_xml_path(str(path)), load_mujoco(path)
+        assert full.nmesh > 10 and ours.nmesh == 0
+        assert (full.nbody, full.nsite, full.njnt) == (ours.nbody, ours.nsite, ours.njnt)
+        a, b = mujoco.MjData(full), mujoco.MjData(ours)
+        for _ in range(8):
+            a.qpos[:] = b.qpos[:] = full.qpos0 + rng.normal(size=full.nq)
+            mujoco.mj_kinematics(full, a)
+            mujoco.mj_kinematics(ours, b)
+            assert np.abs(a.xpos - b.xpos).max() < 1e-12 and np.abs(a.xmat - b.xmat).max() < 1e-12
+            assert np.abs(a.site_xpos - b.site_xpos).max() < 1e-12

@@ -1,10 +1,12 @@
 """What a design search leaves in its folder: ``best.urdf`` and ``best.xml`` (MJCF),
-``designs.parquet`` (every evaluated design) and ``report.md`` / ``report.html`` with its
-figures, all written at the end and atomically (an interrupted search leaves nothing
-half-written)."""
+``designs.parquet`` (every evaluated design), the task (``targets.csv``) and settings
+(``design.json``) that rebuild them (``robot-embed view --design``), and ``report.md`` /
+``report.html`` with its figures, all written at the end and atomically (an interrupted
+search leaves nothing half-written)."""
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import os
 import shutil
@@ -21,9 +23,9 @@ from robot_embed.design.scoring import Evaluated, Task, ik_settings, solve_desig
 from robot_embed.design.search import SearchResult, search
 from robot_embed.errors import InputError
 from robot_embed.evaluation.report import to_html, to_markdown
-from robot_embed.io import atomic_write, atomic_write_bytes
+from robot_embed.io import atomic_write, atomic_write_bytes, atomic_write_json
 from robot_embed.kinematics import forward_kinematics
-from robot_embed.kinematics.targets import read_targets, target_tensors
+from robot_embed.kinematics.targets import read_targets, target_tensors, write_targets
 from robot_embed.robots.mjcf import to_mjcf
 from robot_embed.robots.urdf import to_urdf
 
@@ -141,6 +143,10 @@ def write_outputs(result: SearchResult, task: Task, config: DesignConfig, out: P
 def _write(result: SearchResult, task: Task, config: DesignConfig, out: Path) -> None:
     atomic_write_bytes(out / "best.urdf", to_urdf(result.best, portable=True).encode())
     atomic_write_bytes(out / "best.xml", to_mjcf(result.best).encode())  # the same, for MuJoCo
+    # The task and the settings, so the designs can be rebuilt and shown among their targets
+    rotation = None if task.rotation is None else task.rotation[:, None]
+    write_targets(out / "targets.csv", task.position[:, None].double(), rotation)
+    atomic_write_json(out / "design.json", dataclasses.asdict(config))
     table = designs_table(result.history)
     atomic_write(out / "designs.parquet", lambda tmp: pq.write_table(table, tmp))
     convergence, drawing = _figures(result, task, config, out)

@@ -30,12 +30,12 @@ The joint positions are MuJoCo's ``qpos``, so simulator data feeds in as it is:
   them under ``left_out``).
 
 End effectors are the leaf bodies (as URDF's leaf links), or any bodies and sites named by
-``end_effectors`` (MJCF marks tool frames with sites). Missing mesh, texture, height-field
-and skin files do not stop a load: kinematics needs no geometry, so each is replaced by a
-placeholder, and one warning line says so. Hostile input is refused in one line: files
-over :data:`MAX_MJCF_BYTES` (with their includes), DTDs and entities, an ``<include>`` that
-leaves the model's folder or loops, a model MuJoCo cannot compile (its message), a model
-without joints.
+``end_effectors`` (MJCF marks tool frames with sites). Geometry files (meshes, textures,
+height fields, skins) are not loaded: kinematics needs none, so absent ones do not stop a
+load (one warning line names them) and a robot with meshes reads in tens of milliseconds.
+Hostile input is refused in one line: files over :data:`MAX_MJCF_BYTES` (with their
+includes), DTDs and entities, an ``<include>`` that leaves the model's folder or loops, a
+model MuJoCo cannot compile (its message), a model without joints.
 """
 
 from __future__ import annotations
@@ -222,41 +222,39 @@ def _asset_path(spec: Any, directory: str, file: str) -> Path:
     return Path(file) if os.path.isabs(file) else base / (directory or "") / file
 
 
-def _placeholders(spec: Any, source: str) -> None:
-    """Replace the mesh, texture, height-field and skin files that are absent by
-    placeholders (kinematics needs no geometry), saying so in one line."""
+def _without_geometry(spec: Any, source: str) -> None:
+    """Replace every mesh, texture, height field and skin by a placeholder before MuJoCo
+    compiles: kinematics needs no geometry (body frames never depend on it), loading it is
+    most of a robot file's compile time, and users often hold an XML without its assets
+    (the absent files are named in one line). Where a free body is aligned to its inertia
+    (``alignfree``), which meshes shape, meshes that are present stay."""
     import mujoco
 
-    missing = []
-    absent_meshes = set()
-    for mesh in list(spec.meshes):
-        if mesh.file and not _asset_path(spec, spec.meshdir, mesh.file).is_file():
-            missing.append(mesh.file)
-            absent_meshes.add(mesh.name)
-            spec.delete(mesh)
-    for geom in spec.geoms if absent_meshes else ():
-        if geom.meshname in absent_meshes:  # a small sphere where the mesh was
-            geom.type, geom.meshname = mujoco.mjtGeom.mjGEOM_SPHERE, ""
+    def absent(directory: str, file: str) -> bool:
+        return bool(file) and not _asset_path(spec, directory, file).is_file()
+
+    aligned = spec.compiler.alignfree or any(
+        int(j.type) == FREE and int(j.align) == 1 for j in spec.joints
+    )
+    missing = [m.file for m in spec.meshes if absent(spec.meshdir, m.file)]
+    stripped = {m.name for m in spec.meshes if not aligned or absent(spec.meshdir, m.file)}
+    fields = {h.name for h in spec.hfields}
+    missing += [h.file for h in spec.hfields if absent(spec.meshdir, h.file)]
+    for geom in spec.geoms:  # a small sphere where the mesh or height field was
+        if geom.meshname in stripped or geom.hfieldname in fields:
+            geom.type, geom.meshname, geom.hfieldname = mujoco.mjtGeom.mjGEOM_SPHERE, "", ""
             geom.size = [0.01, 0.0, 0.0]
+    for asset in [m for m in spec.meshes if m.name in stripped] + list(spec.hfields):
+        spec.delete(asset)
     for texture in spec.textures:
-        files = [texture.file, *texture.cubefiles]
-        absent = [f for f in files if f and not _asset_path(spec, spec.texturedir, f).is_file()]
-        if absent:
-            missing.extend(absent)
-            texture.file = ""
-            texture.cubefiles = [""] * len(texture.cubefiles)
-            texture.builtin = mujoco.mjtBuiltin.mjBUILTIN_FLAT
-            texture.width = texture.height = 2
-    for field in spec.hfields:
-        if field.file and not _asset_path(spec, spec.meshdir, field.file).is_file():
-            missing.append(field.file)
-            field.file = ""
-            field.nrow = field.ncol = 2
-            field.userdata = [0.0] * 4
+        missing += [f for f in (texture.file, *texture.cubefiles) if absent(spec.texturedir, f)]
+        texture.file = ""
+        texture.cubefiles = [""] * len(texture.cubefiles)
+        texture.builtin = mujoco.mjtBuiltin.mjBUILTIN_FLAT
+        texture.width = texture.height = 2
     for skin in list(spec.skins):
-        if skin.file and not _asset_path(spec, spec.meshdir, skin.file).is_file():
-            missing.append(skin.file)
-            spec.delete(skin)
+        missing += [skin.file] if absent(spec.meshdir, skin.file) else []
+        spec.delete(skin)
     if missing:
         shown = ", ".join(printable(f) for f in missing[:3])
         more = f" and {len(missing) - 3} more" if len(missing) > 3 else ""
@@ -289,9 +287,10 @@ def _spec(model: Path | str, source: str) -> Any:
 
 
 def compile_spec(spec: Any, source: str) -> Any:
-    """MuJoCo's model of ``spec`` (placeholders for absent assets; a moving body without
-    mass, which only dynamics cares about, given a tiny one)."""
-    _placeholders(spec, source)
+    """MuJoCo's model of ``spec``, for kinematics: without its geometry's files (see
+    :func:`_without_geometry`); a moving body without mass, which only dynamics cares
+    about, given a tiny one."""
+    _without_geometry(spec, source)
     try:
         with warnings.catch_warnings():  # MuJoCo's deprecation notes are not the user's
             warnings.simplefilter("ignore")

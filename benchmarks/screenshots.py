@@ -1,0 +1,124 @@
+"""Screenshots of `robot-embed view` in a real browser: headless Chromium (Debian's
+package) driven by Playwright with its ``executable_path`` (Playwright's own browser
+download is not needed). The viewer's browser test takes its pictures with
+:func:`screenshot`; run as a script, it writes the docs' images of each view.
+
+    python benchmarks/screenshots.py --out docs/images     # view_robot/design/data.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+#: Flags for a headless Chromium on a machine with no network and no GPU (WebGL in
+#: software).
+CHROMIUM_FLAGS = (
+    "--no-sandbox",
+    "--disable-gpu",
+    "--enable-unsafe-swiftshader",
+    "--use-angle=swiftshader",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+)
+
+
+def chromium() -> str | None:
+    """The Chromium executable, or ``None`` where it is not installed."""
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+@contextmanager
+def browser(size: tuple[int, int] = (1100, 700)) -> Iterator[Callable[[str, Path], bytes]]:
+    """Headless Chromium for a while: yields ``shot(url, path)``, which opens ``url``, lets
+    the scene draw and writes a PNG screenshot to ``path`` (and returns its bytes)."""
+    from playwright.sync_api import sync_playwright
+
+    executable = chromium()
+    if executable is None:
+        raise RuntimeError("no chromium on PATH (Debian: apt-get install chromium)")
+    with sync_playwright() as playwright:
+        chrome = playwright.chromium.launch(
+            executable_path=executable, headless=True, args=list(CHROMIUM_FLAGS)
+        )
+
+        def shot(url: str, path: Path, wait_ms: int = 1200) -> bytes:
+            page = chrome.new_page(viewport={"width": size[0], "height": size[1]})
+            try:
+                page.goto(url)
+                page.wait_for_selector("canvas", timeout=30_000)
+                page.wait_for_timeout(wait_ms)
+                close = page.locator(".mantine-Notification-closeButton")  # software-GL notice
+                if close.count():
+                    close.first.click()
+                    page.wait_for_timeout(300)
+                return page.screenshot(path=str(path))
+            finally:
+                page.close()
+
+        try:
+            yield shot
+        finally:
+            chrome.close()
+
+
+def main() -> None:
+    import tempfile
+
+    from robot_embed.pretrained import load_shipped
+    from robot_embed.robots import read_robot
+    from robot_embed.view import DataViewer, DesignViewer, Viewer
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("docs/images"))
+    parser.add_argument("--design", type=Path, help="a design folder [default: a small search]")
+    parser.add_argument("--data", type=Path, help="a dataset [default: a small one]")
+    args = parser.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    robot = read_robot("kuka_iiwa/model.urdf")
+    viewer = Viewer(robot, load_shipped(None), port=8123)
+    viewer.set_joint_positions([0.4, 0.6, 0.0, -1.2, 0.3, 0.8, 0.0])
+    viewer.set_target(0, [0.45, 0.2, 0.55], [0.0, 1.0, 0.0, 0.0])
+    viewer.ghost_menu.value = "sample 1"
+    with browser() as shot, tempfile.TemporaryDirectory() as folder:
+        shot(f"http://127.0.0.1:{viewer.port}", args.out / "view_robot.png")
+        viewer.stop()
+        design, data = args.design, args.data
+        if design is None or data is None:
+            from robot_embed.configs import DesignConfig, GenerateConfig
+            from robot_embed.data import generate_dataset
+            from robot_embed.design.report import design_for
+            from robot_embed.kinematics.targets import write_random_targets
+
+            targets = Path(folder) / "targets.csv"
+            write_random_targets(robot, targets, 16, 0)
+            if design is None:
+                design = Path(folder) / "design"
+                design_for(targets, DesignConfig(budget=300, dof=(7,)), design)
+            if data is None:
+                data = Path(folder) / "data"
+                generate_dataset(
+                    data,
+                    GenerateConfig(
+                        family="arm", joints=(4, 6), robots_per_joint=3, poses_per_robot=50
+                    ),
+                )
+        for name, make in (
+            ("design", lambda: DesignViewer(design, 8124)),
+            ("data", lambda: DataViewer(data, 8125)),
+        ):
+            shown = make()
+            shown.step.value = 3
+            shot(f"http://127.0.0.1:{shown.port}", args.out / f"view_{name}.png")
+            shown.stop()
+    print(f"wrote {args.out}/view_robot.png, view_design.png, view_data.png")
+
+
+if __name__ == "__main__":
+    main()

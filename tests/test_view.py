@@ -1,0 +1,126 @@
+"""`robot-embed view` in a real browser: headless Chromium (Debian's package, driven by
+Playwright with its executable_path) opens each view; the robot is drawn (pixels differ
+from an empty scene), it moves when a slider moves, and the state the server reports is the
+exact kinematics'."""
+
+import socket
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from robot_embed.configs import DesignConfig
+from robot_embed.design.report import design_for
+from robot_embed.errors import InputError
+from robot_embed.kinematics import forward_kinematics
+from robot_embed.kinematics.targets import write_random_targets
+from robot_embed.robots import read_robot
+from robot_embed.view import DataViewer, DesignViewer, Viewer, free_port, scene_server
+from tests.test_cli import assert_one_line_error, run
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+from screenshots import browser, chromium
+
+KUKA = "kuka_iiwa/model.urdf"
+needs_browser = pytest.mark.skipif(
+    chromium() is None, reason="no chromium on PATH (`make setup` installs Debian's as root)"
+)
+
+
+def _pixels(path: Path) -> np.ndarray:
+    from PIL import Image
+
+    return np.asarray(Image.open(path).convert("L"), dtype=np.int16)
+
+
+def _changed(a: Path, b: Path) -> int:
+    """Pixels of the scene (left of the control panel) that differ by more than a shade."""
+    left = slice(0, 700)
+    return int((np.abs(_pixels(a)[:, left] - _pixels(b)[:, left]) > 20).sum())
+
+
+@pytest.fixture(scope="module")
+def design_folder(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("view")
+    targets = folder / "targets.csv"
+    write_random_targets(read_robot(KUKA), targets, 6, 0)
+    out = folder / "design"
+    design_for(targets, DesignConfig(budget=24, dof=(4,), method="random"), out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def viewer():
+    from robot_embed.pretrained import load_shipped
+
+    shown = Viewer(read_robot(KUKA), load_shipped(None), port=8311, samples=4)
+    yield shown
+    shown.stop()
+
+
+@needs_browser
+def test_robot_design_and_data_views_draw_in_chromium(
+    viewer, tmp_path, design_folder, tiny_dataset
+):
+    robot = viewer.robot
+    design = DesignViewer(design_folder, port=8312)
+    data = DataViewer(tiny_dataset, port=8313)
+    views = {"robot": viewer, "design": design, "data": data}
+    empty = scene_server(8314, "127.0.0.1", viewer.size)[0]  # the same floor and camera
+    try:
+        with browser() as shot:
+            shot(f"http://127.0.0.1:{empty.get_port()}", tmp_path / "empty.png")
+            for name, shown in views.items():
+                shot(f"http://127.0.0.1:{shown.port}", tmp_path / f"{name}.png")
+            viewer.set_joint_positions([0.9, 1.0, 0.0, -1.4, 0.0, 1.2, 0.0])  # as the sliders do
+            shot(f"http://127.0.0.1:{viewer.port}", tmp_path / "moved.png")
+        assert _changed(tmp_path / "empty.png", tmp_path / "robot.png") > 500  # it is drawn
+        assert _changed(tmp_path / "robot.png", tmp_path / "moved.png") > 500  # and it moved
+        # their own scenes, drawn (the tiny dataset's first robot: a planar two-link arm)
+        assert _changed(tmp_path / "empty.png", tmp_path / "design.png") > 500
+        assert _changed(tmp_path / "empty.png", tmp_path / "data.png") > 200
+        state = viewer.state()
+        exact = forward_kinematics(robot, torch.tensor([state["joint_positions"]]))
+        assert np.allclose(state["ee_positions"], exact.position[0, robot.end_effectors])
+        assert state["learned_error_mm"] < 100  # the shipped run beside the exact FK
+    finally:
+        for server in (design, data, empty):
+            server.stop()
+
+
+def test_a_dragged_target_is_solved_exactly_and_sampled(viewer):
+    viewer.set_target(0, [0.4, 0.1, 0.5], [0.0, 1.0, 0.0, 0.0])
+    state = viewer.state()
+    assert state["ik_residual_m"] <= 1e-6 and state["samples"] == 4
+    assert np.allclose(state["ee_positions"][0], [0.4, 0.1, 0.5], atol=1e-6)
+    viewer.ghost_menu.value = "sample 2"  # a ghost selected: drawn, the pose unchanged
+    assert viewer.state()["joint_positions"] == state["joint_positions"]
+
+
+def test_design_view_steps_through_the_targets(design_folder):
+    shown = DesignViewer(design_folder, port=8330)
+    try:
+        first = shown.state()
+        assert first["targets"] == 6 and 0 <= first["reached"] <= 6 and first["designs"] >= 1
+        shown.step.value = 5
+        assert shown.state()["target"] == 5
+    finally:
+        shown.stop()
+
+
+def test_a_taken_port_moves_to_the_next_free_one(caplog):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        assert free_port(port) != port
+    assert any("is in use; serving on" in r.getMessage() for r in caplog.records)
+
+
+def test_view_refuses_bad_input_in_one_line(tmp_path):
+    assert_one_line_error(run("view"), "pass one of")
+    assert_one_line_error(run("view", "--design", tmp_path), "is not a design folder")
+    with pytest.raises(InputError, match="targets.csv, design.json missing|missing"):
+        DesignViewer(tmp_path)
