@@ -13,6 +13,7 @@ import shutil
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 #: Flags for a headless Chromium on a machine with no network and no GPU (WebGL in
 #: software).
@@ -34,10 +35,24 @@ def chromium() -> str | None:
     return shutil.which("chromium") or shutil.which("chromium-browser")
 
 
+class Page:
+    """One open page of the viewer: :meth:`snap` screenshots it as it is now (the page
+    stays connected, so a change made through the viewer's API shows without a reload)."""
+
+    def __init__(self, page: object) -> None:
+        self.page = page
+
+    def snap(self, path: Path, wait_ms: int = 700) -> bytes:
+        """Let the scene draw for ``wait_ms``, then write a PNG to ``path``."""
+        page: Any = self.page
+        page.wait_for_timeout(wait_ms)
+        return page.screenshot(path=str(path))
+
+
 @contextmanager
-def browser(size: tuple[int, int] = (1100, 700)) -> Iterator[Callable[[str, Path], bytes]]:
-    """Headless Chromium for a while: yields ``shot(url, path)``, which opens ``url``, lets
-    the scene draw and writes a PNG screenshot to ``path`` (and returns its bytes)."""
+def browser(size: tuple[int, int] = (1100, 700)) -> Iterator[Callable[[str], Page]]:
+    """Headless Chromium for a while: yields ``open(url)``, a :class:`Page` of ``url`` once
+    its scene's canvas is there (the software-GL notice closed)."""
     from playwright.sync_api import sync_playwright
 
     executable = chromium()
@@ -48,22 +63,17 @@ def browser(size: tuple[int, int] = (1100, 700)) -> Iterator[Callable[[str, Path
             executable_path=executable, headless=True, args=list(CHROMIUM_FLAGS)
         )
 
-        def shot(url: str, path: Path, wait_ms: int = 1200) -> bytes:
+        def open_page(url: str) -> Page:
             page = chrome.new_page(viewport={"width": size[0], "height": size[1]})
-            try:
-                page.goto(url)
-                page.wait_for_selector("canvas", timeout=30_000)
-                page.wait_for_timeout(wait_ms)
-                close = page.locator(".mantine-Notification-closeButton")  # software-GL notice
-                if close.count():
-                    close.first.click()
-                    page.wait_for_timeout(300)
-                return page.screenshot(path=str(path))
-            finally:
-                page.close()
+            page.goto(url, wait_until="domcontentloaded")
+            page.wait_for_selector("canvas", timeout=30_000)
+            close = page.locator(".mantine-Notification-closeButton")  # software-GL notice
+            if close.count():
+                close.first.click(timeout=3_000)
+            return Page(page)
 
         try:
-            yield shot
+            yield open_page
         finally:
             chrome.close()
 
@@ -86,8 +96,8 @@ def main() -> None:
     viewer.set_joint_positions([0.4, 0.6, 0.0, -1.2, 0.3, 0.8, 0.0])
     viewer.set_target(0, [0.45, 0.2, 0.55], [0.0, 1.0, 0.0, 0.0])
     viewer.ghost_menu.value = "sample 1"
-    with browser() as shot, tempfile.TemporaryDirectory() as folder:
-        shot(f"http://127.0.0.1:{viewer.port}", args.out / "view_robot.png")
+    with browser() as open_page, tempfile.TemporaryDirectory() as folder:
+        open_page(f"http://127.0.0.1:{viewer.port}").snap(args.out / "view_robot.png", 1500)
         viewer.stop()
         design, data = args.design, args.data
         if design is None or data is None:
@@ -115,7 +125,7 @@ def main() -> None:
         ):
             shown = make()
             shown.step.value = 3
-            shot(f"http://127.0.0.1:{shown.port}", args.out / f"view_{name}.png")
+            open_page(f"http://127.0.0.1:{shown.port}").snap(args.out / f"view_{name}.png", 1500)
             shown.stop()
     print(f"wrote {args.out}/view_robot.png, view_design.png, view_data.png")
 

@@ -158,18 +158,14 @@ def test_ik_refuses_bad_targets_in_one_line(spatial_runs, target, needle):
     assert_one_line_error(result, needle)
 
 
-def test_ik_with_a_planar_run_seeds_positions_and_solves_orientations(runs_planar):
-    """One LoadedRun for every run: the paper's planar model seeds a target of any robot
-    from its position (it predicts no orientation) and the exact LM solves the whole pose;
-    random starts need no model and solve it too."""
+def test_a_planar_run_refuses_to_seed_a_spatial_robot(runs_planar):
+    """The paper's planar model knows arms in the plane: asked to seed the KUKA it says so
+    in one line instead of guessing; random starts need no model and solve the pose."""
     (target,) = _reachable(KUKA, 5)
     args = ["ik", KUKA, "--json", "--target"]
     seeded = [*args[:-1], "--run", str(runs_planar), "--init", "model", "--target"]
-    result = run(*seeded, *(f"{v:.12g}" for v in target[0][:3]))
-    assert result.returncode == 0, result.stderr
-    assert json.loads(result.stdout)["residual_m"] <= 1e-6
-    oriented = run(*seeded, *(f"{v:.12g}" for v in target[0]))
-    assert oriented.returncode == 0 and json.loads(oriented.stdout)["solved"], oriented.stderr
+    refused = run(*seeded, *(f"{v:.12g}" for v in target[0]))
+    assert_one_line_error(refused, "planar (paper) run: it cannot seed")
     solved = run(*args, *(f"{v:.12g}" for v in target[0]))
     assert solved.returncode == 0 and json.loads(solved.stdout)["solved"]
 

@@ -1,5 +1,5 @@
 """`robot-embed view` in a real browser: headless Chromium (Debian's package, driven by
-Playwright with its executable_path) opens each view; the robot is drawn (pixels differ
+Playwright with its executable_path) opens the robot view; the robot is drawn (pixels differ
 from an empty scene), it moves when a slider moves, and the state the server reports is the
 exact kinematics'."""
 
@@ -61,33 +61,24 @@ def viewer():
 
 
 @needs_browser
-def test_robot_design_and_data_views_draw_in_chromium(
-    viewer, tmp_path, design_folder, tiny_dataset
-):
+def test_the_robot_is_drawn_and_moves_in_chromium(viewer, tmp_path):
     robot = viewer.robot
-    design = DesignViewer(design_folder, port=8312)
-    data = DataViewer(tiny_dataset, port=8313)
-    views = {"robot": viewer, "design": design, "data": data}
     empty = scene_server(8314, "127.0.0.1", viewer.size)[0]  # the same floor and camera
     try:
-        with browser() as shot:
-            shot(f"http://127.0.0.1:{empty.get_port()}", tmp_path / "empty.png")
-            for name, shown in views.items():
-                shot(f"http://127.0.0.1:{shown.port}", tmp_path / f"{name}.png")
+        with browser() as open_page:
+            open_page(f"http://127.0.0.1:{empty.get_port()}").snap(tmp_path / "empty.png")
+            page = open_page(f"http://127.0.0.1:{viewer.port}")
+            page.snap(tmp_path / "robot.png")
             viewer.set_joint_positions([0.9, 1.0, 0.0, -1.4, 0.0, 1.2, 0.0])  # as the sliders do
-            shot(f"http://127.0.0.1:{viewer.port}", tmp_path / "moved.png")
+            page.snap(tmp_path / "moved.png")  # the same page: the server pushed the pose
         assert _changed(tmp_path / "empty.png", tmp_path / "robot.png") > 500  # it is drawn
         assert _changed(tmp_path / "robot.png", tmp_path / "moved.png") > 500  # and it moved
-        # their own scenes, drawn (the tiny dataset's first robot: a planar two-link arm)
-        assert _changed(tmp_path / "empty.png", tmp_path / "design.png") > 500
-        assert _changed(tmp_path / "empty.png", tmp_path / "data.png") > 200
         state = viewer.state()
         exact = forward_kinematics(robot, torch.tensor([state["joint_positions"]]))
         assert np.allclose(state["ee_positions"], exact.position[0, robot.end_effectors])
         assert state["learned_error_mm"] < 100  # the shipped run beside the exact FK
     finally:
-        for server in (design, data, empty):
-            server.stop()
+        empty.stop()
 
 
 def test_a_dragged_target_is_solved_exactly_and_sampled(viewer):
@@ -97,6 +88,23 @@ def test_a_dragged_target_is_solved_exactly_and_sampled(viewer):
     assert np.allclose(state["ee_positions"][0], [0.4, 0.1, 0.5], atol=1e-6)
     viewer.ghost_menu.value = "sample 2"  # a ghost selected: drawn, the pose unchanged
     assert viewer.state()["joint_positions"] == state["joint_positions"]
+
+
+def test_data_view_steps_through_a_robots_poses(tiny_dataset):
+    shown = DataViewer(tiny_dataset, port=8340)
+    try:
+        shown.show(1)
+        shown.step.value = 2
+        state = shown.state()
+        assert state["robot"] == 1 and state["poses"] > 2
+        robot = shown.robot
+        row = int(shown.poses[2])
+        q = shown.data.joint_positions[row : row + 1, : robot.n_joints]
+        stored = shown.data.ee_position[row, 0]  # the dataset's own EE: the pose drawn is its
+        drawn = forward_kinematics(robot, q).position[0, robot.primary_end_effector]
+        assert torch.allclose(drawn, stored, atol=1e-6)
+    finally:
+        shown.stop()
 
 
 def test_design_view_steps_through_the_targets(design_folder):

@@ -266,15 +266,14 @@ def design_command(targets: Path, out: Path, json: bool, **values: Any) -> None:
 
 @cli.command("view")
 @click.argument("robot_file", required=False, type=click.Path(dir_okay=False, path_type=Path))
-@options(IOConfig, "run", "ee", "port", "design")
-@option(IOConfig, "data", required=False, help="A dataset to browse instead of a robot.")
+@options(IOConfig, "run", "ee", "port", "design", "browse")
 def view_command(
     robot_file: Path | None,
     run: Path | None,
     ee: tuple[str, ...],
     port: int,
     design: Path | None,
-    data: Path | None,
+    browse: Path | None,
 ) -> None:
     """Show a robot (URDF or MJCF), a design search or a dataset in the browser.
 
@@ -288,12 +287,12 @@ def view_command(
 
     from robot_embed.view import DataViewer, DesignViewer, Viewer
 
-    if sum(x is not None for x in (robot_file, design, data)) != 1:
+    if sum(x is not None for x in (robot_file, design, browse)) != 1:
         raise InputError("pass one of: a robot file, --design DIR or --data DIR")
     if design is not None:
         viewer: Any = DesignViewer(design, port)
-    elif data is not None:
-        viewer = DataViewer(data, port)
+    elif browse is not None:
+        viewer = DataViewer(browse, port)
     else:
         from robot_embed.pretrained import PRETRAINED, load_shipped
 

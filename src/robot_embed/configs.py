@@ -1101,6 +1101,14 @@ class IOConfig:
     design: str | None = spec_field(
         None, Spec("A `robot-embed design` folder to show instead of a robot.", path="dir")
     )
+    browse: str | None = spec_field(
+        None,
+        Spec(
+            "A dataset (`robot-embed generate`) to browse instead of a robot.",
+            flag="--data",
+            path="dir",
+        ),
+    )
     preset: str = spec_field(
         "quick",
         Spec(

@@ -18,7 +18,7 @@ from robot_embed.kinematics.ik_setup import IKResult
 from robot_embed.models.heads import EETargets, columns6
 from robot_embed.models.multitask import MultiTaskModel
 from robot_embed.models.pretraining import ReconstructionModel
-from robot_embed.robots.tree import KinematicTree
+from robot_embed.robots.tree import KinematicTree, printable
 from robot_embed.training.checkpoint import load_weights
 from robot_embed.training.config import RunConfig, read_run_config
 from robot_embed.training.loop import build_model, default_device
@@ -315,6 +315,13 @@ class LoadedRun:
         width = max(r.n_joints for r in robots)
         seed = None
         if init == "model":
+            spatial = next((r for r in robots if not r.is_planar), None)
+            if self.paper and spatial is not None:  # it would seed a guess from the plane
+                raise InputError(
+                    f"{self.path} is a planar (paper) run: it cannot seed "
+                    f"{printable(spatial.name)}, a spatial robot; use random starts "
+                    "(--init random) or a spatial run"
+                )
             slots = self.ee_slots(robots)
             told = None if rotation is None or (refine and self.paper) else rotation
             seed = self.ik_table(

@@ -47,12 +47,9 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
-from xml.etree.ElementTree import Element, ParseError
 from xml.sax.saxutils import quoteattr
 
-import defusedxml.ElementTree as SafeET
 import numpy as np
-from defusedxml import DefusedXmlException
 
 from robot_embed.errors import InputError
 from robot_embed.robots.assembly import MovableJoint, Node, build_tree, preorder
@@ -65,6 +62,7 @@ from robot_embed.robots.tree import (
     SourceMap,
     printable,
 )
+from robot_embed.robots.xml import read_capped, xml_root
 
 #: A model file and its includes larger than this together are refused (a Menagerie robot
 #: is well under 1 MB); at most this many bytes + 1 are read of any one file.
@@ -148,38 +146,6 @@ def _multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------- files
-def xml_root(data: bytes, source: str, kind: str = "robot file") -> Element:
-    """The root element of a robot file's XML, parsed safely (no DTD, no entities)."""
-    if b"\x00" in data:
-        raise InputError(f"{source}: contains a NUL byte; a {kind} is XML text")
-    try:
-        return SafeET.fromstring(
-            data.removeprefix(b"\xef\xbb\xbf").lstrip(), forbid_dtd=True, forbid_entities=True
-        )
-    except DefusedXmlException:
-        raise InputError(
-            f"{source}: DTDs and entities are not allowed in a {kind}; remove the <!DOCTYPE>"
-        ) from None
-    except ParseError as error:
-        raise InputError(f"{source}: malformed XML ({error})") from None
-
-
-def _read_capped(path: Path, budget: int, what: str) -> bytes:
-    try:
-        if path.is_dir():
-            raise InputError(f"{path}: is a directory; pass an {what} file")
-        with path.open("rb") as handle:
-            data = handle.read(budget + 1)
-    except OSError as error:
-        raise InputError(f"{path}: cannot read the {what} ({error.strerror})") from None
-    if len(data) > budget:
-        raise InputError(
-            f"{path}: the model and its includes are larger than {MAX_MJCF_BYTES} bytes; "
-            "refusing it"
-        )
-    return data
-
-
 def _check_includes(path: Path, data: bytes) -> None:
     """Every ``<include>`` of the model, and theirs, names a file inside the model's folder
     and none includes itself; the files together stay under :data:`MAX_MJCF_BYTES`."""
@@ -210,8 +176,13 @@ def _check_includes(path: Path, data: bytes) -> None:
                 raise InputError(
                     f"{current}: <include file='{printable(name)}'> names no file ({target})"
                 )
-            included = _read_capped(target, budget, "MJCF include")
+            included = read_capped(target, MAX_MJCF_BYTES, "MJCF include")
             budget -= len(included)
+            if budget < 0:
+                raise InputError(
+                    f"{path}: the model and its includes are larger than {MAX_MJCF_BYTES} "
+                    "bytes; refusing it"
+                )
             visit(target, included, (*chain, target))
 
     visit(path, data, (path.resolve(),))
@@ -316,7 +287,7 @@ def load_mujoco(path: str | Path) -> Any:
     checks it: the model the tests and benchmarks compare the library against."""
 
     path = Path(path)
-    data = _read_capped(path, MAX_MJCF_BYTES, "MJCF model")
+    data = read_capped(path, MAX_MJCF_BYTES, "MJCF model")
     root = xml_root(data, str(path), "MJCF model")
     if root.tag != "mujoco":
         hint = "; it is a URDF: read it with read_urdf or read_robot" if root.tag == "robot" else ""

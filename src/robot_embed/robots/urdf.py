@@ -33,12 +33,10 @@ import math
 import re
 from collections.abc import Sequence
 from pathlib import Path
-from xml.etree.ElementTree import Element, ParseError
+from xml.etree.ElementTree import Element
 from xml.sax.saxutils import quoteattr
 
-import defusedxml.ElementTree as SafeET
 import numpy as np
-from defusedxml import DefusedXmlException
 
 from robot_embed.errors import InputError
 from robot_embed.io import atomic_write_bytes
@@ -53,6 +51,7 @@ from robot_embed.robots.tree import (
     KinematicTree,
     printable,
 )
+from robot_embed.robots.xml import read_capped, xml_root
 
 #: URDF files larger than this are refused; at most this many bytes + 1 are ever read.
 MAX_URDF_BYTES = 4 << 20
@@ -324,17 +323,7 @@ def _named(elements: list[Element], kind: str, source: str) -> list[str]:
 def _load_xml(data: bytes, source: str) -> Element:
     if len(data) > MAX_URDF_BYTES:
         raise InputError(f"{source}: file is larger than {MAX_URDF_BYTES} bytes; refusing it")
-    if b"\x00" in data:
-        raise InputError(f"{source}: contains a NUL byte; a URDF is XML text")
-    data = data.removeprefix(b"\xef\xbb\xbf").lstrip()  # PyBullet accepts leading blanks
-    try:
-        return SafeET.fromstring(data, forbid_dtd=True, forbid_entities=True)
-    except DefusedXmlException:
-        raise InputError(
-            f"{source}: DTDs and entities are not allowed in a URDF; remove the <!DOCTYPE>"
-        ) from None
-    except ParseError as error:
-        raise InputError(f"{source}: malformed XML ({error})") from None
+    return xml_root(data, source, "URDF")
 
 
 def parse_urdf(
@@ -481,17 +470,7 @@ def read_urdf_bytes(path: str | Path) -> bytes:
     """At most :data:`MAX_URDF_BYTES` + 1 bytes of ``path`` (files, pipes and devices). A
     relative path that is not here but names a file of ``pybullet_data``
     (``kuka_iiwa/model.urdf``) reads that file, and says so."""
-    path = shipped_path(path)
-    try:
-        if path.is_dir():
-            raise InputError(f"{path}: is a directory; pass a URDF file")
-        with path.open("rb") as handle:
-            data = handle.read(MAX_URDF_BYTES + 1)
-    except OSError as error:
-        raise InputError(f"{path}: cannot read the URDF ({error.strerror})") from None
-    if len(data) > MAX_URDF_BYTES:
-        raise InputError(f"{path}: file is larger than {MAX_URDF_BYTES} bytes; refusing it")
-    return data
+    return read_capped(shipped_path(path), MAX_URDF_BYTES, "URDF")
 
 
 def read_urdf(path: str | Path, end_effectors: Sequence[str] = ()) -> KinematicTree:
