@@ -95,5 +95,7 @@ def test_design_with_orientations(tmp_path):
     path.write_text("ee0_x,ee0_y,ee0_z,ee0_qw,ee0_qx,ee0_qy,ee0_qz\n0.2,0.1,0.5,0,1,0,0\n")
     result = run("design", "--targets", path, "--out", tmp_path / "o", *SMALL, "--json")
     assert result.returncode == 0, result.stderr
-    assert 0.0 <= json.loads(result.stdout.splitlines()[-1])["reached_fraction"] <= 1.0
+    # one target: reached or not, and the report says which
+    reached = json.loads(result.stdout.splitlines()[-1])["reached_fraction"]
+    assert reached in (0.0, 1.0)
     assert "with orientation" in (tmp_path / "o" / "report.md").read_text()

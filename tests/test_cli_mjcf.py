@@ -70,7 +70,7 @@ def test_ik_answers_mujocos_qpos_by_joint_name(arm, tmp_path):
     assert made.returncode == 0, made.stderr
     result = run("ik", arm, "--ee", "grip_site", "--targets", targets, "--json")
     assert result.returncode == 0, result.stderr
-    records = [json.loads(line) for line in result.stdout.splitlines()]
+    records = json.loads(result.stdout)  # one document: a list for --targets
     assert len(records) == 3 and all(r["solved"] for r in records)
     model = mujoco.MjModel.from_xml_path(str(arm))
     data = mujoco.MjData(model)

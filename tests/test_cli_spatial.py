@@ -59,7 +59,7 @@ def test_ik_keeps_the_targets_full_precision(spatial_runs, tmp_path):
     args = ["ik", path, "--json", "--targets", str(file)]
     result = run(*args)
     assert result.returncode == 0, result.stderr
-    records = [json.loads(line) for line in result.stdout.splitlines()]
+    records = json.loads(result.stdout)  # one document: a list for --targets
     assert len(records) == 3
     assert max(r["residual_m"] for r in records) <= 1e-8
     assert max(r["angle_residual_rad"] for r in records) <= 1e-8
@@ -93,7 +93,7 @@ def test_ik_takes_one_target_per_ee_and_many_from_a_file(spatial_runs, tmp_path)
     args = ["ik", A1, "--json", "--targets", str(path)]
     result = run(*args)
     assert result.returncode == 0, result.stderr
-    records = [json.loads(line) for line in result.stdout.splitlines()]
+    records = json.loads(result.stdout)  # one document: a list for --targets
     assert len(records) == 3 and all(r["residual_m"] <= 1e-6 for r in records)
     one_short = run("ik", A1, "--target", "0.1", "0", "0")
     assert_one_line_error(one_short, "4 end effector(s)")
@@ -112,7 +112,7 @@ def test_inspect_writes_full_pose_targets_that_ik_solves(spatial_runs, tmp_path)
     args = ["ik", A1, "--json", "--targets", str(path)]
     result = run(*args)
     assert result.returncode == 0, result.stderr
-    records = [json.loads(line) for line in result.stdout.splitlines()]
+    records = json.loads(result.stdout)  # one document: a list for --targets
     assert len(records) == 3 and all(r["solved"] for r in records)  # 4 feet, full poses
     assert_one_line_error(run("inspect", A1, "--poses", "3"), "go together")
 
@@ -138,10 +138,21 @@ def test_ik_refuses_target_columns_it_would_not_use(spatial_runs, tmp_path, colu
 def test_ik_json_is_standard_json_when_a_residual_overflows(spatial_runs):
     args = ["ik", KUKA, "--json"]
     result = run(*args, "--target", "1e308", "-1e308", "1e308")
-    assert result.returncode == 0, result.stderr
+    assert result.returncode == 1, result.stderr  # not solved
     assert "Infinity" not in result.stdout and "NaN" not in result.stdout
     record = json.loads(result.stdout)
     assert record["solved"] is False and record["residual_m"] is None
+
+
+def test_ik_says_how_far_an_unreached_target_is_and_exits_1(tmp_path):
+    path = tmp_path / "targets.csv"
+    path.write_text("ee0_x,ee0_y,ee0_z\n0.3,0.2,0.6\n3.0,0.0,0.5\n")
+    result = run("ik", KUKA, "--targets", str(path))
+    assert result.returncode == 1
+    assert result.stdout.strip().splitlines()[-1] == "1/2 solved"
+    last = result.stderr.strip().splitlines()[-1]
+    assert "1 of 2 target(s) not solved" in last
+    assert "target 2 is 3.041 m from the base and the robot reaches at most 1.261 m" in last
 
 
 @pytest.mark.parametrize(

@@ -1,6 +1,7 @@
 import json
 
 import pytest
+import torch
 
 from robot_embed.configs import EncoderConfig
 from robot_embed.evaluation.ik_seeds import STARTS
@@ -35,10 +36,12 @@ def test_every_figure_table_and_number(toy_reproduce):
         "ablation/3 round trips",
     ):
         assert 0.0 <= scores[key]["knn_accuracy_joints"] <= 1.0
-        assert 0.0 <= scores[key]["tsne_trustworthiness"] <= 1.0
+        assert 0.5 < scores[key]["tsne_trustworthiness"] <= 1.0  # the map keeps neighbours
+    # the MLP sees the zero padding: it tells joint counts apart perfectly (the paper's point)
+    assert scores["structure/train-mlp"]["knn_accuracy_joints"] == 1.0
     assert "r2_ee_position" in scores["pose/train-mlp"]
     assert set(report["wall_seconds"]) >= {"generate", "train-tree", "embeddings and t-SNE"}
-    assert report["versions"]["torch"].startswith("2.13")
+    assert report["versions"]["torch"] == torch.__version__  # the versions that made it
     markdown = (toy_reproduce / "report.md").read_text()
     html = (toy_reproduce / "report.html").read_text()
     for name in FIGURES:
@@ -95,7 +98,7 @@ def test_spatial_pipeline_reports_every_real_robot(spatial_toy):
     assert arms <= set(report["seeding"])
     for result in report["seeding"].values():
         assert set(result) == set(STARTS)
-        assert all(0.0 <= result[start]["solved"] <= 1.0 for start in STARTS)
+        assert all(result[start]["solved"] >= 0.9 for start in STARTS)  # exact LM, 48 restarts
     # The toy tree run's 4 IK hypotheses, scored on every real arm.
     assert arms <= set(report["sampling"])
     assert all(r["samples"] == 4 for r in report["sampling"].values())

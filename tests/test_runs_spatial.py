@@ -131,7 +131,8 @@ def test_seeding_comparison_uses_the_same_targets_and_solver(tree_run):
     result = compare_seeds(tree_run, robot, 32, 0, IKConfig())
     for start in STARTS:
         entry = result[start]
-        assert 0.0 <= entry["solved"] <= 1.0 and entry["mean_iterations"] > 0
+        # reachable full poses of the Panda: 48 restarts solve every one from any start
+        assert entry["solved"] == 1.0 and entry["mean_iterations"] > 0
         assert entry["seconds"] > 0 and np.isfinite(entry["targets_per_second"])
 
 

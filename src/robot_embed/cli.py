@@ -185,9 +185,19 @@ def ik_command(
     seeded by the learned IK (--init model), refines every answer to 1e-6 m (and 1e-6 rad
     where an orientation is given). For an MJCF robot each answer also gives MuJoCo's qpos
     by joint name (a ball joint's quaternion w x y z), ready for MjData.qpos; targets are
-    in the base frame (a floating base: the root body's)."""
+    in the base frame (a floating base: the root body's).
+
+    --json prints one document: the record of a --target, or a list of records for
+    --targets FILE. A run of many targets ends with how many were solved. Exit codes: 0
+    every target solved, 1 some target not solved (stderr says how far the farthest lies
+    against the robot's reach), 2 bad input."""
     from robot_embed.kinematics.ik import solve_robots
-    from robot_embed.kinematics.targets import robot_targets, solution_line, solution_records
+    from robot_embed.kinematics.targets import (
+        robot_targets,
+        solution_line,
+        solution_records,
+        unsolved_line,
+    )
 
     config = IKConfig(**values)
     if run is not None and config.init != "model":
@@ -201,8 +211,18 @@ def ik_command(
         result = load_shipped(run).solve(robots, position, rotation, True, config)
     else:  # the exact solver alone: no trained run is loaded
         result = solve_robots(robots, position, rotation, config)
-    for record in solution_records(robot, result):
-        click.echo(json_line(record) if json else solution_line(record))
+    records = solution_records(robot, result)
+    if json:
+        click.echo(json_line(records if targets is not None else records[0]))
+    else:
+        click.echo("\n".join(solution_line(record) for record in records))
+    missed = [k for k, record in enumerate(records) if not record["solved"]]
+    if len(records) > 1 and not json:
+        click.echo(f"{len(records) - len(missed)}/{len(records)} solved")
+    if missed:
+        click.echo(f"robot-embed: {unsolved_line(robot, position, result, missed)}", err=True)
+        return 1
+    return 0
 
 
 @cli.command("embed")

@@ -19,7 +19,7 @@ def test_scores_are_measured_on_the_samples(spatial_runs):
     r = score_samples(run, read_urdf(KUKA), 6, 0, 4, IKConfig())
     assert r["samples"] == 4
     assert 0 <= r["best_position_mm"] <= r["sample_position_mm"]
-    assert 0.0 <= r["inside_limits"] <= 1.0
+    assert r["inside_limits"] == 1.0  # every sample is moved by the descent inside the limits
     # A redundant arm: random starts find many solutions, four samples at most four.
     assert r["distinct_from_random"] > 4 >= r["distinct_from_samples"]
 

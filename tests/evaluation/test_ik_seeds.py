@@ -22,4 +22,7 @@ def test_hard_targets_counts_the_slow_ones_and_single_start_success(spatial_runs
     assert every["hard"] == 6
     # 24 single random starts on reachable KUKA poses: some converge, not all
     assert 0 < every["converge_from_random"] < 1
-    assert 0 <= every["converge_from_model"] <= 1
+    # a share of the 6 x k model starts, and the same share again: the starts are seeded
+    share = every["converge_from_model"] * 6 * run.hypotheses
+    assert abs(share - round(share)) < 1e-9
+    assert ik_seeds.hard_targets(run, kuka, 6, 0, IKConfig()) == every

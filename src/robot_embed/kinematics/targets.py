@@ -212,3 +212,25 @@ def solution_line(record: dict) -> str:
     shown = " ".join(f"{printable(n)}={v:+.6f}" for n, v in record["joint_positions"].items())
     state = "solved" if record["solved"] else "not solved"
     return f"{state} (residual {record['residual_m']:.2e} m): {shown}"
+
+
+def unsolved_line(
+    robot: KinematicTree, position: Tensor, result: IKResult, missed: list[int]
+) -> str:
+    """What `robot-embed ik` says of the targets it did not solve: how many, the largest
+    residual, and the farthest target's distance from the base against the robot's reach
+    (:attr:`KinematicTree.reach`, an upper bound)."""
+    distance = position[missed].norm(dim=-1).amax(-1)  # (M,) the farthest EE target of each
+    far = int(distance.argmax())
+    worst = float(result.residual[missed].max())
+    line = (
+        f"{len(missed)} of {len(result.residual)} target(s) not solved (residual up to "
+        f"{worst:.2e} m)"
+    )
+    reach = robot.reach
+    if math.isfinite(reach) and float(distance[far]) > reach:
+        line += (
+            f"; target {missed[far] + 1} is {float(distance[far]):.3f} m from the base and the "
+            f"robot reaches at most {reach:.3f} m"
+        )
+    return line
