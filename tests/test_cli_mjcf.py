@@ -119,3 +119,24 @@ def test_mujocos_warnings_leave_no_log_file_in_the_users_folder(tmp_path):
     result = run("inspect", path, cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["old.xml"]  # no MUJOCO_LOG.TXT
+
+
+def test_ik_can_move_the_floating_base_too(arm, tmp_path):
+    """With --move-base the targets are in the world and the answer's free joint moves:
+    MuJoCo, given the answer's qpos as it is, puts the tool site on the target."""
+    targets = tmp_path / "targets.csv"
+    made = run("inspect", arm, "--ee", "grip_site", "--move-base", "--poses", "2", "--out", targets)
+    assert made.returncode == 0, made.stderr
+    result = run("ik", arm, "--ee", "grip_site", "--move-base", "--targets", targets, "--json")
+    assert result.returncode == 0, result.stderr
+    model = mujoco.MjModel.from_xml_path(str(arm))
+    data = mujoco.MjData(model)
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "grip_site")
+    rows = np.loadtxt(targets, delimiter=",", skiprows=1)
+    for record, row in zip(json.loads(result.stdout), rows, strict=True):
+        data.qpos[:] = np.concatenate([np.atleast_1d(v) for v in record["qpos"].values()])
+        mujoco.mj_kinematics(model, data)
+        assert np.abs(data.site_xpos[site] - row[:3]).max() < 1e-6
+    urdf = tmp_path / "r.urdf"
+    urdf.write_text(to_urdf(reacher([0.3, 0.2])))
+    assert_one_line_error(run("inspect", urdf, "--move-base"), "a URDF has none")

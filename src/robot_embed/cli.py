@@ -59,10 +59,10 @@ def _given(names: tuple[str, ...]) -> list[str]:
     ]
 
 
-def _read_robot(path: Path, ee: tuple[str, ...]) -> Any:
+def _read_robot(path: Path, ee: tuple[str, ...], move_base: bool = False) -> Any:
     from robot_embed.robots.files import read_robot
 
-    return read_robot(path, ee)
+    return read_robot(path, ee, move_base)
 
 
 # ---------------------------------------------------------------------- the group
@@ -123,12 +123,13 @@ _ROBOT = click.argument("robot_file", type=click.Path(dir_okay=False, path_type=
 
 @cli.command()
 @_ROBOT
-@options(IOConfig, "ee", "json", "graph", "poses", "poses_seed")
+@options(IOConfig, "ee", "move_base", "json", "graph", "poses", "poses_seed")
 @option(IOConfig, "out_file", help="The targets file of --poses (.csv or .parquet).")
 @option(IOConfig, "run", help="With --graph: a spatial run whose embeddings to add.")
 def inspect(
     robot_file: Path,
     ee: tuple[str, ...],
+    move_base: bool,
     json: bool,
     graph: bool,
     run: Path | None,
@@ -145,7 +146,7 @@ def inspect(
     """
     from robot_embed.robots.tree import describe, describe_lines
 
-    robot = _read_robot(robot_file, ee)
+    robot = _read_robot(robot_file, ee, move_base)
     if run is not None and not graph:
         raise InputError("--run adds embeddings to --graph; pass --graph as well")
     if any(v not in (None, 0) for v in poses.values()):  # torch only for the targets
@@ -169,7 +170,7 @@ def inspect(
 @cli.command("ik")
 @_ROBOT
 @option(IOConfig, "target", cls=NumbersOption)
-@options(IOConfig, "targets", "ee", "run")
+@options(IOConfig, "targets", "ee", "move_base", "run")
 @options(IKConfig, "init", "restarts", "descent_steps")
 @option(IOConfig, "json")
 def ik_command(
@@ -177,15 +178,17 @@ def ik_command(
     target: tuple[str, ...],
     targets: Path | None,
     ee: tuple[str, ...],
+    move_base: bool,
     run: Path | None,
     json: bool,
     **values: Any,
-) -> None:
+) -> int:
     """Solve IK for a robot (URDF or MJCF): the exact LM solver, from random starts or
     seeded by the learned IK (--init model), refines every answer to 1e-6 m (and 1e-6 rad
     where an orientation is given). For an MJCF robot each answer also gives MuJoCo's qpos
     by joint name (a ball joint's quaternion w x y z), ready for MjData.qpos; targets are
-    in the base frame (a floating base: the root body's).
+    in the base frame (a floating base: the root body's, which holds still; with
+    --move-base the world's, and the base moves too).
 
     --json prints one document: the record of a --target, or a list of records for
     --targets FILE. A run of many targets ends with how many were solved. Exit codes: 0
@@ -202,7 +205,7 @@ def ik_command(
     config = IKConfig(**values)
     if run is not None and config.init != "model":
         raise InputError("--run seeds the solver with a model's answers: add --init model")
-    robot = _read_robot(robot_file, ee)
+    robot = _read_robot(robot_file, ee, move_base)
     position, rotation = robot_targets(robot, target, targets)
     robots = [robot] * len(position)
     if config.init == "model":

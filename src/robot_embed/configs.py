@@ -1095,6 +1095,13 @@ class IOConfig:
         None,
         Spec("Processes; the data are byte-identical for any value [default: CPU count].", low=1),
     )
+    move_base: bool = spec_field(
+        False,
+        Spec(
+            "An MJCF robot's floating base moves with its joints (its free joint as six more "
+            "joints at the root; targets in the world frame) instead of being held."
+        ),
+    )
     port: int = spec_field(
         8080, Spec("Local port to serve on (the next free one if it is taken).", low=1, high=65535)
     )

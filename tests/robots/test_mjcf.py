@@ -487,3 +487,20 @@ def test_leaving_the_geometry_out_moves_no_frame():
             mujoco.mj_kinematics(ours, b)
             assert np.abs(a.xpos - b.xpos).max() < 1e-12 and np.abs(a.xmat - b.xmat).max() < 1e-12
             assert np.abs(a.site_xpos - b.site_xpos).max() < 1e-12
+
+
+def test_a_moving_floating_base_is_six_joints_exact_against_mujoco():
+    chosen = [
+        p
+        for p in MODELS
+        if mjcf_label(p) in ("dm_control/suite/humanoid_CMU", "gymnasium/envs/mujoco/ant")
+    ]
+    if len(chosen) < 2:
+        pytest.skip("the MJCF test data is not installed: `make setup` installs it")
+    for path in chosen:
+        model = load_mujoco(path)
+        held, moving = model_tree(model, str(path)), model_tree(model, str(path), move_base=True)
+        assert moving.n_joints == held.n_joints + 6 and moving.source.base is None
+        assert_matches_mujoco(model, moving)  # the base's pose is six of the joint positions
+    with pytest.raises(InputError, match="--move-base moves a floating base"):
+        parse_mjcf(_model(_CHAIN.format(orient="")), move_base=True)

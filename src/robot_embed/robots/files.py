@@ -6,6 +6,7 @@ import re
 from collections.abc import Sequence
 from pathlib import Path
 
+from robot_embed.errors import InputError
 from robot_embed.robots.mjcf import read_mjcf
 from robot_embed.robots.tree import KinematicTree
 from robot_embed.robots.urdf import read_urdf, read_urdf_bytes, shipped_path
@@ -29,11 +30,15 @@ def robot_format(path: str | Path) -> str:
     return "mjcf" if match is not None and match.group(1) == b"mujoco" else "urdf"
 
 
-def read_robot(path: str | Path, ee: Sequence[str] = ()) -> KinematicTree:
+def read_robot(path: str | Path, ee: Sequence[str] = (), move_base: bool = False) -> KinematicTree:
     """The robot of a URDF or MJCF file (:func:`~robot_embed.robots.urdf.read_urdf`,
     :func:`~robot_embed.robots.mjcf.read_mjcf`); ``ee``: links, bodies or sites to use as
     end effectors instead of the leaves. A relative path that is not here may name a file
-    of ``pybullet_data`` (:func:`~robot_embed.robots.urdf.shipped_path`)."""
+    of ``pybullet_data`` (:func:`~robot_embed.robots.urdf.shipped_path`). ``move_base``:
+    an MJCF robot's floating base moves with its joints (``read_mjcf``)."""
     path = shipped_path(path)
-    reader = read_mjcf if robot_format(path) == "mjcf" else read_urdf
-    return reader(path, ee)
+    if robot_format(path) == "mjcf":
+        return read_mjcf(path, ee, move_base)
+    if move_base:
+        raise InputError(f"{path}: --move-base moves an MJCF robot's free joint; a URDF has none")
+    return read_urdf(path, ee)

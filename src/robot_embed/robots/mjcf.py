@@ -22,8 +22,9 @@ The joint positions are MuJoCo's ``qpos``, so simulator data feeds in as it is:
   through. A ball's ``range`` (a cone) is not a box of Euler angles and is not enforced;
 - a ``free`` joint at the robot's root is the floating base: kinematics are relative to
   that body, whose pose (qpos's 7 numbers) places them in the world
-  (:func:`robot_embed.kinematics.frame_poses`' ``base_pose``). A free body that carries no
-  other joint is a loose object, not part of the robot;
+  (:func:`robot_embed.kinematics.frame_poses`' ``base_pose``); with ``move_base`` it is six
+  more joints at the root (three slides and three Euler turns), so IK moves the base too. A
+  free body that carries no other joint is a loose object, not part of the robot;
 - ``equality joint`` couplings that are linear are mimic joints (URDF's); ``connect`` and
   ``weld`` (closed chains) and nonlinear couplings are left out: the robot is its spanning
   tree, and one warning line names every constraint left out (``inspect --json`` lists
@@ -301,7 +302,10 @@ def load_mujoco(path: str | Path) -> Any:
 
 
 def parse_mjcf(
-    text: str | bytes, source: str = "MJCF", end_effectors: Sequence[str] = ()
+    text: str | bytes,
+    source: str = "MJCF",
+    end_effectors: Sequence[str] = (),
+    move_base: bool = False,
 ) -> KinematicTree:
     """The robot of MJCF text (no ``<include>``: read a file with :func:`read_mjcf`)."""
 
@@ -314,17 +318,18 @@ def parse_mjcf(
     if root.find(".//include") is not None:
         raise InputError(f"{source}: <include> needs the model's folder; read it with read_mjcf")
     spec = _spec(data.decode("utf-8", "replace"), source)
-    return model_tree(compile_spec(spec, source), source, end_effectors)
+    return model_tree(compile_spec(spec, source), source, end_effectors, move_base)
 
 
-def read_mjcf(path: str | Path, ee: Sequence[str] = ()) -> KinematicTree:
+def read_mjcf(path: str | Path, ee: Sequence[str] = (), move_base: bool = False) -> KinematicTree:
     """The robot of an MJCF file (see the module docstring); ``ee``: body or site names to
-    use as end effectors instead of the leaf bodies.
+    use as end effectors instead of the leaf bodies; ``move_base``: the floating base moves
+    with the joints (:func:`model_tree`).
 
     Raises:
         InputError: hostile or malformed input, or a model with no robot in it.
     """
-    return model_tree(load_mujoco(path), str(path), ee)
+    return model_tree(load_mujoco(path), str(path), ee, move_base)
 
 
 # ---------------------------------------------------------------------- the tree
@@ -372,10 +377,17 @@ def _robot_roots(model: Any, source: str, name: _Names) -> tuple[list[int], int 
     return chosen, best if best in floating else None, left
 
 
-def model_tree(model: Any, source: str, end_effectors: Sequence[str] = ()) -> KinematicTree:
-    """The robot of a compiled MuJoCo model (``MjModel``); see the module docstring."""
+def model_tree(
+    model: Any, source: str, end_effectors: Sequence[str] = (), move_base: bool = False
+) -> KinematicTree:
+    """The robot of a compiled MuJoCo model (``MjModel``); see the module docstring.
+    ``move_base``: a floating base's free joint is six nodes at the root (slides along the
+    world's x, y, z, then turns about x, y, z: its quaternion's Euler angles), so IK and
+    FK move the base too and the base frame is the world's."""
     name = _Names(model)
     roots, floating, left_out = _robot_roots(model, source, name)
+    if move_base and floating is None:
+        raise InputError(f"{source}: --move-base moves a floating base; this robot's is fixed")
     types = model.jnt_type.astype(int)
     nodes: list[Node] = []
     joint_nodes: dict[int, list[int]] = {}
@@ -389,8 +401,22 @@ def model_tree(model: Any, source: str, end_effectors: Sequence[str] = ()) -> Ki
         if root not in roots and (floating is not None or root in with_joints):
             continue
         parent = int(model.body_parentid[b])
-        if b == floating:
+        if b == floating and not move_base:
             frame[b] = (-1, np.eye(3), np.zeros(3))
+            continue
+        if b == floating:  # the free joint as six nodes: three slides, three turns
+            j, link, first = int(model.body_jntadr[b]), name("body", b), len(nodes)
+            for k in range(6):
+                kind, axis = (
+                    ("prismatic", _BALL_AXES[k]) if k < 3 else ("continuous", _BALL_AXES[k - 3])
+                )
+                limits = (-math.inf, math.inf) if k < 3 else (-UNLIMITED, UNLIMITED)
+                spec = MovableJoint(
+                    f"{name('joint', j)}:{'xyz'[k % 3]}{'' if k < 3 else 'r'}", kind, axis, limits
+                )
+                nodes.append(Node(len(nodes) - 1 if k else -1, np.eye(3), np.zeros(3), spec, link))
+            joint_nodes[j] = list(range(first, first + 6))
+            frame[b] = (len(nodes) - 1, np.eye(3), np.zeros(3))
             continue
         owner, r, t = frame[parent]
         t = t + r @ model.body_pos[b]
@@ -448,11 +474,12 @@ def model_tree(model: Any, source: str, end_effectors: Sequence[str] = ()) -> Ki
     first_ee = len(nodes)
     for _, (owner, r, t), link in chosen:
         nodes.append(Node(owner, r, t, None, link))
-    base = name("body", floating) if floating is not None else name("body", 0)
+    base = name("body", floating) if floating is not None and not move_base else name("body", 0)
     laid, where = preorder(nodes, first_ee, base)
     if left_out:  # one line for all: the robot is the spanning tree of what it holds
         _log.warning(f"{source}: left out {len(left_out)}: " + "; ".join(left_out))
-    source_map = _source_map(model, name, where, joint_nodes, bodies, sites, floating, left_out)
+    held = None if move_base else floating
+    source_map = _source_map(model, name, where, joint_nodes, bodies, sites, held, left_out)
     title = model.names.split(b"\x00", 1)[0].decode("utf-8", "replace") or Path(source).stem
     return build_tree(title, laid, source, source_map)
 
@@ -618,6 +645,11 @@ def qpos_from_joint_positions(
             columns.append(np.broadcast_to(np.asarray(rest), (len(nodes), len(rest))))
         elif kind == "ball":
             columns.append(quaternion_from_euler(nodes[:, list(driven)]))
+        elif kind == "free":  # a moving base: its slides, then its turns as a quaternion
+            columns += [
+                nodes[:, list(driven[:3])],
+                quaternion_from_euler(nodes[:, list(driven[3:])]),
+            ]
         else:
             columns.append(nodes[:, list(driven)])
     return np.concatenate(columns, axis=1) if columns else np.zeros((len(nodes), 0))
@@ -639,7 +671,11 @@ def joint_positions_from_qpos(tree: KinematicTree, qpos: np.ndarray) -> np.ndarr
         width = len(rest)
         if driven:
             values = qpos[:, column : column + width]
-            nodes[:, list(driven)] = euler_from_quaternion(values) if kind == "ball" else values
+            if kind == "free":
+                values = np.concatenate([values[:, :3], euler_from_quaternion(values[:, 3:])], 1)
+            elif kind == "ball":
+                values = euler_from_quaternion(values)
+            nodes[:, list(driven)] = values
         column += width
     return nodes[:, tree.joint_nodes]
 
