@@ -152,9 +152,15 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--skip-scale", action="store_true", help="skip the scale runs")
+    parser.add_argument(
+        "--end-to-end",
+        default="10,60,200",
+        help="the CLI runs: two robots-per-joint sizes and the poses per robot",
+    )
     args = parser.parse_args()
     compare(args.joints, args.robots, args.targets_per_robot, args.seed)
-    end_to_end((10, 60), 200)
+    small, large, poses = (int(v) for v in args.end_to_end.split(","))
+    end_to_end((small, large), poses)
     if args.skip_scale:
         return
     paper = PRESETS["paper"]

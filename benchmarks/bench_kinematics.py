@@ -308,7 +308,7 @@ def main() -> None:
     batch = 512 if args.quick else 4096
     kuka(batch, 64 if args.quick else 512)
     mixed(100 if args.quick else 1000, 4)
-    mjcf(batch)
+    mjcf(64 if args.quick else batch)
 
 
 if __name__ == "__main__":

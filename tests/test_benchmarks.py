@@ -24,7 +24,15 @@ def test_bench_train_variants_agree_on_one_batch(tiny_dataset, monkeypatch):
         ("bench_kinematics.py", ["--quick"], "ours / pytorch_kinematics"),
         (
             "bench_generate.py",
-            ["--robots", "2", "--targets-per-robot", "50", "--skip-scale"],
+            [
+                "--robots",
+                "2",
+                "--targets-per-robot",
+                "50",
+                "--skip-scale",
+                "--end-to-end",
+                "2,4,20",
+            ],
             "native / fastest PyBullet",
         ),
         (

@@ -92,22 +92,47 @@ def _figures(result: SearchResult, task: Task, config: DesignConfig, out: Path) 
     _save(figure, out / names[0])
     plt.close(figure)
 
-    settings = ik_settings(config)
+    # Drawn with the ik command's restarts: a target the search reached is reached here too
+    # (the search's own solutions are not kept), and the title says the drawing's count.
+    settings = dataclasses.replace(ik_settings(config), restarts=max(config.ik_restarts, 48))
     generator = torch.Generator().manual_seed(config.seed)
     _, q, solved = solve_designs(task, config, [result.best_record.design], settings, generator)
-    shown = torch.nonzero(solved[0]).flatten()[:6]
+    reached = solved[0].numpy()
+    shown = torch.nonzero(solved[0]).flatten()[:5]
     tree = result.best
-    figure = plt.figure(figsize=(6, 6))
+    figure = plt.figure(figsize=(7, 6.5))
     axis = figure.add_subplot(projection="3d")
     targets = task.position.double().numpy()
-    axis.scatter(*targets.T, s=6, color="0.6", label="targets")
+    # The viewer's colours: reached targets green, missed red, the arm blue, ghosts grey.
+    for mask, color, label in ((reached, "#1eaa3c", "reached"), (~reached, "#d22828", "missed")):
+        if mask.any():
+            axis.scatter(*targets[mask].T, s=28, color=color, depthshade=False,
+                         label=f"{label} targets ({int(mask.sum())})")  # fmt: skip
+    axis.scatter([0], [0], [0], s=60, marker="s", color="black", label="base")
     if shown.numel():
-        frames = forward_kinematics(tree, q[0, shown, : tree.n_joints])
-        for k, points in enumerate(frames.position.numpy()):
-            chain = np.concatenate([np.zeros((1, 3)), points])
-            axis.plot(*chain.T, marker="o", markersize=3, color=f"C{k}")
-    axis.set_title(f"best design ({tree.n_joints} joints) in {shown.numel()} of its IK solutions")
-    axis.legend()
+        frames = forward_kinematics(tree, q[0, shown, : tree.n_joints]).position.numpy()
+        parents = tree.parents
+        for k, points in enumerate(frames):  # the first solution drawn, the others ghosts
+            starts = np.where(parents[:, None] >= 0, points[np.maximum(parents, 0)], 0.0)
+            color, width, alpha = ("#285ac8", 3.0, 1.0) if k == 0 else ("0.55", 1.2, 0.5)
+            for start, end in zip(starts, points, strict=True):
+                axis.plot(*np.stack([start, end]).T, color=color, linewidth=width, alpha=alpha)
+            axis.scatter(*points[tree.movable].T, s=18 if k == 0 else 6, color=color, alpha=alpha)
+    extent = np.abs(np.concatenate([targets, np.zeros((1, 3))])).max() * 1.1
+    axis.set(
+        xlim=(-extent, extent), ylim=(-extent, extent), zlim=(min(0, targets[:, 2].min()), extent)
+    )
+    axis.set_box_aspect((2, 2, (extent - min(0, targets[:, 2].min())) / extent))
+    axis.set_xlabel("x (m)")
+    axis.set_ylabel("y (m)")
+    axis.set_zlabel("z (m)")
+    axis.set_title(
+        f"best design: {tree.n_joints} joints, {result.best_record.size:.2f} m, "
+        f"{int(reached.sum())} of {len(reached)} targets reached (the search scored "
+        f"{result.best_record.reached:.0%})\n"
+        f"blue: its IK solution of one target; grey: {max(shown.numel() - 1, 0)} more"
+    )
+    axis.legend(loc="upper left", fontsize=8)
     names.append("best_design.png")
     _save(figure, out / names[1])
     plt.close(figure)

@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 from robot_embed.configs import FigureConfig
 from robot_embed.data.dataset import RobotDataset
@@ -137,7 +138,8 @@ def draw_arm(ax: plt.Axes, positions: np.ndarray, parents: np.ndarray, colour: s
     for i in range(1, positions.shape[0]):
         p = parents[i]
         ax.plot(positions[[p, i], 0], positions[[p, i], 1], color=colour, linewidth=2)
-    ax.scatter(positions[:-1, 0], positions[:-1, 1], s=10, color="black", zorder=3)
+    ax.scatter(positions[:1, 0], positions[:1, 1], s=40, color="black", marker="s", zorder=3)
+    ax.scatter(positions[1:-1, 0], positions[1:-1, 1], s=10, color="black", zorder=3)
     ax.scatter(positions[-1:, 0], positions[-1:, 1], s=25, color="red", marker="*", zorder=4)
 
 
@@ -164,7 +166,15 @@ def plot_sampled_poses(
                 positions, parents = arms[col]
                 draw_arm(ax, positions, parents, "tab:blue" if row == 0 else "tab:orange")
                 ax.set_title(f"{title}: {positions.shape[0] - 1} joints", fontsize=8)
-    figure.tight_layout()
+    legend = [
+        Line2D([], [], marker="s", color="black", linestyle="", label="base joint"),
+        Line2D([], [], marker="o", color="black", linestyle="", markersize=4, label="joint"),
+        Line2D([], [], marker="*", color="red", linestyle="", markersize=8, label="end effector"),
+        Line2D([], [], color="tab:blue", linewidth=2, label="one end of the pose cluster"),
+        Line2D([], [], color="tab:orange", linewidth=2, label="the other end"),
+    ]
+    figure.legend(handles=legend, loc="lower center", ncol=5, fontsize=8, frameon=False)
+    figure.tight_layout(rect=(0, 0.06, 1, 1))
     return save_figure(figure, out)
 
 
