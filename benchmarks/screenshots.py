@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import shutil
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +53,7 @@ class Page:
 def browser(size: tuple[int, int] = (1100, 700)) -> Iterator[Callable[[str], Page]]:
     """Headless Chromium for a while: yields ``open(url)``, a :class:`Page` of ``url`` once
     its scene's canvas is there (the software-GL notice closed)."""
+    from playwright.sync_api import Error as PlaywrightError
     from playwright.sync_api import sync_playwright
 
     executable = chromium()
@@ -68,8 +69,9 @@ def browser(size: tuple[int, int] = (1100, 700)) -> Iterator[Callable[[str], Pag
             page.goto(url, wait_until="domcontentloaded")
             page.wait_for_selector("canvas", timeout=30_000)
             close = page.locator(".mantine-Notification-closeButton")  # software-GL notice
-            if close.count():
-                close.first.click(timeout=3_000)
+            if close.count():  # best effort: a notice still sliding in is left alone
+                with suppress(PlaywrightError):
+                    close.first.click(timeout=2_000, force=True)
             return Page(page)
 
         try:
@@ -83,7 +85,7 @@ def main() -> None:
 
     from robot_embed.pretrained import load_shipped
     from robot_embed.robots import read_robot
-    from robot_embed.view import DataViewer, DesignViewer, Viewer
+    from robot_embed.view import DataViewer, DesignViewer, Viewer, robot_meshes
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("docs/images"))
@@ -92,7 +94,8 @@ def main() -> None:
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     robot = read_robot("kuka_iiwa/model.urdf")
-    viewer = Viewer(robot, load_shipped(None), port=8123)
+    meshes = robot_meshes("kuka_iiwa/model.urdf", robot)
+    viewer = Viewer(robot, load_shipped(None), port=8123, meshes=meshes)
     viewer.set_joint_positions([0.4, 0.6, 0.0, -1.2, 0.3, 0.8, 0.0])
     viewer.set_target(0, [0.45, 0.2, 0.55], [0.0, 1.0, 0.0, 0.0])
     viewer.ghost_menu.value = "sample 1"

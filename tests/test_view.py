@@ -17,7 +17,15 @@ from robot_embed.errors import InputError
 from robot_embed.kinematics import forward_kinematics
 from robot_embed.kinematics.targets import write_random_targets
 from robot_embed.robots import read_robot
-from robot_embed.view import DataViewer, DesignViewer, Viewer, free_port, scene_server
+from robot_embed.robots.real import mjcf_label, mjcf_model_files
+from robot_embed.view import (
+    DataViewer,
+    DesignViewer,
+    Viewer,
+    free_port,
+    robot_meshes,
+    scene_server,
+)
 from tests.test_cli import assert_one_line_error, run
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
@@ -55,7 +63,10 @@ def design_folder(tmp_path_factory):
 def viewer():
     from robot_embed.pretrained import load_shipped
 
-    shown = Viewer(read_robot(KUKA), load_shipped(None), port=8311, samples=4)
+    robot = read_robot(KUKA)
+    shown = Viewer(
+        robot, load_shipped(None), port=8311, samples=4, meshes=robot_meshes(KUKA, robot)
+    )
     yield shown
     shown.stop()
 
@@ -77,6 +88,7 @@ def test_the_robot_is_drawn_and_moves_in_chromium(viewer, tmp_path):
         exact = forward_kinematics(robot, torch.tensor([state["joint_positions"]]))
         assert np.allclose(state["ee_positions"], exact.position[0, robot.end_effectors])
         assert state["learned_error_mm"] < 100  # the shipped run beside the exact FK
+        assert state["meshes"] == 8  # the KUKA's link meshes drawn on their joints
     finally:
         empty.stop()
 
@@ -132,3 +144,20 @@ def test_view_refuses_bad_input_in_one_line(tmp_path):
     assert_one_line_error(run("view", "--design", tmp_path), "is not a design folder")
     with pytest.raises(InputError, match="targets.csv, design.json missing|missing"):
         DesignViewer(tmp_path)
+
+
+def test_meshes_ride_the_nodes_that_move_them():
+    """The KUKA's eight link meshes: its base's on the base, one on each joint; an MJCF
+    arm's mesh geoms likewise, through MuJoCo's own loading."""
+    robot = read_robot(KUKA)
+    meshes = robot_meshes(KUKA, robot)
+    assert sorted(m.node for m in meshes) == [-1, *robot.joint_nodes.tolist()]
+    base = next(m for m in meshes if m.node == -1)
+    assert base.vertices[:, 2].min() > -0.05  # the base link stands on the floor
+    panda = next(
+        (p for p in mjcf_model_files() if mjcf_label(p) == "robosuite/robots/panda/robot"), None
+    )
+    if panda is not None:
+        arm = read_robot(panda)
+        nodes = {m.node for m in robot_meshes(panda, arm)}
+        assert nodes <= {-1, *arm.joint_nodes.tolist()} and len(nodes) >= 7

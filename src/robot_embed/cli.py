@@ -308,7 +308,7 @@ def view_command(
     """
     import time
 
-    from robot_embed.view import DataViewer, DesignViewer, Viewer
+    from robot_embed.view import DataViewer, DesignViewer, Viewer, robot_meshes
 
     if sum(x is not None for x in (robot_file, design, browse)) != 1:
         raise InputError("pass one of: a robot file, --design DIR or --data DIR")
@@ -322,7 +322,8 @@ def view_command(
         assert robot_file is not None
         robot = _read_robot(robot_file, ee)
         shipped = run is not None or (PRETRAINED / "config.json").is_file()
-        viewer = Viewer(robot, load_shipped(run) if shipped else None, port)
+        meshes = robot_meshes(robot_file, robot)
+        viewer = Viewer(robot, load_shipped(run) if shipped else None, port, meshes=meshes)
     click.echo(f"serving on http://127.0.0.1:{viewer.port} (Ctrl-C stops)")
     try:
         while True:

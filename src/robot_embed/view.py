@@ -2,8 +2,9 @@
 and datasets in the browser.
 
 Served by viser (a core dependency: its client ships built inside the wheel, so nothing is
-downloaded), on a local port. Links are drawn as segments between joint frames (meshes are
-not read: the library reads kinematics only), joints as spheres, every EE as a frame.
+downloaded), on a local port. Links are drawn as segments between joint frames, joints as
+spheres, every EE as a frame, and the file's visual meshes where they are present
+(:func:`robot_meshes`: MuJoCo loads an MJCF's, trimesh a URDF's), each on its node.
 
 - a robot file: a slider per joint (inside its limits), the exact FK's EE frames; with a
   run, the learned FK's EEs beside them and their error in mm and degrees as the sliders
@@ -90,6 +91,138 @@ def joint_bounds(robot: KinematicTree) -> tuple[np.ndarray, np.ndarray]:
     return np.where(slide | (high > low), low, low - 1e-3), np.where(high > low, high, low + 1e-3)
 
 
+@dataclass
+class Mesh:
+    """A visual mesh fixed to a node: vertices (V, 3) in the node's frame (-1: the base),
+    faces (F, 3)."""
+
+    node: int
+    vertices: np.ndarray
+    faces: np.ndarray
+
+
+#: Visual meshes larger than this many vertices in all are not drawn (links only).
+MAX_MESH_VERTICES = 400_000
+
+
+def robot_meshes(path: str | Path, robot: KinematicTree) -> list[Mesh]:
+    """The visual meshes of ``robot``'s file that are present, each in the frame of the
+    node that moves it: an MJCF model's mesh geoms (MuJoCo loads them), a URDF's
+    ``<visual>`` meshes and boxes, cylinders and spheres (trimesh loads them; a
+    ``package://`` path is looked up beside the file). None when the files are absent."""
+    from robot_embed.robots.files import robot_format
+    from robot_embed.robots.urdf import shipped_path
+
+    path = shipped_path(path)
+    meshes = (
+        _mjcf_meshes(path, robot) if robot_format(path) == "mjcf" else _urdf_meshes(path, robot)
+    )
+    if sum(m.vertices.shape[0] for m in meshes) > MAX_MESH_VERTICES:
+        _log.warning(f"{printable(str(path))}: meshes too large to draw; links only")
+        return []
+    return meshes
+
+
+def _mjcf_meshes(path: Path, robot: KinematicTree) -> list[Mesh]:
+    import mujoco
+
+    from robot_embed.robots.mjcf import quaternion_matrix
+
+    source = robot.source
+    try:
+        model = mujoco.MjModel.from_xml_path(str(path))
+    except ValueError:
+        return []  # its assets are absent: links only
+    if source is None:
+        return []
+    frames = {
+        n: (int(node), r, t)
+        for n, k, node, r, t in zip(
+            source.frame_names, source.frame_kinds, source.frame_node,
+            source.frame_rotation, source.frame_xyz, strict=True,
+        )
+        if k == "body"
+    }  # fmt: skip
+    out = []
+    for g in np.flatnonzero(model.geom_type == int(mujoco.mjtGeom.mjGEOM_MESH)):
+        body = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.geom_bodyid[g]))
+        if body not in frames or model.geom_group[g] > 2:  # collision-only groups: not drawn
+            continue
+        node, r, t = frames[body]
+        m = int(model.geom_dataid[g])
+        start, count = int(model.mesh_vertadr[m]), int(model.mesh_vertnum[m])
+        first, faces = int(model.mesh_faceadr[m]), int(model.mesh_facenum[m])
+        local = model.mesh_vert[start : start + count] @ quaternion_matrix(model.geom_quat[g]).T
+        vertices = (local + model.geom_pos[g]) @ r.T + t
+        out.append(Mesh(node, vertices, model.mesh_face[first : first + faces].copy()))
+    return out
+
+
+def _urdf_meshes(path: Path, robot: KinematicTree) -> list[Mesh]:
+    import trimesh
+
+    from robot_embed.robots.urdf import link_frames, rpy_to_matrix
+
+    root, frames = link_frames(path)
+    nodes = {name: i for i, name in enumerate(robot.joint_names) if robot.movable[i]}
+    out = []
+    for link in root.findall("link"):
+        where = frames.get(str(link.get("name")))
+        if where is None or (where[0] is not None and where[0] not in nodes):
+            continue  # a branch the robot does not hold
+        node = -1 if where[0] is None else nodes[where[0]]
+        for visual in link.findall("visual"):
+            shape = _visual_shape(visual, path.parent, trimesh)
+            if shape is None:
+                continue
+            origin = visual.find("origin")
+            xyz = [
+                float(v)
+                for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()
+            ]
+            rpy = [
+                float(v)
+                for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()
+            ]
+            r_v = rpy_to_matrix(*rpy)
+            vertices = (np.asarray(shape.vertices) @ r_v.T + xyz) @ where[1].T + where[2]
+            out.append(Mesh(node, vertices, np.asarray(shape.faces)))
+    return out
+
+
+def _visual_shape(visual: Any, folder: Path, trimesh: Any) -> Any:
+    """A ``<visual>``'s geometry as a trimesh mesh, or ``None`` (absent file, unknown)."""
+    geometry = visual.find("geometry")
+    if geometry is None:
+        return None
+    try:
+        if (mesh := geometry.find("mesh")) is not None:
+            name = str(mesh.get("filename", ""))
+            relative = name.split("://", 1)[-1]
+            candidates = [
+                folder / relative,
+                *(p / relative.split("/", 1)[-1] for p in (folder, folder.parent)),
+            ]
+            found = next((c for c in candidates if c.is_file()), None)
+            if found is None:
+                return None
+            loaded = trimesh.load(found, force="mesh")
+            scale = [float(v) for v in mesh.get("scale", "1 1 1").split()]
+            loaded.apply_scale(scale if len(scale) == 3 else scale[0])
+            return loaded
+        if (box := geometry.find("box")) is not None:
+            return trimesh.creation.box([float(v) for v in box.get("size", "0 0 0").split()])
+        if (cylinder := geometry.find("cylinder")) is not None:
+            return trimesh.creation.cylinder(
+                float(cylinder.get("radius", 0)), float(cylinder.get("length", 0))
+            )
+        if (sphere := geometry.find("sphere")) is not None:
+            return trimesh.creation.icosphere(2, float(sphere.get("radius", 0)))
+    except (ValueError, OSError, IndexError):
+        return None  # a file trimesh cannot read: that link is drawn as a link alone
+    return None
+
+
 def _wxyz(rotation: torch.Tensor) -> np.ndarray:
     return matrix_to_quaternion(rotation.double()).numpy()
 
@@ -105,9 +238,17 @@ class RobotDrawing:
         name: str,
         color: tuple[int, int, int] = EXACT,
         frames: bool = True,
+        meshes: Sequence[Mesh] = (),
     ) -> None:
         self.server, self.robot, self.name, self.color = server, robot, name, color
         self.frames = frames
+        self.meshes = [
+            (m.node, server.scene.add_mesh_simple(
+                f"{name}/mesh{k}", m.vertices.astype(np.float32), m.faces.astype(np.uint32),
+                color=(190, 190, 200), opacity=0.55,
+            ))
+            for k, m in enumerate(meshes)
+        ]  # fmt: skip
         reach = robot.reach if math.isfinite(robot.reach) else 1.0
         self.radius = min(max(0.012 * reach, 0.006), 0.025)
 
@@ -131,6 +272,10 @@ class RobotDrawing:
                 thickness=self.radius,
                 visible=visible,
             )
+        for node, handle in self.meshes:  # each mesh rides its node's frame
+            if node >= 0:
+                handle.position = points[node]
+                handle.wxyz = _wxyz(frames.rotation[0, node])
         movable = np.flatnonzero(robot.movable)
         scene.add_point_cloud(
             f"{self.name}/joints",
@@ -172,6 +317,7 @@ class Viewer:
         port: int = 8080,
         host: str = "127.0.0.1",
         samples: int = 8,
+        meshes: Sequence[Mesh] = (),
     ) -> None:
         self.robot, self.run, self.samples = robot, run, samples
         if run is not None:
@@ -182,7 +328,7 @@ class Viewer:
                 self.run = None
         self.size = robot.reach  # the scene's framing (the camera, the floor)
         self.server, self.port = scene_server(port, host, self.size)
-        self.drawing = RobotDrawing(self.server, robot, "/robot")
+        self.drawing = RobotDrawing(self.server, robot, "/robot", meshes=meshes)
         self.low, self.high = joint_bounds(robot)
         self.q = np.clip(np.zeros(robot.n_joints), self.low, self.high)
         gui = self.server.gui
@@ -332,6 +478,7 @@ class Viewer:
             "learned_error_deg": self.learned_error[1],
             "ik_residual_m": self.residual,
             "samples": len(self.ghosts),
+            "meshes": len(self.drawing.meshes),
         }
 
     def stop(self) -> None:

@@ -336,6 +336,19 @@ def parse_urdf(
     Raises:
         InputError: malformed or hostile XML, or a robot this library cannot represent.
     """
+    root, links, joints, base = _parse(text, source)
+    shaped = {
+        str(e.get("name"))
+        for e in root.findall("link")
+        if e.find("visual") is not None or e.find("collision") is not None
+    }
+    return _assemble(
+        root.get("name") or "robot", base, links, joints, source, end_effectors, shaped
+    )
+
+
+def _parse(text: str | bytes, source: str) -> tuple[Element, list[str], list[_Joint], str]:
+    """The checked file: its root element, link names, joints and base link."""
     data = text.encode() if isinstance(text, str) else bytes(text)
     root = _load_xml(data, source)
     if root.tag != "robot":
@@ -363,32 +376,33 @@ def parse_urdf(
     if len(roots) != 1:
         shown = ", ".join(repr(printable(r)) for r in roots[:5])
         raise InputError(f"{source}: expected one root link, found {len(roots)}: {shown}")
-    shaped = {
-        str(e.get("name"))
-        for e in root.findall("link")
-        if e.find("visual") is not None or e.find("collision") is not None
+    return root, links, joints, roots[0]
+
+
+def link_frames(
+    path: str | Path,
+) -> tuple[Element, dict[str, tuple[str | None, np.ndarray, np.ndarray]]]:
+    """Where each link of a URDF file sits: the name of the joint that moves it (``None``:
+    the base) and the link's frame in that joint's frame (R, t); with the file's root
+    element, whose ``<visual>`` elements a viewer draws there."""
+    root, _, joints, base = _parse(read_urdf_bytes(path), str(path))
+    nodes, frame = _frames(base, joints, str(path))
+    return root, {
+        link: (None if owner < 0 else nodes[owner].joint.name, r, t)  # type: ignore[union-attr]
+        for link, (owner, r, t) in frame.items()
     }
-    return _assemble(
-        root.get("name") or "robot", roots[0], links, joints, source, end_effectors, shaped
-    )
 
 
-def _assemble(
-    name: str,
-    base: str,
-    links: list[str],
-    joints: list[_Joint],
-    source: str,
-    end_effectors: Sequence[str],
-    shaped: set[str],
-) -> KinematicTree:
-    """The tree of the parsed file: fixed joints merged, EEs chosen (``shaped``: the links
-    with a visual or collision), pre-order."""
+def _frames(
+    base: str, joints: list[_Joint], source: str
+) -> tuple[list[Node], dict[str, tuple[int, np.ndarray, np.ndarray]]]:
+    """The movable joints as nodes (file order, parents as indices) and where each link
+    sits: (its owner node, -1 for the base; its frame in the owner's frame). Fixed joints
+    are merged into the link frames."""
     by_parent: dict[str, list[_Joint]] = {}
     for joint in joints:
         by_parent.setdefault(str(joint.parent), []).append(joint)
     nodes: list[Node] = []
-    # Where each link sits: (owner node, -1 for the base; its frame in the owner's frame).
     frame: dict[str, tuple[int, np.ndarray, np.ndarray]] = {base: (-1, np.eye(3), np.zeros(3))}
     stack = [base]
     while stack:  # iterative: a hostile file may chain thousands of joints
@@ -405,6 +419,21 @@ def _assemble(
                     raise InputError(f"{source}: more than {MAX_NODES} joints; not supported")
                 frame[child] = (len(nodes) - 1, np.eye(3), np.zeros(3))
         stack.extend(str(j.child) for j in reversed(by_parent.get(link, [])))
+    return nodes, frame
+
+
+def _assemble(
+    name: str,
+    base: str,
+    links: list[str],
+    joints: list[_Joint],
+    source: str,
+    end_effectors: Sequence[str],
+    shaped: set[str],
+) -> KinematicTree:
+    """The tree of the parsed file: fixed joints merged, EEs chosen (``shaped``: the links
+    with a visual or collision), pre-order."""
+    nodes, frame = _frames(base, joints, source)
     unreached = [link for link in links if link not in frame]
     if unreached:
         raise InputError(
