@@ -161,3 +161,18 @@ def test_meshes_ride_the_nodes_that_move_them():
         arm = read_robot(panda)
         nodes = {m.node for m in robot_meshes(panda, arm)}
         assert nodes <= {-1, *arm.joint_nodes.tolist()} and len(nodes) >= 7
+
+
+def test_a_run_that_does_not_fit_leaves_the_exact_kinematics(spatial_runs, caplog):
+    """The MLP baseline refuses robots larger than it was built for: the viewer says so in
+    one line and shows the exact kinematics alone."""
+    from robot_embed.robots import reacher
+    from robot_embed.runs import load_run
+
+    big = reacher([0.05] * 80)  # 81 nodes: larger than any robot the MLP was built for
+    shown = Viewer(big, load_run(spatial_runs / "mlp"), port=8350)
+    try:
+        assert shown.run is None and np.isnan(shown.state()["learned_error_mm"])
+        assert any("--run does not fit" in r.getMessage() for r in caplog.records)
+    finally:
+        shown.stop()
