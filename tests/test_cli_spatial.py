@@ -254,3 +254,14 @@ def test_train_refuses_hypotheses_without_a_spatial_tree_model(tiny_dataset, tmp
     result = run("train", "--data", str(tiny_dataset), "--out", str(out), "--ik-hypotheses", "4")
     assert_one_line_error(result, "spatial tree model")
     assert not out.exists()
+
+
+def test_train_fine_tunes_the_shipped_run_by_name(spatial_dataset, tmp_path):
+    out = tmp_path / "tuned"
+    args = ["--steps", "2", "--batch-size", "16", "--eval-samples", "16"]
+    result = run(
+        "train", "--data", str(spatial_dataset), "--out", str(out), "--init", "shipped", *args
+    )
+    assert result.returncode == 0, result.stderr
+    config = json.loads((out / "config.json").read_text())
+    assert config["init_run"].endswith("pretrained/spatial")

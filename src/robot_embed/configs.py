@@ -707,7 +707,8 @@ class RunConfig:
     init_run: str | None = spec_field(
         None,
         Spec(
-            "Fine-tune: start every weight (and take the architecture) from this trained run.",
+            "Fine-tune: start every weight (and take the architecture) from this trained run "
+            "(`shipped`: the spatial run that ships in the package).",
             flag="--init",
             path="any",
         ),
