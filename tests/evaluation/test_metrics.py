@@ -85,3 +85,11 @@ def test_summary_of_nothing_is_none_not_nan():
     assert summary(torch.empty(0)) == {"median": None, "p90": None, "mean": None}
     values = summary(torch.tensor([1.0, 2.0, 3.0, 4.0]))
     assert values["median"] == 2.0 and math.isclose(values["p90"], 3.7)
+
+
+def test_a_second_evaluate_says_it_replaces_the_first(planar_run, tiny_dataset, caplog):
+    target = planar_run / "twice.json"
+    evaluate_run(planar_run, tiny_dataset, out=target)
+    with caplog.at_level("WARNING", logger="robot_embed"):
+        evaluate_run(planar_run, tiny_dataset, out=target)
+    assert any(f"replacing {target}" in r.getMessage() for r in caplog.records)

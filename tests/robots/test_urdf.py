@@ -8,6 +8,7 @@ import pybullet
 import pytest
 import torch
 
+from robot_embed.errors import InputError
 from robot_embed.kinematics import forward_kinematics
 from robot_embed.robots import parse_urdf, reacher, read_urdf, sample_family, to_urdf, write_urdf
 from robot_embed.robots.tree import PRISMATIC
@@ -390,3 +391,11 @@ def test_portable_urdf_loads_without_errors_in_urdfdom_and_mujoco(tmp_path, fork
     assert model.njnt == fork.n_joints
     capsule = to_urdf(fork, 0.02)
     assert "<capsule" in capsule and "<capsule" not in path.read_text()
+
+
+def test_an_ee_that_is_no_link_names_links_it_could_be():
+    with pytest.raises(
+        InputError,
+        match=r"'hand' is not a link of the robot \(links a joint moves include: .*link_2",
+    ):
+        parse_urdf(GOOD, end_effectors=["hand"])

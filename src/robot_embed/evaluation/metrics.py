@@ -3,6 +3,7 @@ overall, per family, per joint count, per robot), into ``RUN/metrics.json``."""
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import torch
@@ -19,6 +20,8 @@ from robot_embed.kinematics.ik_setup import rotation_error
 from robot_embed.kinematics.table import flat_forward_kinematics
 from robot_embed.runs import DESCENT_STEPS, LoadedRun, load_run
 from robot_embed.training.loop import Samples, evaluate_samples
+
+_log = logging.getLogger(__name__)
 
 #: Poses per evaluation that the IK descent is scored on.
 DESCENT_POSES = 2048
@@ -231,6 +234,8 @@ def evaluate_run(
             k[4:]: v for k, v in result.items() if k.startswith("mae_")
         }
     target = Path(out) if out is not None else Path(run_dir) / "metrics.json"
+    if target.is_file():  # said, not silent: the earlier scores are gone after this
+        _log.warning(f"replacing {target} of an earlier evaluate; pass --out FILE to keep both")
     atomic_write_json(target, metrics)
     return metrics
 

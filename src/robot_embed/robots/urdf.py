@@ -446,7 +446,12 @@ def _assemble(
         chosen = list(dict.fromkeys(end_effectors))
         for link in chosen:
             if link not in frame:
-                raise InputError(f"{source}: --ee '{printable(link)}' is not a link of the robot")
+                movable = [name for name, where in frame.items() if where[0] >= 0]
+                known = ", ".join(printable(name) for name in movable[-8:])
+                raise InputError(
+                    f"{source}: --ee '{printable(link)}' is not a link of the robot (links a "
+                    f"joint moves include: {known})"
+                )
             if frame[link][0] < 0:
                 raise InputError(
                     f"{source}: --ee '{printable(link)}' is part of the fixed base; "
