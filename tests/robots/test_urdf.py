@@ -399,3 +399,11 @@ def test_an_ee_that_is_no_link_names_links_it_could_be():
         match=r"'hand' is not a link of the robot \(links a joint moves include: .*link_2",
     ):
         parse_urdf(GOOD, end_effectors=["hand"])
+
+
+def test_a_missing_file_named_like_a_shipped_robot_says_where_it_is(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(InputError, match="pybullet_data has franka_panda/panda.urdf"):
+        read_urdf("panda.urdf")
+    with pytest.raises(InputError, match="cannot read the URDF"):
+        read_urdf("no_robot_of_this_name.urdf")

@@ -497,6 +497,10 @@ def shipped_path(path: str | Path) -> Path:
         if shipped.is_file():
             _note(f"{path} is not in {Path.cwd()}; reading pybullet_data's {shipped}")
             return shipped
+        named = sorted(pybullet_data_path().rglob(path.name)) if path.name else []
+        if named:  # the file's name is there, under another folder
+            shown = ", ".join(str(p.relative_to(pybullet_data_path())) for p in named[:3])
+            raise InputError(f"{path}: no such file; pybullet_data has {shown} (pass that path)")
     return path
 
 
