@@ -87,9 +87,9 @@ def plot_learning_curves(
     panels: list[tuple[str, str, dict[str, str | Path]]], out: str | Path, split: str = "test"
 ) -> Path:
     """One panel per (title, metric, {label: run}); the paper's Fig. 6 is four of them."""
-    columns = 2
-    rows = (len(panels) + 1) // columns
-    figure, axes = plt.subplots(rows, columns, figsize=(10, 3.6 * rows), squeeze=False)
+    columns = min(2, len(panels))  # one panel fills the figure; no blank half
+    rows = (len(panels) + 1) // 2
+    figure, axes = plt.subplots(rows, columns, figsize=(5 * columns, 3.6 * rows), squeeze=False)
     for ax, (title, metric, runs) in zip(axes.flat, panels, strict=False):
         for label, run in runs.items():
             steps, values = read_curve(run, metric, split)
