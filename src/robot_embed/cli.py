@@ -459,11 +459,16 @@ def train_command(data: Path, out: Path, resume: bool, compile: bool, **values: 
     """Multi-task training of FK and IK on structure and pose embeddings (paper §III-C).
 
     On a spatial dataset the heads predict every end effector's position and orientation;
-    `--init RUN` fine-tunes a trained run on new data (a user's robot: `generate --urdf`).
+    `--init RUN` fine-tunes a trained run on new data (a user's robot: `generate --robot`;
+    `--init shipped`: the run that ships in the package).
     """
     from robot_embed.training import train
     from robot_embed.training.config import train_config
 
+    if values.get("init_run") == Path("shipped") and not Path("shipped").exists():
+        from robot_embed.pretrained import default_run
+
+        values["init_run"] = default_run()  # the run that ships in the package
     given = _given((*_ENCODER, "raw_angles", "ik_hypotheses"))
     config = train_config(data, values.pop("raw_angles"), values, given)
     _report(train(config, out, resume=resume, compile=compile))

@@ -82,10 +82,6 @@ def train_config(data: Path, raw_angles: bool, options: dict, given: list[str]) 
         return _encoder(target, data, options)
 
     runs = {k: None if options.get(k) is None else str(options[k]) for k in _RUNS}
-    if runs["init_run"] == "shipped" and not Path("shipped").exists():  # the package's run
-        from robot_embed.pretrained import default_run
-
-        runs["init_run"] = str(default_run())
     if runs["init_run"] is not None:
         trained = read_run_config(runs["init_run"])
         if trained.stage != "train":
