@@ -1071,7 +1071,7 @@ class IOConfig:
             path="file",
         ),
     )
-    json: bool = spec_field(False, Spec("Print JSON: one object per result, one per line."))
+    json: bool = spec_field(False, Spec("Print the result as one JSON document."))
     graph: bool = spec_field(
         False,
         Spec(
