@@ -20,10 +20,9 @@ or the planar kernels where every robot of the batch is planar (``planar``).
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 import torch
@@ -515,7 +514,7 @@ def forward_kinematics(tree: KinematicTree, joint_positions: Tensor) -> Frames:
     return group.fk(robot, joint_positions)
 
 
-@functools.lru_cache(maxsize=64)
+@lru_cache(maxsize=64)
 def _one_group(tree: KinematicTree, dtype: torch.dtype) -> TreeGroup:
     """The dense group of one tree (kept: a batch of poses of one robot is the common call,
     and flattening costs as much as FK of a few thousand poses)."""
