@@ -38,7 +38,7 @@ from robot_embed.kinematics.fk import matrix_to_quaternion, quaternion_to_matrix
 from robot_embed.kinematics.ik import solve_robots
 from robot_embed.kinematics.ik_setup import UNBOUNDED_STROKE
 from robot_embed.kinematics.table import forward_kinematics
-from robot_embed.robots.tree import PRISMATIC, KinematicTree, printable
+from robot_embed.robots.tree import KinematicTree, printable
 
 if TYPE_CHECKING:
     from robot_embed.runs import LoadedRun
@@ -84,11 +84,14 @@ def joint_bounds(robot: KinematicTree) -> tuple[np.ndarray, np.ndarray]:
     """Slider bounds of each joint position: its limits, ±π for a continuous joint and
     ± ``UNBOUNDED_STROKE`` for a prismatic joint without limits."""
     nodes = robot.joint_nodes
-    low, high = robot.joint_lower[nodes].copy(), robot.joint_upper[nodes].copy()
-    slide = robot.joint_types[nodes] == PRISMATIC
-    low = np.where(np.isfinite(low), low, -UNBOUNDED_STROKE)
-    high = np.where(np.isfinite(high), high, UNBOUNDED_STROKE)
-    return np.where(slide | (high > low), low, low - 1e-3), np.where(high > low, high, low + 1e-3)
+    low = np.where(
+        np.isfinite(robot.joint_lower[nodes]), robot.joint_lower[nodes], -UNBOUNDED_STROKE
+    )
+    high = np.where(
+        np.isfinite(robot.joint_upper[nodes]), robot.joint_upper[nodes], UNBOUNDED_STROKE
+    )
+    locked = high <= low  # a slider needs a range: a locked joint gets a hair of one
+    return np.where(locked, low - 1e-3, low), np.where(locked, low + 1e-3, high)
 
 
 @dataclass

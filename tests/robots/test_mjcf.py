@@ -70,12 +70,7 @@ def assert_matches_mujoco(model, tree, seed=0, tolerance=1e-9):
     if np.any(tree.mimic_source >= 0):
         return
     # The other way: MuJoCo's qpos (random unit quaternions for balls) into joint positions.
-    qpos = np.concatenate(
-        [
-            qpos_from_joint_positions(tree, q[i : i + 1], None if base is None else base[i])
-            for i in range(len(q))
-        ]
-    )
+    qpos = qpos_from_joint_positions(tree, q, base)  # a base pose per row
     for kind, at in zip(source.joint_kinds, source.qpos_address, strict=True):
         if kind == "ball":
             turn = rng.normal(size=(len(q), 4))

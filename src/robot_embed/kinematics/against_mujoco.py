@@ -58,14 +58,7 @@ def mujoco_deviation(
     """The largest difference between the library's FK (float64) and MuJoCo's of every
     body and site, at joint positions (B, DOF) and the floating base's poses (B, 7)."""
     q = np.asarray(joint_positions, dtype=np.float64)
-    qpos = np.stack(
-        [
-            qpos_from_joint_positions(
-                tree, q[i : i + 1], None if base_pose is None else base_pose[i]
-            )[0]
-            for i in range(len(q))
-        ]
-    )
+    qpos = qpos_from_joint_positions(tree, q, base_pose)
     ours = frame_poses(
         tree, torch.as_tensor(q), None if base_pose is None else torch.as_tensor(base_pose)
     )

@@ -631,7 +631,8 @@ def qpos_from_joint_positions(
 ) -> np.ndarray:
     """MuJoCo's (B, nq) qpos of (B, DOF) joint positions: hinges and slides as they are,
     a ball's three Euler angles as its quaternion, mimic joints from their driver, the
-    floating base at ``base_pose`` (7: x y z qw qx qy qz; its rest pose if ``None``) and
+    floating base at ``base_pose`` ((7,) or (B, 7): x y z qw qx qy qz; its rest pose if
+    ``None``) and
     every joint the tree does not hold at its rest qpos."""
     source = _source(tree)
     nodes = node_positions(tree, np.atleast_2d(joint_positions))
