@@ -272,7 +272,7 @@ def test_free_root_is_the_floating_base_and_free_objects_are_left_out(caplog):
     assert np.allclose(qpos[0, :7], model.qpos0[:7])  # the base held at its rest pose
 
 
-def test_linear_joint_equality_is_a_mimic_joint_and_constraints_are_named(caplog):
+def test_linear_joint_equality_is_a_mimic_joint_and_a_connect_is_a_loop(caplog):
     body = (
         '<body name="a"><joint name="drive" axis="0 0 1" ref="10"/>'
         + _GEOM
@@ -297,8 +297,10 @@ def test_linear_joint_equality_is_a_mimic_joint_and_constraints_are_named(caplog
     mujoco.mj_forward(model, data)
     joint_rows = model.eq_type[data.efc_id[: data.nefc]] == 2
     assert np.abs(data.efc_pos[: data.nefc][joint_rows]).max() < 1e-12
-    assert tree.source.left_out == ("equality connect 'loop' (a closed chain)",)
-    assert any("left out 1: equality connect 'loop'" in r.getMessage() for r in caplog.records)
+    assert [(lp.kind, lp.name) for lp in tree.loops] == [("connect", "loop")]
+    a, c = (tree.link_names.index(n) for n in ("a", "c"))
+    assert set(tree.loops[0].nodes) == {a, c} and tree.source.left_out == ()
+    assert not any("left out" in r.getMessage() for r in caplog.records)
 
 
 def test_site_and_body_end_effectors_by_name():

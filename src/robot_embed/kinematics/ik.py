@@ -24,6 +24,7 @@ from robot_embed.configs import IK_BACKENDS, IKConfig, check_choice
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import wrap_angle
 from robot_embed.kinematics.ik_setup import IKResult, IKTargets, planar_targets, residuals
+from robot_embed.kinematics.loops import loop_residuals, solver_type
 from robot_embed.kinematics.planar_ik import solve_planar
 from robot_embed.kinematics.spatial_ik import solve_spatial
 from robot_embed.kinematics.table import TreeGroup, group_trees
@@ -77,11 +78,11 @@ def solve_ik(
         from robot_embed.kinematics.pybullet_ik import solve_pybullet
 
         joint_positions = solve_pybullet(group, robot, spatial_targets, generator, settings)
-    elif planar and group.planar and seed is None:
+    elif planar and group.planar and seed is None and not group.trees[0].loops:
         joint_positions = solve_planar(group, robot, targets.to(group.dtype), generator, settings)
     else:
         joint_positions, _, _, iterations = solve_spatial(
-            group, robot, spatial_targets, generator, settings, seed
+            group, robot, spatial_targets, generator, settings, seed, solver_type(group)
         )
     if planar and group.planar:  # every planar joint lies in (-π, π]: wrap them all
         joint_positions = wrap_angle(joint_positions)
@@ -89,6 +90,8 @@ def solve_ik(
         wraps = group.wraps.index_select(0, robot)[:, group.joint_nodes]
         joint_positions = torch.where(wraps, wrap_angle(joint_positions), joint_positions)
     position, angle = residuals(group, robot, joint_positions, spatial_targets)
+    if group.trees[0].loops:  # an answer that leaves a loop open is no answer
+        position = position.maximum(loop_residuals(group, robot, joint_positions))
     return IKResult(joint_positions, position, angle, iterations)
 
 

@@ -19,6 +19,7 @@ batch: torch's batched 6×6 Cholesky is several times slower on the CPU.
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -39,7 +40,7 @@ _STALL_WINDOW = 8
 CANDIDATES = 8
 _FULL_BATCH = 2048
 #: Below this many samples torch's batched linear algebra beats the elementwise Cholesky.
-_SMALL_BATCH = 512
+SMALL_BATCH = 512
 
 
 def cholesky_solve(a: Tensor, b: Tensor) -> Tensor:
@@ -86,6 +87,8 @@ class _Samples:
     offset: Tensor
     target_position: Tensor
     target_rotation: Tensor | None
+    #: A closed chain's per-sample loop data (:class:`~.loops.LoopArrays`), else ``None``.
+    loops: Any = None
 
     def keep(self, rows: Tensor) -> _Samples:
         changes: dict = {"constants": self.constants.keep(rows)}
@@ -93,6 +96,8 @@ class _Samples:
             value = getattr(self, f.name)
             if isinstance(value, Tensor):
                 changes[f.name] = value.index_select(-1, rows)
+            elif f.name == "loops" and value is not None:
+                changes[f.name] = value.keep(rows)
         return replace(self, **changes)
 
 
@@ -128,6 +133,9 @@ class _State:
     best_q: Tensor
     best_pos: Tensor
     best_ang: Tensor
+    #: (J, J, B) the map from a joint step to a feasible one (a closed chain's: the
+    #: passive joints follow the actuated), or ``None``: every step is feasible.
+    step_map: Tensor | None = None
 
     def rows(self, index: Tensor) -> _State:
         return _State(*(None if v is None else v[..., index] for v in self._values()))
@@ -239,8 +247,21 @@ class SpatialSolver:
             ang_err, kept_rotation = angle.amax(0), ee_rotation
         return world_axis, position, kept_rotation, error, pos_err, ang_err, (error * error).sum(0)
 
-    def jacobian(self, s: _Samples, world_axis: Tensor, position: Tensor) -> Tensor:
-        """(m, J, B): d(task error)/dq, mimic joints folded into their source's column."""
+    def step_map(self, s: _Samples, q: Tensor) -> Tensor | None:
+        """(J, J, B) what a joint step becomes at ``q`` (see :class:`_State`); a tree's
+        steps are all feasible (``None``)."""
+        return None
+
+    def jacobian(self, s: _Samples, state: _State) -> Tensor:
+        """(m, J, B): d(task error)/dq, mimic joints folded into their source's column,
+        through the state's step map where it has one."""
+        jac = self.task_jacobian(s, state.world_axis, state.position)
+        if state.step_map is None:
+            return jac
+        return (jac[:, :, None] * state.step_map[None]).sum(1)
+
+    def task_jacobian(self, s: _Samples, world_axis: Tensor, position: Tensor) -> Tensor:
+        """(m, J, B): d(task error)/dq at joint axes and node positions (3, N, B)."""
         lever = position[:, self.ees, None] - position[:, None]  # (3, K, N, B)
         turn = world_axis[:, None] * (self.mask * s.constants.rotates)  # (3, K, N, B)
         linear = _cross(turn, lever)
@@ -259,7 +280,7 @@ class SpatialSolver:
     def step(jac: Tensor, e: Tensor, damping: Tensor) -> Tensor:
         """The LM step Δq (J, B) for (J (m, J, B), e (m, B), λ (B,))."""
         m, n = jac.shape[0], jac.shape[1]
-        if jac.shape[-1] < _SMALL_BATCH:  # few samples: torch's batched solver, fewer ops
+        if jac.shape[-1] < SMALL_BATCH:  # few samples: torch's batched solver, fewer ops
             j = jac.permute(2, 0, 1)  # (B, m, J)
             jt = j.transpose(1, 2)
             eye = torch.eye(min(m, n), dtype=jac.dtype)
@@ -281,8 +302,9 @@ class SpatialSolver:
         a.diagonal(0, 0, 1).add_(damping[:, None])
         return cholesky_solve(a, (jac * e[:, None]).sum(0))
 
-    @staticmethod
-    def project(s: _Samples, q: Tensor) -> Tensor:
+    def project(self, s: _Samples, q: Tensor) -> Tensor:
+        """Joint positions ``q`` (J, B) made feasible: inside the limits (continuous joints
+        wrapped)."""
         return torch.where(
             s.wraps, wrap_angle(q), torch.minimum(torch.maximum(q, s.lower), s.upper)
         )
@@ -296,6 +318,7 @@ class SpatialSolver:
             q, world_axis, position, ee_rotation, error, pos_err, ang_err, cost,
             torch.full_like(cost, self.settings.initial_damping), cost.clone(), zeros,
             zeros.clone(), zeros.clone(), q.clone(), pos_err.clone(), ang_err.clone(),
+            self.step_map(s, q),
         )  # fmt: skip
 
     def random_start(self, s: _Samples, robot: Tensor, generator: torch.Generator) -> Tensor:
@@ -318,7 +341,7 @@ class SpatialSolver:
 
     def iterate(self, s: _Samples, state: _State) -> _State:
         """One LM iteration of every sample."""
-        jac = self.jacobian(s, state.world_axis, state.position)
+        jac = self.jacobian(s, state)
         q, damping = state.q, state.damping
         delta = self.step(jac, state.error, damping)
         # A joint at a limit that the step pushes outwards is taken out of the step, so
@@ -333,7 +356,7 @@ class SpatialSolver:
         moved = _State(
             q_new, world_axis, position, ee_rotation, error, pos_err, ang_err, cost,
             damping * 0.3, state.window, state.steps, state.attempts, state.iterations,
-            state.best_q, state.best_pos, state.best_ang,
+            state.best_q, state.best_pos, state.best_ang, self.step_map(s, q_new),
         )  # fmt: skip
         out = state.merge(better, moved)
         out.damping = torch.where(better, damping * 0.3, damping * 4.0).clamp(1e-12, _MAX_DAMPING)
@@ -404,12 +427,14 @@ def solve_spatial(
     generator: torch.Generator,
     settings: IKConfig,
     seed: Tensor | None = None,
+    solver_type: type[SpatialSolver] = SpatialSolver,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """(joint positions (B, J), position error (B,), angle error (B,), iterations (B,)):
     LM from the best of several random starts by the task error, or from a seed where one
     is closer (``seed``: (B, J), or (B, S, J) for S seeds per sample), with up to
-    ``settings.restarts`` random restarts of the samples that stall."""
-    solver = SpatialSolver(group, targets, settings)
+    ``settings.restarts`` random restarts of the samples that stall; ``solver_type``: the
+    LM (a closed chain's, :class:`~.loops.ClosedChainSolver`, keeps its loops closed)."""
+    solver = solver_type(group, targets, settings)
     samples = solver.samples(robot, targets)
     start = solver.random_start(samples, robot, generator)
     if seed is not None:  # seeds compete with the random candidates on the task error
@@ -428,11 +453,12 @@ def solve_from(
     targets: IKTargets,
     start: Tensor,
     settings: IKConfig,
+    solver_type: type[SpatialSolver] = SpatialSolver,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """:func:`solve_spatial`'s outputs for LM from exactly ``start`` (B, J) (projected into
     the limits; no random candidates compete with it; set ``settings.restarts`` to 0 for
     no restarts either): where each start leads, as when counting distinct solutions."""
-    solver = SpatialSolver(group, targets, settings)
+    solver = solver_type(group, targets, settings)
     samples = solver.samples(robot, targets)
     q = solver.project(samples, start.to(group.dtype).T.contiguous())
     generator = torch.Generator().manual_seed(0)  # for restarts only

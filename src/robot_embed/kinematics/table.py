@@ -357,8 +357,18 @@ def tree_layout(tree: KinematicTree) -> LevelLayout:
 
 def group_key(tree: KinematicTree) -> tuple:
     """Trees with equal keys batch densely in one :class:`TreeGroup`: the same parents, the
-    same DOF nodes and the same mimic sources (joint types and geometry may differ)."""
-    return (tree.topology_key, tuple(tree.joint_nodes.tolist()), tuple(tree.mimic_source.tolist()))
+    same DOF nodes and the same mimic sources (joint types and geometry may differ), and a
+    closed chain's loops between the same nodes with the same actuated joints (the
+    anchors may differ)."""
+    loops = tuple((lp.kind, lp.nodes) for lp in tree.loops)
+    actuated = () if tree.actuated is None else tuple(tree.actuated.tolist())
+    return (
+        tree.topology_key,
+        tuple(tree.joint_nodes.tolist()),
+        tuple(tree.mimic_source.tolist()),
+        loops,
+        actuated,
+    )
 
 
 @dataclass

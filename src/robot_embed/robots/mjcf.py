@@ -26,9 +26,12 @@ The joint positions are MuJoCo's ``qpos``, so simulator data feeds in as it is:
   more joints at the root (three slides and three Euler turns), so IK moves the base too. A
   free body that carries no other joint is a loose object, not part of the robot;
 - ``equality joint`` couplings that are linear are mimic joints (URDF's); ``connect`` and
-  ``weld`` (closed chains) and nonlinear couplings are left out: the robot is its spanning
-  tree, and one warning line names every constraint left out (``inspect --json`` lists
-  them under ``left_out``).
+  ``weld`` (closed chains, between bodies or sites) and polynomial ``joint`` couplings are
+  the tree's :class:`~robot_embed.robots.tree.Loop` closures, and the joints that the
+  actuators drive are its actuated joints (the passive ones follow from the loops; a
+  caller can name the actuated joints instead). A branch that only closes a loop ends in
+  a leaf at its anchor. Tendon and other couplings are left out, in one warning line
+  (``inspect --json`` lists them under ``left_out``).
 
 End effectors are the leaf bodies (as URDF's leaf links), or any bodies and sites named by
 ``end_effectors`` (MJCF marks tool frames with sites). Geometry files (meshes, textures,
@@ -46,6 +49,7 @@ import math
 import os
 import warnings
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 from xml.sax.saxutils import quoteattr
@@ -60,6 +64,7 @@ from robot_embed.robots.tree import (
     PRISMATIC,
     UNLIMITED,
     KinematicTree,
+    Loop,
     SourceMap,
     printable,
 )
@@ -74,7 +79,8 @@ MAX_INCLUDES = 256
 FREE, BALL, SLIDE, HINGE = 0, 1, 2, 3
 _KINDS = {FREE: "free", BALL: "ball", SLIDE: "slide", HINGE: "hinge"}
 _EQ_KINDS = {0: "connect", 1: "weld", 2: "joint", 3: "tendon", 4: "flex", 7: "distance"}
-_EQ_JOINT = 2
+_EQ_CONNECT, _EQ_WELD, _EQ_JOINT = 0, 1, 2
+_SITE = 6  # mjOBJ_SITE
 #: Actuator transmissions through a joint (``mjTRN_JOINT``, ``mjTRN_JOINTINPARENT``).
 _BY_JOINT = (0, 1)
 _BALL_AXES = np.eye(3)
@@ -306,6 +312,7 @@ def parse_mjcf(
     source: str = "MJCF",
     end_effectors: Sequence[str] = (),
     move_base: bool = False,
+    actuated: Sequence[str] = (),
 ) -> KinematicTree:
     """The robot of MJCF text (no ``<include>``: read a file with :func:`read_mjcf`)."""
 
@@ -318,18 +325,23 @@ def parse_mjcf(
     if root.find(".//include") is not None:
         raise InputError(f"{source}: <include> needs the model's folder; read it with read_mjcf")
     spec = _spec(data.decode("utf-8", "replace"), source)
-    return model_tree(compile_spec(spec, source), source, end_effectors, move_base)
+    return model_tree(compile_spec(spec, source), source, end_effectors, move_base, actuated)
 
 
-def read_mjcf(path: str | Path, ee: Sequence[str] = (), move_base: bool = False) -> KinematicTree:
+def read_mjcf(
+    path: str | Path,
+    ee: Sequence[str] = (),
+    move_base: bool = False,
+    actuated: Sequence[str] = (),
+) -> KinematicTree:
     """The robot of an MJCF file (see the module docstring); ``ee``: body or site names to
     use as end effectors instead of the leaf bodies; ``move_base``: the floating base moves
-    with the joints (:func:`model_tree`).
+    with the joints; ``actuated``: a closed chain's input joints (:func:`model_tree`).
 
     Raises:
         InputError: hostile or malformed input, or a model with no robot in it.
     """
-    return model_tree(load_mujoco(path), str(path), ee, move_base)
+    return model_tree(load_mujoco(path), str(path), ee, move_base, actuated)
 
 
 # ---------------------------------------------------------------------- the tree
@@ -378,9 +390,14 @@ def _robot_roots(model: Any, source: str, name: _Names) -> tuple[list[int], int 
 
 
 def model_tree(
-    model: Any, source: str, end_effectors: Sequence[str] = (), move_base: bool = False
+    model: Any,
+    source: str,
+    end_effectors: Sequence[str] = (),
+    move_base: bool = False,
+    actuated: Sequence[str] = (),
 ) -> KinematicTree:
     """The robot of a compiled MuJoCo model (``MjModel``); see the module docstring.
+    ``actuated``: a closed chain's input joints by name, instead of the actuators'.
     ``move_base``: a floating base's free joint is six nodes at the root (slides along the
     world's x, y, z, then turns about x, y, z: its quaternion's Euler angles), so IK and
     FK move the base too and the base frame is the world's."""
@@ -462,18 +479,20 @@ def model_tree(
         frame[b] = (owner, r, t)
     if not nodes:
         raise InputError(f"{source}: the robot has no movable joint")
-    left_out += _couplings(model, source, name, nodes, joint_nodes)
     sites = {
         s: (frame[b][0], frame[b][1] @ quaternion_matrix(model.site_quat[s]),
             frame[b][2] + frame[b][1] @ model.site_pos[s])
         for s in range(model.nsite)
         if (b := int(model.site_bodyid[s])) in frame and (b != 0 or floating is None)
     }  # fmt: skip
+    left, loops = _couplings(model, source, name, nodes, joint_nodes, frame, sites)
+    left_out += left
     bodies = {b: f for b, f in frame.items() if b != 0}
     chosen = _end_effectors(model, source, name, bodies, sites, end_effectors, nodes)
     first_ee = len(nodes)
     for _, (owner, r, t), link in chosen:
         nodes.append(Node(owner, r, t, None, link))
+    _anchor_leaves(nodes, first_ee, loops)
     base = name("body", floating) if floating is not None and not move_base else name("body", 0)
     laid, where = preorder(nodes, first_ee, base)
     if left_out:  # one line for all: the robot is the spanning tree of what it holds
@@ -481,40 +500,165 @@ def model_tree(
     held = None if move_base else floating
     source_map = _source_map(model, name, where, joint_nodes, bodies, sites, held, left_out)
     title = model.names.split(b"\x00", 1)[0].decode("utf-8", "replace") or Path(source).stem
-    return build_tree(title, laid, source, source_map)
+    kept = [lp for lp in loops if all(n in where for n in lp.nodes)]
+    closures = tuple(replace(lp, nodes=(where[lp.nodes[0]], where[lp.nodes[1]])) for lp in kept)
+    tree = build_tree(title, laid, source, source_map)
+    if not closures:
+        return tree
+    return replace(
+        tree, loops=closures, actuated=_actuated(model, source, joint_nodes, where, tree, actuated)
+    )
+
+
+def _actuated(
+    model: Any,
+    source: str,
+    joint_nodes: dict[int, list[int]],
+    where: dict[int, int],
+    tree: KinematicTree,
+    names: Sequence[str],
+) -> np.ndarray | None:
+    """(N,) the actuated joints of a closed chain: the joints named by ``names``, else the
+    ones the actuators drive (``None`` when no actuator drives a joint: the rank decides)."""
+    if names:
+        known = {n: k for k, n in enumerate(tree.joint_names) if tree.movable[k]}
+        missing = [n for n in names if n not in known]
+        if missing:
+            raise InputError(
+                f"{source}: --actuated '{printable(missing[0])}' is no joint of the robot "
+                f"(its joints: {', '.join(printable(n) for n in list(known)[:10])})"
+            )
+        out = np.zeros(tree.n_nodes, dtype=bool)
+        out[[known[n] for n in names]] = True
+        return out
+    out = np.zeros(tree.n_nodes, dtype=bool)
+    for a in range(model.nu):
+        j = int(model.actuator_trnid[a, 0])
+        if int(model.actuator_trntype[a]) in _BY_JOINT:
+            out[[where[n] for n in joint_nodes.get(j, []) if n in where]] = True
+    return out if out.any() else None
+
+
+def _anchor_leaves(nodes: list[Node], first_ee: int, loops: list[Loop]) -> None:
+    """A leaf at the anchor of each loop frame whose node no EE's path passes (the branch
+    of a rod or rocker that only closes a loop), so that the branch is kept."""
+    kept: set[int] = set()
+    for ee in range(first_ee, len(nodes)):
+        node = nodes[ee].parent
+        while node >= 0 and node not in kept:
+            kept.add(node)
+            node = nodes[node].parent
+    for lp in loops:
+        if lp.kind == "joint":
+            continue
+        for k, owner in enumerate(lp.nodes):
+            if owner >= 0 and owner not in kept:
+                nodes.append(Node(owner, lp.rotation[k], lp.xyz[k], None, f"{lp.name}:{k}"))
+                node = owner
+                while node >= 0 and node not in kept:
+                    kept.add(node)
+                    node = nodes[node].parent
 
 
 def _couplings(
-    model: Any, source: str, name: _Names, nodes: list[Node], joint_nodes: dict[int, list[int]]
-) -> list[str]:
-    """Linear ``equality joint`` couplings become mimic joints (``q1 = m · q2 + offset``);
-    the phrases naming every other constraint, left out of the tree."""
-    left = []
+    model: Any,
+    source: str,
+    name: _Names,
+    nodes: list[Node],
+    joint_nodes: dict[int, list[int]],
+    bodies: dict[int, tuple[int, np.ndarray, np.ndarray]],
+    sites: dict[int, tuple[int, np.ndarray, np.ndarray]],
+) -> tuple[list[str], list[Loop]]:
+    """The model's active equality constraints: linear ``joint`` couplings of two joints
+    become mimic joints (``q1 = m · q2 + offset``); ``connect``, ``weld`` and polynomial
+    ``joint`` couplings become loop closures (nodes before the layout); the phrases naming
+    what is left out."""
+    left: list[str] = []
+    loops: list[Loop] = []
     for e in range(model.neq):
         kind = int(model.eq_type[e])
         label = f"equality {_EQ_KINDS.get(kind, str(kind))} '{printable(name('equality', e))}'"
         if not model.eq_active0[e]:
             continue
         a, b = int(model.eq_obj1id[e]), int(model.eq_obj2id[e])
-        c = model.eq_data[e, :5].astype(np.float64)
-        linear = kind == _EQ_JOINT and b >= 0 and not c[2:].any()
-        if not linear or a not in joint_nodes or b not in joint_nodes:
-            why = "a closed chain" if kind in (0, 1) else "not a linear coupling of two joints"
-            left.append(f"{label} ({why})")
+        data = model.eq_data[e].astype(np.float64)
+        if kind in (_EQ_CONNECT, _EQ_WELD):
+            on_sites = int(model.eq_objtype[e]) == _SITE
+            closure = _frame_closure(kind, on_sites, a, b, data, bodies, sites)
+            if closure is None:
+                left.append(f"{label} (on a body outside the robot)")
+            else:
+                loops.append(Loop(*closure, name=name("equality", e)))
             continue
-        follower, driver = nodes[joint_nodes[a][0]], nodes[joint_nodes[b][0]]
-        if (
-            len(joint_nodes[a]) > 1
-            or len(joint_nodes[b]) > 1
-            or follower.joint.mimic
-            or (driver.joint.mimic)
-        ):
-            left.append(f"{label} (couples a ball joint or a coupled joint)")
+        if kind != _EQ_JOINT or a not in joint_nodes or (b >= 0 and b not in joint_nodes):
+            left.append(f"{label} (not a coupling of the robot's joints)")
+            continue
+        if len(joint_nodes[a]) > 1 or (b >= 0 and len(joint_nodes[b]) > 1):
+            left.append(f"{label} (couples a ball joint)")
             continue
         ref_a = float(model.qpos0[model.jnt_qposadr[a]])
-        ref_b = float(model.qpos0[model.jnt_qposadr[b]])
-        follower.joint.mimic = (driver.joint.name, float(c[1]), ref_a + c[0] - c[1] * ref_b)
-    return left
+        ref_b = float(model.qpos0[model.jnt_qposadr[b]]) if b >= 0 else 0.0
+        c = data[:5]
+        follower = nodes[joint_nodes[a][0]]
+        driver = nodes[joint_nodes[b][0]] if b >= 0 else None
+        if (
+            b >= 0
+            and not c[2:].any()
+            and driver is not None
+            and not follower.joint.mimic  # type: ignore[union-attr]
+            and not driver.joint.mimic  # type: ignore[union-attr]
+        ):
+            follower.joint.mimic = (  # type: ignore[union-attr]
+                driver.joint.name,  # type: ignore[union-attr]
+                float(c[1]),
+                ref_a + c[0] - c[1] * ref_b,
+            )
+            continue
+        # q_a = ref_a + Σ c_k (q_b - ref_b)^k, as a polynomial in q_b
+        shifted = np.polynomial.Polynomial(c)(np.polynomial.Polynomial([-ref_b, 1.0])).coef
+        polynomial = np.zeros(5)
+        polynomial[: shifted.size] = shifted[:5]
+        polynomial[0] += ref_a
+        if b < 0:
+            polynomial[1:] = 0.0
+        pair = (joint_nodes[a][0], joint_nodes[b][0] if b >= 0 else -1)
+        loops.append(Loop("joint", pair, polynomial=polynomial, name=name("equality", e)))
+    return left, loops
+
+
+def _frame_closure(
+    kind: int,
+    on_sites: bool,
+    a: int,
+    b: int,
+    data: np.ndarray,
+    bodies: dict[int, tuple[int, np.ndarray, np.ndarray]],
+    sites: dict[int, tuple[int, np.ndarray, np.ndarray]],
+) -> tuple[str, tuple[int, int], np.ndarray, np.ndarray] | None:
+    """(kind, nodes, rotation (2, 3, 3), xyz (2, 3)) of a ``connect`` or ``weld``, as MuJoCo
+    reads them: on bodies, connect's anchors ``data[0:3]`` in body 1 and ``data[3:6]`` in
+    body 2 (the compiler's, from qpos0), weld's ``data[3:6]`` and ``relpose`` quaternion
+    ``data[6:10]`` in body 1 and ``data[0:3]`` in body 2; on sites, the site frames.
+    ``None`` when either object is not part of the robot."""
+    table = sites if on_sites else bodies
+    world = (-1, np.eye(3), np.zeros(3))  # body 0 (or an omitted body2): the world
+    if a not in table or (b not in table and (on_sites or b > 0)):
+        return None
+    frames = [table[a], table.get(b, world)]
+    if table is sites:
+        local = [(np.eye(3), np.zeros(3)), (np.eye(3), np.zeros(3))]
+    elif kind == _EQ_CONNECT:
+        local = [(np.eye(3), data[0:3]), (np.eye(3), data[3:6])]
+    else:
+        local = [(quaternion_matrix(data[6:10]), data[3:6]), (np.eye(3), data[0:3])]
+    rotation = np.stack([f[1] @ r for f, (r, _) in zip(frames, local, strict=True)])
+    xyz = np.stack([f[2] + f[1] @ t for f, (_, t) in zip(frames, local, strict=True)])
+    return (
+        "connect" if kind == _EQ_CONNECT else "weld",
+        (frames[0][0], frames[1][0]),
+        rotation,
+        xyz,
+    )
 
 
 def _end_effectors(

@@ -11,6 +11,12 @@ leaves only. A *mimic* joint follows another: ``q = multiplier · q_source + off
 
 The paper's planar reacher is the special case "axis z, offset along x" (:func:`reacher`).
 
+A closed chain (a four-bar, a delta robot, a leg with rods) is its spanning tree plus
+:class:`Loop` closures: a frame on one node that must coincide with a frame on another
+(``connect``: their origins, 3 equations; ``weld``: their poses, 6) or a polynomial
+coupling of two joints (``joint``: 1). Its joints split into *actuated* ones (the inputs)
+and *passive* ones, which the loops determine (:mod:`robot_embed.kinematics.loops`).
+
 Arrays, not object graphs: everything downstream (kinematics, batching, storage) reads
 ``parents`` and the per-node arrays directly.
 """
@@ -19,7 +25,7 @@ from __future__ import annotations
 
 import math
 import unicodedata
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -64,6 +70,65 @@ def rotation_z(angle: np.ndarray | float) -> np.ndarray:
 def _frozen(array: np.ndarray) -> np.ndarray:
     array.setflags(write=False)
     return array
+
+
+#: Loop closures by kind, and the equations each one adds.
+LOOP_ROWS = {"connect": 3, "weld": 6, "joint": 1}
+
+
+@dataclass(frozen=True, eq=False)
+class Loop:
+    """A loop closure of a kinematic tree.
+
+    ``connect`` and ``weld``: the frame ``(rotation[k], xyz[k])`` fixed to node
+    ``nodes[k]`` (-1: the base frame), for k = 0, 1, coincide: their origins (connect, a
+    ball joint between the two bodies) or their whole poses (weld).
+    ``joint``: the position of node ``nodes[0]`` equals the polynomial
+    ``Σ_k polynomial[k] · q_b^k`` of node ``nodes[1]``'s position ``q_b`` (MuJoCo's
+    ``equality joint``, its references folded in; ``nodes[1] = -1``: a constant).
+
+    Shapes: rotation (2, 3, 3); xyz (2, 3) metres; polynomial (5,).
+    """
+
+    kind: str
+    nodes: tuple[int, int]
+    rotation: np.ndarray = field(default_factory=lambda: np.stack([np.eye(3)] * 2))
+    xyz: np.ndarray = field(default_factory=lambda: np.zeros((2, 3)))
+    polynomial: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    name: str = "loop"
+
+    def __post_init__(self) -> None:
+        if self.kind not in LOOP_ROWS:
+            raise InputError(
+                f"loop '{printable(self.name)}': expected a kind in {sorted(LOOP_ROWS)}, "
+                f"got {printable(str(self.kind))!r}"
+            )
+        object.__setattr__(self, "nodes", tuple(int(n) for n in self.nodes))
+        for key, shape in (("rotation", (2, 3, 3)), ("xyz", (2, 3)), ("polynomial", (5,))):
+            array = np.asarray(getattr(self, key), dtype=np.float64)
+            if array.shape != shape or not np.all(np.isfinite(array)):
+                raise InputError(
+                    f"loop '{printable(self.name)}': expected finite {key} of shape {shape}"
+                )
+            object.__setattr__(self, key, _frozen(array))
+
+    @property
+    def rows(self) -> int:
+        """The equations this closure adds."""
+        return LOOP_ROWS[self.kind]
+
+    def __repr__(self) -> str:
+        return f"Loop({self.kind!r}, nodes={self.nodes}, name={printable(self.name)!r})"
+
+    def same(self, other: Loop) -> bool:
+        return (
+            self.kind == other.kind
+            and self.nodes == other.nodes
+            and all(
+                np.array_equal(getattr(self, k), getattr(other, k))
+                for k in ("rotation", "xyz", "polynomial")
+            )
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -137,6 +202,10 @@ class KinematicTree:
             mimic_multiplier, mimic_offset: (N,).
         joint_names, link_names: N names (URDF joint, and the link it moves or the EE link).
         source: how the file's joints and frames map onto the nodes (MJCF), or ``None``.
+        loops: the closures of a closed chain (:class:`Loop`); empty for a tree.
+        actuated: (N,) bool, the joints that are inputs; ``None``: every joint of a tree,
+            and for a closed chain the ones :func:`~robot_embed.kinematics.loops.passive`
+            does not pick as passive.
     """
 
     parents: np.ndarray
@@ -153,6 +222,8 @@ class KinematicTree:
     link_names: tuple[str, ...] | None = None
     name: str = "robot"
     source: SourceMap | None = None
+    loops: tuple[Loop, ...] = ()
+    actuated: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         parents = np.asarray(self.parents, dtype=np.int64).reshape(-1)
@@ -210,7 +281,14 @@ class KinematicTree:
             if len(names) != n:
                 raise InputError(f"expected one of {key} per node ({n}), got {len(names)}")
             object.__setattr__(self, key, names)
+        object.__setattr__(self, "loops", tuple(self.loops))
+        if self.actuated is not None:
+            actuated = np.asarray(self.actuated, dtype=bool).reshape(-1)
+            if actuated.shape[0] != n:
+                raise InputError(f"expected one actuated flag per node ({n})")
+            object.__setattr__(self, "actuated", _frozen(actuated))
         self._validate()
+        self._validate_loops()
 
     def _validate(self) -> None:
         parents, n = self.parents, self.n_nodes
@@ -262,6 +340,31 @@ class KinematicTree:
                 raise InputError(
                     f"expected mimic node {i} to follow a movable, non-mimic node (got {s})"
                 )
+
+    def _validate_loops(self) -> None:
+        n = self.n_nodes
+        movable = self.movable & (self.mimic_source < 0)
+        for loop in self.loops:
+            where = f"loop '{printable(loop.name)}'"
+            a, b = loop.nodes
+            if not (-1 <= a < n and -1 <= b < n):
+                raise InputError(f"{where}: names a node outside the tree's {n}")
+            if loop.kind == "joint":
+                if a < 0 or not movable[a] or (b >= 0 and not movable[b]) or a == b:
+                    raise InputError(
+                        f"{where}: a joint coupling needs two distinct independent joints"
+                    )
+                continue
+            path_a = set(self.path_to(a).tolist()) if a >= 0 else set()
+            path_b = set(self.path_to(b).tolist()) if b >= 0 else set()
+            between = sorted(path_a ^ path_b)
+            if not self.movable[between].any():
+                raise InputError(
+                    f"{where}: closes a loop of one rigid body (no joint between its two "
+                    "frames); name two bodies that a joint moves apart"
+                )
+        if self.loops and self.actuated is not None and not np.any(self.actuated & movable):
+            raise InputError("a closed chain needs at least one actuated joint")
 
     # ------------------------------------------------------------------ derived arrays
     @property
@@ -419,9 +522,25 @@ class KinematicTree:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, KinematicTree):
             return NotImplemented
-        return all(
-            np.array_equal(getattr(self, key), getattr(other, key)) for key in self._GEOMETRY
+        return (
+            all(np.array_equal(getattr(self, key), getattr(other, key)) for key in self._GEOMETRY)
+            and len(self.loops) == len(other.loops)
+            and all(a.same(b) for a, b in zip(self.loops, other.loops, strict=True))
+            and np.array_equal(self.actuated_nodes, other.actuated_nodes)
         )
+
+    @property
+    def is_closed(self) -> bool:
+        """The robot closes loops (a closed chain, not a tree)."""
+        return bool(self.loops)
+
+    @cached_property
+    def actuated_nodes(self) -> np.ndarray:
+        """(N,) bool: the joints said to be inputs (every independent joint when
+        ``actuated`` is ``None``; :func:`~robot_embed.kinematics.loops.passive` decides a
+        closed chain's then)."""
+        movable = self.movable & (self.mimic_source < 0)
+        return _frozen(movable if self.actuated is None else movable & self.actuated)
 
     def __hash__(self) -> int:
         return hash((self.topology_key, self.origin_xyz.tobytes()))

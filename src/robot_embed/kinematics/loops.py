@@ -1,0 +1,654 @@
+"""Closed chains: the passive joints from the actuated ones, exactly.
+
+A closed chain is a :class:`~robot_embed.robots.tree.KinematicTree` with
+:class:`~robot_embed.robots.tree.Loop` closures. Its forward kinematics start from the
+actuated joints: the passive joints are solved from the loop residual ``r(q) = 0`` by a
+batched damped Newton (Levenberg–Marquardt on the passive columns, each sample its own
+damping), warm-started from a given pose (the previous sample of a sweep, or the rest
+pose), so that a continuous sweep of the inputs stays on one assembly branch. Every
+sample reports its residual; one that cannot close is reported as not assembled (its
+best pose kept), never NaN.
+
+Hand-written, like :mod:`.spatial_ik`: no library assembles thousands of different
+closed chains in one batch (Pinocchio and MuJoCo hold one model and solve one sample at a
+time). Everything is batch last, as in :mod:`.fk`.
+
+The residual rows: ``connect`` the difference of the two anchor points (3), ``weld`` that
+and the skew part of ``R_a R_bᵀ`` (3 more, zero exactly when the frames align), ``joint``
+``q_a - p(q_b)`` (1). The Jacobian is analytic (``ω × (x − p_j)`` for a turning joint,
+``ω`` for a sliding one, mimic joints folded into their source), and the step solves the
+normal equations ``(GᵀG + λI) Δ = −Gᵀ r`` over the passive columns, so the rows that a
+planar loop leaves dependent (its out-of-plane row) cost nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, fields, replace
+from functools import lru_cache
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from robot_embed.configs import IKConfig
+from robot_embed.errors import InputError
+from robot_embed.kinematics.fk import JointConstants, compose, joints_to_nodes, wrap_angle
+from robot_embed.kinematics.ik_setup import IKTargets
+from robot_embed.kinematics.spatial_ik import SMALL_BATCH, SpatialSolver, _Samples, cholesky_solve
+from robot_embed.kinematics.table import TreeGroup
+from robot_embed.robots.mjcf import joint_positions_from_qpos
+from robot_embed.robots.tree import KinematicTree, printable
+
+#: A loop closes when its residual (metres, and radians for a weld) is at most this.
+ASSEMBLY_TOLERANCE = 1e-9
+#: Newton stops once every residual row is below this (well past the tolerance).
+_STOP = 1e-13
+_MAX_DAMPING = 1e4
+_MIN_DAMPING = 1e-14
+
+
+def _cross(a: Tensor, b: Tensor) -> Tensor:
+    return torch.stack(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def _matmul(a: Tensor, b: Tensor) -> Tensor:
+    """(3, 3, ...) @ (3, 3, ...), batch last."""
+    return sum(a[:, k, None] * b[None, k] for k in range(3))  # type: ignore[return-value]
+
+
+def _apply(r: Tensor, v: Tensor) -> Tensor:
+    """(3, 3, ...) @ (3, ...), batch last."""
+    return r[:, 0] * v[0] + r[:, 1] * v[1] + r[:, 2] * v[2]
+
+
+@dataclass
+class LoopArrays:
+    """Each sample's loop data, batch last (gathered and shrunk with the batch).
+
+    Shapes (L frame closures, P joint couplings, B samples): rotation (3, 3, 2, L, B),
+    xyz (3, 2, L, B) of the anchor frames in their nodes' frames; polynomial (5, P, B).
+    """
+
+    rotation: Tensor
+    xyz: Tensor
+    polynomial: Tensor
+
+    def keep(self, rows: Tensor) -> LoopArrays:
+        return LoopArrays(*(getattr(self, f.name).index_select(-1, rows) for f in fields(self)))
+
+
+@dataclass
+class _Plan:
+    """The sparse Jacobian of :meth:`LoopSolver.plan`: for each (anchor, node) pair, the
+    anchor (loop · 2 + side), the node, its flat target (loop · width + column), its mimic
+    index (-1: none), its sign (+1 side 0, -1 side 1), and for weld loops the same target
+    among the weld rows; couplings: (row, follower column, driver column), -1 absent."""
+
+    width: int
+    anchor: Tensor
+    node: Tensor
+    target: Tensor
+    mimic: Tensor
+    sign: Tensor
+    weld: Tensor
+    weld_target: Tensor
+    couplings: list[tuple[int, int, int]]
+
+
+@dataclass
+class Assembly:
+    """Closed-chain poses. Shapes: joint_positions (B, J) every joint, actuated and
+    passive; residual (B,) the largest loop residual (metres, or radians for a weld's
+    rotation); assembled (B,) bool: residual ≤ the tolerance; iterations (B,) Newton steps."""
+
+    joint_positions: Tensor
+    residual: Tensor
+    assembled: Tensor
+    iterations: Tensor
+
+
+class LoopSolver:
+    """The loops of one :class:`TreeGroup` (its trees share the loop structure, the anchors
+    may differ): residuals, their Jacobians and the Newton assembly."""
+
+    def __init__(self, group: TreeGroup) -> None:
+        first = group.trees[0]
+        if not first.loops:
+            raise InputError(f"{printable(first.name)} closes no loop; it is a tree")
+        self.group = group
+        frames = [lp for lp in first.loops if lp.kind != "joint"]
+        joints = [lp for lp in first.loops if lp.kind == "joint"]
+        n = group.n_nodes
+        # Owners of the anchor frames; -1 (the base) becomes node n, an identity frame.
+        self.owners = torch.as_tensor(
+            [[o if o >= 0 else n for o in lp.nodes] for lp in frames], dtype=torch.long
+        ).reshape(-1, 2)
+        self.on_base = self.owners == n  # (L, 2)
+        self.weld = torch.as_tensor([lp.kind == "weld" for lp in frames], dtype=torch.bool)
+        self.n_welds = int(self.weld.sum())
+        self.followers = torch.as_tensor([lp.nodes[0] for lp in joints], dtype=torch.long)
+        self.drivers = torch.as_tensor([lp.nodes[1] for lp in joints], dtype=torch.long)
+        ancestors = torch.cat([group.ancestors, torch.zeros(n, 1, dtype=torch.bool)], 1)
+        # (2, L, N, 1): which nodes move each anchor.
+        self.moves = ancestors[:, self.owners].permute(1, 2, 0).to(group.dtype)[..., None]
+        self.rows = 3 * len(frames) + 3 * self.n_welds + len(joints)
+        column = torch.full((n,), -1, dtype=torch.long)
+        column[group.joint_nodes] = torch.arange(group.n_joints)
+        self.mimic_nodes = group.mimic_nodes
+        self.mimic_columns = column[group.mimic_source[self.mimic_nodes]]
+        split = passive(first)  # the columns of the passive and the actuated joints
+        self.passive = torch.as_tensor(np.flatnonzero(split), dtype=torch.long)
+        self.actuated = torch.as_tensor(np.flatnonzero(~split), dtype=torch.long)
+        self._per_robot = self._robot_arrays(group.trees)
+        self._plans: dict[tuple[int, ...], _Plan] = {}
+
+    def _robot_arrays(self, trees: Sequence[KinematicTree]) -> LoopArrays:
+        dtype = self.group.dtype
+
+        def stack(key: str, joint: bool, shape: tuple[int, ...]) -> Tensor:
+            per_tree = [
+                [getattr(lp, key) for lp in t.loops if (lp.kind == "joint") == joint] for t in trees
+            ]
+            return torch.as_tensor(
+                np.asarray(per_tree, dtype=np.float64).reshape(len(trees), -1, *shape),
+                dtype=dtype,
+            )
+
+        rotation = stack("rotation", False, (2, 3, 3))  # (R, L, 2, 3, 3)
+        xyz = stack("xyz", False, (2, 3))  # (R, L, 2, 3)
+        polynomial = stack("polynomial", True, (5,))  # (R, P, 5)
+        return LoopArrays(
+            rotation.permute(3, 4, 2, 1, 0).contiguous(),
+            xyz.permute(3, 2, 1, 0).contiguous(),
+            polynomial.permute(2, 1, 0).contiguous(),
+        )
+
+    def arrays(self, robot: Tensor) -> LoopArrays:
+        """The loop data of samples of robots ``robot`` (B,)."""
+        return self._per_robot.keep(robot)
+
+    # ------------------------------------------------------------------ residual
+    def plan(self, columns: Tensor) -> _Plan:
+        """Which (anchor, node) pairs feed which of the joint ``columns`` (a mimic node
+        into its source's column): the Jacobian is built over these pairs only."""
+        key = tuple(columns.tolist())
+        if key not in self._plans:
+            g = self.group
+            where = {int(c): k for k, c in enumerate(columns.tolist())}
+            entries = [
+                (int(n), where[k], -1) for k, n in enumerate(g.joint_nodes.tolist()) if k in where
+            ]
+            entries += [
+                (int(n), where[int(c)], m)
+                for m, (n, c) in enumerate(
+                    zip(self.mimic_nodes.tolist(), self.mimic_columns.tolist(), strict=True)
+                )
+                if int(c) in where
+            ]
+            pairs = [
+                (lp * 2 + k, n, out, m, 1.0 if k == 0 else -1.0, lp)
+                for lp in range(self.owners.shape[0])
+                for k in range(2)
+                for n, out, m in entries
+                if self.moves[lp, k, n, 0] > 0
+            ]
+            t = torch.as_tensor
+            anchor, node, out, mimic, sign, loop = zip(*pairs, strict=True) if pairs else ((),) * 6
+            width = len(where)
+            weld_row = torch.full((max(self.owners.shape[0], 1),), -1, dtype=torch.long)
+            weld_row[torch.nonzero(self.weld).squeeze(-1)] = torch.arange(self.n_welds)
+            loop_t = t(loop, dtype=torch.long)
+            couplings = []
+            for p_index, (a, b) in enumerate(
+                zip(self.followers.tolist(), self.drivers.tolist(), strict=True)
+            ):
+                ca, cb = int(self.column[a]), int(self.column[b]) if b >= 0 else -1
+                couplings.append((p_index, where.get(ca, -1), where.get(cb, -1) if cb >= 0 else -1))
+            self._plans[key] = _Plan(
+                width=width,
+                anchor=t(anchor, dtype=torch.long),
+                node=t(node, dtype=torch.long),
+                target=loop_t * width + t(out, dtype=torch.long),
+                mimic=t(mimic, dtype=torch.long),
+                sign=t(sign, dtype=self.group.dtype)[:, None],
+                weld=self.weld[loop_t] if pairs else torch.zeros(0, dtype=torch.bool),
+                weld_target=(weld_row[loop_t] * width + t(out, dtype=torch.long))
+                if pairs
+                else torch.zeros(0, dtype=torch.long),
+                couplings=couplings,
+            )
+        return self._plans[key]
+
+    def residual(
+        self, constants: JointConstants, loops: LoopArrays, q: Tensor, multiplier: Tensor,
+        offset: Tensor, columns: Tensor | None = None,
+    ) -> tuple[Tensor, Tensor | None]:  # fmt: skip
+        """The loop residual (C, B) at joint positions ``q`` (J, B), and its Jacobian
+        (C, len(columns), B) over the joint ``columns`` (``None``: no Jacobian);
+        ``multiplier``, ``offset``: (M, B) mimic data."""
+        g = self.group
+        mimic = (self.mimic_nodes, g.mimic_source[self.mimic_nodes], multiplier, offset)
+        nodes = joints_to_nodes(q, g.joint_nodes, g.n_nodes, mimic, dim=0)
+        batch = q.shape[1]
+        plan = None if columns is None else self.plan(columns)
+        rows: list[Tensor] = []
+        jac_rows: list[Tensor] = []
+        frames = self.owners.shape[0]
+        if frames:
+            local_r, local_p = constants.local(nodes)
+            rotation, position = compose(local_r, local_p, g.layout)
+            owners = self.owners.clamp(max=g.n_nodes - 1).flatten()
+            r_own = rotation.index_select(2, owners).view(3, 3, frames, 2, batch)
+            p_own = position.index_select(1, owners).view(3, frames, 2, batch)
+            if self.on_base.any():  # an anchor on the base frame: identity, origin
+                eye = torch.eye(3, dtype=q.dtype)[:, :, None]
+                r_own = torch.where(self.on_base[..., None], eye[..., None], r_own)
+                p_own = torch.where(self.on_base[..., None], 0.0, p_own)
+            x = p_own + _apply(r_own, loops.xyz.transpose(1, 2))  # (3, L, 2, B)
+            rows.append((x[:, :, 0] - x[:, :, 1]).flatten(0, 1))
+            if self.n_welds:
+                anchor_r = loops.rotation.transpose(2, 3)  # (3, 3, L, 2, B)
+                r_frame = _matmul(r_own[:, :, self.weld], anchor_r[:, :, self.weld])
+                m = _matmul(r_frame[:, :, :, 0], r_frame[:, :, :, 1].transpose(0, 1))
+                skew = 0.5 * torch.stack([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
+                rows.append(skew.flatten(0, 1))
+            if plan is not None:
+                jac_rows += self._frame_jacobian(plan, constants, x, rotation, position, multiplier)
+        if self.followers.numel():
+            qa, qb = nodes[self.followers], nodes[self.drivers.clamp(min=0)]
+            qb = torch.where(self.drivers[:, None] >= 0, qb, torch.zeros_like(qb))
+            p = loops.polynomial  # (5, P, B)
+            value = p[0] + qb * (p[1] + qb * (p[2] + qb * (p[3] + qb * p[4])))
+            rows.append(qa - value)
+            if plan is not None:
+                slope = p[1] + qb * (2 * p[2] + qb * (3 * p[3] + qb * 4 * p[4]))
+                jac = q.new_zeros(len(plan.couplings), plan.width, batch)
+                for k, ca, cb in plan.couplings:
+                    if ca >= 0:
+                        jac[k, ca] += 1.0
+                    if cb >= 0:
+                        jac[k, cb] -= slope[k]
+                jac_rows.append(jac)
+        residual = torch.cat(rows)
+        return residual, None if plan is None else torch.cat(jac_rows)
+
+    def _frame_jacobian(
+        self, plan: _Plan, constants: JointConstants, x: Tensor, rotation: Tensor,
+        position: Tensor, multiplier: Tensor,
+    ) -> list[Tensor]:  # fmt: skip
+        """The connect and weld rows of the Jacobian over ``plan``'s columns."""
+        frames, batch = self.owners.shape[0], x.shape[-1]
+        node = plan.node
+        omega = _apply(rotation[:, :, node], constants.axis[:, node])  # world axes (3, Pr, B)
+        weight = plan.sign
+        if plan.mimic.numel() and bool((plan.mimic >= 0).any()):
+            factor = torch.where(
+                plan.mimic[:, None] >= 0, multiplier[plan.mimic.clamp(min=0)], torch.ones(())
+            )
+            weight = weight * factor
+        turn = omega * (constants.rotates[node] * weight)
+        lever = x.flatten(1, 2)[:, plan.anchor] - position[:, node]
+        linear = _cross(turn, lever)
+        if bool(self.group.slides.any()):
+            linear = linear + omega * (constants.slides[node] * weight)
+        out = [x.new_zeros(3, frames * plan.width, batch).index_add_(1, plan.target, linear)]
+        if self.n_welds:
+            w = plan.weld
+            out.append(
+                x.new_zeros(3, self.n_welds * plan.width, batch).index_add_(
+                    1, plan.weld_target[w], turn[:, w]
+                )
+            )
+        return [block.view(-1, plan.width, batch) for block in out]
+
+    # ------------------------------------------------------------------ Newton
+    def assemble(
+        self, constants: JointConstants, loops: LoopArrays, q: Tensor, bounds: Bounds,
+        multiplier: Tensor, offset: Tensor, max_iterations: int = 50,
+    ) -> tuple[Tensor, Tensor, Tensor]:  # fmt: skip
+        """Solve the passive joints of ``q`` (J, B) (the actuated ones held) for a zero
+        loop residual, starting from ``q``'s passive values: (q (J, B), the largest residual
+        (B,), Newton iterations (B,))."""
+        passive = self.passive
+        q = q.clone()
+        r, jac = self.residual(constants, loops, q, multiplier, offset, passive)
+        cost = (r * r).sum(0)
+        damping = torch.full_like(cost, 1e-9)
+        iterations = torch.zeros(q.shape[1], dtype=torch.long)
+        for _ in range(max_iterations):
+            alive = (r.abs().amax(0) > _STOP) & (damping < _MAX_DAMPING)
+            if not bool(alive.any()):
+                break
+            assert jac is not None
+            delta = _normal_step(jac, -r, damping)
+            trial = q.clone()
+            trial[passive] = bounds.project(q[passive] + delta, passive)
+            r_new, jac_new = self.residual(constants, loops, trial, multiplier, offset, passive)
+            assert jac_new is not None
+            cost_new = (r_new * r_new).sum(0)
+            better = alive & (cost_new < cost)  # NaN compares false: never taken
+            q = torch.where(better, trial, q)
+            r = torch.where(better, r_new, r)
+            jac = torch.where(better, jac_new, jac)
+            cost = torch.where(better, cost_new, cost)
+            damping = torch.where(
+                better, (damping * 0.1).clamp(min=_MIN_DAMPING), damping * 10.0
+            ).where(alive, damping)
+            iterations = iterations + alive.long()
+        return q, self.size(r), iterations
+
+    def size(self, r: Tensor) -> Tensor:
+        """(B,) the largest loop residual: the worst anchor distance, weld rotation or
+        coupling error (not one coordinate)."""
+        frames = self.owners.shape[0]
+        parts = []
+        if frames:
+            parts.append(r[: 3 * frames].view(3, frames, -1).pow(2).sum(0).sqrt().amax(0))
+        if self.n_welds:
+            w = r[3 * frames : 3 * frames + 3 * self.n_welds].view(3, self.n_welds, -1)
+            parts.append(w.pow(2).sum(0).sqrt().asin().amax(0))
+        if self.followers.numel():
+            parts.append(r[3 * frames + 3 * self.n_welds :].abs().amax(0))
+        return torch.stack(parts).amax(0)
+
+
+@dataclass
+class Bounds:
+    """Joint limits of a batch, batch last: wraps, lower, upper (J, B)."""
+
+    wraps: Tensor
+    lower: Tensor
+    upper: Tensor
+
+    def project(self, q: Tensor, columns: Tensor) -> Tensor:
+        """Joint positions of ``columns`` inside their limits (continuous ones wrapped)."""
+        wraps, lower, upper = self.wraps[columns], self.lower[columns], self.upper[columns]
+        return torch.where(wraps, wrap_angle(q), torch.minimum(torch.maximum(q, lower), upper))
+
+    def keep(self, rows: Tensor) -> Bounds:
+        return replace(self, **{f.name: getattr(self, f.name)[:, rows] for f in fields(self)})
+
+
+def _normal_step(jac: Tensor, e: Tensor, damping: Tensor) -> Tensor:
+    """Δ (P, B) of ``(JᵀJ + λI) Δ = Jᵀ e`` for J (C, P, B), e (C, B), λ (B,)."""
+    a = jac[0][:, None] * jac[0][None]  # (P, P, B), one row at a time (fewest ops)
+    b = jac[0] * e[0]
+    for i in range(1, jac.shape[0]):
+        a.addcmul_(jac[i][:, None], jac[i][None])
+        b.addcmul_(jac[i], e[i])
+    a.diagonal(0, 0, 1).add_(damping[:, None])
+    if jac.shape[-1] >= SMALL_BATCH:
+        return cholesky_solve(a, b)
+    return torch.linalg.solve(a.permute(2, 0, 1), b.T[..., None])[..., 0].T
+
+
+# ---------------------------------------------------------------------- passive joints
+def passive(tree: KinematicTree) -> np.ndarray:
+    """(J,) bool over the DOF columns: the passive joints of a closed chain (none of a tree).
+
+    Where the tree says which joints are actuated, the rest; else, picked greedily from
+    the deepest joint up: a joint is passive when its column of the loop Jacobian at the
+    rest pose raises the rank (the loops then fix it), so that the passive joints are as
+    many as the independent loop equations and the inputs are the joints nearest the base.
+    """
+    if not tree.loops:
+        return np.zeros(tree.n_joints, dtype=bool)
+    if tree.actuated is not None:
+        return ~tree.actuated_nodes[tree.joint_nodes]
+    jac = loop_jacobian(tree, rest_positions(tree)[None])[0]  # (C, J)
+    chosen: list[int] = []
+    rank = 0
+    for column in range(tree.n_joints - 1, -1, -1):
+        trial = np.linalg.matrix_rank(jac[:, [*chosen, column]], tol=1e-9)
+        if trial > rank:
+            chosen.append(column)
+            rank = trial
+    out = np.zeros(tree.n_joints, dtype=bool)
+    out[chosen] = True
+    return out
+
+
+def rest_positions(tree: KinematicTree) -> np.ndarray:
+    """(J,) the rest pose: the file's ``qpos0`` where it has one (MJCF), else 0, inside
+    the limits."""
+    lower = tree.joint_lower[tree.joint_nodes]
+    upper = tree.joint_upper[tree.joint_nodes]
+    q = np.zeros(tree.n_joints)
+    if tree.source is not None:
+        qpos = np.concatenate([np.asarray(v, dtype=np.float64) for v in tree.source.qpos0])
+        q = joint_positions_from_qpos(tree, qpos[None])[0]
+    return np.clip(q, lower, upper)
+
+
+@lru_cache(maxsize=64)
+def _solver(tree: KinematicTree) -> tuple[LoopSolver, Tensor]:
+    """The loop solver of one robot (kept: sweeps and checks call it per pose)."""
+    group = TreeGroup.from_trees([tree])
+    return LoopSolver(group), torch.zeros(1, dtype=torch.long)
+
+
+def _setup(solver: LoopSolver, robot: Tensor) -> tuple[JointConstants, LoopArrays, Tensor, Tensor]:
+    g = solver.group
+    _, _, multiplier, offset = g.mimic(robot)
+    return (
+        g.sample_constants(robot),
+        solver.arrays(robot),
+        multiplier.T.contiguous(),
+        offset.T.contiguous(),
+    )
+
+
+def loop_jacobian(tree: KinematicTree, joint_positions: np.ndarray) -> np.ndarray:
+    """(B, C, J) the loop Jacobian at joint positions (B, J)."""
+    solver, _ = _solver(tree)
+    q = torch.as_tensor(joint_positions, dtype=torch.float64).T.contiguous()
+    robot = torch.zeros(q.shape[1], dtype=torch.long)
+    constants, loops, multiplier, offset = _setup(solver, robot)
+    _, jac = solver.residual(constants, loops, q, multiplier, offset, torch.arange(tree.n_joints))
+    assert jac is not None
+    return jac.permute(2, 0, 1).numpy()
+
+
+def mobility(tree: KinematicTree) -> int:
+    """Degrees of freedom of the closed chain: joints minus the rank of the loop Jacobian
+    at the rest pose (the joints of a tree)."""
+    if not tree.loops:
+        return tree.n_joints
+    jac = loop_jacobian(tree, rest_positions(tree)[None])[0]
+    return tree.n_joints - int(np.linalg.matrix_rank(jac, tol=1e-9))
+
+
+def loop_residual(tree: KinematicTree, joint_positions: Tensor) -> Tensor:
+    """(B,) the largest loop residual of ``tree`` at joint positions (B, J) (0: closed)."""
+    if not tree.loops:
+        return torch.zeros(joint_positions.shape[0], dtype=torch.float64)
+    solver, _ = _solver(tree)
+    robot = torch.zeros(joint_positions.shape[0], dtype=torch.long)
+    return loop_residuals(solver.group, robot, joint_positions, solver)
+
+
+def loop_residuals(
+    group: TreeGroup, robot: Tensor, joint_positions: Tensor, solver: LoopSolver | None = None
+) -> Tensor:
+    """(B,) the largest loop residual of each sample (robot (B,), joint positions (B, J))."""
+    solver = solver or LoopSolver(group)
+    constants, loops, multiplier, offset = _setup(solver, robot)
+    q = joint_positions.to(group.dtype).T.contiguous()
+    r, _ = solver.residual(constants, loops, q, multiplier, offset)
+    return solver.size(r)
+
+
+def bounds(group: TreeGroup, robot: Tensor) -> Bounds:
+    """The joint limits of samples of robots ``robot`` (B,), batch last."""
+    joints = group.joint_nodes
+    return Bounds(
+        group.wraps.index_select(0, robot)[:, joints].T.contiguous(),
+        group.lower.index_select(0, robot)[:, joints].T.contiguous(),
+        group.upper.index_select(0, robot)[:, joints].T.contiguous(),
+    )
+
+
+def assemble(
+    tree: KinematicTree,
+    actuated: Tensor,
+    start: Tensor | None = None,
+    tolerance: float = ASSEMBLY_TOLERANCE,
+    max_iterations: int = 50,
+) -> Assembly:
+    """Closed-chain poses from the actuated joints: the passive ones solved exactly.
+
+    Shapes: actuated (B, A) the actuated joints' positions, in DOF order
+        (``tree.dof_names`` with :func:`passive` false); start (B, J) or (J,) every joint's
+        starting position (its passive values are the warm start; default the rest pose).
+    """
+    solver, _ = _solver(tree)
+    count = actuated.shape[0]
+    if actuated.ndim != 2 or actuated.shape[1] != solver.actuated.numel():
+        raise InputError(
+            f"expected actuated joint positions of shape (B, {solver.actuated.numel()}), "
+            f"got {tuple(actuated.shape)}"
+        )
+    if start is None:
+        start = torch.as_tensor(rest_positions(tree))
+    q = start.double().expand(count, tree.n_joints).clone()
+    q[:, solver.actuated] = actuated.double()
+    return _assemble(solver, q, tolerance, max_iterations)
+
+
+def _assemble(solver: LoopSolver, q: Tensor, tolerance: float, max_iterations: int) -> Assembly:
+    robot = torch.zeros(q.shape[0], dtype=torch.long)
+    constants, loops, multiplier, offset = _setup(solver, robot)
+    limits = bounds(solver.group, robot)
+    soa = q.T.contiguous()
+    soa[solver.actuated] = limits.project(soa[solver.actuated], solver.actuated)
+    out, residual, iterations = solver.assemble(
+        constants, loops, soa, limits, multiplier, offset, max_iterations
+    )
+    return Assembly(out.T.contiguous(), residual, residual <= tolerance, iterations)
+
+
+def sweep(
+    tree: KinematicTree,
+    actuated: Tensor,
+    start: Tensor | None = None,
+    tolerance: float = ASSEMBLY_TOLERANCE,
+) -> Assembly:
+    """A continuous sweep of the inputs (T, A), each pose warm-started from the one before
+    (the first from ``start`` or the rest pose): the chain stays on one assembly branch."""
+    solver, _ = _solver(tree)
+    q = torch.as_tensor(rest_positions(tree)) if start is None else start.double().reshape(-1)
+    poses, residuals, iterations = [], [], []
+    for row in actuated.double():
+        q = q.clone()
+        q[solver.actuated] = row
+        one = _assemble(solver, q[None], tolerance, 50)
+        q = one.joint_positions[0]
+        poses.append(q)
+        residuals.append(one.residual)
+        iterations.append(one.iterations)
+    residual = torch.cat(residuals)
+    return Assembly(torch.stack(poses), residual, residual <= tolerance, torch.cat(iterations))
+
+
+def check_loops(tree: KinematicTree, samples: int = 64) -> None:
+    """Refuse a closed chain that cannot move or cannot close, in one line: one whose loops
+    leave no joint free (over-constrained: mobility 0), or whose loops close neither at the
+    rest pose nor at any of ``samples`` random inputs (each from the rest pose).
+
+    Raises:
+        InputError: naming the robot and why.
+    """
+    if not tree.loops:
+        return
+    rows = sum(lp.rows for lp in tree.loops)
+    free = mobility(tree)
+    if free < 1:
+        raise InputError(
+            f"{printable(tree.name)}: over-constrained: {len(tree.loops)} loop closure(s) add "
+            f"{rows} equations and leave none of its {tree.n_joints} joints free to move; "
+            "remove a closure or a weld"
+        )
+    solver, _ = _solver(tree)
+    rest = torch.as_tensor(rest_positions(tree))
+    group = solver.group
+    generator = torch.Generator().manual_seed(0)
+    lower = group.lower[0, group.joint_nodes].clamp(min=-math.pi)
+    upper = group.upper[0, group.joint_nodes].clamp(max=math.pi)
+    u = torch.rand(samples, tree.n_joints, generator=generator, dtype=torch.float64)
+    q = rest.expand(samples + 1, -1).clone()
+    q[1:, solver.actuated] = (lower + (upper - lower) * u)[:, solver.actuated]
+    out = _assemble(solver, q, ASSEMBLY_TOLERANCE, 50)
+    if not bool(out.assembled.any()):
+        worst = [lp.name for lp in tree.loops]
+        raise InputError(
+            f"{printable(tree.name)}: its loops ({', '.join(printable(n) for n in worst)}) close "
+            f"at no input tried (rest pose and {samples} random ones; smallest residual "
+            f"{float(out.residual.min()):.3g}); check the anchors and link lengths"
+        )
+
+
+# ---------------------------------------------------------------------- IK
+class ClosedChainSolver(SpatialSolver):
+    """The LM of :mod:`.spatial_ik` on a closed chain, its loops held closed by projection:
+    every pose it tries is assembled (the passive joints solved from the actuated ones by
+    the Newton above, warm-started from the pose before), and its steps move the actuated
+    joints through the reduced Jacobian ``J_a − J_p (G_pᵀG_p)⁻¹ G_pᵀ G_a`` (how the EEs move
+    when the actuated joints do and the loops stay closed). A pose that does not assemble
+    counts its loop residual as task error, so it is never taken nor reported solved."""
+
+    def __init__(self, group: TreeGroup, targets: IKTargets, settings: IKConfig) -> None:
+        super().__init__(group, targets, settings)
+        self.loops = LoopSolver(group)
+        self.every = torch.arange(group.n_joints)
+
+    def samples(self, robot: Tensor, targets: IKTargets) -> _Samples:
+        return replace(super().samples(robot, targets), loops=self.loops.arrays(robot))
+
+    def project(self, s: _Samples, q: Tensor) -> Tensor:
+        q = super().project(s, q)
+        limits = Bounds(s.wraps, s.lower, s.upper)
+        return self.loops.assemble(s.constants, s.loops, q, limits, s.multiplier, s.offset)[0]
+
+    def evaluate(self, s: _Samples, q: Tensor) -> tuple[Tensor, ...]:
+        world_axis, position, rotation, error, pos_err, ang_err, cost = super().evaluate(s, q)
+        r, _ = self.loops.residual(s.constants, s.loops, q, s.multiplier, s.offset)
+        size = self.loops.size(r)
+        return (
+            world_axis,
+            position,
+            rotation,
+            error,
+            pos_err.maximum(size),
+            ang_err,
+            cost + (r * r).sum(0),
+        )
+
+    def step_map(self, s: _Samples, q: Tensor) -> Tensor:
+        _, g = self.loops.residual(s.constants, s.loops, q, s.multiplier, s.offset, self.every)
+        assert g is not None
+        passive, actuated = self.loops.passive, self.loops.actuated
+        g_p, g_a = g[:, passive], g[:, actuated]  # (C, P, B), (C, A, B)
+        a = (g_p[:, :, None] * g_p[:, None]).sum(0).permute(2, 0, 1)  # (B, P, P)
+        a = a + 1e-12 * torch.eye(passive.numel(), dtype=q.dtype)
+        b = (g_p[:, :, None] * g_a[:, None]).sum(0).permute(2, 0, 1)  # (B, P, A)
+        follow = -torch.linalg.solve(a, b).permute(1, 2, 0)  # (P, A, B): dq_p / dq_a
+        count, batch = q.shape[0], q.shape[1]
+        out = q.new_zeros(count, count, batch)
+        out[actuated, actuated] = 1.0
+        out[passive[:, None], actuated[None, :]] = follow
+        return out
+
+    def best_of(self, s: _Samples, candidates: Tensor) -> Tensor:
+        c, count, width = candidates.shape
+        wide = s.keep(torch.arange(count).repeat(c))
+        q = self.project(wide, candidates.flatten(0, 1).T.contiguous())
+        return super().best_of(s, q.T.reshape(c, count, width))
+
+
+def solver_type(group: TreeGroup) -> type[SpatialSolver]:
+    """The LM for ``group``: a closed chain's keeps its loops closed."""
+    return ClosedChainSolver if group.trees[0].loops else SpatialSolver
