@@ -59,10 +59,17 @@ def _given(names: tuple[str, ...]) -> list[str]:
     ]
 
 
-def _read_robot(path: Path, ee: tuple[str, ...], move_base: bool = False) -> Any:
+def _read_robot(
+    path: Path, ee: tuple[str, ...], move_base: bool = False, actuated: tuple[str, ...] = ()
+) -> Any:
     from robot_embed.robots.files import read_robot
 
-    return read_robot(path, ee, move_base)
+    robot = read_robot(path, ee, move_base, actuated)
+    if robot.loops:  # a closed chain that cannot move or close is refused here, in one line
+        from robot_embed.kinematics.loops import check_loops
+
+        check_loops(robot)
+    return robot
 
 
 # ---------------------------------------------------------------------- the group
@@ -123,13 +130,14 @@ _ROBOT = click.argument("robot_file", type=click.Path(dir_okay=False, path_type=
 
 @cli.command()
 @_ROBOT
-@options(IOConfig, "ee", "move_base", "json", "graph", "poses", "poses_seed")
+@options(IOConfig, "ee", "move_base", "actuated", "json", "graph", "poses", "poses_seed")
 @option(IOConfig, "out_file", help="The targets file of --poses (.csv or .parquet).")
 @option(IOConfig, "run", help="With --graph: a spatial run whose embeddings to add.")
 def inspect(
     robot_file: Path,
     ee: tuple[str, ...],
     move_base: bool,
+    actuated: tuple[str, ...],
     json: bool,
     graph: bool,
     run: Path | None,
@@ -141,12 +149,14 @@ def inspect(
     Fixed joints are merged; each movable joint is listed with its type, the joint above
     it, its axis and its limits (degrees for revolute joints, metres for prismatic ones).
     An MJCF model's ball joints are three Euler-angle joints, its floating base is the
-    root body, and what the tree leaves out (closed-chain constraints, loose objects) is
-    listed.
+    root body, and what the tree leaves out (tendons, loose objects) is listed. A closed
+    chain (MJCF connect, weld and joint equalities) also shows its loops, its actuated and
+    passive joints and its mobility (joints minus the rank of the loop equations at the
+    rest pose); its --poses are assembled.
     """
     from robot_embed.robots.tree import describe, describe_lines
 
-    robot = _read_robot(robot_file, ee, move_base)
+    robot = _read_robot(robot_file, ee, move_base, actuated)
     if run is not None and not graph:
         raise InputError("--run adds embeddings to --graph; pass --graph as well")
     if any(v not in (None, 0) for v in poses.values()):  # torch only for the targets
@@ -160,6 +170,10 @@ def inspect(
         click.echo(json_line(morphology(robot, None if run is None else load_run(run))))
         return
     summary = describe(robot)
+    if robot.loops:
+        from robot_embed.kinematics.loops import summary as closed_chain
+
+        summary["closed_chain"] = closed_chain(robot)
     if json:
         click.echo(json_line(summary))
     else:
@@ -170,7 +184,7 @@ def inspect(
 @cli.command("ik")
 @_ROBOT
 @option(IOConfig, "target", cls=NumbersOption)
-@options(IOConfig, "targets", "ee", "move_base", "run")
+@options(IOConfig, "targets", "ee", "move_base", "actuated", "run")
 @options(IKConfig, "init", "restarts", "descent_steps")
 @option(IOConfig, "json")
 def ik_command(
@@ -179,6 +193,7 @@ def ik_command(
     targets: Path | None,
     ee: tuple[str, ...],
     move_base: bool,
+    actuated: tuple[str, ...],
     run: Path | None,
     json: bool,
     **values: Any,
@@ -188,7 +203,8 @@ def ik_command(
     where an orientation is given). For an MJCF robot each answer also gives MuJoCo's qpos
     by joint name (a ball joint's quaternion w x y z), ready for MjData.qpos; targets are
     in the base frame (a floating base: the root body's, which holds still; with
-    --move-base the world's, and the base moves too).
+    --move-base the world's, and the base moves too). A closed chain's answers keep its
+    loops closed, and name every joint, actuated and passive.
 
     --json prints one document: the record of a --target, or a list of records for
     --targets FILE. A run of many targets ends with how many were solved. Exit codes: 0
@@ -205,7 +221,7 @@ def ik_command(
     config = IKConfig(**values)
     if run is not None and config.init != "model":
         raise InputError("--run seeds the solver with a model's answers: add --init model")
-    robot = _read_robot(robot_file, ee, move_base)
+    robot = _read_robot(robot_file, ee, move_base, actuated)
     position, rotation = robot_targets(robot, target, targets)
     robots = [robot] * len(position)
     if config.init == "model":

@@ -1103,6 +1103,14 @@ class IOConfig:
             "joints at the root; targets in the world frame) instead of being held."
         ),
     )
+    actuated: tuple[str, ...] = spec_field(
+        (),
+        Spec(
+            "A closed chain's input joint (repeatable), instead of the joints its MJCF "
+            "actuators drive; the loops set the others.",
+            metavar="JOINT",
+        ),
+    )
     port: int = spec_field(
         8080, Spec("Local port to serve on (the next free one if it is taken).", low=1, high=65535)
     )

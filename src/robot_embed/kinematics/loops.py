@@ -652,3 +652,70 @@ class ClosedChainSolver(SpatialSolver):
 def solver_type(group: TreeGroup) -> type[SpatialSolver]:
     """The LM for ``group``: a closed chain's keeps its loops closed."""
     return ClosedChainSolver if group.trees[0].loops else SpatialSolver
+
+
+# ---------------------------------------------------------------------- poses, summary
+def random_poses(tree: KinematicTree, count: int, seed: int) -> tuple[Tensor, int]:
+    """(count, J) assembled poses of a closed chain, its actuated joints uniform inside
+    their limits (±π where a turn has none) from numpy's generator of ``seed``, each
+    assembled from the rest pose; inputs that do not assemble are dropped and drawn again.
+    Also returns how many were dropped.
+
+    Raises:
+        InputError: when fewer than one input in 100 assembles.
+    """
+    solver, _ = _solver(tree)
+    group, actuated = solver.group, solver.actuated
+    lower = group.lower[0, group.joint_nodes][actuated].clamp(min=-math.pi).numpy()
+    upper = group.upper[0, group.joint_nodes][actuated].clamp(max=math.pi).numpy()
+    rng = np.random.default_rng(seed)
+    rest = torch.as_tensor(rest_positions(tree))
+    kept: list[Tensor] = []
+    have = dropped = 0
+    while have < count:
+        draw = max(2 * (count - have), 16)
+        inputs = torch.as_tensor(lower + (upper - lower) * rng.random((draw, actuated.numel())))
+        q = rest.expand(draw, -1).clone()
+        q[:, actuated] = inputs
+        out = _assemble(solver, q, ASSEMBLY_TOLERANCE, 50)
+        good = out.joint_positions[out.assembled][: count - have]
+        kept.append(good)
+        have += good.shape[0]
+        dropped += int((~out.assembled).sum())
+        if dropped > 100 * max(have, 1):
+            raise InputError(
+                f"{printable(tree.name)}: fewer than 1 in 100 random inputs assemble; "
+                "narrow the actuated joints' limits"
+            )
+    return torch.cat(kept), dropped
+
+
+def summary(tree: KinematicTree) -> dict:
+    """A closed chain as plain data (``inspect``'s ``closed_chain``): its loops (kind,
+    name, the links they join), the actuated and passive joints, the loop equations and
+    their rank at the rest pose, and the mobility (joints minus that rank)."""
+    split = passive(tree)
+    jac = loop_jacobian(tree, rest_positions(tree)[None])[0]
+    rank = int(np.linalg.matrix_rank(jac, tol=1e-9))
+
+    def link(node: int) -> str:
+        return "base" if node < 0 else tree.link_names[node]
+
+    return {
+        "loops": [
+            {
+                "name": lp.name,
+                "kind": lp.kind,
+                "between": [
+                    tree.joint_names[n] if lp.kind == "joint" and n >= 0 else link(n)
+                    for n in lp.nodes
+                ],
+            }
+            for lp in tree.loops
+        ],
+        "actuated": [n for n, p in zip(tree.dof_names, split, strict=True) if not p],
+        "passive": [n for n, p in zip(tree.dof_names, split, strict=True) if p],
+        "equations": sum(lp.rows for lp in tree.loops),
+        "rank": rank,
+        "mobility": tree.n_joints - rank,
+    }

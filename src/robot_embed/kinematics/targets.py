@@ -16,6 +16,7 @@ from robot_embed.errors import InputError
 from robot_embed.io import atomic_write
 from robot_embed.kinematics.fk import matrix_to_quaternion, quaternion_to_matrix
 from robot_embed.kinematics.ik_setup import UNBOUNDED_STROKE, IKResult
+from robot_embed.kinematics.loops import random_poses
 from robot_embed.kinematics.table import forward_kinematics
 from robot_embed.robots.tree import KinematicTree, printable
 
@@ -115,13 +116,27 @@ def target_tensors(
 def random_targets(robot: KinematicTree, count: int, seed: int) -> tuple[Tensor, Tensor]:
     """Full poses of every EE at ``count`` joint positions drawn uniformly inside the limits
     (± :data:`UNBOUNDED_STROKE` m where a prismatic joint has none) from numpy's generator
-    of ``seed``, so every target is reachable. Shapes: (count, K, 3), (count, K, 3, 3)."""
+    of ``seed``, so every target is reachable; a closed chain's at assembled poses
+    (:func:`~robot_embed.kinematics.loops.random_poses`). Shapes: (count, K, 3),
+    (count, K, 3, 3)."""
+    return _ee_poses(robot, _random_poses(robot, count, seed)[0])
+
+
+def _random_poses(robot: KinematicTree, count: int, seed: int) -> tuple[Tensor, int]:
+    """(count, J) random joint positions of :func:`random_targets`, and how many random
+    inputs of a closed chain did not assemble (dropped)."""
+    if robot.loops:
+        return random_poses(robot, count, seed)
     joints = robot.joint_nodes
     low, high = robot.joint_lower[joints], robot.joint_upper[joints]
     low = np.where(np.isfinite(low), low, -UNBOUNDED_STROKE)
     high = np.where(np.isfinite(high), high, UNBOUNDED_STROKE)
-    q = low + (high - low) * np.random.default_rng(seed).random((count, low.size))
-    frames, ees = forward_kinematics(robot, torch.as_tensor(q)), robot.end_effectors.tolist()
+    rng = np.random.default_rng(seed)
+    return torch.as_tensor(low + (high - low) * rng.random((count, low.size))), 0
+
+
+def _ee_poses(robot: KinematicTree, q: Tensor) -> tuple[Tensor, Tensor]:
+    frames, ees = forward_kinematics(robot, q), robot.end_effectors.tolist()
     return frames.position[:, ees], frames.rotation[:, ees]
 
 
@@ -158,8 +173,12 @@ def write_random_targets(
         )
     if out_file is None or poses is None:
         return ""
-    write_targets(out_file, *random_targets(robot, poses, poses_seed))
-    return f"wrote {poses:,} targets ({len(robot.end_effectors)} EE(s)) to {out_file}"
+    q, dropped = _random_poses(robot, poses, poses_seed)
+    write_targets(out_file, *_ee_poses(robot, q))
+    line = f"wrote {poses:,} targets ({len(robot.end_effectors)} EE(s)) to {out_file}"
+    if robot.loops:
+        line += f" (assembled poses; {dropped:,} random inputs did not assemble and were dropped)"
+    return line
 
 
 def robot_targets(

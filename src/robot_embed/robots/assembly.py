@@ -50,21 +50,30 @@ class Node:
         self.parent, self.r, self.t, self.joint, self.link = parent, r, t, joint, link
 
 
-def preorder(nodes: list[Node], first_ee: int, base: str) -> tuple[list[Node], dict[int, int]]:
+def preorder(
+    nodes: list[Node], first_ee: int, base: str, first_anchor: int | None = None
+) -> tuple[list[Node], dict[int, int]]:
     """The nodes on a path to an EE, in pre-order (siblings in file order, EEs last), with
     ``parent`` rewritten as an index into the result; a branching base gets a root node.
+    Leaves from ``first_anchor`` on only close loops: branches that lead to nothing else
+    come after their siblings, so the EEs asked for come first (the first is the primary).
     Also returns where each kept node went (``-1`` stays ``-1``: the base frame)."""
     keep = [False] * len(nodes)
+    wanted = [False] * len(nodes)  # on a path to an EE asked for (not a loop's anchor)
+    last = len(nodes) if first_anchor is None else first_anchor
     for ee in range(first_ee, len(nodes)):
         node = ee
-        while node >= 0 and not keep[node]:
+        while node >= 0 and not (keep[node] and (wanted[node] or ee >= last)):
             keep[node] = True
+            wanted[node] = wanted[node] or ee < last
             node = nodes[node].parent
     children: dict[int, list[int]] = {-1: []}
     for i, n in enumerate(nodes):
         if keep[i]:
             children.setdefault(n.parent, []).append(i)
             children.setdefault(i, [])
+    for row in children.values():
+        row.sort(key=lambda i: not wanted[i])  # stable: file order otherwise
     laid: list[Node] = []
     new_index = {-1: -1}
     if len(children[-1]) > 1:  # a branching base is a `none` node of its own

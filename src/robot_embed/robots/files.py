@@ -30,15 +30,23 @@ def robot_format(path: str | Path) -> str:
     return "mjcf" if match is not None and match.group(1) == b"mujoco" else "urdf"
 
 
-def read_robot(path: str | Path, ee: Sequence[str] = (), move_base: bool = False) -> KinematicTree:
+def read_robot(
+    path: str | Path,
+    ee: Sequence[str] = (),
+    move_base: bool = False,
+    actuated: Sequence[str] = (),
+) -> KinematicTree:
     """The robot of a URDF or MJCF file (:func:`~robot_embed.robots.urdf.read_urdf`,
     :func:`~robot_embed.robots.mjcf.read_mjcf`); ``ee``: links, bodies or sites to use as
     end effectors instead of the leaves. A relative path that is not here may name a file
     of ``pybullet_data`` (:func:`~robot_embed.robots.urdf.shipped_path`). ``move_base``:
-    an MJCF robot's floating base moves with its joints (``read_mjcf``)."""
+    an MJCF robot's floating base moves with its joints; ``actuated``: a closed chain's
+    input joints (``read_mjcf``)."""
     path = shipped_path(path)
     if robot_format(path) == "mjcf":
-        return read_mjcf(path, ee, move_base)
+        return read_mjcf(path, ee, move_base, actuated)
     if move_base:
         raise InputError(f"{path}: --move-base moves an MJCF robot's free joint; a URDF has none")
+    if actuated:
+        raise InputError(f"{path}: --actuated names a closed chain's inputs; a URDF has no loops")
     return read_urdf(path, ee)

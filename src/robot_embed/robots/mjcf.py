@@ -492,9 +492,10 @@ def model_tree(
     first_ee = len(nodes)
     for _, (owner, r, t), link in chosen:
         nodes.append(Node(owner, r, t, None, link))
+    first_anchor = len(nodes)
     _anchor_leaves(nodes, first_ee, loops)
     base = name("body", floating) if floating is not None and not move_base else name("body", 0)
-    laid, where = preorder(nodes, first_ee, base)
+    laid, where = preorder(nodes, first_ee, base, first_anchor)
     if left_out:  # one line for all: the robot is the spanning tree of what it holds
         _log.warning(f"{source}: left out {len(left_out)}: " + "; ".join(left_out))
     held = None if move_base else floating
@@ -553,7 +554,7 @@ def _anchor_leaves(nodes: list[Node], first_ee: int, loops: list[Loop]) -> None:
             continue
         for k, owner in enumerate(lp.nodes):
             if owner >= 0 and owner not in kept:
-                nodes.append(Node(owner, lp.rotation[k], lp.xyz[k], None, f"{lp.name}:{k}"))
+                nodes.append(Node(owner, lp.rotation[k], lp.xyz[k], None, lp.anchors[k]))
                 node = owner
                 while node >= 0 and node not in kept:
                     kept.add(node)
@@ -588,7 +589,8 @@ def _couplings(
             if closure is None:
                 left.append(f"{label} (on a body outside the robot)")
             else:
-                loops.append(Loop(*closure, name=name("equality", e)))
+                objects = tuple(name("site" if on_sites else "body", i) for i in (a, b))
+                loops.append(Loop(*closure, name=name("equality", e), anchors=objects))
             continue
         if kind != _EQ_JOINT or a not in joint_nodes or (b >= 0 and b not in joint_nodes):
             left.append(f"{label} (not a coupling of the robot's joints)")

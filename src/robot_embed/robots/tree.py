@@ -96,6 +96,8 @@ class Loop:
     xyz: np.ndarray = field(default_factory=lambda: np.zeros((2, 3)))
     polynomial: np.ndarray = field(default_factory=lambda: np.zeros(5))
     name: str = "loop"
+    #: What the file calls the two frames (MJCF bodies or sites), for display.
+    anchors: tuple[str, str] = ("a", "b")
 
     def __post_init__(self) -> None:
         if self.kind not in LOOP_ROWS:
@@ -734,4 +736,17 @@ def describe_lines(summary: dict) -> list[str]:
             + (f"floating ('{printable(base)}', kinematics relative to it)" if base else "fixed")
         )
         lines += [f"left out: {printable(phrase)}" for phrase in mj["left_out"]]
+    if "closed_chain" in summary:
+        cc = summary["closed_chain"]
+        lines.append(
+            f"closed chain: {len(cc['loops'])} loop(s), {cc['equations']} equations of rank "
+            f"{cc['rank']}; mobility {cc['mobility']}"
+        )
+        lines += [
+            f"  {lp['kind']} '{printable(lp['name'])}': "
+            + " - ".join(printable(n) for n in lp["between"])
+            for lp in cc["loops"]
+        ]
+        for key in ("actuated", "passive"):
+            lines.append(f"{key}: " + (", ".join(printable(n) for n in cc[key]) or "-"))
     return lines
