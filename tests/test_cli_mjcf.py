@@ -11,8 +11,8 @@ from robot_embed.data import load_dataset
 from robot_embed.robots import reacher, to_urdf
 from tests.test_cli import assert_one_line_error, run
 
-#: A floating torso with a ball shoulder, a hinge elbow, a tool site, a loose box and a
-#: closed-chain constraint the tree leaves out.
+#: A floating torso with a ball shoulder, a hinge elbow, a tool site and a loose box the
+#: tree leaves out.
 ARM = """<mujoco model="ballarm">
   <compiler angle="degree"/>
   <worldbody>
@@ -31,7 +31,6 @@ ARM = """<mujoco model="ballarm">
     </body>
     <body name="box" pos="1 0 0"><freejoint/><geom size="0.05"/></body>
   </worldbody>
-  <equality><connect body1="torso" body2="lower" anchor="0 0 0"/></equality>
 </mujoco>
 """
 
@@ -49,16 +48,13 @@ def test_inspect_an_mjcf_robot_says_what_it_left_out(arm):
     assert "shoulder:x" in result.stdout and "elbow" in result.stdout
     assert "floating ('torso'" in result.stdout
     warnings = result.stderr.strip().splitlines()
-    assert len(warnings) == 1 and "left out 2: the loose object 'box'" in warnings[0]
+    assert len(warnings) == 1 and "left out 1: the loose object 'box'" in warnings[0]
     summary = json.loads(run("inspect", arm, "--ee", "grip_site", "--json").stdout)
     assert summary["mujoco"] == {
         "njnt": 4,
         "nq": 7 + 4 + 1 + 7,
         "floating_base": "torso",
-        "left_out": [
-            "the loose object 'box' (a free body)",
-            "equality connect 'equality0' (a closed chain)",
-        ],
+        "left_out": ["the loose object 'box' (a free body)"],
     }
     graph = json.loads(run("inspect", arm, "--ee", "grip_site", "--graph").stdout)
     assert graph["mujoco"]["qpos_nodes"][7:12] == [[0, 1, 2]] * 4 + [[3]]
@@ -140,3 +136,35 @@ def test_ik_can_move_the_floating_base_too(arm, tmp_path):
     urdf = tmp_path / "r.urdf"
     urdf.write_text(to_urdf(reacher([0.3, 0.2])))
     assert_one_line_error(run("inspect", urdf, "--move-base"), "a URDF has none")
+
+
+def test_a_closed_chain_in_inspect_and_ik(tmp_path):
+    from robot_embed.robots import linkages
+
+    leg = tmp_path / "leg.xml"
+    leg.write_text(linkages.biped_leg(0.5, 0.5, 0.1, 0.15))
+    shown = run("inspect", leg, "--ee", "ee")
+    assert shown.returncode == 0, shown.stderr
+    assert "closed chain: 2 loop(s), 6 equations of rank 4; mobility 3" in shown.stdout
+    assert "actuated: hip, knee, toe_motor" in shown.stdout
+    info = json.loads(run("inspect", leg, "--ee", "ee", "--json").stdout)["closed_chain"]
+    assert info["passive"] == ["ankle", "toe", "plantar_top", "achilles_top"]
+    targets = tmp_path / "targets.csv"
+    made = run("inspect", leg, "--ee", "ee", "--poses", "3", "--out", targets)
+    assert made.returncode == 0 and "assembled poses" in made.stderr, made.stderr
+    solved = run("ik", leg, "--ee", "ee", "--targets", targets, "--json", "--restarts", "8")
+    assert solved.returncode == 0, solved.stderr
+    records = json.loads(solved.stdout)
+    assert all(r["solved"] for r in records) and len(records[0]["qpos"]) == 7
+    chosen = run("inspect", leg, "--ee", "ee", "--actuated", "hip", "--actuated", "knee",
+                 "--actuated", "toe")  # fmt: skip
+    assert "passive: ankle, toe_motor, plantar_top, achilles_top" in chosen.stdout
+    assert_one_line_error(run("inspect", leg, "--actuated", "shin"), "is no joint of the robot")
+    locked = tmp_path / "locked.xml"
+    locked.write_text(
+        linkages.four_bar(0.06, 0.3, 0.25, 0.3).replace(
+            "</equality>", '<weld body1="coupler" body2="rocker"/></equality>'
+        )
+    )
+    assert_one_line_error(run("inspect", locked), "over-constrained")
+    assert_one_line_error(run("ik", locked, "--target", "0 0 0"), "over-constrained")

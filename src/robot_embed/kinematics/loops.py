@@ -140,6 +140,7 @@ class LoopSolver:
         column[group.joint_nodes] = torch.arange(group.n_joints)
         self.mimic_nodes = group.mimic_nodes
         self.mimic_columns = column[group.mimic_source[self.mimic_nodes]]
+        self.column = column  # each node's joint column, -1 where it has none
         split = passive(first)  # the columns of the passive and the actuated joints
         self.passive = torch.as_tensor(np.flatnonzero(split), dtype=torch.long)
         self.actuated = torch.as_tensor(np.flatnonzero(~split), dtype=torch.long)
@@ -245,8 +246,8 @@ class LoopSolver:
             r_own = rotation.index_select(2, owners).view(3, 3, frames, 2, batch)
             p_own = position.index_select(1, owners).view(3, frames, 2, batch)
             if self.on_base.any():  # an anchor on the base frame: identity, origin
-                eye = torch.eye(3, dtype=q.dtype)[:, :, None]
-                r_own = torch.where(self.on_base[..., None], eye[..., None], r_own)
+                eye = torch.eye(3, dtype=q.dtype)[:, :, None, None, None]
+                r_own = torch.where(self.on_base[..., None], eye, r_own)
                 p_own = torch.where(self.on_base[..., None], 0.0, p_own)
             x = p_own + _apply(r_own, loops.xyz.transpose(1, 2))  # (3, L, 2, B)
             rows.append((x[:, :, 0] - x[:, :, 1]).flatten(0, 1))

@@ -1,0 +1,291 @@
+"""Closed chains: exact assembly against closed forms and MuJoCo, IK with the loops
+closed, and the refusals."""
+
+import math
+import re
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from robot_embed.configs import IKConfig
+from robot_embed.errors import InputError
+from robot_embed.kinematics.ik import solve_robots
+from robot_embed.kinematics.loops import (
+    assemble,
+    check_loops,
+    loop_residual,
+    mobility,
+    passive,
+    rest_positions,
+    summary,
+    sweep,
+)
+from robot_embed.kinematics.table import forward_kinematics, frame_poses
+from robot_embed.kinematics.targets import random_targets
+from robot_embed.robots import linkages
+from robot_embed.robots.mjcf import parse_mjcf, qpos_from_joint_positions
+
+FOUR_BAR = (0.06, 0.3, 0.25, 0.3)  # crank, coupler, rocker, ground
+
+
+@pytest.fixture(scope="module")
+def families():
+    """One robot of each family (its MJCF text and tree)."""
+    rng = np.random.default_rng(7)
+    out = {}
+    for family, (build, ranges) in linkages.RANGES.items():
+        values = {k: float(rng.uniform(*r)) for k, r in ranges.items()}
+        xml = build(**values)
+        out[family] = (xml, parse_mjcf(xml, family, linkages._EES[family]), values)
+    return out
+
+
+def _equality_rows(data):
+    """MuJoCo's constraint residual ``efc_pos`` of its equality rows (not contacts or
+    limits)."""
+    equality = data.efc_type[: data.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY
+    assert equality.any()
+    return data.efc_pos[: data.nefc][equality]
+
+
+def _inputs(tree, count, spread, seed=0):
+    """Actuated inputs near the rest pose."""
+    rest = torch.as_tensor(rest_positions(tree))[~torch.as_tensor(passive(tree))]
+    generator = torch.Generator().manual_seed(seed)
+    noise = torch.randn(count, rest.numel(), generator=generator, dtype=torch.float64)
+    return rest + spread * noise
+
+
+def test_four_bar_follows_freudenstein_over_a_full_crank_turn():
+    a, b, c, d = FOUR_BAR
+    rest = math.pi / 2
+    tree = parse_mjcf(linkages.four_bar(a, b, c, d, rest_angle=rest), "four_bar")
+    turn = torch.linspace(0, 2 * math.pi, 721, dtype=torch.float64)[:, None]
+    out = sweep(tree, turn)
+    assert bool(out.assembled.all()) and float(out.residual.max()) <= 1e-10
+    assert int(out.iterations[1:].max()) <= 8  # warm starts from the sample before
+    theta2 = rest + turn[:, 0].numpy()
+    # the rocker's absolute angle from FK, against Freudenstein's closed form (K1 cos θ4 −
+    # K2 cos θ2 + K3 = cos(θ2 − θ4)) on the branch the linkage was built on
+    frames = frame_poses(tree, out.joint_positions)
+    end = frames.position[:, tree.source.frame_names.index("rocker_end")].numpy()
+    theta4 = np.arctan2(end[:, 1], end[:, 0] - d)
+    k1, k2, k3 = d / a, d / c, (a * a - b * b + c * c + d * d) / (2 * a * c)
+    freudenstein = k1 * np.cos(theta4) - k2 * np.cos(theta2) + k3 - np.cos(theta2 - theta4)
+    assert np.abs(freudenstein).max() < 1e-9
+    big_a = np.cos(theta2) - k1 - k2 * np.cos(theta2) + k3
+    big_b = -2 * np.sin(theta2)
+    big_c = k1 - (k2 + 1) * np.cos(theta2) + k3
+    branches = [
+        2 * np.arctan((-big_b + s * np.sqrt(big_b**2 - 4 * big_a * big_c)) / (2 * big_a))
+        for s in (-1, 1)
+    ]
+    errors = [np.abs(np.angle(np.exp(1j * (theta4 - br)))).max() for br in branches]
+    assert min(errors) < 1e-9  # one branch all the way round: no flip
+
+
+def test_five_bar_meets_the_circle_intersection():
+    proximal, distal, ground = 0.2, 0.3, 0.15
+    tree = parse_mjcf(linkages.five_bar(proximal, distal, ground), "five_bar", ["ee"])
+    inputs = _inputs(tree, 64, 0.15)
+    out = assemble(tree, inputs)
+    assert bool(out.assembled.all()) and float(out.residual.max()) <= 1e-10
+    ee = forward_kinematics(tree, out.joint_positions).position[:, tree.end_effectors[0], :2]
+    # the cranks are drawn at 2 rad and π - 2 rad: the inputs turn them from there
+    turn_left, turn_right = 2.0 + inputs[:, 0].numpy(), math.pi - 2.0 + inputs[:, 1].numpy()
+    left = proximal * np.stack([np.cos(turn_left), np.sin(turn_left)], 1)
+    right = np.array([ground, 0.0]) + proximal * np.stack(
+        [np.cos(turn_right), np.sin(turn_right)], 1
+    )
+    for e, p, q in zip(ee.numpy(), left, right, strict=True):
+        expected = linkages._circle_meet(p, distal, q, distal, 1.0)
+        assert np.abs(e - expected).max() < 1e-9
+
+
+def test_delta_meets_its_closed_form_forward_kinematics():
+    rb, rp, upper, lower = 0.2, 0.05, 0.3, 0.8
+    tree = parse_mjcf(linkages.delta(rb, rp, upper, lower), "delta", ["ee"])
+    inputs = _inputs(tree, 64, 0.3)
+    out = assemble(tree, inputs)
+    assert bool(out.assembled.all()) and float(out.residual.max()) <= 1e-10
+    platform = out.joint_positions[:, :3].numpy()  # the platform's three slides
+    height = math.sqrt(lower**2 - (rb + upper - rp) ** 2)
+    for k in range(8):  # trilateration of the three spheres, the lower intersection
+        centres = []
+        for i in range(3):
+            phi = 2 * math.pi * i / 3
+            u = np.array([math.cos(phi), math.sin(phi), 0.0])
+            t = float(inputs[k, i])
+            elbow = (rb + upper * math.cos(t)) * u + np.array([0, 0, -upper * math.sin(t)])
+            centres.append(elbow - rp * u)
+        p1, p2, p3 = centres
+        ex = (p2 - p1) / np.linalg.norm(p2 - p1)
+        i_ = ex @ (p3 - p1)
+        ey = (p3 - p1 - i_ * ex) / np.linalg.norm(p3 - p1 - i_ * ex)
+        ez = np.cross(ex, ey)
+        d, j = np.linalg.norm(p2 - p1), ey @ (p3 - p1)
+        x = d / 2
+        y = (i_**2 + j**2) / (2 * j) - i_ * x / j
+        z = math.sqrt(lower**2 - x * x - y * y)
+        solutions = [p1 + x * ex + y * ey + s * z * ez for s in (1, -1)]
+        expected = min(solutions, key=lambda s: s[2])
+        assert np.abs(platform[k] + [0, 0, -height] - expected).max() < 1e-9
+
+
+def test_stewart_platform_meets_its_closed_form_inverse_kinematics(families):
+    xml, tree, _ = families["stewart"]
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(1)
+    dof = list(tree.dof_names)
+    platform = [dof.index(f"platform_{n}") for n in ("x", "y", "z", "roll", "pitch", "yaw")]
+    for _ in range(4):  # a platform pose, its legs' lengths by the closed form, back again
+        pose = np.concatenate([rng.uniform(-0.03, 0.03, 3), rng.uniform(-0.08, 0.08, 3)])
+        data.qpos[:] = 0
+        data.qpos[[model.joint(f"platform_{n}").qposadr[0] for n in ("x", "y", "z")]] = pose[:3]
+        for n, angle in zip(("roll", "pitch", "yaw"), pose[3:], strict=True):
+            data.qpos[model.joint(f"platform_{n}").qposadr[0]] = angle
+        mujoco.mj_kinematics(model, data)
+        strokes = []
+        for k in range(6):
+            top = data.site(f"platform_{k}").xpos
+            base = model.body(f"leg_{k}").pos
+            rest_length = model.site(f"leg_end_{k}").pos[2]
+            strokes.append(np.linalg.norm(top - base) - rest_length)
+        out = assemble(tree, torch.as_tensor([strokes]))
+        assert bool(out.assembled.all()) and float(out.residual.max()) <= 1e-10
+        assert np.abs(out.joint_positions[0, platform].numpy() - pose).max() < 1e-8
+
+
+@pytest.mark.parametrize("family", sorted(linkages.RANGES))
+def test_every_family_closes_in_mujoco_and_its_mobility_is_its_actuators(families, family):
+    xml, tree, _ = families[family]
+    assert mobility(tree) == len(tree.source.actuator_names)
+    assert passive(tree).sum() == tree.n_joints - mobility(tree)
+    out = assemble(tree, _inputs(tree, 16, 0.02))
+    assert bool(out.assembled.all()) and float(out.residual.max()) <= 1e-10
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    qpos = qpos_from_joint_positions(tree, out.joint_positions.numpy())
+    ours = frame_poses(tree, out.joint_positions)
+    names = tree.source.frame_names
+    for k, row in enumerate(qpos):
+        data.qpos[:] = row
+        mujoco.mj_forward(model, data)
+        assert np.abs(_equality_rows(data)).max() < 1e-10
+        for f, (name, kind) in enumerate(zip(names, tree.source.frame_kinds, strict=True)):
+            pos = data.site(name).xpos if kind == "site" else data.body(name).xpos
+            assert np.abs(ours.position[k, f].numpy() - pos).max() < 1e-10
+
+
+def _chain7(extra: str) -> str:
+    bodies, close = "", ""
+    axes = ["0 0 1", "0 1 0", "1 0 0", "0 1 0", "0 0 1", "0 1 0", "1 0 0"]
+    for k, axis in enumerate(axes):
+        pos = f"{0.1 if k else 0} {0.02 * k} 0.05"
+        bodies += f'<body name="l{k}" pos="{pos}" euler="0.3 0.2 {0.1 * k}">'
+        bodies += f'<joint name="j{k}" axis="{axis}"/>'
+        bodies += '<geom type="sphere" size="0.01"/>'
+        close += "</body>"
+    return (
+        f"<mujoco><worldbody>{bodies}<site name='tip' pos='0.05 0 0'/>{close}</worldbody>"
+        f"<equality>{extra}</equality><actuator><motor joint='j0'/></actuator></mujoco>"
+    )
+
+
+def test_weld_and_polynomial_coupling_close_in_mujoco():
+    # a 7-joint arm welded to the world at its rest pose: one input left; and a joint
+    # of a five-bar coupled to a crank by a quadratic
+    xml = _chain7('<weld body1="l6" relpose="0 0 0 0 0 0 0"/>')
+    tree = parse_mjcf(xml, "welded")
+    assert [lp.kind for lp in tree.loops] == ["weld"] and mobility(tree) == 1
+    out = assemble(tree, torch.tensor([[0.01], [0.02], [0.04]], dtype=torch.float64))
+    assert bool(out.assembled.all())
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    for row in qpos_from_joint_positions(tree, out.joint_positions.numpy()):
+        data.qpos[:] = row
+        mujoco.mj_forward(model, data)
+        assert np.abs(_equality_rows(data)).max() < 1e-10
+    coupled = linkages.five_bar(0.2, 0.3, 0.15).replace(
+        "</equality>",
+        '<joint joint1="right_crank" joint2="left_crank" polycoef="0.1 0.5 0.3 0 0"/></equality>',
+    )
+    tree = parse_mjcf(coupled, "coupled", ["ee"])
+    assert sorted(lp.kind for lp in tree.loops) == ["connect", "joint"]
+    tree = parse_mjcf(coupled, "coupled", ["ee"], actuated=["left_crank"])
+    assert mobility(tree) == 1
+    out = assemble(tree, torch.tensor([[2.0], [2.1], [1.9]], dtype=torch.float64))
+    assert bool(out.assembled.all())
+    model = mujoco.MjModel.from_xml_string(coupled)
+    data = mujoco.MjData(model)
+    for row in qpos_from_joint_positions(tree, out.joint_positions.numpy()):
+        data.qpos[:] = row
+        mujoco.mj_forward(model, data)
+        assert np.abs(_equality_rows(data)).max() < 1e-10
+
+
+def test_ik_keeps_the_loops_closed_and_its_qpos_closes_them_in_mujoco(families):
+    xml, tree, _ = families["biped_leg"]
+    position, _ = random_targets(tree, 6, seed=0)
+    result = solve_robots([tree] * 6, position[:, :1], None, IKConfig(restarts=8))
+    assert bool((result.residual <= 1e-6).all())
+    assert float(loop_residual(tree, result.joint_positions).max()) <= 1e-10
+    ee = forward_kinematics(tree, result.joint_positions).position[:, tree.end_effectors[0]]
+    assert float((ee - position[:, 0]).norm(dim=-1).max()) <= 1e-6
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    for record in result.qpos([tree] * 6):
+        assert set(record) == set(tree.source.joint_names)  # actuated and passive alike
+        for name, value in record.items():
+            data.joint(name).qpos[:] = value
+        mujoco.mj_forward(model, data)
+        assert np.abs(_equality_rows(data)).max() < 1e-9
+
+
+def test_an_input_that_cannot_assemble_is_reported_not_nan():
+    tree = parse_mjcf(linkages.five_bar(0.2, 0.21, 0.15), "five_bar", ["ee"])
+    # the cranks turned to point apart (drawn at 2 rad and π - 2 rad): elbows 0.55 m
+    # apart, distal links of 0.21 m
+    far = torch.tensor([[math.pi - 2.0, -(math.pi - 2.0)]], dtype=torch.float64)
+    out = assemble(tree, far)
+    assert not bool(out.assembled[0]) and float(out.residual[0]) > 1e-3
+    assert bool(torch.isfinite(out.joint_positions).all())
+
+
+def test_summary_names_loops_and_joints(families):
+    _, tree, _ = families["delta"]
+    info = summary(tree)
+    assert info["mobility"] == 3 and info["rank"] == 9 and info["equations"] == 9
+    assert info["actuated"] == ["motor_0", "motor_1", "motor_2"]
+    assert info["loops"][0]["between"] == ["rod_0", "platform"]
+
+
+def _four_bar_with(extra: str, rocker: float = 0.25) -> str:
+    a, b, _, d = FOUR_BAR
+    return linkages.four_bar(a, b, rocker, d).replace("</equality>", extra + "</equality>")
+
+
+def test_bad_closed_chains_are_refused_in_one_line():
+    with pytest.raises(InputError, match="over-constrained"):
+        check_loops(parse_mjcf(_four_bar_with('<weld body1="coupler" body2="rocker"/>'), "x"))
+    with pytest.raises(InputError, match="repeated"):  # MuJoCo's own refusal, one line
+        parse_mjcf(_four_bar_with('<connect body1="coupler" body2="coupler" anchor="0 0 0"/>'), "x")
+    rigid = _four_bar_with('<connect body1="coupler" body2="cap" anchor="0 0 0"/>').replace(
+        '<site name="coupler_end"',
+        '<body name="cap"><geom type="sphere" size="0.01"/></body><site name="coupler_end"',
+    )
+    with pytest.raises(InputError, match="one rigid body"):
+        parse_mjcf(rigid, "x")
+    with pytest.raises(InputError, match="coupler_end|unknown|body"):
+        parse_mjcf(_four_bar_with('<connect body1="nothing" body2="rocker" anchor="0 0 0"/>'), "x")
+    # a rocker far too long to meet the coupler anywhere: the loop closes at no input
+    xml = re.sub(
+        r'name="rocker_end" pos="[^"]*"',
+        'name="rocker_end" pos="5 0 0"',
+        linkages.four_bar(*FOUR_BAR),
+    )
+    with pytest.raises(InputError, match="close at no input"):
+        check_loops(parse_mjcf(xml, "x"))
