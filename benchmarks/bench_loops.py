@@ -102,7 +102,8 @@ def main() -> None:
     }
     print(f"closed-chain FK, {BATCH} poses warm-started from the previous sample, 1 thread")
     print(
-        f"{'robot':<40} {'ours /s':>10} {'MuJoCo Newton /s':>17} {'ratio':>7} {'iters':>6} {'residual':>9}"
+        f"{'robot':<40} {'ours /s':>10} {'MuJoCo Newton /s':>17} {'ratio':>7} "
+        f"{'iters':>6} {'residual':>9}"
     )
     for label, (xml, ees) in robots.items():
         tree = parse_mjcf(xml, label, ees)
