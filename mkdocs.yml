@@ -28,6 +28,7 @@ nav:
       - The paper pipeline: results/paper.md
       - Spatial models and real robots: results/spatial.md
       - MuJoCo robots (MJCF): results/mjcf.md
+      - Closed chains: results/closed_chains.md
       - Inverse kinematics: results/ik.md
       - Design search: results/design.md
       - Speed: results/speed.md
