@@ -50,6 +50,16 @@ def _equality_rows(data):
     return data.efc_pos[: data.nefc][equality]
 
 
+def _closes_in_mujoco(xml, tree, joint_positions):
+    """Every equality row of MuJoCo's model of ``xml`` is closed at the joint positions."""
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    for row in qpos_from_joint_positions(tree, joint_positions.numpy()):
+        data.qpos[:] = row
+        mujoco.mj_forward(model, data)
+        assert np.abs(_equality_rows(data)).max() < 1e-10
+
+
 def _inputs(tree, count, spread, seed=0):
     """Actuated inputs near the rest pose."""
     rest = torch.as_tensor(rest_positions(tree))[~torch.as_tensor(passive(tree))]
@@ -203,12 +213,7 @@ def test_weld_and_polynomial_coupling_close_in_mujoco():
     assert [lp.kind for lp in tree.loops] == ["weld"] and mobility(tree) == 1
     out = assemble(tree, torch.tensor([[0.01], [0.02], [0.04]], dtype=torch.float64))
     assert bool(out.assembled.all())
-    model = mujoco.MjModel.from_xml_string(xml)
-    data = mujoco.MjData(model)
-    for row in qpos_from_joint_positions(tree, out.joint_positions.numpy()):
-        data.qpos[:] = row
-        mujoco.mj_forward(model, data)
-        assert np.abs(_equality_rows(data)).max() < 1e-10
+    _closes_in_mujoco(xml, tree, out.joint_positions)
     coupled = linkages.five_bar(0.2, 0.3, 0.15).replace(
         "</equality>",
         '<joint joint1="right_crank" joint2="left_crank" polycoef="0.1 0.5 0.3 0 0"/></equality>',
@@ -219,12 +224,7 @@ def test_weld_and_polynomial_coupling_close_in_mujoco():
     assert mobility(tree) == 1
     out = assemble(tree, torch.tensor([[2.0], [2.1], [1.9]], dtype=torch.float64))
     assert bool(out.assembled.all())
-    model = mujoco.MjModel.from_xml_string(coupled)
-    data = mujoco.MjData(model)
-    for row in qpos_from_joint_positions(tree, out.joint_positions.numpy()):
-        data.qpos[:] = row
-        mujoco.mj_forward(model, data)
-        assert np.abs(_equality_rows(data)).max() < 1e-10
+    _closes_in_mujoco(coupled, tree, out.joint_positions)
 
 
 def test_ik_keeps_the_loops_closed_and_its_qpos_closes_them_in_mujoco(families):
