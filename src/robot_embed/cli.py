@@ -424,7 +424,7 @@ def reproduce_command(out: Path, **values: Any) -> None:
 
 # ---------------------------------------------------------------------- training
 _ENCODER = ("kind", "embedding_dim", "hidden_dim", "rounds", "schedule", "aggregation")
-_ENCODER += ("update", "readout", "features")
+_ENCODER += ("update", "readout", "loop_edges", "features")
 _TRAINING = ("lr", "lr_schedule", "batch_size", "epochs", "steps", "seed", "eval_samples")
 _TRAINING += ("checkpoint_every",)
 

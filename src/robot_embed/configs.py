@@ -58,7 +58,9 @@ IK_BACKENDS = ("native", "pybullet")
 #: Robot families of `generate`: the paper's planar reacher, spatial serial arms,
 #: branching hands and legged bodies, ``spatial`` (all three of those together), and the
 #: user's own URDF files.
-FAMILIES = ("reacher", "arm", "hand", "legged", "spatial", "urdf")
+FAMILIES = ("reacher", "arm", "hand", "legged", "spatial", "linkage", "urdf")
+#: The closed-chain families of ``--family linkage`` (:mod:`robot_embed.robots.linkages`).
+LINKAGES = ("four_bar", "five_bar", "delta", "stewart", "biped_leg", "parallel_gripper")
 #: Poses by IK from targets spread over the workspace (the paper), or uniform in joint space.
 POSE_SAMPLING = ("workspace", "joint")
 
@@ -166,6 +168,20 @@ def config_field(cls: type, name: str) -> Any:
 
 
 # ---------------------------------------------------------------------- CLI value parsers
+def parse_linkages(text: str | tuple[str, ...]) -> tuple[str, ...] | None:
+    """'four_bar,delta' → ('four_bar', 'delta'), each one of :data:`LINKAGES`; the
+    repeated flag's values each such a list; none given: ``None`` (the default)."""
+    if isinstance(text, tuple) and not text:
+        return None
+    parts = [p for item in ((text,) if isinstance(text, str) else text) for p in item.split(",")]
+    names = tuple(dict.fromkeys(part.strip() for part in parts if part.strip()))
+    for name in names:
+        check_choice("linkage", name, LINKAGES)
+    if not names:
+        raise InputError(f"expected linkages from {', '.join(LINKAGES)}")
+    return names
+
+
 def parse_int_set(text: str) -> tuple[int, ...]:
     """'2-4' → (2, 3, 4); '2,4' → (2, 4); '3' → (3,)."""
     try:
@@ -192,7 +208,7 @@ def parse_range(text: str) -> tuple[float, float]:
 
 # ---------------------------------------------------------------------- presets
 #: The pipelines of `reproduce`: the paper's planar experiments, or the spatial ones.
-PIPELINES = ("paper", "spatial")
+PIPELINES = ("paper", "spatial", "closed")
 #: Points of a t-SNE map (`visualize tsne --points`, and every preset's but the ones that
 #: say otherwise).
 TSNE_POINTS = 2000
@@ -357,6 +373,18 @@ PRESETS: dict[str, Preset] = {
         ik_hypotheses=32,
     ),
 }
+# Closed chains (`reproduce_closed`): the graph, tree and MLP models on the same data.
+PRESETS["closed-toy"] = replace(  # a one-minute check that every stage runs (not a result)
+    PRESETS["spatial-toy"], name="closed-toy", pipeline="closed", robots_per_size=5, mtl_steps=30
+)
+PRESETS["closed"] = replace(  # about 20 min on 2 cores
+    PRESETS["spatial"],
+    name="closed",
+    pipeline="closed",
+    robots_per_size=40,
+    poses_per_robot=400,
+    mtl_steps=4000,
+)
 # The shipped run: the spatial preset with twice the robots and its tree model trained 6x
 # longer (about 75 min in all on 2 cores).
 PRESETS["spatial-long"] = replace(
@@ -373,6 +401,7 @@ FAMILY_DEFAULTS: dict[str, dict[str, Any]] = {
     "hand": {"chains": (2, 3, 4)},
     "legged": {"chains": (2, 3, 4)},
     "spatial": {"joints": (3, 4, 5, 6, 7), "chains": (2, 3, 4)},
+    "linkage": {"linkages": LINKAGES},
 }
 DEFAULT_POSES = {"reacher": "workspace"}  # the paper; the spatial families: "joint"
 
@@ -406,10 +435,21 @@ class GenerateConfig:
             families=("hand", "legged", "spatial"),
         ),
     )
+    linkages: tuple[str, ...] | None = spec_field(
+        None,
+        Spec(
+            "Closed-chain families of --family linkage, a list [default: all: "
+            + ",".join(LINKAGES)
+            + "].",
+            parse=parse_linkages,
+            families=("linkage",),
+            metavar="NAMES",
+        ),
+    )
     robots_per_joint: int = spec_field(
         200,
         Spec(
-            "Robots per joint count (per chain count for hand and legged) "
+            "Robots per joint count (per chain count for hand and legged, per linkage) "
             "[default: the --preset's].",
             low=1,
         ),
@@ -548,6 +588,11 @@ class GenerateConfig:
             raise InputError(
                 f"expected --link-length LOW:HIGH with 0 < LOW <= HIGH (got {self.link_length})"
             )
+        if self.family == "linkage" and self.poses != "joint":
+            raise InputError(
+                "the linkage family draws its actuated joints uniformly (--poses joint) and "
+                "assembles the rest"
+            )
         if self.family == "reacher" and self.poses == "joint":
             raise InputError(
                 "the reacher family samples poses by IK (--poses workspace), as the paper does"
@@ -569,6 +614,8 @@ class GenerateConfig:
                 (family, c) for family in ("hand", "legged") for c in chains
             ]
             return [(family, size, f"{family}{size}") for family, size in parts]
+        if self.family == "linkage":
+            return [(name, 1, name) for name in self.linkages or ()]
         sizes = joints if self.family in ("reacher", "arm") else chains
         return [(self.family, size, str(size)) for size in sizes]
 
@@ -635,6 +682,13 @@ class EncoderConfig:
         "root", Spec("Embedding from the root state or the mean of nodes.", choices=READOUTS)
     )
     max_nodes: int = spec_field(5, Spec("The MLP baseline's largest robot, in nodes.", low=1))
+    loop_edges: bool = spec_field(
+        False,
+        Spec(
+            "Messages also along a closed chain's loops (both ways, after each round trip); "
+            "off: the spanning tree alone (a tree is the same either way)."
+        ),
+    )
     features: str = spec_field(
         "paper",
         Spec(

@@ -94,9 +94,10 @@ def prepare_out(out: Path) -> None:
 def _pipeline(name: str) -> ModuleType:
     """The module of pipeline ``name``: its ``stages``, ``planned`` runs, ``SAVED``
     results, report ``extra`` and ``blocks``."""
-    from robot_embed import reproduce_paper, reproduce_spatial
+    from robot_embed import reproduce_closed, reproduce_paper, reproduce_spatial
 
-    return {"paper": reproduce_paper, "spatial": reproduce_spatial}[name]
+    pipelines = {"paper": reproduce_paper, "spatial": reproduce_spatial, "closed": reproduce_closed}
+    return pipelines[name]
 
 
 def _kept(

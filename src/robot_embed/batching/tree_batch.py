@@ -170,6 +170,8 @@ def node_features(
     if joint_angles is None:
         raise InputError(f"target {target!r} needs joint angles")
     q = batch.flat.node_positions(joint_angles.to(dtype))
+    if bool(flat.passive.any()):  # a closed chain's pose is its inputs: the loops set the rest
+        q = torch.where(flat.passive, torch.zeros_like(q), q)
     if target == "pose":
         return torch.stack([torch.sin(q), torch.cos(q)], -1)
     if target == "pose_spatial":

@@ -19,10 +19,17 @@ import pyarrow.parquet as pq
 import torch
 from torch import Tensor
 
-from robot_embed.data.schema import GENERATION_KEY, SCHEMAS, read_manifest, regenerate
+from robot_embed.data.schema import (
+    GENERATION_KEY,
+    SCHEMAS,
+    SPATIAL_STRUCTURES,
+    SPATIAL_STRUCTURES_V1,
+    read_manifest,
+    regenerate,
+)
 from robot_embed.errors import InputError
 from robot_embed.io import sha256_file
-from robot_embed.robots.tree import JOINT_TYPES, KinematicTree, planar_tree
+from robot_embed.robots.tree import JOINT_TYPES, KinematicTree, loops_from_json, planar_tree
 
 read_manifest = read_manifest  # re-exported: the dataset API reads manifests too
 
@@ -94,6 +101,13 @@ def _read_table(path: Path, schema: pa.Schema, root: Path, generation: str | Non
         table = pq.read_table(path)
     except (pa.ArrowException, OSError) as error:
         raise InputError(f"{path} cannot be read ({error}); {regenerate(root)}") from None
+    if schema.equals(SPATIAL_STRUCTURES) and table.schema.equals(
+        SPATIAL_STRUCTURES_V1, check_metadata=False
+    ):  # a dataset from before closed chains: every robot a tree
+        table = table.append_column("loops", pa.array([""] * table.num_rows))
+        table = table.append_column(
+            "actuated", pa.array([[]] * table.num_rows, type=pa.list_(pa.bool_()))
+        )
     if not table.schema.equals(schema, check_metadata=False):
         raise InputError(f"{path} has an unexpected schema; {regenerate(root)}")
     if generation is not None:
@@ -171,6 +185,10 @@ def _trees(table: pa.Table, layout: str, where: Path) -> list[KinematicTree]:
                 joint_names=tuple(columns["node_joint_names"][i]),
                 link_names=tuple(columns["node_link_names"][i]),
                 name=columns["name"][i],
+                loops=loops_from_json(columns["loops"][i], str(where)),
+                actuated=np.asarray(columns["actuated"][i], dtype=bool)
+                if columns["actuated"][i]
+                else None,
             )
         if tree.n_joints != columns["n_joints"][i]:
             raise InputError(f"{where}: robot {sid} has {tree.n_joints} joints, not n_joints")

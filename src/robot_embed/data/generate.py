@@ -51,7 +51,7 @@ from robot_embed.kinematics.table import tree_groups
 from robot_embed.robots.families import sample_family, sample_reachers
 from robot_embed.robots.files import read_robot
 from robot_embed.robots.real import robot_label
-from robot_embed.robots.tree import JOINT_TYPES, PRISMATIC, KinematicTree, printable
+from robot_embed.robots.tree import JOINT_TYPES, PRISMATIC, KinematicTree, loops_json, printable
 from robot_embed.robots.urdf import read_urdf_bytes, to_urdf
 from robot_embed.seeds import mixed_seed, stream_seed
 
@@ -209,6 +209,8 @@ def structures_table(
         "mimic_source": [t.mimic_source.tolist() for t in trees],
         "mimic_multiplier": [t.mimic_multiplier.tolist() for t in trees],
         "mimic_offset": [t.mimic_offset.tolist() for t in trees],
+        "loops": [loops_json(t.loops) for t in trees],
+        "actuated": [[] if t.actuated is None else t.actuated.tolist() for t in trees],
     }
     return pa.table(columns, schema=SCHEMAS["spatial"][0])
 

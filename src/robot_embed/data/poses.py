@@ -28,6 +28,7 @@ from robot_embed.kinematics.collision import CollisionPairs, self_collides
 from robot_embed.kinematics.fk import matrix_to_quaternion
 from robot_embed.kinematics.ik import solve_ik
 from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions
+from robot_embed.kinematics.loops import ASSEMBLY_TOLERANCE, loop_residuals, random_assembled
 from robot_embed.kinematics.planar_ik import sample_targets, workspace_radii
 from robot_embed.kinematics.table import TreeGroup, tree_groups
 
@@ -92,6 +93,8 @@ def accept_poses(
             ee = nodes[:, group.end_effectors]
             ee_rotation = frames.rotation[:, group.end_effectors]
         ok = group.within_limits(r, group.node_positions(r, q))
+        if group.trees[0].loops:  # a closed chain's pose must close its loops
+            ok &= loop_residuals(group, r, q) <= ASSEMBLY_TOLERANCE
         if targets is not None:
             t = targets[rows]
             if t.shape[-1] == 2:  # the planar pipeline's primary-EE targets
@@ -105,6 +108,14 @@ def accept_poses(
         rotations.append(ee_rotation)
     rotation = None if positions_only else torch.cat(rotations)  # type: ignore[arg-type]
     return torch.cat(kept), torch.cat(positions), rotation
+
+
+def random_poses(group: TreeGroup, robot: Tensor, generator: torch.Generator) -> Tensor:
+    """(B, J) uniform joint-space poses; a closed chain's actuated joints uniform and its
+    passive ones assembled (:func:`~robot_embed.kinematics.loops.random_assembled`)."""
+    if group.trees[0].loops:
+        return random_assembled(group, robot, generator)
+    return random_joint_positions(group, robot, generator)
 
 
 def _chunks(robot: Tensor) -> list[slice]:
@@ -167,7 +178,7 @@ def _draw(
     """Candidate joint positions for ``robot`` (B,) (``counts`` per robot, in order), and
     their targets (``None`` in joint-space sampling)."""
     if config.poses == "joint":
-        return random_joint_positions(group, robot, generator), None
+        return random_poses(group, robot, generator), None
     settings = generation_ik(config)
     if radii is not None:  # the planar pipeline: the annulus of the primary EE
         targets = sample_targets(radii[0][robot], radii[1][robot], generator)
@@ -259,7 +270,7 @@ def per_robot_acceptance(
     rates = np.zeros(len(trees))
     for members, group in tree_groups(trees):
         robot = torch.arange(len(members)).repeat_interleave(samples)
-        q = random_joint_positions(group, robot, generator)
+        q = random_poses(group, robot, generator)
         pairs = CollisionPairs.from_trees(group.trees, config.capsule_radius)
         kept, _, _ = accept_poses(group, pairs, robot, q, None, config)
         rate = kept.double().view(len(members), samples).mean(1).numpy()

@@ -5,7 +5,9 @@ Two layouts share one directory structure (DESIGN.md, "Dataset on disk"):
 - ``planar`` (the paper's reacher family): ``joint_angles``, ``ee_x``, ``ee_y``;
 - ``spatial`` (every other family and the user's URDFs): ``joint_positions`` in the order
   of ``joint_names``, ``ee_xyz`` (3·K, metres, base frame) and ``ee_quat_wxyz`` (4·K) for
-  the K end effectors in ``ee_links`` order.
+  the K end effectors in ``ee_links`` order. A closed chain's structure row holds its
+  loops (``loops``: JSON, "" for a tree) and actuated joints (``actuated``: one flag per
+  node, empty when every joint is); its poses hold every joint, passive ones assembled.
 
 Every shard carries the identity of the generation that made it (the sha256 of the
 resolved config and of the user's URDF files) in its Parquet metadata, so a shard left by
@@ -74,8 +76,13 @@ SPATIAL_STRUCTURES = pa.schema(
         ("mimic_multiplier", _LIST_F64),
         ("mimic_offset", _LIST_F64),
         ("split_structure", pa.string()),
+        ("loops", pa.string()),
+        ("actuated", pa.list_(pa.bool_())),
     ]
 )
+#: The spatial structures of datasets made before closed chains (no ``loops``,
+#: ``actuated``): read as trees.
+SPATIAL_STRUCTURES_V1 = pa.schema(list(SPATIAL_STRUCTURES)[:-2])
 SPATIAL_POSES = pa.schema(
     [
         ("structure_id", pa.int64()),

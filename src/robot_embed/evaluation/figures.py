@@ -197,7 +197,17 @@ def cluster_ends(
     return ends
 
 
-FAMILY_COLOURS = {"arm": "tab:blue", "hand": "tab:orange", "legged": "tab:green"}
+FAMILY_COLOURS = {
+    "arm": "tab:blue",
+    "hand": "tab:orange",
+    "legged": "tab:green",
+    "four_bar": "tab:red",
+    "five_bar": "tab:purple",
+    "delta": "tab:brown",
+    "stewart": "tab:pink",
+    "biped_leg": "tab:olive",
+    "parallel_gripper": "tab:cyan",
+}
 
 
 def plot_structure_map(
@@ -257,5 +267,23 @@ def plot_finetuning(results: dict, out: str | Path) -> Path:
             ylabel=f"{title} median (mm)",
         )
         ax.legend(fontsize=8)
+    figure.tight_layout()
+    return save_figure(figure, out)
+
+
+def plot_coupler_curve(
+    exact: np.ndarray, learned: dict[str, np.ndarray], robot: str, out: str | Path
+) -> Path:
+    """A four-bar's coupler curve (T, 2) over a crank turn, exact and as each model
+    predicts it (``learned[name]``: (T, 2)), in millimetres; equal axes."""
+    figure, ax = plt.subplots(figsize=(5.5, 4.5))
+    ax.plot(exact[:, 0] * 1e3, exact[:, 1] * 1e3, color="black", lw=2.5, label="exact")
+    for (name, curve), style in zip(learned.items(), ("-", "--", ":"), strict=False):
+        ax.plot(curve[:, 0] * 1e3, curve[:, 1] * 1e3, style, lw=1.4, label=f"learned: {name}")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_title(f"coupler curve of {robot}, one crank turn", fontsize=9)
+    ax.legend(fontsize=8)
     figure.tight_layout()
     return save_figure(figure, out)

@@ -35,7 +35,7 @@ from torch import Tensor
 from robot_embed.configs import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import JointConstants, compose, joints_to_nodes, wrap_angle
-from robot_embed.kinematics.ik_setup import IKTargets
+from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions
 from robot_embed.kinematics.spatial_ik import SMALL_BATCH, SpatialSolver, _Samples, cholesky_solve
 from robot_embed.kinematics.table import TreeGroup
 from robot_embed.robots.mjcf import joint_positions_from_qpos
@@ -720,3 +720,19 @@ def summary(tree: KinematicTree) -> dict:
         "rank": rank,
         "mobility": tree.n_joints - rank,
     }
+
+
+def random_assembled(group: TreeGroup, robot: Tensor, generator: torch.Generator) -> Tensor:
+    """(B, J) poses of a closed-chain group: the actuated joints uniform inside their
+    limits (as :func:`~.ik_setup.random_joint_positions`), the passive ones assembled from
+    each robot's rest pose. A sample that cannot assemble keeps its best try; its loop
+    residual (:func:`loop_residuals`) says so."""
+    solver = LoopSolver(group)
+    q = random_joint_positions(group, robot, generator)
+    rest = torch.as_tensor(np.stack([rest_positions(t) for t in group.trees]), dtype=q.dtype)
+    q[:, solver.passive] = rest[robot][:, solver.passive]
+    constants, loops, multiplier, offset = _setup(solver, robot)
+    out, _, _ = solver.assemble(
+        constants, loops, q.T.contiguous(), bounds(group, robot), multiplier, offset
+    )
+    return out.T.contiguous()

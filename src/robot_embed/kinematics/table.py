@@ -99,6 +99,10 @@ class FlatTrees:
     ee: Tensor
     ee_graph: Tensor
     planar: bool
+    #: (N,) bool: a closed chain's passive joints (the loops set them, not the inputs).
+    passive: Tensor
+    #: (E, 2) global nodes joined by a closed chain's loops (a base anchor: the root).
+    loop_edges: Tensor
     #: (N,) the table row of every node, and the table, for the joint data gathered lazily.
     source: Tensor
     table: RobotTable
@@ -237,6 +241,21 @@ class RobotTable:
             columns.append(column)
         self.joint_column = torch.from_numpy(np.concatenate(columns))
         self.joint_type = types = _cat(trees, "joint_types")
+        self.passive = torch.from_numpy(
+            np.concatenate(
+                [
+                    t.movable & ~t.actuated_nodes if t.loops else np.zeros(t.n_nodes, bool)
+                    for t in trees
+                ]
+            )
+        )
+        # each robot's loop edges (local nodes, a base anchor as the root), and their count
+        edges = [[(max(lp.nodes[0], 0), max(lp.nodes[1], 0)) for lp in t.loops] for t in trees]
+        self.loop_count = torch.as_tensor([len(e) for e in edges])
+        self.loop_local = torch.as_tensor(
+            [pair for e in edges for pair in e], dtype=torch.long
+        ).reshape(-1, 2)
+        self.loop_offset = torch.cumsum(self.loop_count, 0) - self.loop_count
         self.constants = JointConstants.from_arrays(
             _cat(trees, "origin_rotation"),
             _cat(trees, "origin_xyz"),
@@ -284,6 +303,12 @@ class RobotTable:
         layout = level_layout(parent, depth, rank[graph] * width + local)
         is_ee = self.is_end_effector[source]
         ee = torch.nonzero(is_ee).squeeze(-1)
+        counts = self.loop_count[structure]
+        loop_tree = torch.repeat_interleave(torch.arange(structure.shape[0]), counts)
+        loop_rows = self.loop_offset[structure][loop_tree] + (
+            torch.arange(int(counts.sum())) - (torch.cumsum(counts, 0) - counts)[loop_tree]
+        )
+        loop_edges = self.loop_local[loop_rows] + starts[loop_tree][:, None]
         return FlatTrees(
             graph=graph,
             local=local,
@@ -302,6 +327,8 @@ class RobotTable:
             ee=ee,
             ee_graph=graph[ee],
             planar=bool(self.planar[structure].all()),
+            passive=self.passive[source],
+            loop_edges=loop_edges,
             source=source,
             table=self,
         )

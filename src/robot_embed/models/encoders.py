@@ -48,7 +48,12 @@ class TreeEncoder(nn.Module):
         # trainable parameter gets a gradient, as DDP expects.
         self.mask_token = nn.Parameter(torch.zeros(hidden), requires_grad=False)
         self.schedule = TreeSchedule(
-            hidden, config.schedule, config.rounds, config.aggregation, config.update
+            hidden,
+            config.schedule,
+            config.rounds,
+            config.aggregation,
+            config.update,
+            config.loop_edges,
         )
         self.readout = nn.Linear(hidden, config.embedding_dim)
 
@@ -89,7 +94,7 @@ class TreeDecoder(nn.Module):
         hidden = config.hidden_dim
         self.project = nn.Linear(config.embedding_dim + 3 + context, hidden)
         self.schedule = TreeSchedule(
-            hidden, "down-up", config.rounds, config.aggregation, config.update
+            hidden, "down-up", config.rounds, config.aggregation, config.update, config.loop_edges
         )
         self.out = nn.Linear(hidden, out_features)
 

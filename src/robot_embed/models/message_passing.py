@@ -170,6 +170,39 @@ class TreeMessagePassing(nn.Module):
         return out
 
 
+class LoopExchange(nn.Module):
+    r"""Messages along a closed chain's loop edges, both ways, after a round trip.
+
+    The tree passes carry information along the spanning tree; the two ends of a loop
+    closure (the bodies a ``connect`` or ``weld`` joins, the joints a coupling ties) are far
+    apart in it but coincide in space. Each end receives from the other:
+    :math:`h_a \leftarrow h_a + U([h_a, M(h_b)])`, summed over its loop edges. A tree has
+    no loop edges: the step is the identity, so one model serves trees and closed chains.
+
+    Shapes: h (H, N) node states in level order → the same.
+    """
+
+    def __init__(self, hidden: int) -> None:
+        super().__init__()
+        self.message = mlp([hidden, hidden, hidden])
+        self.update = mlp([2 * hidden, hidden, hidden])
+
+    def forward(self, h: Tensor, batch: TreeBatch) -> Tensor:
+        edges = batch.flat.loop_edges
+        if edges.numel() == 0:
+            return h
+        column = batch.flat.layout.position[edges]  # (E, 2) level-order columns
+        senders = torch.cat([column[:, 1], column[:, 0]])
+        receivers = torch.cat([column[:, 0], column[:, 1]])
+        rows = h.t()
+        messages = self.message(rows.index_select(0, senders))
+        total = torch.zeros_like(rows).index_add(0, receivers, messages)
+        touched = torch.zeros(rows.shape[0], dtype=torch.bool, device=h.device)
+        touched[receivers] = True
+        updated = rows + self.update(torch.cat([rows, total], -1))
+        return torch.where(touched[:, None], updated, rows).t()
+
+
 def schedule_steps(schedule: str, rounds: int) -> list[str]:
     """The directions of a schedule: ``down`` once, or ``down-up`` × ``rounds``."""
     check_choice("schedule", schedule, SCHEDULES)
@@ -181,16 +214,27 @@ def schedule_steps(schedule: str, rounds: int) -> list[str]:
 
 
 class TreeSchedule(nn.Module):
-    """A sequence of :class:`TreeMessagePassing` steps, each with its own weights."""
+    """A sequence of :class:`TreeMessagePassing` steps, each with its own weights; with
+    ``loop_edges``, a :class:`LoopExchange` after each upward pass (each round trip), so a
+    closed chain's graph is walked a fixed number of rounds with the tree order as the
+    schedule inside each."""
 
     def __init__(
-        self, hidden: int, schedule: str, rounds: int, aggregation: str, update: str = "mlp"
+        self,
+        hidden: int,
+        schedule: str,
+        rounds: int,
+        aggregation: str,
+        update: str = "mlp",
+        loop_edges: bool = False,
     ) -> None:
         super().__init__()
-        self.steps = nn.ModuleList(
-            TreeMessagePassing(hidden, direction, aggregation, update)
-            for direction in schedule_steps(schedule, rounds)
-        )
+        steps: list[nn.Module] = []
+        for direction in schedule_steps(schedule, rounds):
+            steps.append(TreeMessagePassing(hidden, direction, aggregation, update))
+            if loop_edges and direction == "up":
+                steps.append(LoopExchange(hidden))
+        self.steps = nn.ModuleList(steps)
 
     def forward(self, h: Tensor, batch: TreeBatch) -> Tensor:
         for step in self.steps:

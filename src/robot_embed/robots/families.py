@@ -42,8 +42,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from robot_embed.configs import FAMILY_DEFAULTS
+from robot_embed.configs import FAMILY_DEFAULTS, LINKAGES
 from robot_embed.errors import InputError
+from robot_embed.robots import linkages
 from robot_embed.robots.tree import (
     CONTINUOUS,
     NONE,
@@ -223,6 +224,11 @@ def sample_family(
 ) -> list[KinematicTree]:
     """``count`` robots of a spatial ``family`` with ``size`` joints (arm), fingers (hand)
     or legs (legged), named ``{family}{size}_{id}``."""
+    if family in LINKAGES:  # closed chains, drawn as MJCF at their rest pose (no reframe)
+        return [
+            replace(linkages.sample(family, rng), name=f"{family}_{first_id + k}")
+            for k in range(count)
+        ]
     sampler = FAMILY_SAMPLERS[family]
     return [
         reframe(sampler(size, rng, f"{family}{size}_{first_id + k}"), rng) for k in range(count)

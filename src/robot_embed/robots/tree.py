@@ -23,6 +23,7 @@ Arrays, not object graphs: everything downstream (kinematics, batching, storage)
 
 from __future__ import annotations
 
+import json
 import math
 import unicodedata
 from dataclasses import dataclass, field
@@ -131,6 +132,48 @@ class Loop:
                 for k in ("rotation", "xyz", "polynomial")
             )
         )
+
+
+def loops_json(loops: tuple[Loop, ...]) -> str:
+    """A tree's loop closures as JSON ("" for a tree): what ``structures.parquet`` stores."""
+    if not loops:
+        return ""
+    return json.dumps(
+        [
+            {
+                "kind": lp.kind,
+                "nodes": list(lp.nodes),
+                "rotation": lp.rotation.reshape(-1).tolist(),
+                "xyz": lp.xyz.reshape(-1).tolist(),
+                "polynomial": lp.polynomial.tolist(),
+                "name": lp.name,
+                "anchors": list(lp.anchors),
+            }
+            for lp in loops
+        ]
+    )
+
+
+def loops_from_json(text: str, where: str) -> tuple[Loop, ...]:
+    """The closures :func:`loops_json` wrote (none for ""); ``where`` names the source."""
+    if not text:
+        return ()
+    try:
+        records = json.loads(text)
+        return tuple(
+            Loop(
+                kind=str(r["kind"]),
+                nodes=(int(r["nodes"][0]), int(r["nodes"][1])),
+                rotation=np.asarray(r["rotation"], dtype=np.float64).reshape(2, 3, 3),
+                xyz=np.asarray(r["xyz"], dtype=np.float64).reshape(2, 3),
+                polynomial=np.asarray(r["polynomial"], dtype=np.float64),
+                name=str(r["name"]),
+                anchors=(str(r["anchors"][0]), str(r["anchors"][1])),
+            )
+            for r in records
+        )
+    except (ValueError, TypeError, KeyError, IndexError) as error:
+        raise InputError(f"{where}: malformed loops ({error})") from None
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,0 +1,265 @@
+"""The closed-chain pipeline of `robot-embed reproduce --preset closed`: structure and pose
+embeddings and learned FK/IK of closed chains, with and without messages along the loops.
+
+generate (four-bars, five-bars, delta robots, Stewart platforms, Cassie-style legs,
+parallel grippers; poses sampled on the actuated joints and assembled exactly) → three
+multi-task runs on the same data and steps: the graph model (tree message passing plus
+messages along the loop edges after each round trip), the tree model on the spanning tree
+(loop edges ignored) and the MLP baseline → evaluation on held-out robots by family → a
+four-bar's coupler curve, learned against exact → t-SNE of the structure embeddings with
+serial arms beside the closed chains → report.
+
+The models read a closed chain's pose as its actuated joints (the passive ones are masked:
+the loops set them), so the learned FK is FK from the inputs, as the exact one is.
+
+Its stages run under the one driver, :func:`robot_embed.reproduce.reproduce`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from robot_embed.configs import EncoderConfig, GenerateConfig, Preset, RunConfig
+from robot_embed.data.dataset import load_dataset, read_manifest
+from robot_embed.data.generate import generate_dataset
+from robot_embed.evaluation import figures
+from robot_embed.evaluation.embeddings import tsne
+from robot_embed.evaluation.metrics import ERRORS, evaluate_run
+from robot_embed.evaluation.report import Block
+from robot_embed.kinematics.loops import passive, sweep
+from robot_embed.kinematics.table import forward_kinematics
+from robot_embed.robots.families import sample_family
+from robot_embed.runs import load_run
+from robot_embed.training.loop import train
+
+#: The runs compared, in the order they are trained: (name, encoder kind, loop edges).
+MODELS = (("graph", "tree", True), ("tree", "tree", False), ("mlp", "mlp", False))
+#: Serial arms embedded beside the closed chains on the t-SNE map.
+SERIAL_ARMS = 60
+_ERRORS = tuple(key for key, _, _ in ERRORS)
+_HEADERS = ["FK pos (mm)", "FK rot (deg)", "IK pos (mm)", "rot (deg)", "IK+descent (mm)", "(deg)"]
+
+
+def _encoder(preset: Preset, kind: str, target: str, loops: bool, max_nodes: int) -> EncoderConfig:
+    fixed = {"kind": kind, "target": target, "features": "spatial", "max_nodes": max_nodes}
+    return EncoderConfig(**fixed, loop_edges=loops, **dict(preset.encoder))
+
+
+def plan(preset: Preset, data: Path, seed: int, manifest: dict) -> dict[str, RunConfig]:
+    """Every run by name, in the order they are trained: the same data, steps and batch."""
+    nodes, ees = int(manifest["max_nodes"]), int(manifest["max_end_effectors"])
+    return {
+        f"train-{name}": RunConfig(
+            stage="train",
+            data=str(data),
+            structure=_encoder(preset, kind, "structure", loops, nodes),
+            pose=_encoder(preset, kind, "pose", loops, nodes),
+            steps=preset.mtl_steps,
+            batch_size=preset.mtl_batch,
+            lr=preset.lr,
+            lr_schedule="cosine",
+            seed=seed,
+            eval_samples=4000,
+            ik_loss="both",
+            max_end_effectors=ees,
+        )
+        for name, kind, loops in MODELS
+    }
+
+
+def planned(preset: Preset, out: Path, seed: int) -> dict[str, RunConfig]:
+    data = out / "data"
+    return plan(preset, data, seed, read_manifest(data))
+
+
+def _evaluate(runs: Path, data: Path) -> dict:
+    """Each run's medians on held-out robots (overall and by family) and on the seen
+    robots' test poses."""
+    out = {}
+    for name, _, _ in MODELS:
+        run = runs / f"train-{name}"
+        held = evaluate_run(run, data, "all", "test", run / "metrics_heldout.json")
+        seen = evaluate_run(run, data, "test", "train", run / "metrics.json")
+        out[name] = {
+            "heldout": {g: {k: held[k][g] for k in _ERRORS} for g in ("overall", "by_family")},
+            "seen": {k: seen[k]["overall"] for k in _ERRORS},
+        }
+    return out
+
+
+def _coupler(out: Path, runs: Path, data_dir: Path) -> dict:
+    """A held-out four-bar's coupler curve over a full crank turn: exact (the Newton
+    assembly, warm-started along the turn) against each tree model's FK of the crank
+    angle alone; returns each model's median and largest distance (mm)."""
+    data = load_dataset(data_dir)
+    held = [
+        t
+        for t, f, h in zip(data.trees, data.families, data.structure_test.tolist(), strict=True)
+        if f == "four_bar" and h
+    ]
+    four_bar = (
+        held or [t for t, f in zip(data.trees, data.families, strict=True) if f == "four_bar"]
+    )[0]
+    turn = torch.linspace(0, 2 * math.pi, 181, dtype=torch.float64)[:, None]
+    exact = sweep(four_bar, turn)
+    ee = int(four_bar.end_effectors[0])
+    curve = forward_kinematics(four_bar, exact.joint_positions).position[:, ee, :2].numpy()
+    learned: dict[str, np.ndarray] = {}
+    errors: dict = {}
+    for name, _, _ in MODELS:
+        run = load_run(runs / f"train-{name}", "cpu")
+        predicted = run.forward_kinematics([four_bar] * turn.shape[0], exact.joint_positions)
+        learned[name] = predicted.position[:, 0, :2].double().numpy()
+        distance = np.linalg.norm(learned[name] - curve, axis=1) * 1e3
+        errors[name] = {"median_mm": float(np.median(distance)), "max_mm": float(distance.max())}
+    figures.plot_coupler_curve(curve, learned, four_bar.name, out / "coupler_curve.png")
+    return {"robot": four_bar.name, **errors}
+
+
+def _embeddings(out: Path, runs: Path, data_dir: Path, preset: Preset, seed: int) -> dict:
+    """t-SNE of the graph run's structure embeddings: every closed chain and serial arms
+    (3-7 joints, drawn as the spatial families draw them) beside them."""
+    run = load_run(runs / "train-graph", "cpu")
+    data = load_dataset(data_dir)
+    rng = np.random.default_rng([seed, 5])
+    arms = [a for n in (3, 5, 7) for a in sample_family("arm", n, SERIAL_ARMS // 3, rng)]
+    robots = list(data.trees) + arms
+    z = run.embed_structure(robots).numpy()
+    families = np.asarray(list(data.families) + ["arm"] * len(arms))
+    dof = np.asarray([int((~passive(t)).sum()) for t in robots])  # the inputs
+    _, points = tsne(z, seed, max_points=len(robots))
+    shown = np.zeros(len(robots), dtype=bool)
+    figures.plot_structure_map(
+        points, families, dof, shown, [t.name for t in robots], out / "structure_map.png"
+    )
+    centroids = {f: z[families == f].mean(0) for f in dict.fromkeys(families)}
+    spread = float(np.mean([np.linalg.norm(z[families == f] - c, axis=1).mean()
+                            for f, c in centroids.items()]))  # fmt: skip
+    gaps = [
+        float(np.linalg.norm(centroids[a] - centroids[b]))
+        for a in centroids
+        for b in centroids
+        if a < b
+    ]
+    return {"within_family": spread, "between_families": float(np.mean(gaps))}
+
+
+def stages(
+    preset: Preset, out: Path, seed: int, workers: int
+) -> list[tuple[str, Callable[[], object]]]:
+    """The pipeline's stages in order."""
+    data_dir, runs = out / "data", out / "runs"
+    family = GenerateConfig(
+        family="linkage",
+        robots_per_joint=preset.robots_per_size,
+        poses_per_robot=preset.poses_per_robot,
+        heldout_robot_fraction=0.2,
+        seed=seed,
+    )
+
+    def train_run(name: str) -> None:
+        resume = (runs / name / "config.json").exists()
+        train(planned(preset, out, seed)[name], runs / name, resume=resume, progress=False)
+
+    def curves() -> None:
+        compared = {name: runs / f"train-{name}" for name, _, _ in MODELS}
+        panels = [
+            ("(a) FK position", "fk_mae_m", compared),
+            ("(b) IK through FK", "ik_ee_mae_m", compared),
+        ]
+        figures.plot_learning_curves(panels, out / "learning_curves.png")
+
+    return [
+        ("generate closed-chain families", lambda: generate_dataset(data_dir, family, workers)),
+        *((f"train-{n}", lambda n=n: train_run(f"train-{n}")) for n, _, _ in MODELS),
+        ("evaluate", lambda: _evaluate(runs, data_dir)),
+        ("coupler curve", lambda: _coupler(out, runs, data_dir)),
+        ("embeddings and t-SNE", lambda: _embeddings(out, runs, data_dir, preset, seed)),
+        ("learning curves", curves),
+    ]
+
+
+#: The stages whose work returns results: their key in the report and their file.
+SAVED = {
+    "evaluate": ("evaluation", "evaluation.json"),
+    "coupler curve": ("coupler", "coupler.json"),
+    "embeddings and t-SNE": ("embeddings", "embeddings.json"),
+}
+
+
+def extra(preset: Preset, out: Path) -> dict:
+    """Nothing beyond the shared header and the stages' results."""
+    return {}
+
+
+def _medians(entry: dict) -> list[str]:
+    return [f"{entry[k]['median']:.1f}" for k in _ERRORS]
+
+
+def blocks(report: dict) -> list[Block]:
+    """The closed-chain report: errors by model and family, the coupler curve, the map."""
+    ev = report["evaluation"]
+    overall = [[n, "held-out robots", *_medians(e["heldout"]["overall"])] for n, e in ev.items()]
+    overall += [[n, "seen robots, test poses", *_medians(e["seen"])] for n, e in ev.items()]
+    by_family = [
+        [family, name, *_medians({k: e["heldout"]["by_family"][k][family] for k in _ERRORS})]
+        for family in ev["graph"]["heldout"]["by_family"][_ERRORS[0]]
+        for name, e in ev.items()
+    ]
+    coupler = report["coupler"]
+    curve = [
+        [name, f"{coupler[name]['median_mm']:.1f}", f"{coupler[name]['max_mm']:.1f}"]
+        for name, _, _ in MODELS
+    ]
+    emb = report["embeddings"]
+    wall, data = report["wall_seconds"], report["dataset"]
+    summary = (
+        f"Seed {report['seed']}; {data['n_structures']:,} closed-chain robots of six families, "
+        f"{data['n_poses']:,} assembled poses; every model trained on the same data, steps and "
+        f"batch; {sum(wall.values()) / 60:.1f} min in all."
+    )
+    return [
+        ("h1", f"robot-embed closed-chain report ({report['preset']} preset)"),
+        ("p", summary),
+        ("h2", "FK and IK of every end effector (medians)"),
+        (
+            "p",
+            "FK: the model's EE pose from the actuated joints alone against the exact one. "
+            "IK: the exact FK of the model's joint positions against the target pose. graph: "
+            "tree message passing plus messages along the loops; tree: the spanning tree "
+            "alone (loop edges ignored); mlp: the baseline.",
+        ),
+        ("table", ["model", "robots", *_HEADERS], overall),
+        ("h3", "Held-out robots by family"),
+        ("table", ["family", "model", *_HEADERS], by_family),
+        ("h2", "A four-bar's coupler curve"),
+        (
+            "img",
+            "coupler_curve.png",
+            f"The coupler point of held-out {coupler['robot']} over a full crank turn: exact "
+            "(Newton assembly) and learned from the crank angle.",
+        ),
+        ("table", ["model", "median (mm)", "largest (mm)"], curve),
+        ("h2", "Structure embeddings"),
+        (
+            "img",
+            "structure_map.png",
+            "t-SNE of the graph run's structure embeddings: the closed-chain families and "
+            f"{SERIAL_ARMS} serial arms (3, 5, 7 joints) beside them, by family and by inputs.",
+        ),
+        (
+            "p",
+            f"Mean distance to the family's centroid {emb['within_family']:.3f}; mean distance "
+            f"between family centroids {emb['between_families']:.3f}.",
+        ),
+        ("img", "learning_curves.png", "Learning curves of the three runs."),
+        ("h2", "Wall time per stage"),
+        ("table", ["stage", "seconds"], [[k, f"{v:.1f}"] for k, v in wall.items()]),
+        ("h2", "Versions"),
+        ("table", ["package", "version"], [[k, v] for k, v in report["versions"].items()]),
+    ]
