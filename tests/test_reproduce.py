@@ -67,8 +67,8 @@ def test_presets_scale():
     quick, paper = PRESETS["quick"], PRESETS["paper"]
     assert (quick.robots_per_size, quick.poses_per_robot) == (200, 500)
     assert (paper.robots_per_size, paper.poses_per_robot, paper.lr) == (1000, 10_000, 1e-4)
-    # One preset type for both pipelines; the shipped run is the spatial one trained longer.
-    assert {p.pipeline for p in PRESETS.values()} == {"paper", "spatial"}
+    # One preset type for every pipeline; the shipped run is the spatial one trained longer.
+    assert {p.pipeline for p in PRESETS.values()} == {"paper", "spatial", "closed"}
     long, spatial = PRESETS["spatial-long"], PRESETS["spatial"]
     assert long.ship and not spatial.ship and long.mtl_steps == 6 * spatial.mtl_steps
     assert long.robots_per_size == 2 * spatial.robots_per_size
@@ -115,3 +115,25 @@ def test_spatial_rerun_skips_finished_stages(spatial_toy, capsys):
     reproduce("spatial-toy", spatial_toy, seed=0, workers=1)
     out = capsys.readouterr().out
     assert "train-tree: done" in out and "[12/12]" in out
+
+
+def test_closed_chain_pipeline_compares_graph_tree_and_mlp(tmp_path, monkeypatch):
+    import dataclasses
+
+    from robot_embed import configs
+
+    small = dataclasses.replace(PRESETS["closed-toy"], robots_per_size=5, poses_per_robot=16,
+                                mtl_steps=4)  # fmt: skip
+    monkeypatch.setitem(configs.PRESETS, "closed-toy", small)
+    out = tmp_path / "closed"
+    reproduce("closed-toy", out, seed=0, workers=1)
+    report = json.loads((out / "report.json").read_text())
+    assert set(report["evaluation"]) == {"graph", "tree", "mlp"}
+    assert report["runs"]["train-graph"]["structure"]["loop_edges"] is True
+    assert report["runs"]["train-tree"]["structure"]["loop_edges"] is False
+    for name in ("graph", "tree", "mlp"):
+        assert report["coupler"][name]["median_mm"] > 0
+    for figure in ("coupler_curve.png", "structure_map.png", "learning_curves.png"):
+        assert (out / figure).read_bytes()[:4] == b"\x89PNG"
+    markdown = (out / "report.md").read_text()
+    assert "A four-bar's coupler curve" in markdown and "Held-out robots by family" in markdown

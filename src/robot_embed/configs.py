@@ -588,6 +588,8 @@ class GenerateConfig:
             raise InputError(
                 f"expected --link-length LOW:HIGH with 0 < LOW <= HIGH (got {self.link_length})"
             )
+        for name in self.linkages or ():
+            check_choice("linkage", name, LINKAGES)
         if self.family == "linkage" and self.poses != "joint":
             raise InputError(
                 "the linkage family draws its actuated joints uniformly (--poses joint) and "

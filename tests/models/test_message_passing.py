@@ -168,3 +168,44 @@ def test_fused_pass_gradcheck_weights(fork):
             return torch.func.functional_call(layer, state, (x, batch))
 
         assert torch.autograd.gradcheck(run, (h, *params))
+
+
+def test_loop_exchange_joins_a_loops_two_ends_and_leaves_trees_alone(fork):
+    from robot_embed.models.message_passing import LoopExchange
+    from robot_embed.robots import linkages
+    from robot_embed.robots.mjcf import parse_mjcf
+
+    torch.manual_seed(0)
+    four_bar = parse_mjcf(linkages.four_bar(0.06, 0.3, 0.25, 0.3), "four_bar")
+    trees = [reacher([0.3, 0.2]), four_bar, fork]
+    batch = StructureTable(trees).batch(torch.arange(3), "structure_spatial")
+    layer = LoopExchange(4)
+    h = torch.randn(batch.flat.num_nodes, 4)
+    out = _run(layer, h, batch)
+    ends = set(batch.flat.loop_edges.flatten().tolist())
+    changed = set(torch.nonzero((out - h).abs().sum(-1) > 0).squeeze(-1).tolist())
+    assert changed == ends and len(ends) == 2  # the coupler's and the rocker's nodes
+    assert all(batch.flat.graph[n] == 1 for n in ends)
+    tree_only = StructureTable([fork]).batch(torch.arange(1), "structure_spatial")
+    h = torch.randn(tree_only.flat.num_nodes, 4)
+    assert torch.equal(_run(layer, h, tree_only), h)
+
+
+def test_a_closed_chains_pose_features_are_its_inputs():
+    from robot_embed.robots import linkages
+    from robot_embed.robots.mjcf import parse_mjcf
+
+    leg = parse_mjcf(linkages.biped_leg(0.5, 0.5, 0.1, 0.15), "leg", ["ee"])
+    table = StructureTable([leg])
+    q = torch.full((1, leg.n_joints), 0.3)
+    features = table.batch(torch.zeros(1, dtype=torch.long), "pose_spatial", q).x
+    passive_nodes = torch.as_tensor(leg.movable & ~leg.actuated_nodes)
+    actuated_nodes = torch.as_tensor(leg.actuated_nodes)
+    assert torch.allclose(features[passive_nodes, 0], torch.zeros(4))  # sin 0: masked
+    assert torch.allclose(features[actuated_nodes, 0], torch.sin(torch.tensor(0.3)))
+
+
+def test_an_encoder_with_loop_edges_has_an_exchange_per_round():
+    config = EncoderConfig(rounds=2, loop_edges=True, features="spatial")
+    steps = [type(s).__name__ for s in TreeEncoder(config).schedule.steps]
+    assert steps == ["TreeMessagePassing", "TreeMessagePassing", "LoopExchange"] * 2

@@ -153,8 +153,9 @@ def _screened(
             return robots
         for k in bad:
             robots[k] = sample_family(family, size, 1, rng, first_id + int(k))[0]
+    sized = "" if config.family == "linkage" else f" of size {size}"
     raise InputError(
-        f"the {family} family draws robots of size {size} whose poses collide at capsule "
+        f"the {family} family draws robots{sized} whose poses collide at capsule "
         f"radius {config.capsule_radius:g} m; use a smaller --capsule-radius"
     )
 

@@ -233,19 +233,21 @@ def biped_leg(thigh: float, shin: float, tarsus: float, foot: float) -> str:
     hip and knee motors; a rod from the thigh to the heel behind the ankle closes the knee–
     ankle loop (the ankle follows the knee); a crank on the tarsus with a plantar rod to
     the foot closes the toe loop (the toe motor drives the crank)."""
-    heel = np.array([-0.06, 0.0, -(thigh + shin) + 0.04])  # on the tarsus, behind the ankle
-    rod_top = np.array([-0.05, 0.0, -0.12])  # on the thigh
-    crank_pivot = np.array([0.03, 0.0, -(thigh + shin) - 0.05])
+    # The rods run in planes beside the leg's (4 cm to either side), as Cassie's do: they
+    # pass the thigh, shin and tarsus without touching them.
+    heel = np.array([-0.06, 0.04, -(thigh + shin) + 0.04])  # on the tarsus, behind the ankle
+    rod_top = np.array([-0.05, 0.04, -0.12])  # on the thigh
+    crank_pivot = np.array([0.03, -0.04, -(thigh + shin) - 0.05])
     crank_end = crank_pivot + np.array([0.05, 0.0, 0.0])
     toe = np.array([0.0, 0.0, -(thigh + shin + tarsus)])
-    foot_point = toe + np.array([0.05, 0.0, 0.0])
+    foot_point = toe + np.array([0.05, -0.04, 0.0])
     ankle_z = -(thigh + shin)
 
     def rel(p: np.ndarray, origin: np.ndarray) -> str:
         return _v(*(p - origin))
 
     bodies = f"""    <body name="thigh">
-      <joint name="hip" type="hinge" axis="0 1 0" range="-1.5 1.5"/>
+      <joint name="hip" type="hinge" axis="0 1 0" range="-1 1"/>
       <geom fromto="0 0 0 0 0 {_v(-thigh)}"/>
       <body name="achilles_rod" pos="{_v(*rod_top)}">
         <joint name="achilles_top" type="hinge" axis="0 1 0"/>
@@ -253,14 +255,14 @@ def biped_leg(thigh: float, shin: float, tarsus: float, foot: float) -> str:
         <site name="rod_end" pos="{rel(heel, rod_top)}"/>
       </body>
       <body name="shin" pos="0 0 {_v(-thigh)}">
-        <joint name="knee" type="hinge" axis="0 1 0" range="-2.5 0.2"/>
+        <joint name="knee" type="hinge" axis="0 1 0" range="-1.6 0"/>
         <geom fromto="0 0 0 0 0 {_v(-shin)}"/>
         <body name="tarsus" pos="0 0 {_v(-shin)}">
           <joint name="ankle" type="hinge" axis="0 1 0"/>
           <geom fromto="0 0 0 0 0 {_v(-tarsus)}"/>
           <site name="heel" pos="{rel(heel, np.array([0, 0, ankle_z]))}"/>
           <body name="foot_crank" pos="{rel(crank_pivot, np.array([0, 0, ankle_z]))}">
-            <joint name="toe_motor" type="hinge" axis="0 1 0" range="-1.5 1.5"/>
+            <joint name="toe_motor" type="hinge" axis="0 1 0" range="-0.8 0.8"/>
             <geom fromto="0 0 0 {rel(crank_end, crank_pivot)}"/>
             <body name="plantar_rod" pos="{rel(crank_end, crank_pivot)}">
               <joint name="plantar_top" type="hinge" axis="0 1 0"/>

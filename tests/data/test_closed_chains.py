@@ -1,0 +1,69 @@
+"""Closed-chain datasets: `--family linkage` writes assembled poses and the loops; older
+datasets (no loop columns) still read, as trees."""
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+import torch
+
+from robot_embed.data import GenerateConfig, generate_dataset, load_dataset
+from robot_embed.data.schema import SPATIAL_STRUCTURES_V1
+from robot_embed.errors import InputError
+from robot_embed.io import sha256_file
+from robot_embed.kinematics.loops import loop_residual, passive
+from robot_embed.kinematics.table import forward_kinematics
+
+LINKAGE = GenerateConfig(
+    family="linkage",
+    linkages=("four_bar", "delta", "parallel_gripper"),
+    robots_per_joint=2,
+    poses_per_robot=12,
+    seed=1,
+)
+
+
+@pytest.fixture(scope="module")
+def linkage_dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("data") / "linkage"
+    generate_dataset(out, LINKAGE, workers=1)
+    return out
+
+
+def test_linkage_poses_are_assembled_and_the_loops_stored(linkage_dataset):
+    data = load_dataset(linkage_dataset, dtype=torch.float64)
+    assert sorted(set(data.families)) == ["delta", "four_bar", "parallel_gripper"]
+    for k, tree in enumerate(data.trees):
+        assert tree.loops and tree.actuated is not None and passive(tree).any()
+        rows = torch.nonzero(data.pose_structure == k).squeeze(-1)
+        q = data.joint_positions[rows, : tree.n_joints]
+        assert float(loop_residual(tree, q).max()) < 1e-9  # closed, to the stored precision
+        ee = forward_kinematics(tree, q).position[:, tree.end_effectors]
+        stored = data.ee_position[rows, : len(tree.end_effectors)]
+        assert float((ee - stored).abs().max()) < 1e-9
+
+
+def test_linkage_is_refused_with_workspace_poses():
+    with pytest.raises(InputError, match="--poses joint"):
+        GenerateConfig(family="linkage", poses="workspace")
+    with pytest.raises(InputError, match="linkage"):
+        GenerateConfig(family="linkage", linkages=("four_bar", "crane"))
+
+
+def test_a_dataset_from_before_closed_chains_reads_as_trees(spatial_dataset, tmp_path):
+    import json
+    import shutil
+
+    old = tmp_path / "old"
+    shutil.copytree(spatial_dataset, old)
+    table = pq.read_table(old / "structures.parquet")
+    kept = [f.name for f in SPATIAL_STRUCTURES_V1]
+    pq.write_table(
+        pa.Table.from_arrays([table.column(n) for n in kept], names=kept),
+        old / "structures.parquet",
+    )
+    manifest = json.loads((old / "manifest.json").read_text())
+    manifest["files"]["structures.parquet"] = sha256_file(old / "structures.parquet")
+    (old / "manifest.json").write_text(json.dumps(manifest))
+    data = load_dataset(old)
+    assert len(data.trees) == len(load_dataset(spatial_dataset).trees)
+    assert not any(t.loops for t in data.trees)
