@@ -209,3 +209,22 @@ def test_random_starts_have_no_unrefined_answer(mixture_run):
         mixture_run.solve([robot] * 2, targets.position, None, refine=False, init="random")
     with pytest.raises(InputError, match="IK init"):
         mixture_run.solve([robot] * 2, targets.position, None, init="learned")
+
+
+def test_a_robot_larger_than_any_trained_on_is_warned_about_once(tree_run, caplog):
+    import logging
+
+    from robot_embed.robots.families import sample_family
+
+    largest = tree_run.config.structure.max_nodes
+    big = next(
+        t
+        for n in range(4, 9)
+        for t in sample_family("legged", n, 1, np.random.default_rng(n))
+        if t.n_nodes > largest
+    )
+    with caplog.at_level(logging.WARNING, logger="robot_embed"):
+        tree_run.embed_structure([big])
+        tree_run.embed_structure([big, big])
+    lines = [r.getMessage() for r in caplog.records if "extrapolation" in r.getMessage()]
+    assert len(lines) == 1 and f"up to {largest}" in lines[0]

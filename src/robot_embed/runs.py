@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Iterator, Sequence
 from functools import partial
 from pathlib import Path
@@ -22,6 +23,8 @@ from robot_embed.robots.tree import KinematicTree, printable
 from robot_embed.training.checkpoint import load_weights
 from robot_embed.training.config import RunConfig, read_run_config
 from robot_embed.training.loop import build_model, default_device
+
+_log = logging.getLogger(__name__)
 
 CHUNK = 8192
 #: Gradient steps on the joint positions through the model's own FK after its IK decoder:
@@ -49,6 +52,7 @@ class LoadedRun:
         self, path: Path, config: RunConfig, model: nn.Module, device: torch.device
     ) -> None:
         self.path, self.config, self.model, self.device = path, config, model, device
+        self._warned: set[str] = set()  # robots already warned about (once each)
         model.eval()
 
     # ------------------------------------------------------------------ table-level
@@ -218,12 +222,25 @@ class LoadedRun:
             yield rows, poses, targets, q, partial(model.forward_kinematics, z_s, nodes, node_map)
 
     # ------------------------------------------------------------------ on robots
-    @staticmethod
-    def _table(robots: Sequence[KinematicTree]) -> tuple[StructureTable, Tensor]:
+    def _table(self, robots: Sequence[KinematicTree]) -> tuple[StructureTable, Tensor]:
         if not robots:
             raise InputError("expected at least one robot")
         trees, index = unique_robots(robots)
+        self._warn_outside(trees)
         return StructureTable(trees), index
+
+    def _warn_outside(self, trees: Sequence[KinematicTree]) -> None:
+        """One warning line per robot that is larger than every robot the run trained on
+        (a tree model still answers, by extrapolation; the MLP refuses it), once each."""
+        encoders = [e for e in (self.config.structure, self.config.pose) if e is not None]
+        largest = max(e.max_nodes for e in encoders)
+        for tree in trees:
+            if tree.n_nodes > largest and tree.name not in self._warned:
+                self._warned.add(tree.name)
+                _log.warning(
+                    f"{printable(tree.name)} has {tree.n_nodes} nodes; {self.path} trained on "
+                    f"robots of up to {largest}: its answers for it are extrapolation"
+                )
 
     def embed_structure(self, robots: Sequence[KinematicTree]) -> Tensor:
         """(R, D) structure embeddings."""
