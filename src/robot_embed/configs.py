@@ -815,6 +815,9 @@ class RunConfig:
     max_end_effectors: int = spec_field(
         1, Spec("End-effector slots of the MLP baseline's spatial heads.", low=1, high=256)
     )
+    #: Closed chains (a dataset with loops sets it): a spatial tree model predicts the
+    #: passive joints from the actuated ones, and its FK head composes them.
+    passive_head: bool = False
     data_id: str | None = None
     format: int = field(default=RUN_FORMAT)
 

@@ -67,6 +67,7 @@ def plan(preset: Preset, data: Path, seed: int, manifest: dict) -> dict[str, Run
             eval_samples=4000,
             ik_loss="both",
             max_end_effectors=ees,
+            passive_head=True,
         )
         for name, kind, loops in MODELS
     }

@@ -459,6 +459,7 @@ def _generate(
         "max_nodes": max(t.n_nodes for t in trees),
         "max_joints": max(t.n_joints for t in trees),
         "max_end_effectors": max(len(t.end_effectors) for t in trees),
+        "closed_chains": sum(bool(t.loops) for t in trees),
         "files": journal,
     }
     out.mkdir(parents=True, exist_ok=True)

@@ -332,10 +332,13 @@ class LoopSolver:
             assert jac_new is not None
             cost_new = (r_new * r_new).sum(0)
             better = alive & (cost_new < cost)  # NaN compares false: never taken
-            q = torch.where(better, trial, q)
-            r = torch.where(better, r_new, r)
-            jac = torch.where(better, jac_new, jac)
-            cost = torch.where(better, cost_new, cost)
+            if bool(better.all()):  # the common Newton step: every sample moves
+                q, r, jac, cost = trial, r_new, jac_new, cost_new
+            else:
+                q = torch.where(better, trial, q)
+                r = torch.where(better, r_new, r)
+                jac = torch.where(better, jac_new, jac)
+                cost = torch.where(better, cost_new, cost)
             damping = torch.where(
                 better, (damping * 0.1).clamp(min=_MIN_DAMPING), damping * 10.0
             ).where(alive, damping)

@@ -84,6 +84,7 @@ class MultiTaskModel(nn.Module):
         ik_loss: str,
         max_end_effectors: int = 1,
         hypotheses: int = 1,
+        passive_head: bool = False,
     ) -> None:
         super().__init__()
         if structure.features != pose.features:
@@ -130,6 +131,9 @@ class MultiTaskModel(nn.Module):
             # The tree's FK reads joint positions directly, so nothing here trains the pose
             # encoder: it stays as pretrained, and IK's embedding is pulled toward it.
             self.pose_encoder.requires_grad_(False)
+            if passive_head:  # closed chains: the loops' passive joints, from the inputs
+                self.passive_encoder = TreeEncoder(pose, pose.n_features + n_struct)
+                self.passive_head = mlp([pose.hidden_dim + structure.hidden_dim, width, 3])
         else:
             self.fk_head = mlp([d_s + d_p, width, width, 9 * max_end_effectors])
             self.target_encoder = mlp([TARGET_FEATURES * max_end_effectors, width, d_s])
@@ -200,9 +204,32 @@ class MultiTaskModel(nn.Module):
         assert structure_nodes is not None
         flat = pose_batch.flat
         states = torch.cat([structure_nodes[node_map], z_structure[flat.graph]], -1)
-        rotation, translation = joint_transforms(self.fk_head(states), pose_batch.x)
+        joints = self._passive_joints(structure_nodes[node_map], pose_batch)
+        rotation, translation = joint_transforms(self.fk_head(states), joints)
         frames = batch_first(*compose(rotation.permute(1, 2, 0), translation.T, flat.layout))
         return frames, rotation, translation
+
+    def _passive_joints(self, structure_nodes: Tensor, pose_batch: TreeBatch) -> Tensor:
+        """The pose features (N, 3) that FK composes: a closed chain's passive joints, which
+        its pose leaves out (the inputs set them through the loops), predicted by message
+        passing over the inputs and the structure (along the loops too, with loop edges);
+        every other joint's as given."""
+        x, flat = pose_batch.x, pose_batch.flat
+        if not hasattr(self, "passive_encoder") or not bool(flat.passive.any()):
+            return x
+        inputs = torch.cat([x, spatial_structure_features(flat, x.dtype)], -1)
+        _, states = self.passive_encoder.encode(pose_batch.with_x(inputs))
+        raw = self.passive_head(torch.cat([states, structure_nodes], -1))
+        turn = raw[:, :2] / raw[:, :2].norm(dim=-1, keepdim=True).clamp(min=1e-6)
+        rotates, slides = flat.rotates[:, None], flat.slides[:, None]
+        predicted = torch.cat(
+            [
+                torch.where(rotates, turn, turn.new_tensor([0.0, 1.0])),
+                torch.where(slides, raw[:, 2:], torch.zeros_like(raw[:, 2:])),
+            ],
+            -1,
+        )
+        return torch.where(flat.passive[:, None], predicted, x)
 
     def inverse_kinematics(
         self, z_structure: Tensor, targets: EETargets, pose_batch: TreeBatch

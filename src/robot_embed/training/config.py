@@ -95,12 +95,14 @@ def train_config(data: Path, raw_angles: bool, options: dict, given: list[str]) 
             "pose": trained.pose,
             "max_end_effectors": trained.max_end_effectors,
             "ik_hypotheses": trained.ik_hypotheses,
+            "passive_head": trained.passive_head,
         }
     else:
         architecture = {
             "structure": encoder_for("structure", runs["structure_encoder_run"]),
             "pose": encoder_for("pose", runs["pose_encoder_run"]),
             "max_end_effectors": int(read_manifest(data).get("max_end_effectors", 1)),
+            "passive_head": int(read_manifest(data).get("closed_chains", 0)) > 0,
         }
     training = _training(options) | runs | architecture
     return RunConfig(stage="train", data=str(data), **training)

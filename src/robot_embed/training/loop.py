@@ -62,6 +62,7 @@ def build_model(config: RunConfig) -> nn.Module:
         config.ik_loss,
         config.max_end_effectors,
         config.ik_hypotheses,
+        config.passive_head,
     )
 
 

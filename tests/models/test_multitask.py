@@ -1,0 +1,38 @@
+"""The spatial multi-task model on closed chains: the passive joints it predicts."""
+
+import torch
+
+from robot_embed.batching import StructureTable
+from robot_embed.configs import EncoderConfig
+from robot_embed.models.multitask import MultiTaskModel
+from robot_embed.robots import linkages, reacher
+from robot_embed.robots.mjcf import parse_mjcf
+
+
+def _model() -> MultiTaskModel:
+    torch.manual_seed(0)
+    structure = EncoderConfig(features="spatial", hidden_dim=8, loop_edges=True)
+    pose = EncoderConfig(features="spatial", target="pose", hidden_dim=8, loop_edges=True)
+    return MultiTaskModel(structure, pose, (1.0, 1.0), "both", 4, passive_head=True)
+
+
+def test_passive_joints_are_predicted_and_every_other_joint_kept():
+    model = _model()
+    leg = parse_mjcf(linkages.biped_leg(0.5, 0.5, 0.1, 0.15), "leg", ["ee"])
+    arm = reacher([0.3, 0.2])
+    table = StructureTable([leg, arm])
+    index = torch.arange(2)
+    q = torch.zeros(2, leg.n_joints)
+    q[:, :2] = 0.4
+    poses = table.batch(index, "pose_spatial", q)
+    structure = table.batch(index, "structure_spatial")
+    _, nodes = model.structure_encoder.encode(structure)
+    joints = model._passive_joints(nodes, poses)
+    passive = poses.flat.passive
+    assert int(passive.sum()) == 4  # the leg's ankle, toe and two rod joints
+    assert torch.equal(joints[~passive], poses.x[~passive])
+    assert not torch.equal(joints[passive], poses.x[passive])
+    assert torch.allclose(joints[passive, :2].norm(dim=-1), torch.ones(4), atol=1e-5)
+    # a batch of trees alone is passed through untouched
+    trees = StructureTable([arm]).batch(torch.zeros(1, dtype=torch.long), "pose_spatial", q[:1, :2])
+    assert torch.equal(model._passive_joints(nodes[:3], trees), trees.x)
