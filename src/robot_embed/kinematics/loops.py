@@ -321,15 +321,20 @@ class LoopSolver:
         damping = torch.full_like(cost, 1e-9)
         iterations = torch.zeros(q.shape[1], dtype=torch.long)
         for _ in range(max_iterations):
-            alive = (r.abs().amax(0) > _STOP) & (damping < _MAX_DAMPING)
+            error = r.abs().amax(0)
+            alive = (error > _STOP) & (damping < _MAX_DAMPING)
             if not bool(alive.any()):
                 break
-            assert jac is not None
+            if jac is None:  # the last step was expected to finish and did not
+                r, jac = self.residual(constants, loops, q, multiplier, offset, passive)
             delta = _normal_step(jac, -r, damping)
             trial = q.clone()
             trial[passive] = bounds.project(q[passive] + delta, passive)
-            r_new, jac_new = self.residual(constants, loops, trial, multiplier, offset, passive)
-            assert jac_new is not None
+            # Newton converges quadratically: from 1e-7 one step reaches the stop, so the
+            # Jacobian there is not needed (one fewer of the costliest evaluation).
+            final = bool((error[alive] < 1e-7).all())
+            columns = None if final else passive
+            r_new, jac_new = self.residual(constants, loops, trial, multiplier, offset, columns)
             cost_new = (r_new * r_new).sum(0)
             better = alive & (cost_new < cost)  # NaN compares false: never taken
             if bool(better.all()):  # the common Newton step: every sample moves
@@ -337,7 +342,7 @@ class LoopSolver:
             else:
                 q = torch.where(better, trial, q)
                 r = torch.where(better, r_new, r)
-                jac = torch.where(better, jac_new, jac)
+                jac = None if jac_new is None else torch.where(better, jac_new, jac)
                 cost = torch.where(better, cost_new, cost)
             damping = torch.where(
                 better, (damping * 0.1).clamp(min=_MIN_DAMPING), damping * 10.0
