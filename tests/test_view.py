@@ -176,3 +176,34 @@ def test_a_run_that_does_not_fit_leaves_the_exact_kinematics(spatial_runs, caplo
         assert any("--run does not fit" in r.getMessage() for r in caplog.records)
     finally:
         shown.stop()
+
+
+def test_a_closed_chains_passive_joints_follow_its_sliders():
+    from robot_embed.kinematics.fk import matrix_to_quaternion
+    from robot_embed.kinematics.loops import loop_residual
+    from robot_embed.kinematics.table import forward_kinematics
+    from robot_embed.robots import linkages
+    from robot_embed.robots.mjcf import parse_mjcf
+
+    leg = parse_mjcf(linkages.biped_leg(0.5, 0.5, 0.1, 0.15), "leg", ["ee"])
+    shown = Viewer(leg, port=8360)
+    try:
+        passive = [j for j, s in enumerate(shown.sliders) if s.disabled]
+        assert len(passive) == 4  # the loops set them
+        knee = leg.dof_names.index("knee")
+        q = shown.state()["joint_positions"]
+        q[knee] = -0.6
+        shown.set_joint_positions(q)  # as the sliders move it
+        state = shown.state()
+        assert state["loops_closed"] and state["joint_positions"][knee] == -0.6
+        q = torch.tensor([state["joint_positions"]], dtype=torch.float64)
+        assert float(loop_residual(leg, q)[0]) < 1e-9
+        # the EE's own pose a little lower: solved, the loops kept closed
+        ee = leg.end_effectors[0]
+        wxyz = matrix_to_quaternion(forward_kinematics(leg, q).rotation[0, ee]).tolist()
+        shown.set_target(0, np.asarray(state["ee_positions"][0]) - [0, 0, 0.01], wxyz)
+        assert shown.state()["ik_residual_m"] <= 1e-6
+        q = torch.tensor([shown.state()["joint_positions"]], dtype=torch.float64)
+        assert float(loop_residual(leg, q)[0]) < 1e-9
+    finally:
+        shown.stop()

@@ -22,10 +22,11 @@ spheres, every EE as a frame, and the file's visual meshes where they are presen
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import socket
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -37,6 +38,7 @@ from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import matrix_to_quaternion, quaternion_to_matrix
 from robot_embed.kinematics.ik import solve_robots
 from robot_embed.kinematics.ik_setup import UNBOUNDED_STROKE
+from robot_embed.kinematics.loops import assemble, passive, rest_positions
 from robot_embed.kinematics.table import forward_kinematics
 from robot_embed.robots.tree import KinematicTree, printable
 
@@ -334,6 +336,11 @@ class Viewer:
         self.drawing = RobotDrawing(self.server, robot, "/robot", meshes=meshes)
         self.low, self.high = joint_bounds(robot)
         self.q = np.clip(np.zeros(robot.n_joints), self.low, self.high)
+        # A closed chain's passive joints follow its actuated ones: their sliders only show.
+        self.passive = passive(robot)
+        self.closed = True
+        if robot.loops:
+            self.q = rest_positions(robot)
         gui = self.server.gui
         self.status = gui.add_markdown(self._title())
         self.sliders = []
@@ -347,6 +354,7 @@ class Viewer:
                     float(self.q[j]),
                 )
                 slider.on_update(lambda _, j=j: self._slid(j))
+                slider.disabled = bool(self.passive[j])
                 self.sliders.append(slider)
         self.error = gui.add_markdown("")
         self.ik_line = gui.add_markdown("Drag an EE's target: the exact LM solves it.")
@@ -357,9 +365,16 @@ class Viewer:
             self.ghost_menu.on_update(lambda _: self._show_ghost())
             gui.add_markdown(self._neighbours())
         self.residual = math.nan
+        self._close()
         frames = self._draw()
         self.targets: list[_Target] = []
-        for k, ee in enumerate(robot.end_effectors):
+        # a closed chain's loop anchors (the leaves that only close a loop, laid out after
+        # the EEs asked for) get no target: the loops place them; IK takes the targets of
+        # the leading EEs
+        anchors = {name for lp in robot.loops for name in lp.anchors}
+        ees = list(itertools.takewhile(lambda e: robot.link_names[e] not in anchors,
+                                       robot.end_effectors.tolist()))  # fmt: skip
+        for k, ee in enumerate(ees or robot.end_effectors):
             position, wxyz = frames.position[0, ee].numpy(), _wxyz(frames.rotation[0, ee])
             handle = self.server.scene.add_transform_controls(
                 f"/targets/ee{k}", scale=6 * self.drawing.radius, position=position, wxyz=wxyz
@@ -419,16 +434,46 @@ class Viewer:
         return frames
 
     def _slid(self, j: int) -> None:
-        self.q[j] = float(self.sliders[j].value)
+        value = float(self.sliders[j].value)
+        # A passive joint is set by the loops; a value this page just set comes back as the
+        # slider's echo (rounded to float32): neither moves the pose.
+        if self.passive[j] or math.isclose(value, self.q[j], rel_tol=1e-6, abs_tol=1e-7):
+            return
+        self.q[j] = value
+        self._close()
         self._draw()
+
+    def _close(self) -> None:
+        """A closed chain's passive joints solved for its actuated ones, warm-started from
+        the pose before (the Newton assembly), and their sliders moved to them; a pose that
+        cannot close keeps the last one that did, and the page says so."""
+        if not self.robot.loops:
+            return
+        actuated = torch.as_tensor(self.q[None, ~self.passive])
+        out = assemble(self.robot, actuated, torch.as_tensor(self.q))
+        self.closed = bool(out.assembled[0])
+        if self.closed:
+            self.q = out.joint_positions[0].numpy().copy()
+        self._show_sliders(np.flatnonzero(self.passive))
+        self.ik_line.content = (
+            "Drag an EE's target: the exact LM solves it."
+            if self.closed
+            else f"These inputs do not close the loops (residual {float(out.residual[0]):.2g})."
+        )
 
     # ------------------------------------------------------------------ the API
     def set_joint_positions(self, q: Sequence[float]) -> None:
-        """Move every joint (clipped to its slider's bounds) and redraw, as the sliders do."""
+        """Move every joint (clipped to its slider's bounds) and redraw, as the sliders do
+        (a closed chain's passive joints then follow its actuated ones)."""
         self.q = np.clip(np.asarray(q, dtype=np.float64), self.low, self.high)
-        for slider, value in zip(self.sliders, self.q, strict=True):
-            slider.value = float(value)
+        self._close()
+        self._show_sliders(range(len(self.sliders)))
         self._draw()
+
+    def _show_sliders(self, joints: Iterable[int]) -> None:
+        """Move the sliders of ``joints`` to the pose."""
+        for j in joints:
+            self.sliders[j].value = float(self.q[j])
 
     def set_target(self, k: int, position: Sequence[float], wxyz: Sequence[float]) -> None:
         """Put EE ``k``'s target at a pose and solve it, as dragging its handle does."""
@@ -482,6 +527,7 @@ class Viewer:
             "ik_residual_m": self.residual,
             "samples": len(self.ghosts),
             "meshes": len(self.drawing.meshes),
+            "loops_closed": self.closed,
         }
 
     def stop(self) -> None:
