@@ -136,8 +136,9 @@ def _embeddings(out: Path, runs: Path, data_dir: Path, preset: Preset, seed: int
     _, points = tsne(z, seed, max_points=len(robots))
     shown = np.zeros(len(robots), dtype=bool)
     figures.plot_structure_map(
-        points, families, dof, shown, [t.name for t in robots], out / "structure_map.png"
-    )
+        points, families, dof, shown, [t.name for t in robots], out / "structure_map.png",
+        dof_label="inputs (actuated joints)",
+    )  # fmt: skip
     centroids = {f: z[families == f].mean(0) for f in dict.fromkeys(families)}
     spread = float(np.mean([np.linalg.norm(z[families == f] - c, axis=1).mean()
                             for f, c in centroids.items()]))  # fmt: skip

@@ -217,28 +217,34 @@ def plot_structure_map(
     real: np.ndarray,
     names: list[str],
     out: str | Path,
+    dof_label: str = "DOF",
 ) -> Path:
-    """A t-SNE map of structure embeddings, twice: random robots coloured by family (left)
-    and by DOF (right); real robots drawn as black crosses and labelled in both."""
+    """A t-SNE map of structure embeddings, twice: random robots coloured by family (left,
+    the families present) and by ``dof`` (right, named ``dof_label``); real robots drawn as
+    black crosses and labelled in both."""
     figure, axes = plt.subplots(1, 2, figsize=(14, 6.5))
     random = ~real
     for family, colour in FAMILY_COLOURS.items():
         rows = random & (families == family)
-        axes[0].scatter(
-            points[rows, 0], points[rows, 1], s=4, alpha=0.5, color=colour, label=family
-        )
+        if rows.any():
+            axes[0].scatter(
+                points[rows, 0], points[rows, 1], s=4, alpha=0.5, color=colour, label=family
+            )
     axes[0].legend(markerscale=4, fontsize=8)
     image = axes[1].scatter(
         points[random, 0], points[random, 1], s=4, c=dof[random], cmap="viridis"
     )
-    plt.colorbar(image, ax=axes[1], fraction=0.046, pad=0.02, label="DOF")
-    for ax, title in zip(axes, ("by family", "by DOF"), strict=True):
-        ax.scatter(
-            points[real, 0], points[real, 1], s=40, marker="x", color="black", label="real robots"
-        )
+    plt.colorbar(image, ax=axes[1], fraction=0.046, pad=0.02, label=dof_label)
+    labelled = "; real robots labelled" if real.any() else ""
+    for ax, title in zip(axes, ("by family", f"by {dof_label}"), strict=True):
+        if real.any():
+            ax.scatter(
+                points[real, 0], points[real, 1], s=40, marker="x", color="black",
+                label="real robots",
+            )  # fmt: skip
         for i in np.flatnonzero(real):
             ax.annotate(names[i], points[i], fontsize=6, xytext=(3, 3), textcoords="offset points")
-        ax.set_title(f"structure embeddings {title}; real robots labelled", fontsize=9)
+        ax.set_title(f"structure embeddings {title}{labelled}", fontsize=9)
         ax.set_xticks([])
         ax.set_yticks([])
     figure.tight_layout()
