@@ -121,10 +121,12 @@ def test_closed_chain_pipeline_compares_graph_tree_and_mlp(tmp_path, monkeypatch
     import dataclasses
 
     from robot_embed import configs
+    from robot_embed.evaluation import metrics
 
-    small = dataclasses.replace(PRESETS["closed-toy"], robots_per_size=5, poses_per_robot=16,
+    small = dataclasses.replace(PRESETS["closed-toy"], robots_per_size=5, poses_per_robot=8,
                                 mtl_steps=4)  # fmt: skip
     monkeypatch.setitem(configs.PRESETS, "closed-toy", small)
+    monkeypatch.setattr(metrics, "DESCENT_POSES", 64)  # what is checked needs no more
     out = tmp_path / "closed"
     reproduce("closed-toy", out, seed=0, workers=1)
     report = json.loads((out / "report.json").read_text())

@@ -100,6 +100,7 @@ _GENERATE = tuple(name for name in GenerateConfig.__dataclass_fields__ if name !
     *_GENERATE,
     robots_per_joint={"default": None, "show_default": False},
     poses_per_robot={"default": None, "show_default": False},
+    linkages={"multiple": False},
 )
 @option(IOConfig, "workers")
 def generate(out: Path, preset: str, workers: int | None, **given: Any) -> None:

@@ -168,13 +168,9 @@ def config_field(cls: type, name: str) -> Any:
 
 
 # ---------------------------------------------------------------------- CLI value parsers
-def parse_linkages(text: str | tuple[str, ...]) -> tuple[str, ...] | None:
-    """'four_bar,delta' → ('four_bar', 'delta'), each one of :data:`LINKAGES`; the
-    repeated flag's values each such a list; none given: ``None`` (the default)."""
-    if isinstance(text, tuple) and not text:
-        return None
-    parts = [p for item in ((text,) if isinstance(text, str) else text) for p in item.split(",")]
-    names = tuple(dict.fromkeys(part.strip() for part in parts if part.strip()))
+def parse_linkages(text: str) -> tuple[str, ...]:
+    """'four_bar,delta' → ('four_bar', 'delta'), each one of :data:`LINKAGES`."""
+    names = tuple(dict.fromkeys(part.strip() for part in text.split(",") if part.strip()))
     for name in names:
         check_choice("linkage", name, LINKAGES)
     if not names:

@@ -230,9 +230,12 @@ class LoadedRun:
         return StructureTable(trees), index
 
     def _warn_outside(self, trees: Sequence[KinematicTree]) -> None:
-        """One warning line per robot that is larger than every robot the run trained on
-        (a tree model still answers, by extrapolation; the MLP refuses it), once each."""
+        """One warning line per robot that is larger than every robot a spatial tree run
+        trained on (it still answers, by extrapolation; the MLP refuses such a robot, and
+        a planar run any spatial one), once each."""
         encoders = [e for e in (self.config.structure, self.config.pose) if e is not None]
+        if self.paper or any(e.kind != "tree" or e.features != "spatial" for e in encoders):
+            return
         largest = max(e.max_nodes for e in encoders)
         for tree in trees:
             if tree.n_nodes > largest and tree.name not in self._warned:
