@@ -257,6 +257,8 @@ class Preset:
     #: IK hypotheses of the tree run (the MLP baseline answers one).
     ik_hypotheses: int = 1
     ship: bool = False
+    #: The closed-chain pipeline's families (:data:`LINKAGES`).
+    linkages: tuple[str, ...] = LINKAGES
 
     def __post_init__(self) -> None:
         check_choice("pipeline", self.pipeline, PIPELINES)

@@ -158,6 +158,7 @@ def stages(
     data_dir, runs = out / "data", out / "runs"
     family = GenerateConfig(
         family="linkage",
+        linkages=preset.linkages,
         robots_per_joint=preset.robots_per_size,
         poses_per_robot=preset.poses_per_robot,
         heldout_robot_fraction=0.2,
