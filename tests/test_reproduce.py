@@ -123,8 +123,11 @@ def test_closed_chain_pipeline_compares_graph_tree_and_mlp(tmp_path, monkeypatch
     from robot_embed import configs
     from robot_embed.evaluation import metrics
 
-    small = dataclasses.replace(PRESETS["closed-toy"], robots_per_size=5, poses_per_robot=8,
-                                mtl_steps=4)  # fmt: skip
+    # two families: the four-bar the coupler curve needs, and a robot with two loops
+    small = dataclasses.replace(
+        PRESETS["closed-toy"], robots_per_size=10, poses_per_robot=8, mtl_steps=4,
+        linkages=("four_bar", "parallel_gripper"),
+    )  # fmt: skip
     monkeypatch.setitem(configs.PRESETS, "closed-toy", small)
     monkeypatch.setattr(metrics, "DESCENT_POSES", 64)  # what is checked needs no more
     out = tmp_path / "closed"
