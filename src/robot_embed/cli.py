@@ -121,8 +121,10 @@ def generate(out: Path, preset: str, workers: int | None, **given: Any) -> None:
         values = {k: v for k, v in given.items() if v not in (None, ())}
         config = GenerateConfig(**with_preset(values, preset))
     manifest = generate_with_bar(out, config, workers or cpu_count())
+    dropped = manifest.get("unassembled_dropped")
     click.echo(
         f"wrote {manifest['n_poses']:,} poses of {manifest['n_structures']:,} robots to {out}"
+        + ("" if dropped is None else f" ({dropped:,} drawn inputs did not assemble: dropped)")
     )
 
 

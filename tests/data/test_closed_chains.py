@@ -15,7 +15,7 @@ from robot_embed.kinematics.table import forward_kinematics
 
 LINKAGE = GenerateConfig(
     family="linkage",
-    linkages=("four_bar", "delta", "parallel_gripper"),
+    linkages=("four_bar", "stewart", "parallel_gripper"),
     robots_per_joint=2,
     poses_per_robot=12,
     seed=1,
@@ -30,8 +30,12 @@ def linkage_dataset(tmp_path_factory):
 
 
 def test_linkage_poses_are_assembled_and_the_loops_stored(linkage_dataset):
+    import json
+
+    manifest = json.loads((linkage_dataset / "manifest.json").read_text())
+    assert manifest["closed_chains"] == 6 and manifest["unassembled_dropped"] > 0  # Stewart legs
     data = load_dataset(linkage_dataset, dtype=torch.float64)
-    assert sorted(set(data.families)) == ["delta", "four_bar", "parallel_gripper"]
+    assert sorted(set(data.families)) == ["four_bar", "parallel_gripper", "stewart"]
     for k, tree in enumerate(data.trees):
         assert tree.loops and tree.actuated is not None and passive(tree).any()
         rows = torch.nonzero(data.pose_structure == k).squeeze(-1)

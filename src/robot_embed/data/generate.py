@@ -57,6 +57,8 @@ from robot_embed.seeds import mixed_seed, stream_seed
 
 #: About this many poses go into one shard.
 POSES_PER_SHARD = 250_000
+#: The shard metadata key of a closed-chain shard's count of inputs that did not assemble.
+UNASSEMBLED_KEY = b"robot_embed.unassembled"
 #: A request whose pilot keeps fewer poses than this is refused before any work.
 MIN_ACCEPTANCE = 0.005
 #: Random spatial robots are redrawn until this share of their uniform poses is kept.
@@ -257,6 +259,7 @@ def shard_poses(config: GenerateConfig, shard: Shard, trees: list[KinematicTree]
         padded("joint_positions", (width,)),
         padded("ee_position", (ees, 3)),
         padded("ee_quaternion", (ees, 4)),
+        sum(p.unassembled for _, p in parts),
     )
 
 
@@ -281,7 +284,10 @@ def build_shard(
         columns["ee_xyz"] = _ragged(poses.ee_position, ees, 3)
         columns["ee_quat_wxyz"] = _ragged(poses.ee_quaternion, ees, 4)
     _, schema = SCHEMAS["spatial" if config.spatial else "planar"]
-    return pa.table(columns, schema=schema.with_metadata({GENERATION_KEY: generation.encode()}))
+    metadata = {GENERATION_KEY: generation.encode()}
+    if any(t.loops for t in trees):  # how many drawn inputs did not assemble
+        metadata[UNASSEMBLED_KEY] = str(poses.unassembled).encode()
+    return pa.table(columns, schema=schema.with_metadata(metadata))
 
 
 def _ragged(values: np.ndarray | None, counts: np.ndarray, width: int) -> pa.ListArray:
@@ -504,9 +510,13 @@ def _generate(
             if not shard_is_good(out / s.filename, journal.get(s.filename), generation)
         ]
     counts: dict[str, int] = {}
+    unassembled = 0
     for shard in shards:
-        rows = pq.read_metadata(out / shard.filename).num_rows
-        counts[shard.label] = counts.get(shard.label, 0) + rows
+        metadata = pq.read_metadata(out / shard.filename)
+        counts[shard.label] = counts.get(shard.label, 0) + metadata.num_rows
+        unassembled += int((metadata.metadata or {}).get(UNASSEMBLED_KEY, b"0"))
+    if manifest["closed_chains"]:
+        manifest["unassembled_dropped"] = unassembled
     manifest.update(
         complete=True,
         poses_per_size=counts,

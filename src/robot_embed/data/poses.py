@@ -51,6 +51,8 @@ class Poses:
     joint_positions: np.ndarray
     ee_position: np.ndarray
     ee_quaternion: np.ndarray | None
+    #: A closed chain's drawn inputs that did not assemble (dropped).
+    unassembled: int = 0
 
 
 #: Restarts of the exact LM while generating data: a target it leaves unsolved is dropped
@@ -210,12 +212,15 @@ def generate_poses(group: TreeGroup, config: GenerateConfig, generator: torch.Ge
     need = np.full(n_robots, config.poses_per_robot)
     kept: list[tuple] = []
     oversample = 1.15
+    unassembled = 0
     for _ in range(100):
         if not need.any():
             break
         counts = np.ceil(need * oversample).astype(np.int64) + (need > 0)
         robot = torch.repeat_interleave(torch.arange(n_robots), torch.as_tensor(counts))
         q, targets = _draw(group, robot, counts, config, generator, config.ik, radii)
+        if group.trees[0].loops:
+            unassembled += int((loop_residuals(group, robot, q) > ASSEMBLY_TOLERANCE).sum())
         ok_t, ee, rotation = accept_poses(group, pairs, robot, q, targets, config)
         ok, robot_np = ok_t.numpy(), robot.numpy()
         # Keep the first `need[r]` good poses of each robot, in sampling order.
@@ -241,6 +246,7 @@ def generate_poses(group: TreeGroup, config: GenerateConfig, generator: torch.Ge
         joint_positions=np.concatenate([k[1] for k in kept])[order],
         ee_position=np.concatenate([k[2] for k in kept])[order],
         ee_quaternion=quaternions,
+        unassembled=unassembled,
     )
 
 
