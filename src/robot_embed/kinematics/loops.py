@@ -86,7 +86,8 @@ class _Plan:
     """The sparse Jacobian of :meth:`LoopSolver.plan`: for each (anchor, node) pair, the
     anchor (loop · 2 + side), the node, its flat target (loop · width + column), its mimic
     index (-1: none), its sign (+1 side 0, -1 side 1), and for weld loops the same target
-    among the weld rows; couplings: (row, follower column, driver column), -1 absent."""
+    among the weld rows; couplings: the (row, column) pairs of the followers, then of the
+    drivers, that have a column among the plan's."""
 
     width: int
     anchor: Tensor
@@ -96,7 +97,7 @@ class _Plan:
     sign: Tensor
     weld: Tensor
     weld_target: Tensor
-    couplings: list[tuple[int, int, int]]
+    couplings: tuple[Tensor, Tensor, Tensor, Tensor]
 
 
 @dataclass
@@ -135,7 +136,6 @@ class LoopSolver:
         ancestors = torch.cat([group.ancestors, torch.zeros(n, 1, dtype=torch.bool)], 1)
         # (2, L, N, 1): which nodes move each anchor.
         self.moves = ancestors[:, self.owners].permute(1, 2, 0).to(group.dtype)[..., None]
-        self.rows = 3 * len(frames) + 3 * self.n_welds + len(joints)
         column = torch.full((n,), -1, dtype=torch.long)
         column[group.joint_nodes] = torch.arange(group.n_joints)
         self.mimic_nodes = group.mimic_nodes
@@ -203,12 +203,17 @@ class LoopSolver:
             weld_row = torch.full((max(self.owners.shape[0], 1),), -1, dtype=torch.long)
             weld_row[torch.nonzero(self.weld).squeeze(-1)] = torch.arange(self.n_welds)
             loop_t = t(loop, dtype=torch.long)
-            couplings = []
-            for p_index, (a, b) in enumerate(
-                zip(self.followers.tolist(), self.drivers.tolist(), strict=True)
-            ):
-                ca, cb = int(self.column[a]), int(self.column[b]) if b >= 0 else -1
-                couplings.append((p_index, where.get(ca, -1), where.get(cb, -1) if cb >= 0 else -1))
+
+            def coupled(nodes: Tensor) -> tuple[Tensor, Tensor]:
+                """(rows, columns) of the coupling rows whose ``nodes`` have a column here."""
+                found = [
+                    (row, where[int(self.column[n])])
+                    for row, n in enumerate(nodes.tolist())
+                    if n >= 0 and int(self.column[n]) in where
+                ]
+                return t(found, dtype=torch.long).reshape(-1, 2).unbind(1)  # type: ignore[return-value]
+
+            couplings = (*coupled(self.followers), *coupled(self.drivers))
             self._plans[key] = _Plan(
                 width=width,
                 anchor=t(anchor, dtype=torch.long),
@@ -267,12 +272,10 @@ class LoopSolver:
             rows.append(qa - value)
             if plan is not None:
                 slope = p[1] + qb * (2 * p[2] + qb * (3 * p[3] + qb * 4 * p[4]))
-                jac = q.new_zeros(len(plan.couplings), plan.width, batch)
-                for k, ca, cb in plan.couplings:
-                    if ca >= 0:
-                        jac[k, ca] += 1.0
-                    if cb >= 0:
-                        jac[k, cb] -= slope[k]
+                row_a, column_a, row_b, column_b = plan.couplings
+                jac = q.new_zeros(self.followers.numel(), plan.width, batch)
+                jac[row_a, column_a] = 1.0
+                jac.index_put_((row_b, column_b), -slope[row_b], accumulate=True)
                 jac_rows.append(jac)
         residual = torch.cat(rows)
         return residual, None if plan is None else torch.cat(jac_rows)
@@ -378,9 +381,6 @@ class Bounds:
         wraps, lower, upper = self.wraps[columns], self.lower[columns], self.upper[columns]
         return torch.where(wraps, wrap_angle(q), torch.minimum(torch.maximum(q, lower), upper))
 
-    def keep(self, rows: Tensor) -> Bounds:
-        return replace(self, **{f.name: getattr(self, f.name)[:, rows] for f in fields(self)})
-
 
 def _normal_step(jac: Tensor, e: Tensor, damping: Tensor) -> Tensor:
     """Δ (P, B) of ``(JᵀJ + λI) Δ = Jᵀ e`` for J (C, P, B), e (C, B), λ (B,)."""
@@ -434,10 +434,9 @@ def rest_positions(tree: KinematicTree) -> np.ndarray:
 
 
 @lru_cache(maxsize=64)
-def _solver(tree: KinematicTree) -> tuple[LoopSolver, Tensor]:
+def _solver(tree: KinematicTree) -> LoopSolver:
     """The loop solver of one robot (kept: sweeps and checks call it per pose)."""
-    group = TreeGroup.from_trees([tree])
-    return LoopSolver(group), torch.zeros(1, dtype=torch.long)
+    return LoopSolver(TreeGroup.from_trees([tree]))
 
 
 def _setup(solver: LoopSolver, robot: Tensor) -> tuple[JointConstants, LoopArrays, Tensor, Tensor]:
@@ -453,7 +452,7 @@ def _setup(solver: LoopSolver, robot: Tensor) -> tuple[JointConstants, LoopArray
 
 def loop_jacobian(tree: KinematicTree, joint_positions: np.ndarray) -> np.ndarray:
     """(B, C, J) the loop Jacobian at joint positions (B, J)."""
-    solver, _ = _solver(tree)
+    solver = _solver(tree)
     q = torch.as_tensor(joint_positions, dtype=torch.float64).T.contiguous()
     robot = torch.zeros(q.shape[1], dtype=torch.long)
     constants, loops, multiplier, offset = _setup(solver, robot)
@@ -462,20 +461,23 @@ def loop_jacobian(tree: KinematicTree, joint_positions: np.ndarray) -> np.ndarra
     return jac.permute(2, 0, 1).numpy()
 
 
+def _rest_rank(tree: KinematicTree) -> int:
+    """The rank of the loop Jacobian at the rest pose: the independent loop equations."""
+    jac = loop_jacobian(tree, rest_positions(tree)[None])[0]
+    return int(np.linalg.matrix_rank(jac, tol=1e-9))
+
+
 def mobility(tree: KinematicTree) -> int:
     """Degrees of freedom of the closed chain: joints minus the rank of the loop Jacobian
     at the rest pose (the joints of a tree)."""
-    if not tree.loops:
-        return tree.n_joints
-    jac = loop_jacobian(tree, rest_positions(tree)[None])[0]
-    return tree.n_joints - int(np.linalg.matrix_rank(jac, tol=1e-9))
+    return tree.n_joints - (_rest_rank(tree) if tree.loops else 0)
 
 
 def loop_residual(tree: KinematicTree, joint_positions: Tensor) -> Tensor:
     """(B,) the largest loop residual of ``tree`` at joint positions (B, J) (0: closed)."""
     if not tree.loops:
         return torch.zeros(joint_positions.shape[0], dtype=torch.float64)
-    solver, _ = _solver(tree)
+    solver = _solver(tree)
     robot = torch.zeros(joint_positions.shape[0], dtype=torch.long)
     return loop_residuals(solver.group, robot, joint_positions, solver)
 
@@ -514,7 +516,7 @@ def assemble(
         (``tree.dof_names`` with :func:`passive` false); start (B, J) or (J,) every joint's
         starting position (its passive values are the warm start; default the rest pose).
     """
-    solver, _ = _solver(tree)
+    solver = _solver(tree)
     count = actuated.shape[0]
     if actuated.ndim != 2 or actuated.shape[1] != solver.actuated.numel():
         raise InputError(
@@ -540,6 +542,27 @@ def _assemble(solver: LoopSolver, q: Tensor, tolerance: float, max_iterations: i
     return Assembly(out.T.contiguous(), residual, residual <= tolerance, iterations)
 
 
+def _input_range(solver: LoopSolver) -> tuple[np.ndarray, np.ndarray]:
+    """(A,) lower and upper bounds of the actuated joints to draw inputs from: their
+    limits, ±π where a turn has none."""
+    g, columns = solver.group, solver.actuated
+    lower = g.lower[0, g.joint_nodes][columns].clamp(min=-math.pi)
+    upper = g.upper[0, g.joint_nodes][columns].clamp(max=math.pi)
+    return lower.numpy(), upper.numpy()
+
+
+def _rest_inputs(tree: KinematicTree, solver: LoopSolver) -> np.ndarray:
+    """(1, A) the actuated joints at the rest pose."""
+    return rest_positions(tree)[None, solver.actuated.numpy()]
+
+
+def _assemble_inputs(tree: KinematicTree, solver: LoopSolver, inputs: np.ndarray) -> Assembly:
+    """Poses for actuated inputs (B, A), each assembled from the rest pose."""
+    q = torch.as_tensor(rest_positions(tree)).expand(inputs.shape[0], -1).clone()
+    q[:, solver.actuated] = torch.as_tensor(inputs)
+    return _assemble(solver, q, ASSEMBLY_TOLERANCE, 50)
+
+
 def sweep(
     tree: KinematicTree,
     actuated: Tensor,
@@ -548,7 +571,7 @@ def sweep(
 ) -> Assembly:
     """A continuous sweep of the inputs (T, A), each pose warm-started from the one before
     (the first from ``start`` or the rest pose): the chain stays on one assembly branch."""
-    solver, _ = _solver(tree)
+    solver = _solver(tree)
     q = torch.as_tensor(rest_positions(tree)) if start is None else start.double().reshape(-1)
     poses, residuals, iterations = [], [], []
     for row in actuated.double():
@@ -581,16 +604,12 @@ def check_loops(tree: KinematicTree, samples: int = 64) -> None:
             f"{rows} equations and leave none of its {tree.n_joints} joints free to move; "
             "remove a closure or a weld"
         )
-    solver, _ = _solver(tree)
-    rest = torch.as_tensor(rest_positions(tree))
-    group = solver.group
-    generator = torch.Generator().manual_seed(0)
-    lower = group.lower[0, group.joint_nodes].clamp(min=-math.pi)
-    upper = group.upper[0, group.joint_nodes].clamp(max=math.pi)
-    u = torch.rand(samples, tree.n_joints, generator=generator, dtype=torch.float64)
-    q = rest.expand(samples + 1, -1).clone()
-    q[1:, solver.actuated] = (lower + (upper - lower) * u)[:, solver.actuated]
-    out = _assemble(solver, q, ASSEMBLY_TOLERANCE, 50)
+    solver = _solver(tree)
+    lower, upper = _input_range(solver)
+    u = np.random.default_rng(0).random((samples, lower.size))
+    out = _assemble_inputs(
+        tree, solver, np.concatenate([_rest_inputs(tree, solver), lower + (upper - lower) * u])
+    )
     if not bool(out.assembled.any()):
         worst = [lp.name for lp in tree.loops]
         raise InputError(
@@ -673,20 +692,16 @@ def random_poses(tree: KinematicTree, count: int, seed: int) -> tuple[Tensor, in
     Raises:
         InputError: when fewer than one input in 100 assembles.
     """
-    solver, _ = _solver(tree)
-    group, actuated = solver.group, solver.actuated
-    lower = group.lower[0, group.joint_nodes][actuated].clamp(min=-math.pi).numpy()
-    upper = group.upper[0, group.joint_nodes][actuated].clamp(max=math.pi).numpy()
+    solver = _solver(tree)
+    lower, upper = _input_range(solver)
     rng = np.random.default_rng(seed)
-    rest = torch.as_tensor(rest_positions(tree))
     kept: list[Tensor] = []
     have = dropped = 0
     while have < count:
         draw = max(2 * (count - have), 16)
-        inputs = torch.as_tensor(lower + (upper - lower) * rng.random((draw, actuated.numel())))
-        q = rest.expand(draw, -1).clone()
-        q[:, actuated] = inputs
-        out = _assemble(solver, q, ASSEMBLY_TOLERANCE, 50)
+        out = _assemble_inputs(
+            tree, solver, lower + (upper - lower) * rng.random((draw, lower.size))
+        )
         good = out.joint_positions[out.assembled][: count - have]
         kept.append(good)
         have += good.shape[0]
@@ -704,8 +719,7 @@ def summary(tree: KinematicTree) -> dict:
     name, the links they join), the actuated and passive joints, the loop equations and
     their rank at the rest pose, and the mobility (joints minus that rank)."""
     split = passive(tree)
-    jac = loop_jacobian(tree, rest_positions(tree)[None])[0]
-    rank = int(np.linalg.matrix_rank(jac, tol=1e-9))
+    rank = _rest_rank(tree)
 
     def link(node: int) -> str:
         return "base" if node < 0 else tree.link_names[node]

@@ -104,6 +104,9 @@ class MultiTaskModel(nn.Module):
                 "baseline answer one"
             )
         self.hypotheses = hypotheses
+        #: Closed chains' passive joints, predicted (``passive_head``; spatial tree models).
+        self.passive_encoder: TreeEncoder | None = None
+        self.passive_head: nn.Module | None = None
         d_s, d_p = structure.embedding_dim, pose.embedding_dim
         width = max(structure.hidden_dim, pose.hidden_dim)
         self.structure_encoder = build_encoder(structure)
@@ -215,8 +218,9 @@ class MultiTaskModel(nn.Module):
         passing over the inputs and the structure (along the loops too, with loop edges);
         every other joint's as given."""
         x, flat = pose_batch.x, pose_batch.flat
-        if not hasattr(self, "passive_encoder") or not bool(flat.passive.any()):
+        if self.passive_encoder is None or not bool(flat.passive.any()):
             return x
+        assert self.passive_head is not None
         inputs = torch.cat([x, spatial_structure_features(flat, x.dtype)], -1)
         _, states = self.passive_encoder.encode(pose_batch.with_x(inputs))
         raw = self.passive_head(torch.cat([states, structure_nodes], -1))

@@ -544,21 +544,21 @@ def _anchor_leaves(nodes: list[Node], first_ee: int, loops: list[Loop]) -> None:
     """A leaf at the anchor of each loop frame whose node no EE's path passes (the branch
     of a rod or rocker that only closes a loop), so that the branch is kept."""
     kept: set[int] = set()
-    for ee in range(first_ee, len(nodes)):
-        node = nodes[ee].parent
+
+    def keep_path(node: int) -> None:  # ``node`` and its ancestors are on a kept path
         while node >= 0 and node not in kept:
             kept.add(node)
             node = nodes[node].parent
+
+    for ee in range(first_ee, len(nodes)):
+        keep_path(nodes[ee].parent)
     for lp in loops:
         if lp.kind == "joint":
             continue
         for k, owner in enumerate(lp.nodes):
             if owner >= 0 and owner not in kept:
                 nodes.append(Node(owner, lp.rotation[k], lp.xyz[k], None, lp.anchors[k]))
-                node = owner
-                while node >= 0 and node not in kept:
-                    kept.add(node)
-                    node = nodes[node].parent
+                keep_path(owner)
 
 
 def _couplings(
@@ -604,9 +604,8 @@ def _couplings(
         follower = nodes[joint_nodes[a][0]]
         driver = nodes[joint_nodes[b][0]] if b >= 0 else None
         if (
-            b >= 0
+            driver is not None  # a linear coupling of two free joints: URDF's mimic
             and not c[2:].any()
-            and driver is not None
             and not follower.joint.mimic  # type: ignore[union-attr]
             and not driver.joint.mimic  # type: ignore[union-attr]
         ):
