@@ -36,7 +36,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from robot_embed.configs import DESIGN_METHODS, DesignConfig, parse_int_set
+from robot_embed.config.design import DESIGN_METHODS, DesignConfig
+from robot_embed.config.spec import parse_int_set
 from robot_embed.design import Task, search
 from robot_embed.design.scoring import Evaluated
 from robot_embed.kinematics.targets import random_targets

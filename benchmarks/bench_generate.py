@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from common import peak_memory
-from robot_embed.configs import PRESETS, GenerateConfig
+from robot_embed.config.data import GenerateConfig
 from robot_embed.data import generate_dataset
 from robot_embed.data.poses import accept_poses, generation_ik
 from robot_embed.kinematics import TreeGroup, wrap_angle
@@ -37,6 +37,7 @@ from robot_embed.kinematics.ik import solve_ik
 from robot_embed.kinematics.ik_setup import planar_targets
 from robot_embed.kinematics.planar_ik import sample_targets, workspace_radii
 from robot_embed.kinematics.pybullet_ik import solve_pybullet
+from robot_embed.reproduce.presets import PRESETS
 from robot_embed.robots import sample_reachers
 
 LOAD_SNIPPET = """

@@ -32,12 +32,12 @@ from pathlib import Path
 
 import torch
 
-from robot_embed.configs import IKConfig
+from robot_embed.config.ik import IKConfig
 from robot_embed.evaluation.ik_samples import score_samples
 from robot_embed.evaluation.ik_seeds import HARD_ITERATIONS, STARTS, compare_seeds, hard_targets
 from robot_embed.io import atomic_write_json, finite_json
 from robot_embed.pretrained import default_run
-from robot_embed.reproduce_spatial import judged_robots
+from robot_embed.reproduce.spatial import judged_robots
 from robot_embed.runs import DESCENT_STEPS, load_run
 
 

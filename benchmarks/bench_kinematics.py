@@ -30,7 +30,7 @@ import pytorch_kinematics as pk
 import torch
 
 from common import best_of
-from robot_embed.configs import IKConfig
+from robot_embed.config.ik import IKConfig
 from robot_embed.data.poses import GENERATION_RESTARTS
 from robot_embed.kinematics import RobotTable, TreeGroup, flat_forward_kinematics, frame_poses
 from robot_embed.kinematics.ik import solve_ik

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from robot_embed.configs import GenerateConfig
+from robot_embed.config.data import GenerateConfig
 from robot_embed.data import generate_dataset
 from robot_embed.errors import InputError
 from robot_embed.evaluation.metrics import evaluate_run

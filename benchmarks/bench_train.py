@@ -38,14 +38,15 @@ from torch_geometric.nn import MessagePassing
 
 from robot_embed.batching import StructureTable
 from robot_embed.batching.tree_batch import TreeBatch
-from robot_embed.configs import PRESETS
 from robot_embed.data import GenerateConfig, generate_dataset, load_dataset
 from robot_embed.data.generate import read_manifest
 from robot_embed.models import EncoderConfig, TreeMessagePassing, TreeSchedule
+from robot_embed.models.build import build_model
 from robot_embed.models.message_passing import module_by_module
-from robot_embed.reproduce_spatial import plan
+from robot_embed.reproduce.presets import PRESETS
+from robot_embed.reproduce.spatial import plan
 from robot_embed.training import RunConfig, train
-from robot_embed.training.loop import Samples, build_model, epoch_order
+from robot_embed.training.loop import Samples, epoch_order
 
 
 class PyGTreeMessagePassing(MessagePassing):

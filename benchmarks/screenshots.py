@@ -104,7 +104,8 @@ def main() -> None:
         viewer.stop()
         design, data = args.design, args.data
         if design is None or data is None:
-            from robot_embed.configs import DesignConfig, GenerateConfig
+            from robot_embed.config.data import GenerateConfig
+            from robot_embed.config.design import DesignConfig
             from robot_embed.data import generate_dataset
             from robot_embed.design.report import design_for
             from robot_embed.kinematics.targets import write_random_targets

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from robot_embed.configs import EncoderConfig, RunConfig
+from robot_embed.config.models import EncoderConfig
+from robot_embed.config.training import RunConfig
 from robot_embed.data import GenerateConfig, generate_dataset
 from robot_embed.data.schema import read_manifest
 from robot_embed.design import embedding

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from robot_embed import load_run
-from robot_embed.kinematics import forward_kinematics
+from robot_embed.kinematics import forward_kinematics, solve_robots
 from robot_embed.models import EncoderConfig
 from robot_embed.robots import reacher, sample_reachers
 from robot_embed.training import RunConfig, train
@@ -122,7 +122,8 @@ def test_planar_run_solves_every_ee_and_orientation_exactly(runs, fork, init):
     assert len(ees) == 2
     position, rotation = frames.position[:, ees], frames.rotation[:, ees]
     # the paper's model seeds the primary EE's position; the exact LM solves the rest
-    result = run.solve([fork], position, rotation, init=init)
+    seed = run.ik_seeds([fork], position, rotation) if init == "model" else None
+    result = solve_robots([fork], position, rotation, seed=seed)
     assert result.joint_positions.shape == (1, fork.n_joints)
     assert float(result.residual[0]) <= 1e-6 and float(result.angle_residual[0]) <= 1e-6
     with pytest.raises(ValueError, match="primary EE's position"):  # its own answer cannot

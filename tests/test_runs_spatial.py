@@ -6,11 +6,11 @@ import torch
 
 from robot_embed import load_run
 from robot_embed.batching.tree_batch import StructureTable
-from robot_embed.configs import IKConfig
+from robot_embed.config.ik import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.evaluation.ik_samples import _repeat
 from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds, reachable_targets
-from robot_embed.kinematics.ik import REFINE_SEED
+from robot_embed.kinematics.ik import REFINE_SEED, solve_robots
 from robot_embed.kinematics.ik_setup import random_joint_positions, residuals
 from robot_embed.kinematics.table import forward_kinematics
 from robot_embed.pretrained import default_run
@@ -44,7 +44,9 @@ def test_refined_ik_reaches_every_ee_to_a_micrometre(tree_run, path):
     robot = read_urdf(path)
     _, targets = reachable_targets(robot, 16, seed=2)
     count = targets.position.shape[0]
-    result = tree_run.solve([robot] * count, targets.position.float(), targets.rotation.float())
+    position, rotation = targets.position.float(), targets.rotation.float()
+    seed = tree_run.ik_seeds([robot] * count, position, rotation)
+    result = solve_robots([robot] * count, position, rotation, seed=seed)
     assert bool((result.residual <= 1e-6).all()) and bool((result.angle_residual <= 1e-6).all())
     # The residual is measured, not reported: exact FK of the answer hits the targets.
     frames = forward_kinematics(robot, result.joint_positions[:, : robot.n_joints].double())
@@ -61,7 +63,8 @@ def test_refinement_keeps_the_targets_double_precision(tree_run):
     target is not rounded to float32 on the way (the network's input alone is)."""
     robot = read_urdf(pybullet_data_path() / "TwoJointRobot_wo_fixedJoints.urdf")
     _, targets = reachable_targets(robot, 16, seed=5)
-    result = tree_run.solve([robot] * 16, targets.position, targets.rotation)
+    seed = tree_run.ik_seeds([robot] * 16, targets.position, targets.rotation)
+    result = solve_robots([robot] * 16, targets.position, targets.rotation, seed=seed)
     assert float(result.residual.max()) <= 1e-8
     assert float(result.angle_residual.max()) <= 1e-8
 
@@ -69,7 +72,8 @@ def test_refinement_keeps_the_targets_double_precision(tree_run):
 def test_unrefined_ik_reports_its_own_residual(tree_run):
     robot = read_urdf(PANDA)
     _, targets = reachable_targets(robot, 8, seed=3)
-    result = tree_run.solve([robot] * 8, targets.position.float(), None, refine=False)
+    seed = tree_run.ik_seeds([robot] * 8, targets.position.float())
+    result = solve_robots([robot] * 8, targets.position.float(), seed=seed, refine=False)
     assert bool((result.iterations == 0).all()) and bool((result.residual > 1e-6).any())
 
 
@@ -191,24 +195,25 @@ def test_every_sample_descends_in_one_batch_as_the_top_one_does_alone():
 def test_every_start_is_refined_to_a_micrometre(mixture_run, init):
     robot = read_urdf(KUKA)
     _, targets = reachable_targets(robot, 16, seed=4)
-    result = mixture_run.solve([robot] * 16, targets.position, targets.rotation, init=init)
-    assert bool(result.solved(IKConfig()).all())
-    # The settings' own init and descent steps are what a call without them uses.
-    told = IKConfig(init=init, descent_steps=3)
-    same = mixture_run.solve([robot] * 16, targets.position, targets.rotation, settings=told)
-    again = mixture_run.solve(
-        [robot] * 16, targets.position, targets.rotation, settings=told, descent_steps=3, init=init
-    )
-    torch.testing.assert_close(same.joint_positions, again.joint_positions, rtol=0, atol=0)
+    robots, position, rotation = [robot] * 16, targets.position, targets.rotation
+
+    def solve(steps: int) -> torch.Tensor:
+        seed = mixture_run.ik_seeds(robots, position, rotation, steps) if init == "model" else None
+        result = solve_robots(robots, position, rotation, seed=seed)
+        assert bool(result.solved(IKConfig()).all())
+        return result.joint_positions
+
+    # A fixed answer for fixed input: the seeds and the solver's random starts are seeded.
+    torch.testing.assert_close(solve(3), solve(3), rtol=0, atol=0)
 
 
 def test_random_starts_have_no_unrefined_answer(mixture_run):
     robot = read_urdf(KUKA)
     _, targets = reachable_targets(robot, 2, seed=4)
-    with pytest.raises(InputError, match="refine=True"):
-        mixture_run.solve([robot] * 2, targets.position, None, refine=False, init="random")
-    with pytest.raises(InputError, match="IK init"):
-        mixture_run.solve([robot] * 2, targets.position, None, init="learned")
+    with pytest.raises(InputError, match="pass seed="):
+        solve_robots([robot] * 2, targets.position, refine=False)
+    with pytest.raises(InputError, match="--init"):
+        IKConfig(init="learned")
 
 
 def test_a_robot_larger_than_any_trained_on_is_warned_about_once(tree_run, caplog):

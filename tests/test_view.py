@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from robot_embed.configs import DesignConfig
+from robot_embed.config.design import DesignConfig
 from robot_embed.design.report import design_for
 from robot_embed.errors import InputError
 from robot_embed.kinematics import forward_kinematics
@@ -26,7 +26,7 @@ from robot_embed.view import (
     robot_meshes,
     scene_server,
 )
-from tests.test_cli import assert_one_line_error, run
+from tests.cli.test_commands import assert_one_line_error, run
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
 from screenshots import browser, chromium

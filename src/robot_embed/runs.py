@@ -11,18 +11,17 @@ import torch
 from torch import Tensor, nn
 
 from robot_embed.batching.tree_batch import StructureTable, TreeBatch, node_features
-from robot_embed.configs import IK_INITS, IKConfig, check_choice
+from robot_embed.config.ik import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import Frames
-from robot_embed.kinematics.ik import solve_robots, unique_robots
-from robot_embed.kinematics.ik_setup import IKResult
+from robot_embed.kinematics.ik import unique_robots
+from robot_embed.models.build import build_model, default_device
 from robot_embed.models.heads import EETargets, columns6
 from robot_embed.models.multitask import MultiTaskModel
 from robot_embed.models.pretraining import ReconstructionModel
 from robot_embed.robots.tree import KinematicTree, printable
 from robot_embed.training.checkpoint import load_weights
 from robot_embed.training.config import RunConfig, read_run_config
-from robot_embed.training.loop import build_model, default_device
 
 _log = logging.getLogger(__name__)
 
@@ -36,7 +35,6 @@ _DESCENT_LR = 0.1
 _DESCENT_ROTATION_WEIGHT = 0.3
 
 
-#: Seed of the random starts of IK refinement (restarts where a learned seed stalls).
 class LoadedRun:
     """A run's model in evaluation mode.
 
@@ -282,74 +280,49 @@ class LoadedRun:
         robots: Sequence[KinematicTree],
         position: Tensor,
         rotation: Tensor | None = None,
-        refine: bool = False,
-        settings: IKConfig | None = None,
-        descent_steps: int | None = None,
+        descent_steps: int = DESCENT_STEPS,
     ) -> Tensor:
-        """(R, J) joint positions, zero-padded, in each robot's joint order, that put its
-        EEs on the targets: ``position`` (R, K, 3) of every EE and optionally ``rotation``
-        (R, K, 3, 3). A spatial run's IK decoder's answer is moved by ``descent_steps``
-        (``None``: ``settings.descent_steps``, 100 by default) of gradient descent through
-        its own FK; a planar run (the paper's model) answers its
-        primary EE's position (K = 1, z = 0), no orientation. ``refine`` seeds the exact
-        native LM with the model's answer and refines it to ``settings`` (1e-6 m and rad by
-        default) on every EE's target, orientations included (K = every EE, for any run);
-        see :meth:`solve` for the residuals."""
-        return self.solve(
-            robots, position, rotation, refine, settings, descent_steps, "model"
-        ).joint_positions
+        """(R, J) joint positions, zero-padded, in each robot's joint order: the model's
+        answer for targets of the EEs it predicts (:meth:`ee_slots`): ``position`` (R, K, 3)
+        and optionally ``rotation`` (R, K, 3, 3). A spatial run's IK decoder's top answer is
+        moved by ``descent_steps`` of gradient descent through its own FK; a planar run (the
+        paper's model) answers its primary EE's position (K = 1, z = 0), no orientation. No
+        exact kinematics: :func:`~robot_embed.kinematics.ik.solve_robots` refines these
+        answers (:meth:`ik_seeds`) or measures them (``refine=False``)."""
+        table, index = self._table(robots)
+        position, rotation = self._targets(robots, position, rotation)
+        width = max(r.n_joints for r in robots)
+        return self.ik_table(table, index, position, rotation, width, descent_steps, 1)[:, 0]
 
-    def solve(
+    def ik_seeds(
         self,
         robots: Sequence[KinematicTree],
         position: Tensor,
         rotation: Tensor | None = None,
-        refine: bool = True,
-        settings: IKConfig | None = None,
-        descent_steps: int | None = None,
-        init: str | None = None,
-    ) -> IKResult:
-        """IK with its residuals measured by exact FK: joint positions (R, J), residual
-        (R,) m, angle_residual (R,) rad, iterations (R,) of the refining LM (0 unrefined).
-
-        ``init="model"`` seeds the refinement with every hypothesis of the model (the top
-        one moved by the descent; each seed competes with the solver's random candidates
-        on the task error; see :meth:`inverse_kinematics`); ``"random"`` (the default:
-        ``benchmarks/bench_ik.py`` finds model seeds no faster on every arm) skips the
-        model: the exact solver from random starts alone (``refine`` must be on);
-        ``None`` is ``settings.init`` when refining and the model's answer when not;
-        ``descent_steps`` ``None`` is ``settings.descent_steps``. ``settings`` default to
-        :class:`IKConfig`'s (1e-6 m and rad, 48 restarts, random starts, 100 steps).
-        ``.qpos(robots)`` of the result answers an MJCF robot's every joint by MuJoCo's
-        name, ready for ``MjData.qpos``."""
-        settings = settings or IKConfig()
-        if init is None:
-            init = settings.init if refine else "model"
-        if descent_steps is None:
-            descent_steps = settings.descent_steps
-        check_choice("IK init", init, IK_INITS)
-        table, index = self._table(robots)
-        # The exact refinement solves every EE; the model seeds from those it predicts.
-        ees = max(len(r.end_effectors) for r in robots) if refine else None
-        position, rotation = self._targets(robots, position, rotation, ees)
-        width = max(r.n_joints for r in robots)
-        seed = None
-        if init == "model":
-            spatial = next((r for r in robots if not r.is_planar), None)
-            if self.paper and spatial is not None:  # it would seed a guess from the plane
-                raise InputError(
-                    f"{self.path} is a planar (paper) run: it cannot seed "
-                    f"{printable(spatial.name)}, a spatial robot; use random starts "
-                    "(--init random) or a spatial run"
-                )
-            slots = self.ee_slots(robots)
-            told = None if rotation is None or (refine and self.paper) else rotation
-            seed = self.ik_table(
-                table, index, position[:, :slots], told, width, descent_steps, self.hypotheses
+        descent_steps: int = DESCENT_STEPS,
+    ) -> Tensor:
+        """(R, S, J) starts of the exact IK for targets of every EE (the exact solver's
+        targets: ``position`` (R, K, 3), ``rotation`` (R, K, 3, 3) or None): every one of
+        the model's S hypotheses for the EEs it predicts, the top one moved by
+        ``descent_steps`` through its own FK. Pass them as
+        ``solve_robots(robots, position, rotation, seed=...)``, where each competes with the
+        solver's random candidates on the task error. A planar (paper) run refuses to seed
+        a spatial robot: it would guess from the plane."""
+        spatial = next((r for r in robots if not r.is_planar), None)
+        if self.paper and spatial is not None:
+            raise InputError(
+                f"{self.path} is a planar (paper) run: it cannot seed "
+                f"{printable(spatial.name)}, a spatial robot; use random starts "
+                "(--init random) or a spatial run"
             )
-        elif not refine:
-            raise InputError("init='random' has no answer to give unrefined: pass refine=True")
-        return solve_robots(robots, position, rotation, settings, seed, refine)
+        table, index = self._table(robots)
+        ees = max(len(r.end_effectors) for r in robots)
+        position, rotation = self._targets(robots, position, rotation, ees)
+        slots, width = self.ee_slots(robots), max(r.n_joints for r in robots)
+        told = None if rotation is None or self.paper else rotation[:, :slots]
+        return self.ik_table(
+            table, index, position[:, :slots], told, width, descent_steps, self.hypotheses
+        )
 
     def sample_ik(
         self,

@@ -547,7 +547,7 @@ class DesignViewer:
 
         import pyarrow.parquet as pq
 
-        from robot_embed.configs import DesignConfig
+        from robot_embed.config.design import DesignConfig
         from robot_embed.design.space import Design, decode
         from robot_embed.kinematics.targets import read_targets, target_tensors
 

@@ -13,7 +13,7 @@ import pyarrow.parquet as pq
 import pytest
 import torch
 
-from robot_embed.configs import GenerateConfig
+from robot_embed.config.data import GenerateConfig
 from robot_embed.data import generate_dataset, load_dataset
 from robot_embed.data.generate import MIN_ACCEPTANCE, make_structures, plan_shards
 from robot_embed.data.poses import accept_poses

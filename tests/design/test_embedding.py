@@ -1,7 +1,7 @@
 import numpy as np
 import torch
 
-from robot_embed.configs import DesignConfig
+from robot_embed.config.design import DesignConfig
 from robot_embed.design import embedding
 from robot_embed.design.embedding import DesignSpace, ReachPredictor, Seen, _propose
 from robot_embed.design.space import sample, sizes

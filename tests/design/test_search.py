@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from robot_embed.configs import DESIGN_METHODS, DesignConfig, IKConfig
+from robot_embed.config.design import DESIGN_METHODS, DesignConfig
+from robot_embed.config.ik import IKConfig
 from robot_embed.design import METHODS, Task, search
 from robot_embed.design.gradient import PATIENCE, SHRINK_PENALTY, arm_poses, descend
 from robot_embed.design.report import pareto_front, write_outputs

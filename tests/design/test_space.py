@@ -5,7 +5,7 @@ import pybullet
 import pytest
 import torch
 
-from robot_embed.configs import DesignConfig
+from robot_embed.config.design import DesignConfig
 from robot_embed.design.space import Design, bounds, decode, sample, size, width
 from robot_embed.kinematics import forward_kinematics
 from robot_embed.robots import read_urdf, write_urdf

@@ -3,7 +3,7 @@
 import torch
 
 from robot_embed import load_run
-from robot_embed.configs import IKConfig
+from robot_embed.config.ik import IKConfig
 from robot_embed.evaluation.ik_samples import _distinct, score_samples
 from robot_embed.evaluation.ik_seeds import reachable_targets
 from robot_embed.kinematics.ik_setup import random_joint_positions

@@ -2,7 +2,7 @@
 
 import math
 
-from robot_embed.configs import IKConfig
+from robot_embed.config.ik import IKConfig
 from robot_embed.evaluation import ik_seeds
 from robot_embed.robots import read_urdf
 from robot_embed.robots.real import pybullet_data_path

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from robot_embed.configs import IKConfig
+from robot_embed.config.ik import IKConfig
 from robot_embed.kinematics import TreeGroup
 from robot_embed.kinematics.ik import solve_ik
 from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions, rotation_error

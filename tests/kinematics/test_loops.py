@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from robot_embed.configs import IKConfig
+from robot_embed.config.ik import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics.ik import solve_robots
 from robot_embed.kinematics.loops import (

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from robot_embed.configs import IKConfig
+from robot_embed.config.ik import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics import (
     RobotTable,

@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from robot_embed.batching.tree_batch import StructureTable
-from robot_embed.configs import EncoderConfig
+from robot_embed.config.models import EncoderConfig
 from robot_embed.data import load_dataset
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import batch_first, compose

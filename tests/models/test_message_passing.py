@@ -2,7 +2,7 @@ import pytest
 import torch
 
 from robot_embed.batching import StructureTable
-from robot_embed.configs import AGGREGATIONS
+from robot_embed.config.models import AGGREGATIONS
 from robot_embed.models import EncoderConfig, TreeEncoder, TreeMessagePassing
 from robot_embed.robots import planar_tree, reacher
 

@@ -3,7 +3,7 @@
 import torch
 
 from robot_embed.batching import StructureTable
-from robot_embed.configs import EncoderConfig
+from robot_embed.config.models import EncoderConfig
 from robot_embed.models.multitask import MultiTaskModel
 from robot_embed.robots import linkages, reacher
 from robot_embed.robots.mjcf import parse_mjcf

@@ -9,7 +9,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from robot_embed import load_run
-from robot_embed.configs import EncoderConfig, RunConfig
+from robot_embed.config.models import EncoderConfig
+from robot_embed.config.training import RunConfig
 from robot_embed.errors import InputError
 from robot_embed.training import train
 

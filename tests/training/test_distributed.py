@@ -8,7 +8,9 @@ import sys
 import torch
 from safetensors.torch import load_file
 
-from robot_embed.configs import EncoderConfig, GenerateConfig, RunConfig
+from robot_embed.config.data import GenerateConfig
+from robot_embed.config.models import EncoderConfig
+from robot_embed.config.training import RunConfig
 from robot_embed.data import generate_dataset
 from robot_embed.training import train
 
@@ -42,7 +44,7 @@ def test_two_ranks_equal_one_process_of_the_same_global_batch(tmp_path):
     b = load_file(str(tmp_path / "ddp" / "checkpoint" / "model.safetensors"))
     assert a.keys() == b.keys()
     moved = dataclasses.replace(config)  # the weights did change from their initialisation
-    from robot_embed.training.loop import build_model
+    from robot_embed.models.build import build_model
 
     init = build_model(moved).state_dict()
     assert not torch.equal(a["fk_head.0.weight"], init["fk_head.0.weight"])

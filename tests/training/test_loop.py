@@ -6,7 +6,8 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from robot_embed.configs import EncoderConfig, RunConfig
+from robot_embed.config.models import EncoderConfig
+from robot_embed.config.training import RunConfig
 from robot_embed.models.message_passing import module_by_module
 from robot_embed.training import train
 
@@ -146,7 +147,7 @@ def test_compiled_steps_train_the_same_model(tmp_path, tiny_dataset):
 
 
 def _weights_at_init(config):
-    from robot_embed.training.loop import build_model
+    from robot_embed.models.build import build_model
 
     return build_model(config).state_dict()
 

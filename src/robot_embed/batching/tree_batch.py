@@ -18,7 +18,8 @@ from dataclasses import dataclass, replace
 import torch
 from torch import Tensor
 
-from robot_embed.configs import FEATURES, check_choice
+from robot_embed.config.models import FEATURES
+from robot_embed.config.spec import check_choice
 from robot_embed.errors import InputError
 from robot_embed.kinematics.table import FlatTrees, RobotTable
 from robot_embed.robots.tree import JOINT_TYPES, KinematicTree

@@ -34,7 +34,7 @@ import pyarrow.parquet as pq
 import torch
 
 from robot_embed import __version__
-from robot_embed.configs import PRESETS, GenerateConfig
+from robot_embed.config.data import GenerateConfig
 from robot_embed.data.poses import Poses, acceptance_rate, generate_poses, per_robot_acceptance
 from robot_embed.data.schema import (
     GENERATION_KEY,
@@ -66,7 +66,7 @@ MIN_ROBOT_ACCEPTANCE = 0.05
 _SCREEN_ROUNDS = 20
 _ATTEMPTS = 3
 
-__all__ = ["PRESETS", "GenerateConfig", "check_bounded", "generate_dataset"]
+__all__ = ["GenerateConfig", "check_bounded", "generate_dataset"]
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from robot_embed.configs import GenerateConfig, IKConfig
+from robot_embed.config.data import GenerateConfig
+from robot_embed.config.ik import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics.collision import CollisionPairs, self_collides
 from robot_embed.kinematics.fk import matrix_to_quaternion

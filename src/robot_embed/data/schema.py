@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from robot_embed.configs import DATA_SCHEMA_VERSION
+from robot_embed.config.data import DATA_SCHEMA_VERSION
 from robot_embed.errors import InputError
 
 SCHEMA_VERSION = DATA_SCHEMA_VERSION

@@ -28,7 +28,8 @@ from torch import Tensor, nn
 
 from robot_embed.batching import StructureTable
 from robot_embed.batching.tree_batch import TreeBatch
-from robot_embed.configs import DesignConfig, EncoderConfig
+from robot_embed.config.design import DesignConfig
+from robot_embed.config.models import EncoderConfig
 from robot_embed.design.space import PER_JOINT, Design, decode, sample, sizes
 from robot_embed.models.encoders import TreeDecoder, TreeEncoder
 from robot_embed.models.message_passing import mlp

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from robot_embed.configs import DesignConfig
+from robot_embed.config.design import DesignConfig
 from robot_embed.design.space import Design, bounds, geometry, prismatic, sample, sizes
 from robot_embed.kinematics.fk import JointConstants, batch_first, compose
 from robot_embed.kinematics.levels import LevelLayout, level_layout

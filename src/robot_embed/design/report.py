@@ -18,7 +18,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 
-from robot_embed.configs import DesignConfig
+from robot_embed.config.design import DesignConfig
 from robot_embed.design.scoring import Evaluated, Task, ik_settings, solve_designs
 from robot_embed.design.search import SearchResult, search
 from robot_embed.errors import InputError

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from robot_embed.configs import DesignConfig, IKConfig
+from robot_embed.config.design import DesignConfig
+from robot_embed.config.ik import IKConfig
 from robot_embed.design.space import Design, decode, size
 from robot_embed.errors import InputError
 from robot_embed.kinematics.ik import solve_ik

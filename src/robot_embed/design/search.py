@@ -24,7 +24,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from robot_embed.configs import DESIGN_METHODS, DesignConfig, check_choice
+from robot_embed.config.design import DESIGN_METHODS, DesignConfig
+from robot_embed.config.spec import check_choice
 from robot_embed.design.embedding import embedding_search
 from robot_embed.design.gradient import gradient_search
 from robot_embed.design.scoring import BudgetSpent, Evaluated, ExactScorer, Task

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from robot_embed.configs import DesignConfig
+from robot_embed.config.design import DesignConfig
 from robot_embed.robots.tree import NONE, PRISMATIC, REVOLUTE, KinematicTree
 
 #: Numbers per joint: offset x, y, z; twist; type gene.

@@ -13,7 +13,7 @@ import torch
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from robot_embed.configs import FigureConfig
+from robot_embed.config.evaluation import FigureConfig
 from robot_embed.data.dataset import RobotDataset
 from robot_embed.evaluation.embeddings import TsneMap
 from robot_embed.io import atomic_write

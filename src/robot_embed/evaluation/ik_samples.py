@@ -21,12 +21,10 @@ from dataclasses import replace
 import torch
 from torch import Tensor
 
-from robot_embed.configs import IKConfig
+from robot_embed.config.ik import IKConfig
 from robot_embed.evaluation.ik_seeds import reachable_targets
-from robot_embed.kinematics.fk import wrap_angle
-from robot_embed.kinematics.ik import REFINE_SEED
+from robot_embed.kinematics.ik import REFINE_SEED, solve_ik
 from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions, residuals
-from robot_embed.kinematics.spatial_ik import solve_from
 from robot_embed.kinematics.table import TreeGroup
 from robot_embed.robots.tree import KinematicTree
 from robot_embed.runs import DESCENT_STEPS, LoadedRun
@@ -97,10 +95,12 @@ def _distinct(
     count = targets.position.shape[0]
     robot = torch.zeros(count * k, dtype=torch.long)
     exact = replace(settings, restarts=0)
-    q, position, angle, _ = solve_from(group, robot, _repeat(targets, k), starts, exact)
-    solved = ((position <= exact.tolerance) & (angle <= exact.angle_tolerance)).view(count, k)
-    wraps = group.wraps[0, group.joint_nodes]
-    q = torch.where(wraps, wrap_angle(q), q).view(count, k, -1)
+    generator = torch.Generator().manual_seed(0)  # unused: no restarts, no random starts
+    result = solve_ik(
+        group, robot, _repeat(targets, k), generator, exact, seed=starts, seeds_only=True
+    )
+    solved = result.solved(exact).view(count, k)
+    q = result.joint_positions.view(count, k, -1)  # continuous joints wrapped
     rotates = group.rotates[0, group.joint_nodes] > 0
     gap = (q[:, :, None] - q[:, None]).abs()  # (count, k, k, J)
     near = torch.where(rotates, torch.minimum(gap, 2 * math.pi - gap), gap).amax(-1) <= DISTINCT_RAD

@@ -24,10 +24,9 @@ from dataclasses import replace
 
 import torch
 
-from robot_embed.configs import IKConfig
-from robot_embed.kinematics.ik import REFINE_SEED
+from robot_embed.config.ik import IKConfig
+from robot_embed.kinematics.ik import REFINE_SEED, solve_ik, solve_robots
 from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions
-from robot_embed.kinematics.spatial_ik import solve_from
 from robot_embed.kinematics.table import TreeGroup
 from robot_embed.kinematics.targets import random_targets
 from robot_embed.robots.tree import KinematicTree
@@ -65,14 +64,11 @@ def compare_seeds(
 
     def timed(init: str, steps: int, restarts: int) -> dict[str, float]:
         start = time.perf_counter()
-        result = run.solve(
-            robots,
-            targets.position,
-            targets.rotation,
-            settings=replace(settings, restarts=restarts),
-            descent_steps=steps,
-            init=init,
-        )
+        told = replace(settings, restarts=restarts)
+        seeds = None
+        if init == "model":
+            seeds = run.ik_seeds(robots, targets.position, targets.rotation, steps)
+        result = solve_robots(robots, targets.position, targets.rotation, told, seeds)
         return _summary(result, settings, time.perf_counter() - start)
 
     ladder = {r: timed("random", 0, r) for r in sorted({*RESTART_LADDER, settings.restarts})}
@@ -95,7 +91,7 @@ def hard_targets(
     share of single starts (no restarts) that reach the tolerance: from each of the model's
     hypotheses (the pass alone) and from as many random poses."""
     group, targets = reachable_targets(tree, count, seed)
-    result = run.solve([tree] * count, targets.position, targets.rotation, settings=settings)
+    result = solve_robots([tree] * count, targets.position, targets.rotation, settings)
     hard = torch.nonzero(result.iterations > HARD_ITERATIONS).squeeze(-1)
     out = {
         "hard": float(hard.numel()),
@@ -114,8 +110,8 @@ def hard_targets(
         ("model", samples[..., : tree.n_joints].reshape(-1, tree.n_joints)),
         ("random", random_joint_positions(group, robot, generator)),
     ):
-        _, position, angle, _ = solve_from(group, robot, repeated, starts, single)
-        reached = (position <= single.tolerance) & (angle <= single.angle_tolerance)
+        result = solve_ik(group, robot, repeated, generator, single, seed=starts, seeds_only=True)
+        reached = result.solved(single)
         out[f"converge_from_{name}"] = float(reached.double().mean())
     return out
 

@@ -10,7 +10,7 @@ import torch
 from torch import Tensor
 
 from robot_embed.batching.tree_batch import StructureTable
-from robot_embed.configs import EvaluateConfig
+from robot_embed.config.evaluation import EvaluateConfig
 from robot_embed.data.dataset import RobotDataset, load_dataset
 from robot_embed.data.schema import manifest_id
 from robot_embed.errors import InputError

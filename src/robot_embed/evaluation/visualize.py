@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from robot_embed.batching import StructureTable
-from robot_embed.configs import FigureConfig
+from robot_embed.config.evaluation import FigureConfig
 from robot_embed.data import load_dataset
 from robot_embed.errors import InputError
 from robot_embed.evaluation.embeddings import probe_poses, study

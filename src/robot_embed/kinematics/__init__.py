@@ -1,8 +1,8 @@
 """Batched forward and inverse kinematics, workspaces and self-collision."""
 
-from robot_embed.configs import IKConfig
+from robot_embed.config.ik import IKConfig
 from robot_embed.kinematics.fk import Frames, wrap_angle
-from robot_embed.kinematics.ik import solve_ik
+from robot_embed.kinematics.ik import solve_ik, solve_robots
 from robot_embed.kinematics.ik_setup import IKTargets
 from robot_embed.kinematics.table import (
     FlatTrees,
@@ -25,6 +25,7 @@ __all__ = [
     "forward_kinematics",
     "frame_poses",
     "solve_ik",
+    "solve_robots",
     "tree_groups",
     "wrap_angle",
 ]

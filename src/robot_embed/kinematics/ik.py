@@ -20,7 +20,8 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
-from robot_embed.configs import IK_BACKENDS, IKConfig, check_choice
+from robot_embed.config.ik import IK_BACKENDS, IKConfig
+from robot_embed.config.spec import check_choice
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import wrap_angle
 from robot_embed.kinematics.ik_setup import IKResult, IKTargets, planar_targets, residuals
@@ -43,6 +44,7 @@ def solve_ik(
     settings: IKConfig | None = None,
     backend: str = "native",
     seed: Tensor | None = None,
+    seeds_only: bool = False,
 ) -> IKResult:
     """Joint positions that put each sample's EEs on their targets, to ``settings``
     (default :class:`IKConfig`'s: 1e-6 m and rad, 48 restarts; bulk work such as dataset
@@ -53,7 +55,8 @@ def solve_ik(
             or :class:`IKTargets`; seed: optional (B, J) starting joint positions (learned
             seeds), or (B, S, J) for S candidates per sample, used where their task error
             is below the best random candidate's; random starts otherwise, and for every
-            restart.
+            restart. ``seeds_only``: LM from exactly the (B, J) seeds, no random candidate
+            competing (where each start leads, as when counting distinct solutions).
         returns :class:`IKResult`: joint positions (B, J), residuals (B,).
     """
     settings = settings or IKConfig()
@@ -66,6 +69,8 @@ def solve_ik(
             f"expected seeds of shape ({count}, {width}) or ({count}, S, {width}), "
             f"got {tuple(seed.shape)}"
         )
+    if seeds_only and (seed is None or seed.ndim != 2 or backend != "native"):
+        raise InputError("seeds_only needs (B, J) seeds and the native backend")
     planar = isinstance(targets, Tensor)
     if planar:
         if targets.ndim != 2 or targets.shape[-1] != 2 or targets.shape[0] != robot.shape[0]:
@@ -82,7 +87,7 @@ def solve_ik(
         joint_positions = solve_planar(group, robot, targets.to(group.dtype), generator, settings)
     else:
         joint_positions, _, _, iterations = solve_spatial(
-            group, robot, spatial_targets, generator, settings, seed, solver_type(group)
+            group, robot, spatial_targets, generator, settings, seed, solver_type(group), seeds_only
         )
     if planar and group.planar:  # every planar joint lies in (-π, π]: wrap them all
         joint_positions = wrap_angle(joint_positions)
@@ -108,13 +113,16 @@ def solve_robots(
     starts per target, with random restarts where a start stalls; one batch per topology.
     ``refine=False`` measures the seeds alone (unrefined: the first is the answer).
     ``settings`` default to :class:`IKConfig`'s (1e-6 m and rad, 48 restarts). This is the
-    way in from robots (``robot-embed ik``, :meth:`LoadedRun.solve`); :func:`solve_ik` is
-    the same solver on one :class:`TreeGroup`.
+    way in from robots (``robot-embed ik``; learned seeds are a run's
+    :meth:`~robot_embed.runs.LoadedRun.ik_seeds`); :func:`solve_ik` is the same solver on
+    one :class:`TreeGroup`.
 
     Shapes: position (R, K, 3), rotation (R, K, 3, 3) or None, padded past each robot's EEs;
     returns joint positions (R, J) zero-padded, residuals (R,).
     """
     settings = settings or IKConfig()
+    if seed is None and not refine:
+        raise InputError("refine=False measures seeds and has none to measure: pass seed=")
     count = len(robots)
     out = torch.zeros(count, max(r.n_joints for r in robots), dtype=torch.float64)
     residual, angle = (

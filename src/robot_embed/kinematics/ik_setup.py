@@ -1,5 +1,5 @@
 """What every IK solver shares: targets, results, random starts, rotation errors (their
-settings: :class:`robot_embed.configs.IKConfig`)."""
+settings: :class:`robot_embed.config.ik.IKConfig`)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from robot_embed.configs import IKConfig
+from robot_embed.config.ik import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics.table import TreeGroup
 from robot_embed.robots.mjcf import qpos_record

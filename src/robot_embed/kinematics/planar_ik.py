@@ -17,7 +17,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from robot_embed.configs import IKConfig
+from robot_embed.config.ik import IKConfig
 from robot_embed.kinematics.fk import planar_frames, wrap_angle
 from robot_embed.kinematics.ik_setup import random_node_angles
 from robot_embed.kinematics.table import TreeGroup

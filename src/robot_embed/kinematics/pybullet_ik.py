@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from robot_embed.configs import IKConfig
+from robot_embed.config.ik import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import wrap_angle
 from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions, residuals

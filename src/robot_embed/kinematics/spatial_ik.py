@@ -24,7 +24,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from robot_embed.configs import IKConfig
+from robot_embed.config.ik import IKConfig
 from robot_embed.kinematics.fk import JointConstants, joints_to_nodes, wrap_angle
 from robot_embed.kinematics.ik_setup import (
     IKTargets,
@@ -428,39 +428,26 @@ def solve_spatial(
     settings: IKConfig,
     seed: Tensor | None = None,
     solver_type: type[SpatialSolver] = SpatialSolver,
+    seeds_only: bool = False,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """(joint positions (B, J), position error (B,), angle error (B,), iterations (B,)):
     LM from the best of several random starts by the task error, or from a seed where one
     is closer (``seed``: (B, J), or (B, S, J) for S seeds per sample), with up to
-    ``settings.restarts`` random restarts of the samples that stall; ``solver_type``: the
-    LM (a closed chain's, :class:`~.loops.ClosedChainSolver`, keeps its loops closed)."""
+    ``settings.restarts`` random restarts of the samples that stall; ``seeds_only``: from
+    exactly ``seed`` (B, J), projected into the limits, no random candidate competing (where
+    each start leads); ``solver_type``: the LM (a closed chain's,
+    :class:`~.loops.ClosedChainSolver`, keeps its loops closed)."""
     solver = solver_type(group, targets, settings)
     samples = solver.samples(robot, targets)
-    start = solver.random_start(samples, robot, generator)
-    if seed is not None:  # seeds compete with the random candidates on the task error
+    if seeds_only and seed is not None:
+        start = solver.project(samples, seed.to(group.dtype).T.contiguous())
+    else:
+        start = solver.random_start(samples, robot, generator)
+    if seed is not None and not seeds_only:  # seeds compete with the random candidates
         count, width = robot.shape[0], group.n_joints
         seeds = seed.to(start.dtype).view(count, -1, width).transpose(0, 1)
         wide = samples.keep(torch.arange(count).repeat(seeds.shape[0]))
         seeds = solver.project(wide, seeds.flatten(0, 1).T).T.view_as(seeds)
         start = solver.best_of(samples, torch.cat([seeds, start.T[None]]))
     q, pos, ang, iterations = solver.solve(samples, start, generator, robot)
-    return q.T.contiguous(), pos, ang, iterations
-
-
-def solve_from(
-    group: TreeGroup,
-    robot: Tensor,
-    targets: IKTargets,
-    start: Tensor,
-    settings: IKConfig,
-    solver_type: type[SpatialSolver] = SpatialSolver,
-) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    """:func:`solve_spatial`'s outputs for LM from exactly ``start`` (B, J) (projected into
-    the limits; no random candidates compete with it; set ``settings.restarts`` to 0 for
-    no restarts either): where each start leads, as when counting distinct solutions."""
-    solver = solver_type(group, targets, settings)
-    samples = solver.samples(robot, targets)
-    q = solver.project(samples, start.to(group.dtype).T.contiguous())
-    generator = torch.Generator().manual_seed(0)  # for restarts only
-    q, pos, ang, iterations = solver.solve(samples, q, generator, robot)
     return q.T.contiguous(), pos, ang, iterations

@@ -6,7 +6,7 @@ import torch
 from torch import Tensor, nn
 
 from robot_embed.batching.tree_batch import TreeBatch
-from robot_embed.configs import EncoderConfig
+from robot_embed.config.models import EncoderConfig
 from robot_embed.errors import InputError
 from robot_embed.models.message_passing import TreeSchedule, columns, mlp
 

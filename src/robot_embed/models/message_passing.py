@@ -17,7 +17,8 @@ import torch
 from torch import Tensor, nn
 
 from robot_embed.batching.tree_batch import TreeBatch
-from robot_embed.configs import AGGREGATIONS, DIRECTIONS, SCHEDULES, UPDATES, check_choice
+from robot_embed.config.models import AGGREGATIONS, DIRECTIONS, SCHEDULES, UPDATES
+from robot_embed.config.spec import check_choice
 from robot_embed.errors import InputError
 from robot_embed.models.fused_pass import fused_pass, pass_plan
 

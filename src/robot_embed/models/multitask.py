@@ -43,7 +43,7 @@ import torch
 from torch import Tensor, nn
 
 from robot_embed.batching.tree_batch import TreeBatch, spatial_structure_features
-from robot_embed.configs import EncoderConfig
+from robot_embed.config.models import EncoderConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import Frames, batch_first, compose, wrap_angle
 from robot_embed.kinematics.table import flat_forward_kinematics

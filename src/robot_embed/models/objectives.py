@@ -13,7 +13,8 @@ import torch
 from torch import Tensor
 
 from robot_embed.batching.tree_batch import TreeBatch
-from robot_embed.configs import FEATURES, IK_LOSSES
+from robot_embed.config.models import FEATURES
+from robot_embed.config.training import IK_LOSSES
 
 __all__ = ["IK_LOSSES", "ed_objective", "fb_objective", "pick_blanks"]
 

@@ -6,7 +6,8 @@ import torch
 from torch import Tensor, nn
 
 from robot_embed.batching.tree_batch import TreeBatch
-from robot_embed.configs import TASKS, check_choice
+from robot_embed.config.spec import check_choice
+from robot_embed.config.training import TASKS
 from robot_embed.models.encoders import (
     EncoderConfig,
     TreeEncoder,

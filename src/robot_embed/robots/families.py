@@ -42,7 +42,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from robot_embed.configs import FAMILY_DEFAULTS, LINKAGES
+from robot_embed.config.robots import FAMILY_DEFAULTS, LINKAGES
 from robot_embed.errors import InputError
 from robot_embed.robots import linkages
 from robot_embed.robots.tree import (

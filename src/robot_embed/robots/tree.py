@@ -31,7 +31,7 @@ from functools import cached_property
 
 import numpy as np
 
-from robot_embed.configs import FAMILY_DEFAULTS
+from robot_embed.config.robots import FAMILY_DEFAULTS
 from robot_embed.errors import InputError
 
 #: Joint types by code; ``none`` marks EE leaves and a branching base.

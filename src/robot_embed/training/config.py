@@ -7,7 +7,8 @@ import json
 from dataclasses import fields
 from pathlib import Path
 
-from robot_embed.configs import LAYOUT_FEATURES, RUN_FORMAT, EncoderConfig, RunConfig
+from robot_embed.config.models import LAYOUT_FEATURES, EncoderConfig
+from robot_embed.config.training import RUN_FORMAT, RunConfig
 from robot_embed.data.schema import read_manifest
 from robot_embed.errors import InputError
 

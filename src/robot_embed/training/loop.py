@@ -22,12 +22,14 @@ from torch import Tensor, nn
 from tqdm import tqdm
 
 from robot_embed.batching.tree_batch import StructureTable, TreeBatch
-from robot_embed.configs import LAYOUT_FEATURES, RunConfig
+from robot_embed.config.models import LAYOUT_FEATURES
+from robot_embed.config.training import RunConfig
 from robot_embed.data.dataset import RobotDataset, load_dataset
 from robot_embed.data.schema import manifest_id
 from robot_embed.errors import InputError, check_same_settings
 from robot_embed.io import atomic_write, atomic_write_json
 from robot_embed.kinematics.fk import quaternion_to_matrix
+from robot_embed.models.build import build_model, default_device
 from robot_embed.models.heads import EETargets
 from robot_embed.models.multitask import MultiTaskModel
 from robot_embed.models.objectives import pick_blanks
@@ -43,27 +45,6 @@ from robot_embed.training.config import read_run_config
 from robot_embed.training.interrupt import deferred_interrupts
 
 METRICS_CSV = "metrics.csv"
-
-
-def default_device() -> torch.device:
-    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-
-
-def build_model(config: RunConfig) -> nn.Module:
-    """The model of ``config``, freshly initialised (seeded by the config's seed)."""
-    torch.manual_seed(config.seed)
-    if config.stage == "pretrain":
-        return ReconstructionModel(config.encoder, config.task)
-    assert config.structure is not None and config.pose is not None
-    return MultiTaskModel(
-        config.structure,
-        config.pose,
-        (config.w_fk, config.w_ik),
-        config.ik_loss,
-        config.max_end_effectors,
-        config.ik_hypotheses,
-        config.passive_head,
-    )
 
 
 def check_features(config: RunConfig, data: RobotDataset) -> None:

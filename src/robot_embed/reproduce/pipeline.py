@@ -1,9 +1,8 @@
 """`robot-embed reproduce`: one driver for every pipeline, resumable, with a report.
 
-A preset (:data:`robot_embed.configs.PRESETS`) names its pipeline — the paper's planar
-experiments (:mod:`robot_embed.reproduce_paper`) or the spatial ones
-(:mod:`robot_embed.reproduce_spatial`) — and its sizes. The pipeline turns the preset
-into a list of stages; this driver runs them in order, records each in ``DIR/stages.json``
+A preset (:data:`robot_embed.reproduce.presets.PRESETS`) names its pipeline — a module
+that satisfies :class:`Pipeline` — and its sizes. The pipeline turns the preset into a
+list of stages; this driver runs them in order, records each in ``DIR/stages.json``
 with its wall time, and writes ``DIR/report.{json,md,html}``. Run the same command again
 after an interruption: finished stages are skipped, runs continue from their checkpoints
 and datasets from their shards.
@@ -17,18 +16,47 @@ import time
 from collections.abc import Callable
 from importlib.metadata import version
 from pathlib import Path
-from types import ModuleType
+from typing import Protocol
 
 import torch
 
 from robot_embed import __version__
-from robot_embed.configs import PRESETS, ReproduceConfig, check_choice
+from robot_embed.config.spec import check_choice
+from robot_embed.config.training import RunConfig
 from robot_embed.data.dataset import read_manifest
 from robot_embed.errors import InputError
-from robot_embed.evaluation.report import write_report
+from robot_embed.evaluation.report import Block, write_report
 from robot_embed.io import atomic_write_json
+from robot_embed.reproduce.presets import PRESETS, Preset, ReproduceConfig
 
-__all__ = ["PRESETS", "Stages", "reproduce"]
+__all__ = ["Pipeline", "Stages", "reproduce"]
+
+#: A stage: its name (in ``stages.json`` and the progress lines) and its work.
+Stage = tuple[str, Callable[[], object]]
+
+
+class Pipeline(Protocol):
+    """What a pipeline module defines (:mod:`~robot_embed.reproduce.paper` is one): its
+    stages, the runs they train, and its report. ``SAVED`` maps the stages whose work
+    returns results to their key in the report and the JSON file they are kept in."""
+
+    SAVED: dict[str, tuple[str, str]]
+
+    def stages(self, preset: Preset, out: Path, seed: int, workers: int) -> list[Stage]:
+        """The stages in order; each is run once, and skipped on a resume once done."""
+        ...
+
+    def planned(self, preset: Preset, out: Path, seed: int) -> dict[str, RunConfig]:
+        """Every run's config by name, once the dataset in ``out`` exists."""
+        ...
+
+    def extra(self, preset: Preset, out: Path) -> dict:
+        """What the report holds beyond the shared header and the stages' results."""
+        ...
+
+    def blocks(self, report: dict) -> list[Block]:
+        """The report's document: headings, paragraphs, figures and tables."""
+        ...
 
 
 class Stages:
@@ -91,12 +119,11 @@ def prepare_out(out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
 
 
-def _pipeline(name: str) -> ModuleType:
-    """The module of pipeline ``name``: its ``stages``, ``planned`` runs, ``SAVED``
-    results, report ``extra`` and ``blocks``."""
-    from robot_embed import reproduce_closed, reproduce_paper, reproduce_spatial
+def _pipeline(name: str) -> Pipeline:
+    """The module of pipeline ``name`` (imported on use: each imports its own stages)."""
+    from robot_embed.reproduce import closed, paper, spatial
 
-    pipelines = {"paper": reproduce_paper, "spatial": reproduce_spatial, "closed": reproduce_closed}
+    pipelines: dict[str, Pipeline] = {"paper": paper, "spatial": spatial, "closed": closed}
     return pipelines[name]
 
 

@@ -1,6 +1,6 @@
 """Click options generated from the fields of config dataclasses (LeRobot's and tyro's
 way, on click): a field's type, default, bounds, choices, flag and help become its option,
-and the option checks what it reads by the field's :class:`~robot_embed.configs.Spec`,
+and the option checks what it reads by the field's :class:`~robot_embed.config.spec.Spec`,
 with the API's message. Hand-written because the specs (bounds, parsers, families) are
 the project's own; click does the parsing."""
 
@@ -13,7 +13,7 @@ from typing import Any
 
 import click
 
-from robot_embed.configs import config_field, flag_name
+from robot_embed.config.spec import config_field, flag_name
 from robot_embed.errors import InputError
 
 
@@ -28,7 +28,7 @@ class FieldOption(click.Option):
 
 def option(config: type, name: str, **overrides: Any) -> Callable:
     """The click option of field ``name`` of config class ``config``: flag, type, default,
-    choices, bounds and help from the field and its :class:`~robot_embed.configs.Spec`
+    choices, bounds and help from the field and its :class:`~robot_embed.config.spec.Spec`
     (``overrides``: a command's own help, or a default left to a preset)."""
     field = config_field(config, name)
     spec, annotation = field.metadata["spec"], str(field.type)

@@ -12,8 +12,8 @@ from robot_embed.kinematics.fk import matrix_to_quaternion
 from robot_embed.kinematics.table import forward_kinematics
 from robot_embed.robots import read_urdf
 from robot_embed.robots.real import pybullet_data_path
+from tests.cli.test_commands import assert_one_line_error, run
 from tests.conftest import random_positions
-from tests.test_cli import assert_one_line_error, run
 
 KUKA = str(pybullet_data_path() / "kuka_iiwa/model.urdf")
 A1 = str(pybullet_data_path() / "a1/a1.urdf")

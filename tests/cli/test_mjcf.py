@@ -9,7 +9,7 @@ import pytest
 
 from robot_embed.data import load_dataset
 from robot_embed.robots import reacher, to_urdf
-from tests.test_cli import assert_one_line_error, run
+from tests.cli.test_commands import assert_one_line_error, run
 
 #: A floating torso with a ball shoulder, a hinge elbow, a tool site and a loose box the
 #: tree leaves out.

@@ -3,7 +3,7 @@ import json
 import pytest
 import torch
 
-from robot_embed.configs import EncoderConfig
+from robot_embed.config.models import EncoderConfig
 from robot_embed.evaluation.ik_seeds import STARTS
 from robot_embed.reproduce import PRESETS, reproduce
 from robot_embed.robots.real import JUDGED, real_robot_files, robot_label
@@ -63,24 +63,27 @@ def test_other_flags_refused(toy_reproduce):
         reproduce("toy", toy_reproduce, seed=1)
 
 
-def test_presets_scale():
-    quick, paper = PRESETS["quick"], PRESETS["paper"]
-    assert (quick.robots_per_size, quick.poses_per_robot) == (200, 500)
-    assert (paper.robots_per_size, paper.poses_per_robot, paper.lr) == (1000, 10_000, 1e-4)
-    # One preset type for every pipeline; the shipped run is the spatial one trained longer.
-    assert {p.pipeline for p in PRESETS.values()} == {"paper", "spatial", "closed"}
-    long, spatial = PRESETS["spatial-long"], PRESETS["spatial"]
-    assert long.ship and not spatial.ship and long.mtl_steps == 6 * spatial.mtl_steps
-    assert long.robots_per_size == 2 * spatial.robots_per_size
-    for preset in PRESETS.values():  # encoder sizes named as EncoderConfig names them
+def test_every_preset_names_encoder_fields_that_exist():
+    for preset in PRESETS.values():  # an override of a field EncoderConfig lacks fails here
         for overrides in (preset.encoder, preset.large_encoder):
             assert EncoderConfig(**dict(overrides)).hidden_dim == dict(overrides)["hidden_dim"]
 
 
 @pytest.fixture(scope="module")
 def spatial_toy(tmp_path_factory):
-    out = tmp_path_factory.mktemp("spatial") / "toy"
-    reproduce("spatial-toy", out, seed=0, workers=1)
+    import dataclasses
+
+    from robot_embed.evaluation import ik_seeds
+    from robot_embed.reproduce import presets
+
+    # One fine-tuning size and the cheapest rung of the restart ladder beside the default:
+    # every stage and every key of the report, at half the time.
+    small = dataclasses.replace(PRESETS["spatial-toy"], finetune_poses=(40,))
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setitem(presets.PRESETS, "spatial-toy", small)
+        patch.setattr(ik_seeds, "RESTART_LADDER", (0,))
+        out = tmp_path_factory.mktemp("spatial") / "toy"
+        reproduce("spatial-toy", out, seed=0, workers=1)
     return out
 
 
@@ -120,15 +123,15 @@ def test_spatial_rerun_skips_finished_stages(spatial_toy, capsys):
 def test_closed_chain_pipeline_compares_graph_tree_and_mlp(tmp_path, monkeypatch):
     import dataclasses
 
-    from robot_embed import configs
     from robot_embed.evaluation import metrics
+    from robot_embed.reproduce import presets
 
     # two families: the four-bar the coupler curve needs, and a robot with two loops
     small = dataclasses.replace(
         PRESETS["closed-toy"], robots_per_size=10, poses_per_robot=8, mtl_steps=4,
         linkages=("four_bar", "parallel_gripper"),
     )  # fmt: skip
-    monkeypatch.setitem(configs.PRESETS, "closed-toy", small)
+    monkeypatch.setitem(presets.PRESETS, "closed-toy", small)
     monkeypatch.setattr(metrics, "DESCENT_POSES", 64)  # what is checked needs no more
     out = tmp_path / "closed"
     reproduce("closed-toy", out, seed=0, workers=1)

@@ -7,22 +7,25 @@ hand and legged robot, held out) → pretrain (structure and pose, FB) → multi
 training (tree and MLP) → evaluation (in-family held-out robots, every real robot zero-
 shot) → IK from learned vs random seeds → IK samples scored → fine-tuning on a real arm
 (vs from scratch) → t-SNE of structure embeddings with the real robots among the random ones →
-report; the ``spatial-long`` preset also ships its tree run inside the package
-(``robot_embed/pretrained``).
+report. The ``spatial-long`` preset's tree run (``RUNS/train-tree``, with the references
+it is compared to) is the one that ships: ``python scripts/ship.py RUN`` copies it into the
+source tree as a release step.
 
 Its stages run under the one driver, :func:`robot_embed.reproduce.reproduce`.
 """
 
 from __future__ import annotations
 
-import shutil
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from robot_embed.configs import EncoderConfig, GenerateConfig, IKConfig, Preset, RunConfig
+from robot_embed.config.data import GenerateConfig
+from robot_embed.config.ik import IKConfig
+from robot_embed.config.models import EncoderConfig
+from robot_embed.config.training import RunConfig
 from robot_embed.data.dataset import load_dataset, read_manifest
 from robot_embed.data.generate import generate_dataset
 from robot_embed.errors import InputError
@@ -32,7 +35,8 @@ from robot_embed.evaluation.ik_samples import score_samples
 from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds
 from robot_embed.evaluation.metrics import ERRORS, evaluate_run
 from robot_embed.evaluation.report import Block
-from robot_embed.pretrained import PRETRAINED, REFERENCES, References
+from robot_embed.pretrained import REFERENCES, References
+from robot_embed.reproduce.presets import Preset
 from robot_embed.robots import KinematicTree, read_urdf
 from robot_embed.robots.real import (
     JUDGED,
@@ -253,19 +257,6 @@ def _kind(label: str) -> str:
     return "real"
 
 
-def _ship(runs: Path) -> None:
-    """Copy the tree run (config, checkpoint, references) into the package."""
-    source = runs / "train-tree"
-    staging = PRETRAINED.with_name(".spatial.tmp")
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
-    shutil.copy2(source / "config.json", staging / "config.json")
-    shutil.copy2(source / REFERENCES, staging / REFERENCES)
-    shutil.copytree(source / "checkpoint", staging / "checkpoint")
-    shutil.rmtree(PRETRAINED, ignore_errors=True)
-    staging.rename(PRETRAINED)
-
-
 #: The stages whose work returns results: their key in the report and the file they are
 #: kept in.
 SAVED = {
@@ -328,8 +319,6 @@ def stages(
         ),
         ("learning curves", curves),
     ]
-    if preset.ship:
-        work.append(("ship the tree run in the package", lambda: _ship(runs)))
     return work
 
 

@@ -24,7 +24,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from robot_embed.configs import EncoderConfig, GenerateConfig, Preset, RunConfig
+from robot_embed.config.data import GenerateConfig
+from robot_embed.config.models import EncoderConfig
+from robot_embed.config.training import RunConfig
 from robot_embed.data.dataset import load_dataset, read_manifest
 from robot_embed.data.generate import generate_dataset
 from robot_embed.evaluation import figures
@@ -33,6 +35,7 @@ from robot_embed.evaluation.metrics import ERRORS, evaluate_run
 from robot_embed.evaluation.report import Block
 from robot_embed.kinematics.loops import passive, sweep
 from robot_embed.kinematics.table import forward_kinematics
+from robot_embed.reproduce.presets import Preset
 from robot_embed.robots.families import sample_family
 from robot_embed.runs import load_run
 from robot_embed.training.loop import train

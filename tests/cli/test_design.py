@@ -9,8 +9,8 @@ import torch
 from robot_embed.kinematics import forward_kinematics
 from robot_embed.robots import read_mjcf, read_urdf
 from robot_embed.robots.real import pybullet_data_path
+from tests.cli.test_commands import assert_one_line_error, run
 from tests.conftest import random_positions
-from tests.test_cli import assert_one_line_error, run
 
 SMALL = ("--dof", "4", "--budget", "24", "--population", "8", "--ik-restarts", "1")
 

@@ -564,7 +564,7 @@ def test_every_option_is_a_config_field_with_its_default():
     import click
 
     from robot_embed.cli import cli
-    from robot_embed.options import FieldOption
+    from robot_embed.cli.options import FieldOption
 
     checked = 0
     for path, command in _leaf_commands(cli):

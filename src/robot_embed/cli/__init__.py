@@ -1,6 +1,6 @@
 """`robot-embed`: a thin command-line layer over the Python API.
 
-Every option is generated from a field of a config dataclass of :mod:`robot_embed.configs`
+Every option is generated from a field of a config dataclass of :mod:`robot_embed.config`
 (its type, default, choices, bounds and help), so the CLI and the API accept the same
 values and no default is written twice. Bad input never shows a traceback: it is one line
 on stderr naming the problem and the fix, and exit code 2. Ctrl-C and SIGTERM print the
@@ -21,22 +21,17 @@ from typing import Any
 import click
 
 from robot_embed import __version__
-from robot_embed.configs import (
-    DesignConfig,
-    EncoderConfig,
-    EvaluateConfig,
-    FigureConfig,
-    GenerateConfig,
-    IKConfig,
-    IOConfig,
-    LaunchConfig,
-    ReproduceConfig,
-    RunConfig,
-    with_preset,
-)
+from robot_embed.cli.config import IOConfig, LaunchConfig, with_preset
+from robot_embed.cli.options import NumbersOption, option, options
+from robot_embed.config.data import GenerateConfig
+from robot_embed.config.design import DesignConfig
+from robot_embed.config.evaluation import EvaluateConfig, FigureConfig
+from robot_embed.config.ik import IKConfig
+from robot_embed.config.models import EncoderConfig
+from robot_embed.config.training import RunConfig
 from robot_embed.errors import InputError
 from robot_embed.io import json_line
-from robot_embed.options import NumbersOption, option, options
+from robot_embed.reproduce.presets import ReproduceConfig
 from robot_embed.robots.tree import printable
 
 
@@ -227,12 +222,12 @@ def ik_command(
     robot = _read_robot(robot_file, ee, move_base, actuated)
     position, rotation = robot_targets(robot, target, targets)
     robots = [robot] * len(position)
+    seeds = None  # the exact solver alone, from random starts: no trained run is loaded
     if config.init == "model":
         from robot_embed.pretrained import load_shipped
 
-        result = load_shipped(run).solve(robots, position, rotation, True, config)
-    else:  # the exact solver alone: no trained run is loaded
-        result = solve_robots(robots, position, rotation, config)
+        seeds = load_shipped(run).ik_seeds(robots, position, rotation, config.descent_steps)
+    result = solve_robots(robots, position, rotation, config, seeds)
     records = solution_records(robot, result)
     if json:
         click.echo(json_line(records if targets is not None else records[0]))
