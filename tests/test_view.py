@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 import torch
 
@@ -123,7 +124,10 @@ def test_design_view_steps_through_the_targets(design_folder):
     shown = DesignViewer(design_folder, port=8330)
     try:
         first = shown.state()
-        assert first["targets"] == 6 and 0 <= first["reached"] <= 6 and first["designs"] >= 1
+        # The design shown first reaches the most targets, as many as the search scored.
+        scored = pq.read_table(design_folder / "designs.parquet").column("reached_fraction")
+        assert first["targets"] == 6 and first["designs"] >= 1
+        assert first["reached"] == round(6 * max(scored.to_pylist()))
         shown.step.value = 5
         assert shown.state()["target"] == 5
     finally:

@@ -29,14 +29,13 @@ def test_every_figure_table_and_number(toy_reproduce):
     assert "not_applicable" in evaluation["train-mlp"]["unseen_joint_counts"]
     assert tree["heldout_robots"]["structures"] == "test"
     scores = report["embeddings"]
-    for key in (
-        "structure/train-tree",
-        "structure/pretrain-tree-ed",
-        "ablation/down",
-        "ablation/3 round trips",
-    ):
-        assert 0.0 <= scores[key]["knn_accuracy_joints"] <= 1.0
-        assert 0.5 < scores[key]["tsne_trustworthiness"] <= 1.0  # the map keeps neighbours
+    for key in ("structure/train-tree", "structure/pretrain-tree-ed", "ablation/3 round trips"):
+        # A root readout is the first link's state: it predicts that link (the paper's
+        # finding), and the map keeps neighbours.
+        assert scores[key]["r2_first_link_length"] > 0.9
+        assert scores[key]["tsne_trustworthiness"] > 0.9
+    # A mean over the nodes (the downward-only ablation) tells the joint counts apart.
+    assert scores["ablation/down"]["knn_accuracy_joints"] > 0.9
     # the MLP sees the zero padding: it tells joint counts apart perfectly (the paper's point)
     assert scores["structure/train-mlp"]["knn_accuracy_joints"] == 1.0
     assert "r2_ee_position" in scores["pose/train-mlp"]
@@ -137,6 +136,10 @@ def test_closed_chain_pipeline_compares_graph_tree_and_mlp(tmp_path, monkeypatch
     reproduce("closed-toy", out, seed=0, workers=1)
     report = json.loads((out / "report.json").read_text())
     assert set(report["evaluation"]) == {"graph", "tree", "mlp"}
+    graph = report["evaluation"]["graph"]  # the one evaluation of every pipeline
+    assert set(graph) == {"seen_robots", "heldout_robots"}
+    families = set(graph["heldout_robots"]["by_family"]["fk_position_mm"])
+    assert families and families <= {"four_bar", "parallel_gripper"}
     assert report["runs"]["train-graph"]["structure"]["loop_edges"] is True
     assert report["runs"]["train-tree"]["structure"]["loop_edges"] is False
     for name in ("graph", "tree", "mlp"):

@@ -293,6 +293,11 @@ def design_command(targets: Path, out: Path, json: bool, **values: Any) -> None:
     respected, random restarts); one exact evaluation is one design scored on all targets,
     and --budget of them are spent. The objective: the reached fraction, then the smaller
     arm (total link length). The best design is written as a URDF.
+
+    The same targets, settings and --seed give the same search on one machine with one
+    thread count; another CPU or thread count (OMP_NUM_THREADS) rounds the batched IK
+    differently, a borderline target can flip, and the search may end at another arm:
+    compare methods over several seeds, not one run.
     """
     from robot_embed.design.report import design_for, summary_line
 

@@ -184,7 +184,8 @@ def _write(result: SearchResult, task: Task, config: DesignConfig, out: Path) ->
             f"{len(task.position)} targets ({'with' if task.rotation is not None else 'without'} "
             f"orientation), reached within {config.tolerance_mm:g} mm and "
             f"{config.tolerance_deg:g}° by the exact IK; {config.method}, "
-            f"{len(result.history)} exact evaluations, seed {config.seed}; joint counts "
+            f"{len(result.history)} exact evaluations, seed {config.seed} on "
+            f"{torch.get_num_threads()} torch threads; joint counts "
             f"{', '.join(map(str, config.dof))}; objective = reached fraction − "
             f"{config.size_weight:g} × size.",
         ),
@@ -249,6 +250,7 @@ def summary(result: SearchResult, config: DesignConfig, out: Path) -> dict:
         "dof": best.design.dof,
         "evaluations": len(result.history),
         "seconds": result.history[-1].seconds,
+        "torch_threads": torch.get_num_threads(),  # the search's path depends on it
         "best_urdf": str(out / "best.urdf"),
         "best_mjcf": str(out / "best.xml"),
     }

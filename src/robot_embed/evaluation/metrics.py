@@ -252,3 +252,45 @@ def summary_line(metrics: dict) -> str:
         if (median := metrics[key]["overall"]["median"]) is not None
     ]
     return "median per end effector: " + "; ".join(parts) + f" ({metrics['n_samples']:,} poses)"
+
+
+def summaries(metrics: dict, groups: tuple[str, ...]) -> dict:
+    """The ``groups`` (``overall``, ``by_family``, ``by_joints``, ``by_robot``) of every
+    error of :func:`evaluate_run`'s ``metrics``, group-major; a ``not_applicable`` entry as
+    it is."""
+    if "not_applicable" in metrics:
+        return metrics
+    return {group: {key: metrics[key][group] for key, _, _ in ERRORS} for group in groups}
+
+
+def evaluate_runs(
+    runs: dict[str, Path],
+    data: Path,
+    others: dict[str, tuple[Path, str]] | None = None,
+    groups: tuple[str, ...] | None = None,
+) -> dict:
+    """The one evaluation of every pipeline: each run of ``runs`` (label → run directory)
+    on ``data``'s seen robots, their test poses (``seen_robots``, ``RUN/metrics.json``), and
+    its held-out robots, every pose (``heldout_robots``), then on every robot of each
+    dataset of ``others`` (key → the dataset and the metrics file it writes in the run);
+    a run that cannot take those robots (the MLP: robots larger than it was built for) is
+    ``{"not_applicable": why}`` there. ``groups``: keep these :func:`summaries` of each
+    error (``None``: the whole metrics)."""
+
+    def scored(run: Path, on: Path, split: str, structures: str, file: str) -> dict:
+        metrics = evaluate_run(run, on, split, structures, run / file)
+        return metrics if groups is None else summaries(metrics, groups)
+
+    results: dict = {}
+    for label, run in runs.items():
+        entry = {
+            "seen_robots": scored(run, data, "test", "train", "metrics.json"),
+            "heldout_robots": scored(run, data, "all", "test", "metrics_heldout.json"),
+        }
+        for key, (other, file) in (others or {}).items():
+            try:
+                entry[key] = scored(run, other, "all", "all", file)
+            except InputError as error:
+                entry[key] = {"not_applicable": str(error)}
+        results[label] = entry
+    return results

@@ -31,7 +31,7 @@ from robot_embed.data.dataset import load_dataset, read_manifest
 from robot_embed.data.generate import generate_dataset
 from robot_embed.evaluation import figures
 from robot_embed.evaluation.embeddings import tsne
-from robot_embed.evaluation.metrics import ERRORS, evaluate_run
+from robot_embed.evaluation.metrics import ERRORS, evaluate_runs
 from robot_embed.evaluation.report import Block
 from robot_embed.kinematics.loops import passive, sweep
 from robot_embed.kinematics.table import forward_kinematics
@@ -82,18 +82,10 @@ def planned(preset: Preset, out: Path, seed: int) -> dict[str, RunConfig]:
 
 
 def _evaluate(runs: Path, data: Path) -> dict:
-    """Each run's medians on held-out robots (overall and by family) and on the seen
-    robots' test poses."""
-    out = {}
-    for name, _, _ in MODELS:
-        run = runs / f"train-{name}"
-        held = evaluate_run(run, data, "all", "test", run / "metrics_heldout.json")
-        seen = evaluate_run(run, data, "test", "train", run / "metrics.json")
-        out[name] = {
-            "heldout": {g: {k: held[k][g] for k in _ERRORS} for g in ("overall", "by_family")},
-            "seen": {k: seen[k]["overall"] for k in _ERRORS},
-        }
-    return out
+    """Each run on held-out robots (overall and by family) and on the seen robots' test
+    poses."""
+    trained = {name: runs / f"train-{name}" for name, _, _ in MODELS}
+    return evaluate_runs(trained, data, groups=("overall", "by_family"))
 
 
 def _coupler(out: Path, runs: Path, data_dir: Path) -> dict:
@@ -210,11 +202,16 @@ def _medians(entry: dict) -> list[str]:
 def blocks(report: dict) -> list[Block]:
     """The closed-chain report: errors by model and family, the coupler curve, the map."""
     ev = report["evaluation"]
-    overall = [[n, "held-out robots", *_medians(e["heldout"]["overall"])] for n, e in ev.items()]
-    overall += [[n, "seen robots, test poses", *_medians(e["seen"])] for n, e in ev.items()]
+    overall = [
+        [n, "held-out robots", *_medians(e["heldout_robots"]["overall"])] for n, e in ev.items()
+    ]
+    overall += [
+        [n, "seen robots, test poses", *_medians(e["seen_robots"]["overall"])]
+        for n, e in ev.items()
+    ]
     by_family = [
-        [family, name, *_medians({k: e["heldout"]["by_family"][k][family] for k in _ERRORS})]
-        for family in ev["graph"]["heldout"]["by_family"][_ERRORS[0]]
+        [family, name, *_medians({k: e["heldout_robots"]["by_family"][k][family] for k in _ERRORS})]
+        for family in ev["graph"]["heldout_robots"]["by_family"][_ERRORS[0]]
         for name, e in ev.items()
     ]
     coupler = report["coupler"]

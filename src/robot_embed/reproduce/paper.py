@@ -21,10 +21,9 @@ from robot_embed.config.models import EncoderConfig
 from robot_embed.config.training import RunConfig
 from robot_embed.data.dataset import RobotDataset, load_dataset
 from robot_embed.data.generate import generate_dataset
-from robot_embed.errors import InputError
 from robot_embed.evaluation import embeddings as emb
 from robot_embed.evaluation import figures
-from robot_embed.evaluation.metrics import evaluate_run
+from robot_embed.evaluation.metrics import evaluate_runs
 from robot_embed.evaluation.report import Block
 from robot_embed.reproduce.presets import Preset
 from robot_embed.runs import load_run
@@ -115,25 +114,11 @@ def ablation_run(runs: Path, label: str) -> Path:
     return runs / f"ablation-{schedule}-{rounds}"
 
 
-def _evaluations(runs: Path, data: Path, unseen: Path) -> dict:
+def _evaluate(runs: Path, data: Path, unseen: Path) -> dict:
     """FK/IK errors of the multi-task runs: seen robots, held-out robots, new joint counts."""
-    results: dict = {}
-    for name in ("train-tree", "train-mlp", "train-tree-large"):
-        run = runs / name
-        entry = {
-            "seen_robots": evaluate_run(run, data, "test", "train", out=run / "metrics.json"),
-            "heldout_robots": evaluate_run(
-                run, data, "all", "test", out=run / "metrics_heldout.json"
-            ),
-        }
-        try:
-            entry["unseen_joint_counts"] = evaluate_run(
-                run, unseen, "all", "all", out=run / "metrics_unseen.json"
-            )
-        except InputError as error:  # the MLP cannot take larger robots
-            entry["unseen_joint_counts"] = {"not_applicable": str(error)}
-        results[name] = entry
-    return results
+    names = ("train-tree", "train-mlp", "train-tree-large")
+    unseen_counts = {"unseen_joint_counts": (unseen, "metrics_unseen.json")}
+    return evaluate_runs({name: runs / name for name in names}, data, unseen_counts)
 
 
 def _embedding_study(out: Path, runs: Path, data: RobotDataset, seed: int, preset: Preset) -> dict:
@@ -271,7 +256,7 @@ def stages(
             (name, lambda n=name, c=config: train_run(n, c))
             for name, config in planned(preset, out, seed).items()
         ),
-        ("evaluate", lambda: _evaluations(runs, data_dir, unseen_dir)),
+        ("evaluate", lambda: _evaluate(runs, data_dir, unseen_dir)),
         ("embeddings and t-SNE", lambda: _embedding_study(out, runs, data(), seed, preset)),
         ("learning curves", lambda: _learning_curves(out, runs)),
     ]

@@ -28,12 +28,11 @@ from robot_embed.config.models import EncoderConfig
 from robot_embed.config.training import RunConfig
 from robot_embed.data.dataset import load_dataset, read_manifest
 from robot_embed.data.generate import generate_dataset
-from robot_embed.errors import InputError
 from robot_embed.evaluation import figures
 from robot_embed.evaluation.embeddings import tsne
 from robot_embed.evaluation.ik_samples import score_samples
 from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds
-from robot_embed.evaluation.metrics import ERRORS, evaluate_run
+from robot_embed.evaluation.metrics import ERRORS, evaluate_run, evaluate_runs, summaries
 from robot_embed.evaluation.report import Block
 from robot_embed.pretrained import REFERENCES, References
 from robot_embed.reproduce.presets import Preset
@@ -107,36 +106,15 @@ def plan(preset: Preset, data: Path, runs: Path, seed: int, manifest: dict) -> d
     return out
 
 
-def _summaries(metrics: dict) -> dict:
-    """The medians and p90s of a spatial evaluation, overall and by robot."""
-    if "not_applicable" in metrics:
-        return metrics
-    return {
-        group: {k: metrics[k][group] for k in _ERRORS}
-        for group in ("overall", "by_family", "by_robot")
-    }
+#: The summaries the spatial report keeps of each error.
+GROUPS = ("overall", "by_family", "by_robot")
 
 
 def _evaluate(runs: Path, data: Path, real: Path) -> dict:
-    results: dict = {}
-    for name in ("train-tree", "train-mlp"):
-        run = runs / name
-        entry = {
-            "seen_robots": _summaries(
-                evaluate_run(run, data, "test", "train", run / "metrics.json")
-            ),
-            "heldout_robots": _summaries(
-                evaluate_run(run, data, "all", "test", run / "metrics_heldout.json")
-            ),
-        }
-        try:
-            entry["real_robots"] = _summaries(
-                evaluate_run(run, real, "all", "all", run / "metrics_real.json")
-            )
-        except InputError as error:  # the MLP refuses robots larger than it was built for
-            entry["real_robots"] = {"not_applicable": str(error)}
-        results[name] = entry
-    return results
+    """Each run on in-family robots (seen and held out) and on every real robot zero-shot."""
+    names = ("train-tree", "train-mlp")
+    real_robots = {"real_robots": (real, "metrics_real.json")}
+    return evaluate_runs({name: runs / name for name in names}, data, real_robots, GROUPS)
 
 
 def judged_robots(
@@ -205,7 +183,7 @@ def _finetune(out: Path, runs: Path, preset: Preset, seed: int, workers: int) ->
             run = out / "finetune" / f"{mode}-{count}"
             train(config, run, resume=(run / "config.json").exists(), progress=False)
             metrics = evaluate_run(run, test_dir, "all", "all", run / "metrics_test.json")
-            results.setdefault(mode, {})[str(count)] = _summaries(metrics)["overall"]
+            results.setdefault(mode, {})[str(count)] = summaries(metrics, ("overall",))["overall"]
     figures.plot_finetuning(results, out / "finetuning.png")
     return results
 
