@@ -2,6 +2,7 @@
 qpos), embed, generate, and their one-line refusals."""
 
 import json
+import re
 
 import mujoco
 import numpy as np
@@ -168,3 +169,11 @@ def test_a_closed_chain_in_inspect_and_ik(tmp_path):
     )
     assert_one_line_error(run("inspect", locked), "over-constrained")
     assert_one_line_error(run("ik", locked, "--target", "0 0 0"), "over-constrained")
+    # No actuator names the inputs: the loop Jacobian's rank picks the passive joints.
+    free = tmp_path / "free.xml"
+    free.write_text(
+        re.sub(r"<actuator>.*?</actuator>", "", linkages.four_bar(0.1, 0.3, 0.25, 0.3), flags=re.S)
+    )
+    shown = run("inspect", free)
+    assert shown.returncode == 0, shown.stderr
+    assert "actuated: crank" in shown.stdout and "passive: coupler, rocker" in shown.stdout

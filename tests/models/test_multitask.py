@@ -36,3 +36,22 @@ def test_passive_joints_are_predicted_and_every_other_joint_kept():
     # a batch of trees alone is passed through untouched
     trees = StructureTable([arm]).batch(torch.zeros(1, dtype=torch.long), "pose_spatial", q[:1, :2])
     assert torch.equal(model._passive_joints(nodes[:3], trees), trees.x)
+
+
+def test_a_closed_chain_without_actuators_masks_the_joints_its_solver_solves():
+    """With no actuator to name the inputs, the model masks the passive joints the exact
+    FK picks by rank, not none of them."""
+    import re
+
+    from robot_embed.kinematics.loops import passive
+
+    text = re.sub(
+        r"<actuator>.*?</actuator>", "", linkages.biped_leg(0.5, 0.5, 0.1, 0.15), flags=re.S
+    )
+    leg = parse_mjcf(text, "leg", ["ee"])
+    assert leg.actuated is None
+    one, q = torch.zeros(1, dtype=torch.long), torch.zeros(1, leg.n_joints)
+    masked = StructureTable([leg]).batch(one, "pose_spatial", q).flat
+    chosen = passive(leg)
+    assert 0 < chosen.sum() < leg.n_joints
+    assert torch.equal(masked.passive[torch.as_tensor(leg.joint_nodes)], torch.as_tensor(chosen))

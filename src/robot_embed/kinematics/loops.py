@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 import torch
@@ -141,11 +141,24 @@ class LoopSolver:
         self.mimic_nodes = group.mimic_nodes
         self.mimic_columns = column[group.mimic_source[self.mimic_nodes]]
         self.column = column  # each node's joint column, -1 where it has none
-        split = passive(first)  # the columns of the passive and the actuated joints
-        self.passive = torch.as_tensor(np.flatnonzero(split), dtype=torch.long)
-        self.actuated = torch.as_tensor(np.flatnonzero(~split), dtype=torch.long)
         self._per_robot = self._robot_arrays(group.trees)
         self._plans: dict[tuple[int, ...], _Plan] = {}
+
+    @cached_property
+    def _split(self) -> np.ndarray:
+        """(J,) bool: the passive columns (on first use: picking them by rank, where no
+        actuator names the inputs, takes the loop Jacobian this solver computes)."""
+        return passive(self.group.trees[0])
+
+    @cached_property
+    def passive(self) -> Tensor:
+        """The columns of the passive joints."""
+        return torch.as_tensor(np.flatnonzero(self._split), dtype=torch.long)
+
+    @cached_property
+    def actuated(self) -> Tensor:
+        """The columns of the actuated joints."""
+        return torch.as_tensor(np.flatnonzero(~self._split), dtype=torch.long)
 
     def _robot_arrays(self, trees: Sequence[KinematicTree]) -> LoopArrays:
         dtype = self.group.dtype

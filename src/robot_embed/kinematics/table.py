@@ -61,6 +61,19 @@ class _FromTable:
         return value
 
 
+def _passive_nodes(tree: KinematicTree) -> np.ndarray:
+    """(N,) bool: the nodes a closed chain's loops set, the ones the exact FK solves: its
+    passive joints (:func:`~robot_embed.kinematics.loops.passive`, by rank where no
+    actuator names the inputs) and the mimic joints that follow them; none of a tree."""
+    out = np.zeros(tree.n_nodes, dtype=bool)
+    if not tree.loops:
+        return out
+    from robot_embed.kinematics.loops import passive  # that module builds on this one
+
+    out[tree.joint_nodes] = passive(tree)
+    return out | (tree.movable & (tree.mimic_source >= 0))
+
+
 @dataclass
 class FlatTrees:
     """B trees flattened to N nodes, batch-first.
@@ -241,14 +254,6 @@ class RobotTable:
             columns.append(column)
         self.joint_column = torch.from_numpy(np.concatenate(columns))
         self.joint_type = types = _cat(trees, "joint_types")
-        self.passive = torch.from_numpy(
-            np.concatenate(
-                [
-                    t.movable & ~t.actuated_nodes if t.loops else np.zeros(t.n_nodes, bool)
-                    for t in trees
-                ]
-            )
-        )
         # each robot's loop edges (local nodes, a base anchor as the root), and their count
         edges = [[(max(lp.nodes[0], 0), max(lp.nodes[1], 0)) for lp in t.loops] for t in trees]
         self.loop_count = torch.as_tensor([len(e) for e in edges])
@@ -278,6 +283,12 @@ class RobotTable:
             "link_direction",
         ):
             setattr(self, key, _cat(trees, key))
+
+    @cached_property
+    def passive(self) -> Tensor:
+        """(N,) bool over every node: :func:`_passive_nodes` of each robot (on first use:
+        the exact FK that picks them builds tables of its own)."""
+        return torch.from_numpy(np.concatenate([_passive_nodes(t) for t in self.trees]))
 
     def __len__(self) -> int:
         return int(self.n_nodes.shape[0])
