@@ -169,6 +169,14 @@ def test_a_closed_chain_in_inspect_and_ik(tmp_path):
     )
     assert_one_line_error(run("inspect", locked), "over-constrained")
     assert_one_line_error(run("ik", locked, "--target", "0 0 0"), "over-constrained")
+    nan = tmp_path / "nan.xml"
+    nan.write_text(
+        linkages.four_bar(0.1, 0.3, 0.25, 0.3).replace(
+            '<connect site1="coupler_end" site2="rocker_end"/>',
+            '<connect body1="coupler" body2="rocker" anchor="nan 0 0"/>',
+        )
+    )
+    assert_one_line_error(run("inspect", nan), "check the equality's anchor")
     # No actuator names the inputs: the loop Jacobian's rank picks the passive joints.
     free = tmp_path / "free.xml"
     free.write_text(

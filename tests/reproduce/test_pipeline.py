@@ -76,7 +76,7 @@ def spatial_toy(tmp_path_factory):
     from robot_embed.reproduce import presets
 
     # One fine-tuning size and the cheapest rung of the restart ladder beside the default:
-    # every stage and every key of the report, at half the time.
+    # every stage and every key of the report, in less time.
     small = dataclasses.replace(PRESETS["spatial-toy"], finetune_poses=(40,))
     with pytest.MonkeyPatch.context() as patch:
         patch.setitem(presets.PRESETS, "spatial-toy", small)

@@ -303,6 +303,15 @@ def test_linear_joint_equality_is_a_mimic_joint_and_a_connect_is_a_loop(caplog):
     assert not any("left out" in r.getMessage() for r in caplog.records)
 
 
+def test_an_inactive_equality_is_no_loop_and_is_named():
+    from robot_embed.robots import linkages
+
+    text = linkages.four_bar(0.1, 0.3, 0.25, 0.3).replace("<connect ", '<connect active="false" ')
+    tree = parse_mjcf(text, "four_bar")
+    assert not tree.loops and len(tree.source.left_out) == 1
+    assert "inactive" in tree.source.left_out[0]
+
+
 def test_site_and_body_end_effectors_by_name():
     xml = _model(_CHAIN.format(orient='euler="10 20 30"'))
     tree = parse_mjcf(xml, end_effectors=["tip", "a"])

@@ -579,7 +579,8 @@ def _couplings(
     for e in range(model.neq):
         kind = int(model.eq_type[e])
         label = f"equality {_EQ_KINDS.get(kind, str(kind))} '{printable(name('equality', e))}'"
-        if not model.eq_active0[e]:
+        if not model.eq_active0[e]:  # off in MuJoCo's simulation until switched on
+            left.append(f'{label} (inactive: active="false")')
             continue
         a, b = int(model.eq_obj1id[e]), int(model.eq_obj2id[e])
         data = model.eq_data[e].astype(np.float64)

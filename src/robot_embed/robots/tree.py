@@ -110,8 +110,14 @@ class Loop:
         for key, shape in (("rotation", (2, 3, 3)), ("xyz", (2, 3)), ("polynomial", (5,))):
             array = np.asarray(getattr(self, key), dtype=np.float64)
             if array.shape != shape or not np.all(np.isfinite(array)):
+                what, attribute = {
+                    "xyz": ("anchor positions", "anchor"),
+                    "rotation": ("anchor rotations", "relpose"),
+                    "polynomial": ("coupling polynomial", "polycoef"),
+                }[key]
                 raise InputError(
-                    f"loop '{printable(self.name)}': expected finite {key} of shape {shape}"
+                    f"loop '{printable(self.name)}': its {what} must be finite numbers "
+                    f"(shape {shape}); check the equality's {attribute} in the file"
                 )
             object.__setattr__(self, key, _frozen(array))
 
