@@ -9,7 +9,10 @@ and every IK answer is judged by one rule: this library's float64 FK within 1e-6
    (all link frames); IK of the full pose from random starts.
 2. A mixed batch of 1,000 random spatial arms (3-7 joints): ours in one flat batch (FK) or
    one batch per topology (IK); the others loop over the robots.
-3. MJCF robots, batch 4096: robosuite's Panda and dm_control's CMU humanoid (56 hinges on
+3. The paper's planar reachers (2-4 joints, 50 robots each): the planar LM (a 2x2 step,
+   :mod:`robot_embed.kinematics.planar_ik`) against the spatial LM on the same targets:
+   why the reachers keep a solver of their own.
+4. MJCF robots, batch 4096: robosuite's Panda and dm_control's CMU humanoid (56 hinges on
    a floating base), the pose of every body and site, ours (float64, one batch) against
    MuJoCo's own ``mj_kinematics`` looped over the batch (MuJoCo has no batched kinematics;
    its ``rollout`` steps the whole dynamics), and the time to read each file.
@@ -22,6 +25,8 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 import pybullet
@@ -300,6 +305,38 @@ def mjcf(batch: int) -> None:
         print(f"  -> ours / MuJoCo: {ours / theirs:.1f}x")
 
 
+def reachers(robots: int, per_robot: int) -> None:
+    """The paper's reachers' IK: the planar LM against the spatial LM, same targets."""
+    from robot_embed.data.poses import sample_targets
+    from robot_embed.kinematics.ik_setup import planar_targets
+    from robot_embed.kinematics.planar_ik import solve_planar, workspace_radii
+    from robot_embed.kinematics.spatial_ik import solve_spatial
+    from robot_embed.robots.families import sample_reachers
+
+    print(f"Planar reachers, {robots} robots x {per_robot} targets per joint count")
+    for joints in (2, 3, 4):
+        trees = sample_reachers(joints, robots, np.random.default_rng(joints), (0.1, 0.4), 3.0)
+        group = TreeGroup.from_trees(trees)
+        generator = torch.Generator().manual_seed(0)
+        inner, outer = workspace_radii(group, generator)
+        robot = torch.arange(robots).repeat_interleave(per_robot)
+        planar = sample_targets(inner[robot], outer[robot], generator).double()
+        targets = planar_targets(group, planar)
+        rates = []
+        for name, solver, first in (
+            ("planar LM", partial(solve_planar, group, robot, planar), False),
+            ("spatial LM", partial(solve_spatial, group, robot, targets), True),
+        ):
+
+            def solve(solver: Callable = solver, first: bool = first) -> torch.Tensor:
+                out = solver(torch.Generator().manual_seed(1), SETTINGS)
+                return out[0] if first else out
+
+            solved = float(judged(group, robot, solve(), targets).double().mean())
+            rates.append(report(f"{joints} joints, {name}", robot.numel(), best_of(solve), solved))
+        print(f"  -> planar / spatial: {rates[0] / rates[1]:.1f}x")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small batches: a smoke run")
@@ -308,6 +345,7 @@ def main() -> None:
     batch = 512 if args.quick else 4096
     kuka(batch, 64 if args.quick else 512)
     mixed(100 if args.quick else 1000, 4)
+    reachers(10 if args.quick else 50, 20 if args.quick else 200)
     mjcf(64 if args.quick else batch)
 
 

@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
@@ -17,8 +18,10 @@ from robot_embed.config.data import GenerateConfig
 from robot_embed.data import generate_dataset, load_dataset
 from robot_embed.data.generate import MIN_ACCEPTANCE, make_structures, plan_shards
 from robot_embed.data.poses import accept_poses
-from robot_embed.kinematics import TreeGroup
+from robot_embed.data.schema import SCHEMAS
+from robot_embed.kinematics import TreeGroup, forward_kinematics
 from robot_embed.kinematics.collision import CollisionPairs
+from robot_embed.kinematics.fk import matrix_to_quaternion
 from robot_embed.robots import reacher
 from tests.conftest import TINY, pybullet_data_path
 
@@ -38,21 +41,47 @@ def _data_bytes(path):
 def test_layout_and_schema(tiny_dataset):
     manifest = json.loads((tiny_dataset / "manifest.json").read_text())
     assert manifest["complete"] and manifest["n_poses"] == 2 * 6 * 40
-    assert manifest["poses_per_size"] == {"2": 240, "3": 240} and manifest["layout"] == "planar"
+    assert manifest["poses_per_size"] == {"2": 240, "3": 240} and manifest["layout"] == "spatial"
     assert sorted((tiny_dataset / "urdf").iterdir())[0].suffix == ".urdf"
+    # The paper's reachers are stored as every robot is: spatial trees turning about z.
     structures = pq.read_table(tiny_dataset / "structures.parquet")
-    assert structures.column_names[:7] == [
-        "structure_id",
-        "n_joints",
-        "parents",
-        "link_lengths",
-        "link_angles",
-        "joint_lower",
-        "joint_upper",
-    ]
+    assert structures.schema.equals(SCHEMAS["spatial"][0], check_metadata=False)
+    assert set(structures.column("family").to_pylist()) == {"reacher"}
     poses = pq.read_table(next((tiny_dataset / "poses").iterdir()))
-    assert poses.column_names == ["structure_id", "joint_angles", "ee_x", "ee_y", "split"]
+    assert poses.column_names == [
+        "structure_id",
+        "joint_positions",
+        "ee_xyz",
+        "ee_quat_wxyz",
+        "split",
+    ]
     assert poses.schema.metadata[b"robot_embed.generation"] == manifest["generation"].encode()
+    # The stored rotation is the EE's heading about z, exactly as the FK gives it.
+    data = load_dataset(tiny_dataset, dtype=torch.float64)
+    assert data.layout == "planar" and data.ee_quaternion is None  # the paper's model: (x, y)
+    row = poses.slice(0, 1).to_pylist()[0]
+    tree = data.trees[row["structure_id"]]
+    frames = forward_kinematics(tree, torch.tensor([row["joint_positions"]], dtype=torch.float64))
+    quaternion = matrix_to_quaternion(frames.rotation[0, tree.primary_end_effector])
+    stored = torch.tensor(row["ee_quat_wxyz"], dtype=torch.float64)
+    assert torch.allclose(quaternion, stored, atol=1e-12)
+
+
+def test_a_schema_2_planar_dataset_reads_as_the_same_tensors(tmp_path):
+    """A dataset written before schema 3, in the reachers' planar layout (a copy made by
+    the previous release, same settings as a fresh one here), loads into the same
+    tensors and trees as the same generation written today."""
+    old = load_dataset(Path(__file__).parent / "planar_v2", dtype=torch.float64)
+    assert old.manifest["schema_version"] == 2 and old.manifest["layout"] == "planar"
+    config = GenerateConfig.from_json(old.manifest["config"])
+    generate_dataset(tmp_path / "again", config, 1)
+    new = load_dataset(tmp_path / "again", dtype=torch.float64)
+    assert old.layout == new.layout == "planar" and old.families == new.families
+    for key in ("pose_structure", "joint_positions", "ee_position", "pose_test", "structure_test"):
+        assert torch.equal(getattr(old, key), getattr(new, key)), key
+    for a, b in zip(old.trees, new.trees, strict=True):
+        assert np.array_equal(a.origin_xyz, b.origin_xyz) and np.array_equal(a.axis, b.axis)
+        assert np.array_equal(a.joint_lower, b.joint_lower) and a.is_planar and b.is_planar
 
 
 def test_every_pose_is_exact_within_limits_and_collision_free(tiny_dataset):
@@ -266,11 +295,11 @@ def test_nan_values_in_a_rehashed_shard_are_refused(tmp_path, tiny_dataset):
     shutil.copytree(tiny_dataset, out)
     path = out / "poses/part-00000.parquet"
     table = pq.read_table(path)
-    angles = table.column("joint_angles").combine_chunks()
+    angles = table.column("joint_positions").combine_chunks()
     values = angles.flatten().to_numpy().copy()
     values[3] = np.nan
     fixed = pa.ListArray.from_arrays(angles.offsets, pa.array(values))
-    table = table.set_column(1, "joint_angles", fixed)
+    table = table.set_column(1, "joint_positions", fixed)
     pq.write_table(table, path)
     manifest = json.loads((out / "manifest.json").read_text())
     from robot_embed.io import sha256_file

@@ -20,7 +20,7 @@ from robot_embed.errors import InputError
 #: Poses by IK from targets spread over the workspace (the paper), or uniform in joint space.
 POSE_SAMPLING = ("workspace", "joint")
 #: The dataset layout version this config writes (``manifest.json``'s ``schema_version``).
-DATA_SCHEMA_VERSION = 2
+DATA_SCHEMA_VERSION = 3
 DEFAULT_POSES = {"reacher": "workspace"}  # the paper; the spatial families: "joint"
 
 
@@ -220,7 +220,8 @@ class GenerateConfig:
 
     @property
     def spatial(self) -> bool:
-        """Stored in the spatial layout (everything but the paper's planar reacher)."""
+        """A family of spatial robots (everything but the paper's planar reacher, whose
+        poses come from planar IK targets and whose runs take the paper's features)."""
         return self.family != "reacher"
 
     def groups(self) -> list[tuple[str, int, str]]:

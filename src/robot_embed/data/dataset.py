@@ -26,6 +26,7 @@ from robot_embed.data.schema import (
     SPATIAL_STRUCTURES_V1,
     read_manifest,
     regenerate,
+    robots_kind,
 )
 from robot_embed.errors import InputError
 from robot_embed.io import sha256_file
@@ -44,7 +45,8 @@ class RobotDataset:
         pose_structure: (P,) int64 index into ``trees``; joint_positions: (P, J),
         zero-padded (radians or metres); ee_position: (P, K, 3) metres, the FK of the
         stored joint positions, zero-padded (planar: K = 1, z = 0); ee_quaternion:
-        (P, K, 4) (w, x, y, z), ``None`` for planar data; pose_test: (P,) bool (8:2 split).
+        (P, K, 4) (w, x, y, z), ``None`` for the paper's planar reachers (their runs
+        predict a position in the plane); pose_test: (P,) bool (8:2 split).
     """
 
     path: Path
@@ -62,7 +64,8 @@ class RobotDataset:
 
     @property
     def layout(self) -> str:
-        return str(self.manifest["layout"])
+        """The kind of its robots (:func:`~.schema.robots_kind`): ``planar`` or ``spatial``."""
+        return robots_kind(self.manifest)
 
     @property
     def joint_angles(self) -> Tensor:
@@ -217,6 +220,7 @@ def load_dataset(
             "to complete it"
         )
     files, layout, generation = manifest["files"], manifest["layout"], manifest["generation"]
+    reachers = robots_kind(manifest) == "planar"  # the paper's model learns no rotation
     for name, digest in files.items():
         file = root / name
         if not file.is_file():
@@ -246,7 +250,8 @@ def load_dataset(
     pose_structure = torch.empty(total, dtype=torch.int64)
     joint_positions = torch.zeros(total, width, dtype=dtype)
     ee_position = torch.zeros(total, ees, 3, dtype=dtype)
-    ee_quaternion = torch.zeros(total, ees, 4, dtype=dtype) if layout == "spatial" else None
+    stored_rotation = layout == "spatial" and not reachers
+    ee_quaternion = torch.zeros(total, ees, 4, dtype=dtype) if stored_rotation else None
     pose_test = torch.empty(total, dtype=torch.bool)
     start = 0
     for name, size in zip(shard_names, sizes, strict=True):
@@ -269,14 +274,14 @@ def load_dataset(
                 )
             ee_position[rows, 0, :2] = _tensor(xy).to(dtype)
         else:
-            assert ee_quaternion is not None
             joint_positions[rows] = _padded(table, "joint_positions", joints, width, where).to(
                 dtype
             )
             xyz = _padded(table, "ee_xyz", 3 * counts, 3 * ees, where)
             ee_position[rows] = xyz.view(size, ees, 3).to(dtype)
             quat = _padded(table, "ee_quat_wxyz", 4 * counts, 4 * ees, where)
-            ee_quaternion[rows] = quat.view(size, ees, 4).to(dtype)
+            if ee_quaternion is not None:
+                ee_quaternion[rows] = quat.view(size, ees, 4).to(dtype)
         pose_test[rows] = _tensor(_is_test(table.column("split")))
         start += size
     return RobotDataset(

@@ -182,10 +182,10 @@ def plan_shards(config: GenerateConfig, labels: list[str] | None = None) -> list
 
 
 def structures_table(
-    trees: list[KinematicTree], split: np.ndarray, families: list[str], config: GenerateConfig
+    trees: list[KinematicTree], split: np.ndarray, families: list[str]
 ) -> pa.Table:
-    """The structures table of ``trees`` in the layout of ``config`` (the schema orders
-    the columns)."""
+    """The structures table of ``trees``: one schema for every robot, the paper's planar
+    reachers too (the schema orders the columns)."""
     columns: dict = {
         "structure_id": np.arange(len(trees), dtype=np.int64),
         "n_joints": np.asarray([t.n_joints for t in trees], dtype=np.int64),
@@ -194,10 +194,6 @@ def structures_table(
         "joint_upper": [t.joint_upper.tolist() for t in trees],
         "split_structure": split.tolist(),
     }
-    if not config.spatial:
-        columns["link_lengths"] = [t.link_lengths.tolist() for t in trees]
-        columns["link_angles"] = [t.frame_yaw.tolist() for t in trees]
-        return pa.table(columns, schema=SCHEMAS["planar"][0])
     columns |= {
         "name": [t.name for t in trees],
         "family": families,
@@ -273,17 +269,12 @@ def build_shard(
         "structure_id": np.asarray(shard.structure_ids, dtype=np.int64)[poses.robot],
         "split": split.tolist(),
     }
-    if not config.spatial:
-        columns["joint_angles"] = _list_array(poses.joint_positions)
-        columns["ee_x"] = poses.ee_position[:, 0, 0]
-        columns["ee_y"] = poses.ee_position[:, 0, 1]
-    else:
-        joints = np.asarray([t.n_joints for t in trees])[poses.robot]
-        ees = np.asarray([len(t.end_effectors) for t in trees])[poses.robot]
-        columns["joint_positions"] = _ragged(poses.joint_positions, joints, 1)
-        columns["ee_xyz"] = _ragged(poses.ee_position, ees, 3)
-        columns["ee_quat_wxyz"] = _ragged(poses.ee_quaternion, ees, 4)
-    _, schema = SCHEMAS["spatial" if config.spatial else "planar"]
+    joints = np.asarray([t.n_joints for t in trees])[poses.robot]
+    ees = np.asarray([len(t.end_effectors) for t in trees])[poses.robot]
+    columns["joint_positions"] = _ragged(poses.joint_positions, joints, 1)
+    columns["ee_xyz"] = _ragged(poses.ee_position, ees, 3)
+    columns["ee_quat_wxyz"] = _ragged(poses.ee_quaternion, ees, 4)
+    _, schema = SCHEMAS["spatial"]
     metadata = {GENERATION_KEY: generation.encode()}
     if any(t.loops for t in trees):  # how many drawn inputs did not assemble
         metadata[UNASSEMBLED_KEY] = str(poses.unassembled).encode()
@@ -456,7 +447,7 @@ def _generate(
         "schema_version": SCHEMA_VERSION,
         "package_version": __version__,
         "config": config.to_json(),
-        "layout": "spatial" if config.spatial else "planar",
+        "layout": "spatial",  # every robot, the paper's reachers too (older: "planar")
         "generation": generation,
         "sources": sources,
         "complete": False,
@@ -470,7 +461,7 @@ def _generate(
     }
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / MANIFEST, manifest)
-    static = {"structures.parquet": _table_bytes(structures_table(trees, split, families, config))}
+    static = {"structures.parquet": _table_bytes(structures_table(trees, split, families))}
     static.update(
         {f"urdf/{i}.urdf": to_urdf(t, config.capsule_radius).encode() for i, t in enumerate(trees)}
     )

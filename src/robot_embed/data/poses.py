@@ -229,7 +229,11 @@ def generate_poses(group: TreeGroup, config: GenerateConfig, generator: torch.Ge
         block_start = np.concatenate([[0], np.cumsum(counts)[:-1]])
         rank = ok_before[:-1] - ok_before[block_start][robot_np]  # good poses before, per robot
         take = ok & (rank < need[robot_np])
-        quaternion = None if rotation is None else matrix_to_quaternion(rotation[take]).numpy()
+        if rotation is None:  # the planar fast path: the kept poses' rotations alone
+            rotation = group.fk(robot[take], q[take]).rotation[:, group.end_effectors]
+        else:
+            rotation = rotation[take]
+        quaternion = matrix_to_quaternion(rotation).numpy()
         kept.append((robot_np[take], q.numpy()[take], ee.numpy()[take], quaternion))
         need -= np.bincount(robot_np[take], minlength=n_robots)
         oversample = min(4.0, oversample * 1.5)
@@ -241,7 +245,7 @@ def generate_poses(group: TreeGroup, config: GenerateConfig, generator: torch.Ge
         )
     robot = np.concatenate([k[0] for k in kept])
     order = np.argsort(robot, kind="stable")
-    quaternions = None if not config.spatial else np.concatenate([k[3] for k in kept])[order]
+    quaternions = np.concatenate([k[3] for k in kept])[order]
     return Poses(
         robot=robot[order],
         joint_positions=np.concatenate([k[1] for k in kept])[order],

@@ -1,13 +1,13 @@
 """The dataset on disk: file layout, table schemas, the manifest and generation identity.
 
-Two layouts share one directory structure (DESIGN.md, "Dataset on disk"):
-
-- ``planar`` (the paper's reacher family): ``joint_angles``, ``ee_x``, ``ee_y``;
-- ``spatial`` (every other family and the user's URDFs): ``joint_positions`` in the order
-  of ``joint_names``, ``ee_xyz`` (3·K, metres, base frame) and ``ee_quat_wxyz`` (4·K) for
-  the K end effectors in ``ee_links`` order. A closed chain's structure row holds its
-  loops (``loops``: JSON, "" for a tree) and actuated joints (``actuated``: one flag per
-  node, empty when every joint is); its poses hold every joint, passive ones assembled.
+One schema for every robot since schema 3, the paper's planar reachers among them (a
+reacher is a spatial tree whose joints turn about z; DESIGN.md, "Dataset on disk"):
+``joint_positions`` in the order of ``joint_names``, ``ee_xyz`` (3·K, metres, base frame)
+and ``ee_quat_wxyz`` (4·K) for the K end effectors in ``ee_links`` order. A closed chain's
+structure row holds its loops (``loops``: JSON, "" for a tree) and actuated joints
+(``actuated``: one flag per node, empty when every joint is); its poses hold every joint,
+passive ones assembled. Schema 2 datasets of reachers, in the planar layout of their own
+(``joint_angles``, ``ee_x``, ``ee_y``: manifest ``layout`` ``planar``), still read.
 
 Every shard carries the identity of the generation that made it (the sha256 of the
 resolved config and of the user's URDF files) in its Parquet metadata, so a shard left by
@@ -26,6 +26,9 @@ from robot_embed.config.data import DATA_SCHEMA_VERSION
 from robot_embed.errors import InputError
 
 SCHEMA_VERSION = DATA_SCHEMA_VERSION
+#: The schemas this version reads: 3 stores every robot alike; 2 stored the paper's
+#: reachers in a planar layout of their own (read as they are).
+READS = (2, SCHEMA_VERSION)
 MANIFEST = "manifest.json"
 GENERATION_KEY = b"robot_embed.generation"
 REGENERATE = "repair it with `robot-embed generate --out {path}` (it keeps the dataset's settings)"
@@ -130,10 +133,10 @@ def read_manifest(path: str | Path) -> dict:
         ) from None
     if not isinstance(manifest, dict) or "schema_version" not in manifest:
         raise InputError(f"{path} is not a robot-embed dataset (foreign {MANIFEST})")
-    if manifest["schema_version"] != SCHEMA_VERSION:
+    if manifest["schema_version"] not in READS:
         raise InputError(
             f"{path} has dataset schema {manifest['schema_version']!r}, this robot-embed reads "
-            f"{SCHEMA_VERSION}; generate it again into a new folder"
+            f"{', '.join(map(str, READS))}; generate it again into a new folder"
         )
     for key, kind in (("config", dict), ("generation", str), ("layout", str), ("files", dict)):
         if not isinstance(manifest.get(key), kind):
@@ -143,6 +146,13 @@ def read_manifest(path: str | Path) -> dict:
     if manifest["layout"] not in SCHEMAS:
         raise InputError(f"{manifest_path}: unknown layout {manifest['layout']!r}")
     return manifest
+
+
+def robots_kind(manifest: dict) -> str:
+    """``planar``: the paper's reachers (trained with the paper's features, a planar EE);
+    ``spatial``: any other robots. Not the storage: every dataset is stored in one schema
+    since schema 3 (the older planar one, manifest ``layout``, still reads)."""
+    return "planar" if manifest["config"].get("family") == "reacher" else "spatial"
 
 
 def manifest_id(path: str | Path) -> str:

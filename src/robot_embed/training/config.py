@@ -9,7 +9,7 @@ from pathlib import Path
 
 from robot_embed.config.models import LAYOUT_FEATURES, EncoderConfig
 from robot_embed.config.training import RUN_FORMAT, RunConfig
-from robot_embed.data.schema import read_manifest
+from robot_embed.data.schema import read_manifest, robots_kind
 from robot_embed.errors import InputError
 
 __all__ = ["RunConfig", "pretrain_config", "read_run_config", "train_config"]
@@ -39,7 +39,7 @@ def _encoder(target: str, data: Path, options: dict) -> EncoderConfig:
     """A new encoder of ``target`` for dataset ``data``: its features follow the dataset's
     layout unless ``options`` name them; its input width is the dataset's largest robot."""
     manifest = read_manifest(data)
-    features = options.get("features") or LAYOUT_FEATURES[manifest["layout"]]
+    features = options.get("features") or LAYOUT_FEATURES[robots_kind(manifest)]
     picked = {f.name: options[f.name] for f in fields(EncoderConfig) if f.name in options}
     picked.update(target=target, features=features, max_nodes=int(manifest.get("max_nodes", 1)))
     return EncoderConfig(**picked)
