@@ -128,3 +128,21 @@ def test_planar_run_solves_every_ee_and_orientation_exactly(runs, fork, init):
     assert float(result.residual[0]) <= 1e-6 and float(result.angle_residual[0]) <= 1e-6
     with pytest.raises(ValueError, match="primary EE's position"):  # its own answer cannot
         run.inverse_kinematics([fork], position[:, :1], rotation[:, :1])
+
+
+def test_a_planar_run_answers_planar_robots_alone_inside_their_limits(runs):
+    from robot_embed.robots import read_urdf
+    from tests.conftest import pybullet_data_path
+
+    run = load_run(runs / "tree")
+    kuka = read_urdf(pybullet_data_path() / "kuka_iiwa/model.urdf")
+    with pytest.raises(ValueError, match="cannot answer IK for"):
+        run.inverse_kinematics([kuka], torch.zeros(1, 1, 3))
+    with pytest.raises(ValueError, match="cannot answer IK for"):
+        run.ik_seeds([kuka], torch.zeros(1, 1, 3))
+    arm = reacher([0.3, 0.2, 0.1], joint_limit=0.2)  # tight limits: answers are clamped
+    targets = torch.tensor([[[-0.3, 0.1, 0.0]], [[0.1, -0.4, 0.0]]])
+    q = run.inverse_kinematics([arm, arm], targets)
+    lower = torch.as_tensor(arm.joint_lower[arm.joint_nodes])
+    upper = torch.as_tensor(arm.joint_upper[arm.joint_nodes])
+    assert q.dtype == torch.float64 and bool(((q >= lower) & (q <= upper)).all())

@@ -227,6 +227,17 @@ class LoadedRun:
         self._warn_outside(trees)
         return StructureTable(trees), index
 
+    def _check_planar(self, robots: Sequence[KinematicTree]) -> None:
+        """A planar (paper) run answers IK for planar robots alone: it would guess a
+        spatial robot's joints from the plane."""
+        spatial = next((r for r in robots if not r.is_planar), None)
+        if self.paper and spatial is not None:
+            raise InputError(
+                f"{self.path} is a planar (paper) run: it cannot answer IK for "
+                f"{printable(spatial.name)}, a spatial robot; use random starts "
+                "(--init random) or a spatial run"
+            )
+
     def _warn_outside(self, trees: Sequence[KinematicTree]) -> None:
         """One warning line per robot that is larger than every robot a spatial tree run
         trained on (it still answers, by extrapolation; the MLP refuses such a robot, and
@@ -288,11 +299,14 @@ class LoadedRun:
         moved by ``descent_steps`` of gradient descent through its own FK; a planar run (the
         paper's model) answers its primary EE's position (K = 1, z = 0), no orientation. No
         exact kinematics: :func:`~robot_embed.kinematics.ik.solve_robots` refines these
-        answers (:meth:`ik_seeds`) or measures them (``refine=False``)."""
+        answers (:meth:`ik_seeds`) or measures them (``refine=False``). Every answer lies
+        inside its robot's joint limits (float64)."""
+        self._check_planar(robots)
         table, index = self._table(robots)
         position, rotation = self._targets(robots, position, rotation)
         width = max(r.n_joints for r in robots)
-        return self.ik_table(table, index, position, rotation, width, descent_steps, 1)[:, 0]
+        q = self.ik_table(table, index, position, rotation, width, descent_steps, 1)[:, 0]
+        return _inside_limits(robots, q.double())
 
     def ik_seeds(
         self,
@@ -308,13 +322,7 @@ class LoadedRun:
         ``solve_robots(robots, position, rotation, seed=...)``, where each competes with the
         solver's random candidates on the task error. A planar (paper) run refuses to seed
         a spatial robot: it would guess from the plane."""
-        spatial = next((r for r in robots if not r.is_planar), None)
-        if self.paper and spatial is not None:
-            raise InputError(
-                f"{self.path} is a planar (paper) run: it cannot seed "
-                f"{printable(spatial.name)}, a spatial robot; use random starts "
-                "(--init random) or a spatial run"
-            )
+        self._check_planar(robots)
         table, index = self._table(robots)
         ees = max(len(r.end_effectors) for r in robots)
         position, rotation = self._targets(robots, position, rotation, ees)
@@ -417,6 +425,18 @@ def _rows(
     if not bool(torch.isfinite(value).all()):
         raise InputError(f"expected finite {name}")
     return value
+
+
+def _inside_limits(robots: Sequence[KinematicTree], q: Tensor) -> Tensor:
+    """``q`` (R, J) with each row clamped into its robot's joint limits (padding kept)."""
+    trees, index = unique_robots(robots)
+    lower = torch.zeros(len(trees), q.shape[1], dtype=torch.float64)
+    upper = torch.zeros_like(lower)
+    for row, tree in enumerate(trees):
+        lower[row, : tree.n_joints] = torch.as_tensor(tree.joint_lower[tree.joint_nodes])
+        upper[row, : tree.n_joints] = torch.as_tensor(tree.joint_upper[tree.joint_nodes])
+    lower, upper = lower.to(q)[index], upper.to(q)[index]
+    return torch.minimum(torch.maximum(q, lower), upper)
 
 
 def _angles(robots: Sequence[KinematicTree], angles: Tensor) -> Tensor:

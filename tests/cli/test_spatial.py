@@ -176,7 +176,7 @@ def test_a_planar_run_refuses_to_seed_a_spatial_robot(runs_planar):
     args = ["ik", KUKA, "--json", "--target"]
     seeded = [*args[:-1], "--run", str(runs_planar), "--init", "model", "--target"]
     refused = run(*seeded, *(f"{v:.12g}" for v in target[0]))
-    assert_one_line_error(refused, "planar (paper) run: it cannot seed")
+    assert_one_line_error(refused, "planar (paper) run: it cannot answer IK for")
     solved = run(*args, *(f"{v:.12g}" for v in target[0]))
     assert solved.returncode == 0 and json.loads(solved.stdout)["solved"]
 

@@ -82,6 +82,12 @@ def test_a_schema_2_planar_dataset_reads_as_the_same_tensors(tmp_path):
     for a, b in zip(old.trees, new.trees, strict=True):
         assert np.array_equal(a.origin_xyz, b.origin_xyz) and np.array_equal(a.axis, b.axis)
         assert np.array_equal(a.joint_lower, b.joint_lower) and a.is_planar and b.is_planar
+    # It is read, never repaired in place: its shards are of the older schema.
+    copy = tmp_path / "old"
+    shutil.copytree(Path(__file__).parent / "planar_v2", copy)
+    with pytest.raises(ValueError, match="schema-2 dataset: it reads as it is"):
+        generate_dataset(copy, config, 1)
+    assert load_dataset(copy).n_poses == old.n_poses
 
 
 def test_every_pose_is_exact_within_limits_and_collision_free(tiny_dataset):

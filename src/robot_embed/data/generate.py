@@ -328,6 +328,12 @@ def check_output_dir(out: Path, config: GenerateConfig) -> dict | None:
     folder); refuses a folder of another kind or another generation."""
     if (out / MANIFEST).exists():
         manifest = read_manifest(out)
+        if manifest["schema_version"] != SCHEMA_VERSION:  # its shards are of another schema
+            raise InputError(
+                f"{out} is a schema-{manifest['schema_version']} dataset: it reads as it is, "
+                f"but this version writes schema {SCHEMA_VERSION}; to repair or extend it, "
+                "generate the same settings into a new --out"
+            )
         try:
             previous = GenerateConfig.from_json(manifest["config"])
         except (KeyError, TypeError, InputError):

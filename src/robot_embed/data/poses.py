@@ -45,8 +45,8 @@ MAX_ALWAYS = 0.5
 @dataclass
 class Poses:
     """Kept poses, robots in order. Shapes: robot (P,) index into the group's trees;
-    joint_positions (P, J); ee_position (P, K, 3); ee_quaternion (P, K, 4), w first, or
-    None (planar)."""
+    joint_positions (P, J); ee_position (P, K, 3); ee_quaternion (P, K, 4), w first (for
+    every robot, the planar reachers too)."""
 
     robot: np.ndarray
     joint_positions: np.ndarray

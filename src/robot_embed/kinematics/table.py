@@ -62,9 +62,10 @@ class _FromTable:
 
 
 def _passive_nodes(tree: KinematicTree) -> np.ndarray:
-    """(N,) bool: the nodes a closed chain's loops set, the ones the exact FK solves: its
-    passive joints (:func:`~robot_embed.kinematics.loops.passive`, by rank where no
-    actuator names the inputs) and the mimic joints that follow them; none of a tree."""
+    """(N,) bool: the nodes of a closed chain that are not its inputs: its passive joints
+    (:func:`~robot_embed.kinematics.loops.passive`, by rank where no actuator names the
+    inputs, the ones the exact FK solves) and its mimic joints (their sources set them);
+    none of a tree."""
     out = np.zeros(tree.n_nodes, dtype=bool)
     if not tree.loops:
         return out
