@@ -15,12 +15,14 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
+import numpy as np
 import torch
 from torch import Tensor
 
 from robot_embed.config.models import FEATURES
 from robot_embed.config.spec import check_choice
 from robot_embed.errors import InputError
+from robot_embed.kinematics.loops import passive_nodes
 from robot_embed.kinematics.table import FlatTrees, RobotTable
 from robot_embed.robots.tree import JOINT_TYPES, KinematicTree
 
@@ -112,7 +114,10 @@ class StructureTable:
     """
 
     def __init__(self, trees: Sequence[KinematicTree]) -> None:
-        self.robots = RobotTable(trees)
+        passive = [passive_nodes(t) for t in trees]  # what the pose features leave out
+        self.robots = RobotTable(
+            trees, torch.from_numpy(np.concatenate(passive)) if passive else None
+        )
         self.max_nodes = self.robots.max_nodes
         self.primary_ee = torch.as_tensor([t.primary_end_effector for t in trees])
 

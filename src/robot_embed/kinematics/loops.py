@@ -434,6 +434,18 @@ def passive(tree: KinematicTree) -> np.ndarray:
     return out
 
 
+def passive_nodes(tree: KinematicTree) -> np.ndarray:
+    """(N,) bool: the nodes of a closed chain that are not its inputs: its passive joints
+    (:func:`passive`, by rank where no actuator names the
+    inputs, the ones the exact FK solves) and its mimic joints (their sources set them);
+    none of a tree."""
+    out = np.zeros(tree.n_nodes, dtype=bool)
+    if not tree.loops:
+        return out
+    out[tree.joint_nodes] = passive(tree)
+    return out | (tree.movable & (tree.mimic_source >= 0))
+
+
 def rest_positions(tree: KinematicTree) -> np.ndarray:
     """(J,) the rest pose: the file's ``qpos0`` where it has one (MJCF), else 0, inside
     the limits."""

@@ -61,20 +61,6 @@ class _FromTable:
         return value
 
 
-def _passive_nodes(tree: KinematicTree) -> np.ndarray:
-    """(N,) bool: the nodes of a closed chain that are not its inputs: its passive joints
-    (:func:`~robot_embed.kinematics.loops.passive`, by rank where no actuator names the
-    inputs, the ones the exact FK solves) and its mimic joints (their sources set them);
-    none of a tree."""
-    out = np.zeros(tree.n_nodes, dtype=bool)
-    if not tree.loops:
-        return out
-    from robot_embed.kinematics.loops import passive  # that module builds on this one
-
-    out[tree.joint_nodes] = passive(tree)
-    return out | (tree.movable & (tree.mimic_source >= 0))
-
-
 @dataclass
 class FlatTrees:
     """B trees flattened to N nodes, batch-first.
@@ -234,10 +220,15 @@ class RobotTable:
     positions to any width of at least the batch's largest robot.
     """
 
-    def __init__(self, trees: Sequence[KinematicTree]) -> None:
+    def __init__(self, trees: Sequence[KinematicTree], passive: Tensor | None = None) -> None:
         if not trees:
             raise InputError("expected at least one robot")
         self.trees = list(trees)
+        #: (N,) bool over every node: a closed chain's nodes that are not its inputs, for
+        #: the models (:func:`~robot_embed.kinematics.loops.passive_nodes`; the batching
+        #: layer passes them); none where not given (the exact kinematics need none).
+        nodes = sum(t.n_nodes for t in self.trees)
+        self.passive = torch.zeros(nodes, dtype=torch.bool) if passive is None else passive
         sizes = np.asarray([t.n_nodes for t in trees], dtype=np.int64)
         self.max_nodes = int(sizes.max())
         self.n_nodes = torch.from_numpy(sizes)
@@ -284,12 +275,6 @@ class RobotTable:
             "link_direction",
         ):
             setattr(self, key, _cat(trees, key))
-
-    @cached_property
-    def passive(self) -> Tensor:
-        """(N,) bool over every node: :func:`_passive_nodes` of each robot (on first use:
-        the exact FK that picks them builds tables of its own)."""
-        return torch.from_numpy(np.concatenate([_passive_nodes(t) for t in self.trees]))
 
     def __len__(self) -> int:
         return int(self.n_nodes.shape[0])
