@@ -72,15 +72,18 @@ def test_every_preset_names_encoder_fields_that_exist():
 def spatial_toy(tmp_path_factory):
     import dataclasses
 
-    from robot_embed.evaluation import ik_seeds
+    from robot_embed.evaluation import ik_seeds, metrics
     from robot_embed.reproduce import presets
 
-    # One fine-tuning size and the cheapest rung of the restart ladder beside the default:
-    # every stage and every key of the report, in less time.
+    # One fine-tuning size, the cheapest rung of the restart ladder beside the default and
+    # fewer poses for the IK descent: every stage and every key of the report, in less time.
     small = dataclasses.replace(PRESETS["spatial-toy"], finetune_poses=(40,))
     with pytest.MonkeyPatch.context() as patch:
         patch.setitem(presets.PRESETS, "spatial-toy", small)
         patch.setattr(ik_seeds, "RESTART_LADDER", (0,))
+        # Fewer descent poses than real robots' poses: some robot has no IK entry, and
+        # the report says n/a for it.
+        patch.setattr(metrics, "DESCENT_POSES", 64)
         out = tmp_path_factory.mktemp("spatial") / "toy"
         reproduce("spatial-toy", out, seed=0, workers=1)
     return out
@@ -111,6 +114,8 @@ def test_spatial_pipeline_reports_every_real_robot(spatial_toy):
         assert (spatial_toy / name).read_bytes()[:4] == b"\x89PNG"
     markdown = (spatial_toy / "report.md").read_text()
     assert "| kuka_iiwa/model | arm |" in markdown
+    # 64 descent poses miss some real robot: its IK is absent, and the report was written.
+    assert set(tree["real_robots"]["by_robot"]["ik_position_mm"]) < set(judged)
 
 
 def test_spatial_rerun_skips_finished_stages(spatial_toy, capsys):

@@ -317,13 +317,15 @@ _ERROR_HEADERS = [
 
 
 def _medians(by_key: dict, *index: str) -> list[str]:
-    """The six error medians of one entry (``by_key[error][*index]``), formatted."""
+    """The six error medians of one entry (``by_key[error][*index]``), formatted; "n/a"
+    where the entry has none (a robot none of whose poses the IK descent scored)."""
     out = []
     for error in _ERRORS:
         entry = by_key[error]
         for key in index:
-            entry = entry[key]
-        out.append(f"{entry['median']:.1f}")
+            entry = entry.get(key, {})
+        median = entry.get("median")
+        out.append("n/a" if median is None else f"{median:.1f}")
     return out
 
 
