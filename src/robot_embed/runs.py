@@ -15,6 +15,7 @@ from robot_embed.config.ik import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import Frames
 from robot_embed.kinematics.ik import unique_robots
+from robot_embed.kinematics.table import FlatTrees
 from robot_embed.models.build import build_model, default_device
 from robot_embed.models.heads import EETargets, columns6
 from robot_embed.models.multitask import MultiTaskModel
@@ -305,8 +306,9 @@ class LoadedRun:
         table, index = self._table(robots)
         position, rotation = self._targets(robots, position, rotation)
         width = max(r.n_joints for r in robots)
-        q = self.ik_table(table, index, position, rotation, width, descent_steps, 1)[:, 0]
-        return _inside_limits(robots, q.double())
+        q = self.ik_table(table, index, position, rotation, width, descent_steps, 1)[:, 0].double()
+        lower, upper = _limits(table.robots.gather(index), q)
+        return torch.minimum(torch.maximum(q, lower), upper)
 
     def ik_seeds(
         self,
@@ -383,9 +385,7 @@ def _descend(
     """Joint positions (B, J) of the trees of ``batch`` moved by ``steps`` of Adam on the
     learned FK's distance to ``targets`` (positions, and rotations where given), kept
     inside the joint limits. Only the pose features change from step to step."""
-    width = q.shape[1]
-    lower = batch.flat.joint_positions(batch.flat.lower, width).to(q)
-    upper = batch.flat.joint_positions(batch.flat.upper, width).to(q)
+    lower, upper = _limits(batch.flat, q)
     weight = _DESCENT_ROTATION_WEIGHT * targets.has_rotation.to(q)[:, None]
     q = q.clone().requires_grad_(True)
     optimizer = torch.optim.Adam([q], lr=_DESCENT_LR)
@@ -427,16 +427,14 @@ def _rows(
     return value
 
 
-def _inside_limits(robots: Sequence[KinematicTree], q: Tensor) -> Tensor:
-    """``q`` (R, J) with each row clamped into its robot's joint limits (padding kept)."""
-    trees, index = unique_robots(robots)
-    lower = torch.zeros(len(trees), q.shape[1], dtype=torch.float64)
-    upper = torch.zeros_like(lower)
-    for row, tree in enumerate(trees):
-        lower[row, : tree.n_joints] = torch.as_tensor(tree.joint_lower[tree.joint_nodes])
-        upper[row, : tree.n_joints] = torch.as_tensor(tree.joint_upper[tree.joint_nodes])
-    lower, upper = lower.to(q)[index], upper.to(q)[index]
-    return torch.minimum(torch.maximum(q, lower), upper)
+def _limits(flat: FlatTrees, like: Tensor) -> tuple[Tensor, Tensor]:
+    """(B, J) lower and upper joint limits of the trees of ``flat``, zero-padded to the
+    width and in the dtype of ``like`` (B, J)."""
+    width = like.shape[1]
+    return (
+        flat.joint_positions(flat.lower, width).to(like),
+        flat.joint_positions(flat.upper, width).to(like),
+    )
 
 
 def _angles(robots: Sequence[KinematicTree], angles: Tensor) -> Tensor:

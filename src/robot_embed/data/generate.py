@@ -281,9 +281,8 @@ def build_shard(
     return pa.table(columns, schema=schema.with_metadata(metadata))
 
 
-def _ragged(values: np.ndarray | None, counts: np.ndarray, width: int) -> pa.ListArray:
+def _ragged(values: np.ndarray, counts: np.ndarray, width: int) -> pa.ListArray:
     """Rows of ``values`` (R, C[, width]) cut to ``counts[r]`` entries each, as list<double>."""
-    assert values is not None
     flat = values.reshape(values.shape[0], -1)
     if np.all(counts * width == flat.shape[1]):
         return _list_array(flat)

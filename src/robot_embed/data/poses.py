@@ -51,7 +51,7 @@ class Poses:
     robot: np.ndarray
     joint_positions: np.ndarray
     ee_position: np.ndarray
-    ee_quaternion: np.ndarray | None
+    ee_quaternion: np.ndarray
     #: A closed chain's drawn inputs that did not assemble (dropped).
     unassembled: int = 0
 
@@ -113,14 +113,6 @@ def accept_poses(
     return torch.cat(kept), torch.cat(positions), rotation
 
 
-def random_poses(group: TreeGroup, robot: Tensor, generator: torch.Generator) -> Tensor:
-    """(B, J) uniform joint-space poses; a closed chain's actuated joints uniform and its
-    passive ones assembled (:func:`~robot_embed.kinematics.loops.random_assembled`)."""
-    if group.trees[0].loops:
-        return random_assembled(group, robot, generator)
-    return random_joint_positions(group, robot, generator)
-
-
 def _chunks(robot: Tensor) -> list[slice]:
     """Slices of at most :data:`CHECK_CHUNK` samples, one robot each where ``robot`` comes
     in runs (its constants then broadcast instead of being gathered per sample)."""
@@ -177,20 +169,22 @@ def _draw(
     generator: torch.Generator,
     backend: str,
     radii: tuple[Tensor, Tensor] | None,
-) -> tuple[Tensor, Tensor | None]:
-    """Candidate joint positions for ``robot`` (B,) (``counts`` per robot, in order), and
-    their targets (``None`` in joint-space sampling)."""
-    if config.poses == "joint":
-        return random_poses(group, robot, generator), None
-    settings = generation_ik(config)
+) -> tuple[Tensor, Tensor | None, int]:
+    """Candidate joint positions for ``robot`` (B,) (``counts`` per robot, in order), their
+    targets (``None`` in joint-space sampling), and how many of them a closed chain could
+    not assemble."""
+    if config.poses == "joint":  # a closed chain's passive joints assembled
+        q, residual = random_assembled(group, robot, generator)
+        return q, None, int((residual > ASSEMBLY_TOLERANCE).sum())
+    ik_targets: Tensor | IKTargets
     if radii is not None:  # the planar pipeline: the annulus of the primary EE
-        targets = sample_targets(radii[0][robot], radii[1][robot], generator)
-        return solve_ik(
-            group, robot, targets, generator, settings, backend
-        ).joint_positions, targets
-    targets = _spread_targets(group, torch.arange(len(group.trees)), counts, generator)
-    ik_targets = IKTargets(targets, group.end_effectors)
-    return solve_ik(group, robot, ik_targets, generator, settings, backend).joint_positions, targets
+        targets = ik_targets = sample_targets(radii[0][robot], radii[1][robot], generator)
+    else:
+        targets = _spread_targets(group, torch.arange(len(group.trees)), counts, generator)
+        ik_targets = IKTargets(targets, group.end_effectors)
+    settings = generation_ik(config)
+    q = solve_ik(group, robot, ik_targets, generator, settings, backend).joint_positions
+    return q, targets, 0
 
 
 def _radii(
@@ -219,9 +213,8 @@ def generate_poses(group: TreeGroup, config: GenerateConfig, generator: torch.Ge
             break
         counts = np.ceil(need * oversample).astype(np.int64) + (need > 0)
         robot = torch.repeat_interleave(torch.arange(n_robots), torch.as_tensor(counts))
-        q, targets = _draw(group, robot, counts, config, generator, config.ik, radii)
-        if group.trees[0].loops:
-            unassembled += int((loop_residuals(group, robot, q) > ASSEMBLY_TOLERANCE).sum())
+        q, targets, dropped = _draw(group, robot, counts, config, generator, config.ik, radii)
+        unassembled += dropped
         ok_t, ee, rotation = accept_poses(group, pairs, robot, q, targets, config)
         ok, robot_np = ok_t.numpy(), robot.numpy()
         # Keep the first `need[r]` good poses of each robot, in sampling order.
@@ -264,7 +257,7 @@ def acceptance_rate(
     robot = torch.arange(n_robots).repeat_interleave(samples)
     counts = np.full(n_robots, samples)
     radii = _radii(group, config, generator)
-    q, targets = _draw(group, robot, counts, config, generator, "native", radii)
+    q, targets, _ = _draw(group, robot, counts, config, generator, "native", radii)
     pairs = CollisionPairs.from_trees(group.trees, config.capsule_radius)
     if float(pairs.always.max()) > MAX_ALWAYS:  # capsules that touch whatever the pose
         return 0.0
@@ -281,7 +274,7 @@ def per_robot_acceptance(
     rates = np.zeros(len(trees))
     for members, group in tree_groups(trees):
         robot = torch.arange(len(members)).repeat_interleave(samples)
-        q = random_poses(group, robot, generator)
+        q, _ = random_assembled(group, robot, generator)
         pairs = CollisionPairs.from_trees(group.trees, config.capsule_radius)
         kept, _, _ = accept_poses(group, pairs, robot, q, None, config)
         rate = kept.double().view(len(members), samples).mean(1).numpy()

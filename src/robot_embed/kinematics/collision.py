@@ -52,15 +52,13 @@ class CollisionPairs:
         pairs = cls._structural(trees)
         if radius <= 0 or pairs.valid.shape[1] == 0:
             return pairs
-        from robot_embed.kinematics.ik_setup import random_joint_positions
         from robot_embed.kinematics.loops import random_assembled
         from robot_embed.kinematics.table import TreeGroup
 
         group = TreeGroup.from_trees(trees)
         robot = torch.arange(len(trees)).repeat_interleave(_ALWAYS_SAMPLES)
         # a closed chain's assembled poses: the links its loops join always touch
-        draw = random_assembled if trees[0].loops else random_joint_positions
-        q = draw(group, robot, torch.Generator().manual_seed(0))
+        q, _ = random_assembled(group, robot, torch.Generator().manual_seed(0))
         distance = pairs.distances(group.positions(robot, q)).T  # (B, P)
         touching = (distance < 2 * radius).view(len(trees), _ALWAYS_SAMPLES, -1).double().mean(1)
         dropped = pairs.valid & (touching >= 0.95)

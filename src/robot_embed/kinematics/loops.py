@@ -436,9 +436,8 @@ def passive(tree: KinematicTree) -> np.ndarray:
 
 def passive_nodes(tree: KinematicTree) -> np.ndarray:
     """(N,) bool: the nodes of a closed chain that are not its inputs: its passive joints
-    (:func:`passive`, by rank where no actuator names the
-    inputs, the ones the exact FK solves) and its mimic joints (their sources set them);
-    none of a tree."""
+    (:func:`passive`, by rank where no actuator names the inputs, the ones the exact FK
+    solves) and its mimic joints (their sources set them); none of a tree."""
     out = np.zeros(tree.n_nodes, dtype=bool)
     if not tree.loops:
         return out
@@ -769,17 +768,21 @@ def summary(tree: KinematicTree) -> dict:
     }
 
 
-def random_assembled(group: TreeGroup, robot: Tensor, generator: torch.Generator) -> Tensor:
-    """(B, J) poses of a closed-chain group: the actuated joints uniform inside their
-    limits (as :func:`~.ik_setup.random_joint_positions`), the passive ones assembled from
-    each robot's rest pose. A sample that cannot assemble keeps its best try; its loop
-    residual (:func:`loop_residuals`) says so."""
-    solver = LoopSolver(group)
+def random_assembled(
+    group: TreeGroup, robot: Tensor, generator: torch.Generator
+) -> tuple[Tensor, Tensor]:
+    """(B, J) random poses and their largest loop residuals (B,): a tree's uniform inside
+    the limits (:func:`~.ik_setup.random_joint_positions`, residual 0); a closed chain's
+    actuated joints so, and the passive ones assembled from each robot's rest pose (a
+    sample that cannot assemble keeps its best try, and its residual says so)."""
     q = random_joint_positions(group, robot, generator)
+    if not group.trees[0].loops:
+        return q, q.new_zeros(q.shape[0])
+    solver = LoopSolver(group)
     rest = torch.as_tensor(np.stack([rest_positions(t) for t in group.trees]), dtype=q.dtype)
     q[:, solver.passive] = rest[robot][:, solver.passive]
     constants, loops, multiplier, offset = _setup(solver, robot)
-    out, _, _ = solver.assemble(
+    out, residual, _ = solver.assemble(
         constants, loops, q.T.contiguous(), bounds(group, robot), multiplier, offset
     )
-    return out.T.contiguous()
+    return out.T.contiguous(), residual

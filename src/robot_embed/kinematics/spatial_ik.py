@@ -443,11 +443,11 @@ def solve_spatial(
         start = solver.project(samples, seed.to(group.dtype).T.contiguous())
     else:
         start = solver.random_start(samples, robot, generator)
-    if seed is not None and not seeds_only:  # seeds compete with the random candidates
-        count, width = robot.shape[0], group.n_joints
-        seeds = seed.to(start.dtype).view(count, -1, width).transpose(0, 1)
-        wide = samples.keep(torch.arange(count).repeat(seeds.shape[0]))
-        seeds = solver.project(wide, seeds.flatten(0, 1).T).T.view_as(seeds)
-        start = solver.best_of(samples, torch.cat([seeds, start.T[None]]))
+        if seed is not None:  # seeds compete with the random candidates
+            count, width = robot.shape[0], group.n_joints
+            seeds = seed.to(start.dtype).view(count, -1, width).transpose(0, 1)
+            wide = samples.keep(torch.arange(count).repeat(seeds.shape[0]))
+            seeds = solver.project(wide, seeds.flatten(0, 1).T).T.view_as(seeds)
+            start = solver.best_of(samples, torch.cat([seeds, start.T[None]]))
     q, pos, ang, iterations = solver.solve(samples, start, generator, robot)
     return q.T.contiguous(), pos, ang, iterations

@@ -25,32 +25,25 @@ import numpy as np
 import torch
 
 from robot_embed.config.data import GenerateConfig
-from robot_embed.config.models import EncoderConfig
 from robot_embed.config.training import RunConfig
 from robot_embed.data.dataset import load_dataset, read_manifest
 from robot_embed.data.generate import generate_dataset
 from robot_embed.evaluation import figures
 from robot_embed.evaluation.embeddings import tsne
-from robot_embed.evaluation.metrics import ERRORS, evaluate_runs
+from robot_embed.evaluation.metrics import evaluate_runs
 from robot_embed.evaluation.report import Block
 from robot_embed.kinematics.loops import passive, sweep
 from robot_embed.kinematics.table import forward_kinematics
+from robot_embed.reproduce.common import error_medians, train_planned
 from robot_embed.reproduce.presets import Preset
 from robot_embed.robots.families import sample_family
 from robot_embed.runs import load_run
-from robot_embed.training.loop import train
 
 #: The runs compared, in the order they are trained: (name, encoder kind, loop edges).
 MODELS = (("graph", "tree", True), ("tree", "tree", False), ("mlp", "mlp", False))
 #: Serial arms embedded beside the closed chains on the t-SNE map.
 SERIAL_ARMS = 60
-_ERRORS = tuple(key for key, _, _ in ERRORS)
 _HEADERS = ["FK pos (mm)", "FK rot (deg)", "IK pos (mm)", "rot (deg)", "IK+descent (mm)", "(deg)"]
-
-
-def _encoder(preset: Preset, kind: str, target: str, loops: bool, max_nodes: int) -> EncoderConfig:
-    fixed = {"kind": kind, "target": target, "features": "spatial", "max_nodes": max_nodes}
-    return EncoderConfig(**fixed, loop_edges=loops, **dict(preset.encoder))
 
 
 def plan(preset: Preset, data: Path, seed: int, manifest: dict) -> dict[str, RunConfig]:
@@ -60,8 +53,8 @@ def plan(preset: Preset, data: Path, seed: int, manifest: dict) -> dict[str, Run
         f"train-{name}": RunConfig(
             stage="train",
             data=str(data),
-            structure=_encoder(preset, kind, "structure", loops, nodes),
-            pose=_encoder(preset, kind, "pose", loops, nodes),
+            structure=preset.spatial_encoder(kind, "structure", nodes, loop_edges=loops),
+            pose=preset.spatial_encoder(kind, "pose", nodes, loop_edges=loops),
             steps=preset.mtl_steps,
             batch_size=preset.mtl_batch,
             lr=preset.lr,
@@ -161,8 +154,7 @@ def stages(
     )
 
     def train_run(name: str) -> None:
-        resume = (runs / name / "config.json").exists()
-        train(planned(preset, out, seed)[name], runs / name, resume=resume, progress=False)
+        train_planned(planned(preset, out, seed)[name], runs / name, progress=False)
 
     def curves() -> None:
         compared = {name: runs / f"train-{name}" for name, _, _ in MODELS}
@@ -195,23 +187,20 @@ def extra(preset: Preset, out: Path) -> dict:
     return {}
 
 
-def _medians(entry: dict) -> list[str]:
-    return [f"{entry[k]['median']:.1f}" for k in _ERRORS]
-
-
 def blocks(report: dict) -> list[Block]:
     """The closed-chain report: errors by model and family, the coupler curve, the map."""
     ev = report["evaluation"]
     overall = [
-        [n, "held-out robots", *_medians(e["heldout_robots"]["overall"])] for n, e in ev.items()
+        [n, "held-out robots", *error_medians(e["heldout_robots"]["overall"])]
+        for n, e in ev.items()
     ]
     overall += [
-        [n, "seen robots, test poses", *_medians(e["seen_robots"]["overall"])]
+        [n, "seen robots, test poses", *error_medians(e["seen_robots"]["overall"])]
         for n, e in ev.items()
     ]
     by_family = [
-        [family, name, *_medians({k: e["heldout_robots"]["by_family"][k][family] for k in _ERRORS})]
-        for family in ev["graph"]["heldout_robots"]["by_family"][_ERRORS[0]]
+        [family, name, *error_medians(e["heldout_robots"]["by_family"], family)]
+        for family in ev["graph"]["heldout_robots"]["by_family"]["fk_position_mm"]
         for name, e in ev.items()
     ]
     coupler = report["coupler"]

@@ -25,9 +25,9 @@ from robot_embed.evaluation import embeddings as emb
 from robot_embed.evaluation import figures
 from robot_embed.evaluation.metrics import evaluate_runs
 from robot_embed.evaluation.report import Block
+from robot_embed.reproduce.common import train_planned
 from robot_embed.reproduce.presets import Preset
 from robot_embed.runs import load_run
-from robot_embed.training.loop import train
 
 LINK, ANGLE = "first link length (m)", "first joint angle (rad)"
 ABLATION = {
@@ -243,7 +243,7 @@ def stages(
         return loaded[0]
 
     def train_run(name: str, config: RunConfig) -> None:
-        train(config, runs / name, resume=(runs / name / "config.json").exists(), data=data())
+        train_planned(config, runs / name, data=data())
 
     return [
         ("generate", lambda: generate_dataset(data_dir, generate, workers)),

@@ -7,6 +7,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from robot_embed.config.evaluation import TSNE_POINTS
+from robot_embed.config.models import EncoderConfig
 from robot_embed.config.robots import LINKAGES
 from robot_embed.config.spec import (
     Spec,
@@ -67,6 +68,14 @@ class Preset:
     ik_hypotheses: int = 1
     #: The closed-chain pipeline's families (:data:`LINKAGES`).
     linkages: tuple[str, ...] = LINKAGES
+
+    def spatial_encoder(
+        self, kind: str, target: str, max_nodes: int, **changes: Any
+    ) -> EncoderConfig:
+        """An encoder of a spatial run of this preset: its :attr:`encoder` sizes, spatial
+        features, ``kind`` (``tree`` or ``mlp``), ``target`` and ``changes``."""
+        fixed = {"kind": kind, "target": target, "features": "spatial", "max_nodes": max_nodes}
+        return EncoderConfig(**fixed, **dict(self.encoder), **changes)
 
     def __post_init__(self) -> None:
         check_choice("pipeline", self.pipeline, PIPELINES)

@@ -24,7 +24,6 @@ import numpy as np
 
 from robot_embed.config.data import GenerateConfig
 from robot_embed.config.ik import IKConfig
-from robot_embed.config.models import EncoderConfig
 from robot_embed.config.training import RunConfig
 from robot_embed.data.dataset import load_dataset, read_manifest
 from robot_embed.data.generate import generate_dataset
@@ -35,6 +34,7 @@ from robot_embed.evaluation.ik_seeds import STARTS, compare_seeds
 from robot_embed.evaluation.metrics import ERRORS, evaluate_run, evaluate_runs, summaries
 from robot_embed.evaluation.report import Block
 from robot_embed.pretrained import REFERENCES, References
+from robot_embed.reproduce.common import error_medians, train_planned
 from robot_embed.reproduce.presets import Preset
 from robot_embed.robots import KinematicTree, read_urdf
 from robot_embed.robots.real import (
@@ -45,17 +45,11 @@ from robot_embed.robots.real import (
     robot_label,
 )
 from robot_embed.runs import DESCENT_STEPS, load_run
-from robot_embed.training.loop import train
 
 #: The runs of :func:`plan`, in the order they are trained.
 RUN_NAMES = ("pretrain-structure-fb", "pretrain-pose-fb", "train-tree", "train-mlp")
 #: The real arm that fine-tuning adapts to.
 FINETUNE_ROBOT = "kuka_iiwa/model.urdf"
-
-
-def _encoder(preset: Preset, kind: str, target: str, max_nodes: int) -> EncoderConfig:
-    fixed = {"kind": kind, "target": target, "features": "spatial", "max_nodes": max_nodes}
-    return EncoderConfig(**fixed, **dict(preset.encoder))
 
 
 def plan(preset: Preset, data: Path, runs: Path, seed: int, manifest: dict) -> dict[str, RunConfig]:
@@ -67,7 +61,7 @@ def plan(preset: Preset, data: Path, runs: Path, seed: int, manifest: dict) -> d
         ("structure", preset.structure_steps, preset.structure_batch),
         ("pose", preset.pose_steps, preset.pose_batch),
     ):
-        encoder = _encoder(preset, "tree", target, nodes)
+        encoder = preset.spatial_encoder("tree", target, nodes)
         out[f"pretrain-{target}-fb"] = RunConfig(
             stage="pretrain",
             task="fb",
@@ -86,8 +80,8 @@ def plan(preset: Preset, data: Path, runs: Path, seed: int, manifest: dict) -> d
     }
     out["train-tree"] = RunConfig(
         stage="train",
-        structure=_encoder(preset, "tree", "structure", nodes),
-        pose=_encoder(preset, "tree", "pose", nodes),
+        structure=preset.spatial_encoder("tree", "structure", nodes),
+        pose=preset.spatial_encoder("tree", "pose", nodes),
         structure_encoder_run=str(runs / "pretrain-structure-fb"),
         pose_encoder_run=str(runs / "pretrain-pose-fb"),
         steps=preset.mtl_steps,
@@ -97,8 +91,8 @@ def plan(preset: Preset, data: Path, runs: Path, seed: int, manifest: dict) -> d
     )
     out["train-mlp"] = RunConfig(
         stage="train",
-        structure=_encoder(preset, "mlp", "structure", nodes),
-        pose=_encoder(preset, "mlp", "pose", nodes),
+        structure=preset.spatial_encoder("mlp", "structure", nodes),
+        pose=preset.spatial_encoder("mlp", "pose", nodes),
         steps=preset.baseline_steps,
         **training,
         **common,
@@ -181,7 +175,7 @@ def _finetune(out: Path, runs: Path, preset: Preset, seed: int, workers: int) ->
                 data_id=None,
             )
             run = out / "finetune" / f"{mode}-{count}"
-            train(config, run, resume=(run / "config.json").exists(), progress=False)
+            train_planned(config, run, progress=False)
             metrics = evaluate_run(run, test_dir, "all", "all", run / "metrics_test.json")
             results.setdefault(mode, {})[str(count)] = summaries(metrics, ("overall",))["overall"]
     figures.plot_finetuning(results, out / "finetuning.png")
@@ -272,8 +266,7 @@ def stages(
     )
 
     def train_run(name: str) -> None:
-        resume = (runs / name / "config.json").exists()
-        train(planned(preset, out, seed)[name], runs / name, resume=resume, progress=False)
+        train_planned(planned(preset, out, seed)[name], runs / name, progress=False)
 
     def curves() -> None:
         compared = {"tree": runs / "train-tree", "MLP": runs / "train-mlp"}
@@ -305,7 +298,6 @@ def extra(preset: Preset, out: Path) -> dict:
     return {"real_robots": [robot_label(p) for p in real_robot_files(JUDGED)]}
 
 
-_ERRORS = tuple(key for key, _, _ in ERRORS)
 _ERROR_HEADERS = [
     "FK pos (mm)",
     "FK rot (deg)",
@@ -314,19 +306,6 @@ _ERROR_HEADERS = [
     "IK + descent pos (mm)",
     "rot (deg)",
 ]
-
-
-def _medians(by_key: dict, *index: str) -> list[str]:
-    """The six error medians of one entry (``by_key[error][*index]``), formatted; "n/a"
-    where the entry has none (a robot none of whose poses the IK descent scored)."""
-    out = []
-    for error in _ERRORS:
-        entry = by_key[error]
-        for key in index:
-            entry = entry.get(key, {})
-        median = entry.get("median")
-        out.append("n/a" if median is None else f"{median:.1f}")
-    return out
 
 
 def _seed_row(name: str, result: dict) -> list[str]:
@@ -365,18 +344,20 @@ def spatial_blocks(report: dict) -> list[Block]:
             ("real_robots", "real robots (zero-shot)"),
         ):
             m = entry[where]
-            medians = ["n/a"] * len(_ERRORS) if "not_applicable" in m else _medians(m["overall"])
+            medians = (
+                ["n/a"] * len(ERRORS) if "not_applicable" in m else error_medians(m["overall"])
+            )
             rows.append([name, label, *medians])
     tree = ev["train-tree"]
     real = tree["real_robots"]["by_robot"]
-    per_robot = [[r, _kind(r), *_medians(real, r)] for r in real["fk_position_mm"]]
+    per_robot = [[r, _kind(r), *error_medians(real, r)] for r in real["fk_position_mm"]]
     held = tree["heldout_robots"]["by_family"]
-    families = [[f, *_medians(held, f)] for f in held["fk_position_mm"]]
+    families = [[f, *error_medians(held, f)] for f in held["fk_position_mm"]]
     seeding = [_seed_row(name, r) for name, r in report["seeding"].items()]
     sampling = [_sample_row(name, r) for name, r in report["sampling"].items()]
     k = next(iter(report["sampling"].values()))["samples"] if sampling else 1
     finetune = [
-        [mode, count, *_medians(m)]
+        [mode, count, *error_medians(m)]
         for mode, by_count in report["finetune"].items()
         for count, m in by_count.items()
     ]
