@@ -3,17 +3,22 @@ target, as a user runs them (a new process each), beside the floor every torch c
 pays (starting Python and importing torch), in the same run.
 
     python benchmarks/bench_cli.py            # best of 5 runs each
+
+The commands run in turn, round after round (a slow spell of the machine hits them all),
+after one round that warms the page cache and writes the bytecode a `pip install`
+compiles (so an environment's PYTHONDONTWRITEBYTECODE is dropped for them).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import time
 
 COMMANDS = {
-    "python -c 'import torch' (the floor of a torch command)": [
+    "python -c 'import torch' (a plain import, collector on)": [
         sys.executable,
         "-c",
         "import torch",
@@ -32,8 +37,9 @@ COMMANDS = {
 def wall(command: list[str]) -> float:
     if command[0] != sys.executable:
         command = [sys.executable, "-m", "robot_embed", *command]
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     start = time.perf_counter()
-    subprocess.run(command, check=True, capture_output=True)
+    subprocess.run(command, check=True, capture_output=True, env=env)
     return time.perf_counter() - start
 
 
@@ -41,9 +47,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5, help="runs of each command")
     args = parser.parse_args()
-    for label, command in COMMANDS.items():
-        times = [wall(command) for _ in range(args.repeat)]
-        print(f"  {label:<62} {min(times):6.2f} s (best of {args.repeat})")
+    times: dict[str, list[float]] = {label: [] for label in COMMANDS}
+    for round in range(args.repeat + 1):
+        for label, command in COMMANDS.items():
+            seconds = wall(command)
+            if round:  # the first round warms up
+                times[label].append(seconds)
+    for label, seconds in times.items():
+        print(f"  {label:<62} {min(seconds):6.2f} s (best of {args.repeat})")
 
 
 if __name__ == "__main__":

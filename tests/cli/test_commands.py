@@ -74,6 +74,24 @@ def test_help_lists_commands():
         assert command in result.stdout
 
 
+def test_inspect_runs_without_torch_and_a_torch_command_imports_it_with_the_collector_paused():
+    code = (
+        "import gc, sys\n"
+        "from robot_embed.cli import main\n"
+        "def quietly(argv):\n"
+        "    try:\n"
+        "        main(argv)\n"
+        "    except SystemExit:\n"
+        "        pass\n"
+        "quietly(['inspect', 'kuka_iiwa/model.urdf'])\n"
+        "seen = ['torch' in sys.modules]\n"
+        "quietly(['ik', 'kuka_iiwa/model.urdf', '--target', '0.4', '0.1', '0.5'])\n"
+        "print(seen + [gc.get_freeze_count() > 10**5, gc.isenabled()])\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.splitlines()[-1] == "[False, True, True]", out.stdout
+
+
 def test_generate_help_explains_every_flag():
     out = run("generate", "--help").stdout
     for flag in (

@@ -9,6 +9,7 @@ command that resumes the work.
 
 from __future__ import annotations
 
+import gc
 import logging
 import shlex
 import signal
@@ -68,7 +69,41 @@ def _read_robot(
 
 
 # ---------------------------------------------------------------------- the group
-@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+def _import_torch() -> None:
+    """Import torch with the cycle collector paused, then freeze what it made: the import
+    builds about a million long-lived objects that every full collection would walk again
+    (about 0.2 s of a one-target `ik`; ``benchmarks/bench_cli.py``). Once per process."""
+    if "torch" in sys.modules:
+        return
+    gc.disable()
+    try:
+        import torch  # noqa: F401
+    finally:
+        gc.freeze()
+        gc.enable()
+
+
+class _Command(click.Command):
+    """A command that runs torch: torch is imported (:func:`_import_torch`) once the
+    command line is parsed, so `--help` and a wrong flag stay fast."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        _import_torch()
+        return super().invoke(ctx)
+
+
+class _Group(click.Group):
+    """The command group: its commands, and those of its subgroups, are :class:`_Command`
+    unless they name another class (`inspect` runs without torch)."""
+
+    command_class = _Command
+    group_class = type
+
+
+@click.group(
+    cls=_Group,
+    context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
+)
 @click.version_option(__version__, prog_name="robot-embed")
 def cli() -> None:
     """Learn embeddings of robot kinematic structures and motions with tree GNNs.
@@ -126,7 +161,7 @@ def generate(out: Path, preset: str, workers: int | None, **given: Any) -> None:
 _ROBOT = click.argument("robot_file", type=click.Path(dir_okay=False, path_type=Path))
 
 
-@cli.command()
+@cli.command(cls=click.Command)  # torch-free, unless the robot closes loops
 @_ROBOT
 @options(IOConfig, "ee", "move_base", "actuated", "json", "graph", "poses", "poses_seed")
 @option(IOConfig, "out_file", help="The targets file of --poses (.csv or .parquet).")
