@@ -9,9 +9,9 @@ and every IK answer is judged by one rule: this library's float64 FK within 1e-6
    (all link frames); IK of the full pose from random starts.
 2. A mixed batch of 1,000 random spatial arms (3-7 joints): ours in one flat batch (FK) or
    one batch per topology (IK); the others loop over the robots.
-3. The paper's planar reachers (2-4 joints, 50 robots each): the planar LM (a 2x2 step,
-   :mod:`robot_embed.kinematics.planar_ik`) against the spatial LM on the same targets:
-   why the reachers keep a solver of their own.
+3. The paper's planar reachers (2-4 joints, 50 robots each): one LM loop with its planar
+   kernel (a 2x2 step, :mod:`robot_embed.kinematics.planar_ik`) against the same loop with
+   the spatial kernel, on the same targets: why the reachers keep a kernel of their own.
 4. MJCF robots, batch 4096: robosuite's Panda and dm_control's CMU humanoid (56 hinges on
    a floating base), the pose of every body and site, ours (float64, one batch) against
    MuJoCo's own ``mj_kinematics`` looped over the batch (MuJoCo has no batched kinematics;
@@ -25,8 +25,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from collections.abc import Callable
-from functools import partial
 
 import numpy as np
 import pybullet
@@ -306,11 +304,12 @@ def mjcf(batch: int) -> None:
 
 
 def reachers(robots: int, per_robot: int) -> None:
-    """The paper's reachers' IK: the planar LM against the spatial LM, same targets."""
+    """The paper's reachers' IK: the planar kernel against the spatial one (same loop,
+    same targets)."""
     from robot_embed.data.poses import sample_targets
     from robot_embed.kinematics.ik_setup import planar_targets
-    from robot_embed.kinematics.planar_ik import solve_planar, workspace_radii
-    from robot_embed.kinematics.spatial_ik import solve_spatial
+    from robot_embed.kinematics.planar_ik import PlanarSolver, workspace_radii
+    from robot_embed.kinematics.spatial_ik import SpatialSolver, solve_spatial
     from robot_embed.robots.families import sample_reachers
 
     print(f"Planar reachers, {robots} robots x {per_robot} targets per joint count")
@@ -323,14 +322,16 @@ def reachers(robots: int, per_robot: int) -> None:
         planar = sample_targets(inner[robot], outer[robot], generator).double()
         targets = planar_targets(group, planar)
         rates = []
-        for name, solver, first in (
-            ("planar LM", partial(solve_planar, group, robot, planar), False),
-            ("spatial LM", partial(solve_spatial, group, robot, targets), True),
-        ):
+        for name, kernel in (("planar kernel", PlanarSolver), ("spatial kernel", SpatialSolver)):
 
-            def solve(solver: Callable = solver, first: bool = first) -> torch.Tensor:
-                out = solver(torch.Generator().manual_seed(1), SETTINGS)
-                return out[0] if first else out
+            def solve(
+                kernel: type[SpatialSolver] = kernel,
+                group: TreeGroup = group,
+                robot: torch.Tensor = robot,
+                targets: IKTargets = targets,
+            ) -> torch.Tensor:
+                generator = torch.Generator().manual_seed(1)
+                return solve_spatial(group, robot, targets, generator, SETTINGS, None, kernel)[0]
 
             solved = float(judged(group, robot, solve(), targets).double().mean())
             rates.append(report(f"{joints} joints, {name}", robot.numel(), best_of(solve), solved))

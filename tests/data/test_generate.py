@@ -69,16 +69,24 @@ def test_layout_and_schema(tiny_dataset):
 
 def test_a_schema_2_planar_dataset_reads_as_the_same_tensors(tmp_path):
     """A dataset written before schema 3, in the reachers' planar layout (a copy made by
-    the previous release, same settings as a fresh one here), loads into the same
-    tensors and trees as the same generation written today."""
+    an earlier release, same settings as a fresh one here), loads into the same robots,
+    splits and layout as the same generation written today, and into exact poses. (Its
+    poses are that release's IK answers; today's come from the planar kernel inside the
+    one IK loop, which stops and restarts as the spatial one does.)"""
     old = load_dataset(Path(__file__).parent / "planar_v2", dtype=torch.float64)
     assert old.manifest["schema_version"] == 2 and old.manifest["layout"] == "planar"
     config = GenerateConfig.from_json(old.manifest["config"])
     generate_dataset(tmp_path / "again", config, 1)
     new = load_dataset(tmp_path / "again", dtype=torch.float64)
     assert old.layout == new.layout == "planar" and old.families == new.families
-    for key in ("pose_structure", "joint_positions", "ee_position", "pose_test", "structure_test"):
+    for key in ("pose_structure", "pose_test", "structure_test"):
         assert torch.equal(getattr(old, key), getattr(new, key)), key
+    for data in (old, new):  # each pose's EE lies where today's FK puts it
+        for row, structure in enumerate(data.pose_structure.tolist()):
+            tree = data.trees[structure]
+            q = data.joint_positions[row : row + 1, : tree.n_joints]
+            ee = forward_kinematics(tree, q).position[0, tree.primary_end_effector]
+            torch.testing.assert_close(ee, data.ee_position[row, 0], atol=1e-9, rtol=0)
     for a, b in zip(old.trees, new.trees, strict=True):
         assert np.array_equal(a.origin_xyz, b.origin_xyz) and np.array_equal(a.axis, b.axis)
         assert np.array_equal(a.joint_lower, b.joint_lower) and a.is_planar and b.is_planar

@@ -1,9 +1,9 @@
 """Inverse kinematics behind one interface, :func:`solve_ik`, with two backends.
 
 - ``native``: batched Levenberg–Marquardt in torch over a whole :class:`TreeGroup` at
-  once: the planar fast path for the paper's reachers (:mod:`.planar_ik`) and the spatial
-  solver for everything else (:mod:`.spatial_ik`), with random restarts for the
-  unconverged.
+  once (:mod:`.spatial_ik`), with one stop and restart policy for every robot and a kernel
+  per kind of task: a closed chain's keeps its loops closed (:mod:`.loops`), the paper's
+  planar reachers' solves a 2×2 system per step (:mod:`.planar_ik`).
 - ``pybullet``: ``calculateInverseKinematics`` on the exported URDF, as the paper did;
   kept for fidelity and as the speed/accuracy reference (:mod:`.pybullet_ik`).
 
@@ -25,9 +25,9 @@ from robot_embed.config.spec import check_choice
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import wrap_angle
 from robot_embed.kinematics.ik_setup import IKResult, IKTargets, planar_targets, residuals
-from robot_embed.kinematics.loops import loop_residuals, solver_type
-from robot_embed.kinematics.planar_ik import solve_planar
-from robot_embed.kinematics.spatial_ik import solve_spatial
+from robot_embed.kinematics.loops import ClosedChainSolver, loop_residuals
+from robot_embed.kinematics.planar_ik import PlanarSolver
+from robot_embed.kinematics.spatial_ik import SpatialSolver, solve_spatial
 from robot_embed.kinematics.table import TreeGroup, group_trees
 from robot_embed.robots.tree import KinematicTree
 
@@ -83,11 +83,10 @@ def solve_ik(
         from robot_embed.kinematics.pybullet_ik import solve_pybullet
 
         joint_positions = solve_pybullet(group, robot, spatial_targets, generator, settings)
-    elif planar and group.planar and seed is None and not group.trees[0].loops:
-        joint_positions = solve_planar(group, robot, targets.to(group.dtype), generator, settings)
     else:
+        kernel = solver_type(group, spatial_targets)
         joint_positions, _, _, iterations = solve_spatial(
-            group, robot, spatial_targets, generator, settings, seed, solver_type(group), seeds_only
+            group, robot, spatial_targets, generator, settings, seed, kernel, seeds_only
         )
     if planar and group.planar:  # every planar joint lies in (-π, π]: wrap them all
         joint_positions = wrap_angle(joint_positions)
@@ -98,6 +97,17 @@ def solve_ik(
     if group.trees[0].loops:  # an answer that leaves a loop open is no answer
         position = position.maximum(loop_residuals(group, robot, joint_positions))
     return IKResult(joint_positions, position, angle, iterations)
+
+
+def solver_type(group: TreeGroup, targets: IKTargets) -> type[SpatialSolver]:
+    """The LM kernel for ``targets`` on ``group``: a closed chain's keeps its loops closed;
+    planar trees aimed by the position of their primary EE alone take the 2×2 kernel."""
+    if group.trees[0].loops:
+        return ClosedChainSolver
+    primary = targets.end_effectors.numel() == 1 and int(targets.end_effectors[0]) == group.ee
+    if group.planar and primary and targets.rotation is None:
+        return PlanarSolver
+    return SpatialSolver
 
 
 def solve_robots(

@@ -658,16 +658,16 @@ class ClosedChainSolver(SpatialSolver):
         self.every = torch.arange(group.n_joints)
 
     def samples(self, robot: Tensor, targets: IKTargets) -> _Samples:
-        return replace(super().samples(robot, targets), loops=self.loops.arrays(robot))
+        return replace(super().samples(robot, targets), extra=self.loops.arrays(robot))
 
     def project(self, s: _Samples, q: Tensor) -> Tensor:
         q = super().project(s, q)
         limits = Bounds(s.wraps, s.lower, s.upper)
-        return self.loops.assemble(s.constants, s.loops, q, limits, s.multiplier, s.offset)[0]
+        return self.loops.assemble(s.constants, s.extra, q, limits, s.multiplier, s.offset)[0]
 
     def evaluate(self, s: _Samples, q: Tensor) -> tuple[Tensor, ...]:
         world_axis, position, rotation, error, pos_err, ang_err, cost = super().evaluate(s, q)
-        r, _ = self.loops.residual(s.constants, s.loops, q, s.multiplier, s.offset)
+        r, _ = self.loops.residual(s.constants, s.extra, q, s.multiplier, s.offset)
         size = self.loops.size(r)
         return (
             world_axis,
@@ -680,7 +680,7 @@ class ClosedChainSolver(SpatialSolver):
         )
 
     def step_map(self, s: _Samples, q: Tensor) -> Tensor:
-        _, g = self.loops.residual(s.constants, s.loops, q, s.multiplier, s.offset, self.every)
+        _, g = self.loops.residual(s.constants, s.extra, q, s.multiplier, s.offset, self.every)
         assert g is not None
         passive, actuated = self.loops.passive, self.loops.actuated
         g_p, g_a = g[:, passive], g[:, actuated]  # (C, P, B), (C, A, B)
@@ -699,11 +699,6 @@ class ClosedChainSolver(SpatialSolver):
         wide = s.keep(torch.arange(count).repeat(c))
         q = self.project(wide, candidates.flatten(0, 1).T.contiguous())
         return super().best_of(s, q.T.reshape(c, count, width))
-
-
-def solver_type(group: TreeGroup) -> type[SpatialSolver]:
-    """The LM for ``group``: a closed chain's keeps its loops closed."""
-    return ClosedChainSolver if group.trees[0].loops else SpatialSolver
 
 
 # ---------------------------------------------------------------------- poses, summary

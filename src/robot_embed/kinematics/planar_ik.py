@@ -1,28 +1,32 @@
-"""Planar IK of the primary end effector: the fast path of the paper's reacher pipeline.
+"""The planar kernel of the exact IK: the paper's reachers, their primary EE in the plane.
 
-Levenberg–Marquardt in torch over a whole :class:`TreeGroup` of planar trees at once.
-Each sample keeps its own damping λ (shrunk after a step that lowers the error, grown
-after one that does not), so an unequal 2-link arm that makes fixed-damping DLS
-oscillate still converges. Joint limits are enforced by projection (clamp; wrap for
-continuous joints), and samples that stall are restarted from a fresh random pose.
-
-A planar EE task is 2-D, so the LM system ``(J Jᵀ + λI) y = e`` is 2×2 and solved in
-closed form; the step is ``Δq = Jᵀ y`` (equal to ``(JᵀJ + λI)⁻¹ Jᵀ e``). Starting poses
-are seeded by the law of cosines. Measured against the spatial solver on the same arms
-in ``benchmarks/bench_kinematics.py``; the planar datasets' bytes come from this path.
+:class:`PlanarSolver` is :class:`~.spatial_ik.SpatialSolver`'s loop (one stop and restart
+policy for every robot: convergence, stalls, restarts in the batch, compaction) with the
+planar pieces plugged in: planar FK of the (x, y) of every node, the 2×N Jacobian
+``ẑ × (p_ee − p_j)``, and the LM system ``(J Jᵀ + λI) y = e``, which for a 2-D task is
+2×2 and solved in closed form (the step is ``Δq = Jᵀ y``, equal to
+``(JᵀJ + λI)⁻¹ Jᵀ e``). Starting poses are seeded by the law of cosines. Measured against
+the spatial kernel on the same arms in ``benchmarks/bench_kinematics.py``; the paper's
+datasets come from this kernel.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass, replace
 
 import torch
 from torch import Tensor
 
 from robot_embed.config.ik import IKConfig
-from robot_embed.kinematics.fk import planar_frames, wrap_angle
-from robot_embed.kinematics.ik_setup import random_node_angles
+from robot_embed.kinematics.fk import JointConstants, planar_frames, wrap_angle
+from robot_embed.kinematics.ik_setup import (
+    IKTargets,
+    planar_targets,
+    random_joint_positions,
+    random_node_angles,
+)
+from robot_embed.kinematics.spatial_ik import SpatialSolver, _Samples
 from robot_embed.kinematics.table import TreeGroup
-
-_MAX_DAMPING = 1e4
 
 
 def initial_guess(
@@ -74,112 +78,70 @@ def initial_guess(
     return q
 
 
-def levenberg_marquardt(
-    group: TreeGroup,
-    robot: Tensor,
-    targets: Tensor,
-    q: Tensor,
-    settings: IKConfig,
-) -> tuple[Tensor, Tensor]:
-    """Refine node angles ``q`` (B, N) towards ``targets`` (B, 2).
+@dataclass
+class _Links:
+    """Each sample's planar links (N, B): length, frame yaw and link direction."""
 
-    Returns the best node angles (B, N) and their EE errors (B,) in metres.
-    """
-    ee, solve_tol = group.ee, settings.tolerance * 1e-3
-    mask = (group.ancestors[:, ee] & (group.rotates[0] > 0)).to(
-        q.dtype
-    )  # (N,) joints moving the EE
-    out_q, out_err = q.clone(), torch.empty(q.shape[0], dtype=q.dtype)
-    alive = torch.arange(q.shape[0])
-    lengths, yaw, direction = (
-        group.link_lengths.index_select(0, robot),
-        group.frame_yaw.index_select(0, robot),
-        group.link_direction.index_select(0, robot),
-    )
-    lower, upper, unlimited = (
-        group.lower.index_select(0, robot),
-        group.upper.index_select(0, robot),
-        group.wraps.index_select(0, robot),
-    )
-    tx, ty = targets[:, 0], targets[:, 1]
+    length: Tensor
+    yaw: Tensor
+    direction: Tensor
 
-    def fk(q: Tensor) -> tuple[Tensor, Tensor]:
+    def keep(self, rows: Tensor) -> _Links:
+        return _Links(*(t.index_select(-1, rows) for t in (self.length, self.yaw, self.direction)))
+
+
+class PlanarSolver(SpatialSolver):
+    """The LM of :mod:`.spatial_ik` on planar trees and a position target of their primary
+    EE (see the module's docstring); its state's positions are (x, y) (2, N, B), and it has
+    no joint axes nor EE rotations."""
+
+    def __init__(self, group: TreeGroup, targets: IKTargets, settings: IKConfig) -> None:
+        super().__init__(group, targets, settings)
+        self.ee = int(targets.end_effectors[0])
+
+    def sample_constants(self, robot: Tensor) -> JointConstants:
+        """One robot's, broadcast: the kernel reads only which nodes turn, and in a planar
+        group every DOF node does."""
+        return self.group.constants.take(robot[:1])
+
+    def samples(self, robot: Tensor, targets: IKTargets) -> _Samples:
+        """The spatial solver's, with each sample's links."""
+        g = self.group
+        links = (g.link_lengths, g.frame_yaw, g.link_direction)
+        arrays = _Links(*(t.index_select(0, robot).T.contiguous() for t in links))
+        return replace(super().samples(robot, targets), extra=arrays)
+
+    def evaluate(self, s: _Samples, q: Tensor) -> tuple[Tensor | None, ...]:
+        g, links = self.group, s.extra
+        nodes = self.node_positions(s, q).T  # batch-last in memory: views of (N, B)
         _, x, y = planar_frames(
-            q, lengths, yaw, direction, group.parents, group.layout, group.chain
+            nodes, links.length.T, links.yaw.T, links.direction.T, g.parents, g.layout, g.chain
         )
-        return x, y
+        position = torch.stack([x.T, y.T])  # (2, N, B)
+        error = s.target_position[:2, 0] - position[:, self.ee]
+        cost = (error * error).sum(0)
+        return None, position, None, error, cost.sqrt(), torch.zeros_like(cost), cost
 
-    x, y = fk(q)
-    ex, ey = tx - x[:, ee], ty - y[:, ee]
-    err = torch.hypot(ex, ey)
-    damping = torch.full_like(err, settings.initial_damping)
-    for iteration in range(settings.max_iterations):
-        # Jacobian of the EE for revolute joints about z: ẑ × (p_ee − p_joint).
-        jx = -(y[:, ee : ee + 1] - y) * mask  # (B, N)
-        jy = (x[:, ee : ee + 1] - x) * mask
-        a = (jx * jx).sum(-1) + damping
-        b = (jx * jy).sum(-1)
-        c = (jy * jy).sum(-1) + damping
+    def task_jacobian(self, s: _Samples, world_axis: Tensor, position: Tensor) -> Tensor:
+        lever = position[:, self.ee, None] - position  # (2, N, B)
+        turn = self.mask[0] * s.constants.rotates  # (N, B): the joints that move the EE
+        return self.fold(s, torch.stack([-lever[1] * turn, lever[0] * turn]))
+
+    @staticmethod
+    def step(jac: Tensor, e: Tensor, damping: Tensor) -> Tensor:
+        """``Δq = Jᵀ y`` with ``(J Jᵀ + λI) y = e`` solved as the 2×2 system it is."""
+        jx, jy = jac[0], jac[1]  # (J, B)
+        a = (jx * jx).sum(0) + damping
+        b = (jx * jy).sum(0)
+        c = (jy * jy).sum(0) + damping
         det = a * c - b * b
-        y0, y1 = (c * ex - b * ey) / det, (a * ey - b * ex) / det
-        q_new = q + jx * y0[:, None] + jy * y1[:, None]
-        q_new = torch.where(unlimited, wrap_angle(q_new), torch.clamp(q_new, lower, upper))
-        x_new, y_new = fk(q_new)
-        ex_new, ey_new = tx - x_new[:, ee], ty - y_new[:, ee]
-        err_new = torch.hypot(ex_new, ey_new)
-        better = err_new < err
-        keep = better[:, None]
-        q, x, y = (
-            torch.where(keep, q_new, q),
-            torch.where(keep, x_new, x),
-            torch.where(keep, y_new, y),
-        )
-        ex, ey, err = (
-            torch.where(better, ex_new, ex),
-            torch.where(better, ey_new, ey),
-            torch.where(better, err_new, err),
-        )
-        damping = torch.where(better, damping * 0.3, damping * 4.0).clamp(1e-12, _MAX_DAMPING)
-        finished = (err <= solve_tol) | (damping >= _MAX_DAMPING)
-        last = iteration == settings.max_iterations - 1
-        # Compact once enough samples are done: gathers cost as much as a step.
-        if last or int(finished.sum()) * 8 > alive.numel():
-            out_q[alive], out_err[alive] = q, err
-            if last:
-                break
-            go = ~finished
-            alive, q, x, y, ex, ey, err, damping = (
-                t[go] for t in (alive, q, x, y, ex, ey, err, damping)
-            )
-            lengths, yaw, direction, lower, upper, unlimited = (
-                t[go] for t in (lengths, yaw, direction, lower, upper, unlimited)
-            )
-            tx, ty = tx[go], ty[go]
-            if alive.numel() == 0:
-                break
-    return out_q, out_err
+        y0, y1 = (c * e[0] - b * e[1]) / det, (a * e[1] - b * e[0]) / det
+        return jx * y0 + jy * y1
 
-
-def solve_planar(
-    group: TreeGroup,
-    robot: Tensor,
-    targets: Tensor,
-    generator: torch.Generator,
-    settings: IKConfig,
-) -> Tensor:
-    q, err = levenberg_marquardt(
-        group, robot, targets, initial_guess(group, robot, targets, generator), settings
-    )
-    for _ in range(settings.restarts):
-        failed = torch.nonzero(err > settings.tolerance).squeeze(-1)
-        if failed.numel() == 0:
-            break
-        sub = robot[failed]
-        start = initial_guess(group, sub, targets[failed], generator)
-        q_try, err_try = levenberg_marquardt(group, sub, targets[failed], start, settings)
-        improved = err_try < err[failed]
-        q[failed[improved]], err[failed[improved]] = q_try[improved], err_try[improved]
-    return q[:, group.joint_nodes]
+    def random_start(self, s: _Samples, robot: Tensor, generator: torch.Generator) -> Tensor:
+        """(J, B) law-of-cosines starts (:func:`initial_guess`)."""
+        q = initial_guess(self.group, robot, s.target_position[:2, 0].T, generator)
+        return q[:, self.group.joint_nodes].T.contiguous()
 
 
 def workspace_radii(
@@ -187,22 +149,26 @@ def workspace_radii(
 ) -> tuple[Tensor, Tensor]:
     """Inner and outer radius of each robot's primary-EE workspace, (R,) each.
 
-    Found by LM from ``starts`` random poses towards the origin (closest approach) and
-    towards a far point (farthest reach). With an unlimited base joint the workspace is
-    the annulus between them.
+    Found by 60 LM iterations from ``starts`` random poses towards the origin (closest
+    approach) and towards a far point (farthest reach): a descent, not an IK solve (a far
+    target is never reached, so nothing stops it early). With an unlimited base joint the
+    workspace is the annulus between them.
     """
     count = len(group.trees)
     robot = torch.arange(count).repeat_interleave(starts)
     settings = IKConfig(max_iterations=60, restarts=0)
     radii = []
     for far in (0.0, 1e3):
-        targets = torch.zeros(robot.shape[0], 2, dtype=group.link_lengths.dtype)
-        targets[:, 0] = far
-        q, _ = levenberg_marquardt(
-            group, robot, targets, random_node_angles(group, robot, generator), settings
-        )
-        _, x, y = group.planar_frames(robot, q)
-        radii.append(torch.hypot(x[:, group.ee], y[:, group.ee]).reshape(count, starts))
+        points = torch.zeros(robot.shape[0], 2, dtype=group.dtype)
+        points[:, 0] = far
+        targets = planar_targets(group, points)
+        solver = PlanarSolver(group, targets, settings)
+        s = solver.samples(robot, targets)
+        state = solver.start(s, random_joint_positions(group, robot, generator).T.contiguous())
+        for _ in range(settings.max_iterations):
+            state = solver.iterate(s, state)
+        x, y = state.position[:, group.ee]
+        radii.append(torch.hypot(x, y).reshape(count, starts))
     return radii[0].min(dim=1).values, radii[1].max(dim=1).values
 
 

@@ -87,8 +87,9 @@ class _Samples:
     offset: Tensor
     target_position: Tensor
     target_rotation: Tensor | None
-    #: A closed chain's per-sample loop data (:class:`~.loops.LoopArrays`), else ``None``.
-    loops: Any = None
+    #: A solver's own per-sample arrays, with a ``keep(rows)``: a closed chain's loop data
+    #: (:class:`~.loops.LoopArrays`), the planar kernel's links; else ``None``.
+    extra: Any = None
 
     def keep(self, rows: Tensor) -> _Samples:
         changes: dict = {"constants": self.constants.keep(rows)}
@@ -96,7 +97,7 @@ class _Samples:
             value = getattr(self, f.name)
             if isinstance(value, Tensor):
                 changes[f.name] = value.index_select(-1, rows)
-            elif f.name == "loops" and value is not None:
+            elif f.name == "extra" and value is not None:
                 changes[f.name] = value.keep(rows)
         return replace(self, **changes)
 
@@ -141,10 +142,10 @@ class _State:
         return _State(*(None if v is None else v[..., index] for v in self._values()))
 
     def merge(self, mask: Tensor, other: _State) -> _State:
-        """``other`` where ``mask`` (B,), else ``self``."""
+        """``other`` where ``mask`` (B,), else ``self`` (a field they share is kept as is)."""
         return _State(
             *(
-                None if a is None else torch.where(mask, b, a)
+                a if a is None or a is b else torch.where(mask, b, a)
                 for a, b in zip(self._values(), other._values(), strict=True)
             )
         )
@@ -186,7 +187,7 @@ class SpatialSolver:
         rotation = targets.rotation
         _, _, multiplier, offset = g.mimic(robot)
         return _Samples(
-            constants=g.sample_constants(robot),
+            constants=self.sample_constants(robot),
             wraps=g.wraps.index_select(0, robot)[:, joints].T.contiguous(),
             lower=g.lower.index_select(0, robot)[:, joints].T.contiguous(),
             upper=g.upper.index_select(0, robot)[:, joints].T.contiguous(),
@@ -197,6 +198,10 @@ class SpatialSolver:
             if rotation is None
             else rotation.to(g.dtype).permute(2, 3, 1, 0).contiguous(),
         )
+
+    def sample_constants(self, robot: Tensor) -> JointConstants:
+        """The joint constants the kernel reads, per sample of robots ``robot`` (B,)."""
+        return self.group.sample_constants(robot)
 
     def node_positions(self, s: _Samples, q: Tensor) -> Tensor:
         """(J, B) joint positions → (N, B) node positions."""
@@ -270,6 +275,11 @@ class SpatialSolver:
         node_jacobian = linear.flatten(0, 1)  # (3K, N, B)
         if self.orientation:
             node_jacobian = torch.cat([node_jacobian, turn.flatten(0, 1)])
+        return self.fold(s, node_jacobian)
+
+    def fold(self, s: _Samples, node_jacobian: Tensor) -> Tensor:
+        """(m, N, B) d(task error)/d(node position) → (m, J, B) per joint, each mimic
+        node's column folded into its source's."""
         jac = node_jacobian[:, self.group.joint_nodes]
         if self.mimic_nodes.numel():
             folded = node_jacobian[:, self.mimic_nodes] * s.multiplier
