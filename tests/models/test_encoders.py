@@ -4,7 +4,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from robot_embed.batching import StructureTable
-from robot_embed.models import EncoderConfig, MultiTaskModel, ReconstructionModel, build_encoder
+from robot_embed.models import EncoderConfig, ReconstructionModel, build_encoder, multitask_model
 from robot_embed.models.heads import EETargets
 from robot_embed.models.objectives import pick_blanks, reconstruction_nodes
 from robot_embed.robots import reacher, sample_reachers
@@ -92,7 +92,7 @@ def test_reconstruction_nodes_and_blanks(fork):
 
 def test_multitask_forward(fork):
     torch.manual_seed(0)
-    model = MultiTaskModel(EncoderConfig(), EncoderConfig(target="pose"), (5.0, 0.5), "both")
+    model = multitask_model(EncoderConfig(), EncoderConfig(target="pose"), (5.0, 0.5), "both")
     table = StructureTable([reacher([0.3, 0.2]), fork])
     structure = torch.tensor([0, 1, 1])
     angles = torch.rand(3, 3)

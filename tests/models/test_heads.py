@@ -16,7 +16,7 @@ from robot_embed.models.heads import (
     skew,
     winners,
 )
-from robot_embed.models.multitask import MultiTaskModel
+from robot_embed.models.multitask import multitask_model
 from robot_embed.robots import read_urdf
 from robot_embed.robots.families import random_arm, random_hand, random_legged
 from robot_embed.training.loop import Samples
@@ -80,7 +80,7 @@ def test_every_parameter_learns_from_the_multitask_loss(spatial_dataset, kind, h
     """No weight is left without a gradient (DDP runs without find_unused_parameters)."""
     config = spatial_config(spatial_dataset, kind)
     data = load_dataset(spatial_dataset)
-    model = MultiTaskModel(config.structure, config.pose, (1.0, 1.0), "both", 4, hypotheses)
+    model = multitask_model(config.structure, config.pose, (1.0, 1.0), "both", 4, hypotheses)
     samples = Samples(config, data, StructureTable(data.trees))
     loss, metrics = model(*samples.inputs(samples.train[:64], 0, torch.device("cpu")))
     loss.backward()
@@ -92,7 +92,7 @@ def test_every_parameter_learns_from_the_multitask_loss(spatial_dataset, kind, h
 
 def test_the_mlp_refuses_robots_with_more_end_effectors_than_slots(spatial_dataset):
     config = spatial_config(spatial_dataset, "mlp")
-    model = MultiTaskModel(config.structure, config.pose, (1.0, 1.0), "both", 1)
+    model = multitask_model(config.structure, config.pose, (1.0, 1.0), "both", 1)
     hand = random_hand(3, np.random.default_rng(0), "hand")
     table = StructureTable([hand])
     batch = table.batch(
@@ -106,7 +106,7 @@ def test_the_mlp_refuses_robots_with_more_end_effectors_than_slots(spatial_datas
 def test_both_encoders_need_the_same_features():
     spatial = EncoderConfig(target="pose", features="spatial")
     with pytest.raises(InputError, match="the same node features"):
-        MultiTaskModel(EncoderConfig(), spatial, (1.0, 1.0), "both")
+        multitask_model(EncoderConfig(), spatial, (1.0, 1.0), "both")
 
 
 def test_the_winner_of_each_tree_is_its_nearest_hypothesis(spatial_dataset):
@@ -126,6 +126,6 @@ def test_the_winner_of_each_tree_is_its_nearest_hypothesis(spatial_dataset):
 def test_hypotheses_need_a_tree_model(spatial_dataset):
     config = spatial_config(spatial_dataset, "mlp")
     with pytest.raises(InputError, match="tree model"):
-        MultiTaskModel(config.structure, config.pose, (1.0, 1.0), "both", 4, 8)
+        multitask_model(config.structure, config.pose, (1.0, 1.0), "both", 4, 8)
     with pytest.raises(InputError, match="spatial tree model"):
         spatial_config(spatial_dataset, "mlp", ik_hypotheses=8)

@@ -4,7 +4,7 @@ import torch
 
 from robot_embed.batching import StructureTable
 from robot_embed.config.models import EncoderConfig
-from robot_embed.models.multitask import MultiTaskModel
+from robot_embed.models.multitask import MultiTaskModel, multitask_model
 from robot_embed.robots import linkages, reacher
 from robot_embed.robots.mjcf import parse_mjcf
 
@@ -13,7 +13,7 @@ def _model() -> MultiTaskModel:
     torch.manual_seed(0)
     structure = EncoderConfig(features="spatial", hidden_dim=8, loop_edges=True)
     pose = EncoderConfig(features="spatial", target="pose", hidden_dim=8, loop_edges=True)
-    return MultiTaskModel(structure, pose, (1.0, 1.0), "both", 4, passive_head=True)
+    return multitask_model(structure, pose, (1.0, 1.0), "both", 4, passive_head=True)
 
 
 def test_passive_joints_are_predicted_and_every_other_joint_kept():

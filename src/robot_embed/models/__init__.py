@@ -10,7 +10,13 @@ from robot_embed.models.encoders import (
     build_encoder,
 )
 from robot_embed.models.message_passing import TreeMessagePassing, TreeSchedule
-from robot_embed.models.multitask import MultiTaskModel
+from robot_embed.models.multitask import (
+    MultiTaskModel,
+    PaperMultiTask,
+    SlotMultiTask,
+    TreeMultiTask,
+    multitask_model,
+)
 from robot_embed.models.pretraining import ReconstructionModel
 
 __all__ = [
@@ -18,11 +24,15 @@ __all__ = [
     "MLPDecoder",
     "MLPEncoder",
     "MultiTaskModel",
+    "PaperMultiTask",
     "ReconstructionModel",
+    "SlotMultiTask",
     "TreeDecoder",
     "TreeEncoder",
     "TreeMessagePassing",
+    "TreeMultiTask",
     "TreeSchedule",
     "build_decoder",
     "build_encoder",
+    "multitask_model",
 ]

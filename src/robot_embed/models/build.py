@@ -7,7 +7,7 @@ import torch
 from torch import nn
 
 from robot_embed.config.training import RunConfig
-from robot_embed.models.multitask import MultiTaskModel
+from robot_embed.models.multitask import multitask_model
 from robot_embed.models.pretraining import ReconstructionModel
 
 
@@ -21,7 +21,7 @@ def build_model(config: RunConfig) -> nn.Module:
     if config.stage == "pretrain":
         return ReconstructionModel(config.encoder, config.task)
     assert config.structure is not None and config.pose is not None
-    return MultiTaskModel(
+    return multitask_model(
         config.structure,
         config.pose,
         (config.w_fk, config.w_ik),

@@ -1,23 +1,25 @@
 """Multi-task learning of forward and inverse kinematics on shared embeddings (paper §III-C),
-for any robot: one model, whose setup the encoders' config (saved with the run) chooses.
+for any robot: three models on one base (:class:`MultiTaskModel`), of which the encoders'
+config (saved with the run) chooses one (:func:`multitask_model`).
 
-- **The paper's** (node features ``paper``: the planar reacher): FK is an MLP of the pooled
-  structure and pose embeddings, ``[z_s, z_p]`` → the primary EE's (x, y); IK an MLP of
-  ``[z_s, (x, y)]`` → a pose embedding that the pose decoder turns into joint angles.
-- **Spatial, tree** (node features ``spatial``, tree encoders): every EE's position and
-  orientation. The paper's heads read one pooled embedding per robot, so their error grows
-  with the chain (the planar larger tree: 2 / 13 / 49 mm for 2 / 3 / 4 joints). Here the FK
-  head reads each node's state in the structure encoder (not its raw features: the FK loss
-  is what teaches the encoder each joint's geometry), predicts the joint's parameters
-  (fixed rotation, axis, offset), applies the one formula of every joint type
-  (:func:`~robot_embed.models.heads.joint_transforms`) to the joint's sin, cos and stroke,
-  and composes the results along the tree exactly as FK does: the network learns what one
-  joint is, the tree adds them up, for any number of joints or branches. IK keeps the
-  paper's shape: targets (laid on the EE nodes and encoded by message passing) and the
+- **The paper's** (:class:`PaperMultiTask`; node features ``paper``: the planar reacher):
+  FK is an MLP of the pooled structure and pose embeddings, ``[z_s, z_p]`` → the primary
+  EE's (x, y); IK an MLP of ``[z_s, (x, y)]`` → a pose embedding that the pose decoder
+  turns into joint angles.
+- **Spatial, tree** (:class:`TreeMultiTask`; node features ``spatial``, tree encoders):
+  every EE's position and orientation. The paper's heads read one pooled embedding per
+  robot, so their error grows with the chain (the planar larger tree: 2 / 13 / 49 mm for 2 /
+  3 / 4 joints). Here the FK head reads each node's state in the structure encoder (not its
+  raw features: the FK loss is what teaches the encoder each joint's geometry), predicts the
+  joint's parameters (fixed rotation, axis, offset), applies the one formula of every joint
+  type (:func:`~robot_embed.models.heads.joint_transforms`) to the joint's sin, cos and
+  stroke, and composes the results along the tree exactly as FK does: the network learns
+  what one joint is, the tree adds them up, for any number of joints or branches. IK keeps
+  the paper's shape: targets (laid on the EE nodes and encoded by message passing) and the
   structure embedding map to a pose embedding that the pose decoder turns into joint
   positions; it is also pulled toward the pose encoder's embedding of the true pose.
-- **Spatial, MLP baseline**: the paper's pooled heads, one slot per EE (position and
-  orientation), reading zero-padded node features and EE slots.
+- **Spatial, MLP baseline** (:class:`SlotMultiTask`): the paper's pooled heads, one slot
+  per EE (position and orientation), reading zero-padded node features and EE slots.
 
 A target of an arm has several solutions, and one deterministic answer trained on the
 poses that produced the targets averages them. With ``hypotheses`` H > 1 the spatial tree
@@ -31,8 +33,9 @@ one pass per draw), and because its scores give the one-shot answer (the top one
 order for seeding the exact solver.
 
 Every spatial EE has a target position; its orientation is optional (training hides it on
-half the samples, so the model takes either). The model predicts (:meth:`predict`);
-:func:`multitask_objective` beside it scores the predictions.
+half the samples, so the model takes either). A model predicts
+(:meth:`~MultiTaskModel.predict`); :func:`multitask_objective` beside it scores the
+predictions.
 """
 
 from __future__ import annotations
@@ -68,13 +71,20 @@ from robot_embed.models.objectives import features_to_angles
 
 
 class MultiTaskModel(nn.Module):
-    """Structure and pose encoders with FK and IK heads, in the setup of the encoders'
-    node features and kind (see the module's docstring).
+    """Structure and pose encoders with FK and IK heads: what the three setups of the
+    module's docstring share. :func:`multitask_model` builds the one of the encoders'
+    node features and kind: :class:`PaperMultiTask`, :class:`TreeMultiTask` or
+    :class:`SlotMultiTask`.
 
-    ``forward`` returns ``(loss, metrics)`` like every objective. ``max_end_effectors`` is
-    the spatial MLP baseline's number of EE slots (tree models take any number; the paper's
-    heads predict the primary EE).
+    ``forward`` returns ``(loss, metrics)`` like every objective.
     """
+
+    #: The paper's setup: the primary EE in the plane, pooled heads.
+    paper = False
+    #: The spatial tree setup: FK composed along the tree, targets on the tree.
+    tree = False
+    #: IK answers per target.
+    hypotheses = 1
 
     def __init__(
         self,
@@ -82,9 +92,6 @@ class MultiTaskModel(nn.Module):
         pose: EncoderConfig,
         weights: tuple[float, float],
         ik_loss: str,
-        max_end_effectors: int = 1,
-        hypotheses: int = 1,
-        passive_head: bool = False,
     ) -> None:
         super().__init__()
         if structure.features != pose.features:
@@ -93,81 +100,40 @@ class MultiTaskModel(nn.Module):
                 f"pose: {pose.features})"
             )
         self.structure_config, self.pose_config = structure, pose
-        self.weights, self.ik_loss, self.max_ee = weights, ik_loss, max_end_effectors
-        #: The paper's setup: the primary EE in the plane, pooled heads.
-        self.paper = structure.features == "paper"
-        #: The spatial tree setup: FK composed along the tree, targets on the tree.
-        self.tree = structure.kind == "tree" and not self.paper
-        if hypotheses > 1 and not self.tree:
-            raise InputError(
-                "IK hypotheses need a spatial tree model; the paper's model and the MLP "
-                "baseline answer one"
-            )
-        self.hypotheses = hypotheses
-        #: Closed chains' passive joints, predicted (``passive_head``; spatial tree models).
-        self.passive_encoder: TreeEncoder | None = None
-        self.passive_head: nn.Module | None = None
-        d_s, d_p = structure.embedding_dim, pose.embedding_dim
-        width = max(structure.hidden_dim, pose.hidden_dim)
+        self.weights, self.ik_loss = weights, ik_loss
+        self.width = max(structure.hidden_dim, pose.hidden_dim)
         self.structure_encoder = build_encoder(structure)
         self.pose_encoder = build_encoder(pose)
-        if self.paper:
-            self.fk_head = mlp([d_s + d_p, width, width, 2])
-            self.ik_head = mlp([d_s + 2, width, width, d_p])
-            self.pose_decoder = build_decoder(pose)
-            return
-        n_struct = structure.n_features
-        if self.tree:
-            self.fk_head = mlp([structure.hidden_dim + d_s, width, width, JOINT_PARAMETERS])
-            self.target_encoder = TreeEncoder(structure, n_struct + TARGET_FEATURES)
-            # The decoder reads each node's structure features and its state in the target
-            # encoder (the targets laid on the EEs, spread through the tree).
-            context = n_struct + structure.hidden_dim
-            if hypotheses == 1:
-                self.pose_decoder = build_decoder(pose, context=context)
-            else:  # each node's state, then a nonlinear readout of H configurations
-                self.pose_decoder = build_decoder(pose, 2 * pose.hidden_dim, context)
-                self.hypothesis_readout = nn.Sequential(
-                    nn.SiLU(), nn.Linear(2 * pose.hidden_dim, hypotheses * pose.n_features)
-                )
-                self.hypothesis_score = mlp([d_p, width, hypotheses])
-            # The tree's FK reads joint positions directly, so nothing here trains the pose
-            # encoder: it stays as pretrained, and IK's embedding is pulled toward it.
-            self.pose_encoder.requires_grad_(False)
-            if passive_head:  # closed chains: the loops' passive joints, from the inputs
-                self.passive_encoder = TreeEncoder(pose, pose.n_features + n_struct)
-                self.passive_head = mlp([pose.hidden_dim + structure.hidden_dim, width, 3])
-        else:
-            self.fk_head = mlp([d_s + d_p, width, width, 9 * max_end_effectors])
-            self.target_encoder = mlp([TARGET_FEATURES * max_end_effectors, width, d_s])
-            self.pose_decoder = build_decoder(pose)
-        # The target encoder embeds into the structure embedding's width.
-        self.ik_head = mlp([2 * d_s, width, width, d_p])
 
-    # ------------------------------------------------------------------ pieces
-    def _check_slots(self, batch: TreeBatch) -> None:
-        flat = batch.flat
-        slotted = not self.tree and not self.paper
-        if slotted and flat.ee.numel() and int(flat.ee_rank.max()) >= self.max_ee:
-            raise InputError(
-                f"the MLP baseline was built for robots of up to {self.max_ee} end effectors; "
-                "use a tree model for this robot"
-            )
-
+    # ------------------------------------------------------------------ what each setup defines
     def end_effectors(self, batch: TreeBatch) -> tuple[Tensor, Tensor]:
         """The EEs the model predicts, as (tree (E,), rank among its EEs (E,)): every EE of
-        every tree, or each tree's primary EE alone for the paper's heads."""
-        if self.paper:
-            trees = torch.arange(batch.flat.num_graphs, device=batch.primary_ee.device)
-            return trees, torch.zeros_like(trees)
+        every tree."""
         return batch.flat.ee_graph, batch.flat.ee_rank
 
     def embed_structures(self, structure_batch: TreeBatch) -> tuple[Tensor, Tensor | None]:
         """(embeddings (U, D_s), node states (N_u, H) for the spatial tree model, else None)."""
-        if self.tree:
-            return self.structure_encoder.encode(structure_batch)
         return self.structure_encoder(structure_batch), None
 
+    def poses_of_end_effectors(
+        self,
+        z_structure: Tensor,
+        structure_nodes: Tensor | None,
+        node_map: Tensor,
+        pose_batch: TreeBatch,
+    ) -> tuple[Tensor, Tensor, tuple[Frames, Tensor, Tensor] | None]:
+        """FK (arguments as :meth:`forward_kinematics`), and the links it composed (the
+        spatial tree model's; else ``None``)."""
+        raise NotImplementedError
+
+    def _inverse(
+        self, z_structure: Tensor, targets: EETargets, pose_batch: TreeBatch
+    ) -> tuple[Tensor, Tensor | None, Tensor | None]:
+        """(pose features (H, N, F_p), the pose embedding they decode from (B, D_p) where
+        it is pulled toward the pose encoder's, the hypotheses' scores (B, H) or None)."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ shared
     def forward_kinematics(
         self,
         z_structure: Tensor,
@@ -181,17 +147,171 @@ class MultiTaskModel(nn.Module):
         ``z_structure`` (B, D_s) per pose tree; ``node_map`` (N,) the row of each pose node
         in the structure batch's nodes (its node states ``structure_nodes``).
         """
-        if self.tree:
-            frames, _, _ = self.node_frames(z_structure, structure_nodes, node_map, pose_batch)
-            ee = pose_batch.flat.ee
-            return frames.position[ee], frames.rotation[ee]
-        self._check_slots(pose_batch)
+        position, rotation, _ = self.poses_of_end_effectors(
+            z_structure, structure_nodes, node_map, pose_batch
+        )
+        return position, rotation
+
+    def inverse_kinematics(
+        self, z_structure: Tensor, targets: EETargets, pose_batch: TreeBatch
+    ) -> tuple[Tensor, Tensor | None]:
+        """Node positions (H, N) of every IK hypothesis that puts the EEs of
+        :meth:`end_effectors` on their ``targets`` (rows in that order; the pose batch gives
+        the trees, its own features are not read), and their scores (B, H) (None for a
+        one-shot model, H = 1)."""
+        features, _, scores = self._inverse(z_structure, targets, pose_batch)
+        return self._positions(features, pose_batch), scores
+
+    def _positions(self, features: Tensor, pose_batch: TreeBatch) -> Tensor:
+        """Decoded pose features (H, N, F_p) → node positions (H, N)."""
+        return features_to_angles(features, self.pose_config.feature_key, pose_batch)
+
+    def predict(
+        self,
+        structure_batch: TreeBatch,
+        inverse: Tensor,
+        pose_batch: TreeBatch,
+        targets: EETargets,
+    ) -> Predictions:
+        """Everything :func:`multitask_objective` scores, for the pose trees ``pose_batch``
+        (``inverse`` (B,): each one's tree in ``structure_batch``) and the targets of their
+        EEs (rows as :meth:`end_effectors`)."""
+        z_unique, nodes = self.embed_structures(structure_batch)
+        z_structure = z_unique[inverse]
+        node_map = pose_batch.rows_in(structure_batch, inverse)
+        fk_position, fk_rotation, links = self.poses_of_end_effectors(
+            z_structure, nodes, node_map, pose_batch
+        )
+        features, z_ik, scores = self._inverse(z_structure, targets, pose_batch)
+        return Predictions(
+            self.paper,
+            fk_position,
+            fk_rotation,
+            links,
+            self._positions(features, pose_batch),
+            scores,
+            z_ik,
+            None if z_ik is None else self.pose_encoder(pose_batch),
+        )
+
+    def forward(
+        self,
+        structure_batch: TreeBatch,
+        inverse: Tensor,
+        pose_batch: TreeBatch,
+        true_positions: Tensor,
+        targets: EETargets,
+    ) -> tuple[Tensor, dict[str, float]]:
+        """``(loss, metrics)``: :func:`multitask_objective` of :meth:`predict`.
+        ``true_positions`` (N,) are the node positions of the true poses."""
+        predictions = self.predict(structure_batch, inverse, pose_batch, targets)
+        return multitask_objective(
+            predictions, pose_batch, true_positions, targets, self.weights, self.ik_loss
+        )
+
+
+class PaperMultiTask(MultiTaskModel):
+    """The paper's model (node features ``paper``): FK an MLP of ``[z_s, z_p]`` → the
+    primary EE's (x, y); IK an MLP of ``[z_s, (x, y)]`` → a pose embedding that the pose
+    decoder turns into joint angles."""
+
+    paper = True
+
+    def __init__(
+        self,
+        structure: EncoderConfig,
+        pose: EncoderConfig,
+        weights: tuple[float, float],
+        ik_loss: str,
+    ) -> None:
+        super().__init__(structure, pose, weights, ik_loss)
+        d_s, d_p, width = structure.embedding_dim, pose.embedding_dim, self.width
+        self.fk_head = mlp([d_s + d_p, width, width, 2])
+        self.ik_head = mlp([d_s + 2, width, width, d_p])
+        self.pose_decoder = build_decoder(pose)
+
+    def end_effectors(self, batch: TreeBatch) -> tuple[Tensor, Tensor]:
+        """Each tree's primary EE alone."""
+        trees = torch.arange(batch.flat.num_graphs, device=batch.primary_ee.device)
+        return trees, torch.zeros_like(trees)
+
+    def poses_of_end_effectors(
+        self,
+        z_structure: Tensor,
+        structure_nodes: Tensor | None,
+        node_map: Tensor,
+        pose_batch: TreeBatch,
+    ) -> tuple[Tensor, Tensor, None]:
         out = self.fk_head(torch.cat([z_structure, self.pose_encoder(pose_batch)], -1))
-        if self.paper:
-            position = torch.cat([out, out.new_zeros(out.shape[0], 1)], -1)
-            return position, out.new_full((out.shape[0], 3, 3), torch.nan)
-        slots = out.view(-1, self.max_ee, 9)[pose_batch.flat.ee_graph, pose_batch.flat.ee_rank]
-        return slots[:, 6:], rotation_from_6d(slots[:, :6] + slots.new_tensor(IDENTITY6))
+        position = torch.cat([out, out.new_zeros(out.shape[0], 1)], -1)
+        return position, out.new_full((out.shape[0], 3, 3), torch.nan), None
+
+    def _inverse(
+        self, z_structure: Tensor, targets: EETargets, pose_batch: TreeBatch
+    ) -> tuple[Tensor, None, None]:
+        """No pull toward the pose encoder's embedding: the paper has none."""
+        z_pose = self.ik_head(torch.cat([z_structure, targets.position[:, :2]], -1))
+        return self.pose_decoder(z_pose, pose_batch)[None], None, None
+
+
+class TreeMultiTask(MultiTaskModel):
+    """The spatial tree model (node features ``spatial``, tree encoders): FK composed along
+    the tree from learned joints, IK from targets laid on the tree, optionally H
+    hypotheses and a closed chain's passive joints (see the module's docstring)."""
+
+    tree = True
+
+    def __init__(
+        self,
+        structure: EncoderConfig,
+        pose: EncoderConfig,
+        weights: tuple[float, float],
+        ik_loss: str,
+        hypotheses: int = 1,
+        passive_head: bool = False,
+    ) -> None:
+        super().__init__(structure, pose, weights, ik_loss)
+        d_s, d_p, width = structure.embedding_dim, pose.embedding_dim, self.width
+        n_struct = structure.n_features
+        self.hypotheses = hypotheses
+        self.fk_head = mlp([structure.hidden_dim + d_s, width, width, JOINT_PARAMETERS])
+        self.target_encoder = TreeEncoder(structure, n_struct + TARGET_FEATURES)
+        # The decoder reads each node's structure features and its state in the target
+        # encoder (the targets laid on the EEs, spread through the tree).
+        context = n_struct + structure.hidden_dim
+        if hypotheses == 1:
+            self.pose_decoder = build_decoder(pose, context=context)
+        else:  # each node's state, then a nonlinear readout of H configurations
+            self.pose_decoder = build_decoder(pose, 2 * pose.hidden_dim, context)
+            self.hypothesis_readout = nn.Sequential(
+                nn.SiLU(), nn.Linear(2 * pose.hidden_dim, hypotheses * pose.n_features)
+            )
+            self.hypothesis_score = mlp([d_p, width, hypotheses])
+        # The tree's FK reads joint positions directly, so nothing here trains the pose
+        # encoder: it stays as pretrained, and IK's embedding is pulled toward it.
+        self.pose_encoder.requires_grad_(False)
+        #: Closed chains' passive joints, predicted from the inputs (``passive_head``).
+        self.passive_encoder: TreeEncoder | None = None
+        self.passive_head: nn.Module | None = None
+        if passive_head:
+            self.passive_encoder = TreeEncoder(pose, pose.n_features + n_struct)
+            self.passive_head = mlp([pose.hidden_dim + structure.hidden_dim, width, 3])
+        # The target encoder embeds into the structure embedding's width.
+        self.ik_head = mlp([2 * d_s, width, width, d_p])
+
+    def embed_structures(self, structure_batch: TreeBatch) -> tuple[Tensor, Tensor]:
+        return self.structure_encoder.encode(structure_batch)
+
+    def poses_of_end_effectors(
+        self,
+        z_structure: Tensor,
+        structure_nodes: Tensor | None,
+        node_map: Tensor,
+        pose_batch: TreeBatch,
+    ) -> tuple[Tensor, Tensor, tuple[Frames, Tensor, Tensor]]:
+        links = self.node_frames(z_structure, structure_nodes, node_map, pose_batch)
+        ee = pose_batch.flat.ee
+        return links[0].position[ee], links[0].rotation[ee], links
 
     def node_frames(
         self,
@@ -200,10 +320,10 @@ class MultiTaskModel(nn.Module):
         node_map: Tensor,
         pose_batch: TreeBatch,
     ) -> tuple[Frames, Tensor, Tensor]:
-        """The spatial tree model's predicted frame of every node of ``pose_batch``
-        (arguments as :meth:`forward_kinematics`): learned joint transforms composed along
-        the tree; with those transforms (each node in its parent's frame: rotation
-        (N, 3, 3), translation (N, 3))."""
+        """The predicted frame of every node of ``pose_batch`` (arguments as
+        :meth:`forward_kinematics`): learned joint transforms composed along the tree; with
+        those transforms (each node in its parent's frame: rotation (N, 3, 3), translation
+        (N, 3))."""
         assert structure_nodes is not None
         flat = pose_batch.flat
         states = torch.cat([structure_nodes[node_map], z_structure[flat.graph]], -1)
@@ -235,102 +355,104 @@ class MultiTaskModel(nn.Module):
         )
         return torch.where(flat.passive[:, None], predicted, x)
 
-    def inverse_kinematics(
-        self, z_structure: Tensor, targets: EETargets, pose_batch: TreeBatch
-    ) -> tuple[Tensor, Tensor | None]:
-        """Node positions (H, N) of every IK hypothesis that puts the EEs of
-        :meth:`end_effectors` on their ``targets`` (rows in that order; the pose batch gives
-        the trees, its own features are not read), and their scores (B, H) (None for a
-        one-shot model, H = 1)."""
-        features, _, scores = self._inverse(z_structure, targets, pose_batch)
-        return self._positions(features, pose_batch), scores
-
-    def _positions(self, features: Tensor, pose_batch: TreeBatch) -> Tensor:
-        """Decoded pose features (H, N, F_p) → node positions (H, N)."""
-        return features_to_angles(features, self.pose_config.feature_key, pose_batch)
-
     def _inverse(
         self, z_structure: Tensor, targets: EETargets, pose_batch: TreeBatch
     ) -> tuple[Tensor, Tensor, Tensor | None]:
-        """(pose features (H, N, F_p), the pose embedding they decode from (B, D_p), the
-        hypotheses' scores (B, H) or None)."""
-        if self.paper:
-            z_pose = self.ik_head(torch.cat([z_structure, targets.position[:, :2]], -1))
-            return self.pose_decoder(z_pose, pose_batch)[None], z_pose, None
+        flat = pose_batch.flat
+        structure_x = spatial_structure_features(flat, z_structure.dtype)
+        laid = structure_x.new_zeros((flat.num_nodes, TARGET_FEATURES))
+        laid[flat.ee] = targets.features().to(laid.dtype)
+        z_target, states = self.target_encoder.encode(
+            pose_batch.with_x(torch.cat([structure_x, laid], -1))
+        )
+        z_pose = self.ik_head(torch.cat([z_structure, z_target], -1))
+        context = torch.cat([structure_x, states], -1)
+        features = self.pose_decoder(z_pose, pose_batch, context)
+        if self.hypotheses == 1:
+            return features[None], z_pose, None
+        features = self.hypothesis_readout(features).unflatten(-1, (self.hypotheses, -1))
+        return features.transpose(0, 1), z_pose, self.hypothesis_score(z_pose)
+
+
+class SlotMultiTask(MultiTaskModel):
+    """The spatial MLP baseline: the paper's pooled heads, one slot per EE (position and
+    orientation), reading zero-padded node features and EE slots, for robots of up to
+    ``max_end_effectors`` EEs."""
+
+    def __init__(
+        self,
+        structure: EncoderConfig,
+        pose: EncoderConfig,
+        weights: tuple[float, float],
+        ik_loss: str,
+        max_end_effectors: int = 1,
+    ) -> None:
+        super().__init__(structure, pose, weights, ik_loss)
+        d_s, d_p, width = structure.embedding_dim, pose.embedding_dim, self.width
+        self.max_ee = max_end_effectors
+        self.fk_head = mlp([d_s + d_p, width, width, 9 * max_end_effectors])
+        self.target_encoder = mlp([TARGET_FEATURES * max_end_effectors, width, d_s])
+        self.pose_decoder = build_decoder(pose)
+        # The target encoder embeds into the structure embedding's width.
+        self.ik_head = mlp([2 * d_s, width, width, d_p])
+
+    def _check_slots(self, batch: TreeBatch) -> None:
+        flat = batch.flat
+        if flat.ee.numel() and int(flat.ee_rank.max()) >= self.max_ee:
+            raise InputError(
+                f"the MLP baseline was built for robots of up to {self.max_ee} end effectors; "
+                "use a tree model for this robot"
+            )
+
+    def poses_of_end_effectors(
+        self,
+        z_structure: Tensor,
+        structure_nodes: Tensor | None,
+        node_map: Tensor,
+        pose_batch: TreeBatch,
+    ) -> tuple[Tensor, Tensor, None]:
+        self._check_slots(pose_batch)
+        out = self.fk_head(torch.cat([z_structure, self.pose_encoder(pose_batch)], -1))
+        slots = out.view(-1, self.max_ee, 9)[pose_batch.flat.ee_graph, pose_batch.flat.ee_rank]
+        return slots[:, 6:], rotation_from_6d(slots[:, :6] + slots.new_tensor(IDENTITY6)), None
+
+    def _inverse(
+        self, z_structure: Tensor, targets: EETargets, pose_batch: TreeBatch
+    ) -> tuple[Tensor, Tensor, None]:
         self._check_slots(pose_batch)
         flat = pose_batch.flat
         structure_x = spatial_structure_features(flat, z_structure.dtype)
-        if self.tree:
-            laid = structure_x.new_zeros((flat.num_nodes, TARGET_FEATURES))
-            laid[flat.ee] = targets.features().to(laid.dtype)
-            z_target, states = self.target_encoder.encode(
-                pose_batch.with_x(torch.cat([structure_x, laid], -1))
-            )
-            z_pose = self.ik_head(torch.cat([z_structure, z_target], -1))
-            context = torch.cat([structure_x, states], -1)
-            features = self.pose_decoder(z_pose, pose_batch, context)
-            if self.hypotheses == 1:
-                return features[None], z_pose, None
-            features = self.hypothesis_readout(features).unflatten(-1, (self.hypotheses, -1))
-            return features.transpose(0, 1), z_pose, self.hypothesis_score(z_pose)
         slots = structure_x.new_zeros((flat.num_graphs, self.max_ee, TARGET_FEATURES))
         slots[flat.ee_graph, flat.ee_rank] = targets.features().to(slots.dtype)
         z_target = self.target_encoder(slots.flatten(1))
         z_pose = self.ik_head(torch.cat([z_structure, z_target], -1))
         return self.pose_decoder(z_pose, pose_batch)[None], z_pose, None
 
-    # ------------------------------------------------------------------ predictions
-    def predict(
-        self,
-        structure_batch: TreeBatch,
-        inverse: Tensor,
-        pose_batch: TreeBatch,
-        targets: EETargets,
-    ) -> Predictions:
-        """Everything :func:`multitask_objective` scores, for the pose trees ``pose_batch``
-        (``inverse`` (B,): each one's tree in ``structure_batch``) and the targets of their
-        EEs (rows as :meth:`end_effectors`)."""
-        z_unique, nodes = self.embed_structures(structure_batch)
-        z_structure = z_unique[inverse]
-        node_map = pose_batch.rows_in(structure_batch, inverse)
-        links = None
-        if self.tree:
-            frames, rotation, translation = self.node_frames(
-                z_structure, nodes, node_map, pose_batch
-            )
-            ee = pose_batch.flat.ee
-            fk_position, fk_rotation = frames.position[ee], frames.rotation[ee]
-            links = (frames, rotation, translation)
-        else:
-            fk_position, fk_rotation = self.forward_kinematics(
-                z_structure, nodes, node_map, pose_batch
-            )
-        features, z_ik, scores = self._inverse(z_structure, targets, pose_batch)
-        return Predictions(
-            self.paper,
-            fk_position,
-            fk_rotation,
-            links,
-            self._positions(features, pose_batch),
-            scores,
-            None if self.paper else z_ik,
-            None if self.paper else self.pose_encoder(pose_batch),
-        )
 
-    def forward(
-        self,
-        structure_batch: TreeBatch,
-        inverse: Tensor,
-        pose_batch: TreeBatch,
-        true_positions: Tensor,
-        targets: EETargets,
-    ) -> tuple[Tensor, dict[str, float]]:
-        """``(loss, metrics)``: :func:`multitask_objective` of :meth:`predict`.
-        ``true_positions`` (N,) are the node positions of the true poses."""
-        predictions = self.predict(structure_batch, inverse, pose_batch, targets)
-        return multitask_objective(
-            predictions, pose_batch, true_positions, targets, self.weights, self.ik_loss
+def multitask_model(
+    structure: EncoderConfig,
+    pose: EncoderConfig,
+    weights: tuple[float, float],
+    ik_loss: str,
+    max_end_effectors: int = 1,
+    hypotheses: int = 1,
+    passive_head: bool = False,
+) -> MultiTaskModel:
+    """The multi-task model of the encoders' node features and kind: the paper's
+    (``paper`` features), the spatial tree model (a tree structure encoder), or the MLP
+    baseline with ``max_end_effectors`` EE slots. ``hypotheses`` > 1 (IK answers per
+    target) and ``passive_head`` (closed chains' passive joints) are the tree model's."""
+    tree = structure.kind == "tree" and structure.features != "paper"
+    if hypotheses > 1 and not tree:
+        raise InputError(
+            "IK hypotheses need a spatial tree model; the paper's model and the MLP "
+            "baseline answer one"
         )
+    if structure.features == "paper":
+        return PaperMultiTask(structure, pose, weights, ik_loss)
+    if tree:
+        return TreeMultiTask(structure, pose, weights, ik_loss, hypotheses, passive_head)
+    return SlotMultiTask(structure, pose, weights, ik_loss, max_end_effectors)
 
 
 @dataclass
