@@ -71,7 +71,7 @@ def _read_robot(
 # ---------------------------------------------------------------------- the group
 def _import_torch() -> None:
     """Import torch with the cycle collector paused, then freeze what it made: the import
-    builds about a million long-lived objects that every full collection would walk again
+    builds about 250,000 long-lived objects that every full collection would walk again
     (about 0.2 s of a one-target `ik`; ``benchmarks/bench_cli.py``). Once per process."""
     if "torch" in sys.modules:
         return
