@@ -60,6 +60,18 @@ def test_unequal_two_link_arm_converges_from_a_folded_start():
         assert int((result.residual <= 1e-6).sum()) >= solved
 
 
+def test_no_target_gives_an_empty_answer():
+    planar = TreeGroup.from_trees(sample_reachers(3, 2, np.random.default_rng(0)))
+    kuka = TreeGroup.from_trees([read_urdf(pybullet_data_path() / "kuka_iiwa/model.urdf")])
+    none = torch.zeros(0, dtype=torch.long)
+    for group, targets in (
+        (planar, torch.zeros(0, 2, dtype=torch.float64)),
+        (kuka, IKTargets(torch.zeros(0, 1, 3, dtype=torch.float64), kuka.end_effectors)),
+    ):
+        result = solve_ik(group, none, targets, torch.Generator())
+        assert result.joint_positions.shape == (0, group.n_joints) and result.residual.numel() == 0
+
+
 def test_one_link_reacher_targets_lie_on_its_circle():
     group = TreeGroup.from_trees([reacher([0.25])])
     robot = torch.zeros(64, dtype=torch.long)

@@ -79,6 +79,9 @@ def solve_ik(
     else:
         spatial_targets = targets
     iterations = torch.zeros(robot.shape[0], dtype=torch.long)
+    if count == 0:  # no target: nothing to start from
+        none = torch.zeros(0, dtype=group.dtype)
+        return IKResult(torch.zeros(0, width, dtype=group.dtype), none, none.clone(), iterations)
     if backend == "pybullet":
         from robot_embed.kinematics.pybullet_ik import solve_pybullet
 

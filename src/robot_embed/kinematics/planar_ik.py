@@ -71,7 +71,7 @@ def initial_guess(
     gap = (torch.hypot(ex, ey) - radius.view(count, candidates)).abs()
     best = gap.argmin(dim=1)
     rows = torch.arange(count)
-    q = q.view(count, candidates, -1)[rows, best]
+    q = q.view(count, candidates, q.shape[-1])[rows, best]
     turn = torch.atan2(targets[:, 1], targets[:, 0]) - torch.atan2(ey[rows, best], ex[rows, best])
     base_free = group.wraps.index_select(0, robot)[:, 0]
     q[:, 0] = torch.where(base_free, wrap_angle(q[:, 0] + turn), q[:, 0])
@@ -122,7 +122,7 @@ class PlanarSolver(SpatialSolver):
         cost = (error * error).sum(0)
         return None, position, None, error, cost.sqrt(), torch.zeros_like(cost), cost
 
-    def task_jacobian(self, s: _Samples, world_axis: Tensor, position: Tensor) -> Tensor:
+    def task_jacobian(self, s: _Samples, world_axis: Tensor | None, position: Tensor) -> Tensor:
         lever = position[:, self.ee, None] - position  # (2, N, B)
         turn = self.mask[0] * s.constants.rotates  # (N, B): the joints that move the EE
         return self.fold(s, torch.stack([-lever[1] * turn, lever[0] * turn]))

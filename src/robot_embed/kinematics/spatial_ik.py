@@ -113,13 +113,14 @@ def _cross(a: Tensor, b: Tensor) -> Tensor:
 class _State:
     """Where every sample of the batch stands (batch last).
 
-    Shapes: q (J, B); world_axis, position (3, N, B); ee_rotation (3, 3, K, B) or None;
-    error (m, B); pos_err, ang_err, cost, damping, window (B,) float; steps (B,) LM
-    iterations of this attempt; attempts (B,); best_* the best attempt so far.
+    Shapes: q (J, B); world_axis, position (3, N, B) (the planar kernel's: no axes, and
+    positions (2, N, B)); ee_rotation (3, 3, K, B) or None; error (m, B); pos_err, ang_err,
+    cost, damping, window (B,) float; steps (B,) LM iterations of this attempt; attempts
+    (B,); best_* the best attempt so far.
     """
 
     q: Tensor
-    world_axis: Tensor
+    world_axis: Tensor | None
     position: Tensor
     ee_rotation: Tensor | None
     error: Tensor
@@ -265,8 +266,9 @@ class SpatialSolver:
             return jac
         return (jac[:, :, None] * state.step_map[None]).sum(1)
 
-    def task_jacobian(self, s: _Samples, world_axis: Tensor, position: Tensor) -> Tensor:
+    def task_jacobian(self, s: _Samples, world_axis: Tensor | None, position: Tensor) -> Tensor:
         """(m, J, B): d(task error)/dq at joint axes and node positions (3, N, B)."""
+        assert world_axis is not None
         lever = position[:, self.ees, None] - position[:, None]  # (3, K, N, B)
         turn = world_axis[:, None] * (self.mask * s.constants.rotates)  # (3, K, N, B)
         linear = _cross(turn, lever)
