@@ -6,10 +6,10 @@ import torch
 
 from robot_embed.config.ik import IKConfig
 from robot_embed.kinematics import TreeGroup
-from robot_embed.kinematics.ik import solve_ik
+from robot_embed.kinematics.ik import solve_ik, solver_type
 from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions, rotation_error
-from robot_embed.kinematics.planar_ik import sample_targets, workspace_radii
-from robot_embed.kinematics.spatial_ik import cholesky_solve
+from robot_embed.kinematics.planar_ik import PlanarSolver, sample_targets, workspace_radii
+from robot_embed.kinematics.spatial_ik import SpatialSolver, cholesky_solve
 from robot_embed.kinematics.table import tree_groups
 from robot_embed.robots import reacher, read_urdf, sample_family, sample_reachers
 from tests.conftest import pybullet_data_path
@@ -236,3 +236,13 @@ def test_elementwise_cholesky_solves():
     x = cholesky_solve(spd, b)
     expected = torch.linalg.solve(spd.permute(2, 0, 1), b.T[..., None])[..., 0].T
     torch.testing.assert_close(x, expected, atol=1e-10, rtol=0)
+
+
+def test_planar_trees_take_the_planar_kernel_for_targets_in_their_plane_only():
+    group = TreeGroup.from_trees(sample_reachers(3, 2, np.random.default_rng(0)))
+    in_plane = torch.tensor([[[0.2, 0.1, 0.0]]], dtype=torch.float64)
+    assert solver_type(group, IKTargets(in_plane, group.end_effectors)) is PlanarSolver
+    above = in_plane + torch.tensor([0.0, 0.0, 0.05], dtype=torch.float64)
+    assert solver_type(group, IKTargets(above, group.end_effectors)) is SpatialSolver
+    kuka = TreeGroup.from_trees([read_urdf(pybullet_data_path() / "kuka_iiwa/model.urdf")])
+    assert solver_type(kuka, IKTargets(in_plane, kuka.end_effectors)) is SpatialSolver

@@ -1,10 +1,18 @@
-"""The spatial multi-task model on closed chains: the passive joints it predicts."""
+"""The multi-task models: which one a config builds, and the spatial one on closed chains
+(the passive joints it predicts)."""
 
+import pytest
 import torch
 
 from robot_embed.batching import StructureTable
 from robot_embed.config.models import EncoderConfig
-from robot_embed.models.multitask import MultiTaskModel, multitask_model
+from robot_embed.models.multitask import (
+    MultiTaskModel,
+    PaperMultiTask,
+    SlotMultiTask,
+    TreeMultiTask,
+    multitask_model,
+)
 from robot_embed.robots import linkages, reacher
 from robot_embed.robots.mjcf import parse_mjcf
 
@@ -55,3 +63,20 @@ def test_a_closed_chain_without_actuators_masks_the_joints_its_solver_solves():
     chosen = passive(leg)
     assert 0 < chosen.sum() < leg.n_joints
     assert torch.equal(masked.passive[torch.as_tensor(leg.joint_nodes)], torch.as_tensor(chosen))
+
+
+def test_the_encoders_config_picks_one_of_three_models_and_the_base_builds_none():
+    spatial = {"features": "spatial"}
+    setups = [
+        (EncoderConfig(), EncoderConfig(target="pose"), PaperMultiTask),
+        (EncoderConfig(**spatial), EncoderConfig(target="pose", **spatial), TreeMultiTask),
+        (
+            EncoderConfig(kind="mlp", **spatial),
+            EncoderConfig(kind="mlp", target="pose", **spatial),
+            SlotMultiTask,
+        ),
+    ]
+    for structure, pose, kind in setups:
+        assert type(multitask_model(structure, pose, (1.0, 1.0), "both", 2)) is kind
+    with pytest.raises(TypeError, match="abstract"):
+        MultiTaskModel(EncoderConfig(), EncoderConfig(target="pose"), (1.0, 1.0), "both")

@@ -75,12 +75,15 @@ def _import_torch() -> None:
     (about 0.2 s of a one-target `ik`; ``benchmarks/bench_cli.py``). Once per process."""
     if "torch" in sys.modules:
         return
+    enabled = gc.isenabled()
     gc.disable()
     try:
         import torch  # noqa: F401
-    finally:
+
         gc.freeze()
-        gc.enable()
+    finally:
+        if enabled:
+            gc.enable()
 
 
 class _Command(click.Command):

@@ -104,11 +104,13 @@ def solve_ik(
 
 def solver_type(group: TreeGroup, targets: IKTargets) -> type[SpatialSolver]:
     """The LM kernel for ``targets`` on ``group``: a closed chain's keeps its loops closed;
-    planar trees aimed by the position of their primary EE alone take the 2×2 kernel."""
+    planar trees aimed by the position of their primary EE alone, in their plane, take the
+    2×2 kernel."""
     if group.trees[0].loops:
         return ClosedChainSolver
     primary = targets.end_effectors.numel() == 1 and int(targets.end_effectors[0]) == group.ee
-    if group.planar and primary and targets.rotation is None:
+    in_plane = bool((targets.position[..., 2] == 0).all())
+    if group.planar and primary and in_plane and targets.rotation is None:
         return PlanarSolver
     return SpatialSolver
 

@@ -40,6 +40,7 @@ predictions.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import torch
@@ -70,7 +71,7 @@ from robot_embed.models.message_passing import mlp
 from robot_embed.models.objectives import features_to_angles
 
 
-class MultiTaskModel(nn.Module):
+class MultiTaskModel(nn.Module, ABC):
     """Structure and pose encoders with FK and IK heads: what the three setups of the
     module's docstring share. :func:`multitask_model` builds the one of the encoders'
     node features and kind: :class:`PaperMultiTask`, :class:`TreeMultiTask` or
@@ -115,6 +116,7 @@ class MultiTaskModel(nn.Module):
         """(embeddings (U, D_s), node states (N_u, H) for the spatial tree model, else None)."""
         return self.structure_encoder(structure_batch), None
 
+    @abstractmethod
     def poses_of_end_effectors(
         self,
         z_structure: Tensor,
@@ -124,14 +126,13 @@ class MultiTaskModel(nn.Module):
     ) -> tuple[Tensor, Tensor, tuple[Frames, Tensor, Tensor] | None]:
         """FK (arguments as :meth:`forward_kinematics`), and the links it composed (the
         spatial tree model's; else ``None``)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _inverse(
         self, z_structure: Tensor, targets: EETargets, pose_batch: TreeBatch
     ) -> tuple[Tensor, Tensor | None, Tensor | None]:
         """(pose features (H, N, F_p), the pose embedding they decode from (B, D_p) where
         it is pulled toward the pose encoder's, the hypotheses' scores (B, H) or None)."""
-        raise NotImplementedError
 
     # ------------------------------------------------------------------ shared
     def forward_kinematics(
