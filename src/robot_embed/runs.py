@@ -18,7 +18,7 @@ from robot_embed.kinematics.ik import unique_robots
 from robot_embed.kinematics.table import FlatTrees
 from robot_embed.models.build import build_model, default_device
 from robot_embed.models.heads import EETargets, columns6
-from robot_embed.models.multitask import MultiTaskModel
+from robot_embed.models.multitask import MultiTaskModel, TreeMultiTask
 from robot_embed.models.pretraining import ReconstructionModel
 from robot_embed.robots.tree import KinematicTree, printable
 from robot_embed.training.checkpoint import load_weights
@@ -441,8 +441,14 @@ def _angles(robots: Sequence[KinematicTree], angles: Tensor) -> Tensor:
     return _rows("angles", angles, len(robots), max(r.n_joints for r in robots))
 
 
-def load_run(path: str | Path, device: torch.device | str | None = None) -> LoadedRun:
+def load_run(
+    path: str | Path, device: torch.device | str | None = None, close_loops: bool = True
+) -> LoadedRun:
     """Load a pretraining or training run directory made by ``robot-embed``.
+
+    ``close_loops=False`` leaves a closed chain's loops open in a model that would close
+    them on its learned kinematics (:attr:`TreeMultiTask.closes_loops`): its passive joints
+    are the head's guess, as in training (an ablation).
 
     Raises:
         InputError: not a run, or a checkpoint that does not match its config.
@@ -453,5 +459,7 @@ def load_run(path: str | Path, device: torch.device | str | None = None) -> Load
     state = load_weights(path, model)
     if isinstance(model, MultiTaskModel):
         model.weights = tuple(state["weights"])
+    if isinstance(model, TreeMultiTask):
+        model.closes_loops = model.closes_loops and close_loops
     target = torch.device(device) if device is not None else default_device()
     return LoadedRun(path, config, model.to(target), target)

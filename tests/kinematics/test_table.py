@@ -98,3 +98,38 @@ def test_every_layout_maps_joints_to_nodes_alike():
     targets = IKTargets(torch.zeros(4, 1, 3, dtype=torch.float64), ee)
     solver = SpatialSolver(group, targets, IKConfig())
     assert torch.equal(solver.node_positions(solver.samples(robot, targets), q.T).T, dense)
+
+
+def test_a_batch_carries_each_loops_anchors_kind_and_coupling():
+    import dataclasses
+
+    from robot_embed.kinematics.table import LOOP_KINDS, RobotTable
+    from robot_embed.robots import linkages, reacher
+    from robot_embed.robots.mjcf import parse_mjcf
+    from robot_embed.robots.tree import Loop
+
+    leg = parse_mjcf(linkages.biped_leg(0.5, 0.5, 0.1, 0.15), "leg", ["ee"])
+    arm = reacher([0.3, 0.2])
+    # a weld to the base frame and a coupling, beside the leg's two connects
+    pinned = dataclasses.replace(
+        leg,
+        loops=(
+            *leg.loops,
+            Loop("weld", (-1, 3), xyz=np.array([[0.1, 0.2, 0.3], [0.0, 0.0, 0.0]])),
+            Loop("joint", (2, 1), polynomial=np.array([0.0, 2.0, 0.0, 0.0, 0.0])),
+        ),
+    )
+    order = [2, 1, 0, 2]
+    robots = [leg, arm, pinned]
+    flat = RobotTable(robots).gather(torch.tensor(order))
+    expected = [(tree_index, lp) for tree_index, r in enumerate(order) for lp in robots[r].loops]
+    loops = flat.loops
+    assert len(expected) == loops.kind.numel() == flat.loop_edges.shape[0]
+    for row, (tree_index, lp) in enumerate(expected):
+        start = int(flat.root[tree_index])
+        nodes = [n if n < 0 else n + start for n in lp.nodes]
+        assert loops.nodes[row].tolist() == nodes
+        assert LOOP_KINDS[int(loops.kind[row])] == lp.kind
+        assert np.allclose(loops.xyz[row].numpy(), lp.xyz)
+        assert np.allclose(loops.rotation[row].numpy(), lp.rotation)
+        assert np.allclose(loops.polynomial[row].numpy(), lp.polynomial)

@@ -80,3 +80,80 @@ def test_the_encoders_config_picks_one_of_three_models_and_the_base_builds_none(
         assert type(multitask_model(structure, pose, (1.0, 1.0), "both", 2)) is kind
     with pytest.raises(TypeError, match="abstract"):
         MultiTaskModel(EncoderConfig(), EncoderConfig(target="pose"), (1.0, 1.0), "both")
+
+
+def _leg_batch(model: MultiTaskModel):
+    """A Cassie-style leg and a serial arm: structure batch, pose batch, true node
+    positions and the EE targets of two assembled leg poses and two arm poses."""
+    from robot_embed.kinematics.loops import random_poses
+    from robot_embed.kinematics.table import forward_kinematics
+    from robot_embed.models.heads import EETargets
+
+    leg = parse_mjcf(linkages.biped_leg(0.5, 0.5, 0.1, 0.15), "leg", ["ee"])
+    arm = reacher([0.3, 0.2])
+    table = StructureTable([leg, arm])
+    index = torch.tensor([0, 0, 1, 1])
+    q = torch.zeros(4, leg.n_joints, dtype=torch.float64)
+    q[:2] = random_poses(leg, 2, 0)[0]
+    q[2:, :2] = torch.tensor([[0.3, -0.4], [1.0, 0.2]])
+    poses = table.batch(index, "pose_spatial", q.float())
+    structure = table.batch(torch.arange(2), "structure_spatial")
+    robots = [leg, leg, arm, arm]
+    ees = []
+    for i, tree in enumerate(robots):
+        frame = forward_kinematics(tree, q[i : i + 1, : tree.n_joints])
+        ees.append((frame.position[0, tree.end_effectors], frame.rotation[0, tree.end_effectors]))
+    position = torch.cat([p for p, _ in ees]).float()
+    rotation = torch.cat([r for _, r in ees]).float()
+    targets = EETargets(position, rotation, torch.ones(len(position), dtype=torch.bool))
+    return structure, index, poses, poses.flat.node_positions(q).float(), targets
+
+
+def test_a_closed_chain_trains_on_its_true_passive_joints_and_every_axis():
+    """The learned transforms compose the true passive joints in training (the head's
+    guess is scored on its own), and every moving joint's raw axis is scored."""
+    model = _model()
+    structure, index, poses, true, targets = _leg_batch(model)
+    _, metrics = model(structure, index, poses, true, targets)
+    assert metrics["passive_mae"] > 0 and metrics["axis_mae"] > 0
+    # a passive head that guessed the truth changes the loss by its own term alone
+    flat = poses.flat
+    from robot_embed.batching.tree_batch import spatial_pose_features
+
+    exact = spatial_pose_features(true, flat.rotates, flat.slides)
+    model._passive_joints = lambda nodes, batch: torch.where(flat.passive[:, None], exact, batch.x)
+    _, perfect = model(structure, index, poses, true, targets)
+    assert perfect["passive_mae"] < 1e-6
+    assert perfect["loss"] == pytest.approx(metrics["loss"] - metrics["passive_mae"], rel=1e-5)
+
+
+def test_a_model_that_knows_the_loops_closes_them_when_it_predicts():
+    from robot_embed.models.heads import IDENTITY6, columns6
+    from robot_embed.models.loop_closure import loop_residual
+
+    model = _model()
+    structure, index, poses, _, _ = _leg_batch(model)
+    flat = poses.flat
+    # learned joints that are the exact ones: the loops can close on them
+    exact = torch.cat(
+        [columns6(flat.origin_rotation) - torch.tensor(IDENTITY6), flat.axis, flat.origin_xyz], -1
+    ).float()
+
+    class Exact(torch.nn.Module):
+        def forward(self, states: torch.Tensor) -> torch.Tensor:
+            return exact
+
+    model.fk_head = Exact()
+    z, nodes = model.embed_structures(structure)
+    node_map = poses.rows_in(structure, index)
+    model.train()
+    guessed = model.node_frames(z[index], nodes, node_map, poses)
+    model.eval()
+    closed = model.node_frames(z[index], nodes, node_map, poses)
+    # the learned kinematics' own loops: open as guessed, closed when predicting
+    assert float(loop_residual(guessed.parameters, guessed.joints, poses.flat)[:2].max()) > 1e-3
+    assert float(loop_residual(closed.parameters, closed.joints, poses.flat)[:2].max()) < 1e-5
+    arm = poses.flat.graph >= 2  # the serial arm is the same either way
+    assert torch.equal(closed.frames.position[arm], guessed.frames.position[arm])
+    model.closes_loops = False  # as load_run(close_loops=False) leaves it
+    assert torch.equal(model.node_frames(z[index], nodes, node_map, poses).joints, guessed.joints)

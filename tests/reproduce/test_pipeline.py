@@ -6,6 +6,7 @@ import torch
 from robot_embed.config.models import EncoderConfig
 from robot_embed.evaluation.ik_seeds import STARTS
 from robot_embed.reproduce import PRESETS, reproduce
+from robot_embed.reproduce.closed import OPEN
 from robot_embed.robots.real import JUDGED, real_robot_files, robot_label
 
 FIGURES = [
@@ -140,15 +141,18 @@ def test_closed_chain_pipeline_compares_graph_tree_and_mlp(tmp_path, monkeypatch
     out = tmp_path / "closed"
     reproduce("closed-toy", out, seed=0, workers=1)
     report = json.loads((out / "report.json").read_text())
-    assert set(report["evaluation"]) == {"graph", "tree", "mlp"}
+    assert set(report["evaluation"]) == {"graph", "tree", "mlp", OPEN}
     graph = report["evaluation"]["graph"]  # the one evaluation of every pipeline
     assert set(graph) == {"seen_robots", "heldout_robots"}
     families = set(graph["heldout_robots"]["by_family"]["fk_position_mm"])
     assert families and families <= {"four_bar", "parallel_gripper"}
     assert report["runs"]["train-graph"]["structure"]["loop_edges"] is True
     assert report["runs"]["train-tree"]["structure"]["loop_edges"] is False
-    for name in ("graph", "tree", "mlp"):
+    for name in ("graph", "tree", "mlp", OPEN):
         assert report["coupler"][name]["median_mm"] > 0
+    # the graph run closes the loops on its learned kinematics; left open, it answers else
+    assert report["coupler"][OPEN]["median_mm"] != report["coupler"]["graph"]["median_mm"]
+    assert (out / "runs" / "train-graph" / "metrics_heldout_loops_open.json").exists()
     for figure in ("coupler_curve.png", "structure_map.png", "learning_curves.png"):
         assert (out / figure).read_bytes()[:4] == b"\x89PNG"
     markdown = (out / "report.md").read_text()

@@ -164,6 +164,14 @@ def spatial_structure_features(flat: FlatTrees, dtype: torch.dtype) -> Tensor:
     return torch.cat([p.to(dtype) for p in parts] + [flat.is_end_effector.to(dtype)[:, None]], -1)
 
 
+def spatial_pose_features(q: Tensor, rotates: Tensor, slides: Tensor) -> Tensor:
+    """Node positions (N,) → (N, 3) spatial pose features (``FEATURES["pose_spatial"]``):
+    a turning joint's sin and cos, a sliding one's stroke (0, 1, 0 where neither)."""
+    turn = torch.where(rotates, q, torch.zeros_like(q))
+    stroke = torch.where(slides, q, torch.zeros_like(q))
+    return torch.stack([torch.sin(turn), torch.cos(turn), stroke], -1)
+
+
 def node_features(
     batch: TreeBatch, target: str, joint_angles: Tensor | None, dtype: torch.dtype
 ) -> Tensor:
@@ -181,7 +189,5 @@ def node_features(
     if target == "pose":
         return torch.stack([torch.sin(q), torch.cos(q)], -1)
     if target == "pose_spatial":
-        turn = torch.where(flat.rotates, q, torch.zeros_like(q))
-        stroke = torch.where(flat.slides, q, torch.zeros_like(q))
-        return torch.stack([torch.sin(turn), torch.cos(turn), stroke], -1)
+        return spatial_pose_features(q, flat.rotates, flat.slides)
     return q[:, None]

@@ -284,7 +284,7 @@ def plot_coupler_curve(
     predicts it (``learned[name]``: (T, 2)), in millimetres; equal axes."""
     figure, ax = plt.subplots(figsize=(5.5, 4.5))
     ax.plot(exact[:, 0] * 1e3, exact[:, 1] * 1e3, color="black", lw=2.5, label="exact")
-    for (name, curve), style in zip(learned.items(), ("-", "--", ":"), strict=False):
+    for (name, curve), style in zip(learned.items(), ("-", "--", ":", "-."), strict=False):
         ax.plot(curve[:, 0] * 1e3, curve[:, 1] * 1e3, style, lw=1.4, label=f"learned: {name}")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (mm)")

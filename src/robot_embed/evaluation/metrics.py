@@ -191,13 +191,15 @@ def evaluate_run(
     split: str = EvaluateConfig.split,
     structures: str = EvaluateConfig.structures,
     out: str | Path | None = None,
+    close_loops: bool = True,
 ) -> dict:
     """Evaluate ``run_dir`` on ``data_dir`` and write the metrics (``RUN/metrics.json``).
 
     ``structures`` picks the robots: ``train`` (seen in training), ``test`` (held out),
     ``all`` (for a dataset of robots the run never saw, e.g. other joint counts).
+    ``close_loops``: as :func:`~robot_embed.runs.load_run`'s.
     """
-    run = load_run(run_dir, device="cpu")
+    run = load_run(run_dir, device="cpu", close_loops=close_loops)
     data = load_dataset(data_dir)
     seen = run.config.data_id == manifest_id(data.path)
     if not seen and structures != "all":
@@ -268,6 +270,7 @@ def evaluate_runs(
     data: Path,
     others: dict[str, tuple[Path, str]] | None = None,
     groups: tuple[str, ...] | None = None,
+    close_loops: bool = True,
 ) -> dict:
     """The one evaluation of every pipeline: each run of ``runs`` (label → run directory)
     on ``data``'s seen robots, their test poses (``seen_robots``, ``RUN/metrics.json``), and
@@ -275,10 +278,13 @@ def evaluate_runs(
     dataset of ``others`` (key → the dataset and the metrics file it writes in the run);
     a run that cannot take those robots (the MLP: robots larger than it was built for) is
     ``{"not_applicable": why}`` there. ``groups``: keep these :func:`summaries` of each
-    error (``None``: the whole metrics)."""
+    error (``None``: the whole metrics). ``close_loops=False`` leaves closed chains' loops
+    open (:func:`~robot_embed.runs.load_run`), its files named ``*_loops_open.json``."""
 
     def scored(run: Path, on: Path, split: str, structures: str, file: str) -> dict:
-        metrics = evaluate_run(run, on, split, structures, run / file)
+        if not close_loops:
+            file = file.replace(".json", "_loops_open.json")
+        metrics = evaluate_run(run, on, split, structures, run / file, close_loops)
         return metrics if groups is None else summaries(metrics, groups)
 
     results: dict = {}

@@ -40,7 +40,17 @@ from robot_embed.kinematics.fk import (
     quaternion_to_matrix,
 )
 from robot_embed.kinematics.levels import LevelLayout, level_layout
-from robot_embed.robots.tree import CONTINUOUS, PRISMATIC, REVOLUTE, KinematicTree, printable
+from robot_embed.robots.tree import (
+    CONTINUOUS,
+    LOOP_ROWS,
+    PRISMATIC,
+    REVOLUTE,
+    KinematicTree,
+    printable,
+)
+
+#: Loop kinds by code (:attr:`FlatLoops.kind`).
+LOOP_KINDS = tuple(LOOP_ROWS)
 
 
 class _FromTable:
@@ -59,6 +69,22 @@ class _FromTable:
         value = getattr(flat.table, self.column)[flat.source.cpu()].to(flat.root.device)
         flat.__dict__[self.name] = value
         return value
+
+
+@dataclass
+class FlatLoops:
+    """The loop closures of a flat batch (:class:`~robot_embed.robots.tree.Loop`'s fields).
+
+    Shapes (E loops): nodes (E, 2) global nodes, -1 for the base frame; kind (E,) codes into
+    :data:`LOOP_KINDS`; xyz (E, 2, 3) and rotation (E, 2, 3, 3) each anchor frame in its
+    node's frame; polynomial (E, 5) a joint coupling's.
+    """
+
+    nodes: Tensor
+    kind: Tensor
+    xyz: Tensor
+    rotation: Tensor
+    polynomial: Tensor
 
 
 @dataclass
@@ -103,9 +129,24 @@ class FlatTrees:
     passive: Tensor
     #: (E, 2) global nodes joined by a closed chain's loops (a base anchor: the root).
     loop_edges: Tensor
+    #: (E,) each loop's row of the table's loop data (:attr:`loops`).
+    loop_rows: Tensor
     #: (N,) the table row of every node, and the table, for the joint data gathered lazily.
     source: Tensor
     table: RobotTable
+
+    @cached_property
+    def loops(self) -> FlatLoops:
+        """The loops' anchors, kinds and couplings (the rows of :attr:`loop_edges`)."""
+        t, rows, device = self.table, self.loop_rows.cpu(), self.root.device
+        on_base = t.loop_on_base[rows].to(device)
+        return FlatLoops(
+            torch.where(on_base, -1, self.loop_edges),
+            t.loop_kind[rows].to(device),
+            t.loop_xyz[rows].to(device),
+            t.loop_rotation[rows].to(device),
+            t.loop_polynomial[rows].to(device),
+        )
 
     @cached_property
     def constants(self) -> JointConstants:
@@ -253,6 +294,19 @@ class RobotTable:
             [pair for e in edges for pair in e], dtype=torch.long
         ).reshape(-1, 2)
         self.loop_offset = torch.cumsum(self.loop_count, 0) - self.loop_count
+        loops = [lp for t in trees for lp in t.loops]
+        self.loop_on_base = torch.as_tensor(
+            [[n < 0 for n in lp.nodes] for lp in loops], dtype=torch.bool
+        ).reshape(-1, 2)
+        self.loop_kind = torch.as_tensor(
+            [LOOP_KINDS.index(lp.kind) for lp in loops], dtype=torch.long
+        )
+        self.loop_xyz, self.loop_rotation, self.loop_polynomial = (
+            torch.from_numpy(np.stack([getattr(lp, key) for lp in loops]))
+            if loops
+            else torch.zeros((0, *shape), dtype=torch.float64)
+            for key, shape in (("xyz", (2, 3)), ("rotation", (2, 3, 3)), ("polynomial", (5,)))
+        )
         self.constants = JointConstants.from_arrays(
             _cat(trees, "origin_rotation"),
             _cat(trees, "origin_xyz"),
@@ -326,6 +380,7 @@ class RobotTable:
             planar=bool(self.planar[structure].all()),
             passive=self.passive[source],
             loop_edges=loop_edges,
+            loop_rows=loop_rows,
             source=source,
             table=self,
         )

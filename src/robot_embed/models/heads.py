@@ -13,7 +13,8 @@ import torch
 from torch import Tensor, nn
 
 from robot_embed.batching.tree_batch import TreeBatch
-from robot_embed.kinematics.fk import Frames
+from robot_embed.kinematics.fk import Frames, batch_first, compose
+from robot_embed.kinematics.table import FlatTrees
 
 #: Per EE target: position (3), the first two columns of its rotation (6), has_rotation (1).
 TARGET_FEATURES = 10
@@ -53,6 +54,16 @@ def joint_transforms(parameters: Tensor, pose_x: Tensor) -> tuple[Tensor, Tensor
     turn = torch.eye(3, dtype=k.dtype, device=k.device) + sin * k + (1.0 - cos) * (k @ k)
     slide = (r0 @ axis[..., None])[..., 0] * stroke
     return r0 @ turn, parameters[:, 9:12] + slide
+
+
+def compose_links(
+    rotation: Tensor, translation: Tensor, flat: FlatTrees
+) -> tuple[Frames, Tensor, Tensor]:
+    """Every node's frame from its transform in its parent's (rotation (N, 3, 3),
+    translation (N, 3)), composed along the trees of ``flat`` as FK does; with the
+    transforms."""
+    frames = batch_first(*compose(rotation.permute(1, 2, 0), translation.T, flat.layout))
+    return frames, rotation, translation
 
 
 def rotation_from_6d(values: Tensor) -> Tensor:

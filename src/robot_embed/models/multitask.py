@@ -46,10 +46,14 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-from robot_embed.batching.tree_batch import TreeBatch, spatial_structure_features
+from robot_embed.batching.tree_batch import (
+    TreeBatch,
+    spatial_pose_features,
+    spatial_structure_features,
+)
 from robot_embed.config.models import EncoderConfig
 from robot_embed.errors import InputError
-from robot_embed.kinematics.fk import Frames, batch_first, compose, wrap_angle
+from robot_embed.kinematics.fk import Frames, wrap_angle
 from robot_embed.kinematics.table import flat_forward_kinematics
 from robot_embed.models.encoders import TreeEncoder, build_decoder, build_encoder
 from robot_embed.models.heads import (
@@ -61,12 +65,14 @@ from robot_embed.models.heads import (
     TARGET_FEATURES,
     EETargets,
     columns6,
+    compose_links,
     joint_transforms,
     pose_mae,
     relative_frames,
     rotation_from_6d,
     winners,
 )
+from robot_embed.models.loop_closure import close_loops
 from robot_embed.models.message_passing import mlp
 from robot_embed.models.objectives import features_to_angles
 
@@ -123,7 +129,7 @@ class MultiTaskModel(nn.Module, ABC):
         structure_nodes: Tensor | None,
         node_map: Tensor,
         pose_batch: TreeBatch,
-    ) -> tuple[Tensor, Tensor, tuple[Frames, Tensor, Tensor] | None]:
+    ) -> tuple[Tensor, Tensor, Links | None]:
         """FK (arguments as :meth:`forward_kinematics`), and the links it composed (the
         spatial tree model's; else ``None``)."""
 
@@ -275,6 +281,10 @@ class TreeMultiTask(MultiTaskModel):
         d_s, d_p, width = structure.embedding_dim, pose.embedding_dim, self.width
         n_struct = structure.n_features
         self.hypotheses = hypotheses
+        #: A model that knows the loops (loop edges) closes them on its learned kinematics
+        #: when it predicts (:func:`~robot_embed.models.loop_closure.close_loops`); in
+        #: training the passive head learns the true passive joints instead.
+        self.closes_loops = passive_head and structure.loop_edges
         self.fk_head = mlp([structure.hidden_dim + d_s, width, width, JOINT_PARAMETERS])
         self.target_encoder = TreeEncoder(structure, n_struct + TARGET_FEATURES)
         # The decoder reads each node's structure features and its state in the target
@@ -309,10 +319,10 @@ class TreeMultiTask(MultiTaskModel):
         structure_nodes: Tensor | None,
         node_map: Tensor,
         pose_batch: TreeBatch,
-    ) -> tuple[Tensor, Tensor, tuple[Frames, Tensor, Tensor]]:
+    ) -> tuple[Tensor, Tensor, Links]:
         links = self.node_frames(z_structure, structure_nodes, node_map, pose_batch)
         ee = pose_batch.flat.ee
-        return links[0].position[ee], links[0].rotation[ee], links
+        return links.frames.position[ee], links.frames.rotation[ee], links
 
     def node_frames(
         self,
@@ -320,18 +330,20 @@ class TreeMultiTask(MultiTaskModel):
         structure_nodes: Tensor | None,
         node_map: Tensor,
         pose_batch: TreeBatch,
-    ) -> tuple[Frames, Tensor, Tensor]:
+    ) -> Links:
         """The predicted frame of every node of ``pose_batch`` (arguments as
-        :meth:`forward_kinematics`): learned joint transforms composed along the tree; with
-        those transforms (each node in its parent's frame: rotation (N, 3, 3), translation
-        (N, 3))."""
+        :meth:`forward_kinematics`): learned joint transforms composed along the tree, a
+        closed chain's passive joints predicted (and out of training, its loops closed on
+        the learned transforms, if the model knows them)."""
         assert structure_nodes is not None
         flat = pose_batch.flat
         states = torch.cat([structure_nodes[node_map], z_structure[flat.graph]], -1)
+        parameters = self.fk_head(states)
         joints = self._passive_joints(structure_nodes[node_map], pose_batch)
-        rotation, translation = joint_transforms(self.fk_head(states), joints)
-        frames = batch_first(*compose(rotation.permute(1, 2, 0), translation.T, flat.layout))
-        return frames, rotation, translation
+        if self.closes_loops and not self.training:
+            joints = close_loops(parameters, joints, flat)
+        frames, rotation, translation = compose_links(*joint_transforms(parameters, joints), flat)
+        return Links(frames, rotation, translation, parameters, joints)
 
     def _passive_joints(self, structure_nodes: Tensor, pose_batch: TreeBatch) -> Tensor:
         """The pose features (N, 3) that FK composes: a closed chain's passive joints, which
@@ -457,6 +469,20 @@ def multitask_model(
 
 
 @dataclass
+class Links:
+    """The spatial tree model's composed kinematics of a batch: every node's predicted
+    frame, its transform in its parent's frame (rotation (N, 3, 3), translation (N, 3)),
+    the learned joint parameters (N, 12) and the pose features (N, 3) composed (a closed
+    chain's passive joints as the model predicts them)."""
+
+    frames: Frames
+    rotation: Tensor
+    translation: Tensor
+    parameters: Tensor
+    joints: Tensor
+
+
+@dataclass
 class Predictions:
     """What the model predicts for a batch of poses and their EE targets.
 
@@ -472,7 +498,7 @@ class Predictions:
     paper: bool
     fk_position: Tensor
     fk_rotation: Tensor
-    links: tuple[Frames, Tensor, Tensor] | None
+    links: Links | None
     ik_positions: Tensor
     scores: Tensor | None
     z_ik: Tensor | None
@@ -505,13 +531,36 @@ def multitask_objective(
     fk_pos = (p.fk_position[:, :dims] - targets.position[:, :dims]).abs().mean()
     metrics: dict[str, Tensor] = {}
     if p.links is not None:
-        frames, rotation, translation = p.links
+        frames, rotation, translation = p.links.frames, p.links.rotation, p.links.translation
         with torch.no_grad():
             q = torch.where(joints, true_positions, torch.zeros_like(true_positions))
             exact = flat_forward_kinematics(flat, q.to(frames.position.dtype))
             local_r, local_t = relative_frames(exact, flat.parent)
-        fk_loss = pose_mae(frames.position, frames.rotation, exact.position, exact.rotation)
+        fk_loss = 0.0
+        if bool(flat.passive.any()):
+            # A closed chain's learned transforms compose the true passive joints (so each
+            # transform is the joint's, not a correction of the passive head's guess), and
+            # the head learns the passive joints themselves.
+            true = spatial_pose_features(q.to(frames.position.dtype), flat.rotates, flat.slides)
+            guess = p.links.joints
+            metrics["passive_mae"] = (guess - true).abs()[flat.passive].mean()
+            fk_loss = metrics["passive_mae"]
+            teacher = torch.where(flat.passive[:, None], true, guess)
+            frames, rotation, translation = compose_links(
+                *joint_transforms(p.links.parameters, teacher), flat
+            )
+        fk_loss = fk_loss + pose_mae(
+            frames.position, frames.rotation, exact.position, exact.rotation
+        )
         fk_loss = fk_loss + pose_mae(translation, rotation, local_t, local_r)
+        # Each moving joint's axis, before it is normalised: through the unit axis alone an
+        # axis that starts out reversed sits on a saddle (the normalisation has no gradient
+        # along the axis), where a joint whose position is given (an input, or a passive
+        # joint composed from the truth) cannot turn the other way.
+        moves = flat.rotates | flat.slides
+        raw_axis = p.links.parameters[moves, 6:9]
+        metrics["axis_mae"] = (raw_axis - flat.axis[moves].to(raw_axis.dtype)).abs().mean()
+        fk_loss = fk_loss + metrics["axis_mae"]
     else:
         fk_loss = fk_pos
     if not p.paper:

@@ -41,6 +41,8 @@ from robot_embed.runs import load_run
 
 #: The runs compared, in the order they are trained: (name, encoder kind, loop edges).
 MODELS = (("graph", "tree", True), ("tree", "tree", False), ("mlp", "mlp", False))
+#: The graph run evaluated with its loops left open.
+OPEN = "graph, loops open"
 #: Serial arms embedded beside the closed chains on the t-SNE map.
 SERIAL_ARMS = 60
 _HEADERS = ["FK pos (mm)", "FK rot (deg)", "IK pos (mm)", "rot (deg)", "IK+descent (mm)", "(deg)"]
@@ -76,9 +78,13 @@ def planned(preset: Preset, out: Path, seed: int) -> dict[str, RunConfig]:
 
 def _evaluate(runs: Path, data: Path) -> dict:
     """Each run on held-out robots (overall and by family) and on the seen robots' test
-    poses."""
+    poses; and the graph run with its loops left open (its passive joints the head's
+    guess: what closing them on the learned kinematics buys)."""
     trained = {name: runs / f"train-{name}" for name, _, _ in MODELS}
-    return evaluate_runs(trained, data, groups=("overall", "by_family"))
+    groups = ("overall", "by_family")
+    results = evaluate_runs(trained, data, groups=groups)
+    graph = {OPEN: runs / "train-graph"}
+    return results | evaluate_runs(graph, data, groups=groups, close_loops=False)
 
 
 def _coupler(out: Path, runs: Path, data_dir: Path) -> dict:
@@ -100,8 +106,9 @@ def _coupler(out: Path, runs: Path, data_dir: Path) -> dict:
     curve = forward_kinematics(four_bar, exact.joint_positions).position[:, ee, :2].numpy()
     learned: dict[str, np.ndarray] = {}
     errors: dict = {}
-    for name, _, _ in MODELS:
-        run = load_run(runs / f"train-{name}", "cpu")
+    compared = [(name, f"train-{name}", True) for name, _, _ in MODELS]
+    for name, directory, close in [*compared, (OPEN, "train-graph", False)]:
+        run = load_run(runs / directory, "cpu", close_loops=close)
         predicted = run.forward_kinematics([four_bar] * turn.shape[0], exact.joint_positions)
         learned[name] = predicted.position[:, 0, :2].double().numpy()
         distance = np.linalg.norm(learned[name] - curve, axis=1) * 1e3
@@ -205,8 +212,9 @@ def blocks(report: dict) -> list[Block]:
     ]
     coupler = report["coupler"]
     curve = [
-        [name, f"{coupler[name]['median_mm']:.1f}", f"{coupler[name]['max_mm']:.1f}"]
-        for name, _, _ in MODELS
+        [name, f"{errors['median_mm']:.1f}", f"{errors['max_mm']:.1f}"]
+        for name, errors in coupler.items()
+        if name != "robot"
     ]
     emb = report["embeddings"]
     wall, data = report["wall_seconds"], report["dataset"]
@@ -223,8 +231,10 @@ def blocks(report: dict) -> list[Block]:
             "p",
             "FK: the model's EE pose from the actuated joints alone against the exact one. "
             "IK: the exact FK of the model's joint positions against the target pose. graph: "
-            "tree message passing plus messages along the loops; tree: the spanning tree "
-            "alone (loop edges ignored); mlp: the baseline.",
+            "tree message passing plus messages along the loops, and the passive joints "
+            "closing the loops on the learned kinematics; graph, loops open: the same model "
+            "with the passive joints its head's guess; tree: the spanning tree alone (loop "
+            "edges ignored); mlp: the baseline.",
         ),
         ("table", ["model", "robots", *_HEADERS], overall),
         ("h3", "Held-out robots by family"),

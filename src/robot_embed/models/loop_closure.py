@@ -1,0 +1,224 @@
+"""Closing a closed chain's loops on the learned kinematics.
+
+The spatial tree model's FK composes learned joint transforms along the spanning tree; a
+closed chain's passive joints come from a head that predicts them from the inputs, and
+nothing makes that guess close the loops. :func:`close_loops` does: a few damped
+Gauss–Newton steps on the loop residual of the *learned* transforms (the anchors, kinds
+and couplings are the robot's own, from its structure), started from the head's guess, so
+that the branch is the head's and the closure the learned geometry's. The FK the model
+answers is then a closed chain of its own joints, as the exact one is.
+
+Hand-written like :mod:`robot_embed.kinematics.loops` (whose rows and Jacobian it follows:
+``ω × (x − p)`` for a turning joint, ``ω`` for a sliding one, both read off the learned
+world frames), because it runs on a flat batch of mixed robots, each with its own learned
+transforms: per tree a dense system of its loop rows over its passive joints.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from robot_embed.batching.tree_batch import spatial_pose_features
+from robot_embed.kinematics.fk import Frames
+from robot_embed.kinematics.table import LOOP_KINDS, FlatTrees
+from robot_embed.models.heads import compose_links, joint_transforms
+from robot_embed.robots.tree import LOOP_ROWS
+
+#: Gauss–Newton steps from the head's guess (from a guess within a few degrees the
+#: residual falls below a micrometre in three or four).
+CLOSING_STEPS = 8
+#: Levenberg damping of the normal equations (m²): a singular system's step is kept short.
+DAMPING = 1e-6
+#: The largest change of a passive joint in one step (rad, or m): the branch is the guess's.
+MAX_STEP = 0.5
+
+_CONNECT, _WELD, _JOINT = (LOOP_KINDS.index(k) for k in ("connect", "weld", "joint"))
+
+
+def close_loops(
+    parameters: Tensor, joints: Tensor, flat: FlatTrees, steps: int = CLOSING_STEPS
+) -> Tensor:
+    """The pose features (N, 3: sin, cos, stroke) of ``joints`` with every passive joint
+    moved so that the loops of ``flat`` close on the transforms of the learned joint
+    ``parameters`` (N, 12, :func:`~robot_embed.models.heads.joint_transforms`'), mimic
+    joints following their sources. Differentiable; the other joints are returned as
+    given."""
+    system = _System(flat)
+    if system.variables.numel() == 0 or flat.loop_rows.numel() == 0:
+        return joints
+    start = _node_values(joints, flat)
+    value = start[system.variables]
+
+    def step(value: Tensor, parameters: Tensor, joints: Tensor, start: Tensor) -> Tensor:
+        current = system.features(joints, start, value)
+        frames, _, _ = compose_links(*joint_transforms(parameters, current), flat)
+        residual, jacobian = system.linearise(frames, parameters, current)
+        normal = jacobian.transpose(1, 2) @ jacobian
+        normal = normal + DAMPING * torch.eye(
+            normal.shape[-1], dtype=normal.dtype, device=normal.device
+        )
+        delta = torch.linalg.solve(normal, -(jacobian.transpose(1, 2) @ residual[..., None]))
+        return value + delta[..., 0][system.tree, system.column].clamp(-MAX_STEP, MAX_STEP)
+
+    # Every step but the last without a graph: at the solution one Newton step's derivative
+    # is the implicit function's (the loops closed for any nearby parameters), so the
+    # gradient flows through that step alone and costs one step, not ``steps``.
+    with torch.no_grad():
+        for _ in range(steps - 1):
+            value = step(value, parameters, joints, start)
+    value = step(value.detach(), parameters, joints, start)
+    return system.features(joints, start, value)
+
+
+def loop_residual(parameters: Tensor, joints: Tensor, flat: FlatTrees) -> Tensor:
+    """(B,) each tree's largest loop residual on the learned transforms (metres, or radians
+    for a weld's rotation and a coupling's joint); 0 for a tree without loops."""
+    frames, _, _ = compose_links(*joint_transforms(parameters, joints), flat)
+    residual, _ = _System(flat).linearise(frames, parameters, joints)
+    return residual.abs().amax(-1) if residual.shape[-1] else residual.new_zeros(len(residual))
+
+
+def _vee(r: Tensor) -> Tensor:
+    """(..., 3, 3) → (..., 3) half the skew part of ``r`` (zero when ``r`` is I)."""
+    return 0.5 * torch.stack(
+        [r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]],
+        -1,
+    )
+
+
+class _System:
+    """Each tree's loop rows over its passive joints: residuals (B, R) and Jacobians
+    (B, R, P), padded with zero rows and columns (a zero column only takes the damping)."""
+
+    def __init__(self, flat: FlatTrees) -> None:
+        self.flat, loops = flat, flat.loops
+        graph, b, device = flat.graph, flat.num_graphs, flat.graph.device
+        # the unknowns: passive joints that follow no other (a passive mimic joint follows
+        # its source, and its motion counts in its source's column, times its multiplier)
+        source = flat.mimic_source
+        self.variables = torch.nonzero(flat.passive & (source < 0)).squeeze(-1)
+        self.mimic = torch.nonzero(flat.passive & (source >= 0)).squeeze(-1)
+        self.tree = graph[self.variables]
+        counts = torch.bincount(self.tree, minlength=b)
+        first = (torch.cumsum(counts, 0) - counts)[self.tree]
+        self.column = torch.arange(self.variables.numel(), device=device) - first
+        self.node_column = torch.full((flat.num_nodes,), -1, dtype=torch.long, device=device)
+        self.node_column[self.variables] = self.column
+        self.scale = torch.ones(flat.num_nodes, dtype=torch.float64, device=device)
+        if self.mimic.numel():
+            self.node_column[self.mimic] = self.node_column[source[self.mimic]]
+            self.scale[self.mimic] = flat.mimic_multiplier[self.mimic].double()
+        self.width = int(counts.max()) if self.variables.numel() else 0
+        # loops: their tree and first row in it
+        nodes = loops.nodes
+        self.loops = loops
+        self.loop_tree = graph[torch.where(nodes[:, 0] >= 0, nodes[:, 0], nodes[:, 1]).clamp(min=0)]
+        sizes = torch.as_tensor([LOOP_ROWS[k] for k in LOOP_KINDS], device=device)[loops.kind]
+        rows = torch.zeros(b, dtype=torch.long, device=device).index_add(0, self.loop_tree, sizes)
+        order = torch.argsort(self.loop_tree, stable=True)
+        ends = torch.zeros_like(sizes)
+        ends[order] = torch.cumsum(sizes[order], 0)
+        self.first_row = ends - sizes - (torch.cumsum(rows, 0) - rows)[self.loop_tree]
+        self.height = int(rows.max())
+        self.frame_loops = torch.nonzero(loops.kind != _JOINT).squeeze(-1)
+        self.joint_loops = torch.nonzero(loops.kind == _JOINT).squeeze(-1)
+
+    def features(self, joints: Tensor, start: Tensor, value: Tensor) -> Tensor:
+        """``joints`` (N, 3) with the unknowns at ``value`` (among node positions ``start``,
+        N) and the passive mimic joints following their sources."""
+        flat, nodes = self.flat, self.mimic
+        positions = start.index_put((self.variables,), value)
+        if nodes.numel():
+            source = positions[flat.mimic_source[nodes]]
+            multiplier = flat.mimic_multiplier[nodes].to(source.dtype)
+            offset = flat.mimic_offset[nodes].to(source.dtype)
+            positions = positions.index_put((nodes,), multiplier * source + offset)
+        features = spatial_pose_features(positions, flat.rotates, flat.slides)
+        return torch.where(flat.passive[:, None], features.to(joints.dtype), joints)
+
+    def linearise(
+        self, frames: Frames, parameters: Tensor, joints: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """Residuals (B, R) and their Jacobian over the passive joints (B, R, P) at the
+        learned ``frames`` (of the joints' pose features ``joints``, N × 3)."""
+        flat, loops = self.flat, self.loops
+        dtype, device = frames.position.dtype, frames.position.device
+        b = flat.num_graphs
+        residual = frames.position.new_zeros((b, self.height))
+        jacobian = frames.position.new_zeros((b, self.height, max(self.width, 1)))
+        axis = torch.nn.functional.normalize(parameters[:, 6:9], dim=-1, eps=1e-6)
+        omega = (frames.rotation @ axis[..., None])[..., 0]  # (N, 3) world joint axes
+        if self.frame_loops.numel():
+            e = self.frame_loops
+            tree, row = self.loop_tree[e], self.first_row[e]
+            nodes = loops.nodes[e]  # (F, 2)
+            owner = nodes.clamp(min=0)
+            base = (nodes < 0)[..., None]
+            eye = torch.eye(3, dtype=dtype, device=device)
+            r_node = torch.where(base[..., None], eye, frames.rotation[owner])  # (F, 2, 3, 3)
+            p_node = torch.where(base, 0.0, frames.position[owner])
+            anchor = p_node + (r_node @ loops.xyz[e].to(dtype)[..., None])[..., 0]  # (F, 2, 3)
+            three = torch.arange(3, device=device)
+            _put(residual, tree[:, None], row[:, None] + three, anchor[:, 0] - anchor[:, 1])
+            weld = loops.kind[e] == _WELD
+            if bool(weld.any()):
+                w = torch.nonzero(weld).squeeze(-1)
+                r_anchor = r_node[w] @ loops.rotation[e][w].to(dtype)
+                spin = _vee(r_anchor[:, 0] @ r_anchor[:, 1].transpose(-1, -2))
+                _put(residual, tree[w, None], row[w, None] + 3 + three, spin)
+            for side, sign in ((0, 1.0), (1, -1.0)):
+                point = anchor[:, side]
+                node = nodes[:, side]
+                while bool((node >= 0).any()):
+                    live = node >= 0
+                    at = node.clamp(min=0)
+                    column = self.node_column[at]
+                    moves = live & (column >= 0)
+                    slides = flat.slides[at]
+                    scale = (sign * self.scale[at]).to(dtype)[:, None]
+                    lever = torch.linalg.cross(omega[at], point - frames.position[at])
+                    d_position = scale * torch.where(slides[:, None], omega[at], lever)
+                    k = torch.nonzero(moves).squeeze(-1)
+                    rows = row[k, None] + three
+                    _add(jacobian, tree[k, None], rows, column[k, None], d_position[k])
+                    turn = k[weld[k] & ~slides[k]]
+                    if turn.numel():
+                        rows = row[turn, None] + 3 + three
+                        j = column[turn, None]
+                        _add(jacobian, tree[turn, None], rows, j, scale[turn] * omega[at[turn]])
+                    node = torch.where(live, flat.parent[at], node)
+        if self.joint_loops.numel():
+            e = self.joint_loops
+            tree, row = self.loop_tree[e], self.first_row[e]
+            value = _node_values(joints, flat)
+            follower, driver = loops.nodes[e, 0], loops.nodes[e, 1]
+            q_b = torch.where(driver >= 0, value[driver.clamp(min=0)], 0.0)
+            c = loops.polynomial[e].to(dtype)
+            order = torch.arange(5, dtype=dtype, device=device)
+            powers = q_b[:, None] ** order
+            residual[tree, row] = value[follower] - (c * powers).sum(-1)
+            slope = (c[:, 1:] * order[1:] * powers[:, :4]).sum(-1)
+            for node, d in ((follower, torch.ones_like(slope)), (driver, -slope)):
+                at = node.clamp(min=0)
+                column = torch.where(node >= 0, self.node_column[at], -1)
+                k = torch.nonzero(column >= 0).squeeze(-1)
+                d = d * self.scale[at].to(dtype)
+                jacobian.index_put_((tree[k], row[k], column[k]), d[k], accumulate=True)
+        return residual, jacobian[..., : self.width]
+
+
+def _node_values(joints: Tensor, flat: FlatTrees) -> Tensor:
+    """(N,) each node's joint position from its pose features (angle or stroke)."""
+    angle = torch.atan2(joints[:, 0], joints[:, 1])
+    return torch.where(flat.slides, joints[:, 2], angle)
+
+
+def _put(target: Tensor, tree: Tensor, rows: Tensor, values: Tensor) -> None:
+    """``target[tree, rows] = values`` (rows (F, 3), values (F, 3))."""
+    target[tree.expand_as(rows), rows] = values
+
+
+def _add(target: Tensor, tree: Tensor, rows: Tensor, column: Tensor, values: Tensor) -> None:
+    """``target[tree, rows, column] += values``, accumulating repeated entries."""
+    target.index_put_((tree.expand_as(rows), rows, column.expand_as(rows)), values, accumulate=True)
