@@ -82,14 +82,17 @@ def test_the_encoders_config_picks_one_of_three_models_and_the_base_builds_none(
         MultiTaskModel(EncoderConfig(), EncoderConfig(target="pose"), (1.0, 1.0), "both")
 
 
-def _leg_batch(model: MultiTaskModel):
-    """A Cassie-style leg and a serial arm: structure batch, pose batch, true node
-    positions and the EE targets of two assembled leg poses and two arm poses."""
+LEG = linkages.biped_leg(0.5, 0.5, 0.1, 0.15)
+
+
+def _leg_batch(model: MultiTaskModel, xml: str = LEG):
+    """A closed chain (a Cassie-style leg) and a serial arm: structure batch, pose batch,
+    true node positions and the EE targets of two assembled poses of each."""
     from robot_embed.kinematics.loops import random_poses
     from robot_embed.kinematics.table import forward_kinematics
     from robot_embed.models.heads import EETargets
 
-    leg = parse_mjcf(linkages.biped_leg(0.5, 0.5, 0.1, 0.15), "leg", ["ee"])
+    leg = parse_mjcf(xml, "chain", ["ee"] if xml == LEG else ["right_tip", "left_tip"])
     arm = reacher([0.3, 0.2])
     table = StructureTable([leg, arm])
     index = torch.tensor([0, 0, 1, 1])
@@ -109,11 +112,13 @@ def _leg_batch(model: MultiTaskModel):
     return structure, index, poses, poses.flat.node_positions(q).float(), targets
 
 
-def test_a_closed_chain_trains_on_its_true_passive_joints_and_every_axis():
+@pytest.mark.parametrize("xml", [LEG, linkages.parallel_gripper(0.05, 0.015, 0.03)])
+def test_a_closed_chain_trains_on_its_true_passive_joints_and_every_axis(xml):
     """The learned transforms compose the true passive joints in training (the head's
-    guess is scored on its own), and every moving joint's raw axis is scored."""
+    guess is scored on its own; a gripper's mimic joint as it follows its source), and
+    every moving joint's raw axis is scored."""
     model = _model()
-    structure, index, poses, true, targets = _leg_batch(model)
+    structure, index, poses, true, targets = _leg_batch(model, xml)
     _, metrics = model(structure, index, poses, true, targets)
     assert metrics["passive_mae"] > 0 and metrics["axis_mae"] > 0
     # a passive head that guessed the truth changes the loss by its own term alone

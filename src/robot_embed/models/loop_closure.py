@@ -20,7 +20,7 @@ import torch
 from torch import Tensor
 
 from robot_embed.batching.tree_batch import spatial_pose_features
-from robot_embed.kinematics.fk import Frames
+from robot_embed.kinematics.fk import Frames, wrap_angle
 from robot_embed.kinematics.table import LOOP_KINDS, FlatTrees
 from robot_embed.models.heads import compose_links, joint_transforms
 from robot_embed.robots.tree import LOOP_ROWS
@@ -72,8 +72,9 @@ def close_loops(
 
 
 def loop_residual(parameters: Tensor, joints: Tensor, flat: FlatTrees) -> Tensor:
-    """(B,) each tree's largest loop residual on the learned transforms (metres, or radians
-    for a weld's rotation and a coupling's joint); 0 for a tree without loops."""
+    """(B,) each tree's largest loop residual row on the learned transforms (an anchor
+    coordinate's miss in metres, a weld's half skew, a coupling's miss); 0 for a tree
+    without loops."""
     frames, _, _ = compose_links(*joint_transforms(parameters, joints), flat)
     residual, _ = _System(flat).linearise(frames, parameters, joints)
     return residual.abs().amax(-1) if residual.shape[-1] else residual.new_zeros(len(residual))
@@ -197,7 +198,9 @@ class _System:
             c = loops.polynomial[e].to(dtype)
             order = torch.arange(5, dtype=dtype, device=device)
             powers = q_b[:, None] ** order
-            residual[tree, row] = value[follower] - (c * powers).sum(-1)
+            miss = value[follower] - (c * powers).sum(-1)
+            # the positions are read off sin and cos: a turning follower's miss, wrapped
+            residual[tree, row] = torch.where(flat.rotates[follower], wrap_angle(miss), miss)
             slope = (c[:, 1:] * order[1:] * powers[:, :4]).sum(-1)
             for node, d in ((follower, torch.ones_like(slope)), (driver, -slope)):
                 at = node.clamp(min=0)

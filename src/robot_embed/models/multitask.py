@@ -343,7 +343,8 @@ class TreeMultiTask(MultiTaskModel):
         if self.closes_loops and not self.training:
             joints = close_loops(parameters, joints, flat)
         frames, rotation, translation = compose_links(*joint_transforms(parameters, joints), flat)
-        return Links(frames, rotation, translation, parameters, joints)
+        guessed = self.passive_head is not None
+        return Links(frames, rotation, translation, parameters, joints, guessed)
 
     def _passive_joints(self, structure_nodes: Tensor, pose_batch: TreeBatch) -> Tensor:
         """The pose features (N, 3) that FK composes: a closed chain's passive joints, which
@@ -473,13 +474,14 @@ class Links:
     """The spatial tree model's composed kinematics of a batch: every node's predicted
     frame, its transform in its parent's frame (rotation (N, 3, 3), translation (N, 3)),
     the learned joint parameters (N, 12) and the pose features (N, 3) composed (a closed
-    chain's passive joints as the model predicts them)."""
+    chain's passive joints as the model predicts them; ``guessed``: by a passive head)."""
 
     frames: Frames
     rotation: Tensor
     translation: Tensor
     parameters: Tensor
     joints: Tensor
+    guessed: bool
 
 
 @dataclass
@@ -532,12 +534,12 @@ def multitask_objective(
     metrics: dict[str, Tensor] = {}
     if p.links is not None:
         frames, rotation, translation = p.links.frames, p.links.rotation, p.links.translation
-        with torch.no_grad():
-            q = torch.where(joints, true_positions, torch.zeros_like(true_positions))
+        with torch.no_grad():  # every node's true position, mimic joints following theirs
+            q = true_positions
             exact = flat_forward_kinematics(flat, q.to(frames.position.dtype))
             local_r, local_t = relative_frames(exact, flat.parent)
         fk_loss = 0.0
-        if bool(flat.passive.any()):
+        if p.links.guessed and bool(flat.passive.any()):
             # A closed chain's learned transforms compose the true passive joints (so each
             # transform is the joint's, not a correction of the passive head's guess), and
             # the head learns the passive joints themselves.
