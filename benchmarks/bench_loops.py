@@ -123,6 +123,8 @@ def main() -> None:
         "--threads", type=int, default=1, help="cores: our threads, the baseline's processes"
     )
     args = parser.parse_args()
+    if args.threads < 1:
+        parser.error(f"--threads must be at least 1 (got {args.threads})")
     torch.set_num_threads(args.threads)
     robots = {
         "delta (3 arms, 12 joints, 9 equations)": (

@@ -33,7 +33,7 @@ DAMPING = 1e-6
 #: The largest change of a passive joint in one step (rad, or m): the branch is the guess's.
 MAX_STEP = 0.5
 
-_CONNECT, _WELD, _JOINT = (LOOP_KINDS.index(k) for k in ("connect", "weld", "joint"))
+_WELD, _JOINT = LOOP_KINDS.index("weld"), LOOP_KINDS.index("joint")
 
 
 def close_loops(
@@ -42,15 +42,15 @@ def close_loops(
     """The pose features (N, 3: sin, cos, stroke) of ``joints`` with every passive joint
     moved so that the loops of ``flat`` close on the transforms of the learned joint
     ``parameters`` (N, 12, :func:`~robot_embed.models.heads.joint_transforms`'), mimic
-    joints following their sources. Differentiable; the other joints are returned as
-    given."""
+    joints following their sources, in ``steps`` Gauss–Newton steps (at least one is
+    taken). Differentiable; the other joints are returned as given."""
     system = _System(flat)
     if system.variables.numel() == 0 or flat.loop_rows.numel() == 0:
         return joints
     start = _node_values(joints, flat)
     value = start[system.variables]
 
-    def step(value: Tensor, parameters: Tensor, joints: Tensor, start: Tensor) -> Tensor:
+    def step(value: Tensor) -> Tensor:
         current = system.features(joints, start, value)
         frames, _, _ = compose_links(*joint_transforms(parameters, current), flat)
         residual, jacobian = system.linearise(frames, parameters, current)
@@ -66,8 +66,8 @@ def close_loops(
     # gradient flows through that step alone and costs one step, not ``steps``.
     with torch.no_grad():
         for _ in range(steps - 1):
-            value = step(value, parameters, joints, start)
-    value = step(value.detach(), parameters, joints, start)
+            value = step(value)
+    value = step(value.detach())
     return system.features(joints, start, value)
 
 
@@ -124,6 +124,27 @@ class _System:
         self.height = int(rows.max())
         self.frame_loops = torch.nonzero(loops.kind != _JOINT).squeeze(-1)
         self.joint_loops = torch.nonzero(loops.kind == _JOINT).squeeze(-1)
+        self.pairs = self._moving_ancestors()
+
+    def _moving_ancestors(self) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Every (frame loop, anchor side, unknown joint that moves the anchor), walked up
+        the tree once, one level per step: the loop's index among the frame loops, the
+        side, the joint's node, and its Jacobian weight (+1 side 0, -1 side 1, times a
+        mimic joint's multiplier)."""
+        flat = self.flat
+        nodes = self.loops.nodes[self.frame_loops]
+        none = torch.zeros(0, dtype=torch.long, device=nodes.device)
+        found = [(none, none, none)]
+        for side in (0, 1):
+            node = nodes[:, side]
+            while bool((node >= 0).any()):
+                at = node.clamp(min=0)
+                k = torch.nonzero((node >= 0) & (self.node_column[at] >= 0)).squeeze(-1)
+                found.append((k, torch.full_like(k, side), at[k]))
+                node = torch.where(node >= 0, flat.parent[at], node)
+        loop, side, node = (torch.cat(parts) for parts in zip(*found, strict=True))
+        weight = (1.0 - 2.0 * side.double()) * self.scale[node]
+        return loop, side, node, weight
 
     def features(self, joints: Tensor, start: Tensor, value: Tensor) -> Tensor:
         """``joints`` (N, 3) with the unknowns at ``value`` (among node positions ``start``,
@@ -168,27 +189,18 @@ class _System:
                 r_anchor = r_node[w] @ loops.rotation[e][w].to(dtype)
                 spin = _vee(r_anchor[:, 0] @ r_anchor[:, 1].transpose(-1, -2))
                 _put(residual, tree[w, None], row[w, None] + 3 + three, spin)
-            for side, sign in ((0, 1.0), (1, -1.0)):
-                point = anchor[:, side]
-                node = nodes[:, side]
-                while bool((node >= 0).any()):
-                    live = node >= 0
-                    at = node.clamp(min=0)
-                    column = self.node_column[at]
-                    moves = live & (column >= 0)
-                    slides = flat.slides[at]
-                    scale = (sign * self.scale[at]).to(dtype)[:, None]
-                    lever = torch.linalg.cross(omega[at], point - frames.position[at])
-                    d_position = scale * torch.where(slides[:, None], omega[at], lever)
-                    k = torch.nonzero(moves).squeeze(-1)
-                    rows = row[k, None] + three
-                    _add(jacobian, tree[k, None], rows, column[k, None], d_position[k])
-                    turn = k[weld[k] & ~slides[k]]
-                    if turn.numel():
-                        rows = row[turn, None] + 3 + three
-                        j = column[turn, None]
-                        _add(jacobian, tree[turn, None], rows, j, scale[turn] * omega[at[turn]])
-                    node = torch.where(live, flat.parent[at], node)
+            loop, side, node, weight = self.pairs
+            axis_at, column = omega[node], self.node_column[node, None]
+            weight = weight.to(dtype)[:, None]
+            slides = flat.slides[node]
+            lever = torch.linalg.cross(axis_at, anchor[loop, side] - frames.position[node])
+            d_position = weight * torch.where(slides[:, None], axis_at, lever)
+            _add(jacobian, tree[loop, None], row[loop, None] + three, column, d_position)
+            turn = torch.nonzero(weld[loop] & ~slides).squeeze(-1)
+            if turn.numel():  # a weld's rotation rows: the turning joints' axes
+                rows = row[loop[turn], None] + 3 + three
+                spin = weight[turn] * axis_at[turn]
+                _add(jacobian, tree[loop[turn], None], rows, column[turn], spin)
         if self.joint_loops.numel():
             e = self.joint_loops
             tree, row = self.loop_tree[e], self.first_row[e]
