@@ -40,6 +40,8 @@ markdown_extensions:
   - attr_list
   - mkdocs-click
   - pymdownx.details
+  - pymdownx.snippets:
+      check_paths: true
   - pymdownx.superfences
   - tables
   - toc:

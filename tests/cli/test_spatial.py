@@ -229,9 +229,10 @@ def test_finetuning_starts_from_the_run_and_takes_its_architecture(
     assert start.keys() == after.keys()
     moved = max(float((start[k] - after[k]).abs().max()) for k in start)
     assert 0 < moved < 1e-5, "one step at lr 1e-7 from the trained weights"
-    other = run(*base, "--hidden-dim", "32", "--init", tree, "--out", str(tmp_path / "x"))
-    assert_one_line_error(other, "drop --hidden-dim")
-    assert not (tmp_path / "x").exists()
+    for flag in (["--hidden-dim", "32"], ["--fk-features"]):
+        other = run(*base, *flag, "--init", tree, "--out", str(tmp_path / "x"))
+        assert_one_line_error(other, f"drop {flag[0]}")
+        assert not (tmp_path / "x").exists()
 
 
 @pytest.mark.parametrize(

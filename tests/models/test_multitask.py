@@ -162,3 +162,43 @@ def test_a_model_that_knows_the_loops_closes_them_when_it_predicts():
     assert torch.equal(closed.frames.position[arm], guessed.frames.position[arm])
     model.closes_loops = False  # as load_run(close_loops=False) leaves it
     assert torch.equal(model.node_frames(z[index], nodes, node_map, poses).joints, guessed.joints)
+
+
+def test_the_fk_head_reads_each_joints_own_features_through_a_linear_path():
+    """With ``fk_features`` the joint parameters are linear in the joint's own features:
+    the linear path set to that map (the head's MLP silenced) gives exact FK of the true
+    pose for every node of a mixed batch; without it the head has no such path."""
+    from robot_embed.batching.tree_batch import spatial_pose_features, spatial_structure_features
+    from robot_embed.models.heads import IDENTITY6, columns6
+
+    structure_config = EncoderConfig(features="spatial", hidden_dim=8, loop_edges=True)
+    pose_config = EncoderConfig(features="spatial", target="pose", hidden_dim=8, loop_edges=True)
+    plain = multitask_model(structure_config, pose_config, (1.0, 1.0), "both", passive_head=True)
+    assert plain.fk_linear is None
+    torch.manual_seed(0)
+    model = multitask_model(
+        structure_config, pose_config, (1.0, 1.0), "both", passive_head=True, fk_features=True
+    )
+    structure, index, poses, true, targets = _leg_batch(model)
+    flat = poses.flat
+    truth = spatial_pose_features(true, flat.rotates, flat.slides)
+    model._passive_joints = lambda nodes, batch: torch.where(flat.passive[:, None], truth, batch.x)
+    model.closes_loops = False
+    own = spatial_structure_features(flat, torch.float64)
+    exact = torch.cat(
+        [columns6(flat.origin_rotation) - torch.tensor(IDENTITY6), flat.axis, flat.origin_xyz], -1
+    )
+    inputs = torch.cat([own, torch.ones(len(own), 1, dtype=torch.float64)], -1)
+    solution = torch.linalg.lstsq(inputs, exact, driver="gelsd").solution  # exact: it exists
+    with torch.no_grad():
+        model.fk_linear.weight.copy_(solution[:-1].T)
+        model.fk_linear.bias.copy_(solution[-1])
+        model.fk_head[-1].weight.zero_()
+        model.fk_head[-1].bias.zero_()
+    with torch.no_grad():
+        z, nodes = model.embed_structures(structure)
+        position, rotation = model.forward_kinematics(
+            z[index], nodes, poses.rows_in(structure, index), poses
+        )
+    assert torch.allclose(position, targets.position, atol=1e-4)
+    assert torch.allclose(rotation, targets.rotation, atol=1e-4)

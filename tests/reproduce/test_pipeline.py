@@ -148,8 +148,12 @@ def test_closed_chain_pipeline_compares_graph_tree_and_mlp(tmp_path, monkeypatch
     assert families and families <= {"four_bar", "parallel_gripper"}
     assert report["runs"]["train-graph"]["structure"]["loop_edges"] is True
     assert report["runs"]["train-tree"]["structure"]["loop_edges"] is False
+    coupler = report["coupler"]
+    assert 0 <= coupler["other_branch"] <= 181
     for name in ("graph", "tree", "mlp", OPEN):
-        assert report["coupler"][name]["median_mm"] > 0
+        assert coupler[name]["median_mm"] > 0
+        if coupler["other_branch"] == 0:  # then the data's curve is the continuous one
+            assert coupler[name]["max_mm_data"] == pytest.approx(coupler[name]["max_mm"])
     # the graph run closes the loops on its learned kinematics; left open, it answers else
     assert report["coupler"][OPEN]["median_mm"] != report["coupler"]["graph"]["median_mm"]
     assert (out / "runs" / "train-graph" / "metrics_heldout_loops_open.json").exists()

@@ -506,7 +506,7 @@ def pretrain(
 
 
 _TRAIN = ("structure_encoder_run", "pose_encoder_run", "init_run", "freeze_encoders", "w_fk")
-_TRAIN += ("w_ik", "loss_weights", "ik_loss", "ik_hypotheses")
+_TRAIN += ("w_ik", "loss_weights", "ik_loss", "ik_hypotheses", "fk_features")
 
 
 @cli.command("train")
@@ -526,7 +526,7 @@ def train_command(data: Path, out: Path, resume: bool, compile: bool, **values: 
         from robot_embed.pretrained import default_run
 
         values["init_run"] = default_run()  # the run that ships in the package
-    given = _given((*_ENCODER, "raw_angles", "ik_hypotheses"))
+    given = _given((*_ENCODER, "raw_angles", "ik_hypotheses", "fk_features"))
     config = train_config(data, values.pop("raw_angles"), values, given)
     _report(train(config, out, resume=resume, compile=compile))
 

@@ -111,6 +111,14 @@ class RunConfig:
     max_end_effectors: int = spec_field(
         1, Spec("End-effector slots of the MLP baseline's spatial heads.", low=1, high=256)
     )
+    fk_features: bool = spec_field(
+        False,
+        Spec(
+            "The spatial tree model's FK head also reads each joint's own structure features, "
+            "with a linear path from them to the joint's parameters (closed chains' preset; "
+            "off: its encoder state alone).",
+        ),
+    )
     #: Closed chains (a dataset with loops sets it): a spatial tree model predicts the
     #: passive joints from the actuated ones, and its FK head composes them.
     passive_head: bool = False

@@ -278,12 +278,21 @@ def plot_finetuning(results: dict, out: str | Path) -> Path:
 
 
 def plot_coupler_curve(
-    exact: np.ndarray, learned: dict[str, np.ndarray], robot: str, out: str | Path
+    exact: np.ndarray,
+    learned: dict[str, np.ndarray],
+    robot: str,
+    out: str | Path,
+    from_rest: np.ndarray | None = None,
 ) -> Path:
     """A four-bar's coupler curve (T, 2) over a crank turn, exact and as each model
-    predicts it (``learned[name]``: (T, 2)), in millimetres; equal axes."""
+    predicts it (``learned[name]``: (T, 2)), in millimetres; equal axes. ``from_rest``
+    (T, 2): the exact curve with each crank angle assembled from the rest pose (as the
+    data is), which may take the other branch on some arcs."""
     figure, ax = plt.subplots(figsize=(5.5, 4.5))
     ax.plot(exact[:, 0] * 1e3, exact[:, 1] * 1e3, color="black", lw=2.5, label="exact")
+    if from_rest is not None:
+        ax.plot(from_rest[:, 0] * 1e3, from_rest[:, 1] * 1e3, "o", color="0.6", ms=4,
+                zorder=0, label="exact, from the rest pose (the data)")  # fmt: skip
     for (name, curve), style in zip(learned.items(), ("-", "--", ":", "-."), strict=False):
         ax.plot(curve[:, 0] * 1e3, curve[:, 1] * 1e3, style, lw=1.4, label=f"learned: {name}")
     ax.set_aspect("equal", adjustable="datalim")

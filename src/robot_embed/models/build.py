@@ -29,4 +29,5 @@ def build_model(config: RunConfig) -> nn.Module:
         config.max_end_effectors,
         config.ik_hypotheses,
         config.passive_head,
+        config.fk_features,
     )

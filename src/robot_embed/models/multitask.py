@@ -9,8 +9,10 @@ config (saved with the run) chooses one (:func:`multitask_model`).
 - **Spatial, tree** (:class:`TreeMultiTask`; node features ``spatial``, tree encoders):
   every EE's position and orientation. The paper's heads read one pooled embedding per
   robot, so their error grows with the chain (the planar larger tree: 2 / 13 / 49 mm for 2 /
-  3 / 4 joints). Here the FK head reads each node's state in the structure encoder (not its
-  raw features: the FK loss is what teaches the encoder each joint's geometry), predicts the
+  3 / 4 joints). Here the FK head reads each node's state in the structure encoder (by
+  default not its raw features: the FK loss is what teaches the encoder each joint's
+  geometry; ``fk_features`` adds them, for closed chains, whose loops amplify every
+  millimetre of the learned geometry), predicts the
   joint's parameters (fixed rotation, axis, offset), applies the one formula of every joint
   type (:func:`~robot_embed.models.heads.joint_transforms`) to the joint's sin, cos and
   stroke, and composes the results along the tree exactly as FK does: the network learns
@@ -276,6 +278,7 @@ class TreeMultiTask(MultiTaskModel):
         ik_loss: str,
         hypotheses: int = 1,
         passive_head: bool = False,
+        fk_features: bool = False,
     ) -> None:
         super().__init__(structure, pose, weights, ik_loss)
         d_s, d_p, width = structure.embedding_dim, pose.embedding_dim, self.width
@@ -285,7 +288,13 @@ class TreeMultiTask(MultiTaskModel):
         #: when it predicts (:func:`~robot_embed.models.loop_closure.close_loops`); in
         #: training the passive head learns the true passive joints instead.
         self.closes_loops = passive_head and structure.loop_edges
-        self.fk_head = mlp([structure.hidden_dim + d_s, width, width, JOINT_PARAMETERS])
+        # The FK head reads each node's state in the structure encoder and the structure
+        # embedding; with ``fk_features`` also the joint's own features, and a linear path
+        # from them to its parameters (which are linear in them: the fit the closed chains'
+        # loops amplify is reached sooner, the encoder taught less by FK).
+        own = n_struct if fk_features else 0
+        self.fk_head = mlp([own + structure.hidden_dim + d_s, width, width, JOINT_PARAMETERS])
+        self.fk_linear = nn.Linear(n_struct, JOINT_PARAMETERS) if fk_features else None
         self.target_encoder = TreeEncoder(structure, n_struct + TARGET_FEATURES)
         # The decoder reads each node's structure features and its state in the target
         # encoder (the targets laid on the EEs, spread through the tree).
@@ -338,7 +347,11 @@ class TreeMultiTask(MultiTaskModel):
         assert structure_nodes is not None
         flat = pose_batch.flat
         states = torch.cat([structure_nodes[node_map], z_structure[flat.graph]], -1)
-        parameters = self.fk_head(states)
+        if self.fk_linear is None:
+            parameters = self.fk_head(states)
+        else:
+            own = spatial_structure_features(flat, states.dtype)
+            parameters = self.fk_head(torch.cat([own, states], -1)) + self.fk_linear(own)
         joints = self._passive_joints(structure_nodes[node_map], pose_batch)
         if self.closes_loops and not self.training:
             joints = close_loops(parameters, joints, flat)
@@ -451,11 +464,13 @@ def multitask_model(
     max_end_effectors: int = 1,
     hypotheses: int = 1,
     passive_head: bool = False,
+    fk_features: bool = False,
 ) -> MultiTaskModel:
     """The multi-task model of the encoders' node features and kind: the paper's
     (``paper`` features), the spatial tree model (a tree structure encoder), or the MLP
     baseline with ``max_end_effectors`` EE slots. ``hypotheses`` > 1 (IK answers per
-    target) and ``passive_head`` (closed chains' passive joints) are the tree model's."""
+    target), ``passive_head`` (closed chains' passive joints) and ``fk_features`` (the FK
+    head reads each joint's own features) are the tree model's."""
     tree = structure.kind == "tree" and structure.features != "paper"
     if hypotheses > 1 and not tree:
         raise InputError(
@@ -465,7 +480,9 @@ def multitask_model(
     if structure.features == "paper":
         return PaperMultiTask(structure, pose, weights, ik_loss)
     if tree:
-        return TreeMultiTask(structure, pose, weights, ik_loss, hypotheses, passive_head)
+        return TreeMultiTask(
+            structure, pose, weights, ik_loss, hypotheses, passive_head, fk_features
+        )
     return SlotMultiTask(structure, pose, weights, ik_loss, max_end_effectors)
 
 

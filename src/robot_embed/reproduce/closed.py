@@ -10,7 +10,9 @@ four-bar's coupler curve, learned against exact → t-SNE of the structure embed
 serial arms beside the closed chains → report.
 
 The models read a closed chain's pose as its actuated joints (the passive ones are masked:
-the loops set them), so the learned FK is FK from the inputs, as the exact one is.
+the loops set them), so the learned FK is FK from the inputs, as the exact one is. Both
+tree models' FK heads read each joint's own features (``fk_features``): a loop amplifies
+every millimetre of learned link geometry, and with them the fit gets there sooner.
 
 Its stages run under the one driver, :func:`robot_embed.reproduce.reproduce`.
 """
@@ -32,7 +34,7 @@ from robot_embed.evaluation import figures
 from robot_embed.evaluation.embeddings import tsne
 from robot_embed.evaluation.metrics import evaluate_runs
 from robot_embed.evaluation.report import Block
-from robot_embed.kinematics.loops import passive, sweep
+from robot_embed.kinematics.loops import assemble, passive, sweep
 from robot_embed.kinematics.table import forward_kinematics
 from robot_embed.reproduce.common import error_medians, train_planned
 from robot_embed.reproduce.presets import Preset
@@ -66,6 +68,7 @@ def plan(preset: Preset, data: Path, seed: int, manifest: dict) -> dict[str, Run
             ik_loss="both",
             max_end_effectors=ees,
             passive_head=True,
+            fk_features=True,
         )
         for name, kind, loops in MODELS
     }
@@ -89,8 +92,11 @@ def _evaluate(runs: Path, data: Path) -> dict:
 
 def _coupler(out: Path, runs: Path, data_dir: Path) -> dict:
     """A held-out four-bar's coupler curve over a full crank turn: exact (the Newton
-    assembly, warm-started along the turn) against each tree model's FK of the crank
-    angle alone; returns each model's median and largest distance (mm)."""
+    assembly, warm-started along the turn: one branch), exact as the data assembles it
+    (each crank angle from the rest pose, which takes the other branch on some arcs), and
+    each tree model's FK of the crank angle alone. Returns each model's median and largest
+    distance (mm) from the continuous curve, its largest from the data's, and how many of
+    the crank angles the data's assembly puts on the other branch."""
     data = load_dataset(data_dir)
     held = [
         t
@@ -101,9 +107,12 @@ def _coupler(out: Path, runs: Path, data_dir: Path) -> dict:
         held or [t for t, f in zip(data.trees, data.families, strict=True) if f == "four_bar"]
     )[0]
     turn = torch.linspace(0, 2 * math.pi, 181, dtype=torch.float64)[:, None]
-    exact = sweep(four_bar, turn)
     ee = int(four_bar.end_effectors[0])
+    exact = sweep(four_bar, turn)
     curve = forward_kinematics(four_bar, exact.joint_positions).position[:, ee, :2].numpy()
+    from_rest = assemble(four_bar, turn).joint_positions
+    data_curve = forward_kinematics(four_bar, from_rest).position[:, ee, :2].numpy()
+    other_branch = int((np.linalg.norm(data_curve - curve, axis=1) > 1e-3).sum())
     learned: dict[str, np.ndarray] = {}
     errors: dict = {}
     compared = [(name, f"train-{name}", True) for name, _, _ in MODELS]
@@ -112,9 +121,14 @@ def _coupler(out: Path, runs: Path, data_dir: Path) -> dict:
         predicted = run.forward_kinematics([four_bar] * turn.shape[0], exact.joint_positions)
         learned[name] = predicted.position[:, 0, :2].double().numpy()
         distance = np.linalg.norm(learned[name] - curve, axis=1) * 1e3
-        errors[name] = {"median_mm": float(np.median(distance)), "max_mm": float(distance.max())}
-    figures.plot_coupler_curve(curve, learned, four_bar.name, out / "coupler_curve.png")
-    return {"robot": four_bar.name, **errors}
+        to_data = np.linalg.norm(learned[name] - data_curve, axis=1) * 1e3
+        errors[name] = {
+            "median_mm": float(np.median(distance)),
+            "max_mm": float(distance.max()),
+            "max_mm_data": float(to_data.max()),
+        }
+    figures.plot_coupler_curve(curve, learned, four_bar.name, out / "coupler_curve.png", data_curve)
+    return {"robot": four_bar.name, "other_branch": other_branch, **errors}
 
 
 def _embeddings(out: Path, runs: Path, data_dir: Path, preset: Preset, seed: int) -> dict:
@@ -212,9 +226,9 @@ def blocks(report: dict) -> list[Block]:
     ]
     coupler = report["coupler"]
     curve = [
-        [name, f"{errors['median_mm']:.1f}", f"{errors['max_mm']:.1f}"]
-        for name, errors in coupler.items()
-        if name != "robot"
+        [name, f"{e['median_mm']:.1f}", f"{e['max_mm']:.1f}", f"{e['max_mm_data']:.1f}"]
+        for name, e in coupler.items()
+        if isinstance(e, dict)
     ]
     emb = report["embeddings"]
     wall, data = report["wall_seconds"], report["dataset"]
@@ -244,9 +258,19 @@ def blocks(report: dict) -> list[Block]:
             "img",
             "coupler_curve.png",
             f"The coupler point of held-out {coupler['robot']} over a full crank turn: exact "
-            "(Newton assembly) and learned from the crank angle.",
+            "(Newton assembly along the turn), exact as the data assembles it (each angle "
+            "from the rest pose) and learned from the crank angle.",
         ),
-        ("table", ["model", "median (mm)", "largest (mm)"], curve),
+        (
+            "p",
+            f"From the rest pose (as the data is assembled), {coupler['other_branch']} of the "
+            "turn's 181 crank angles assemble on the other branch.",
+        ),
+        (
+            "table",
+            ["model", "median (mm)", "largest (mm)", "largest from the data's (mm)"],
+            curve,
+        ),
         ("h2", "Structure embeddings"),
         (
             "img",

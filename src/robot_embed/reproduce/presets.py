@@ -112,7 +112,7 @@ PRESETS: dict[str, Preset] = {
         mtl_batch=128,
         lr=1e-3,
         large_steps=20,
-        tsne_points=300,
+        tsne_points=150,
         probe_poses=200,
     ),
     # About 7 minutes on 2 cores; lr 1e-3 makes up for the few steps (the paper: 1e-4).
@@ -192,13 +192,13 @@ PRESETS: dict[str, Preset] = {
 PRESETS["closed-toy"] = replace(  # a one-minute check that every stage runs (not a result)
     PRESETS["spatial-toy"], name="closed-toy", pipeline="closed", robots_per_size=5, mtl_steps=30
 )
-PRESETS["closed"] = replace(  # about 40 min on 2 cores
+PRESETS["closed"] = replace(  # about 45 min on 2 cores
     PRESETS["spatial"],
     name="closed",
     pipeline="closed",
     robots_per_size=40,
     poses_per_robot=400,
-    mtl_steps=4000,
+    mtl_steps=6000,
 )
 # The shipped run: the spatial preset with twice the robots and its tree model trained 6x
 # longer (about 75 min in all on 2 cores).

@@ -97,6 +97,7 @@ def train_config(data: Path, raw_angles: bool, options: dict, given: list[str]) 
             "max_end_effectors": trained.max_end_effectors,
             "ik_hypotheses": trained.ik_hypotheses,
             "passive_head": trained.passive_head,
+            "fk_features": trained.fk_features,
         }
     else:
         architecture = {
