@@ -250,9 +250,10 @@ def test_ik_refuses_bad_solver_flags_in_one_line(flag, value, needle):
     assert_one_line_error(result, needle)
 
 
-def test_train_refuses_hypotheses_without_a_spatial_tree_model(tiny_dataset, tmp_path):
+@pytest.mark.parametrize("flag", [["--ik-hypotheses", "4"], ["--fk-features"]])
+def test_train_refuses_tree_head_options_without_a_spatial_tree_model(tiny_dataset, tmp_path, flag):
     out = tmp_path / "run"
-    result = run("train", "--data", str(tiny_dataset), "--out", str(out), "--ik-hypotheses", "4")
+    result = run("train", "--data", str(tiny_dataset), "--out", str(out), *flag)
     assert_one_line_error(result, "spatial tree model")
     assert not out.exists()
 

@@ -249,3 +249,31 @@ def test_exported_planar_robots_match_pybullet_in_double_precision(tmp_path, for
                     np.testing.assert_allclose(ours[node].numpy(), theirs, atol=1e-9, rtol=0)
     finally:
         pybullet.disconnect(client)
+
+
+def test_composing_in_level_order_gives_the_node_order_frames():
+    """A branched robot's frames composed with its nodes renumbered level by level (each
+    level a slice, written in place) equal those composed in node order; with a gradient
+    the composition takes the path that differentiates."""
+    from robot_embed.kinematics.fk import compose
+    from robot_embed.robots import linkages
+    from robot_embed.robots.mjcf import parse_mjcf
+
+    tree = parse_mjcf(linkages.delta(0.2, 0.05, 0.3, 0.8), "delta", ["ee"])
+    group = TreeGroup.from_trees([tree])
+    layout = group.layout
+    levels = layout.in_level_order()
+    assert not layout.identity and levels.identity
+    assert all(level.start >= 0 for level in levels.levels)
+    q = torch.randn(group.n_nodes, 5, dtype=torch.float64)
+    local_r, local_p = group.constants.local(q)
+    rotation, position = compose(local_r, local_p, layout)
+    order = layout.order
+    by_row = compose(local_r.index_select(2, order), local_p.index_select(1, order), levels)
+    row = layout.position
+    assert torch.allclose(by_row[0].index_select(2, row), rotation, atol=1e-14)
+    assert torch.allclose(by_row[1].index_select(1, row), position, atol=1e-14)
+    grad_p = local_p.index_select(1, order).clone().requires_grad_(True)
+    _, traced = compose(local_r.index_select(2, order), grad_p, levels)
+    traced.sum().backward()
+    assert grad_p.grad is not None and bool(grad_p.grad.abs().sum() > 0)

@@ -148,10 +148,17 @@ def test_closed_chain_pipeline_compares_graph_tree_and_mlp(tmp_path, monkeypatch
     assert families and families <= {"four_bar", "parallel_gripper"}
     assert report["runs"]["train-graph"]["structure"]["loop_edges"] is True
     assert report["runs"]["train-tree"]["structure"]["loop_edges"] is False
+    # both tree models read each joint's own features; the MLP has no such head
+    assert [report["runs"][f"train-{n}"]["fk_features"] for n in ("graph", "tree", "mlp")] == [
+        True,
+        True,
+        False,
+    ]
     coupler = report["coupler"]
-    assert 0 <= coupler["other_branch"] <= 181
+    assert coupler["other_branch"] + coupler["unassembled"] <= 181
     for name in ("graph", "tree", "mlp", OPEN):
         assert coupler[name]["median_mm"] > 0
+        assert 0 <= coupler[name]["max_mm_data"] < 10_000  # mm: a four-bar is not 10 m long
         if coupler["other_branch"] == 0:  # then the data's curve is the continuous one
             assert coupler[name]["max_mm_data"] == pytest.approx(coupler[name]["max_mm"])
     # the graph run closes the loops on its learned kinematics; left open, it answers else

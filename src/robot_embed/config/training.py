@@ -142,6 +142,11 @@ class RunConfig:
                 "--ik-hypotheses > 1 needs a spatial tree model (--features spatial --encoder "
                 "tree); the paper's model and the MLP baseline answer IK in one shot"
             )
+        if self.fk_features and kinds != ("spatial", "tree"):
+            raise InputError(
+                "--fk-features needs a spatial tree model (--features spatial --encoder tree); "
+                "the paper's model and the MLP baseline have no per-joint FK head"
+            )
         if self.stage == "train" and self.w_fk + self.w_ik == 0 and self.loss_weights == "paper":
             raise InputError("expected --w-fk or --w-ik > 0 (both are 0: nothing to learn)")
 

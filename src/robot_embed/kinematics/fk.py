@@ -202,6 +202,13 @@ class JointConstants:
             *(getattr(self, f.name).index_select(-1, robot) for f in fields(self))
         )
 
+    def take_nodes(self, nodes: Tensor) -> JointConstants:
+        """The constants of ``nodes`` (K,), in that order (the node axis, before the
+        trailing one)."""
+        return JointConstants(
+            *(getattr(self, f.name).index_select(-2, nodes) for f in fields(self))
+        )
+
     def to(
         self, device: torch.device | str | None = None, dtype: torch.dtype | None = None
     ) -> JointConstants:
@@ -234,24 +241,34 @@ def compose(rotation: Tensor, position: Tensor, layout: LevelLayout) -> tuple[Te
     """World frames from local transforms, one composition per depth level.
 
     Shapes: rotation (3, 3, N, ...), position (3, N, ...) → the same, in node order.
+    Where the nodes are numbered level by level (``layout.identity``) and nothing needs a
+    gradient, each level is composed into its slice of the output (no gathers, no final
+    copy: ``out=`` does not differentiate).
     """
+    in_place = layout.identity and not (rotation.requires_grad or position.requires_grad)
+    r_out = torch.empty_like(rotation) if in_place else None
+    p_out = torch.empty_like(position) if in_place else None
     rotations: list[Tensor] = []
     positions: list[Tensor] = []
     for d, level in enumerate(layout.levels):
         r_local, p_local = level.take(rotation, 2), level.take(position, 1)
+        r_slot = None if r_out is None else level.take(r_out, 2)
+        p_slot = None if p_out is None else level.take(p_out, 1)
         if d == 0:
-            rotations.append(r_local)
-            positions.append(p_local)
+            rotations.append(r_local if r_slot is None else r_slot.copy_(r_local))
+            positions.append(p_local if p_slot is None else p_slot.copy_(p_local))
             continue
         r_up, p_up = level.parents_of(rotations[-1], 2), level.parents_of(positions[-1], 1)
-        r = r_up[:, 0, None] * r_local[None, 0]
+        r = torch.mul(r_up[:, 0, None], r_local[None, 0], out=r_slot)
         r = r.addcmul_(r_up[:, 1, None], r_local[None, 1]).addcmul_(
             r_up[:, 2, None], r_local[None, 2]
         )
-        p = torch.addcmul(p_up, r_up[:, 0], p_local[0])
+        p = torch.addcmul(p_up, r_up[:, 0], p_local[0], out=p_slot)
         p = p.addcmul_(r_up[:, 1], p_local[1]).addcmul_(r_up[:, 2], p_local[2])
         rotations.append(r)
         positions.append(p)
+    if r_out is not None and p_out is not None:
+        return r_out, p_out
     return layout.to_nodes(rotations, 2), layout.to_nodes(positions, 1)
 
 

@@ -84,14 +84,16 @@ class LoopArrays:
 @dataclass
 class _Plan:
     """The sparse Jacobian of :meth:`LoopSolver.plan`: for each (anchor, node) pair, the
-    anchor (loop · 2 + side), the node, its flat target (loop · width + column), its mimic
-    index (-1: none), its sign (+1 side 0, -1 side 1), and for weld loops the same target
-    among the weld rows; couplings: the (row, column) pairs of the followers, then of the
-    drivers, that have a column among the plan's."""
+    anchor (loop · 2 + side), the node, its row in the solver's level order, its flat
+    target (loop · width + column), its mimic index (-1: none), its sign (+1 side 0, -1
+    side 1), and for weld loops the same target among the weld rows; couplings: the (row,
+    column) pairs of the followers, then of the drivers, that have a column among the
+    plan's."""
 
     width: int
     anchor: Tensor
     node: Tensor
+    row: Tensor
     target: Tensor
     mimic: Tensor
     sign: Tensor
@@ -129,6 +131,11 @@ class LoopSolver:
             [[o if o >= 0 else n for o in lp.nodes] for lp in frames], dtype=torch.long
         ).reshape(-1, 2)
         self.on_base = self.owners == n  # (L, 2)
+        # Frames are composed in level order (each level a slice: no gathers in the
+        # composition), read back by row: `_row` of a node, `_order` of a row.
+        self._levels = group.layout.in_level_order()
+        self._order, self._row = group.layout.order, group.layout.position
+        self._owner_rows = self._row[self.owners.clamp(max=n - 1).flatten()]
         self.weld = torch.as_tensor([lp.kind == "weld" for lp in frames], dtype=torch.bool)
         self.n_welds = int(self.weld.sum())
         self.followers = torch.as_tensor([lp.nodes[0] for lp in joints], dtype=torch.long)
@@ -231,6 +238,7 @@ class LoopSolver:
                 width=width,
                 anchor=t(anchor, dtype=torch.long),
                 node=t(node, dtype=torch.long),
+                row=self._row[t(node, dtype=torch.long)],
                 target=loop_t * width + t(out, dtype=torch.long),
                 mimic=t(mimic, dtype=torch.long),
                 sign=t(sign, dtype=self.group.dtype)[:, None],
@@ -258,11 +266,11 @@ class LoopSolver:
         jac_rows: list[Tensor] = []
         frames = self.owners.shape[0]
         if frames:
-            local_r, local_p = constants.local(nodes)
-            rotation, position = compose(local_r, local_p, g.layout)
-            owners = self.owners.clamp(max=g.n_nodes - 1).flatten()
-            r_own = rotation.index_select(2, owners).view(3, 3, frames, 2, batch)
-            p_own = position.index_select(1, owners).view(3, frames, 2, batch)
+            order = self._order
+            local_r, local_p = constants.take_nodes(order).local(nodes.index_select(0, order))
+            rotation, position = compose(local_r, local_p, self._levels)  # by row
+            r_own = rotation.index_select(2, self._owner_rows).view(3, 3, frames, 2, batch)
+            p_own = position.index_select(1, self._owner_rows).view(3, frames, 2, batch)
             if self.on_base.any():  # an anchor on the base frame: identity, origin
                 eye = torch.eye(3, dtype=q.dtype)[:, :, None, None, None]
                 r_own = torch.where(self.on_base[..., None], eye, r_own)
@@ -297,10 +305,12 @@ class LoopSolver:
         self, plan: _Plan, constants: JointConstants, x: Tensor, rotation: Tensor,
         position: Tensor, multiplier: Tensor,
     ) -> list[Tensor]:  # fmt: skip
-        """The connect and weld rows of the Jacobian over ``plan``'s columns."""
+        """The connect and weld rows of the Jacobian over ``plan``'s columns (``rotation``,
+        ``position``: the frames by row of the solver's level order)."""
         frames, batch = self.owners.shape[0], x.shape[-1]
-        node = plan.node
-        omega = _apply(rotation[:, :, node], constants.axis[:, node])  # world axes (3, Pr, B)
+        node, row = plan.node, plan.row
+        # world axes (3, Pr, B): every node's once, then each pair's
+        omega = _apply(rotation, constants.axis.index_select(1, self._order))[:, row]
         weight = plan.sign
         if plan.mimic.numel() and bool((plan.mimic >= 0).any()):
             factor = torch.where(
@@ -308,7 +318,7 @@ class LoopSolver:
             )
             weight = weight * factor
         turn = omega * (constants.rotates[node] * weight)
-        lever = x.flatten(1, 2)[:, plan.anchor] - position[:, node]
+        lever = x.flatten(1, 2)[:, plan.anchor] - position[:, row]
         linear = _cross(turn, lever)
         if bool(self.group.slides.any()):
             linear = linear + omega * (constants.slides[node] * weight)

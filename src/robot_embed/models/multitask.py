@@ -9,14 +9,15 @@ config (saved with the run) chooses one (:func:`multitask_model`).
 - **Spatial, tree** (:class:`TreeMultiTask`; node features ``spatial``, tree encoders):
   every EE's position and orientation. The paper's heads read one pooled embedding per
   robot, so their error grows with the chain (the planar larger tree: 2 / 13 / 49 mm for 2 /
-  3 / 4 joints). Here the FK head reads each node's state in the structure encoder (by
-  default not its raw features: the FK loss is what teaches the encoder each joint's
-  geometry; ``fk_features`` adds them, for closed chains, whose loops amplify every
-  millimetre of the learned geometry), predicts the
-  joint's parameters (fixed rotation, axis, offset), applies the one formula of every joint
-  type (:func:`~robot_embed.models.heads.joint_transforms`) to the joint's sin, cos and
-  stroke, and composes the results along the tree exactly as FK does: the network learns
-  what one joint is, the tree adds them up, for any number of joints or branches. IK keeps
+  3 / 4 joints). Here the FK head reads each node's state in the structure encoder and the
+  structure embedding (by default not the joint's raw features: the FK loss is what
+  teaches the encoder each joint's geometry; ``fk_features`` adds them and a linear path
+  from them to the parameters, for closed chains, whose loops amplify every millimetre of
+  the learned geometry), predicts the joint's parameters (fixed rotation, axis, offset),
+  applies the one formula of every joint type
+  (:func:`~robot_embed.models.heads.joint_transforms`) to the joint's sin, cos and stroke,
+  and composes the results along the tree exactly as FK does: the network learns what one
+  joint is, the tree adds them up, for any number of joints or branches. IK keeps
   the paper's shape: targets (laid on the EE nodes and encoded by message passing) and the
   structure embedding map to a pose embedding that the pose decoder turns into joint
   positions; it is also pulled toward the pose encoder's embedding of the true pose.

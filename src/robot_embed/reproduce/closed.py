@@ -68,7 +68,7 @@ def plan(preset: Preset, data: Path, seed: int, manifest: dict) -> dict[str, Run
             ik_loss="both",
             max_end_effectors=ees,
             passive_head=True,
-            fk_features=True,
+            fk_features=kind == "tree",
         )
         for name, kind, loops in MODELS
     }
@@ -96,7 +96,8 @@ def _coupler(out: Path, runs: Path, data_dir: Path) -> dict:
     (each crank angle from the rest pose, which takes the other branch on some arcs), and
     each tree model's FK of the crank angle alone. Returns each model's median and largest
     distance (mm) from the continuous curve, its largest from the data's, and how many of
-    the crank angles the data's assembly puts on the other branch."""
+    the crank angles the data's assembly puts on the other branch (and how many it drops:
+    they do not assemble from the rest pose)."""
     data = load_dataset(data_dir)
     held = [
         t
@@ -110,9 +111,11 @@ def _coupler(out: Path, runs: Path, data_dir: Path) -> dict:
     ee = int(four_bar.end_effectors[0])
     exact = sweep(four_bar, turn)
     curve = forward_kinematics(four_bar, exact.joint_positions).position[:, ee, :2].numpy()
-    from_rest = assemble(four_bar, turn).joint_positions
-    data_curve = forward_kinematics(four_bar, from_rest).position[:, ee, :2].numpy()
-    other_branch = int((np.linalg.norm(data_curve - curve, axis=1) > 1e-3).sum())
+    from_rest = assemble(four_bar, turn)  # as the data is made (it drops what fails)
+    made = from_rest.assembled.numpy()
+    data_curve = forward_kinematics(four_bar, from_rest.joint_positions).position[:, ee, :2]
+    data_curve = data_curve.numpy()[made]
+    other_branch = int((np.linalg.norm(data_curve - curve[made], axis=1) > 1e-3).sum())
     learned: dict[str, np.ndarray] = {}
     errors: dict = {}
     compared = [(name, f"train-{name}", True) for name, _, _ in MODELS]
@@ -121,14 +124,19 @@ def _coupler(out: Path, runs: Path, data_dir: Path) -> dict:
         predicted = run.forward_kinematics([four_bar] * turn.shape[0], exact.joint_positions)
         learned[name] = predicted.position[:, 0, :2].double().numpy()
         distance = np.linalg.norm(learned[name] - curve, axis=1) * 1e3
-        to_data = np.linalg.norm(learned[name] - data_curve, axis=1) * 1e3
+        to_data = np.linalg.norm(learned[name][made] - data_curve, axis=1) * 1e3
         errors[name] = {
             "median_mm": float(np.median(distance)),
             "max_mm": float(distance.max()),
-            "max_mm_data": float(to_data.max()),
+            "max_mm_data": float(to_data.max()) if to_data.size else None,
         }
     figures.plot_coupler_curve(curve, learned, four_bar.name, out / "coupler_curve.png", data_curve)
-    return {"robot": four_bar.name, "other_branch": other_branch, **errors}
+    return {
+        "robot": four_bar.name,
+        "other_branch": other_branch,
+        "unassembled": int((~made).sum()),
+        **errors,
+    }
 
 
 def _embeddings(out: Path, runs: Path, data_dir: Path, preset: Preset, seed: int) -> dict:
@@ -208,6 +216,10 @@ def extra(preset: Preset, out: Path) -> dict:
     return {}
 
 
+def _mm(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.1f}"
+
+
 def blocks(report: dict) -> list[Block]:
     """The closed-chain report: errors by model and family, the coupler curve, the map."""
     ev = report["evaluation"]
@@ -226,10 +238,17 @@ def blocks(report: dict) -> list[Block]:
     ]
     coupler = report["coupler"]
     curve = [
-        [name, f"{e['median_mm']:.1f}", f"{e['max_mm']:.1f}", f"{e['max_mm_data']:.1f}"]
+        [name, f"{e['median_mm']:.1f}", f"{e['max_mm']:.1f}", _mm(e.get("max_mm_data"))]
         for name, e in coupler.items()
         if isinstance(e, dict)
     ]
+    # a coupler.json of a release before the data's curve has no branch count
+    branches = [] if "other_branch" not in coupler else [(
+        "p",
+        f"From the rest pose (as the data is assembled), {coupler['other_branch']} of the "
+        f"turn's 181 crank angles assemble on the other branch and "
+        f"{coupler['unassembled']} not at all.",
+    )]  # fmt: skip
     emb = report["embeddings"]
     wall, data = report["wall_seconds"], report["dataset"]
     summary = (
@@ -261,11 +280,7 @@ def blocks(report: dict) -> list[Block]:
             "(Newton assembly along the turn), exact as the data assembles it (each angle "
             "from the rest pose) and learned from the crank angle.",
         ),
-        (
-            "p",
-            f"From the rest pose (as the data is assembled), {coupler['other_branch']} of the "
-            "turn's 181 crank angles assemble on the other branch.",
-        ),
+        *branches,
         (
             "table",
             ["model", "median (mm)", "largest (mm)", "largest from the data's (mm)"],

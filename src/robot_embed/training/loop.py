@@ -73,6 +73,7 @@ def load_pretrained(model: nn.Module, config: RunConfig) -> None:
         trained = read_run_config(config.init_run)
         mine, theirs = config.settings(), trained.settings()
         same = ("stage", "structure", "pose", "max_end_effectors", "ik_hypotheses")
+        same += ("passive_head", "fk_features")
         if trained.stage != "train" or any(mine[k] != theirs[k] for k in same):
             raise InputError(
                 f"--init {config.init_run} is not a `robot-embed train` run of this architecture; "
