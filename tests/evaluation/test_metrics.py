@@ -93,3 +93,31 @@ def test_a_second_evaluate_says_it_replaces_the_first(planar_run, tiny_dataset, 
     with caplog.at_level("WARNING", logger="robot_embed"):
         evaluate_run(planar_run, tiny_dataset, out=target)
     assert any(f"replacing {target}" in r.getMessage() for r in caplog.records)
+
+
+def test_a_closed_chains_ik_answer_is_scored_with_its_loops_closed():
+    """The passive joints of a closed chain's answer are assembled exactly from the given
+    ones (the actuated held); a tree's answer is left as it is."""
+    from types import SimpleNamespace
+
+    from robot_embed.evaluation.metrics import _closed
+    from robot_embed.kinematics.loops import loop_residual, passive, random_poses
+    from robot_embed.robots import linkages, reacher
+    from robot_embed.robots.mjcf import parse_mjcf
+
+    four_bar = parse_mjcf(linkages.four_bar(0.06, 0.3, 0.25, 0.3), "four_bar", ["coupler_point"])
+    arm = reacher([0.3, 0.2])
+    true, _ = random_poses(four_bar, 3, seed=0)
+    width = four_bar.n_joints
+    q = torch.zeros(5, width, dtype=torch.float64)
+    split = torch.as_tensor(passive(four_bar))
+    q[:3] = true
+    q[:3, split] += 0.05  # an answer whose loops do not close
+    q[3:, :2] = torch.tensor([[0.3, -0.2], [1.0, 0.5]])
+    structure = torch.tensor([0, 0, 0, 1, 1])
+    assert float(loop_residual(four_bar, q[:3]).abs().max()) > 1e-3
+    closed = _closed(SimpleNamespace(trees=[four_bar, arm]), structure, q)
+    assert float(loop_residual(four_bar, closed[:3]).abs().max()) < 1e-9
+    assert torch.equal(closed[:3, ~split], q[:3, ~split])  # the inputs are the answer's
+    assert torch.allclose(closed[:3], true, atol=1e-9)  # the branch nearest the answer
+    assert torch.equal(closed[3:], q[3:])

@@ -76,9 +76,12 @@ def spatial_toy(tmp_path_factory):
     from robot_embed.evaluation import ik_seeds, metrics
     from robot_embed.reproduce import presets
 
-    # One fine-tuning size, the cheapest rung of the restart ladder beside the default and
-    # fewer poses for the IK descent: every stage and every key of the report, in less time.
-    small = dataclasses.replace(PRESETS["spatial-toy"], finetune_poses=(40,))
+    # One fine-tuning size, four IK targets per robot, the cheapest rung of the restart
+    # ladder beside the default and fewer poses for the IK descent: every stage and every
+    # key of the report, in less time.
+    small = dataclasses.replace(
+        PRESETS["spatial-toy"], finetune_poses=(40,), ik_targets=4, sample_targets=4
+    )
     with pytest.MonkeyPatch.context() as patch:
         patch.setitem(presets.PRESETS, "spatial-toy", small)
         patch.setattr(ik_seeds, "RESTART_LADDER", (0,))

@@ -17,6 +17,7 @@ from robot_embed.errors import InputError
 from robot_embed.io import atomic_write_json
 from robot_embed.kinematics.fk import quaternion_to_matrix, wrap_angle
 from robot_embed.kinematics.ik_setup import rotation_error
+from robot_embed.kinematics.loops import assemble, passive
 from robot_embed.kinematics.table import flat_forward_kinematics
 from robot_embed.runs import DESCENT_STEPS, LoadedRun, load_run
 from robot_embed.training.loop import Samples, evaluate_samples
@@ -102,7 +103,7 @@ def kinematics_errors(run: LoadedRun, data: RobotDataset, index: Tensor) -> dict
     }
     rotation = None if run.paper else true_r  # the paper's IK is given positions only
     decoded, values["ik_decoder_position_mm"], values["ik_decoder_rotation_deg"] = _ik_errors(
-        run, table, structure, true_p, rotation, data.max_joints, 0
+        run, data, table, structure, true_p, rotation, 0
     )
     nan = torch.full_like(true_p[..., 0], torch.nan)
     values["ik_position_mm"], values["ik_rotation_deg"] = nan, nan.clone()
@@ -110,7 +111,7 @@ def kinematics_errors(run: LoadedRun, data: RobotDataset, index: Tensor) -> dict
         subset = torch.randperm(index.numel(), generator=torch.Generator().manual_seed(0))
         subset = subset[:DESCENT_POSES].sort().values
         _, values["ik_position_mm"][subset], values["ik_rotation_deg"][subset] = _ik_errors(
-            run, table, structure[subset], true_p[subset], true_r[subset], data.max_joints
+            run, data, table, structure[subset], true_p[subset], true_r[subset]
         )
     out: dict = {"n_samples": int(index.numel()), "n_end_effectors": int(valid.sum())}
     robots = structure[:, None].expand_as(valid)
@@ -155,18 +156,22 @@ def _joint_error(
 
 def _ik_errors(
     run: LoadedRun,
+    data: RobotDataset,
     table: StructureTable,
     structure: Tensor,
     true_p: Tensor,
     true_r: Tensor | None,
-    width: int,
     descent_steps: int = DESCENT_STEPS,
 ) -> tuple[Tensor, Tensor, Tensor]:
-    """(joint positions (B, width), position (B, K) mm, orientation (B, K) degrees) of the
+    """(joint positions (B, J_max), position (B, K) mm, orientation (B, K) degrees) of the
     run's IK for the EE poses ``true_p`` (B, K, 3), ``true_r`` (B, K, 3, 3) (``None``:
-    positions only, orientation errors NaN), measured by exact FK (0 past a robot's EEs)."""
+    positions only, orientation errors NaN), measured by exact FK (0 past a robot's EEs).
+    A closed chain's answer is scored as the pose its actuated joints command: the passive
+    joints assembled exactly from the answer's own (:func:`_closed`)."""
     rotation = None if true_r is None else true_r.float()
+    width = data.max_joints
     predicted = run.ik_table(table, structure, true_p.float(), rotation, width, descent_steps)[:, 0]
+    predicted = _closed(data, structure, predicted)
     reached_p = true_p.clone()
     reached_r = None if true_r is None else true_r.clone()
     for start in range(0, structure.numel(), CHUNK):  # all nodes at once: gigabytes
@@ -183,6 +188,24 @@ def _ik_errors(
     if true_r is None or reached_r is None:
         return predicted, position, torch.full_like(position, torch.nan)
     return predicted, position, rotation_error(true_r, reached_r)[1] * 180.0 / torch.pi
+
+
+def _closed(data: RobotDataset, structure: Tensor, q: Tensor) -> Tensor:
+    """Joint positions (B, J_max) of robots ``structure`` (B,) with each closed chain's
+    passive joints assembled exactly from the given ones (its actuated joints held): the
+    pose the answer's inputs command, its loops closed (a pose that cannot close keeps the
+    solver's best try, which its EE error then shows). Trees' rows are returned as given."""
+    out = q.clone()
+    for robot in structure.unique().tolist():
+        tree = data.trees[robot]
+        if not tree.loops:
+            continue
+        rows = torch.nonzero(structure == robot)[:, 0]
+        start = q[rows, : tree.n_joints].double()
+        actuated = torch.as_tensor(~passive(tree))
+        pose = assemble(tree, start[:, actuated], start).joint_positions
+        out[rows, : tree.n_joints] = pose.to(out.dtype)
+    return out
 
 
 def evaluate_run(
