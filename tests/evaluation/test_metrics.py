@@ -109,15 +109,17 @@ def test_a_closed_chains_ik_answer_is_scored_with_its_loops_closed():
     arm = reacher([0.3, 0.2])
     true, _ = random_poses(four_bar, 3, seed=0)
     width = four_bar.n_joints
-    q = torch.zeros(5, width, dtype=torch.float64)
+    q = torch.zeros(5, width)  # float32, as a model answers
     split = torch.as_tensor(passive(four_bar))
-    q[:3] = true
-    q[:3, split] += 0.05  # an answer whose loops do not close
-    q[3:, :2] = torch.tensor([[0.3, -0.2], [1.0, 0.5]])
-    structure = torch.tensor([0, 0, 0, 1, 1])
-    assert float(loop_residual(four_bar, q[:3]).abs().max()) > 1e-3
+    chain = torch.tensor([0, 2, 4])  # the robots interleaved
+    q[chain] = true.float()
+    q[chain[:, None], torch.nonzero(split)[:, 0]] += 0.05  # an answer whose loops do not close
+    q[1, :2], q[3, :2] = torch.tensor([0.3, -0.2]), torch.tensor([1.0, 0.5])
+    structure = torch.tensor([0, 1, 0, 1, 0])
+    assert float(loop_residual(four_bar, q[chain].double()).abs().max()) > 1e-3
     closed = _closed(SimpleNamespace(trees=[four_bar, arm]), structure, q)
-    assert float(loop_residual(four_bar, closed[:3]).abs().max()) < 1e-9
-    assert torch.equal(closed[:3, ~split], q[:3, ~split])  # the inputs are the answer's
-    assert torch.allclose(closed[:3], true, atol=1e-9)  # the branch nearest the answer
-    assert torch.equal(closed[3:], q[3:])
+    assert closed.dtype == q.dtype
+    assert float(loop_residual(four_bar, closed[chain].double()).abs().max()) < 1e-6
+    assert torch.equal(closed[chain][:, ~split], q[chain][:, ~split])  # the answer's inputs
+    assert torch.allclose(closed[chain].double(), true, atol=1e-6)  # the nearest branch
+    assert torch.equal(closed[1::2], q[1::2])

@@ -273,6 +273,19 @@ def test_composing_in_level_order_gives_the_node_order_frames():
     row = layout.position
     assert torch.allclose(by_row[0].index_select(2, row), rotation, atol=1e-14)
     assert torch.allclose(by_row[1].index_select(1, row), position, atol=1e-14)
+    # a serial chain is numbered level by level already: composed in place, from
+    # permuted (non-contiguous) inputs too
+    kuka = TreeGroup.from_trees([read_urdf(pybullet_data_path() / "kuka_iiwa/model.urdf")])
+    assert kuka.layout.identity
+    serial_q = torch.randn(kuka.n_nodes, 4, dtype=torch.float64)
+    serial_r, serial_p = kuka.constants.local(serial_q)
+    strided = serial_r.permute(3, 2, 0, 1).contiguous().permute(2, 3, 1, 0)
+    assert not strided.is_contiguous()
+    in_place = compose(strided, serial_p, kuka.layout)
+    traced_r = serial_r.clone().requires_grad_(True)
+    reference = compose(traced_r, serial_p, kuka.layout)  # the path that differentiates
+    assert torch.allclose(in_place[0], reference[0].detach(), atol=1e-14)
+    assert torch.allclose(in_place[1], reference[1].detach(), atol=1e-14)
     grad_p = local_p.index_select(1, order).clone().requires_grad_(True)
     _, traced = compose(local_r.index_select(2, order), grad_p, levels)
     traced.sum().backward()

@@ -289,3 +289,25 @@ def test_bad_closed_chains_are_refused_in_one_line():
     )
     with pytest.raises(InputError, match="close at no input"):
         check_loops(parse_mjcf(xml, "x"))
+
+
+@pytest.mark.parametrize("family", sorted(linkages.RANGES))
+def test_the_loop_jacobian_is_the_residuals_derivative(families, family):
+    """Every family's loop Jacobian (connect, weld and coupling rows, mimic joints folded
+    into their sources) equals central differences of its residual rows."""
+    from robot_embed.kinematics.loops import _setup, _solver, loop_jacobian
+
+    _, tree, _ = families[family]
+    q = torch.as_tensor(rest_positions(tree))[None] + 0.1 * torch.randn(
+        2, tree.n_joints, generator=torch.Generator().manual_seed(3), dtype=torch.float64
+    )
+    solver = _solver(tree)
+    constants, loops, multiplier, offset = _setup(solver, torch.zeros(2, dtype=torch.long))
+
+    def rows(x: torch.Tensor) -> torch.Tensor:  # (B, J) → (B, C)
+        return solver.residual(constants, loops, x.T.contiguous(), multiplier, offset)[0].T
+
+    step = 1e-6
+    eye = torch.eye(tree.n_joints, dtype=torch.float64) * step
+    numeric = torch.stack([(rows(q + e) - rows(q - e)) / (2 * step) for e in eye], -1)
+    assert np.allclose(loop_jacobian(tree, q.numpy()), numeric.numpy(), atol=1e-7)

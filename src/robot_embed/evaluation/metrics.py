@@ -167,17 +167,18 @@ def _ik_errors(
     run's IK for the EE poses ``true_p`` (B, K, 3), ``true_r`` (B, K, 3, 3) (``None``:
     positions only, orientation errors NaN), measured by exact FK (0 past a robot's EEs).
     A closed chain's answer is scored as the pose its actuated joints command: the passive
-    joints assembled exactly from the answer's own (:func:`_closed`)."""
+    joints assembled exactly from the answer's own (:func:`_closed`); the joint positions
+    returned are the answer as given."""
     rotation = None if true_r is None else true_r.float()
     width = data.max_joints
     predicted = run.ik_table(table, structure, true_p.float(), rotation, width, descent_steps)[:, 0]
-    predicted = _closed(data, structure, predicted)
+    commanded = _closed(data, structure, predicted)
     reached_p = true_p.clone()
     reached_r = None if true_r is None else true_r.clone()
     for start in range(0, structure.numel(), CHUNK):  # all nodes at once: gigabytes
         rows = slice(start, start + CHUNK)
         flat = table.robots.gather(structure[rows])
-        frames = flat_forward_kinematics(flat, flat.node_positions(predicted[rows].double()))
+        frames = flat_forward_kinematics(flat, flat.node_positions(commanded[rows].double()))
         rank = flat.ee_rank
         ee = rank < true_p.shape[1]
         pose, slot, node = flat.ee_graph[ee] + rows.start, rank[ee], flat.ee[ee]
@@ -192,9 +193,10 @@ def _ik_errors(
 
 def _closed(data: RobotDataset, structure: Tensor, q: Tensor) -> Tensor:
     """Joint positions (B, J_max) of robots ``structure`` (B,) with each closed chain's
-    passive joints assembled exactly from the given ones (its actuated joints held): the
-    pose the answer's inputs command, its loops closed (a pose that cannot close keeps the
-    solver's best try, which its EE error then shows). Trees' rows are returned as given."""
+    passive joints assembled exactly from the given ones (its actuated joints held, clipped
+    to their limits as every assembly does): the pose the answer's inputs command, its
+    loops closed (a pose that cannot close keeps the solver's best try, which its EE error
+    then shows). Trees' rows are returned as given."""
     out = q.clone()
     for robot in structure.unique().tolist():
         tree = data.trees[robot]

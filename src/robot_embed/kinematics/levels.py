@@ -114,15 +114,19 @@ class LevelLayout:
     def in_level_order(self) -> LevelLayout:
         """The layout of the same trees with each node numbered by its row in
         ``cat(levels)``: every level a contiguous range and ``cat(levels)`` the node order,
-        so that a composition in this numbering reads each level with a slice and writes
-        every node with one ``cat`` (no gathers; :attr:`position` maps node to row)."""
+        so that a composition in this numbering reads and writes each level as a slice (no
+        gathers; :attr:`position` maps node to row). Built on the CPU, as every layout is,
+        and moved to this one's device."""
         if self.identity:
             return self
         sizes = self.sizes
         depth = torch.repeat_interleave(torch.arange(len(sizes)), torch.tensor(sizes))
         parent = [torch.full((sizes[0],), -1, dtype=torch.long)]
-        parent += [self.starts[d - 1] + lv.parent_row for d, lv in enumerate(self.levels) if d]
-        return level_layout(torch.cat(parent), depth, torch.arange(int(depth.numel())))
+        parent += [
+            self.starts[d - 1] + lv.parent_row.cpu() for d, lv in enumerate(self.levels) if d
+        ]
+        layout = level_layout(torch.cat(parent), depth, torch.arange(int(depth.numel())))
+        return layout.to(self.position.device)
 
     def to_nodes(self, per_level: list[Tensor], dim: int) -> Tensor:
         """Level-ordered tensors (one per level along ``dim``) → one tensor in node order."""

@@ -247,7 +247,7 @@ def blocks(report: dict) -> list[Block]:
         "p",
         f"From the rest pose (as the data is assembled), {coupler['other_branch']} of the "
         f"turn's 181 crank angles assemble on the other branch and "
-        f"{coupler['unassembled']} not at all.",
+        f"{coupler.get('unassembled', 'n/a')} not at all.",
     )]  # fmt: skip
     emb = report["embeddings"]
     wall, data = report["wall_seconds"], report["dataset"]
