@@ -97,7 +97,8 @@ def test_a_second_evaluate_says_it_replaces_the_first(planar_run, tiny_dataset, 
 
 def test_a_closed_chains_ik_answer_is_scored_with_its_loops_closed():
     """The passive joints of a closed chain's answer are assembled exactly from the given
-    ones (the actuated held); a tree's answer is left as it is."""
+    ones (the actuated held), two four-bars of one group in one solve; a tree's answer is
+    left as it is."""
     from types import SimpleNamespace
 
     from robot_embed.evaluation.metrics import _closed
@@ -105,21 +106,27 @@ def test_a_closed_chains_ik_answer_is_scored_with_its_loops_closed():
     from robot_embed.robots import linkages, reacher
     from robot_embed.robots.mjcf import parse_mjcf
 
-    four_bar = parse_mjcf(linkages.four_bar(0.06, 0.3, 0.25, 0.3), "four_bar", ["coupler_point"])
-    arm = reacher([0.3, 0.2])
-    true, _ = random_poses(four_bar, 3, seed=0)
-    width = four_bar.n_joints
-    q = torch.zeros(5, width)  # float32, as a model answers
-    split = torch.as_tensor(passive(four_bar))
-    chain = torch.tensor([0, 2, 4])  # the robots interleaved
-    q[chain] = true.float()
-    q[chain[:, None], torch.nonzero(split)[:, 0]] += 0.05  # an answer whose loops do not close
-    q[1, :2], q[3, :2] = torch.tensor([0.3, -0.2]), torch.tensor([1.0, 0.5])
-    structure = torch.tensor([0, 1, 0, 1, 0])
-    assert float(loop_residual(four_bar, q[chain].double()).abs().max()) > 1e-3
-    closed = _closed(SimpleNamespace(trees=[four_bar, arm]), structure, q)
+    bars = [
+        parse_mjcf(linkages.four_bar(*lengths), f"four_bar_{k}", ["coupler_point"])
+        for k, lengths in enumerate([(0.06, 0.3, 0.25, 0.3), (0.08, 0.35, 0.3, 0.32)])
+    ]
+    trees = [bars[0], reacher([0.3, 0.2]), bars[1]]
+    structure = torch.tensor([0, 1, 2, 1, 0, 2])  # the robots interleaved
+    q = torch.zeros(6, bars[0].n_joints)  # float32, as a model answers
+    split = torch.as_tensor(passive(bars[0]))
+    true = {}
+    for robot in (0, 2):
+        rows = torch.nonzero(structure == robot)[:, 0]
+        true[robot] = random_poses(trees[robot], rows.numel(), seed=robot)[0]
+        q[rows] = true[robot].float()
+        q[rows[:, None], torch.nonzero(split)[:, 0]] += 0.05  # loops that do not close
+        assert float(loop_residual(trees[robot], q[rows].double()).max()) > 1e-3
+    q[structure == 1, :2] = torch.tensor([[0.3, -0.2], [1.0, 0.5]])
+    closed = _closed(SimpleNamespace(trees=trees), structure, q)
     assert closed.dtype == q.dtype
-    assert float(loop_residual(four_bar, closed[chain].double()).abs().max()) < 1e-6
-    assert torch.equal(closed[chain][:, ~split], q[chain][:, ~split])  # the answer's inputs
-    assert torch.allclose(closed[chain].double(), true, atol=1e-6)  # the nearest branch
-    assert torch.equal(closed[1::2], q[1::2])
+    for robot in (0, 2):
+        rows = torch.nonzero(structure == robot)[:, 0]
+        assert float(loop_residual(trees[robot], closed[rows].double()).max()) < 1e-6
+        assert torch.equal(closed[rows][:, ~split], q[rows][:, ~split])  # the answer's inputs
+        assert torch.allclose(closed[rows].double(), true[robot], atol=1e-6)  # nearest branch
+    assert torch.equal(closed[structure == 1], q[structure == 1])

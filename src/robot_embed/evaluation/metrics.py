@@ -17,8 +17,8 @@ from robot_embed.errors import InputError
 from robot_embed.io import atomic_write_json
 from robot_embed.kinematics.fk import quaternion_to_matrix, wrap_angle
 from robot_embed.kinematics.ik_setup import rotation_error
-from robot_embed.kinematics.loops import assemble, passive
-from robot_embed.kinematics.table import flat_forward_kinematics
+from robot_embed.kinematics.loops import assemble_robots
+from robot_embed.kinematics.table import flat_forward_kinematics, tree_groups
 from robot_embed.runs import DESCENT_STEPS, LoadedRun, load_run
 from robot_embed.training.loop import Samples, evaluate_samples
 
@@ -198,15 +198,16 @@ def _closed(data: RobotDataset, structure: Tensor, q: Tensor) -> Tensor:
     loops closed (a pose that cannot close keeps the solver's best try, which its EE error
     then shows). Trees' rows are returned as given."""
     out = q.clone()
-    for robot in structure.unique().tolist():
-        tree = data.trees[robot]
-        if not tree.loops:
-            continue
-        rows = torch.nonzero(structure == robot)[:, 0]
-        start = q[rows, : tree.n_joints].double()
-        actuated = torch.as_tensor(~passive(tree))
-        pose = assemble(tree, start[:, actuated], start).joint_positions
-        out[rows, : tree.n_joints] = pose.to(out.dtype)
+    robots = [r for r in structure.unique().tolist() if data.trees[r].loops]
+    if not robots:
+        return out
+    for members, group in tree_groups([data.trees[r] for r in robots]):  # one solver each
+        ids = torch.as_tensor([robots[m] for m in members])
+        rows = torch.nonzero(torch.isin(structure, ids))[:, 0]
+        local = torch.searchsorted(ids, structure[rows])  # ids ascending: unique() is
+        width = group.n_joints
+        pose = assemble_robots(group, local, q[rows, :width]).joint_positions
+        out[rows, :width] = pose.to(out.dtype)
     return out
 
 

@@ -564,8 +564,25 @@ def assemble(
     return _assemble(solver, q, tolerance, max_iterations)
 
 
-def _assemble(solver: LoopSolver, q: Tensor, tolerance: float, max_iterations: int) -> Assembly:
-    robot = torch.zeros(q.shape[0], dtype=torch.long)
+def assemble_robots(
+    group: TreeGroup, robot: Tensor, q: Tensor, tolerance: float = ASSEMBLY_TOLERANCE
+) -> Assembly:
+    """Closed-chain poses of robots of one :class:`TreeGroup` (``robot`` (B,) each
+    sample's): every sample's passive joints solved from its own in ``q`` (B, J), the warm
+    start, the actuated joints held (clipped to their limits). One solver for the group,
+    where :func:`assemble` builds one per robot."""
+    return _assemble(LoopSolver(group), q.double(), tolerance, 50, robot)
+
+
+def _assemble(
+    solver: LoopSolver,
+    q: Tensor,
+    tolerance: float,
+    max_iterations: int,
+    robot: Tensor | None = None,
+) -> Assembly:
+    if robot is None:
+        robot = torch.zeros(q.shape[0], dtype=torch.long)
     constants, loops, multiplier, offset = _setup(solver, robot)
     limits = bounds(solver.group, robot)
     soa = q.T.contiguous()

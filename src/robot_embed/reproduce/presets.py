@@ -192,7 +192,7 @@ PRESETS: dict[str, Preset] = {
 PRESETS["closed-toy"] = replace(  # a one-minute check that every stage runs (not a result)
     PRESETS["spatial-toy"], name="closed-toy", pipeline="closed", robots_per_size=5, mtl_steps=30
 )
-PRESETS["closed"] = replace(  # about 46 min on 2 cores
+PRESETS["closed"] = replace(  # about 45 min on 2 cores
     PRESETS["spatial"],
     name="closed",
     pipeline="closed",
