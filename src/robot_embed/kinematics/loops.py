@@ -803,8 +803,5 @@ def random_assembled(
     solver = LoopSolver(group)
     rest = torch.as_tensor(np.stack([rest_positions(t) for t in group.trees]), dtype=q.dtype)
     q[:, solver.passive] = rest[robot][:, solver.passive]
-    constants, loops, multiplier, offset = _setup(solver, robot)
-    out, residual, _ = solver.assemble(
-        constants, loops, q.T.contiguous(), bounds(group, robot), multiplier, offset
-    )
-    return out.T.contiguous(), residual
+    out = _assemble(solver, q, ASSEMBLY_TOLERANCE, 50, robot)
+    return out.joint_positions, out.residual

@@ -553,15 +553,15 @@ def multitask_objective(
     if p.links is not None:
         frames, rotation, translation = p.links.frames, p.links.rotation, p.links.translation
         with torch.no_grad():  # every node's true position, mimic joints following theirs
-            q = true_positions
-            exact = flat_forward_kinematics(flat, q.to(frames.position.dtype))
+            q = true_positions.to(frames.position.dtype)
+            exact = flat_forward_kinematics(flat, q)
             local_r, local_t = relative_frames(exact, flat.parent)
         fk_loss = 0.0
         if p.links.guessed and bool(flat.passive.any()):
             # A closed chain's learned transforms compose the true passive joints (so each
             # transform is the joint's, not a correction of the passive head's guess), and
             # the head learns the passive joints themselves.
-            true = spatial_pose_features(q.to(frames.position.dtype), flat.rotates, flat.slides)
+            true = spatial_pose_features(q, flat.rotates, flat.slides)
             guess = p.links.joints
             metrics["passive_mae"] = (guess - true).abs()[flat.passive].mean()
             fk_loss = metrics["passive_mae"]

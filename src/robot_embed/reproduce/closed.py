@@ -36,7 +36,7 @@ from robot_embed.evaluation.metrics import evaluate_runs
 from robot_embed.evaluation.report import Block
 from robot_embed.kinematics.loops import assemble, passive, sweep
 from robot_embed.kinematics.table import forward_kinematics
-from robot_embed.reproduce.common import error_medians, train_planned
+from robot_embed.reproduce.common import error_medians, millimetres, train_planned
 from robot_embed.reproduce.presets import Preset
 from robot_embed.robots.families import sample_family
 from robot_embed.runs import load_run
@@ -216,10 +216,6 @@ def extra(preset: Preset, out: Path) -> dict:
     return {}
 
 
-def _mm(value: float | None) -> str:
-    return "n/a" if value is None else f"{value:.1f}"
-
-
 def blocks(report: dict) -> list[Block]:
     """The closed-chain report: errors by model and family, the coupler curve, the map."""
     ev = report["evaluation"]
@@ -238,7 +234,7 @@ def blocks(report: dict) -> list[Block]:
     ]
     coupler = report["coupler"]
     curve = [
-        [name, f"{e['median_mm']:.1f}", f"{e['max_mm']:.1f}", _mm(e.get("max_mm_data"))]
+        [name, f"{e['median_mm']:.1f}", f"{e['max_mm']:.1f}", millimetres(e.get("max_mm_data"))]
         for name, e in coupler.items()
         if isinstance(e, dict)
     ]

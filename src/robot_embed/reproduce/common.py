@@ -26,6 +26,10 @@ def error_medians(by_key: dict, *index: str) -> list[str]:
         entry = by_key[error]
         for key in index:
             entry = entry.get(key, {})
-        median = entry.get("median")
-        out.append("n/a" if median is None else f"{median:.1f}")
+        out.append(millimetres(entry.get("median")))
     return out
+
+
+def millimetres(value: float | None) -> str:
+    """A distance for a report table, "n/a" where there is none."""
+    return "n/a" if value is None else f"{value:.1f}"
