@@ -343,9 +343,9 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="small batches: a smoke run")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    batch = 512 if args.quick else 4096
+    batch = 128 if args.quick else 4096
     kuka(batch, 64 if args.quick else 512)
-    mixed(100 if args.quick else 1000, 4)
+    mixed(20 if args.quick else 1000, 4)
     reachers(10 if args.quick else 50, 20 if args.quick else 200)
     mjcf(64 if args.quick else batch)
 

@@ -146,3 +146,27 @@ def test_a_planar_run_answers_planar_robots_alone_inside_their_limits(runs):
     lower = torch.as_tensor(arm.joint_lower[arm.joint_nodes])
     upper = torch.as_tensor(arm.joint_upper[arm.joint_nodes])
     assert q.dtype == torch.float64 and bool(((q >= lower) & (q <= upper)).all())
+
+
+def test_a_descent_off_the_assembly_falls_back_to_the_decoders_answer():
+    """A closed chain's answer is assembled; where the descent left inputs that cannot
+    close and the decoder's answer closes, that answer is kept."""
+    from robot_embed.kinematics.loops import loop_residual
+    from robot_embed.robots import linkages
+    from robot_embed.robots.mjcf import parse_mjcf
+    from robot_embed.runs import _assembled
+
+    five_bar = parse_mjcf(linkages.five_bar(0.2, 0.21, 0.15), "five_bar", ["ee"])
+    arm = reacher([0.3, 0.2])
+    near, far = [0.1, -0.1], [np.pi - 2.0, -(np.pi - 2.0)]  # far: the elbows too far apart
+    q = torch.zeros(3, 1, five_bar.n_joints, dtype=torch.float64)
+    q[0, 0, :2], q[1, 0, :2], q[2, 0, :2] = torch.tensor(far), torch.tensor(near), 0.5
+    decoded = q[:, 0].clone()
+    decoded[0, :2] = torch.tensor(near)
+    structure = torch.tensor([0, 0, 1])
+    pose = _assembled([five_bar, arm], structure, q, decoded)[:, 0]
+    assert float(loop_residual(five_bar, pose[:2]).max()) < 1e-9
+    assert torch.allclose(pose[0], pose[1])  # the decoder's answer, assembled
+    assert torch.equal(pose[2], q[2, 0])  # a tree's answer as given
+    alone = _assembled([five_bar, arm], structure, q, None)[:, 0]
+    assert float(loop_residual(five_bar, alone[:1]).max()) > 1e-3  # no fallback: it stays

@@ -156,7 +156,7 @@ def test_sample_ik_draws_every_hypothesis_best_scored_first(mixture_run, tree_ru
     one_shot = mixture_run.inverse_kinematics(
         robots, targets.position, targets.rotation, descent_steps=0
     )
-    torch.testing.assert_close(samples[:, 0], one_shot.float())
+    torch.testing.assert_close(samples[:, 0], one_shot)
     torch.testing.assert_close(
         mixture_run.sample_ik(robots, targets.position, targets.rotation, 2, 0), samples[:, :2]
     )
@@ -177,7 +177,7 @@ def test_every_sample_descends_in_one_batch_as_the_top_one_does_alone():
     alone = run.inverse_kinematics(robots, targets.position, targets.rotation, descent_steps=steps)
     # Equal up to Adam's epsilon against a loss averaged over 32 samples instead of 8; a
     # wrong hypothesis would be radians off.
-    torch.testing.assert_close(moved[:, 0], alone.float(), atol=2e-3, rtol=0)
+    torch.testing.assert_close(moved[:, 0], alone, atol=2e-3, rtol=0)
     assert float((moved[:, 1:] - moved[:, :1]).abs().amax()) > 0.1  # not one hypothesis
 
     def error(q: torch.Tensor) -> torch.Tensor:

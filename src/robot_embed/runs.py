@@ -15,6 +15,7 @@ from robot_embed.config.ik import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import Frames
 from robot_embed.kinematics.ik import unique_robots
+from robot_embed.kinematics.loops import assemble_rows
 from robot_embed.kinematics.table import FlatTrees
 from robot_embed.models.build import build_model, default_device
 from robot_embed.models.heads import EETargets, columns6
@@ -152,12 +153,14 @@ class LoadedRun:
         k: int = 1,
         every: bool = False,
     ) -> Tensor:
-        """The model's joint positions (B, k, width), zero-padded, for EE targets:
+        """The model's joint positions (B, k, width), float64, zero-padded, for EE targets:
         positions (B, K, 3) and rotations (B, K, 3, 3) (``None``: positions only): its ``k``
         best-scored IK hypotheses, best first (a one-shot model has one: the IK decoder's
         answer), the first (``every``: each of them) moved by ``descent_steps`` of gradient
-        descent through the model's own FK (0: the decoder alone). The paper's planar model
-        answers its primary EE's position in one shot (no descent, no orientation)."""
+        descent through the model's own FK (0: the decoder alone). A closed chain's answer
+        is the pose its actuated joints command (:func:`_assembled`): its loops close. The
+        paper's planar model answers its primary EE's position in one shot (no descent, no
+        orientation)."""
         if not 1 <= k <= self.hypotheses:
             raise InputError(
                 f"{self.path} answers {self.hypotheses} IK hypothes"
@@ -173,7 +176,10 @@ class LoadedRun:
         if copies > 1:  # each target once per hypothesis: one descent moves them all
             structure, position = structure.repeat_interleave(k), position.repeat_interleave(k, 0)
             rotation = None if rotation is None else rotation.repeat_interleave(k, 0)
-        out = torch.zeros(structure.numel(), k // copies, width)
+        out = torch.zeros(structure.numel(), k // copies, width, dtype=torch.float64)
+        trees = table.robots.trees
+        closed = any(t.loops for t in trees)
+        decoded = out[:, 0].clone() if closed and descent_steps else None
         for rows, poses, targets, hypotheses, fk in self._hypotheses(
             table, structure, position, rotation, width
         ):
@@ -182,8 +188,12 @@ class LoadedRun:
                 copy = torch.arange(q.shape[0])
                 q = q[copy, (copy + rows.start) % k, None]
             if descent_steps and not self.paper:  # the paper's model answers in one shot
+                if decoded is not None:
+                    decoded[rows] = q[:, 0].cpu()
                 q[:, 0] = _descend(fk, poses, q[:, 0], targets, descent_steps)
             out[rows] = q.cpu()
+        if closed:
+            out = _assembled(trees, structure, out, decoded)
         return out.view(count, k, width)
 
     def _hypotheses(
@@ -300,8 +310,9 @@ class LoadedRun:
         moved by ``descent_steps`` of gradient descent through its own FK; a planar run (the
         paper's model) answers its primary EE's position (K = 1, z = 0), no orientation. No
         exact kinematics: :func:`~robot_embed.kinematics.ik.solve_robots` refines these
-        answers (:meth:`ik_seeds`) or measures them (``refine=False``). Every answer lies
-        inside its robot's joint limits (float64)."""
+        answers (:meth:`ik_seeds`) or measures them (``refine=False``), and only a closed
+        chain's passive joints are solved exactly from the answer's actuated ones, so that
+        its loops close. Every answer lies inside its robot's joint limits (float64)."""
         self._check_planar(robots)
         table, index = self._table(robots)
         position, rotation = self._targets(robots, position, rotation)
@@ -347,8 +358,9 @@ class LoadedRun:
         (:meth:`ee_slots`; every EE for a spatial run) from one batched pass, each then
         moved by ``descent_steps`` of gradient descent through the model's own FK, all k
         in one batch, inside the limits (0: the pass alone: angles in (-π, π], strokes as
-        decoded, so a sample may lie outside the limits). No exact kinematics. ``k`` is at
-        most :attr:`hypotheses`."""
+        decoded, so a sample may lie outside the limits; a closed chain's inputs are clipped
+        to them). No exact kinematics, but a closed chain's passive joints are assembled
+        from the sample's inputs (its loops close). ``k`` is at most :attr:`hypotheses`."""
         if descent_steps < 0:
             raise InputError(f"descent_steps must be >= 0, got {descent_steps}")
         table, index = self._table(robots)
@@ -373,6 +385,27 @@ class LoadedRun:
             rotation = _rows("EE rotations", rotation, count, 9 * ees, True, torch.float64)
             rotation = rotation.view(count, ees, 3, 3)
         return position.view(count, ees, 3), rotation
+
+
+def _assembled(
+    trees: Sequence[KinematicTree], structure: Tensor, q: Tensor, decoded: Tensor | None
+) -> Tensor:
+    """IK answers ``q`` (B, H, J) of the robots ``trees[structure]`` with each closed
+    chain's passive joints assembled exactly from the answer's own, its actuated joints
+    held (:func:`~robot_embed.kinematics.loops.assemble_rows`). Where the descent moved the
+    first answer's inputs to where the loops cannot close, and the decoder's answer before
+    it (``decoded`` (B, J)) assembles, that answer is kept: the learned loops close on
+    inputs that the exact ones do not (a Stewart platform's leg lengths, say)."""
+    h = q.shape[1]
+    out = assemble_rows(trees, structure.repeat_interleave(h), q.flatten(0, 1))
+    pose = out.joint_positions.view_as(q)
+    if decoded is None:
+        return pose
+    lost = torch.nonzero(~out.assembled.view(-1, h)[:, 0])[:, 0]
+    if lost.numel():
+        back = assemble_rows(trees, structure[lost], decoded[lost])
+        pose[lost[back.assembled], 0] = back.joint_positions[back.assembled]
+    return pose
 
 
 def _descend(

@@ -14,10 +14,12 @@ from robot_embed.errors import InputError
 from robot_embed.kinematics.ik import solve_robots
 from robot_embed.kinematics.loops import (
     assemble,
+    assemble_rows,
     check_loops,
     loop_residual,
     mobility,
     passive,
+    random_poses,
     rest_positions,
     summary,
     sweep,
@@ -94,6 +96,30 @@ def test_four_bar_follows_freudenstein_over_a_full_crank_turn():
     ]
     errors = [np.abs(np.angle(np.exp(1j * (theta4 - br)))).max() for br in branches]
     assert min(errors) < 1e-9  # one branch all the way round: no flip
+
+
+@pytest.mark.parametrize("family", ["four_bar", "biped_leg"])
+def test_poses_without_a_start_stay_on_the_rest_poses_branch(families, family):
+    """Each input reached from the rest pose: the pose a fine sweep from the rest pose's
+    inputs to it ends at (Newton from the rest pose alone lands on the other branch for a
+    sixth to a quarter of such inputs)."""
+    _, tree, _ = families[family]
+    actuated = ~torch.as_tensor(passive(tree))
+    rest = torch.as_tensor(rest_positions(tree))[actuated]
+    lower = torch.as_tensor(tree.joint_lower[tree.joint_nodes])[actuated].clamp(min=-math.pi)
+    upper = torch.as_tensor(tree.joint_upper[tree.joint_nodes])[actuated].clamp(max=math.pi)
+    u = torch.rand(6, rest.numel(), generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    inputs = lower + (upper - lower) * u
+    out = assemble(tree, inputs)
+    path = torch.linspace(0, 1, 49, dtype=torch.float64)[:, None]
+    for row, q in zip(inputs, out.joint_positions, strict=True):
+        swept = sweep(tree, rest + (row - rest) * path)
+        if bool(swept.assembled.all()):
+            assert torch.allclose(q, swept.joint_positions[-1], atol=1e-6)
+    turn = torch.linspace(-math.pi, math.pi, 181, dtype=torch.float64)[:, None]
+    if family == "four_bar":  # every crank angle of a full turn: the sweep's branch
+        swept = sweep(tree, turn).joint_positions
+        assert torch.allclose(assemble(tree, turn).joint_positions, swept, atol=1e-6)
 
 
 def test_five_bar_meets_the_circle_intersection():
@@ -311,3 +337,37 @@ def test_the_loop_jacobian_is_the_residuals_derivative(families, family):
     eye = torch.eye(tree.n_joints, dtype=torch.float64) * step
     numeric = torch.stack([(rows(q + e) - rows(q - e)) / (2 * step) for e in eye], -1)
     assert np.allclose(loop_jacobian(tree, q.numpy()), numeric.numpy(), atol=1e-7)
+
+
+def test_rows_of_an_answer_are_assembled_from_their_own_inputs():
+    """The passive joints of a closed chain's (learned) answer are assembled exactly from
+    the given ones (the actuated held), two four-bars of one group in one solve; a tree's
+    answer is left as it is."""
+    from robot_embed.robots import reacher
+
+    bars = [
+        parse_mjcf(linkages.four_bar(*lengths), f"four_bar_{k}", ["coupler_point"])
+        for k, lengths in enumerate([(0.06, 0.3, 0.25, 0.3), (0.08, 0.35, 0.3, 0.32)])
+    ]
+    trees = [bars[0], reacher([0.3, 0.2]), bars[1]]
+    structure = torch.tensor([0, 1, 2, 1, 0, 2])  # the robots interleaved
+    q = torch.zeros(6, bars[0].n_joints)  # float32, as a model answers
+    split = torch.as_tensor(passive(bars[0]))
+    true = {}
+    for robot in (0, 2):
+        rows = torch.nonzero(structure == robot)[:, 0]
+        true[robot] = random_poses(trees[robot], rows.numel(), seed=robot)[0]
+        q[rows] = true[robot].float()
+        q[rows[:, None], torch.nonzero(split)[:, 0]] += 0.05  # loops that do not close
+        assert float(loop_residual(trees[robot], q[rows].double()).max()) > 1e-3
+    q[structure == 1, :2] = torch.tensor([[0.3, -0.2], [1.0, 0.5]])
+    out = assemble_rows(trees, structure, q)
+    closed = out.joint_positions
+    assert out.assembled.all() and float(out.residual[structure == 1].abs().max()) == 0
+    assert closed.dtype == q.dtype
+    for robot in (0, 2):
+        rows = torch.nonzero(structure == robot)[:, 0]
+        assert float(loop_residual(trees[robot], closed[rows].double()).max()) < 1e-6
+        assert torch.equal(closed[rows][:, ~split], q[rows][:, ~split])  # the answer's inputs
+        assert torch.allclose(closed[rows].double(), true[robot], atol=1e-6)  # nearest branch
+    assert torch.equal(closed[structure == 1], q[structure == 1])

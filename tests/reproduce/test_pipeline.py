@@ -1,13 +1,18 @@
 import json
 
+import numpy as np
 import pytest
 import torch
 
 from robot_embed.config.models import EncoderConfig
 from robot_embed.evaluation.ik_seeds import STARTS
+from robot_embed.kinematics.loops import loop_residual
+from robot_embed.kinematics.targets import random_targets
 from robot_embed.reproduce import PRESETS, reproduce
 from robot_embed.reproduce.closed import OPEN
+from robot_embed.robots import linkages
 from robot_embed.robots.real import JUDGED, real_robot_files, robot_label
+from robot_embed.runs import load_run
 
 FIGURES = [
     "data_distribution.png",
@@ -51,11 +56,16 @@ def test_every_figure_table_and_number(toy_reproduce):
 
 
 def test_rerun_skips_finished_stages(toy_reproduce, capsys):
-    stages = json.loads((toy_reproduce / "stages.json").read_text())
+    record = toy_reproduce / "stages.json"
+    stages = json.loads(record.read_text())
     assert all(entry["done"] for entry in stages["stages"].values())
-    reproduce("toy", toy_reproduce, seed=0, workers=1)
+    del stages["stages"]["data figure"]  # rerun one stage: it is recorded last
+    record.write_text(json.dumps(stages))
+    report = reproduce("toy", toy_reproduce, seed=0, workers=1)
     out = capsys.readouterr().out
-    assert "train-tree: done" in out and "skipped" in out
+    assert "train-tree: done" in out and "skipped" in out and "] data figure\n" in out
+    order = [line.split("] ")[1].split(":")[0] for line in out.splitlines() if line[:1] == "["]
+    assert list(report["wall_seconds"]) == order  # the report lists them in pipeline order
 
 
 def test_other_flags_refused(toy_reproduce):
@@ -74,23 +84,37 @@ def spatial_toy(tmp_path_factory):
     import dataclasses
 
     from robot_embed.evaluation import ik_seeds, metrics
-    from robot_embed.reproduce import presets
+    from robot_embed.reproduce import presets, spatial
 
     # One fine-tuning size, four IK targets per robot, the cheapest rung of the restart
-    # ladder beside the default and fewer poses for the IK descent: every stage and every
-    # key of the report, in less time.
+    # ladder beside the default, fewer poses and steps for the IK descent, and the IK
+    # stages on the in-family robots and two real arms: every stage and every key of the
+    # report, in less time.
     small = dataclasses.replace(
         PRESETS["spatial-toy"], finetune_poses=(40,), ik_targets=4, sample_targets=4
     )
+    judged = spatial.judged_robots
+
+    def fewer(data_dir, per_family):
+        robots = judged(data_dir, per_family)
+        return [r for r in robots if r[0].startswith("in-family")] + IK_ARMS
+
+    IK_ARMS[:] = [r for r in judged(None, {}) if r[0] in ("kuka_iiwa/model", "xarm/xarm6_robot")]
     with pytest.MonkeyPatch.context() as patch:
         patch.setitem(presets.PRESETS, "spatial-toy", small)
         patch.setattr(ik_seeds, "RESTART_LADDER", (0,))
+        patch.setattr(spatial, "judged_robots", fewer)
         # Fewer descent poses than real robots' poses: some robot has no IK entry, and
         # the report says n/a for it.
         patch.setattr(metrics, "DESCENT_POSES", 64)
+        patch.setattr(metrics, "DESCENT_STEPS", 10)
         out = tmp_path_factory.mktemp("spatial") / "toy"
         reproduce("spatial-toy", out, seed=0, workers=1)
     return out
+
+
+#: The real arms of the spatial toy's IK stages.
+IK_ARMS: list = []
 
 
 def test_spatial_pipeline_reports_every_real_robot(spatial_toy):
@@ -103,8 +127,8 @@ def test_spatial_pipeline_reports_every_real_robot(spatial_toy):
     assert {"ik_position_mm", "ik_decoder_position_mm"} <= set(tree["real_robots"]["overall"])
     families = set(tree["heldout_robots"]["by_family"]["fk_position_mm"])
     assert families and families <= {"arm", "hand", "legged"}
-    arms = {robot_label(p) for p in real_robot_files(("arm",))}
-    assert arms <= set(report["seeding"])
+    arms = {name for name, _ in IK_ARMS}
+    assert len(arms) == 2 and arms <= set(report["seeding"])
     for result in report["seeding"].values():
         assert set(result) == set(STARTS)
         assert all(result[start]["solved"] >= 0.9 for start in STARTS)  # exact LM, 48 restarts
@@ -141,6 +165,7 @@ def test_closed_chain_pipeline_compares_graph_tree_and_mlp(tmp_path, monkeypatch
     )  # fmt: skip
     monkeypatch.setitem(presets.PRESETS, "closed-toy", small)
     monkeypatch.setattr(metrics, "DESCENT_POSES", 64)  # what is checked needs no more
+    monkeypatch.setattr(metrics, "DESCENT_STEPS", 10)
     out = tmp_path / "closed"
     reproduce("closed-toy", out, seed=0, workers=1)
     report = json.loads((out / "report.json").read_text())
@@ -171,3 +196,24 @@ def test_closed_chain_pipeline_compares_graph_tree_and_mlp(tmp_path, monkeypatch
         assert (out / figure).read_bytes()[:4] == b"\x89PNG"
     markdown = (out / "report.md").read_text()
     assert "A four-bar's coupler curve" in markdown and "Held-out robots by family" in markdown
+    # the learned IK answers a closed chain with its loops closed: the top answer after
+    # the descent, and every sample of the pass alone
+    run = load_run(out / "runs" / "train-tree", "cpu")
+    bar = linkages.sample("four_bar", np.random.default_rng(0))  # a robot it never saw
+    position = random_targets(bar, 3, seed=1)[0]
+    answers = [
+        run.inverse_kinematics([bar] * 3, position, descent_steps=2),
+        run.sample_ik([bar] * 3, position, k=run.hypotheses, descent_steps=0).flatten(0, 1),
+    ]
+    for q in answers:
+        assert float(loop_residual(bar, q.double()).max()) < 1e-9
+
+
+def test_ik_stages_judge_held_out_robots_then_every_real_arm(spatial_dataset):
+    from robot_embed.reproduce.spatial import judged_robots
+
+    arms = [robot_label(p) for p in real_robot_files(("arm",))]
+    robots = judged_robots(spatial_dataset, {"arm": 1, "hand": 0})
+    assert [name for name, _ in robots[1:]] == arms and len(arms) > 5
+    assert robots[0][0].startswith("in-family arm")
+    assert [name for name, _ in judged_robots(None, {"arm": 1})] == arms

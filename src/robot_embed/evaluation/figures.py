@@ -286,8 +286,8 @@ def plot_coupler_curve(
 ) -> Path:
     """A four-bar's coupler curve (T, 2) over a crank turn, exact and as each model
     predicts it (``learned[name]``: (T, 2)), in millimetres; equal axes. ``from_rest``
-    (T, 2): the exact curve with each crank angle assembled from the rest pose (as the
-    data is), which may take the other branch on some arcs."""
+    (T, 2): the exact curve with each crank angle reached from the rest pose (as the
+    data is)."""
     figure, ax = plt.subplots(figsize=(5.5, 4.5))
     ax.plot(exact[:, 0] * 1e3, exact[:, 1] * 1e3, color="black", lw=2.5, label="exact")
     if from_rest is not None:

@@ -17,8 +17,7 @@ from robot_embed.errors import InputError
 from robot_embed.io import atomic_write_json
 from robot_embed.kinematics.fk import quaternion_to_matrix, wrap_angle
 from robot_embed.kinematics.ik_setup import rotation_error
-from robot_embed.kinematics.loops import assemble_robots
-from robot_embed.kinematics.table import flat_forward_kinematics, tree_groups
+from robot_embed.kinematics.table import flat_forward_kinematics
 from robot_embed.runs import DESCENT_STEPS, LoadedRun, load_run
 from robot_embed.training.loop import Samples, evaluate_samples
 
@@ -111,7 +110,7 @@ def kinematics_errors(run: LoadedRun, data: RobotDataset, index: Tensor) -> dict
         subset = torch.randperm(index.numel(), generator=torch.Generator().manual_seed(0))
         subset = subset[:DESCENT_POSES].sort().values
         _, values["ik_position_mm"][subset], values["ik_rotation_deg"][subset] = _ik_errors(
-            run, data, table, structure[subset], true_p[subset], true_r[subset]
+            run, data, table, structure[subset], true_p[subset], true_r[subset], DESCENT_STEPS
         )
     out: dict = {"n_samples": int(index.numel()), "n_end_effectors": int(valid.sum())}
     robots = structure[:, None].expand_as(valid)
@@ -161,24 +160,22 @@ def _ik_errors(
     structure: Tensor,
     true_p: Tensor,
     true_r: Tensor | None,
-    descent_steps: int = DESCENT_STEPS,
+    descent_steps: int,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """(joint positions (B, J_max), position (B, K) mm, orientation (B, K) degrees) of the
     run's IK for the EE poses ``true_p`` (B, K, 3), ``true_r`` (B, K, 3, 3) (``None``:
     positions only, orientation errors NaN), measured by exact FK (0 past a robot's EEs).
-    A closed chain's answer is scored as the pose its actuated joints command: the passive
-    joints assembled exactly from the answer's own (:func:`_closed`); the joint positions
-    returned are the answer as given."""
+    A closed chain's answer is the pose its actuated joints command, its loops closed
+    (:meth:`~robot_embed.runs.LoadedRun.ik_table`)."""
     rotation = None if true_r is None else true_r.float()
     width = data.max_joints
     predicted = run.ik_table(table, structure, true_p.float(), rotation, width, descent_steps)[:, 0]
-    commanded = _closed(data, structure, predicted)
     reached_p = true_p.clone()
     reached_r = None if true_r is None else true_r.clone()
     for start in range(0, structure.numel(), CHUNK):  # all nodes at once: gigabytes
         rows = slice(start, start + CHUNK)
         flat = table.robots.gather(structure[rows])
-        frames = flat_forward_kinematics(flat, flat.node_positions(commanded[rows].double()))
+        frames = flat_forward_kinematics(flat, flat.node_positions(predicted[rows].double()))
         rank = flat.ee_rank
         ee = rank < true_p.shape[1]
         pose, slot, node = flat.ee_graph[ee] + rows.start, rank[ee], flat.ee[ee]
@@ -189,26 +186,6 @@ def _ik_errors(
     if true_r is None or reached_r is None:
         return predicted, position, torch.full_like(position, torch.nan)
     return predicted, position, rotation_error(true_r, reached_r)[1] * 180.0 / torch.pi
-
-
-def _closed(data: RobotDataset, structure: Tensor, q: Tensor) -> Tensor:
-    """Joint positions (B, J_max) of robots ``structure`` (B,) with each closed chain's
-    passive joints assembled exactly from the given ones (its actuated joints held, clipped
-    to their limits as every assembly does): the pose the answer's inputs command, its
-    loops closed (a pose that cannot close keeps the solver's best try, which its EE error
-    then shows). Trees' rows are returned as given."""
-    out = q.clone()
-    robots = [r for r in structure.unique().tolist() if data.trees[r].loops]
-    if not robots:
-        return out
-    for members, group in tree_groups([data.trees[r] for r in robots]):  # one solver each
-        ids = torch.as_tensor([robots[m] for m in members])
-        rows = torch.nonzero(torch.isin(structure, ids))[:, 0]
-        local = torch.searchsorted(ids, structure[rows])  # ids ascending: unique() is
-        width = group.n_joints
-        pose = assemble_robots(group, local, q[rows, :width]).joint_positions
-        out[rows, :width] = pose.to(out.dtype)
-    return out
 
 
 def evaluate_run(

@@ -4,10 +4,12 @@ A closed chain is a :class:`~robot_embed.robots.tree.KinematicTree` with
 :class:`~robot_embed.robots.tree.Loop` closures. Its forward kinematics start from the
 actuated joints: the passive joints are solved from the loop residual ``r(q) = 0`` by a
 batched damped Newton (Levenberg–Marquardt on the passive columns, each sample its own
-damping), warm-started from a given pose (the previous sample of a sweep, or the rest
-pose), so that a continuous sweep of the inputs stays on one assembly branch. Every
-sample reports its residual; one that cannot close is reported as not assembled (its
-best pose kept), never NaN.
+damping), warm-started from a given pose (the previous sample of a sweep), so that a continuous
+sweep of the inputs stays on one assembly branch. Without one, a pose is reached from the
+rest pose along a straight path of its inputs (:func:`from_rest`): on the rest pose's
+branch, as a mechanism assembled there and driven to those inputs would be. Every sample
+reports its residual; one that cannot close is reported as not assembled (its best pose
+kept), never NaN.
 
 Hand-written, like :mod:`.spatial_ik`: no library assembles thousands of different
 closed chains in one batch (Pinocchio and MuJoCo hold one model and solve one sample at a
@@ -37,7 +39,7 @@ from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import JointConstants, compose, joints_to_nodes, wrap_angle
 from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions
 from robot_embed.kinematics.spatial_ik import SMALL_BATCH, SpatialSolver, _Samples, cholesky_solve
-from robot_embed.kinematics.table import TreeGroup
+from robot_embed.kinematics.table import TreeGroup, tree_groups
 from robot_embed.robots.mjcf import joint_positions_from_qpos
 from robot_embed.robots.tree import KinematicTree, printable
 
@@ -47,6 +49,14 @@ ASSEMBLY_TOLERANCE = 1e-9
 _STOP = 1e-13
 _MAX_DAMPING = 1e4
 _MIN_DAMPING = 1e-14
+#: Equal steps of the path from the rest pose's inputs to the asked ones (:func:`from_rest`):
+#: fewer move a five-bar's path across its singularities (at 8, 6 % of its poses end on
+#: another branch than at 64 steps; at 16, 3 %; four-bars, deltas, legs, grippers and
+#: Stewart platforms agree with 64 steps from 4 on).
+PATH_STEPS = 16
+#: Newton iterations of each step before the last: a step this short closes in a few, and
+#: one that has not closed within these has left the assembly (the path stops there).
+_STEP_ITERATIONS = 12
 
 
 def _cross(a: Tensor, b: Tensor) -> Tensor:
@@ -544,11 +554,13 @@ def assemble(
     tolerance: float = ASSEMBLY_TOLERANCE,
     max_iterations: int = 50,
 ) -> Assembly:
-    """Closed-chain poses from the actuated joints: the passive ones solved exactly.
+    """Closed-chain poses from the actuated joints: the passive ones solved exactly, warm
+    from ``start`` (the previous pose of a sweep), or without one, on the rest pose's
+    assembly branch (:func:`from_rest`).
 
     Shapes: actuated (B, A) the actuated joints' positions, in DOF order
         (``tree.dof_names`` with :func:`passive` false); start (B, J) or (J,) every joint's
-        starting position (its passive values are the warm start; default the rest pose).
+        starting position (its passive values are the warm start).
     """
     solver = _solver(tree)
     count = actuated.shape[0]
@@ -558,20 +570,33 @@ def assemble(
             f"got {tuple(actuated.shape)}"
         )
     if start is None:
-        start = torch.as_tensor(rest_positions(tree))
+        rest = torch.as_tensor(rest_positions(tree)).expand(count, -1)
+        return from_rest(solver, rest, actuated, None, tolerance, max_iterations)
     q = start.double().expand(count, tree.n_joints).clone()
     q[:, solver.actuated] = actuated.double()
     return _assemble(solver, q, tolerance, max_iterations)
 
 
-def assemble_robots(
-    group: TreeGroup, robot: Tensor, q: Tensor, tolerance: float = ASSEMBLY_TOLERANCE
-) -> Assembly:
-    """Closed-chain poses of robots of one :class:`TreeGroup` (``robot`` (B,) each
-    sample's): every sample's passive joints solved from its own in ``q`` (B, J), the warm
-    start, the actuated joints held (clipped to their limits). One solver for the group,
-    where :func:`assemble` builds one per robot."""
-    return _assemble(LoopSolver(group), q.double(), tolerance, 50, robot)
+def assemble_rows(trees: Sequence[KinematicTree], robot: Tensor, q: Tensor) -> Assembly:
+    """Joint positions ``q`` (B, J_max) of the robots ``trees[robot]`` (``robot`` (B,))
+    with each closed chain's passive joints solved from its own (the warm start), the
+    actuated joints held (clipped to their limits): the pose a (learned) answer's inputs
+    command, its loops closed. A pose that cannot close keeps the solver's best try; a
+    tree's row is as given (residual 0); the poses keep ``q``'s dtype. One solver per loop
+    structure (:func:`~.table.tree_groups`), where :func:`assemble` builds one per robot."""
+    out = q.clone()
+    residual = torch.zeros(q.shape[0], dtype=torch.float64)
+    iterations = torch.zeros(q.shape[0], dtype=torch.long)
+    closed = [r for r in robot.unique().tolist() if trees[r].loops]
+    for members, group in tree_groups([trees[r] for r in closed]):
+        ids = torch.as_tensor([closed[m] for m in members])
+        rows = torch.nonzero(torch.isin(robot, ids))[:, 0]
+        local = torch.searchsorted(ids, robot[rows])  # ids ascending: unique() sorts
+        width = group.n_joints
+        pose = _assemble(LoopSolver(group), q[rows, :width].double(), ASSEMBLY_TOLERANCE, 50, local)
+        out[rows, :width] = pose.joint_positions.to(out.dtype)
+        residual[rows], iterations[rows] = pose.residual, pose.iterations
+    return Assembly(out, residual, residual <= ASSEMBLY_TOLERANCE, iterations)
 
 
 def _assemble(
@@ -593,6 +618,43 @@ def _assemble(
     return Assembly(out.T.contiguous(), residual, residual <= tolerance, iterations)
 
 
+def from_rest(
+    solver: LoopSolver,
+    rest: Tensor,
+    inputs: Tensor,
+    robot: Tensor | None = None,
+    tolerance: float = ASSEMBLY_TOLERANCE,
+    max_iterations: int = 50,
+) -> Assembly:
+    """Poses for the actuated ``inputs`` (B, A) on the assembly branch of the rest poses
+    ``rest`` (B, J) (of robots ``robot`` (B,) of the solver's group): the inputs moved from
+    the rest pose's to theirs along a straight line in :data:`PATH_STEPS` equal steps, each
+    assembled warm from the step before, all samples in one batch. Newton from the rest
+    pose alone lands on another branch for a sixth of four-bar inputs and a quarter of
+    five-bar and leg ones. A sample whose loops do not close at some step stops there, not
+    assembled (its pose and residual those of that step): its inputs cannot be reached
+    from the rest pose without breaking a loop."""
+    count, columns = inputs.shape[0], solver.actuated
+    robot = torch.zeros(count, dtype=torch.long) if robot is None else robot
+    q = rest.double().clone()
+    begin, end = q[:, columns].clone(), inputs.double()
+    residual = q.new_zeros(count)
+    iterations = torch.zeros(count, dtype=torch.long)
+    moving = torch.ones(count, dtype=torch.bool)
+    for step in range(1, PATH_STEPS + 1):
+        rows = torch.nonzero(moving)[:, 0]
+        if not rows.numel():
+            break
+        trial = q[rows]
+        trial[:, columns] = torch.lerp(begin[rows], end[rows], step / PATH_STEPS)
+        budget = max_iterations if step == PATH_STEPS else _STEP_ITERATIONS
+        out = _assemble(solver, trial, tolerance, budget, robot[rows])
+        q[rows], residual[rows] = out.joint_positions, out.residual
+        iterations[rows] += out.iterations
+        moving[rows] = out.assembled
+    return Assembly(q, residual, moving, iterations)
+
+
 def _input_range(solver: LoopSolver) -> tuple[np.ndarray, np.ndarray]:
     """(A,) lower and upper bounds of the actuated joints to draw inputs from: their
     limits, ±π where a turn has none."""
@@ -608,10 +670,9 @@ def _rest_inputs(tree: KinematicTree, solver: LoopSolver) -> np.ndarray:
 
 
 def _assemble_inputs(tree: KinematicTree, solver: LoopSolver, inputs: np.ndarray) -> Assembly:
-    """Poses for actuated inputs (B, A), each assembled from the rest pose."""
-    q = torch.as_tensor(rest_positions(tree)).expand(inputs.shape[0], -1).clone()
-    q[:, solver.actuated] = torch.as_tensor(inputs)
-    return _assemble(solver, q, ASSEMBLY_TOLERANCE, 50)
+    """Poses for actuated inputs (B, A), each on the rest pose's branch (:func:`from_rest`)."""
+    rest = torch.as_tensor(rest_positions(tree)).expand(inputs.shape[0], -1)
+    return from_rest(solver, rest, torch.as_tensor(inputs))
 
 
 def sweep(
@@ -640,7 +701,8 @@ def sweep(
 def check_loops(tree: KinematicTree, samples: int = 64) -> None:
     """Refuse a closed chain that cannot move or cannot close, in one line: one whose loops
     leave no joint free (over-constrained: mobility 0), or whose loops close neither at the
-    rest pose nor at any of ``samples`` random inputs (each from the rest pose).
+    rest pose nor at any of ``samples`` random inputs (each from the rest pose,
+    :func:`from_rest`).
 
     Raises:
         InputError: naming the robot and why.
@@ -732,7 +794,8 @@ class ClosedChainSolver(SpatialSolver):
 def random_poses(tree: KinematicTree, count: int, seed: int) -> tuple[Tensor, int]:
     """(count, J) assembled poses of a closed chain, its actuated joints uniform inside
     their limits (±π where a turn has none) from numpy's generator of ``seed``, each
-    assembled from the rest pose; inputs that do not assemble are dropped and drawn again.
+    on the rest pose's branch (:func:`from_rest`); inputs that do not assemble are dropped
+    and drawn again.
     Also returns how many were dropped.
 
     Raises:
@@ -795,13 +858,13 @@ def random_assembled(
 ) -> tuple[Tensor, Tensor]:
     """(B, J) random poses and their largest loop residuals (B,): a tree's uniform inside
     the limits (:func:`~.ik_setup.random_joint_positions`, residual 0); a closed chain's
-    actuated joints so, and the passive ones assembled from each robot's rest pose (a
-    sample that cannot assemble keeps its best try, and its residual says so)."""
+    actuated joints so, and the passive ones on each robot's rest-pose branch
+    (:func:`from_rest`; a sample that cannot assemble keeps its best try, and its residual
+    says so)."""
     q = random_joint_positions(group, robot, generator)
     if not group.trees[0].loops:
         return q, q.new_zeros(q.shape[0])
     solver = LoopSolver(group)
     rest = torch.as_tensor(np.stack([rest_positions(t) for t in group.trees]), dtype=q.dtype)
-    q[:, solver.passive] = rest[robot][:, solver.passive]
-    out = _assemble(solver, q, ASSEMBLY_TOLERANCE, 50, robot)
+    out = from_rest(solver, rest[robot], q[:, solver.actuated], robot)
     return out.joint_positions, out.residual

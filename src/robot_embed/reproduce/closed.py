@@ -93,11 +93,12 @@ def _evaluate(runs: Path, data: Path) -> dict:
 def _coupler(out: Path, runs: Path, data_dir: Path) -> dict:
     """A held-out four-bar's coupler curve over a full crank turn: exact (the Newton
     assembly, warm-started along the turn: one branch), exact as the data assembles it
-    (each crank angle from the rest pose, which takes the other branch on some arcs), and
-    each tree model's FK of the crank angle alone. Returns each model's median and largest
-    distance (mm) from the continuous curve, its largest from the data's, and how many of
-    the crank angles the data's assembly puts on the other branch (and how many it drops:
-    they do not assemble from the rest pose)."""
+    (each crank angle reached from the rest pose,
+    :func:`~robot_embed.kinematics.loops.from_rest`), and each tree model's FK of the
+    crank angle alone. Returns each model's median and largest distance (mm) from the
+    continuous curve, its largest from the data's, and how many of the crank angles the
+    data's assembly puts on another branch (and how many it drops: they do not assemble
+    from the rest pose)."""
     data = load_dataset(data_dir)
     held = [
         t
@@ -218,7 +219,10 @@ def extra(preset: Preset, out: Path) -> dict:
 
 def blocks(report: dict) -> list[Block]:
     """The closed-chain report: errors by model and family, the coupler curve, the map."""
-    ev = report["evaluation"]
+    # the models in the pipeline's order (a report rebuilt from evaluation.json reads its
+    # keys sorted)
+    order = [*(name for name, _, _ in MODELS), OPEN]
+    ev = {name: report["evaluation"][name] for name in order}
     overall = [
         [n, "held-out robots", *error_medians(e["heldout_robots"]["overall"])]
         for n, e in ev.items()
@@ -235,14 +239,14 @@ def blocks(report: dict) -> list[Block]:
     coupler = report["coupler"]
     curve = [
         [name, f"{e['median_mm']:.1f}", f"{e['max_mm']:.1f}", millimetres(e.get("max_mm_data"))]
-        for name, e in coupler.items()
-        if isinstance(e, dict)
+        for name in order
+        if isinstance(e := coupler.get(name), dict)
     ]
     # a coupler.json of a release before the data's curve has no branch count
     branches = [] if "other_branch" not in coupler else [(
         "p",
         f"From the rest pose (as the data is assembled), {coupler['other_branch']} of the "
-        f"turn's 181 crank angles assemble on the other branch and "
+        f"turn's 181 crank angles assemble on another branch than the sweep's and "
         f"{coupler.get('unassembled', 'n/a')} not at all.",
     )]  # fmt: skip
     emb = report["embeddings"]

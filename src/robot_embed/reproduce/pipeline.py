@@ -171,7 +171,7 @@ def reproduce(
         **pipeline.extra(preset, out),
         "runs": {name: c.to_json() for name, c in pipeline.planned(preset, out, seed).items()},
         **results,
-        "wall_seconds": stages.seconds,
+        "wall_seconds": {name: stages.seconds[name] for name, _ in work},  # pipeline order
     }
     write_report(out, report, pipeline.blocks)
     return report
