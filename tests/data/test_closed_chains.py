@@ -10,13 +10,13 @@ from robot_embed.data import GenerateConfig, generate_dataset, load_dataset
 from robot_embed.data.schema import SPATIAL_STRUCTURES_V1
 from robot_embed.errors import InputError
 from robot_embed.io import sha256_file
-from robot_embed.kinematics.loops import loop_residual, passive
+from robot_embed.kinematics.loops import loop_residual, passive, rest_positions, sweep
 from robot_embed.kinematics.table import forward_kinematics
 
 LINKAGE = GenerateConfig(
     family="linkage",
     linkages=("four_bar", "stewart", "parallel_gripper"),
-    robots_per_joint=2,
+    robots_per_joint=1,
     poses_per_robot=12,
     seed=1,
 )
@@ -33,7 +33,7 @@ def test_linkage_poses_are_assembled_and_the_loops_stored(linkage_dataset):
     import json
 
     manifest = json.loads((linkage_dataset / "manifest.json").read_text())
-    assert manifest["closed_chains"] == 6 and manifest["unassembled_dropped"] > 0  # Stewart legs
+    assert manifest["closed_chains"] == 3 and manifest["unassembled_dropped"] > 0  # Stewart legs
     data = load_dataset(linkage_dataset, dtype=torch.float64)
     assert sorted(set(data.families)) == ["four_bar", "parallel_gripper", "stewart"]
     for k, tree in enumerate(data.trees):
@@ -44,6 +44,13 @@ def test_linkage_poses_are_assembled_and_the_loops_stored(linkage_dataset):
         ee = forward_kinematics(tree, q).position[:, tree.end_effectors]
         stored = data.ee_position[rows, : len(tree.end_effectors)]
         assert float((ee - stored).abs().max()) < 1e-9
+        if data.families[k] == "four_bar":  # the rest pose's branch: a sweep from it ends there
+            actuated = ~torch.as_tensor(passive(tree))
+            rest = torch.as_tensor(rest_positions(tree))[actuated]
+            path = torch.linspace(0, 1, 49, dtype=torch.float64)[:, None]
+            for pose in q:
+                swept = sweep(tree, rest + (pose[actuated] - rest) * path).joint_positions[-1]
+                assert torch.allclose(swept, pose, atol=1e-6)
 
 
 def test_linkage_is_refused_with_workspace_poses():
