@@ -371,3 +371,22 @@ def test_rows_of_an_answer_are_assembled_from_their_own_inputs():
         assert torch.equal(closed[rows][:, ~split], q[rows][:, ~split])  # the answer's inputs
         assert torch.allclose(closed[rows].double(), true[robot], atol=1e-6)  # nearest branch
     assert torch.equal(closed[structure == 1], q[structure == 1])
+
+
+def test_a_batch_going_on_with_its_unfinished_samples_gives_the_same_bits(families, monkeypatch):
+    """Once most samples have closed, the Newton goes on with the rest alone: every pose,
+    residual and iteration count as the whole batch gives them."""
+    from robot_embed.kinematics import loops
+
+    _, tree, _ = families["five_bar"]
+    inputs = _inputs(tree, 600, 2.5)  # far from the rest pose: some take many iterations
+    calls = []
+    written = loops._written
+    monkeypatch.setattr(loops, "_written", lambda *a: calls.append(1) or written(*a))
+    whole_start = torch.as_tensor(rest_positions(tree))
+    compacted = assemble(tree, inputs, whole_start)
+    assert calls  # it went on with a part of the batch
+    monkeypatch.setattr(loops, "_COMPACT", 10**9)
+    whole = assemble(tree, inputs, whole_start)
+    for field in ("joint_positions", "residual", "assembled", "iterations"):
+        assert torch.equal(getattr(compacted, field), getattr(whole, field))

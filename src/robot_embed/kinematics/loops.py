@@ -49,6 +49,9 @@ ASSEMBLY_TOLERANCE = 1e-9
 _STOP = 1e-13
 _MAX_DAMPING = 1e4
 _MIN_DAMPING = 1e-14
+#: Batches of at least this many samples go on with the unfinished ones alone once three
+#: quarters have finished (:meth:`LoopSolver.assemble`).
+_COMPACT = 256
 #: Equal steps of the path from the rest pose's inputs to the asked ones (:func:`from_rest`):
 #: fewer move a five-bar's path across its singularities (at 8, 6 % of its poses end on
 #: another branch than at 64 steps; at 16, 3 %; four-bars, deltas, legs, grippers and
@@ -349,21 +352,39 @@ class LoopSolver:
     ) -> tuple[Tensor, Tensor, Tensor]:  # fmt: skip
         """Solve the passive joints of ``q`` (J, B) (the actuated ones held) for a zero
         loop residual, starting from ``q``'s passive values: (q (J, B), the largest residual
-        (B,), Newton iterations (B,))."""
+        (B,), Newton iterations (B,)).
+
+        Once most samples have finished, the batch goes on with the others alone (a few
+        that cannot close would otherwise keep every sample in each iteration); each
+        sample's steps are the same either way, bit for bit (the linear solver is the one
+        the whole batch's size picks)."""
         passive = self.passive
         q = q.clone()
         r, jac = self.residual(constants, loops, q, multiplier, offset, passive)
         cost = (r * r).sum(0)
         damping = torch.full_like(cost, 1e-9)
         iterations = torch.zeros(q.shape[1], dtype=torch.long)
+        large = q.shape[1] >= SMALL_BATCH
+        done: tuple[Tensor, Tensor, Tensor, Tensor] | None = None  # (rows, q, r, iterations)
         for _ in range(max_iterations):
             error = r.abs().amax(0)
             alive = (error > _STOP) & (damping < _MAX_DAMPING)
             if not bool(alive.any()):
                 break
+            if 4 * int(alive.sum()) <= alive.numel() and alive.numel() >= _COMPACT:
+                done = _written(done, q, r, iterations)
+                keep = torch.nonzero(alive)[:, 0]
+                done = (done[0][keep], *done[1:])
+                q, r, cost, damping, iterations, alive, error = (
+                    t[..., keep] for t in (q, r, cost, damping, iterations, alive, error)
+                )
+                jac = None if jac is None else jac[..., keep]
+                constants, loops = constants.keep(keep), loops.keep(keep)
+                multiplier, offset = multiplier[:, keep], offset[:, keep]
+                bounds = Bounds(*(t[:, keep] for t in (bounds.wraps, bounds.lower, bounds.upper)))
             if jac is None:  # the last step was expected to finish and did not
                 r, jac = self.residual(constants, loops, q, multiplier, offset, passive)
-            delta = _normal_step(jac, -r, damping)
+            delta = _normal_step(jac, -r, damping, large)
             trial = q.clone()
             trial[passive] = bounds.project(q[passive] + delta, passive)
             # Newton converges quadratically: from 1e-7 one step reaches the stop, so the
@@ -384,6 +405,8 @@ class LoopSolver:
                 better, (damping * 0.1).clamp(min=_MIN_DAMPING), damping * 10.0
             ).where(alive, damping)
             iterations = iterations + alive.long()
+        if done is not None:
+            _, q, r, iterations = _written(done, q, r, iterations)
         return q, self.size(r), iterations
 
     def size(self, r: Tensor) -> Tensor:
@@ -415,15 +438,28 @@ class Bounds:
         return torch.where(wraps, wrap_angle(q), torch.minimum(torch.maximum(q, lower), upper))
 
 
-def _normal_step(jac: Tensor, e: Tensor, damping: Tensor) -> Tensor:
-    """Δ (P, B) of ``(JᵀJ + λI) Δ = Jᵀ e`` for J (C, P, B), e (C, B), λ (B,)."""
+def _written(
+    done: tuple[Tensor, Tensor, Tensor, Tensor] | None, q: Tensor, r: Tensor, iterations: Tensor
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """The whole batch's (rows, q, r, iterations) with the current batch's written into its
+    rows (``done`` ``None``: the current batch is the whole one)."""
+    if done is None:
+        return torch.arange(q.shape[1]), q.clone(), r.clone(), iterations.clone()
+    rows, all_q, all_r, all_iterations = done
+    all_q[:, rows], all_r[:, rows], all_iterations[rows] = q, r, iterations
+    return rows, all_q, all_r, all_iterations
+
+
+def _normal_step(jac: Tensor, e: Tensor, damping: Tensor, large: bool) -> Tensor:
+    """Δ (P, B) of ``(JᵀJ + λI) Δ = Jᵀ e`` for J (C, P, B), e (C, B), λ (B,); ``large``:
+    by the hand-written Cholesky (fastest for many samples), else torch's batched solver."""
     a = jac[0][:, None] * jac[0][None]  # (P, P, B), one row at a time (fewest ops)
     b = jac[0] * e[0]
     for i in range(1, jac.shape[0]):
         a.addcmul_(jac[i][:, None], jac[i][None])
         b.addcmul_(jac[i], e[i])
     a.diagonal(0, 0, 1).add_(damping[:, None])
-    if jac.shape[-1] >= SMALL_BATCH:
+    if large:
         return cholesky_solve(a, b)
     return torch.linalg.solve(a.permute(2, 0, 1), b.T[..., None])[..., 0].T
 
