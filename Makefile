@@ -34,8 +34,9 @@ test: lint
 reproduce: setup
 	$(BIN)/robot-embed reproduce --preset quick --out $(QUICK_OUT)
 
-# Slower measurements, not part of `make test`.
+# Slower measurements, not part of `make test`: first every benchmark at its smallest sizes.
 bench: setup
+	$(BIN)/pytest -q -m benchmark
 	$(BIN)/python benchmarks/bench_generate.py --robots 50 --targets-per-robot 2000
 	$(BIN)/python benchmarks/bench_train.py --data $(QUICK_OUT)/data
 

@@ -1,5 +1,6 @@
 """The benchmarks still run against the library: their own checks, at their smallest sizes
-(the suite does not time anything; `make bench` does)."""
+(the suite does not time anything; `make bench` does, and runs the smoke runs marked
+``benchmark`` first)."""
 
 import subprocess
 import sys
@@ -18,6 +19,7 @@ def test_bench_train_variants_agree_on_one_batch(tiny_dataset, monkeypatch):
     bench_train.check_agreement(model, samples)  # fused, module by module, PyG, edge loop
 
 
+@pytest.mark.benchmark  # about 40 s: `make bench`, not the suite
 @pytest.mark.parametrize(
     ("script", "args", "expected"),
     [
