@@ -99,6 +99,8 @@ def main() -> None:
     args = parser.parse_args()
     if args.robots < 1 or args.inputs < 1:
         parser.error("--robots and --inputs must be at least 1")
+    if args.seed < 0:
+        parser.error(f"--seed must be at least 0 (got {args.seed})")
     print(
         f"{args.robots} robots x {args.inputs} inputs per family; path: "
         f"{loops.PATH_STEPS} steps, fine: {4 * loops.PATH_STEPS}"
