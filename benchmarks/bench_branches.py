@@ -20,14 +20,13 @@ limits, same run:
 from __future__ import annotations
 
 import argparse
-import math
 import time
 
 import numpy as np
 import torch
 
 from robot_embed.kinematics import loops
-from robot_embed.kinematics.loops import Assembly, assemble, passive, rest_positions
+from robot_embed.kinematics.loops import Assembly, assemble, rest_positions
 from robot_embed.kinematics.table import forward_kinematics
 from robot_embed.robots import linkages
 from robot_embed.robots.tree import KinematicTree
@@ -35,10 +34,7 @@ from robot_embed.robots.tree import KinematicTree
 
 def random_inputs(tree: KinematicTree, count: int, rng: np.random.Generator) -> torch.Tensor:
     """(count, A) actuated inputs uniform in their limits (±π where a turn has none)."""
-    actuated = ~passive(tree)
-    joints = tree.joint_nodes
-    lower = np.maximum(tree.joint_lower[joints][actuated], -math.pi)
-    upper = np.minimum(tree.joint_upper[joints][actuated], math.pi)
+    lower, upper = loops.input_range(tree)
     return torch.as_tensor(lower + (upper - lower) * rng.random((count, lower.size)))
 
 

@@ -27,7 +27,7 @@ import mujoco
 import numpy as np
 import torch
 
-from robot_embed.kinematics.loops import assemble, passive, rest_positions
+from robot_embed.kinematics.loops import assemble, input_range, passive, rest_positions
 from robot_embed.robots import linkages
 from robot_embed.robots.mjcf import parse_mjcf, qpos_from_joint_positions
 from robot_embed.robots.tree import KinematicTree
@@ -37,17 +37,20 @@ BASELINE_SAMPLES = 256
 
 
 def trajectory(tree: KinematicTree, count: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
-    """Previous solutions (count, J) and the next inputs (count, A), 0.01 rad on."""
+    """Previous solutions (count, J) and the next inputs (count, A), 0.01 rad on, every
+    input inside its limits (``assemble`` clips one outside them, the baseline would not)."""
     split = torch.as_tensor(passive(tree))
     rest = torch.as_tensor(rest_positions(tree))
+    lower, upper = (torch.as_tensor(b) for b in input_range(tree))
     generator = torch.Generator().manual_seed(seed)
     inputs = rest[~split] + 0.2 * torch.randn(count, int((~split).sum()), generator=generator,
                                               dtype=torch.float64)  # fmt: skip
+    inputs = inputs.clamp(lower, upper)
     previous = assemble(tree, inputs)
     ok = previous.assembled
     step = 0.01 * torch.randn(int(ok.sum()), inputs.shape[1], generator=generator,
                               dtype=torch.float64)  # fmt: skip
-    return previous.joint_positions[ok], inputs[ok] + step
+    return previous.joint_positions[ok], (inputs[ok] + step).clamp(lower, upper)
 
 
 def ours(
@@ -60,6 +63,7 @@ def ours(
         out = assemble(tree, inputs, start)
         best = min(best, time.perf_counter() - began)
     assert bool(out.assembled.all())
+    assert torch.equal(out.joint_positions[:, torch.as_tensor(~passive(tree))], inputs)
     return inputs.shape[0] / best, int(out.iterations.max()), float(out.residual.max())
 
 

@@ -390,3 +390,32 @@ def test_a_batch_going_on_with_its_unfinished_samples_gives_the_same_bits(famili
     whole = assemble(tree, inputs, whole_start)
     for field in ("joint_positions", "residual", "assembled", "iterations"):
         assert torch.equal(getattr(compacted, field), getattr(whole, field))
+
+
+def _four_bar_out_of_limits(keyframe: str = "") -> str:
+    """The test four-bar with its crank's range 0.6..1.2 rad: ``qpos0`` (crank 0, where
+    MuJoCo closes the loop) lies outside it, as Menagerie's Cassie's feet do."""
+    crank = '<joint name="crank" type="hinge" axis="0 0 1"'
+    xml = linkages.four_bar(*FOUR_BAR).replace(f"{crank}/>", f'{crank} range="0.6 1.2"/>')
+    return xml.replace("</mujoco>", f"{keyframe}</mujoco>")
+
+
+@pytest.mark.parametrize("with_key", [False, True])
+def test_a_rest_pose_outside_the_limits_is_assembled_inside_them(with_key):
+    free = parse_mjcf(_four_bar_out_of_limits(), "four_bar", ("coupler_point",))
+    key = ""
+    if with_key:  # a keyframe a little off the loop: the rest pose is its assembled pose
+        q = rest_positions(free).copy()
+        q[1:] += 0.01
+        key = f'<keyframe><key name="home" qpos="{q[0]} {q[1]} {q[2]}"/></keyframe>'
+    tree = parse_mjcf(_four_bar_out_of_limits(key), "four_bar", ("coupler_point",))
+    rest = rest_positions(tree)
+    lower, upper = tree.joint_lower[tree.joint_nodes], tree.joint_upper[tree.joint_nodes]
+    assert float(loop_residual(tree, torch.as_tensor(rest)[None])[0]) <= 1e-9
+    assert np.all(rest >= lower) and np.all(rest <= upper)
+    # on the branch that the crank's turn from qpos0 (crank 0) follows
+    turn = torch.linspace(0.0, float(rest[0]), 64, dtype=torch.float64)[:, None]
+    start = torch.zeros(3, dtype=torch.float64)
+    along = sweep(parse_mjcf(linkages.four_bar(*FOUR_BAR), "f", ("coupler_point",)), turn, start)
+    assert torch.allclose(along.joint_positions[-1], torch.as_tensor(rest), atol=1e-6)
+    check_loops(tree)  # refused before: its loops closed at no input tried

@@ -477,7 +477,7 @@ def passive(tree: KinematicTree) -> np.ndarray:
         return np.zeros(tree.n_joints, dtype=bool)
     if tree.actuated is not None:
         return ~tree.actuated_nodes[tree.joint_nodes]
-    jac = loop_jacobian(tree, rest_positions(tree)[None])[0]  # (C, J)
+    jac = loop_jacobian(tree, _qpos0(tree)[None])[0]  # (C, J), where the loops close
     chosen: list[int] = []
     rank = 0
     for column in range(tree.n_joints - 1, -1, -1):
@@ -503,14 +503,49 @@ def passive_nodes(tree: KinematicTree) -> np.ndarray:
 
 def rest_positions(tree: KinematicTree) -> np.ndarray:
     """(J,) the rest pose: the file's ``qpos0`` where it has one (MJCF), else 0, inside
-    the limits."""
-    lower = tree.joint_lower[tree.joint_nodes]
-    upper = tree.joint_upper[tree.joint_nodes]
-    q = np.zeros(tree.n_joints)
-    if tree.source is not None:
-        qpos = np.concatenate([np.asarray(v, dtype=np.float64) for v in tree.source.qpos0])
-        q = joint_positions_from_qpos(tree, qpos[None])[0]
-    return np.clip(q, lower, upper)
+    the limits. A closed chain whose ``qpos0`` lies outside them rests where its loops
+    close inside them (:func:`_rest_inside`)."""
+    q0 = _qpos0(tree)
+    inside = np.clip(q0, tree.joint_lower[tree.joint_nodes], tree.joint_upper[tree.joint_nodes])
+    if not tree.loops or np.array_equal(inside, q0):
+        return inside
+    return _rest_inside(tree).copy()
+
+
+def _qpos0(tree: KinematicTree) -> np.ndarray:
+    """(J,) the file's ``qpos0`` (MJCF), else 0, limits or not: a closed chain's loops
+    close there (MuJoCo's compiler places connect and weld anchors at ``qpos0``)."""
+    if tree.source is None:
+        return np.zeros(tree.n_joints)
+    qpos = np.concatenate([np.asarray(v, dtype=np.float64) for v in tree.source.qpos0])
+    return joint_positions_from_qpos(tree, qpos[None])[0]
+
+
+@lru_cache(maxsize=64)
+def _rest_inside(tree: KinematicTree) -> np.ndarray:
+    """The rest pose of a closed chain whose ``qpos0`` lies outside its limits, where
+    clipping ``qpos0`` opens loops that no pose near it closes inside the limits
+    (Menagerie's Cassie: its feet and foot cranks at 0, their range -140..-30°; a foot at
+    -30° needs its crank at -26°). The first of the file's keyframes that assembles
+    inside the limits (Cassie's ``home``); else the inputs moved from ``qpos0``'s, where the
+    loops close, to the middle of the limits of those outside, along :func:`from_rest`'s
+    path with the limits held at its end only (from a singular ``qpos0``, as Cassie's
+    plantar rods in line with their cranks, no path starts); else ``qpos0`` clipped."""
+    solver = _solver(tree)
+    keys = tree.source.keyframes if tree.source is not None else ()
+    if keys:
+        starts = joint_positions_from_qpos(tree, np.asarray(keys, dtype=np.float64))
+        out = _assemble(solver, torch.as_tensor(starts), ASSEMBLY_TOLERANCE, 50)
+        if bool(out.assembled.any()):
+            return out.joint_positions[int(out.assembled.nonzero()[0, 0])].numpy()
+    q0 = _qpos0(tree)
+    lower, upper = _input_range(solver)
+    inputs = q0[solver.actuated.numpy()]
+    goal = np.where((inputs >= lower) & (inputs <= upper), inputs, (lower + upper) / 2)
+    out = from_rest(solver, torch.as_tensor(q0)[None], torch.as_tensor(goal)[None], free=True)
+    if bool(out.assembled[0]):
+        return out.joint_positions[0].numpy()
+    return np.clip(q0, tree.joint_lower[tree.joint_nodes], tree.joint_upper[tree.joint_nodes])
 
 
 @lru_cache(maxsize=64)
@@ -641,11 +676,16 @@ def _assemble(
     tolerance: float,
     max_iterations: int,
     robot: Tensor | None = None,
+    free: bool = False,
 ) -> Assembly:
+    """Assembled poses warm from ``q`` (B, J); ``free``: the joint limits not held."""
     if robot is None:
         robot = torch.zeros(q.shape[0], dtype=torch.long)
     constants, loops, multiplier, offset = _setup(solver, robot)
     limits = bounds(solver.group, robot)
+    if free:
+        limits = Bounds(limits.wraps, torch.full_like(limits.lower, -math.inf),
+                        torch.full_like(limits.upper, math.inf))  # fmt: skip
     soa = q.T.contiguous()
     soa[solver.actuated] = limits.project(soa[solver.actuated], solver.actuated)
     out, residual, iterations = solver.assemble(
@@ -661,6 +701,7 @@ def from_rest(
     robot: Tensor | None = None,
     tolerance: float = ASSEMBLY_TOLERANCE,
     max_iterations: int = 50,
+    free: bool = False,
 ) -> Assembly:
     """Poses for the actuated ``inputs`` (B, A) on the assembly branch of the rest poses
     ``rest`` (B, J) (of robots ``robot`` (B,) of the solver's group): the inputs moved from
@@ -669,7 +710,8 @@ def from_rest(
     pose alone lands on another branch for a sixth of four-bar inputs and a quarter of
     five-bar and leg ones. A sample whose loops do not close at some step stops there, not
     assembled (its pose and residual those of that step): its inputs cannot be reached
-    from the rest pose without breaking a loop."""
+    from the rest pose without breaking a loop. ``free``: the joint limits are held at the
+    last step only (a path from a pose outside them)."""
     count, columns = inputs.shape[0], solver.actuated
     robot = torch.zeros(count, dtype=torch.long) if robot is None else robot
     q = rest.double().clone()
@@ -683,17 +725,22 @@ def from_rest(
             break
         trial = q[rows]
         trial[:, columns] = torch.lerp(begin[rows], end[rows], step / PATH_STEPS)
-        budget = max_iterations if step == PATH_STEPS else _STEP_ITERATIONS
-        out = _assemble(solver, trial, tolerance, budget, robot[rows])
+        last = step == PATH_STEPS
+        budget = max_iterations if last else _STEP_ITERATIONS
+        out = _assemble(solver, trial, tolerance, budget, robot[rows], free and not last)
         q[rows], residual[rows] = out.joint_positions, out.residual
         iterations[rows] += out.iterations
         moving[rows] = out.assembled
     return Assembly(q, residual, moving, iterations)
 
 
+def input_range(tree: KinematicTree) -> tuple[np.ndarray, np.ndarray]:
+    """(A,) lower and upper bounds of a closed chain's actuated joints to draw inputs from:
+    their limits, ±π where a turn has none."""
+    return _input_range(_solver(tree))
+
+
 def _input_range(solver: LoopSolver) -> tuple[np.ndarray, np.ndarray]:
-    """(A,) lower and upper bounds of the actuated joints to draw inputs from: their
-    limits, ±π where a turn has none."""
     g, columns = solver.group, solver.actuated
     lower = g.lower[0, g.joint_nodes][columns].clamp(min=-math.pi)
     upper = g.upper[0, g.joint_nodes][columns].clamp(max=math.pi)

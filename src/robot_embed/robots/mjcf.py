@@ -749,6 +749,7 @@ def _source_map(
             int(model.actuator_trnid[a, 0]) if int(model.actuator_trntype[a]) in _BY_JOINT else -1
             for a in range(model.nu)
         ),
+        keyframes=tuple(tuple(float(v) for v in row) for row in model.key_qpos),
     )
 
 

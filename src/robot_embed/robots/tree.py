@@ -200,6 +200,8 @@ class SourceMap:
     Actuators: ``actuator_names`` and ``actuator_joint``, the index into ``joint_names`` of
     the joint each one drives (-1 where it drives a tendon, site or body).
 
+    ``keyframes``: the file's keyframes' qpos (MuJoCo's ``key_qpos``, ``nq`` numbers each).
+
     ``left_out``: what the file holds that the tree does not (constraints, objects), one
     phrase each.
     """
@@ -217,6 +219,7 @@ class SourceMap:
     left_out: tuple[str, ...] = ()
     actuator_names: tuple[str, ...] = ()
     actuator_joint: tuple[int, ...] = ()
+    keyframes: tuple[tuple[float, ...], ...] = ()
 
     @property
     def nq(self) -> int:
