@@ -419,3 +419,20 @@ def test_a_rest_pose_outside_the_limits_is_assembled_inside_them(with_key):
     along = sweep(parse_mjcf(linkages.four_bar(*FOUR_BAR), "f", ("coupler_point",)), turn, start)
     assert torch.allclose(along.joint_positions[-1], torch.as_tensor(rest), atol=1e-6)
     check_loops(tree)  # refused before: its loops closed at no input tried
+
+
+def test_an_underactuated_chain_moves_its_free_joints_too():
+    """A five-bar with one motor (Cassie's class: more joints no actuator drives than loop
+    equations): the loops set two of the three, the third is a free input that IK moves
+    too, so it reaches assembled targets."""
+    xml = linkages.five_bar(0.2, 0.25, 0.15).replace('    <motor joint="right_crank"/>\n', "")
+    tree = parse_mjcf(xml, "five_bar", ["ee"])
+    split = passive(tree)
+    assert int(split.sum()) == 2 and not split[0]  # the left crank stays an input
+    cc = summary(tree)
+    assert cc["actuated"] == ["left_crank"] and len(cc["free"]) == 1 and cc["mobility"] == 2
+    position, _ = random_targets(tree, 6, seed=0)
+    result = solve_robots([tree] * 6, position[:, :1], None, IKConfig(restarts=8))
+    assert bool((result.residual <= 1e-6).all())
+    assert float(loop_residual(tree, result.joint_positions).max()) <= 1e-10
+    _closes_in_mujoco(xml, tree, result.joint_positions)

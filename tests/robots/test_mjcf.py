@@ -15,6 +15,7 @@ from robot_embed.kinematics import forward_kinematics, frame_poses
 from robot_embed.kinematics.against_mujoco import mujoco_deviation, mujoco_frames
 from robot_embed.robots import (
     joint_positions_from_qpos,
+    linkages,
     parse_mjcf,
     qpos_from_joint_positions,
     read_mjcf,
@@ -510,3 +511,15 @@ def test_a_moving_floating_base_is_six_joints_exact_against_mujoco():
         assert_matches_mujoco(model, moving)  # the base's pose is six of the joint positions
     with pytest.raises(InputError, match="--move-base moves a floating base"):
         parse_mjcf(_model(_CHAIN.format(orient="")), move_base=True)
+
+
+def test_an_actuator_on_a_fixed_tendon_drives_its_joints():
+    """Menagerie's 2F-85 drives its fingers through a fixed tendon over both drivers: the
+    tendon's joints are the actuated ones (by rank, the crank would have been)."""
+    xml = linkages.four_bar(0.06, 0.3, 0.25, 0.3).replace(
+        '<motor joint="crank"/>',
+        '<general tendon="drive"/></actuator>'
+        '<tendon><fixed name="drive"><joint joint="rocker" coef="1"/></fixed></tendon><actuator>',
+    )
+    tree = parse_mjcf(xml, "four_bar", ["coupler_point"])
+    assert list(np.asarray(tree.dof_names)[tree.actuated_nodes[tree.joint_nodes]]) == ["rocker"]

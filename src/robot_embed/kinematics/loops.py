@@ -131,8 +131,9 @@ class LoopSolver:
     """The loops of one :class:`TreeGroup` (its trees share the loop structure, the anchors
     may differ): residuals, their Jacobians and the Newton assembly."""
 
-    def __init__(self, group: TreeGroup) -> None:
+    def __init__(self, group: TreeGroup, split: np.ndarray | None = None) -> None:
         first = group.trees[0]
+        self._given_split = split
         if not first.loops:
             raise InputError(f"{printable(first.name)} closes no loop; it is a tree")
         self.group = group
@@ -166,8 +167,10 @@ class LoopSolver:
 
     @cached_property
     def _split(self) -> np.ndarray:
-        """(J,) bool: the passive columns (on first use: picking them by rank, where no
-        actuator names the inputs, takes the loop Jacobian this solver computes)."""
+        """(J,) bool: the passive columns, :func:`passive`'s unless given (on first use:
+        picking them by rank takes the loop Jacobian this solver computes)."""
+        if self._given_split is not None:
+            return self._given_split
         return passive(self.group.trees[0])
 
     @cached_property
@@ -466,26 +469,48 @@ def _normal_step(jac: Tensor, e: Tensor, damping: Tensor, large: bool) -> Tensor
 
 # ---------------------------------------------------------------------- passive joints
 def passive(tree: KinematicTree) -> np.ndarray:
-    """(J,) bool over the DOF columns: the passive joints of a closed chain (none of a tree).
+    """(J,) bool over the DOF columns: the passive joints of a closed chain (none of a tree),
+    the ones the loops set: as many as the independent loop equations.
 
-    Where the tree says which joints are actuated, the rest; else, picked greedily from
-    the deepest joint up: a joint is passive when its column of the loop Jacobian at the
-    rest pose raises the rank (the loops then fix it), so that the passive joints are as
-    many as the independent loop equations and the inputs are the joints nearest the base.
+    Picked greedily from the deepest joint up, among the joints no actuator drives (where
+    the tree names its actuated joints; else among all, so that the inputs are the joints
+    nearest the base): a joint is passive when its column of the loop Jacobian at the rest
+    pose raises the rank. Where the joints no actuator drives outnumber the equations (an
+    underactuated chain: Menagerie's Cassie with its springs, the 2F-85 with its spring links),
+    the rest of them are inputs too (*free*: :func:`summary`), so that the inputs always set
+    the pose and IK moves every degree of freedom.
     """
     if not tree.loops:
         return np.zeros(tree.n_joints, dtype=bool)
-    if tree.actuated is not None:
-        return ~tree.actuated_nodes[tree.joint_nodes]
-    jac = loop_jacobian(tree, _qpos0(tree)[None])[0]  # (C, J), where the loops close
+    candidates = _undriven(tree)
+    if tree.actuated is None:
+        return candidates
+    jac = loop_jacobian(tree, rest_positions(tree)[None])[0]  # (C, J)
+    if np.linalg.matrix_rank(jac[:, candidates], tol=1e-9) == int(candidates.sum()):
+        return candidates  # the loops fix every joint no actuator drives
+    return _independent(jac, candidates)
+
+
+def _undriven(tree: KinematicTree) -> np.ndarray:
+    """(J,) bool: the joints no actuator drives; where the tree names none, the passive
+    joints by rank at ``qpos0``, where the loops close."""
+    if tree.actuated is None:
+        jac = loop_jacobian(tree, _qpos0(tree)[None])[0]
+        return _independent(jac, np.ones(tree.n_joints, dtype=bool))
+    return ~tree.actuated_nodes[tree.joint_nodes]
+
+
+def _independent(jac: np.ndarray, candidates: np.ndarray) -> np.ndarray:
+    """(J,) bool: of the ``candidates`` columns, from the last one back, those that raise
+    the rank of the loop Jacobian ``jac`` (C, J)."""
     chosen: list[int] = []
     rank = 0
-    for column in range(tree.n_joints - 1, -1, -1):
+    for column in np.flatnonzero(candidates)[::-1]:
         trial = np.linalg.matrix_rank(jac[:, [*chosen, column]], tol=1e-9)
         if trial > rank:
-            chosen.append(column)
+            chosen.append(int(column))
             rank = trial
-    out = np.zeros(tree.n_joints, dtype=bool)
+    out = np.zeros(candidates.shape[0], dtype=bool)
     out[chosen] = True
     return out
 
@@ -530,8 +555,10 @@ def _rest_inside(tree: KinematicTree) -> np.ndarray:
     inside the limits (Cassie's ``home``); else the inputs moved from ``qpos0``'s, where the
     loops close, to the middle of the limits of those outside, along :func:`from_rest`'s
     path with the limits held at its end only (from a singular ``qpos0``, as Cassie's
-    plantar rods in line with their cranks, no path starts); else ``qpos0`` clipped."""
-    solver = _solver(tree)
+    plantar rods in line with their cranks, no path starts); else ``qpos0`` clipped. The
+    loops are solved for the joints no actuator drives (:func:`passive` picks among them at
+    this pose)."""
+    solver = LoopSolver(TreeGroup.from_trees([tree]), _undriven(tree))
     keys = tree.source.keyframes if tree.source is not None else ()
     if keys:
         starts = joint_positions_from_qpos(tree, np.asarray(keys, dtype=np.float64))
@@ -908,9 +935,11 @@ def random_poses(tree: KinematicTree, count: int, seed: int) -> tuple[Tensor, in
 
 def summary(tree: KinematicTree) -> dict:
     """A closed chain as plain data (``inspect``'s ``closed_chain``): its loops (kind,
-    name, the links they join), the actuated and passive joints, the loop equations and
+    name, the links they join), the actuated, free (inputs no actuator drives: an
+    underactuated chain's, :func:`passive`) and passive joints, the loop equations and
     their rank at the rest pose, and the mobility (joints minus that rank)."""
     split = passive(tree)
+    driven = ~split if tree.actuated is None else tree.actuated_nodes[tree.joint_nodes]
     rank = _rest_rank(tree)
 
     def link(node: int) -> str:
@@ -928,7 +957,8 @@ def summary(tree: KinematicTree) -> dict:
             }
             for lp in tree.loops
         ],
-        "actuated": [n for n, p in zip(tree.dof_names, split, strict=True) if not p],
+        "actuated": [n for n, a in zip(tree.dof_names, driven, strict=True) if a],
+        "free": [n for n, f in zip(tree.dof_names, ~split & ~driven, strict=True) if f],
         "passive": [n for n, p in zip(tree.dof_names, split, strict=True) if p],
         "equations": sum(lp.rows for lp in tree.loops),
         "rank": rank,

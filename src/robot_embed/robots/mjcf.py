@@ -83,6 +83,8 @@ _EQ_CONNECT, _EQ_WELD, _EQ_JOINT = 0, 1, 2
 _SITE = 6  # mjOBJ_SITE
 #: Actuator transmissions through a joint (``mjTRN_JOINT``, ``mjTRN_JOINTINPARENT``).
 _BY_JOINT = (0, 1)
+#: Through a tendon (``mjTRN_TENDON``); a tendon's wrap around a joint (``mjWRAP_JOINT``).
+_BY_TENDON, _WRAP_JOINT = 3, 1
 _BALL_AXES = np.eye(3)
 
 _log = logging.getLogger(__name__)
@@ -520,7 +522,8 @@ def _actuated(
     names: Sequence[str],
 ) -> np.ndarray | None:
     """(N,) the actuated joints of a closed chain: the joints named by ``names``, else the
-    ones the actuators drive (``None`` when no actuator drives a joint: the rank decides)."""
+    ones the actuators drive, directly or through a fixed tendon (``None`` when no
+    actuator drives a joint: the rank decides)."""
     if names:
         known = {n: k for k, n in enumerate(tree.joint_names) if tree.movable[k]}
         missing = [n for n in names if n not in known]
@@ -534,8 +537,16 @@ def _actuated(
         return out
     out = np.zeros(tree.n_nodes, dtype=bool)
     for a in range(model.nu):
-        j = int(model.actuator_trnid[a, 0])
-        if int(model.actuator_trntype[a]) in _BY_JOINT:
+        target, kind = int(model.actuator_trnid[a, 0]), int(model.actuator_trntype[a])
+        if kind in _BY_JOINT:
+            driven = [target]
+        elif kind == _BY_TENDON:  # a fixed tendon's joints (Menagerie's 2F-85: its drivers)
+            first, count = int(model.tendon_adr[target]), int(model.tendon_num[target])
+            wraps = range(first, first + count)
+            driven = [int(model.wrap_objid[w]) for w in wraps if model.wrap_type[w] == _WRAP_JOINT]
+        else:
+            continue
+        for j in driven:
             out[[where[n] for n in joint_nodes.get(j, []) if n in where]] = True
     return out if out.any() else None
 

@@ -799,6 +799,7 @@ def describe_lines(summary: dict) -> list[str]:
             + " - ".join(printable(n) for n in lp["between"])
             for lp in cc["loops"]
         ]
-        for key in ("actuated", "passive"):
-            lines.append(f"{key}: " + (", ".join(printable(n) for n in cc[key]) or "-"))
+        for key in ("actuated", "free", "passive"):
+            if key != "free" or cc[key]:  # free: inputs no actuator drives
+                lines.append(f"{key}: " + (", ".join(printable(n) for n in cc[key]) or "-"))
     return lines
