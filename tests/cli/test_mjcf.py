@@ -186,3 +186,35 @@ def test_a_closed_chain_in_inspect_and_ik(tmp_path):
     shown = run("inspect", free)
     assert shown.returncode == 0, shown.stderr
     assert "actuated: crank" in shown.stdout and "passive: coupler, rocker" in shown.stdout
+
+
+def test_ik_solves_for_the_named_end_effectors_of_a_closed_chain(tmp_path):
+    """A branch that only closes a loop ends in an EE at its anchor: `--ee coupler_point`
+    gives a four-bar two EEs. `ik` takes targets for the named one alone (or for both)."""
+    import pyarrow.csv as pacsv
+
+    from robot_embed.robots import linkages
+
+    xml = tmp_path / "four_bar.xml"
+    xml.write_text(linkages.four_bar(0.06, 0.3, 0.25, 0.3))
+    both = tmp_path / "both.csv"
+    made = run("inspect", xml, "--ee", "coupler_point", "--poses", "3", "--out", both)
+    assert made.returncode == 0, made.stderr
+    table = pacsv.read_csv(both)
+    assert "ee1_x" in table.column_names  # the rocker's anchor is an EE too
+    named = tmp_path / "named.csv"
+    pacsv.write_csv(table.select([c for c in table.column_names if c.startswith("ee0_")]), named)
+    for path in (both, named):
+        solved = run("ik", xml, "--ee", "coupler_point", "--targets", path, "--json")
+        assert solved.returncode == 0, solved.stderr
+        assert all(r["solved"] for r in json.loads(solved.stdout))
+    point = [
+        str(v)
+        for v in table.slice(0, 1).select(["ee0_x", "ee0_y", "ee0_z"]).to_pylist()[0].values()
+    ]
+    assert run("ik", xml, "--ee", "coupler_point", "--target", " ".join(point)).returncode == 0
+    assert_one_line_error(run("ik", xml, "--targets", named), "pick the end effectors")
+    assert_one_line_error(
+        run("ik", xml, "--ee", "coupler_point", "--targets", named, "--init", "model"),
+        "needs a target for every end effector",
+    )

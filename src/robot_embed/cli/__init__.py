@@ -259,14 +259,19 @@ def ik_command(
     if run is not None and config.init != "model":
         raise InputError("--run seeds the solver with a model's answers: add --init model")
     robot = _read_robot(robot_file, ee, move_base, actuated)
-    position, rotation = robot_targets(robot, target, targets)
+    position, rotation, subset = robot_targets(robot, target, targets, ee)
     robots = [robot] * len(position)
     seeds = None  # the exact solver alone, from random starts: no trained run is loaded
     if config.init == "model":
         from robot_embed.pretrained import load_shipped
 
+        if subset is not None:
+            raise InputError(
+                "--init model needs a target for every end effector "
+                f"({', '.join(printable(n) for n in robot.ee_links)}); or use --init random"
+            )
         seeds = load_shipped(run).ik_seeds(robots, position, rotation, config.descent_steps)
-    result = solve_robots(robots, position, rotation, config, seeds)
+    result = solve_robots(robots, position, rotation, config, seeds, end_effectors=subset)
     records = solution_records(robot, result)
     if json:
         click.echo(json_line(records if targets is not None else records[0]))

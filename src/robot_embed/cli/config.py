@@ -58,8 +58,9 @@ class IOConfig:
     target: tuple[str, ...] = spec_field(
         (),
         Spec(
-            "One EE's target, in the order of `inspect --json`'s end_effectors (repeat per "
-            "EE): a position in metres, optionally an orientation as a unit quaternion.",
+            "One EE's target, in the order of `inspect --json`'s end_effectors, or of the "
+            "EEs named with --ee (repeat per EE): a position in metres, optionally an "
+            "orientation as a unit quaternion.",
             metavar="X Y Z [QW QX QY QZ]",
         ),
     )
@@ -67,7 +68,8 @@ class IOConfig:
         None,
         Spec(
             "Many targets: a CSV or Parquet file with columns ee0_x ee0_y ee0_z "
-            "[ee0_qw ee0_qx ee0_qy ee0_qz] and so on for each EE.",
+            "[ee0_qw ee0_qx ee0_qy ee0_qz] and so on for each EE (or each EE named with "
+            "--ee, in that order: a closed chain's loop anchors are EEs too).",
             path="file",
         ),
     )

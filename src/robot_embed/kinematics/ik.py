@@ -122,6 +122,7 @@ def solve_robots(
     settings: IKConfig | None = None,
     seed: Tensor | None = None,
     refine: bool = True,
+    end_effectors: Sequence[int] | None = None,
 ) -> IKResult:
     """Exact IK of any robots (a mix of topologies) to their EEs' targets: the native LM
     from random starts, or from learned seeds ``seed`` (R, J), or (R, S, J) for S candidate
@@ -133,7 +134,10 @@ def solve_robots(
     one :class:`TreeGroup`.
 
     Shapes: position (R, K, 3), rotation (R, K, 3, 3) or None, padded past each robot's EEs;
-    returns joint positions (R, J) zero-padded, residuals (R,).
+    returns joint positions (R, J) zero-padded, residuals (R,). The targets are for each
+    robot's first K EEs, or for its EEs ``end_effectors`` (K indices into its
+    ``end_effectors``: ``robot-embed ik`` with EEs named by ``--ee``, where a closed chain's
+    loop anchors are EEs too).
     """
     settings = settings or IKConfig()
     if seed is None and not refine:
@@ -152,9 +156,10 @@ def solve_robots(
         rows = torch.as_tensor(members)
         # The targets given: every EE (a refinement), or the model's slots (its answer).
         k, j = min(group.end_effectors.numel(), position.shape[1]), group.n_joints
+        slots = torch.arange(k) if end_effectors is None else torch.as_tensor(end_effectors)
         targets = IKTargets(
             position[rows, :k].double(),
-            group.end_effectors[:k],
+            group.end_effectors[slots],
             None if rotation is None else rotation[rows, :k].double(),
         )
         start = None

@@ -182,27 +182,59 @@ def write_random_targets(
 
 
 def robot_targets(
-    robot: KinematicTree, target: tuple[str, ...], targets: Path | None
-) -> tuple[Tensor, Tensor | None]:
+    robot: KinematicTree,
+    target: tuple[str, ...],
+    targets: Path | None,
+    named: tuple[str, ...] = (),
+) -> tuple[Tensor, Tensor | None, list[int] | None]:
     """The targets of `robot-embed ik`: one ``--target`` per EE of ``robot``, or a file of
-    them (``--targets``), as :func:`target_tensors`; refused unless every row has one
-    target per EE."""
+    them (``--targets``), as :func:`target_tensors`, and the EEs they are for (indices into
+    ``robot.end_effectors``; ``None``: every EE). Refused unless every row has one target per
+    EE, or one per EE ``named`` with ``--ee`` (in that order) where the robot has more EEs
+    than those: a closed chain's loop anchors are EEs too."""
     count = len(robot.end_effectors)
     if bool(target) == (targets is not None):
         raise InputError("pass one --target per end effector, or --targets FILE")
     links = ", ".join(printable(link) for link in robot.ee_links)
-    pick = "to solve for with --ee LINK"
-    rows = (
-        read_targets(targets, count, fewer=f"; or pick the end effectors ({links}) {pick}")
-        if targets
-        else [[parse_target(t) for t in target]]
-    )
-    if any(len(row) != count for row in rows):
-        raise InputError(
-            f"{count} end effector(s) ({links}) need {count} target(s), got {len(rows[0])}; "
-            f"or pick the end effectors {pick}"
+    subset = [robot.ee_links.index(n) for n in dict.fromkeys(named)]
+    if not 0 < len(subset) < count:
+        subset = []
+    if subset:
+        anchors = ", ".join(printable(robot.ee_links[k]) for k in range(count) if k not in subset)
+        pick = (
+            f"or one per EE named with --ee ({len(subset)}; the loops' anchors {anchors} "
+            "are EEs too)"
         )
-    return target_tensors(rows)
+    else:
+        pick = "or pick the end effectors to solve for with --ee LINK"
+    if targets is None:
+        rows = [[parse_target(t) for t in target]]
+    else:
+        rows = read_targets(targets, _file_ees(targets, count, len(subset)), fewer=f"; {pick}")
+    given = len(rows[0])
+    if any(len(row) != given for row in rows) or given not in (count, len(subset) or count):
+        raise InputError(
+            f"{count} end effector(s) ({links}) need {count} target(s), got {given}; {pick}"
+        )
+    position, rotation = target_tensors(rows)
+    return position, rotation, subset if given != count else None
+
+
+def _file_ees(path: Path, count: int, named: int) -> int:
+    """How many EEs a targets file holds targets for: ``named`` where it has no column of
+    EE ``named`` (a file for the EEs named with ``--ee``), else ``count``."""
+    if not named:
+        return count
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    try:
+        parquet = path.suffix == ".parquet"
+        columns = pq.read_schema(path).names if parquet else pacsv.open_csv(path).schema.names
+    except (OSError, pa.ArrowException):  # unreadable: read_targets names the problem
+        return count
+    return count if any(c.startswith(f"ee{named}_") for c in columns) else named
 
 
 def solution_records(robot: KinematicTree, result: IKResult, tolerance: float = 1e-6) -> list:
