@@ -523,3 +523,40 @@ def test_an_actuator_on_a_fixed_tendon_drives_its_joints():
     )
     tree = parse_mjcf(xml, "four_bar", ["coupler_point"])
     assert list(np.asarray(tree.dof_names)[tree.actuated_nodes[tree.joint_nodes]]) == ["rocker"]
+
+
+TENDON_COUPLINGS = """<mujoco><compiler angle="radian"/><default><geom type="capsule" size="0.01"
+  fromto="0 0 0 0.1 0 0"/></default><worldbody>
+  <body name="a"><joint name="j1" axis="0 0 1" range="-1 1" ref="0.2"/><geom/>
+    <body name="b" pos="0.1 0 0"><joint name="j2" axis="0 0 1" ref="-0.1" range="-2 2"/><geom/>
+      <body name="c" pos="0.1 0 0"><joint name="j3" axis="0 0 1" range="-2 2"/><geom/>
+        <body name="d" pos="0.1 0 0"><joint name="j4" axis="0 0 1" range="-2 2"/><geom/>
+  </body></body></body></body></worldbody>
+  <tendon><fixed name="t12"><joint joint="j1" coef="0.7"/><joint joint="j2" coef="-1.3"/></fixed>
+    <fixed name="t3"><joint joint="j3" coef="2"/></fixed>
+    <fixed name="t1"><joint joint="j1" coef="0.5"/></fixed>
+    <fixed name="t4"><joint joint="j4" coef="1.5"/></fixed></tendon>
+  <equality><tendon tendon1="t12" polycoef="0.05 0 0 0 0"/>
+    <tendon tendon1="t3" tendon2="t1" polycoef="0.1 0.8 0.3 0 0"/>
+    <tendon tendon1="t4" polycoef="0.2 0 0 0 0"/></equality></mujoco>"""
+
+
+def test_tendon_equalities_on_fixed_tendons_are_joint_couplings():
+    """Fixed tendons tie joints: a two-joint tendon held at its length is a mimic joint, a
+    tendon's length a quadratic of another's a polynomial coupling, a one-joint tendon held
+    a fixed joint; MuJoCo's equality rows are closed at the assembled poses. They were left
+    out (robosuite's Robotiq S fingers: six of them)."""
+    from robot_embed.kinematics.loops import random_poses
+
+    tree = parse_mjcf(TENDON_COUPLINGS, "tendons", ())
+    assert tree.n_joints == 3 and tree.source.left_out == ()
+    assert [lp.kind for lp in tree.loops] == ["joint", "joint"]
+    q, _ = random_poses(tree, 16, 0)
+    model = mujoco.MjModel.from_xml_string(TENDON_COUPLINGS)
+    data = mujoco.MjData(model)
+    for row in qpos_from_joint_positions(tree, q.numpy()):
+        data.qpos[:] = row
+        mujoco.mj_forward(model, data)
+        equality = data.efc_type[: data.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY
+        assert int(equality.sum()) == 3
+        assert np.abs(data.efc_pos[: data.nefc][equality]).max() < 1e-12

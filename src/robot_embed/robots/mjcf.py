@@ -25,13 +25,16 @@ The joint positions are MuJoCo's ``qpos``, so simulator data feeds in as it is:
   (:func:`robot_embed.kinematics.frame_poses`' ``base_pose``); with ``move_base`` it is six
   more joints at the root (three slides and three Euler turns), so IK moves the base too. A
   free body that carries no other joint is a loose object, not part of the robot;
-- ``equality joint`` couplings that are linear are mimic joints (URDF's); ``connect`` and
-  ``weld`` (closed chains, between bodies or sites) and polynomial ``joint`` couplings are
-  the tree's :class:`~robot_embed.robots.tree.Loop` closures, and the joints that the
-  actuators drive are its actuated joints (the passive ones follow from the loops; a
-  caller can name the actuated joints instead). A branch that only closes a loop ends in
-  a leaf at its anchor. Tendon and other couplings are left out, in one warning line
-  (``inspect --json`` lists them under ``left_out``).
+- ``equality joint`` couplings that are linear are mimic joints (URDF's), also in a chain
+  (a joint following a mimic joint follows its source); ``equality tendon`` on fixed
+  tendons that tie one joint to another are such couplings too; ``connect`` and ``weld``
+  (closed chains, between bodies or sites) and polynomial couplings are the tree's
+  :class:`~robot_embed.robots.tree.Loop` closures, and the joints that the actuators drive
+  (directly or through a fixed tendon) are its actuated joints (the passive ones follow
+  from the loops; a caller can name the actuated joints instead). A branch that only
+  closes a loop ends in a leaf at its anchor. Other couplings (spatial tendons, a tendon
+  over three joints) are left out, in one warning line (``inspect --json`` lists them
+  under ``left_out``).
 
 End effectors are the leaf bodies (as URDF's leaf links), or any bodies and sites named by
 ``end_effectors`` (MJCF marks tool frames with sites). Geometry files (meshes, textures,
@@ -79,7 +82,7 @@ MAX_INCLUDES = 256
 FREE, BALL, SLIDE, HINGE = 0, 1, 2, 3
 _KINDS = {FREE: "free", BALL: "ball", SLIDE: "slide", HINGE: "hinge"}
 _EQ_KINDS = {0: "connect", 1: "weld", 2: "joint", 3: "tendon", 4: "flex", 7: "distance"}
-_EQ_CONNECT, _EQ_WELD, _EQ_JOINT = 0, 1, 2
+_EQ_CONNECT, _EQ_WELD, _EQ_JOINT, _EQ_TENDON = 0, 1, 2, 3
 _SITE = 6  # mjOBJ_SITE
 #: Actuator transmissions through a joint (``mjTRN_JOINT``, ``mjTRN_JOINTINPARENT``).
 _BY_JOINT = (0, 1)
@@ -604,7 +607,18 @@ def _couplings(
                 objects = tuple(name("site" if on_sites else "body", i) for i in (a, b))
                 loops.append(Loop(*closure, name=name("equality", e), anchors=objects))
             continue
-        if kind != _EQ_JOINT or a not in joint_nodes or (b >= 0 and b not in joint_nodes):
+        c = data[:5]
+        if kind == _EQ_TENDON:
+            coupling = _tendon_coupling(model, a, b, c)
+            if coupling is None:
+                left.append(f"{label} (not a coupling of two of the robot's joints)")
+                continue
+            a, b, c = coupling
+        if (
+            kind not in (_EQ_JOINT, _EQ_TENDON)
+            or a not in joint_nodes
+            or (b >= 0 and b not in joint_nodes)
+        ):
             left.append(f"{label} (not a coupling of the robot's joints)")
             continue
         if len(joint_nodes[a]) > 1 or (b >= 0 and len(joint_nodes[b]) > 1):
@@ -612,31 +626,62 @@ def _couplings(
             continue
         ref_a = float(model.qpos0[model.jnt_qposadr[a]])
         ref_b = float(model.qpos0[model.jnt_qposadr[b]]) if b >= 0 else 0.0
-        c = data[:5]
-        follower = nodes[joint_nodes[a][0]]
-        driver = nodes[joint_nodes[b][0]] if b >= 0 else None
-        if (
-            driver is not None  # a linear coupling of two free joints: URDF's mimic
-            and not c[2:].any()
-            and not follower.joint.mimic  # type: ignore[union-attr]
-            and not driver.joint.mimic  # type: ignore[union-attr]
-        ):
-            follower.joint.mimic = (  # type: ignore[union-attr]
-                driver.joint.name,  # type: ignore[union-attr]
-                float(c[1]),
-                ref_a + c[0] - c[1] * ref_b,
-            )
+        follower = nodes[joint_nodes[a][0]].joint
+        if follower.mimic:  # type: ignore[union-attr]
+            left.append(f"{label} (its first joint follows another one already)")
             continue
-        # q_a = ref_a + Σ c_k (q_b - ref_b)^k, as a polynomial in q_b
-        shifted = np.polynomial.Polynomial(c)(np.polynomial.Polynomial([-ref_b, 1.0])).coef
+        # q_b - ref_b in the driver's position; a driver that follows another joint (q_b =
+        # m q_s + o: couplings in a chain, robosuite's Robotiq S fingers) in that joint's
+        driver = joint_nodes[b][0] if b >= 0 else -1
+        inner = np.polynomial.Polynomial([-ref_b, 1.0])
+        if driver >= 0 and nodes[driver].joint.mimic:  # type: ignore[union-attr]
+            source, m, o = nodes[driver].joint.mimic  # type: ignore[union-attr]
+            driver = next(i for i, n in enumerate(nodes) if n.joint and n.joint.name == source)
+            inner = np.polynomial.Polynomial([o - ref_b, m])
+        # q_a = ref_a + Σ c_k (q_b - ref_b)^k, as a polynomial in the driver's position
+        coef = np.polynomial.Polynomial(c)(inner).coef
         polynomial = np.zeros(5)
-        polynomial[: shifted.size] = shifted[:5]
+        polynomial[: coef.size] = coef[:5]
         polynomial[0] += ref_a
-        if b < 0:
+        if driver < 0:
             polynomial[1:] = 0.0
-        pair = (joint_nodes[a][0], joint_nodes[b][0] if b >= 0 else -1)
+        elif not polynomial[2:].any():  # a linear coupling of two joints: URDF's mimic
+            driver_name = nodes[driver].joint.name  # type: ignore[union-attr]
+            follower.mimic = (driver_name, float(polynomial[1]), float(polynomial[0]))  # type: ignore[union-attr]
+            continue
+        pair = (joint_nodes[a][0], driver)
         loops.append(Loop("joint", pair, polynomial=polynomial, name=name("equality", e)))
     return left, loops
+
+
+def _tendon_coupling(
+    model: Any, first: int, second: int, c: np.ndarray
+) -> tuple[int, int, np.ndarray] | None:
+    """An ``equality tendon`` on fixed tendons as the ``equality joint`` coupling it is
+    (``q_a - q_a0 = Σ c_k (q_b - q_b0)^k``; ``b`` -1: ``q_a`` fixed): ``(a, b, c)``. MuJoCo
+    holds ``L1 - L1_0 = c_0 + Σ_k≥1 c_k (L2 - L2_0)^k`` for tendon lengths ``L = Σ coef_i
+    q_i``; that is one joint's coupling where tendon 1 wraps two joints and there is no
+    tendon 2 (the second joint follows the first: robosuite's Robotiq S fingers), or each
+    tendon wraps one. ``None`` for any other (a spatial tendon, three joints)."""
+
+    def wraps(tendon: int) -> list[tuple[int, float]] | None:
+        start, count = int(model.tendon_adr[tendon]), int(model.tendon_num[tendon])
+        joints = [(int(model.wrap_objid[w]), float(model.wrap_prm[w])) for w in
+                  range(start, start + count) if model.wrap_type[w] == _WRAP_JOINT]  # fmt: skip
+        return joints if len(joints) == count and all(k for _, k in joints) else None
+
+    one = wraps(first)
+    two = wraps(second) if second >= 0 else []
+    if one is None or two is None:
+        return None
+    if not two and len(one) == 2:  # k1 (q1 - q10) + k2 (q2 - q20) = c0
+        (driver, k1), (follower, k2) = one
+        return follower, driver, np.array([c[0] / k2, -k1 / k2, 0.0, 0.0, 0.0])
+    if len(one) == 1 and len(two) <= 1:
+        (follower, k1), (driver, k2) = one[0], (two[0] if two else (-1, 0.0))
+        scaled = c * k2 ** np.arange(5) if two else np.array([c[0], 0.0, 0.0, 0.0, 0.0])
+        return follower, driver, scaled / k1
+    return None
 
 
 def _frame_closure(
