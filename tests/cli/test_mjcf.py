@@ -158,6 +158,13 @@ def test_a_closed_chain_in_inspect_and_ik(tmp_path):
     assert solved.returncode == 0, solved.stderr
     records = json.loads(solved.stdout)
     assert all(r["solved"] for r in records) and len(records[0]["qpos"]) == 7
+    model = mujoco.MjModel.from_xml_path(str(leg))
+    data = mujoco.MjData(model)
+    for record in records:  # MuJoCo's whole qpos, in its order: the loops closed there
+        data.qpos[:] = record["qpos_array"]
+        mujoco.mj_forward(model, data)
+        equality = data.efc_type[: data.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY
+        assert equality.any() and np.abs(data.efc_pos[: data.nefc][equality]).max() < 1e-9
     chosen = run("inspect", leg, "--ee", "ee", "--actuated", "hip", "--actuated", "knee",
                  "--actuated", "toe")  # fmt: skip
     assert "passive: ankle, toe_motor, plantar_top, achilles_top" in chosen.stdout

@@ -238,7 +238,8 @@ def ik_command(
     """Solve IK for a robot (URDF or MJCF): the exact LM solver, from random starts or
     seeded by the learned IK (--init model), refines every answer to 1e-6 m (and 1e-6 rad
     where an orientation is given). For an MJCF robot each answer also gives MuJoCo's qpos
-    by joint name (a ball joint's quaternion w x y z), ready for MjData.qpos; targets are
+    by joint name (a ball joint's quaternion w x y z; an unnamed joint is joint<id>) and as
+    one array in MuJoCo's order (--json's qpos_array), ready for MjData.qpos; targets are
     in the base frame (a floating base: the root body's, which holds still; with
     --move-base the world's, and the base moves too). A closed chain's answers keep its
     loops closed, and name every joint, actuated and passive.

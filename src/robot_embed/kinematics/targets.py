@@ -18,6 +18,7 @@ from robot_embed.kinematics.fk import matrix_to_quaternion, quaternion_to_matrix
 from robot_embed.kinematics.ik_setup import UNBOUNDED_STROKE, IKResult
 from robot_embed.kinematics.loops import random_poses
 from robot_embed.kinematics.table import forward_kinematics
+from robot_embed.robots.mjcf import qpos_from_joint_positions
 from robot_embed.robots.tree import KinematicTree, printable
 
 _AXES = ("x", "y", "z", "qw", "qx", "qy", "qz")
@@ -240,9 +241,18 @@ def _file_ees(path: Path, count: int, named: int) -> int:
 def solution_records(robot: KinematicTree, result: IKResult, tolerance: float = 1e-6) -> list:
     """One record per target of an IK ``result`` on ``robot``: joint positions by name, the
     residuals and whether both are within ``tolerance`` (what `robot-embed ik` prints); an
-    MJCF robot's record also has ``qpos``, MuJoCo's joints by name (:meth:`IKResult.qpos`)."""
+    MJCF robot's record also has ``qpos``, MuJoCo's joints by name (:meth:`IKResult.qpos`;
+    a joint the file leaves unnamed, as Menagerie's ``<freejoint/>``, is ``joint<id>``), and
+    ``qpos_array``, MuJoCo's whole ``qpos`` in its order (``data.qpos[:] = ...``)."""
     records = []
     qpos = result.qpos([robot] * result.joint_positions.shape[0])
+    arrays = (
+        qpos_from_joint_positions(
+            robot, result.joint_positions[:, : robot.n_joints].double().numpy()
+        )
+        if robot.source is not None
+        else None
+    )
     for k in range(result.joint_positions.shape[0]):
         q = (float(v) for v in result.joint_positions[k, : robot.n_joints])
         residual, angle = float(result.residual[k]), float(result.angle_residual[k])
@@ -252,8 +262,9 @@ def solution_records(robot: KinematicTree, result: IKResult, tolerance: float = 
             "angle_residual_rad": angle,
             "solved": residual <= tolerance and angle <= tolerance,
         }
-        if qpos[k] is not None:
+        if qpos[k] is not None and arrays is not None:
             record["qpos"] = qpos[k]
+            record["qpos_array"] = [float(v) for v in arrays[k]]
         records.append(record)
     return records
 
