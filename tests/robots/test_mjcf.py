@@ -4,6 +4,7 @@ synthetic model for each orientation spelling, compiler setting and joint case."
 
 import logging
 import math
+import warnings
 
 import mujoco
 import numpy as np
@@ -560,3 +561,16 @@ def test_tendon_equalities_on_fixed_tendons_are_joint_couplings():
         equality = data.efc_type[: data.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY
         assert int(equality.sum()) == 3
         assert np.abs(data.efc_pos[: data.nefc][equality]).max() < 1e-12
+
+
+def test_a_coupling_by_numbers_that_are_not_finite_is_refused_in_one_line():
+    hostile = TENDON_COUPLINGS.replace('polycoef="0.05 0 0 0 0"', 'polycoef="nan 0 0 0 0"')
+    with pytest.raises(InputError, match="not finite"):
+        parse_mjcf(hostile, "tendons", ())
+    huge = TENDON_COUPLINGS.replace('coef="-1.3"', 'coef="1e-310"').replace(
+        'polycoef="0.05 0 0 0 0"', 'polycoef="1e300 0 0 0 0"'
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no overflow warning on the way to the refusal
+        with pytest.raises(InputError, match="not finite"):
+            parse_mjcf(huge, "tendons", ())

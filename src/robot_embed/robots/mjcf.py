@@ -609,7 +609,8 @@ def _couplings(
             continue
         c = data[:5]
         if kind == _EQ_TENDON:
-            coupling = _tendon_coupling(model, a, b, c)
+            with np.errstate(all="ignore"):  # an overflow is refused below, in one line
+                coupling = _tendon_coupling(model, a, b, c)
             if coupling is None:
                 left.append(f"{label} (not a coupling of two of the robot's joints)")
                 continue
@@ -639,10 +640,16 @@ def _couplings(
             driver = next(i for i, n in enumerate(nodes) if n.joint and n.joint.name == source)
             inner = np.polynomial.Polynomial([o - ref_b, m])
         # q_a = ref_a + Σ c_k (q_b - ref_b)^k, as a polynomial in the driver's position
-        coef = np.polynomial.Polynomial(c)(inner).coef
-        polynomial = np.zeros(5)
-        polynomial[: coef.size] = coef[:5]
-        polynomial[0] += ref_a
+        with np.errstate(all="ignore"):
+            coef = np.polynomial.Polynomial(c)(inner).coef
+            polynomial = np.zeros(5)
+            polynomial[: coef.size] = coef[:5]
+            polynomial[0] += ref_a
+        if not np.isfinite(polynomial).all():
+            raise InputError(
+                f"{source}: {label} couples its joints by numbers that are not finite "
+                "(its polycoef, or its tendons' coef); give finite ones"
+            )
         if driver < 0:
             polynomial[1:] = 0.0
         elif not polynomial[2:].any():  # a linear coupling of two joints: URDF's mimic
