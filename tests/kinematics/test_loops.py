@@ -20,6 +20,7 @@ from robot_embed.kinematics.loops import (
     mobility,
     passive,
     random_poses,
+    residual_rows,
     rest_positions,
     summary,
     sweep,
@@ -361,6 +362,11 @@ def test_rows_of_an_answer_are_assembled_from_their_own_inputs():
         q[rows[:, None], torch.nonzero(split)[:, 0]] += 0.05  # loops that do not close
         assert float(loop_residual(trees[robot], q[rows].double()).max()) > 1e-3
     q[structure == 1, :2] = torch.tensor([[0.3, -0.2], [1.0, 0.5]])
+    residual = residual_rows(trees, structure, q)  # each row's own, a tree's 0
+    for robot in (0, 1, 2):
+        rows = torch.nonzero(structure == robot)[:, 0]
+        expected = loop_residual(trees[robot], q[rows, : trees[robot].n_joints].double())
+        assert torch.allclose(residual[rows], expected, rtol=1e-12, atol=0)
     out = assemble_rows(trees, structure, q)
     closed = out.joint_positions
     assert out.assembled.all() and float(out.residual[structure == 1].abs().max()) == 0

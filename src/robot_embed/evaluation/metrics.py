@@ -17,6 +17,7 @@ from robot_embed.errors import InputError
 from robot_embed.io import atomic_write_json
 from robot_embed.kinematics.fk import quaternion_to_matrix, wrap_angle
 from robot_embed.kinematics.ik_setup import rotation_error
+from robot_embed.kinematics.loops import ASSEMBLY_TOLERANCE, residual_rows
 from robot_embed.kinematics.table import flat_forward_kinematics
 from robot_embed.runs import DESCENT_STEPS, LoadedRun, load_run
 from robot_embed.training.loop import Samples, evaluate_samples
@@ -38,6 +39,9 @@ ERRORS = (
     ("ik_position_mm", "IK position", "mm"),
     ("ik_rotation_deg", "IK rotation", "deg"),
 )
+
+#: Shares of closed-chain IK answers whose loops close (a summary's mean), where present.
+SHARES = ("ik_decoder_loops_closed", "ik_loops_closed")
 
 
 def summary(values: Tensor) -> dict[str, float | None]:
@@ -84,7 +88,10 @@ def kinematics_errors(run: LoadedRun, data: RobotDataset, index: Tensor) -> dict
     through the learned FK (``ik_*``, on a fixed random subset of :data:`DESCENT_POSES`
     poses: it costs 100 passes); the decoder's mean joint error per pose
     (``ik_decoder_joint_error``: radians, wrapped, for revolute joints, metres for
-    prismatic ones). Grouped overall, by family, by joint count and by robot.
+    prismatic ones). Grouped overall, by family, by joint count and by robot. Where the
+    poses hold closed chains, also whether each of their IK answers closes its loops (1 or
+    0: a summary's mean is the share), from the decoder and after the descent
+    (``ik_decoder_loops_closed``, ``ik_loops_closed``).
 
     The paper's planar model predicts its primary EE's position only: its rotations,
     descent and orientation targets are absent (``None`` summaries).
@@ -106,13 +113,21 @@ def kinematics_errors(run: LoadedRun, data: RobotDataset, index: Tensor) -> dict
     )
     nan = torch.full_like(true_p[..., 0], torch.nan)
     values["ik_position_mm"], values["ik_rotation_deg"] = nan, nan.clone()
+    answers = [(structure, decoded, "ik_decoder_loops_closed")]
     if not run.paper:
         subset = torch.randperm(index.numel(), generator=torch.Generator().manual_seed(0))
         subset = subset[:DESCENT_POSES].sort().values
-        _, values["ik_position_mm"][subset], values["ik_rotation_deg"][subset] = _ik_errors(
+        moved, values["ik_position_mm"][subset], values["ik_rotation_deg"][subset] = _ik_errors(
             run, data, table, structure[subset], true_p[subset], true_r[subset], DESCENT_STEPS
         )
+        answers.append((structure[subset], moved, "ik_loops_closed"))
     out: dict = {"n_samples": int(index.numel()), "n_end_effectors": int(valid.sum())}
+    closed = torch.as_tensor([bool(tree.loops) for tree in data.trees])
+    for robots_of, q, key in answers:
+        rows = closed[robots_of]
+        if bool(rows.any()):
+            residual = residual_rows(data.trees, robots_of[rows], q[rows])
+            out[key] = _grouped(data, (residual <= ASSEMBLY_TOLERANCE).double(), robots_of[rows])
     robots = structure[:, None].expand_as(valid)
     for key, value in values.items():
         kept = valid & ~torch.isnan(value)
@@ -265,7 +280,8 @@ def summaries(metrics: dict, groups: tuple[str, ...]) -> dict:
     it is."""
     if "not_applicable" in metrics:
         return metrics
-    return {group: {key: metrics[key][group] for key, _, _ in ERRORS} for group in groups}
+    keys = [key for key, _, _ in ERRORS] + [key for key in SHARES if key in metrics]
+    return {group: {key: metrics[key][group] for key in keys} for group in groups}
 
 
 def evaluate_runs(

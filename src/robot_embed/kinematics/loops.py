@@ -26,7 +26,7 @@ planar loop leaves dependent (its out-of-plane row) cost nothing.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, fields, replace
 from functools import cached_property, lru_cache
 
@@ -685,16 +685,34 @@ def assemble_rows(trees: Sequence[KinematicTree], robot: Tensor, q: Tensor) -> A
     out = q.clone()
     residual = torch.zeros(q.shape[0], dtype=torch.float64)
     iterations = torch.zeros(q.shape[0], dtype=torch.long)
+    for rows, local, solver in _closed_rows(trees, robot):
+        width = solver.group.n_joints
+        pose = _assemble(solver, q[rows, :width].double(), ASSEMBLY_TOLERANCE, 50, local)
+        out[rows, :width] = pose.joint_positions.to(out.dtype)
+        residual[rows], iterations[rows] = pose.residual, pose.iterations
+    return Assembly(out, residual, residual <= ASSEMBLY_TOLERANCE, iterations)
+
+
+def residual_rows(trees: Sequence[KinematicTree], robot: Tensor, q: Tensor) -> Tensor:
+    """(B,) the largest loop residual at joint positions ``q`` (B, J_max) of the robots
+    ``trees[robot]``; 0 for a tree's row."""
+    residual = torch.zeros(q.shape[0], dtype=torch.float64)
+    for rows, local, solver in _closed_rows(trees, robot):
+        width = solver.group.n_joints
+        residual[rows] = loop_residuals(solver.group, local, q[rows, :width].double(), solver)
+    return residual
+
+
+def _closed_rows(
+    trees: Sequence[KinematicTree], robot: Tensor
+) -> Iterator[tuple[Tensor, Tensor, LoopSolver]]:
+    """For each loop structure among the closed chains of ``trees[robot]``: its rows of
+    ``robot`` (B,), their robots' indices in its group, and its solver."""
     closed = [r for r in robot.unique().tolist() if trees[r].loops]
     for members, group in tree_groups([trees[r] for r in closed]):
         ids = torch.as_tensor([closed[m] for m in members])
         rows = torch.nonzero(torch.isin(robot, ids))[:, 0]
-        local = torch.searchsorted(ids, robot[rows])  # ids ascending: unique() sorts
-        width = group.n_joints
-        pose = _assemble(LoopSolver(group), q[rows, :width].double(), ASSEMBLY_TOLERANCE, 50, local)
-        out[rows, :width] = pose.joint_positions.to(out.dtype)
-        residual[rows], iterations[rows] = pose.residual, pose.iterations
-    return Assembly(out, residual, residual <= ASSEMBLY_TOLERANCE, iterations)
+        yield rows, torch.searchsorted(ids, robot[rows]), LoopSolver(group)  # ids ascending
 
 
 def _assemble(

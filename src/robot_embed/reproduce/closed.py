@@ -47,7 +47,19 @@ MODELS = (("graph", "tree", True), ("tree", "tree", False), ("mlp", "mlp", False
 OPEN = "graph, loops open"
 #: Serial arms embedded beside the closed chains on the t-SNE map.
 SERIAL_ARMS = 60
-_HEADERS = ["FK pos (mm)", "FK rot (deg)", "IK pos (mm)", "rot (deg)", "IK+descent (mm)", "(deg)"]
+_HEADERS = [
+    "FK pos (mm)", "FK rot (deg)", "IK pos (mm)", "rot (deg)", "IK+descent (mm)", "(deg)",
+    "loops closed (%)",
+]  # fmt: skip
+
+
+def _closed_share(by_key: dict, *index: str) -> str:
+    """The share of IK answers (after the descent) whose loops close, as a percentage."""
+    entry = by_key.get("ik_loops_closed", {})
+    for key in index:
+        entry = entry.get(key, {})
+    mean = entry.get("mean")
+    return "n/a" if mean is None else f"{100 * mean:.1f}"
 
 
 def plan(preset: Preset, data: Path, seed: int, manifest: dict) -> dict[str, RunConfig]:
@@ -224,17 +236,18 @@ def blocks(report: dict) -> list[Block]:
     order = [*(name for name, _, _ in MODELS), OPEN]
     ev = {name: report["evaluation"][name] for name in order}
     overall = [
-        [n, "held-out robots", *error_medians(e["heldout_robots"]["overall"])]
-        for n, e in ev.items()
-    ]
-    overall += [
-        [n, "seen robots, test poses", *error_medians(e["seen_robots"]["overall"])]
+        [n, robots, *error_medians(e[key]["overall"]), _closed_share(e[key]["overall"])]
+        for key, robots in (
+            ("heldout_robots", "held-out robots"),
+            ("seen_robots", "seen robots, test poses"),
+        )
         for n, e in ev.items()
     ]
     by_family = [
-        [family, name, *error_medians(e["heldout_robots"]["by_family"], family)]
+        [family, name, *error_medians(held, family), _closed_share(held, family)]
         for family in ev["graph"]["heldout_robots"]["by_family"]["fk_position_mm"]
         for name, e in ev.items()
+        for held in [e["heldout_robots"]["by_family"]]
     ]
     coupler = report["coupler"]
     curve = [
@@ -263,7 +276,10 @@ def blocks(report: dict) -> list[Block]:
         (
             "p",
             "FK: the model's EE pose from the actuated joints alone against the exact one. "
-            "IK: the exact FK of the model's joint positions against the target pose. graph: "
+            "IK: the exact FK of the model's joint positions against the target pose, its "
+            "passive joints assembled exactly from its inputs; loops closed: the share of "
+            "those answers (after the descent) whose loops the exact Newton closes (the rest "
+            "keep its best try). graph: "
             "tree message passing plus messages along the loops, and the passive joints "
             "closing the loops on the learned kinematics; graph, loops open: the same model "
             "with the passive joints its head's guess; tree: the spanning tree alone (loop "
