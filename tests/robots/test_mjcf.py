@@ -567,7 +567,7 @@ def test_a_coupling_by_numbers_that_are_not_finite_is_refused_in_one_line():
     hostile = TENDON_COUPLINGS.replace('polycoef="0.05 0 0 0 0"', 'polycoef="nan 0 0 0 0"')
     with pytest.raises(InputError, match="not finite"):
         parse_mjcf(hostile, "tendons", ())
-    huge = TENDON_COUPLINGS.replace('coef="-1.3"', 'coef="1e-310"').replace(
+    huge = TENDON_COUPLINGS.replace('coef="-1.3"', 'coef="-1e-300"').replace(
         'polycoef="0.05 0 0 0 0"', 'polycoef="1e300 0 0 0 0"'
     )
     with warnings.catch_warnings():
