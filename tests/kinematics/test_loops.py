@@ -442,3 +442,31 @@ def test_an_underactuated_chain_moves_its_free_joints_too():
     assert bool((result.residual <= 1e-6).all())
     assert float(loop_residual(tree, result.joint_positions).max()) <= 1e-10
     _closes_in_mujoco(xml, tree, result.joint_positions)
+
+
+#: A crank, coupler and rocker in one line at qpos0, the rocker's end pinned: to the world
+#: where it is (a body connect: closed at qpos0, and singular there, the links in line), or
+#: to a site of the world it reaches only in another pose (a site connect).
+_PINNED = """<mujoco><compiler angle="radian"/><default><geom type="capsule" size="0.005"/>
+  </default><worldbody><site name="pin" pos="0.3 0 0"/>
+  <body name="crank"><joint name="crank" axis="0 0 1"/><geom fromto="0 0 0 0.06 0 0"/>
+    <body name="coupler" pos="0.06 0 0" euler="0 0 1.3"><joint name="coupler" axis="0 0 1"/>
+      <geom fromto="0 0 0 0.3 0 0"/>
+      <body name="rocker" pos="0.3 0 0"><joint name="rocker" axis="0 0 1"/>
+        <geom fromto="0 0 0 0.25 0 0"/><site name="end" pos="0.25 0 0"/></body></body></body>
+  </worldbody><equality>PIN</equality><actuator><motor joint="crank"/></actuator></mujoco>"""
+
+
+@pytest.mark.parametrize(
+    "pin", ['<connect body1="rocker" anchor="0.25 0 0"/>', '<connect site1="end" site2="pin"/>']
+)
+def test_a_rest_pose_that_is_singular_or_open_at_qpos0(pin):
+    """At a singular rest pose (links in line) the rank undercounts the loop's equations:
+    the coupler was taken for a free input, mobility 2. Sites that meet away from qpos0
+    leave qpos0 open: the chain was refused (its loops closed at no input tried)."""
+    tree = parse_mjcf(_PINNED.replace("PIN", pin), "pinned", ["end"])
+    check_loops(tree)
+    assert mobility(tree) == 1 and summary(tree)["free"] == []
+    assert list(np.asarray(tree.dof_names)[passive(tree)]) == ["coupler", "rocker"]
+    rest = rest_positions(tree)
+    assert float(loop_residual(tree, torch.as_tensor(rest)[None])[0]) <= 1e-9

@@ -482,13 +482,36 @@ def passive(tree: KinematicTree) -> np.ndarray:
     """
     if not tree.loops:
         return np.zeros(tree.n_joints, dtype=bool)
-    candidates = _undriven(tree)
     if tree.actuated is None:
-        return candidates
+        every = np.ones(tree.n_joints, dtype=bool)
+        return _independent(_rest_jacobian(tree, every), every)
+    candidates = _undriven(tree)
     jac = loop_jacobian(tree, rest_positions(tree)[None])[0]  # (C, J)
     if np.linalg.matrix_rank(jac[:, candidates], tol=1e-9) == int(candidates.sum()):
         return candidates  # the loops fix every joint no actuator drives
-    return _independent(jac, candidates)
+    return _independent(_rest_jacobian(tree, candidates), candidates)
+
+
+@lru_cache(maxsize=256)
+def _near_rest(tree: KinematicTree) -> np.ndarray:
+    """(P, C, J) the loop Jacobian at the rest pose, then at up to 8 poses assembled from
+    the rest pose with every joint moved up to 0.1 rad (the actuated ones held there): a
+    rest pose with links in line (a singular one) has a rank below the loops'."""
+    rest = rest_positions(tree)
+    rng = np.random.default_rng(0)
+    moved = rest + rng.uniform(-0.1, 0.1, (8, rest.size))
+    solver = LoopSolver(TreeGroup.from_trees([tree]), _undriven(tree))
+    out = _assemble(solver, torch.as_tensor(moved), ASSEMBLY_TOLERANCE, 50)
+    poses = np.concatenate([rest[None], out.joint_positions[out.assembled].numpy()])
+    return loop_jacobian(tree, poses)
+
+
+def _rest_jacobian(tree: KinematicTree, columns: np.ndarray) -> np.ndarray:
+    """(C, J) the loop Jacobian at the rest pose, or near it where its ``columns`` there
+    have a lower rank than at an assembled pose nearby (:func:`_near_rest`)."""
+    jacs = _near_rest(tree)
+    ranks = [np.linalg.matrix_rank(jac[:, columns], tol=1e-9) for jac in jacs]
+    return jacs[int(np.argmax(ranks))]  # the rest pose's where none is larger
 
 
 def _undriven(tree: KinematicTree) -> np.ndarray:
@@ -528,36 +551,47 @@ def passive_nodes(tree: KinematicTree) -> np.ndarray:
 
 def rest_positions(tree: KinematicTree) -> np.ndarray:
     """(J,) the rest pose: the file's ``qpos0`` where it has one (MJCF), else 0, inside
-    the limits. A closed chain whose ``qpos0`` lies outside them rests where its loops
-    close inside them (:func:`_rest_inside`)."""
-    q0 = _qpos0(tree)
-    inside = np.clip(q0, tree.joint_lower[tree.joint_nodes], tree.joint_upper[tree.joint_nodes])
-    if not tree.loops or np.array_equal(inside, q0):
-        return inside
-    return _rest_inside(tree).copy()
+    the limits; a closed chain's with its loops closed (:func:`_closed_rest`)."""
+    if tree.loops:
+        return _closed_rest(tree).copy()
+    return np.clip(
+        _qpos0(tree), tree.joint_lower[tree.joint_nodes], tree.joint_upper[tree.joint_nodes]
+    )
 
 
 def _qpos0(tree: KinematicTree) -> np.ndarray:
-    """(J,) the file's ``qpos0`` (MJCF), else 0, limits or not: a closed chain's loops
-    close there (MuJoCo's compiler places connect and weld anchors at ``qpos0``)."""
+    """(J,) the file's ``qpos0`` (MJCF), else 0, limits or not."""
     if tree.source is None:
         return np.zeros(tree.n_joints)
     qpos = np.concatenate([np.asarray(v, dtype=np.float64) for v in tree.source.qpos0])
     return joint_positions_from_qpos(tree, qpos[None])[0]
 
 
-@lru_cache(maxsize=64)
-def _rest_inside(tree: KinematicTree) -> np.ndarray:
-    """The rest pose of a closed chain whose ``qpos0`` lies outside its limits, where
-    clipping ``qpos0`` opens loops that no pose near it closes inside the limits
-    (Menagerie's Cassie: its feet and foot cranks at 0, their range -140..-30°; a foot at
-    -30° needs its crank at -26°). The first of the file's keyframes that assembles
-    inside the limits (Cassie's ``home``); else the inputs moved from ``qpos0``'s, where the
-    loops close, to the middle of the limits of those outside, along :func:`from_rest`'s
-    path with the limits held at its end only (from a singular ``qpos0``, as Cassie's
-    plantar rods in line with their cranks, no path starts); else ``qpos0`` clipped. The
-    loops are solved for the joints no actuator drives (:func:`passive` picks among them at
-    this pose)."""
+@lru_cache(maxsize=4096)
+def _closed_rest(tree: KinematicTree) -> np.ndarray:
+    """A closed chain's rest pose: ``qpos0`` where it lies inside the limits and closes the
+    loops (MuJoCo's compiler places the anchors of body ``connect``s and of ``weld``s at
+    ``qpos0``: every family of :mod:`~robot_embed.robots.linkages`). Else an assembled pose
+    inside the limits, the first of:
+
+    - the file's first keyframe that assembles (Menagerie's Cassie: its ``qpos0`` puts the
+      feet and foot cranks at 0, outside their range -140..-30°, and clipping it opens
+      loops that no pose near it closes: a foot at -30° needs its crank at -26°);
+    - where the loops close at ``qpos0``: its inputs moved to the middle of the limits of
+      those outside, along :func:`from_rest`'s path with the limits held at its end only,
+      on ``qpos0``'s branch (from a singular ``qpos0``, as Cassie's plantar rods in line
+      with their cranks, no path starts);
+    - ``qpos0`` clipped, its passive joints solved from there (the sites of a ``connect``
+      that meet away from ``qpos0``);
+    - else ``qpos0`` clipped (:func:`check_loops` then names the loops that do not close).
+
+    The loops are solved for the joints no actuator drives (:func:`passive` picks among them
+    at this pose)."""
+    q0 = _qpos0(tree)
+    inside = np.clip(q0, tree.joint_lower[tree.joint_nodes], tree.joint_upper[tree.joint_nodes])
+    closes = float(loop_residual(tree, torch.as_tensor(q0)[None])[0]) <= ASSEMBLY_TOLERANCE
+    if closes and np.array_equal(inside, q0):
+        return inside
     solver = LoopSolver(TreeGroup.from_trees([tree]), _undriven(tree))
     keys = tree.source.keyframes if tree.source is not None else ()
     if keys:
@@ -565,14 +599,17 @@ def _rest_inside(tree: KinematicTree) -> np.ndarray:
         out = _assemble(solver, torch.as_tensor(starts), ASSEMBLY_TOLERANCE, 50)
         if bool(out.assembled.any()):
             return out.joint_positions[int(out.assembled.nonzero()[0, 0])].numpy()
-    q0 = _qpos0(tree)
-    lower, upper = _input_range(solver)
-    inputs = q0[solver.actuated.numpy()]
-    goal = np.where((inputs >= lower) & (inputs <= upper), inputs, (lower + upper) / 2)
-    out = from_rest(solver, torch.as_tensor(q0)[None], torch.as_tensor(goal)[None], free=True)
+    if closes:
+        lower, upper = _input_range(solver)
+        inputs = q0[solver.actuated.numpy()]
+        goal = np.where((inputs >= lower) & (inputs <= upper), inputs, (lower + upper) / 2)
+        out = from_rest(solver, torch.as_tensor(q0)[None], torch.as_tensor(goal)[None], free=True)
+        if bool(out.assembled[0]):
+            return out.joint_positions[0].numpy()
+    out = _assemble(solver, torch.as_tensor(inside)[None], ASSEMBLY_TOLERANCE, 50)
     if bool(out.assembled[0]):
         return out.joint_positions[0].numpy()
-    return np.clip(q0, tree.joint_lower[tree.joint_nodes], tree.joint_upper[tree.joint_nodes])
+    return inside
 
 
 @lru_cache(maxsize=64)
@@ -604,8 +641,9 @@ def loop_jacobian(tree: KinematicTree, joint_positions: np.ndarray) -> np.ndarra
 
 
 def _rest_rank(tree: KinematicTree) -> int:
-    """The rank of the loop Jacobian at the rest pose: the independent loop equations."""
-    jac = loop_jacobian(tree, rest_positions(tree)[None])[0]
+    """The rank of the loop Jacobian at the rest pose (or near it, where the rest pose is
+    singular: :func:`_rest_jacobian`): the independent loop equations."""
+    jac = _rest_jacobian(tree, np.ones(tree.n_joints, dtype=bool))
     return int(np.linalg.matrix_rank(jac, tol=1e-9))
 
 
