@@ -150,8 +150,9 @@ def test_a_planar_run_answers_planar_robots_alone_inside_their_limits(runs):
 
 def test_a_descent_off_the_assembly_falls_back_to_the_decoders_answer():
     """A closed chain's answer is assembled; where the descent left inputs that cannot
-    close and the decoder's answer closes, that answer is kept."""
-    from robot_embed.kinematics.loops import loop_residual
+    close and the decoder's answer closes, that answer is kept; where neither closes, the
+    first point between them that closes, nearest the decoder's first."""
+    from robot_embed.kinematics.loops import loop_residual, passive
     from robot_embed.robots import linkages
     from robot_embed.robots.mjcf import parse_mjcf
     from robot_embed.runs import _assembled
@@ -168,5 +169,15 @@ def test_a_descent_off_the_assembly_falls_back_to_the_decoders_answer():
     assert float(loop_residual(five_bar, pose[:2]).max()) < 1e-9
     assert torch.allclose(pose[0], pose[1])  # the decoder's answer, assembled
     assert torch.equal(pose[2], q[2, 0])  # a tree's answer as given
+    # a Stewart platform tilted one way by the descent and the other by the decoder: the
+    # legs halfway between close (a quarter of the way from either does not)
+    platform = parse_mjcf(linkages.stewart(0.2, 0.1, 0.25, 0.3), "stewart", ["ee"])
+    legs = torch.as_tensor(np.flatnonzero(~passive(platform)))
+    tilted = torch.zeros(1, 1, platform.n_joints, dtype=torch.float64)
+    tilted[0, 0, legs] = torch.tensor([0.3, 0.3, 0.3, -0.3, -0.3, -0.3], dtype=torch.float64)
+    other = -tilted[:, 0]
+    pose = _assembled([platform], torch.tensor([0]), tilted, other)[0, 0]
+    assert float(loop_residual(platform, pose[None]).max()) < 1e-9
+    assert torch.allclose(pose[legs], torch.zeros(6, dtype=torch.float64), atol=1e-12)
     alone = _assembled([five_bar, arm], structure, q, None)[:, 0]
     assert float(loop_residual(five_bar, alone[:1]).max()) > 1e-3  # no fallback: it stays

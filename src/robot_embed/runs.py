@@ -387,24 +387,35 @@ class LoadedRun:
         return position.view(count, ees, 3), rotation
 
 
+#: Points from the decoder's answer back to a descent's that does not assemble.
+_BACK = 4
+
+
 def _assembled(
     trees: Sequence[KinematicTree], structure: Tensor, q: Tensor, decoded: Tensor | None
 ) -> Tensor:
     """IK answers ``q`` (B, H, J) of the robots ``trees[structure]`` with each closed
     chain's passive joints assembled exactly from the answer's own, its actuated joints
     held (:func:`~robot_embed.kinematics.loops.assemble_rows`). Where the descent moved the
-    first answer's inputs to where the loops cannot close, and the decoder's answer before
-    it (``decoded`` (B, J)) assembles, that answer is kept: the learned loops close on
-    inputs that the exact ones do not (a Stewart platform's leg lengths, say)."""
+    first answer's inputs to where the loops cannot close (the learned loops close on
+    inputs that the exact ones do not: a Stewart platform's leg lengths, say), the answer
+    is the decoder's before it (``decoded`` (B, J)) where that assembles, else the first
+    that assembles of the points between them, nearest the decoder's first (:data:`_BACK`
+    steps). Points nearer the descent's answer close more answers but, on the closed
+    preset's Stewart platforms, land 6 mm further from their targets than the decoder's."""
     h = q.shape[1]
     out = assemble_rows(trees, structure.repeat_interleave(h), q.flatten(0, 1))
     pose = out.joint_positions.view_as(q)
     if decoded is None:
         return pose
     lost = torch.nonzero(~out.assembled.view(-1, h)[:, 0])[:, 0]
-    if lost.numel():
-        back = assemble_rows(trees, structure[lost], decoded[lost])
+    for k in range(_BACK, 0, -1):
+        if not lost.numel():
+            break
+        towards = torch.lerp(q[lost, 0], decoded[lost].to(q.dtype), k / _BACK)
+        back = assemble_rows(trees, structure[lost], towards)
         pose[lost[back.assembled], 0] = back.joint_positions[back.assembled]
+        lost = lost[~back.assembled]
     return pose
 
 
