@@ -574,3 +574,14 @@ def test_a_coupling_by_numbers_that_are_not_finite_is_refused_in_one_line():
         warnings.simplefilter("error")  # no overflow warning on the way to the refusal
         with pytest.raises(InputError, match="not finite"):
             parse_mjcf(huge, "tendons", ())
+
+
+def test_a_closed_chain_with_every_joint_actuated_is_refused_in_one_line():
+    """Its loops have no joint to set (it was a traceback from the Newton)."""
+    bar = linkages.four_bar(0.06, 0.3, 0.25, 0.3)
+    every = ("crank", "coupler", "rocker")
+    with pytest.raises(InputError, match="--actuated names every joint"):
+        parse_mjcf(bar, "four_bar", ["coupler_point"], actuated=every)
+    motors = "".join(f'<motor joint="{j}"/>' for j in every)
+    with pytest.raises(InputError, match="its actuators drive every joint"):
+        parse_mjcf(bar.replace('<motor joint="crank"/>', motors), "four_bar", ["coupler_point"])

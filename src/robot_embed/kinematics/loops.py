@@ -363,6 +363,9 @@ class LoopSolver:
         the whole batch's size picks)."""
         passive = self.passive
         q = q.clone()
+        if not passive.numel():  # every joint held: nothing to solve
+            r, _ = self.residual(constants, loops, q, multiplier, offset)
+            return q, self.size(r), torch.zeros(q.shape[1], dtype=torch.long)
         r, jac = self.residual(constants, loops, q, multiplier, offset, passive)
         cost = (r * r).sum(0)
         damping = torch.full_like(cost, 1e-9)

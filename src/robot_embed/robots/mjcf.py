@@ -537,7 +537,7 @@ def _actuated(
             )
         out = np.zeros(tree.n_nodes, dtype=bool)
         out[[known[n] for n in names]] = True
-        return out
+        return _some_left(out, tree, f"{source}: --actuated names")
     out = np.zeros(tree.n_nodes, dtype=bool)
     for a in range(model.nu):
         target, kind = int(model.actuator_trnid[a, 0]), int(model.actuator_trntype[a])
@@ -551,7 +551,19 @@ def _actuated(
             continue
         for j in driven:
             out[[where[n] for n in joint_nodes.get(j, []) if n in where]] = True
-    return out if out.any() else None
+    return _some_left(out, tree, f"{source}: its actuators drive") if out.any() else None
+
+
+def _some_left(actuated: np.ndarray, tree: KinematicTree, who: str) -> np.ndarray:
+    """``actuated`` (N,), refused where it takes every joint of the closed chain (the
+    loops then have none to set: no input closes them)."""
+    dof = tree.movable & (tree.mimic_source < 0)
+    if bool(actuated[dof].all()):
+        raise InputError(
+            f"{who} every joint of the closed chain ({int(dof.sum())}); its loops need "
+            "joints to set: name its inputs alone with --actuated JOINT"
+        )
+    return actuated
 
 
 def _anchor_leaves(nodes: list[Node], first_ee: int, loops: list[Loop]) -> None:
