@@ -585,3 +585,23 @@ def test_a_closed_chain_with_every_joint_actuated_is_refused_in_one_line():
     motors = "".join(f'<motor joint="{j}"/>' for j in every)
     with pytest.raises(InputError, match="its actuators drive every joint"):
         parse_mjcf(bar.replace('<motor joint="crank"/>', motors), "four_bar", ["coupler_point"])
+
+
+def test_robosuites_robotiq_s_gripper_reads_its_tendon_couplings():
+    """robosuite's three-finger Robotiq S ties each finger's joints with fixed-tendon
+    equalities (six were left out): as mimic joints, MuJoCo's equality rows close."""
+    found = [p for p in MODELS if p.name == "robotiq_gripper_s.xml"]
+    if not found:
+        pytest.skip("robosuite's models are not installed (make test installs them)")
+    tree = read_mjcf(found[0])
+    assert tree.n_joints == 4 and tree.source.left_out == ()
+    model = mujoco.MjModel.from_xml_path(str(found[0]))
+    data = mujoco.MjData(model)
+    lower, upper = tree.joint_lower[tree.joint_nodes], tree.joint_upper[tree.joint_nodes]
+    q = lower + (upper - lower) * np.random.default_rng(0).random((16, tree.n_joints))
+    for row in qpos_from_joint_positions(tree, q):
+        data.qpos[:] = row
+        mujoco.mj_forward(model, data)
+        equality = data.efc_type[: data.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY
+        assert int(equality.sum()) == 7  # six tendon couplings and the palm's joint one
+        assert np.abs(data.efc_pos[: data.nefc][equality]).max() < 1e-12
