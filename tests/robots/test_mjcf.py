@@ -574,6 +574,12 @@ def test_a_coupling_by_numbers_that_are_not_finite_is_refused_in_one_line():
         warnings.simplefilter("error")  # no overflow warning on the way to the refusal
         with pytest.raises(InputError, match="not finite"):
             parse_mjcf(huge, "tendons", ())
+    # on a driver that follows another joint: the message still names the file
+    chained = TENDON_COUPLINGS.replace(
+        "</equality>", '<joint joint1="j4" joint2="j2" polycoef="nan 1 0 0 0"/></equality>'
+    ).replace('<tendon tendon1="t4" polycoef="0.2 0 0 0 0"/>', "")
+    with pytest.raises(InputError, match="^tendons: equality joint"):
+        parse_mjcf(chained, "tendons", ())
 
 
 def test_a_closed_chain_with_every_joint_actuated_is_refused_in_one_line():

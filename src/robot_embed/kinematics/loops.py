@@ -503,7 +503,7 @@ def _near_rest(tree: KinematicTree) -> np.ndarray:
     rest = rest_positions(tree)
     rng = np.random.default_rng(0)
     moved = rest + rng.uniform(-0.1, 0.1, (8, rest.size))
-    solver = LoopSolver(TreeGroup.from_trees([tree]), _undriven(tree))
+    solver = _undriven_solver(tree)
     out = _assemble(solver, torch.as_tensor(moved), ASSEMBLY_TOLERANCE, 50)
     poses = np.concatenate([rest[None], out.joint_positions[out.assembled].numpy()])
     return loop_jacobian(tree, poses)
@@ -515,6 +515,13 @@ def _rest_jacobian(tree: KinematicTree, columns: np.ndarray) -> np.ndarray:
     jacs = _near_rest(tree)
     ranks = [np.linalg.matrix_rank(jac[:, columns], tol=1e-9) for jac in jacs]
     return jacs[int(np.argmax(ranks))]  # the rest pose's where none is larger
+
+
+@lru_cache(maxsize=64)
+def _undriven_solver(tree: KinematicTree) -> LoopSolver:
+    """The solver of one robot whose passive joints are all it has that no actuator
+    drives (:func:`_undriven`): what finds the rest pose, before :func:`passive` picks."""
+    return LoopSolver(TreeGroup.from_trees([tree]), _undriven(tree))
 
 
 def _undriven(tree: KinematicTree) -> np.ndarray:
@@ -595,7 +602,7 @@ def _closed_rest(tree: KinematicTree) -> np.ndarray:
     closes = float(loop_residual(tree, torch.as_tensor(q0)[None])[0]) <= ASSEMBLY_TOLERANCE
     if closes and np.array_equal(inside, q0):
         return inside
-    solver = LoopSolver(TreeGroup.from_trees([tree]), _undriven(tree))
+    solver = _undriven_solver(tree)
     keys = tree.source.keyframes if tree.source is not None else ()
     if keys:
         starts = joint_positions_from_qpos(tree, np.asarray(keys, dtype=np.float64))

@@ -18,7 +18,7 @@ from robot_embed.kinematics.fk import matrix_to_quaternion, quaternion_to_matrix
 from robot_embed.kinematics.ik_setup import UNBOUNDED_STROKE, IKResult
 from robot_embed.kinematics.loops import random_poses
 from robot_embed.kinematics.table import forward_kinematics
-from robot_embed.robots.mjcf import qpos_from_joint_positions
+from robot_embed.robots.mjcf import qpos_by_name, qpos_from_joint_positions
 from robot_embed.robots.tree import KinematicTree, printable
 
 _AXES = ("x", "y", "z", "qw", "qx", "qy", "qz")
@@ -241,29 +241,22 @@ def _file_ees(path: Path, count: int, named: int) -> int:
 def solution_records(robot: KinematicTree, result: IKResult, tolerance: float = 1e-6) -> list:
     """One record per target of an IK ``result`` on ``robot``: joint positions by name, the
     residuals and whether both are within ``tolerance`` (what `robot-embed ik` prints); an
-    MJCF robot's record also has ``qpos``, MuJoCo's joints by name (:meth:`IKResult.qpos`;
+    MJCF robot's record also has ``qpos``, MuJoCo's joints by name (:func:`qpos_by_name`;
     a joint the file leaves unnamed, as Menagerie's ``<freejoint/>``, is ``joint<id>``), and
     ``qpos_array``, MuJoCo's whole ``qpos`` in its order (``data.qpos[:] = ...``)."""
     records = []
-    qpos = result.qpos([robot] * result.joint_positions.shape[0])
-    arrays = (
-        qpos_from_joint_positions(
-            robot, result.joint_positions[:, : robot.n_joints].double().numpy()
-        )
-        if robot.source is not None
-        else None
-    )
-    for k in range(result.joint_positions.shape[0]):
-        q = (float(v) for v in result.joint_positions[k, : robot.n_joints])
+    q_all = result.joint_positions[:, : robot.n_joints].detach().double().cpu().numpy()
+    arrays = None if robot.source is None else qpos_from_joint_positions(robot, q_all)
+    for k in range(q_all.shape[0]):
         residual, angle = float(result.residual[k]), float(result.angle_residual[k])
         record = {
-            "joint_positions": dict(zip(robot.dof_names, q, strict=True)),
+            "joint_positions": dict(zip(robot.dof_names, map(float, q_all[k]), strict=True)),
             "residual_m": residual,
             "angle_residual_rad": angle,
             "solved": residual <= tolerance and angle <= tolerance,
         }
-        if qpos[k] is not None and arrays is not None:
-            record["qpos"] = qpos[k]
+        if arrays is not None:
+            record["qpos"] = qpos_by_name(robot, arrays[k])
             record["qpos_array"] = [float(v) for v in arrays[k]]
         records.append(record)
     return records

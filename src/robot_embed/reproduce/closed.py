@@ -36,7 +36,7 @@ from robot_embed.evaluation.metrics import evaluate_runs
 from robot_embed.evaluation.report import Block
 from robot_embed.kinematics.loops import assemble, passive, sweep
 from robot_embed.kinematics.table import forward_kinematics
-from robot_embed.reproduce.common import error_medians, millimetres, train_planned
+from robot_embed.reproduce.common import error_medians, millimetres, summary_entry, train_planned
 from robot_embed.reproduce.presets import Preset
 from robot_embed.robots.families import sample_family
 from robot_embed.runs import load_run
@@ -55,10 +55,7 @@ _HEADERS = [
 
 def _closed_share(by_key: dict, *index: str) -> str:
     """The share of IK answers (after the descent) whose loops close, as a percentage."""
-    entry = by_key.get("ik_loops_closed", {})
-    for key in index:
-        entry = entry.get(key, {})
-    mean = entry.get("mean")
+    mean = summary_entry(by_key, "ik_loops_closed", *index).get("mean")
     return "n/a" if mean is None else f"{100 * mean:.1f}"
 
 

@@ -21,13 +21,17 @@ def error_medians(by_key: dict, *index: str) -> list[str]:
     """The medians of the six errors of an evaluation (``by_key[error][*index]``, e.g. a
     summary group and a robot), formatted for a report table; "n/a" where the entry has
     none (a robot none of whose poses the IK descent scored)."""
-    out = []
-    for error, _, _ in ERRORS:
-        entry = by_key[error]
-        for key in index:
-            entry = entry.get(key, {})
-        out.append(millimetres(entry.get("median")))
-    return out
+    return [
+        millimetres(summary_entry(by_key, error, *index).get("median")) for error, _, _ in ERRORS
+    ]
+
+
+def summary_entry(by_key: dict, value: str, *index: str) -> dict:
+    """The summary ``by_key[value][*index]`` of an evaluation, ``{}`` where it has none."""
+    entry = by_key.get(value, {})
+    for key in index:
+        entry = entry.get(key, {})
+    return entry
 
 
 def millimetres(value: float | None) -> str:

@@ -544,9 +544,7 @@ def _actuated(
         if kind in _BY_JOINT:
             driven = [target]
         elif kind == _BY_TENDON:  # a fixed tendon's joints (Menagerie's 2F-85: its drivers)
-            first, count = int(model.tendon_adr[target]), int(model.tendon_num[target])
-            wraps = range(first, first + count)
-            driven = [int(model.wrap_objid[w]) for w in wraps if model.wrap_type[w] == _WRAP_JOINT]
+            driven = [j for j, _ in _fixed_tendon(model, target) or ()]
         else:
             continue
         for j in driven:
@@ -648,8 +646,8 @@ def _couplings(
         driver = joint_nodes[b][0] if b >= 0 else -1
         inner = np.polynomial.Polynomial([-ref_b, 1.0])
         if driver >= 0 and nodes[driver].joint.mimic:  # type: ignore[union-attr]
-            source, m, o = nodes[driver].joint.mimic  # type: ignore[union-attr]
-            driver = next(i for i, n in enumerate(nodes) if n.joint and n.joint.name == source)
+            leader, m, o = nodes[driver].joint.mimic  # type: ignore[union-attr]
+            driver = next(i for i, n in enumerate(nodes) if n.joint and n.joint.name == leader)
             inner = np.polynomial.Polynomial([o - ref_b, m])
         # q_a = ref_a + Σ c_k (q_b - ref_b)^k, as a polynomial in the driver's position
         with np.errstate(all="ignore"):
@@ -673,6 +671,16 @@ def _couplings(
     return left, loops
 
 
+def _fixed_tendon(model: Any, tendon: int) -> list[tuple[int, float]] | None:
+    """(joint id, coef) of each joint a tendon wraps; ``None`` unless it wraps joints alone
+    (a fixed tendon: its length ``Σ coef_i q_i``)."""
+    start, count = int(model.tendon_adr[tendon]), int(model.tendon_num[tendon])
+    wraps = range(start, start + count)
+    joints = [(int(model.wrap_objid[w]), float(model.wrap_prm[w])) for w in wraps
+              if model.wrap_type[w] == _WRAP_JOINT]  # fmt: skip
+    return joints if len(joints) == count else None
+
+
 def _tendon_coupling(
     model: Any, first: int, second: int, c: np.ndarray
 ) -> tuple[int, int, np.ndarray] | None:
@@ -683,15 +691,9 @@ def _tendon_coupling(
     tendon 2 (the second joint follows the first: robosuite's Robotiq S fingers), or each
     tendon wraps one. ``None`` for any other (a spatial tendon, three joints)."""
 
-    def wraps(tendon: int) -> list[tuple[int, float]] | None:
-        start, count = int(model.tendon_adr[tendon]), int(model.tendon_num[tendon])
-        joints = [(int(model.wrap_objid[w]), float(model.wrap_prm[w])) for w in
-                  range(start, start + count) if model.wrap_type[w] == _WRAP_JOINT]  # fmt: skip
-        return joints if len(joints) == count and all(k for _, k in joints) else None
-
-    one = wraps(first)
-    two = wraps(second) if second >= 0 else []
-    if one is None or two is None:
+    one = _fixed_tendon(model, first)
+    two = _fixed_tendon(model, second) if second >= 0 else []
+    if one is None or two is None or not all(k for _, k in one + two):
         return None
     if not two and len(one) == 2:  # k1 (q1 - q10) + k2 (q2 - q20) = c0
         (driver, k1), (follower, k2) = one
@@ -906,8 +908,12 @@ def joint_positions_from_qpos(tree: KinematicTree, qpos: np.ndarray) -> np.ndarr
 def qpos_record(tree: KinematicTree, joint_positions: np.ndarray) -> dict[str, Any]:
     """One pose as MuJoCo's joints by name: a number, or a ball's or free joint's list of
     qpos numbers (what ``ik --json`` answers for an MJCF robot)."""
+    return qpos_by_name(tree, qpos_from_joint_positions(tree, joint_positions)[0])
+
+
+def qpos_by_name(tree: KinematicTree, qpos: np.ndarray) -> dict[str, Any]:
+    """MuJoCo's ``qpos`` (nq,) of an MJCF robot by joint name (:func:`qpos_record`)."""
     source = _source(tree)
-    qpos = qpos_from_joint_positions(tree, joint_positions)[0]
     record: dict[str, Any] = {}
     column = 0
     for joint, rest in zip(source.joint_names, source.qpos0, strict=True):
