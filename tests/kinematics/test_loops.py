@@ -318,13 +318,10 @@ def test_bad_closed_chains_are_refused_in_one_line():
         check_loops(parse_mjcf(xml, "x"))
 
 
-@pytest.mark.parametrize("family", sorted(linkages.RANGES))
-def test_the_loop_jacobian_is_the_residuals_derivative(families, family):
-    """Every family's loop Jacobian (connect, weld and coupling rows, mimic joints folded
-    into their sources) equals central differences of its residual rows."""
+def _assert_jacobian_is_derivative(tree) -> None:
+    """The loop Jacobian of ``tree`` equals central differences of its residual rows."""
     from robot_embed.kinematics.loops import _setup, _solver, loop_jacobian
 
-    _, tree, _ = families[family]
     q = torch.as_tensor(rest_positions(tree))[None] + 0.1 * torch.randn(
         2, tree.n_joints, generator=torch.Generator().manual_seed(3), dtype=torch.float64
     )
@@ -338,6 +335,32 @@ def test_the_loop_jacobian_is_the_residuals_derivative(families, family):
     eye = torch.eye(tree.n_joints, dtype=torch.float64) * step
     numeric = torch.stack([(rows(q + e) - rows(q - e)) / (2 * step) for e in eye], -1)
     assert np.allclose(loop_jacobian(tree, q.numpy()), numeric.numpy(), atol=1e-7)
+
+
+@pytest.mark.parametrize("family", sorted(linkages.RANGES))
+def test_the_loop_jacobian_is_the_residuals_derivative(families, family):
+    """Every family's loop Jacobian (connect, weld and coupling rows, mimic joints folded
+    into their sources) equals central differences of its residual rows."""
+    _assert_jacobian_is_derivative(families[family][1])
+
+
+@pytest.mark.parametrize(
+    ("axis", "coordinate"), [("0 0 -1", True), ("0 0.6 0.8", False)], ids=["flipped", "tilted"]
+)
+def test_the_jacobian_reads_any_joint_axis(families, axis, coordinate):
+    """A joint axis -e_k (the world axis read as a frame's column, its sign on the pair) and
+    one that is no coordinate axis (the general product) give the residual's derivative;
+    the frames of nodes that no loop reads (the EE and rod-end sites) are not composed."""
+    from robot_embed.kinematics.loops import _solver
+
+    xml = families["delta"][0].replace('name="elbow_1_b" type="hinge" axis="0 0 1"',
+                                       f'name="elbow_1_b" type="hinge" axis="{axis}"')  # fmt: skip
+    assert axis in xml
+    tree = parse_mjcf(xml, "delta", linkages._EES["delta"])
+    solver = _solver(tree)
+    assert (solver.plan(solver.passive).column is not None) == coordinate
+    assert solver._order.numel() == tree.n_nodes - 4  # ee and three rod ends left out
+    _assert_jacobian_is_derivative(tree)
 
 
 def test_rows_of_an_answer_are_assembled_from_their_own_inputs():

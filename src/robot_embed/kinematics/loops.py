@@ -38,6 +38,7 @@ from robot_embed.config.ik import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import JointConstants, compose, joints_to_nodes, wrap_angle
 from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions
+from robot_embed.kinematics.levels import level_layout
 from robot_embed.kinematics.spatial_ik import SMALL_BATCH, SpatialSolver, _Samples, cholesky_solve
 from robot_embed.kinematics.table import TreeGroup, tree_groups
 from robot_embed.robots.mjcf import joint_positions_from_qpos
@@ -90,8 +91,13 @@ class LoopArrays:
     xyz: Tensor
     polynomial: Tensor
 
-    def keep(self, rows: Tensor) -> LoopArrays:
+    def take(self, rows: Tensor) -> LoopArrays:
+        """Rows of the trailing axis."""
         return LoopArrays(*(getattr(self, f.name).index_select(-1, rows) for f in fields(self)))
+
+    def keep(self, rows: Tensor) -> LoopArrays:
+        """Rows of the trailing axis, unless it broadcasts (size 1)."""
+        return self if self.xyz.shape[-1] == 1 else self.take(rows)
 
 
 @dataclass
@@ -101,12 +107,15 @@ class _Plan:
     target (loop · width + column), its mimic index (-1: none), its sign (+1 side 0, -1
     side 1), and for weld loops the same target among the weld rows; couplings: the (row,
     column) pairs of the followers, then of the drivers, that have a column among the
-    plan's."""
+    plan's. Where every pair's joint axis is a coordinate axis ±e_k, ``column`` holds
+    each pair's k · rows + row (its world axis: column k of its frame) and the sign
+    includes the axis's; else ``None``."""
 
     width: int
     anchor: Tensor
     node: Tensor
     row: Tensor
+    column: Tensor | None
     target: Tensor
     mimic: Tensor
     sign: Tensor
@@ -145,11 +154,21 @@ class LoopSolver:
             [[o if o >= 0 else n for o in lp.nodes] for lp in frames], dtype=torch.long
         ).reshape(-1, 2)
         self.on_base = self.owners == n  # (L, 2)
-        # Frames are composed in level order (each level a slice: no gathers in the
-        # composition), read back by row: `_row` of a node, `_order` of a row.
-        self._levels = group.layout.in_level_order()
-        self._order, self._row = group.layout.order, group.layout.position
-        self._owner_rows = self._row[self.owners.clamp(max=n - 1).flatten()]
+        # Frames are composed for the anchors' nodes and their ancestors alone (the EEs and
+        # other nodes that no loop reads left out), in level order (each level a slice: no
+        # gathers in the composition), read back by row: `_row` of a node (-1: left out),
+        # `_order` of a row.
+        kept = torch.nonzero(group.ancestors[:, self.owners[~self.on_base]].any(1))[:, 0]
+        self._row = torch.full((n,), -1, dtype=torch.long)
+        self._row[kept] = torch.arange(kept.numel())
+        parents = group.parents[kept]
+        parents = torch.where(parents >= 0, self._row[parents.clamp(min=0)], parents)
+        layout = level_layout(parents, torch.tensor(first.depth)[kept], torch.arange(kept.numel()))
+        self._levels = layout.in_level_order()
+        self._order = kept[layout.order]
+        self._row[self._order] = torch.arange(kept.numel())
+        owner_rows = self._row[self.owners.clamp(max=n - 1)]
+        self._owner_rows = torch.where(self.on_base, 0, owner_rows).flatten()  # base: masked
         self.weld = torch.as_tensor([lp.kind == "weld" for lp in frames], dtype=torch.bool)
         self.n_welds = int(self.weld.sum())
         self.followers = torch.as_tensor([lp.nodes[0] for lp in joints], dtype=torch.long)
@@ -205,8 +224,11 @@ class LoopSolver:
         )
 
     def arrays(self, robot: Tensor) -> LoopArrays:
-        """The loop data of samples of robots ``robot`` (B,)."""
-        return self._per_robot.keep(robot)
+        """The loop data of samples of robots ``robot`` (B,), broadcast (not gathered) when
+        every sample has the same robot (as :meth:`TreeGroup.sample_constants`)."""
+        if robot.numel() and bool((robot == robot[0]).all()):
+            robot = robot[:1]
+        return self._per_robot.take(robot)
 
     # ------------------------------------------------------------------ residual
     def plan(self, columns: Tensor) -> _Plan:
@@ -250,14 +272,23 @@ class LoopSolver:
                 return t(found, dtype=torch.long).reshape(-1, 2).unbind(1)  # type: ignore[return-value]
 
             couplings = (*coupled(self.followers), *coupled(self.drivers))
+            nodes = t(node, dtype=torch.long)
+            row = self._row[nodes]
+            sign_t = t(sign, dtype=self.group.dtype)
+            column = None
+            coordinate = _coordinate_axes(g.constants.axis[:, nodes])
+            if coordinate is not None and pairs:
+                column = coordinate[0] * int(self._order.numel()) + row
+                sign_t = sign_t * coordinate[1]
             self._plans[key] = _Plan(
                 width=width,
                 anchor=t(anchor, dtype=torch.long),
-                node=t(node, dtype=torch.long),
-                row=self._row[t(node, dtype=torch.long)],
+                node=nodes,
+                row=row,
+                column=column,
                 target=loop_t * width + t(out, dtype=torch.long),
                 mimic=t(mimic, dtype=torch.long),
-                sign=t(sign, dtype=self.group.dtype)[:, None],
+                sign=sign_t[:, None],
                 weld=self.weld[loop_t] if pairs else torch.zeros(0, dtype=torch.bool),
                 weld_target=(weld_row[loop_t] * width + t(out, dtype=torch.long))
                 if pairs
@@ -325,8 +356,11 @@ class LoopSolver:
         ``position``: the frames by row of the solver's level order)."""
         frames, batch = self.owners.shape[0], x.shape[-1]
         node, row = plan.node, plan.row
-        # world axes (3, Pr, B): every node's once, then each pair's
-        omega = _apply(rotation, constants.axis.index_select(1, self._order))[:, row]
+        # world axes (3, Pr, B), each pair's
+        if plan.column is not None:
+            omega = rotation.flatten(1, 2).index_select(1, plan.column)
+        else:
+            omega = _apply(rotation, constants.axis.index_select(1, self._order))[:, row]
         weight = plan.sign
         if plan.mimic.numel() and bool((plan.mimic >= 0).any()):
             factor = torch.where(
@@ -334,7 +368,7 @@ class LoopSolver:
             )
             weight = weight * factor
         turn = omega * (constants.rotates[node] * weight)
-        lever = x.flatten(1, 2)[:, plan.anchor] - position[:, row]
+        lever = x.flatten(1, 2).index_select(1, plan.anchor) - position.index_select(1, row)
         linear = _cross(turn, lever)
         if bool(self.group.slides.any()):
             linear = linear + omega * (constants.slides[node] * weight)
@@ -441,7 +475,20 @@ class Bounds:
     def project(self, q: Tensor, columns: Tensor) -> Tensor:
         """Joint positions of ``columns`` inside their limits (continuous ones wrapped)."""
         wraps, lower, upper = self.wraps[columns], self.lower[columns], self.upper[columns]
-        return torch.where(wraps, wrap_angle(q), torch.minimum(torch.maximum(q, lower), upper))
+        inside = torch.minimum(torch.maximum(q, lower), upper)
+        return torch.where(wraps, wrap_angle(q), inside) if bool(wraps.any()) else inside
+
+
+def _coordinate_axes(axis: Tensor) -> tuple[Tensor, Tensor] | None:
+    """For joint axes (3, K, R) (each of K joints' in R robots) that are all coordinate axes
+    ±e_k, the same in every robot: (k (K,), the sign (K,)); else ``None``. The world axis
+    of such a joint is ± column k of its frame: one gather, bit for bit the product."""
+    hot = axis.abs().argmax(0)  # (K, R)
+    value = axis.gather(0, hot[None])[0]
+    same = bool((hot == hot[:, :1]).all() and (value == value[:, :1]).all())
+    if same and bool((value.abs() == 1).all() and (axis.abs().sum(0) == 1).all()):
+        return hot[:, 0], value[:, 0]
+    return None
 
 
 def _written(
