@@ -181,3 +181,30 @@ def test_a_descent_off_the_assembly_falls_back_to_the_decoders_answer():
     assert torch.allclose(pose[legs], torch.zeros(6, dtype=torch.float64), atol=1e-12)
     alone = _assembled([five_bar, arm], structure, q, None)[:, 0]
     assert float(loop_residual(five_bar, alone[:1]).max()) > 1e-3  # no fallback: it stays
+
+
+def test_an_answer_that_closes_from_no_start_of_its_own_closes_from_the_rest_pose():
+    """Where no point between the descent's answer and the decoder's closes from its own
+    passive joints (here they are NaN), the answer is the descent's inputs reached from
+    the rest pose, on its branch (the pose :func:`assemble` gives those inputs), or as far
+    towards them as the loops stay closed."""
+    from robot_embed.kinematics.loops import assemble, loop_residual, passive, rest_positions
+    from robot_embed.robots import linkages
+    from robot_embed.robots.mjcf import parse_mjcf
+    from robot_embed.runs import _assembled
+
+    five_bar = parse_mjcf(linkages.five_bar(0.2, 0.21, 0.15), "five_bar", ["ee"])
+    split = torch.as_tensor(passive(five_bar))
+    q = torch.full((3, 1, five_bar.n_joints), float("nan"), dtype=torch.float64)
+    inputs = [[0.1, -0.1], [0.2, 0.05], [np.pi - 2.0, -(np.pi - 2.0)]]  # the last: too far
+    q[:, 0, ~split] = torch.tensor(inputs, dtype=torch.float64)
+    decoded = q[:, 0].clone()
+    pose = _assembled([five_bar], torch.tensor([0, 0, 0]), q, decoded)[:, 0]
+    assert float(loop_residual(five_bar, pose).max()) < 1e-9  # every answer closes
+    expected = assemble(five_bar, q[:2, 0, ~split]).joint_positions
+    assert torch.allclose(pose[:2], expected, atol=1e-12)
+    # the unreachable one stops where its path from the rest pose would open the loop
+    rest = torch.as_tensor(rest_positions(five_bar))[~split]
+    moved = (pose[2, ~split] - rest) / (q[2, 0, ~split] - rest)
+    assert 0 < float(moved[0]) < 1 and torch.allclose(moved[0], moved[1], atol=1e-12)
+    assert not bool(assemble(five_bar, q[2:, 0, ~split]).assembled[0])

@@ -402,7 +402,10 @@ def _assembled(
     is the decoder's before it (``decoded`` (B, J)) where that assembles, else the first
     that assembles of the points between them, nearest the decoder's first (:data:`_BACK`
     steps). Points nearer the descent's answer close more answers but, on the closed
-    preset's Stewart platforms, land 6 mm further from their targets than the decoder's."""
+    preset's Stewart platforms, land 6 mm further from their targets than the decoder's.
+    Where none of them closes, the answer is driven from the rest pose towards the
+    descent's inputs as far as the loops stay closed (``assemble_rows(..., rest=True)``):
+    every first answer of a descent closes its loops."""
     h = q.shape[1]
     out = assemble_rows(trees, structure.repeat_interleave(h), q.flatten(0, 1))
     pose = out.joint_positions.view_as(q)
@@ -416,6 +419,8 @@ def _assembled(
         back = assemble_rows(trees, structure[lost], towards)
         pose[lost[back.assembled], 0] = back.joint_positions[back.assembled]
         lost = lost[~back.assembled]
+    if lost.numel():  # the descent's inputs, as far from the rest pose as the loops close
+        pose[lost, 0] = assemble_rows(trees, structure[lost], q[lost, 0], rest=True).joint_positions
     return pose
 
 

@@ -770,11 +770,17 @@ def assemble(
     return _assemble(solver, q, tolerance, max_iterations)
 
 
-def assemble_rows(trees: Sequence[KinematicTree], robot: Tensor, q: Tensor) -> Assembly:
+def assemble_rows(
+    trees: Sequence[KinematicTree], robot: Tensor, q: Tensor, rest: bool = False
+) -> Assembly:
     """Joint positions ``q`` (B, J_max) of the robots ``trees[robot]`` (``robot`` (B,))
     with each closed chain's passive joints solved from its own (the warm start), the
     actuated joints held (clipped to their limits): the pose a (learned) answer's inputs
-    command, its loops closed. A pose that cannot close keeps the solver's best try; a
+    command, its loops closed. ``rest``: each pose driven from its robot's rest pose
+    towards the inputs instead, as far as its loops stay closed (:func:`from_rest` with
+    ``stop``): on the rest pose's branch whatever ``q``'s passive joints, the inputs
+    themselves where the path reaches them. A pose that cannot close keeps the solver's
+    best try; a
     tree's row is as given (residual 0); the poses keep ``q``'s dtype. One solver per loop
     structure (:func:`~.table.tree_groups`), where :func:`assemble` builds one per robot."""
     out = q.clone()
@@ -782,7 +788,13 @@ def assemble_rows(trees: Sequence[KinematicTree], robot: Tensor, q: Tensor) -> A
     iterations = torch.zeros(q.shape[0], dtype=torch.long)
     for rows, local, solver in _closed_rows(trees, robot):
         width = solver.group.n_joints
-        pose = _assemble(solver, q[rows, :width].double(), ASSEMBLY_TOLERANCE, 50, local)
+        start = q[rows, :width].double()
+        if rest:
+            poses = np.stack([rest_positions(t) for t in solver.group.trees])
+            begin = torch.as_tensor(poses)[local]
+            pose = from_rest(solver, begin, start[:, solver.actuated], local, stop=True)
+        else:
+            pose = _assemble(solver, start, ASSEMBLY_TOLERANCE, 50, local)
         out[rows, :width] = pose.joint_positions.to(out.dtype)
         residual[rows], iterations[rows] = pose.residual, pose.iterations
     return Assembly(out, residual, residual <= ASSEMBLY_TOLERANCE, iterations)
@@ -842,6 +854,7 @@ def from_rest(
     tolerance: float = ASSEMBLY_TOLERANCE,
     max_iterations: int = 50,
     free: bool = False,
+    stop: bool = False,
 ) -> Assembly:
     """Poses for the actuated ``inputs`` (B, A) on the assembly branch of the rest poses
     ``rest`` (B, J) (of robots ``robot`` (B,) of the solver's group): the inputs moved from
@@ -851,7 +864,9 @@ def from_rest(
     five-bar and leg ones. A sample whose loops do not close at some step stops there, not
     assembled (its pose and residual those of that step): its inputs cannot be reached
     from the rest pose without breaking a loop. ``free``: the joint limits are held at the
-    last step only (a path from a pose outside them)."""
+    last step only (a path from a pose outside them). ``stop``: such a sample keeps the
+    pose of its last step that closed, assembled, its inputs that far along their path
+    (where a mechanism driven towards them would jam)."""
     count, columns = inputs.shape[0], solver.actuated
     robot = torch.zeros(count, dtype=torch.long) if robot is None else robot
     q = rest.double().clone()
@@ -868,10 +883,14 @@ def from_rest(
         last = step == PATH_STEPS
         budget = max_iterations if last else _STEP_ITERATIONS
         out = _assemble(solver, trial, tolerance, budget, robot[rows], free and not last)
-        q[rows], residual[rows] = out.joint_positions, out.residual
         iterations[rows] += out.iterations
         moving[rows] = out.assembled
-    return Assembly(q, residual, moving, iterations)
+        if stop:  # the step that opened a loop is not taken
+            kept = out.assembled
+            q[rows[kept]], residual[rows[kept]] = out.joint_positions[kept], out.residual[kept]
+        else:
+            q[rows], residual[rows] = out.joint_positions, out.residual
+    return Assembly(q, residual, residual <= tolerance if stop else moving, iterations)
 
 
 def input_range(tree: KinematicTree) -> tuple[np.ndarray, np.ndarray]:
