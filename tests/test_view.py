@@ -194,6 +194,7 @@ def test_a_closed_chains_passive_joints_follow_its_sliders():
     try:
         passive = [j for j, s in enumerate(shown.sliders) if s.disabled]
         assert len(passive) == 4  # the loops set them
+        assert shown._title() == "**biped_leg**: 7 joints, mobility 3, 3 end effector(s)"
         knee = leg.dof_names.index("knee")
         q = shown.state()["joint_positions"]
         q[knee] = -0.6

@@ -38,7 +38,7 @@ from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import matrix_to_quaternion, quaternion_to_matrix
 from robot_embed.kinematics.ik import solve_robots
 from robot_embed.kinematics.ik_setup import UNBOUNDED_STROKE
-from robot_embed.kinematics.loops import assemble, passive, rest_positions
+from robot_embed.kinematics.loops import assemble, mobility, passive, rest_positions
 from robot_embed.kinematics.table import forward_kinematics
 from robot_embed.robots.tree import KinematicTree, printable
 
@@ -385,10 +385,10 @@ class Viewer:
     # ------------------------------------------------------------------ drawing
     def _title(self) -> str:
         robot = self.robot
-        return (
-            f"**{printable(robot.name)}**: {robot.n_joints} DOF, "
-            f"{len(robot.end_effectors)} end effector(s)"
-        )
+        size = f"{robot.n_joints} DOF"
+        if robot.loops:
+            size = f"{robot.n_joints} joints, mobility {mobility(robot)}"
+        return f"**{printable(robot.name)}**: {size}, {len(robot.end_effectors)} end effector(s)"
 
     def _neighbours(self) -> str:
         from robot_embed.pretrained import REFERENCES, References

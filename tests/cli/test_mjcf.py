@@ -146,6 +146,7 @@ def test_a_closed_chain_in_inspect_and_ik(tmp_path):
     leg.write_text(linkages.biped_leg(0.5, 0.5, 0.1, 0.15))
     shown = run("inspect", leg, "--ee", "ee")
     assert shown.returncode == 0, shown.stderr
+    assert shown.stdout.startswith("biped_leg: 7 joints, 3 end effector(s), closed chain\n")
     assert "closed chain: 2 loop(s), 6 equations of rank 4; mobility 3" in shown.stdout
     assert "actuated: hip, knee, toe_motor" in shown.stdout
     info = json.loads(run("inspect", leg, "--ee", "ee", "--json").stdout)["closed_chain"]

@@ -690,7 +690,9 @@ def describe(tree: KinematicTree) -> dict:
     ``parent`` (the nearest movable ancestor's joint, ``None`` at the base), ``axis`` and
     ``lower``/``upper`` (``None`` where unlimited); ``mimic_joints`` follow one of them;
     ``end_effectors`` are link names in pre-order; ``reach_m`` is :attr:`KinematicTree.reach`
-    (``None`` if unbounded). A robot read from MJCF adds ``mujoco``: its ``njnt`` and ``nq``,
+    (``None`` if unbounded); ``shape`` is ``chain``, ``tree`` or ``closed chain`` (a tree
+    with loops, whose ``dof`` count its joints). A robot read from MJCF adds ``mujoco``: its
+    ``njnt`` and ``nq``,
     the ``floating_base`` body (or ``None``) and ``left_out``, what the tree does not hold.
     """
 
@@ -743,7 +745,7 @@ def describe(tree: KinematicTree) -> dict:
         "joints": [joint(int(i)) for i in tree.joint_nodes],
         "mimic_joints": mimic,
         "end_effectors": list(tree.ee_links),
-        "shape": "chain" if tree.is_chain else "tree",
+        "shape": "closed chain" if tree.loops else "chain" if tree.is_chain else "tree",
         "planar": tree.is_planar,
         "reach_m": reach if math.isfinite(reach) else None,
     }
@@ -753,8 +755,10 @@ def describe_lines(summary: dict) -> list[str]:
     """:func:`describe`'s data as the table ``robot-embed inspect`` prints: one line per
     joint (degrees for revolute joints, metres for prismatic ones), then the EEs and reach."""
     name = printable(summary["name"])
+    # a closed chain's DOF are its mobility (printed with its loops), not its joints
+    joints = "joints" if summary["shape"] == "closed chain" else "DOF"
     lines = [
-        f"{name}: {summary['dof']} DOF, {len(summary['end_effectors'])} end effector(s), "
+        f"{name}: {summary['dof']} {joints}, {len(summary['end_effectors'])} end effector(s), "
         f"{summary['shape']}{', planar' if summary['planar'] else ''}",
         f"{'joint':<28} {'type':<10} {'parent':<28} {'axis':<21} {'limits':>22}",
     ]
