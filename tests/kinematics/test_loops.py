@@ -467,6 +467,47 @@ def test_an_underactuated_chain_moves_its_free_joints_too():
     _closes_in_mujoco(xml, tree, result.joint_positions)
 
 
+#: A leg whose heel a ball-jointed rod holds (Cassie's class): one motor, and more joints
+#: that no actuator drives than the loop sets, so the knee and the rod's spin are free.
+_ROD_LEG = """<mujoco><compiler angle="radian" autolimits="true"/>
+  <default><geom type="capsule" size="0.005"/></default><worldbody>
+  <body name="rod" pos="0 0.05 0"><joint name="rod" type="ball"/>
+    <geom fromto="0 0 0 0.35 0 0"/><site name="rod_end" pos="0.35 0 0"/></body>
+  <body name="thigh"><joint name="hip" axis="0 1 0" range="-0.5 0.5"/><geom fromto="0 0 0 0.2 0 0"/>
+    <body name="shin" pos="0.2 0 0"><joint name="knee" axis="0 1 0" range="-1 1"/>
+      <geom fromto="0 0 0 0.1 0 0"/>
+      <body name="heel" pos="0.1 0 0"><joint name="heel" axis="0 1 0" range="-1 1"/>
+        <geom fromto="0 0 0 0.05 0.05 0"/><site name="heel_end" pos="0.05 0.05 0"/>
+        <site name="toe" pos="0.1 0 0"/></body></body></body>
+  </worldbody><equality><connect site1="rod_end" site2="heel_end"/></equality>
+  <actuator><motor joint="hip"/></actuator></mujoco>"""
+
+
+def test_free_inputs_rest_in_random_poses_and_ik_starts():
+    """Free inputs drawn at random (the knee anywhere, the rod spun) almost never let the
+    loop close: random poses were refused ("fewer than 1 in 100 random inputs assemble"),
+    as Menagerie's Cassie's were, and IK's random starts, each assembled from itself,
+    rarely closed (Cassie's IK solved none of its own targets). Random poses hold the free
+    inputs at rest now, and IK starts from such poses."""
+    from robot_embed.kinematics.ik_setup import IKTargets
+    from robot_embed.kinematics.loops import ClosedChainSolver, free_joints
+    from robot_embed.kinematics.table import TreeGroup
+
+    tree = parse_mjcf(_ROD_LEG, "rod_leg", ["toe"])
+    free = free_joints(tree)
+    assert summary(tree)["free"] == list(np.asarray(tree.dof_names)[free]) == ["knee", "rod:x"]
+    rest = torch.as_tensor(rest_positions(tree))
+    q, _ = random_poses(tree, 3, seed=1)
+    assert torch.equal(q[:, free], rest[free].expand(3, -1))
+    ee = torch.as_tensor(tree.end_effectors)
+    targets = IKTargets(forward_kinematics(tree, q).position[:, ee], ee)
+    solver = ClosedChainSolver(TreeGroup.from_trees([tree]), targets, IKConfig())
+    robot = torch.zeros(3, dtype=torch.long)
+    starts = solver.random_start(solver.samples(robot, targets), robot, torch.Generator())
+    assert float(loop_residual(tree, starts.T).max()) <= 1e-9
+    assert torch.equal(starts.T[:, free], rest[free].expand(3, -1))
+
+
 #: A crank, coupler and rocker in one line at qpos0, the rocker's end pinned: to the world
 #: where it is (a body connect: closed at qpos0, and singular there, the links in line), or
 #: to a site of the world it reaches only in another pose (a site connect).

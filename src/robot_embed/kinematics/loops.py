@@ -39,7 +39,14 @@ from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import JointConstants, compose, joints_to_nodes, wrap_angle
 from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions
 from robot_embed.kinematics.levels import level_layout
-from robot_embed.kinematics.spatial_ik import SMALL_BATCH, SpatialSolver, _Samples, cholesky_solve
+from robot_embed.kinematics.spatial_ik import (
+    _FULL_BATCH,
+    CANDIDATES,
+    SMALL_BATCH,
+    SpatialSolver,
+    _Samples,
+    cholesky_solve,
+)
 from robot_embed.kinematics.table import TreeGroup, tree_groups
 from robot_embed.robots.mjcf import joint_positions_from_qpos
 from robot_embed.robots.tree import KinematicTree, printable
@@ -580,6 +587,15 @@ def _undriven(tree: KinematicTree) -> np.ndarray:
     return ~tree.actuated_nodes[tree.joint_nodes]
 
 
+def free_joints(tree: KinematicTree) -> np.ndarray:
+    """(J,) bool: a closed chain's *free* inputs, the joints that no actuator drives and the
+    loops do not set (an underactuated chain's springs, a ball-jointed rod's spin). Random
+    poses hold them at their rest values: nothing drives them there."""
+    if not tree.loops or tree.actuated is None:
+        return np.zeros(tree.n_joints, dtype=bool)
+    return _undriven(tree) & ~passive(tree)
+
+
 def _independent(jac: np.ndarray, candidates: np.ndarray) -> np.ndarray:
     """(J,) bool: of the ``candidates`` columns, from the last one back, those that raise
     the rank of the loop Jacobian ``jac`` (C, J)."""
@@ -901,9 +917,13 @@ def input_range(tree: KinematicTree) -> tuple[np.ndarray, np.ndarray]:
 
 def _input_range(solver: LoopSolver) -> tuple[np.ndarray, np.ndarray]:
     g, columns = solver.group, solver.actuated
-    lower = g.lower[0, g.joint_nodes][columns].clamp(min=-math.pi)
-    upper = g.upper[0, g.joint_nodes][columns].clamp(max=math.pi)
-    return lower.numpy(), upper.numpy()
+    lower = g.lower[0, g.joint_nodes][columns].clamp(min=-math.pi).numpy()
+    upper = g.upper[0, g.joint_nodes][columns].clamp(max=math.pi).numpy()
+    tree, inputs = g.trees[0], columns.numpy()
+    if tree.actuated is not None and _undriven(tree)[inputs].any():  # free inputs: at rest
+        free = free_joints(tree)[inputs]  # (the rest pose's own search has none)
+        lower[free] = upper[free] = rest_positions(tree)[inputs][free]
+    return lower, upper
 
 
 def _rest_inputs(tree: KinematicTree, solver: LoopSolver) -> np.ndarray:
@@ -1025,6 +1045,16 @@ class ClosedChainSolver(SpatialSolver):
         out[passive[:, None], actuated[None, :]] = follow
         return out
 
+    def random_start(self, s: _Samples, robot: Tensor, generator: torch.Generator) -> Tensor:
+        """As :meth:`SpatialSolver.random_start`, each candidate an assembled random pose
+        (:func:`random_assembled`: random inputs, free ones at rest, reached from the rest
+        pose). A random pose of every joint, assembled from itself, rarely closes where
+        the inputs include a free ball joint (Cassie's rods): the LM then never started."""
+        count = robot.shape[0]
+        candidates = max(CANDIDATES, min(64, _FULL_BATCH // max(count, 1)))
+        many, _ = random_assembled(self.group, robot.repeat(candidates), generator)
+        return self.best_of(s, many.view(candidates, count, -1))
+
     def best_of(self, s: _Samples, candidates: Tensor) -> Tensor:
         c, count, width = candidates.shape
         wide = s.keep(torch.arange(count).repeat(c))
@@ -1070,8 +1100,8 @@ def summary(tree: KinematicTree) -> dict:
     name, the links they join), the actuated, free (inputs no actuator drives: an
     underactuated chain's, :func:`passive`) and passive joints, the loop equations and
     their rank at the rest pose, and the mobility (joints minus that rank)."""
-    split = passive(tree)
-    driven = ~split if tree.actuated is None else tree.actuated_nodes[tree.joint_nodes]
+    split, free = passive(tree), free_joints(tree)
+    driven = ~split & ~free
     rank = _rest_rank(tree)
 
     def link(node: int) -> str:
@@ -1090,7 +1120,7 @@ def summary(tree: KinematicTree) -> dict:
             for lp in tree.loops
         ],
         "actuated": [n for n, a in zip(tree.dof_names, driven, strict=True) if a],
-        "free": [n for n, f in zip(tree.dof_names, ~split & ~driven, strict=True) if f],
+        "free": [n for n, f in zip(tree.dof_names, free, strict=True) if f],
         "passive": [n for n, p in zip(tree.dof_names, split, strict=True) if p],
         "equations": sum(lp.rows for lp in tree.loops),
         "rank": rank,
@@ -1111,5 +1141,7 @@ def random_assembled(
         return q, q.new_zeros(q.shape[0])
     solver = LoopSolver(group)
     rest = torch.as_tensor(np.stack([rest_positions(t) for t in group.trees]), dtype=q.dtype)
+    free = torch.as_tensor(free_joints(group.trees[0]))
+    q[:, free] = rest[robot][:, free]  # nothing drives them
     out = from_rest(solver, rest[robot], q[:, solver.actuated], robot)
     return out.joint_positions, out.residual
