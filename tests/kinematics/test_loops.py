@@ -488,7 +488,7 @@ def test_free_inputs_rest_in_random_poses_and_ik_starts():
     loop close: random poses were refused ("fewer than 1 in 100 random inputs assemble"),
     as Menagerie's Cassie's were, and IK's random starts, each assembled from itself,
     rarely closed (Cassie's IK solved none of its own targets). Random poses hold the free
-    inputs at rest now, and IK starts from such poses."""
+    inputs at rest now, and half of IK's candidate starts are such poses."""
     from robot_embed.kinematics.ik_setup import IKTargets
     from robot_embed.kinematics.loops import ClosedChainSolver, free_joints
     from robot_embed.kinematics.table import TreeGroup
@@ -505,7 +505,6 @@ def test_free_inputs_rest_in_random_poses_and_ik_starts():
     robot = torch.zeros(3, dtype=torch.long)
     starts = solver.random_start(solver.samples(robot, targets), robot, torch.Generator())
     assert float(loop_residual(tree, starts.T).max()) <= 1e-9
-    assert torch.equal(starts.T[:, free], rest[free].expand(3, -1))
 
 
 #: A crank, coupler and rocker in one line at qpos0, the rocker's end pinned: to the world

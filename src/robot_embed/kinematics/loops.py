@@ -65,6 +65,8 @@ _COMPACT = 256
 #: another branch than at 64 steps; at 16, 3 %; four-bars, deltas, legs, grippers and
 #: Stewart platforms agree with 64 steps from 4 on).
 PATH_STEPS = 16
+#: What IK's choice of a start adds to the task error of a candidate whose loops are open.
+_OPEN_COST = 1e6
 #: Newton iterations of each step before the last: a step this short closes in a few, and
 #: one that has not closed within these has left the assembly (the path stops there).
 _STEP_ITERATIONS = 12
@@ -795,9 +797,9 @@ def assemble_rows(
     command, its loops closed. ``rest``: each pose driven from its robot's rest pose
     towards the inputs instead, as far as its loops stay closed (:func:`from_rest` with
     ``stop``): on the rest pose's branch whatever ``q``'s passive joints, the inputs
-    themselves where the path reaches them. A pose that cannot close keeps the solver's
-    best try; a
-    tree's row is as given (residual 0); the poses keep ``q``'s dtype. One solver per loop
+    themselves where the path reaches them, else the last point of the path that closed.
+    A pose that cannot close keeps the solver's best try; a tree's row is as given
+    (residual 0); the poses keep ``q``'s dtype. One solver per loop
     structure (:func:`~.table.tree_groups`), where :func:`assemble` builds one per robot."""
     out = q.clone()
     residual = torch.zeros(q.shape[0], dtype=torch.float64)
@@ -888,6 +890,8 @@ def from_rest(
     q = rest.double().clone()
     begin, end = q[:, columns].clone(), inputs.double()
     residual = q.new_zeros(count)
+    if stop:  # a sample that stops at once stays at its rest pose: its own residual
+        residual = loop_residuals(solver.group, robot, q, solver)
     iterations = torch.zeros(count, dtype=torch.long)
     moving = torch.ones(count, dtype=torch.bool)
     for step in range(1, PATH_STEPS + 1):
@@ -910,8 +914,8 @@ def from_rest(
 
 
 def input_range(tree: KinematicTree) -> tuple[np.ndarray, np.ndarray]:
-    """(A,) lower and upper bounds of a closed chain's actuated joints to draw inputs from:
-    their limits, ±π where a turn has none."""
+    """(A,) lower and upper bounds of a closed chain's inputs to draw from: their limits,
+    ±π where a turn has none; a free input's both its rest value (:func:`free_joints`)."""
     return _input_range(_solver(tree))
 
 
@@ -1007,6 +1011,7 @@ class ClosedChainSolver(SpatialSolver):
         super().__init__(group, targets, settings)
         self.loops = LoopSolver(group)
         self.every = torch.arange(group.n_joints)
+        self.free = bool(free_joints(group.trees[0]).any())
 
     def samples(self, robot: Tensor, targets: IKTargets) -> _Samples:
         return replace(super().samples(robot, targets), extra=self.loops.arrays(robot))
@@ -1046,28 +1051,39 @@ class ClosedChainSolver(SpatialSolver):
         return out
 
     def random_start(self, s: _Samples, robot: Tensor, generator: torch.Generator) -> Tensor:
-        """As :meth:`SpatialSolver.random_start`, each candidate an assembled random pose
-        (:func:`random_assembled`: random inputs, free ones at rest, reached from the rest
-        pose). A random pose of every joint, assembled from itself, rarely closes where
-        the inputs include a free ball joint (Cassie's rods): the LM then never started."""
+        """As :meth:`SpatialSolver.random_start`: random poses of every joint, each assembled
+        from itself (so on any branch). A chain with free inputs (:func:`free_joints`) draws
+        half its candidates from :func:`random_assembled` instead (its free inputs at rest,
+        reached from the rest pose): with the free inputs at random (Cassie's rods spun
+        anywhere), hardly any candidate closed its loops, and the LM never started."""
+        if not self.free:
+            return super().random_start(s, robot, generator)
         count = robot.shape[0]
         candidates = max(CANDIDATES, min(64, _FULL_BATCH // max(count, 1)))
-        many, _ = random_assembled(self.group, robot.repeat(candidates), generator)
-        return self.best_of(s, many.view(candidates, count, -1))
+        half = candidates // 2
+        anywhere = random_joint_positions(self.group, robot.repeat(candidates - half), generator)
+        rest, _ = random_assembled(self.group, robot.repeat(half), generator, self.loops)
+        many = torch.cat([anywhere, rest]).view(candidates, count, -1)
+        return self.best_of(s, many)
 
     def best_of(self, s: _Samples, candidates: Tensor) -> Tensor:
-        c, count, width = candidates.shape
+        """As :meth:`SpatialSolver.best_of`, each candidate assembled first; one whose loops
+        do not close loses to any that close (its loop residual alone, counted in its task
+        error, can be smaller than another's distance to the targets)."""
+        c, count, _ = candidates.shape
         wide = s.keep(torch.arange(count).repeat(c))
         q = self.project(wide, candidates.flatten(0, 1).T.contiguous())
-        return super().best_of(s, q.T.reshape(c, count, width))
+        r, _ = self.loops.residual(wide.constants, wide.extra, q, wide.multiplier, wide.offset)
+        cost = self.evaluate(wide, q)[-1] + _OPEN_COST * (self.loops.size(r) > ASSEMBLY_TOLERANCE)
+        return q[:, cost.view(c, count).argmin(0) * count + torch.arange(count)].contiguous()
 
 
 # ---------------------------------------------------------------------- poses, summary
 def random_poses(tree: KinematicTree, count: int, seed: int) -> tuple[Tensor, int]:
-    """(count, J) assembled poses of a closed chain, its actuated joints uniform inside
-    their limits (±π where a turn has none) from numpy's generator of ``seed``, each
-    on the rest pose's branch (:func:`from_rest`); inputs that do not assemble are dropped
-    and drawn again.
+    """(count, J) assembled poses of a closed chain, its inputs uniform inside their limits
+    (±π where a turn has none; free inputs at rest: :func:`input_range`) from numpy's
+    generator of ``seed``, each on the rest pose's branch (:func:`from_rest`); inputs that
+    do not assemble are dropped and drawn again.
     Also returns how many were dropped.
 
     Raises:
@@ -1129,17 +1145,17 @@ def summary(tree: KinematicTree) -> dict:
 
 
 def random_assembled(
-    group: TreeGroup, robot: Tensor, generator: torch.Generator
+    group: TreeGroup, robot: Tensor, generator: torch.Generator, solver: LoopSolver | None = None
 ) -> tuple[Tensor, Tensor]:
     """(B, J) random poses and their largest loop residuals (B,): a tree's uniform inside
     the limits (:func:`~.ik_setup.random_joint_positions`, residual 0); a closed chain's
-    actuated joints so, and the passive ones on each robot's rest-pose branch
-    (:func:`from_rest`; a sample that cannot assemble keeps its best try, and its residual
-    says so)."""
+    inputs so (its free inputs at rest, :func:`free_joints`), and the passive joints on
+    each robot's rest-pose branch (:func:`from_rest`; a sample that cannot assemble keeps
+    its best try, and its residual says so). ``solver``: the group's, if one is at hand."""
     q = random_joint_positions(group, robot, generator)
     if not group.trees[0].loops:
         return q, q.new_zeros(q.shape[0])
-    solver = LoopSolver(group)
+    solver = solver or LoopSolver(group)
     rest = torch.as_tensor(np.stack([rest_positions(t) for t in group.trees]), dtype=q.dtype)
     free = torch.as_tensor(free_joints(group.trees[0]))
     q[:, free] = rest[robot][:, free]  # nothing drives them

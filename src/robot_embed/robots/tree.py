@@ -692,8 +692,8 @@ def describe(tree: KinematicTree) -> dict:
     ``end_effectors`` are link names in pre-order; ``reach_m`` is :attr:`KinematicTree.reach`
     (``None`` if unbounded); ``shape`` is ``chain``, ``tree`` or ``closed chain`` (a tree
     with loops, whose ``dof`` count its joints). A robot read from MJCF adds ``mujoco``: its
-    ``njnt`` and ``nq``,
-    the ``floating_base`` body (or ``None``) and ``left_out``, what the tree does not hold.
+    ``njnt`` and ``nq``, the ``floating_base`` body (or ``None``) and ``left_out``, what the
+    tree does not hold.
     """
 
     def parent_joint(i: int) -> str | None:
