@@ -179,8 +179,11 @@ def test_a_descent_off_the_assembly_falls_back_to_the_decoders_answer():
     pose = _assembled([platform], torch.tensor([0]), tilted, other)[0, 0]
     assert float(loop_residual(platform, pose[None]).max()) < 1e-9
     assert torch.allclose(pose[legs], torch.zeros(6, dtype=torch.float64), atol=1e-12)
+    # the decoder's answer alone, no descent: its inputs cannot close, so it is driven
+    # from the rest pose towards them as far as the loop closes
     alone = _assembled([five_bar, arm], structure, q, None)[:, 0]
-    assert float(loop_residual(five_bar, alone[:1]).max()) > 1e-3  # no fallback: it stays
+    assert float(loop_residual(five_bar, alone[:1]).max()) < 1e-9
+    assert not torch.allclose(alone[0, :2], q[0, 0, :2])
 
 
 def test_an_answer_that_closes_from_no_start_of_its_own_closes_from_the_rest_pose():

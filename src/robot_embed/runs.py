@@ -403,24 +403,30 @@ def _assembled(
     that assembles of the points between them, nearest the decoder's first (:data:`_BACK`
     steps). Points nearer the descent's answer close more answers but, on the closed
     preset's Stewart platforms, land 6 mm further from their targets than the decoder's.
-    Where none of them closes, the answer is driven from the rest pose towards the
-    descent's inputs as far as the loops stay closed (``assemble_rows(..., rest=True)``):
-    every first answer of a descent closes its loops."""
+    An answer that none of these closes (any hypothesis; the decoder's alone, without a
+    descent) is driven from the rest pose towards its inputs as far as the loops stay
+    closed (``assemble_rows(..., rest=True)``): every answer closes its loops."""
     h = q.shape[1]
     out = assemble_rows(trees, structure.repeat_interleave(h), q.flatten(0, 1))
     pose = out.joint_positions.view_as(q)
-    if decoded is None:
-        return pose
-    lost = torch.nonzero(~out.assembled.view(-1, h)[:, 0])[:, 0]
-    for k in range(_BACK, 0, -1):
-        if not lost.numel():
-            break
-        towards = torch.lerp(q[lost, 0], decoded[lost].to(q.dtype), k / _BACK)
-        back = assemble_rows(trees, structure[lost], towards)
-        pose[lost[back.assembled], 0] = back.joint_positions[back.assembled]
-        lost = lost[~back.assembled]
-    if lost.numel():  # the descent's inputs, as far from the rest pose as the loops close
-        pose[lost, 0] = assemble_rows(trees, structure[lost], q[lost, 0], rest=True).joint_positions
+    lost = ~out.assembled.view(-1, h)
+    if decoded is not None:
+        first = torch.nonzero(lost[:, 0])[:, 0]
+        for k in range(_BACK, 0, -1):
+            if not first.numel():
+                break
+            towards = torch.lerp(q[first, 0], decoded[first].to(q.dtype), k / _BACK)
+            back = assemble_rows(trees, structure[first], towards)
+            pose[first[back.assembled], 0] = back.joint_positions[back.assembled]
+            first = first[~back.assembled]
+        lost[:, 0] = False
+        lost[first, 0] = True
+    rows, hypothesis = torch.nonzero(lost, as_tuple=True)
+    if rows.numel():  # as far from the rest pose towards the answer as the loops close
+        answer = q[rows, hypothesis]
+        pose[rows, hypothesis] = assemble_rows(
+            trees, structure[rows], answer, rest=True
+        ).joint_positions
     return pose
 
 
