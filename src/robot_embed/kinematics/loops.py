@@ -39,14 +39,7 @@ from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import JointConstants, compose, joints_to_nodes, wrap_angle
 from robot_embed.kinematics.ik_setup import IKTargets, random_joint_positions
 from robot_embed.kinematics.levels import level_layout
-from robot_embed.kinematics.spatial_ik import (
-    _FULL_BATCH,
-    CANDIDATES,
-    SMALL_BATCH,
-    SpatialSolver,
-    _Samples,
-    cholesky_solve,
-)
+from robot_embed.kinematics.spatial_ik import SMALL_BATCH, SpatialSolver, _Samples, cholesky_solve
 from robot_embed.kinematics.table import TreeGroup, tree_groups
 from robot_embed.robots.mjcf import joint_positions_from_qpos
 from robot_embed.robots.tree import KinematicTree, printable
@@ -634,6 +627,11 @@ def rest_positions(tree: KinematicTree) -> np.ndarray:
     )
 
 
+def _rest_poses(group: TreeGroup) -> Tensor:
+    """(R, J) float64 the rest pose of each robot of ``group``."""
+    return torch.as_tensor(np.stack([rest_positions(t) for t in group.trees]))
+
+
 def _qpos0(tree: KinematicTree) -> np.ndarray:
     """(J,) the file's ``qpos0`` (MJCF), else 0, limits or not."""
     if tree.source is None:
@@ -808,8 +806,7 @@ def assemble_rows(
         width = solver.group.n_joints
         start = q[rows, :width].double()
         if rest:
-            poses = np.stack([rest_positions(t) for t in solver.group.trees])
-            begin = torch.as_tensor(poses)[local]
+            begin = _rest_poses(solver.group)[local]
             pose = from_rest(solver, begin, start[:, solver.actuated], local, stop=True)
         else:
             pose = _assemble(solver, start, ASSEMBLY_TOLERANCE, 50, local)
@@ -1050,32 +1047,32 @@ class ClosedChainSolver(SpatialSolver):
         out[passive[:, None], actuated[None, :]] = follow
         return out
 
-    def random_start(self, s: _Samples, robot: Tensor, generator: torch.Generator) -> Tensor:
-        """As :meth:`SpatialSolver.random_start`: random poses of every joint, each assembled
-        from itself (so on any branch). A chain with free inputs (:func:`free_joints`) draws
-        half its candidates from :func:`random_assembled` instead (its free inputs at rest,
-        reached from the rest pose): with the free inputs at random (Cassie's rods spun
-        anywhere), hardly any candidate closed its loops, and the LM never started."""
+    def random_poses(self, robot: Tensor, copies: int, generator: torch.Generator) -> Tensor:
+        """As :meth:`SpatialSolver.random_poses` (each then assembled from itself by
+        :meth:`best_of`, so on any branch). A chain with free inputs (:func:`free_joints`)
+        draws half of the copies from :func:`random_assembled` instead (its free inputs at
+        rest, reached from the rest pose): with the free inputs at random (Cassie's rods
+        spun anywhere), hardly any candidate closed its loops, and the LM never started."""
         if not self.free:
-            return super().random_start(s, robot, generator)
-        count = robot.shape[0]
-        candidates = max(CANDIDATES, min(64, _FULL_BATCH // max(count, 1)))
-        half = candidates // 2
-        anywhere = random_joint_positions(self.group, robot.repeat(candidates - half), generator)
+            return super().random_poses(robot, copies, generator)
+        half = copies // 2
+        anywhere = super().random_poses(robot, copies - half, generator)
         rest, _ = random_assembled(self.group, robot.repeat(half), generator, self.loops)
-        many = torch.cat([anywhere, rest]).view(candidates, count, -1)
-        return self.best_of(s, many)
+        return torch.cat([anywhere, rest])
 
     def best_of(self, s: _Samples, candidates: Tensor) -> Tensor:
-        """As :meth:`SpatialSolver.best_of`, each candidate assembled first; one whose loops
-        do not close loses to any that close (its loop residual alone, counted in its task
-        error, can be smaller than another's distance to the targets)."""
-        c, count, _ = candidates.shape
+        """As :meth:`SpatialSolver.best_of`, each candidate assembled first."""
+        c, count, width = candidates.shape
         wide = s.keep(torch.arange(count).repeat(c))
         q = self.project(wide, candidates.flatten(0, 1).T.contiguous())
-        r, _ = self.loops.residual(wide.constants, wide.extra, q, wide.multiplier, wide.offset)
-        cost = self.evaluate(wide, q)[-1] + _OPEN_COST * (self.loops.size(r) > ASSEMBLY_TOLERANCE)
-        return q[:, cost.view(c, count).argmin(0) * count + torch.arange(count)].contiguous()
+        return super().best_of(s, q.T.reshape(c, count, width))
+
+    def start_cost(self, s: _Samples, q: Tensor) -> Tensor:
+        """The task error, and a start whose loops do not close loses to any that close (its
+        loop residual alone, counted in its task error, can be smaller than another's
+        distance to the targets)."""
+        r, _ = self.loops.residual(s.constants, s.extra, q, s.multiplier, s.offset)
+        return super().start_cost(s, q) + _OPEN_COST * (self.loops.size(r) > ASSEMBLY_TOLERANCE)
 
 
 # ---------------------------------------------------------------------- poses, summary
@@ -1156,8 +1153,8 @@ def random_assembled(
     if not group.trees[0].loops:
         return q, q.new_zeros(q.shape[0])
     solver = solver or LoopSolver(group)
-    rest = torch.as_tensor(np.stack([rest_positions(t) for t in group.trees]), dtype=q.dtype)
+    rest = _rest_poses(group)[robot]
     free = torch.as_tensor(free_joints(group.trees[0]))
-    q[:, free] = rest[robot][:, free]  # nothing drives them
-    out = from_rest(solver, rest[robot], q[:, solver.actuated], robot)
+    q[:, free] = rest[:, free]  # nothing drives them
+    out = from_rest(solver, rest, q[:, solver.actuated], robot)
     return out.joint_positions, out.residual

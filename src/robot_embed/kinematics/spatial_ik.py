@@ -339,17 +339,26 @@ class SpatialSolver:
         where an FK of many costs no more than of one (per-op overhead dominates)."""
         count = robot.shape[0]
         candidates = max(CANDIDATES, min(64, _FULL_BATCH // max(count, 1)))
-        many = random_joint_positions(self.group, robot.repeat(candidates), generator)
+        many = self.random_poses(robot, candidates, generator)
         return self.best_of(s, many.view(candidates, count, -1))
 
+    def random_poses(self, robot: Tensor, copies: int, generator: torch.Generator) -> Tensor:
+        """(copies · B, J) random joint positions inside the limits, ``copies`` for each of
+        the samples of robots ``robot`` (B,), copy-major."""
+        return random_joint_positions(self.group, robot.repeat(copies), generator)
+
     def best_of(self, s: _Samples, candidates: Tensor) -> Tensor:
-        """(J, B) each sample's candidate of least task error among ``candidates``
+        """(J, B) each sample's candidate of least :meth:`start_cost` among ``candidates``
         (C, B, J), each inside the limits."""
         c, count, _ = candidates.shape
         wide = s.keep(torch.arange(count).repeat(c))
         q = candidates.flatten(0, 1).T.contiguous()
-        cost = self.evaluate(wide, q)[-1].view(c, count)
+        cost = self.start_cost(wide, q).view(c, count)
         return q[:, cost.argmin(0) * count + torch.arange(count)].contiguous()
+
+    def start_cost(self, s: _Samples, q: Tensor) -> Tensor:
+        """(B,) what a start ``q`` (J, B) is judged by: its task error."""
+        return self.evaluate(s, q)[-1]
 
     def iterate(self, s: _Samples, state: _State) -> _State:
         """One LM iteration of every sample."""
