@@ -119,3 +119,45 @@ REFUSED_ROBOTS = {
     "quadruped/minitaur_fixed_all.urdf": "no movable joint",
     "cube.urdf": "no movable joint",
 }
+
+
+def hinge_chain(joints: dict[str, str], rest: str, tip: str = "") -> str:
+    """MJCF of a planar chain of hinges about z, each body 0.1 m along x from its parent's:
+    ``joints`` each hinge's name and further attributes, ``tip`` what the last body holds,
+    ``rest`` what follows the world body (tendons, equalities, actuators)."""
+    bodies = "".join(
+        f'<body name="b{k}" pos="{0.1 if k else 0} 0 0"><joint name="{name}" axis="0 0 1" '
+        f"{attributes}/><geom/>"
+        for k, (name, attributes) in enumerate(joints.items())
+    )
+    return (
+        '<mujoco><compiler angle="radian"/><default><geom type="capsule" size="0.01" '
+        'fromto="0 0 0 0.1 0 0"/></default><worldbody>'
+        f"{bodies}{tip}{'</body>' * len(joints)}</worldbody>{rest}</mujoco>"
+    )
+
+
+#: A planar leg of five hinges whose couplings hold fixed tendons over several joints, as
+#: dm_control's quadruped does (``pitch + knee + ankle`` held): ``s`` over j2, j3, j4 held,
+#: ``p`` (j1, j5) a linear function of ``q`` (j2, j3); a motor on j1 and two tendon
+#: actuators as the quadruped's ``lift`` and ``extend``: mobility 3, three actuators.
+TENDON_TERMS = hinge_chain(
+    {
+        "j1": 'range="-1 1" ref="0.2"',
+        "j2": 'range="-1 1" ref="-0.1"',
+        "j3": 'range="-1 1"',
+        "j4": 'range="-2 2"',
+        "j5": 'range="-2 2"',
+    },
+    """<tendon><fixed name="s"><joint joint="j2" coef=".3"/><joint joint="j3" coef=".4"/>
+      <joint joint="j4" coef=".3"/></fixed>
+    <fixed name="p"><joint joint="j1" coef="0.5"/><joint joint="j5" coef="1"/></fixed>
+    <fixed name="q"><joint joint="j2" coef="0.7"/><joint joint="j3" coef="-0.4"/></fixed>
+    <fixed name="lift"><joint joint="j2" coef=".5"/><joint joint="j4" coef="-.5"/></fixed>
+    <fixed name="extend"><joint joint="j2" coef=".25"/><joint joint="j3" coef="-.5"/>
+      <joint joint="j4" coef=".25"/></fixed></tendon>
+  <equality><tendon name="sum" tendon1="s"/>
+    <tendon name="linear" tendon1="p" tendon2="q" polycoef="0.1 0.8 0 0 0"/></equality>
+  <actuator><motor joint="j1"/><motor tendon="lift"/><motor tendon="extend"/></actuator>""",
+    '<body name="toe" pos="0.1 0 0"/>',
+)

@@ -165,7 +165,9 @@ def test_a_descent_off_the_assembly_falls_back_to_the_decoders_answer():
     decoded = q[:, 0].clone()
     decoded[0, :2] = torch.tensor(near)
     structure = torch.tensor([0, 0, 1])
-    pose = _assembled([five_bar, arm], structure, q, decoded)[:, 0]
+    pose, moved = _assembled([five_bar, arm], structure, q, decoded)
+    pose = pose[:, 0]
+    assert moved[:, 0].tolist() == [True, False, False]  # the descent's inputs, left
     assert float(loop_residual(five_bar, pose[:2]).max()) < 1e-9
     assert torch.allclose(pose[0], pose[1])  # the decoder's answer, assembled
     assert torch.equal(pose[2], q[2, 0])  # a tree's answer as given
@@ -176,12 +178,14 @@ def test_a_descent_off_the_assembly_falls_back_to_the_decoders_answer():
     tilted = torch.zeros(1, 1, platform.n_joints, dtype=torch.float64)
     tilted[0, 0, legs] = torch.tensor([0.3, 0.3, 0.3, -0.3, -0.3, -0.3], dtype=torch.float64)
     other = -tilted[:, 0]
-    pose = _assembled([platform], torch.tensor([0]), tilted, other)[0, 0]
+    pose = _assembled([platform], torch.tensor([0]), tilted, other)[0][0, 0]
     assert float(loop_residual(platform, pose[None]).max()) < 1e-9
     assert torch.allclose(pose[legs], torch.zeros(6, dtype=torch.float64), atol=1e-12)
     # the decoder's answer alone, no descent: its inputs cannot close, so it is driven
     # from the rest pose towards them as far as the loop closes
-    alone = _assembled([five_bar, arm], structure, q, None)[:, 0]
+    alone, moved = _assembled([five_bar, arm], structure, q, None)
+    alone = alone[:, 0]
+    assert moved[:, 0].tolist() == [True, False, False]
     assert float(loop_residual(five_bar, alone[:1]).max()) < 1e-9
     assert not torch.allclose(alone[0, :2], q[0, 0, :2])
 
@@ -202,8 +206,10 @@ def test_an_answer_that_closes_from_no_start_of_its_own_closes_from_the_rest_pos
     inputs = [[0.1, -0.1], [0.2, 0.05], [np.pi - 2.0, -(np.pi - 2.0)]]  # the last: too far
     q[:, 0, ~split] = torch.tensor(inputs, dtype=torch.float64)
     decoded = q[:, 0].clone()
-    pose = _assembled([five_bar], torch.tensor([0, 0, 0]), q, decoded)[:, 0]
+    pose, moved = _assembled([five_bar], torch.tensor([0, 0, 0]), q, decoded)
+    pose = pose[:, 0]
     assert float(loop_residual(five_bar, pose).max()) < 1e-9  # every answer closes
+    assert moved[:, 0].tolist() == [False, False, True]  # reached all the way: its own
     expected = assemble(five_bar, q[:2, 0, ~split]).joint_positions
     assert torch.allclose(pose[:2], expected, atol=1e-12)
     # the unreachable one stops where its path from the rest pose would open the loop

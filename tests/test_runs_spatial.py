@@ -91,9 +91,9 @@ def test_descent_moves_the_decoders_answer_toward_the_targets():
         reached = forward_kinematics(robot, q.double()).position[:, robot.end_effectors[0]]
         return float((reached - targets.position[:, 0]).norm(dim=-1).median())
 
-    decoder = run.ik_table(table, index, position, rotation, width, 0)[:, 0]
-    again = run.ik_table(table, index, position, rotation, width, 0)[:, 0]
-    descended = run.ik_table(table, index, position, rotation, width, 100)[:, 0]
+    decoder = run.ik_answers(table, index, position, rotation, width, 0).joint_positions[:, 0]
+    again = run.ik_answers(table, index, position, rotation, width, 0).joint_positions[:, 0]
+    descended = run.ik_answers(table, index, position, rotation, width, 100).joint_positions[:, 0]
     assert torch.equal(decoder, again)
     assert exact_distance(descended) < 0.5 * exact_distance(decoder)
     lower = torch.as_tensor(robot.joint_lower[robot.joint_nodes]).float()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 
@@ -15,7 +16,7 @@ from robot_embed.config.ik import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import Frames
 from robot_embed.kinematics.ik import unique_robots
-from robot_embed.kinematics.loops import assemble_rows
+from robot_embed.kinematics.loops import assemble_rows, passive
 from robot_embed.kinematics.table import FlatTrees
 from robot_embed.models.build import build_model, default_device
 from robot_embed.models.heads import EETargets, columns6
@@ -142,7 +143,7 @@ class LoadedRun:
         return out_p, out_r
 
     @torch.no_grad()
-    def ik_table(
+    def ik_answers(
         self,
         table: StructureTable,
         structure: Tensor,
@@ -152,7 +153,7 @@ class LoadedRun:
         descent_steps: int = DESCENT_STEPS,
         k: int = 1,
         every: bool = False,
-    ) -> Tensor:
+    ) -> IKAnswers:
         """The model's joint positions (B, k, width), float64, zero-padded, for EE targets:
         positions (B, K, 3) and rotations (B, K, 3, 3) (``None``: positions only): its ``k``
         best-scored IK hypotheses, best first (a one-shot model has one: the IK decoder's
@@ -160,7 +161,8 @@ class LoadedRun:
         descent through the model's own FK (0: the decoder alone). A closed chain's answer
         is the pose its actuated joints command (:func:`_assembled`): its loops close. The
         paper's planar model answers its primary EE's position in one shot (no descent, no
-        orientation)."""
+        orientation). ``moved`` (B, k) marks the closed-chain answers whose inputs are not
+        the model's own (no assembly reaches those)."""
         if not 1 <= k <= self.hypotheses:
             raise InputError(
                 f"{self.path} answers {self.hypotheses} IK hypothes"
@@ -192,9 +194,10 @@ class LoadedRun:
                     decoded[rows] = q[:, 0].cpu()
                 q[:, 0] = _descend(fk, poses, q[:, 0], targets, descent_steps)
             out[rows] = q.cpu()
+        moved = torch.zeros(out.shape[:2], dtype=torch.bool)
         if closed:
-            out = _assembled(trees, structure, out, decoded)
-        return out.view(count, k, width)
+            out, moved = _assembled(trees, structure, out, decoded)
+        return IKAnswers(out.view(count, k, width), moved.view(count, k))
 
     def _hypotheses(
         self,
@@ -317,7 +320,8 @@ class LoadedRun:
         table, index = self._table(robots)
         position, rotation = self._targets(robots, position, rotation)
         width = max(r.n_joints for r in robots)
-        q = self.ik_table(table, index, position, rotation, width, descent_steps, 1)[:, 0].double()
+        answers = self.ik_answers(table, index, position, rotation, width, descent_steps, 1)
+        q = answers.joint_positions[:, 0].double()
         lower, upper = _limits(table.robots.gather(index), q)
         return torch.minimum(torch.maximum(q, lower), upper)
 
@@ -341,9 +345,9 @@ class LoadedRun:
         position, rotation = self._targets(robots, position, rotation, ees)
         slots, width = self.ee_slots(robots), max(r.n_joints for r in robots)
         told = None if rotation is None or self.paper else rotation[:, :slots]
-        return self.ik_table(
+        return self.ik_answers(
             table, index, position[:, :slots], told, width, descent_steps, self.hypotheses
-        )
+        ).joint_positions
 
     def sample_ik(
         self,
@@ -366,7 +370,8 @@ class LoadedRun:
         table, index = self._table(robots)
         position, rotation = self._targets(robots, position, rotation)
         width = max(r.n_joints for r in robots)
-        return self.ik_table(table, index, position, rotation, width, descent_steps, k, True)
+        answers = self.ik_answers(table, index, position, rotation, width, descent_steps, k, True)
+        return answers.joint_positions
 
     def _targets(
         self,
@@ -391,9 +396,20 @@ class LoadedRun:
 _BACK = 4
 
 
+@dataclass
+class IKAnswers:
+    """A model's IK answers (:meth:`LoadedRun.ik_answers`): joint positions (B, k, J) and
+    ``moved`` (B, k) bool, a closed chain's answer whose inputs no assembly reaches, moved
+    (towards the decoder's answer, or from the rest pose towards them) until its loops
+    close."""
+
+    joint_positions: Tensor
+    moved: Tensor
+
+
 def _assembled(
     trees: Sequence[KinematicTree], structure: Tensor, q: Tensor, decoded: Tensor | None
-) -> Tensor:
+) -> tuple[Tensor, Tensor]:
     """IK answers ``q`` (B, H, J) of the robots ``trees[structure]`` with each closed
     chain's passive joints assembled exactly from the answer's own, its actuated joints
     held (:func:`~robot_embed.kinematics.loops.assemble_rows`). Where the descent moved the
@@ -405,11 +421,14 @@ def _assembled(
     preset's Stewart platforms, land 6 mm further from their targets than the decoder's.
     An answer that none of these closes (any hypothesis; the decoder's alone, without a
     descent) is driven from the rest pose towards its inputs as far as the loops stay
-    closed (``assemble_rows(..., rest=True)``): every answer closes its loops."""
+    closed (``assemble_rows(..., rest=True)``): every answer closes its loops. Also (B, H)
+    bool: the answers whose inputs were moved so (one reached from the rest pose all the
+    way is not)."""
     h = q.shape[1]
     out = assemble_rows(trees, structure.repeat_interleave(h), q.flatten(0, 1))
     pose = out.joint_positions.view_as(q)
     lost = ~out.assembled.view(-1, h)
+    moved = torch.zeros_like(lost)
     if decoded is not None:
         first = torch.nonzero(lost[:, 0])[:, 0]
         for k in range(_BACK, 0, -1):
@@ -419,15 +438,29 @@ def _assembled(
             back = assemble_rows(trees, structure[first], towards)
             pose[first[back.assembled], 0] = back.joint_positions[back.assembled]
             first = first[~back.assembled]
+        moved[:, 0] = lost[:, 0]
         lost[:, 0] = False
         lost[first, 0] = True
     rows, hypothesis = torch.nonzero(lost, as_tuple=True)
     if rows.numel():  # as far from the rest pose towards the answer as the loops close
         answer = q[rows, hypothesis]
-        pose[rows, hypothesis] = assemble_rows(
-            trees, structure[rows], answer, rest=True
-        ).joint_positions
-    return pose
+        reached = assemble_rows(trees, structure[rows], answer, rest=True).joint_positions
+        pose[rows, hypothesis] = reached
+        inputs = torch.stack([_inputs(trees[int(r)], q.shape[-1]) for r in structure[rows]])
+        kept = ((reached - answer).abs() <= _SAME) | ~inputs  # NaN inputs: moved
+        moved[rows, hypothesis] = ~kept.all(-1)
+    return pose, moved
+
+
+#: Inputs this near the answer's are its own (radians, metres).
+_SAME = 1e-9
+
+
+def _inputs(tree: KinematicTree, width: int) -> Tensor:
+    """(width,) bool: the columns of ``tree``'s inputs (its joints the loops do not set)."""
+    out = torch.zeros(width, dtype=torch.bool)
+    out[: tree.n_joints] = torch.as_tensor(~passive(tree))
+    return out
 
 
 def _descend(

@@ -29,6 +29,7 @@ from robot_embed.kinematics.table import forward_kinematics, frame_poses
 from robot_embed.kinematics.targets import random_targets
 from robot_embed.robots import linkages
 from robot_embed.robots.mjcf import parse_mjcf, qpos_from_joint_positions
+from tests.conftest import TENDON_TERMS
 
 FOUR_BAR = (0.06, 0.3, 0.25, 0.3)  # crank, coupler, rocker, ground
 
@@ -360,6 +361,13 @@ def test_the_jacobian_reads_any_joint_axis(families, axis, coordinate):
     solver = _solver(tree)
     assert (solver.plan(solver.passive).column is not None) == coordinate
     assert solver._order.numel() == tree.n_nodes - 4  # ee and three rod ends left out
+    _assert_jacobian_is_derivative(tree)
+
+
+def test_the_jacobian_of_a_couplings_linear_terms_is_the_residuals_derivative():
+    """Couplings over several joints (fixed tendons held: dm_control's quadruped)."""
+    tree = parse_mjcf(TENDON_TERMS, "terms", ())
+    assert sum(len(lp.terms) for lp in tree.loops) == 3
     _assert_jacobian_is_derivative(tree)
 
 

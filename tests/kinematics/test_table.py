@@ -110,15 +110,20 @@ def test_a_batch_carries_each_loops_anchors_kind_and_coupling():
 
     leg = parse_mjcf(linkages.biped_leg(0.5, 0.5, 0.1, 0.15), "leg", ["ee"])
     arm = reacher([0.3, 0.2])
-    # a weld to the base frame and a coupling, beside the leg's two connects
+    # a weld to the base frame and a coupling with a linear term, beside the leg's connects
+    third = next(int(n) for n in leg.joint_nodes if n not in (1, 2))
+    coupling = Loop("joint", (2, 1), polynomial=np.array([0.0, 2.0, 0.0, 0.0, 0.0]),
+                    terms=(third,), weights=np.array([-0.5]))  # fmt: skip
     pinned = dataclasses.replace(
         leg,
         loops=(
             *leg.loops,
             Loop("weld", (-1, 3), xyz=np.array([[0.1, 0.2, 0.3], [0.0, 0.0, 0.0]])),
-            Loop("joint", (2, 1), polynomial=np.array([0.0, 2.0, 0.0, 0.0, 0.0])),
+            coupling,
         ),
     )
+    with pytest.raises(InputError, match="distinct independent joints"):
+        dataclasses.replace(leg, loops=(dataclasses.replace(coupling, terms=(1,)),))
     order = [2, 1, 0, 2]
     robots = [leg, arm, pinned]
     flat = RobotTable(robots).gather(torch.tensor(order))
@@ -133,3 +138,6 @@ def test_a_batch_carries_each_loops_anchors_kind_and_coupling():
         assert np.allclose(loops.xyz[row].numpy(), lp.xyz)
         assert np.allclose(loops.rotation[row].numpy(), lp.rotation)
         assert np.allclose(loops.polynomial[row].numpy(), lp.polynomial)
+        terms = [n + start for n in lp.terms]
+        assert loops.terms[row].tolist() == terms + [-1] * (loops.terms.shape[1] - len(terms))
+        assert loops.weights[row, : len(terms)].tolist() == lp.weights.tolist()

@@ -11,18 +11,20 @@ from robot_embed.config.robots import LINKAGES
 from robot_embed.kinematics.loops import random_poses
 from robot_embed.models.heads import IDENTITY6, columns6
 from robot_embed.models.loop_closure import close_loops, loop_residual
-from robot_embed.robots import linkages, reacher
+from robot_embed.robots import linkages, parse_mjcf, reacher
+from tests.conftest import TENDON_TERMS
 
 POSES = 12
 
 
 @pytest.fixture(scope="module")
 def chains():
-    """Two robots of every closed-chain family and a serial arm, POSES assembled poses each,
+    """Two robots of every closed-chain family, a leg whose couplings have linear terms
+    (:data:`~tests.conftest.TENDON_TERMS`) and a serial arm, POSES assembled poses each,
     as a flat float64 batch: (flat, the exact joint parameters, the true pose features)."""
     rng = np.random.default_rng(3)
     trees = [linkages.sample(f, rng) for f in LINKAGES for _ in range(2)]
-    trees.append(reacher([0.3, 0.2]))
+    trees += [parse_mjcf(TENDON_TERMS, "terms", ()), reacher([0.3, 0.2])]
     width = max(t.n_joints for t in trees)
     q = torch.zeros(len(trees) * POSES, width, dtype=torch.float64)
     for i, tree in enumerate(trees[:-1]):

@@ -174,9 +174,11 @@ def test_closed_chain_pipeline_compares_graph_tree_and_mlp(tmp_path, monkeypatch
     assert set(graph) == {"seen_robots", "heldout_robots"}
     families = set(graph["heldout_robots"]["by_family"]["fk_position_mm"])
     assert families and families <= {"four_bar", "parallel_gripper"}
-    for entry in report["evaluation"].values():  # the share of IK answers that close
-        for key in ("ik_decoder_loops_closed", "ik_loops_closed"):
-            assert 0 <= entry["heldout_robots"]["overall"][key]["mean"] <= 1
+    for entry in report["evaluation"].values():  # every IK answer closes, some moved
+        overall = entry["heldout_robots"]["overall"]
+        for key in ("ik_decoder", "ik"):
+            assert overall[f"{key}_loops_closed"]["mean"] == 1
+            assert 0 <= overall[f"{key}_inputs_moved"]["mean"] <= 1
     assert report["runs"]["train-graph"]["structure"]["loop_edges"] is True
     assert report["runs"]["train-tree"]["structure"]["loop_edges"] is False
     # both tree models read each joint's own features; the MLP has no such head
@@ -199,7 +201,7 @@ def test_closed_chain_pipeline_compares_graph_tree_and_mlp(tmp_path, monkeypatch
         assert (out / figure).read_bytes()[:4] == b"\x89PNG"
     markdown = (out / "report.md").read_text()
     assert "A four-bar's coupler curve" in markdown and "Held-out robots by family" in markdown
-    assert "loops closed (%)" in markdown
+    assert "loops closed (%)" in markdown and "inputs moved (%)" in markdown
     # the learned IK answers a closed chain with its loops closed: the top answer after
     # the descent, and every sample of the pass alone
     run = load_run(out / "runs" / "train-tree", "cpu")

@@ -5,12 +5,14 @@ synthetic model for each orientation spelling, compiler setting and joint case."
 import logging
 import math
 import warnings
+from dataclasses import replace
 
 import mujoco
 import numpy as np
 import pytest
 import torch
 
+from robot_embed.config.ik import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics import forward_kinematics, frame_poses
 from robot_embed.kinematics.against_mujoco import mujoco_deviation, mujoco_frames
@@ -35,7 +37,7 @@ from robot_embed.robots.mjcf import (
     quaternion_from_euler,
 )
 from robot_embed.robots.real import mjcf_label, mjcf_model_files
-from tests.conftest import branching_tree
+from tests.conftest import TENDON_TERMS, branching_tree, hinge_chain
 
 MODELS = mjcf_model_files()
 SAMPLES = 64
@@ -526,20 +528,38 @@ def test_an_actuator_on_a_fixed_tendon_drives_its_joints():
     assert list(np.asarray(tree.dof_names)[tree.actuated_nodes[tree.joint_nodes]]) == ["rocker"]
 
 
-TENDON_COUPLINGS = """<mujoco><compiler angle="radian"/><default><geom type="capsule" size="0.01"
-  fromto="0 0 0 0.1 0 0"/></default><worldbody>
-  <body name="a"><joint name="j1" axis="0 0 1" range="-1 1" ref="0.2"/><geom/>
-    <body name="b" pos="0.1 0 0"><joint name="j2" axis="0 0 1" ref="-0.1" range="-2 2"/><geom/>
-      <body name="c" pos="0.1 0 0"><joint name="j3" axis="0 0 1" range="-2 2"/><geom/>
-        <body name="d" pos="0.1 0 0"><joint name="j4" axis="0 0 1" range="-2 2"/><geom/>
-  </body></body></body></body></worldbody>
-  <tendon><fixed name="t12"><joint joint="j1" coef="0.7"/><joint joint="j2" coef="-1.3"/></fixed>
+TENDON_COUPLINGS = hinge_chain(
+    {
+        "j1": 'range="-1 1" ref="0.2"',
+        "j2": 'ref="-0.1" range="-2 2"',
+        "j3": 'range="-2 2"',
+        "j4": 'range="-2 2"',
+    },
+    """<tendon><fixed name="t12"><joint joint="j1" coef="0.7"/>
+      <joint joint="j2" coef="-1.3"/></fixed>
     <fixed name="t3"><joint joint="j3" coef="2"/></fixed>
     <fixed name="t1"><joint joint="j1" coef="0.5"/></fixed>
     <fixed name="t4"><joint joint="j4" coef="1.5"/></fixed></tendon>
   <equality><tendon tendon1="t12" polycoef="0.05 0 0 0 0"/>
     <tendon tendon1="t3" tendon2="t1" polycoef="0.1 0.8 0.3 0 0"/>
-    <tendon tendon1="t4" polycoef="0.2 0 0 0 0"/></equality></mujoco>"""
+    <tendon tendon1="t4" polycoef="0.2 0 0 0 0"/></equality>""",
+)
+
+
+def _equality_residuals(xml_or_model: str | mujoco.MjModel, qpos: np.ndarray) -> np.ndarray:
+    """(B, rows) MuJoCo's ``efc_pos`` of its equality rows at each qpos."""
+    model = (
+        xml_or_model
+        if isinstance(xml_or_model, mujoco.MjModel)
+        else mujoco.MjModel.from_xml_string(xml_or_model)
+    )
+    data, out = mujoco.MjData(model), []
+    for row in qpos:
+        data.qpos[:] = row
+        mujoco.mj_forward(model, data)
+        equality = data.efc_type[: data.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY
+        out.append(data.efc_pos[: data.nefc][equality].copy())
+    return np.stack(out)
 
 
 def test_tendon_equalities_on_fixed_tendons_are_joint_couplings():
@@ -553,14 +573,8 @@ def test_tendon_equalities_on_fixed_tendons_are_joint_couplings():
     assert tree.n_joints == 3 and tree.source.left_out == ()
     assert [lp.kind for lp in tree.loops] == ["joint", "joint"]
     q, _ = random_poses(tree, 16, 0)
-    model = mujoco.MjModel.from_xml_string(TENDON_COUPLINGS)
-    data = mujoco.MjData(model)
-    for row in qpos_from_joint_positions(tree, q.numpy()):
-        data.qpos[:] = row
-        mujoco.mj_forward(model, data)
-        equality = data.efc_type[: data.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY
-        assert int(equality.sum()) == 3
-        assert np.abs(data.efc_pos[: data.nefc][equality]).max() < 1e-12
+    residual = _equality_residuals(TENDON_COUPLINGS, qpos_from_joint_positions(tree, q.numpy()))
+    assert residual.shape == (16, 3) and np.abs(residual).max() < 1e-12
 
 
 def test_a_coupling_by_numbers_that_are_not_finite_is_refused_in_one_line():
@@ -580,6 +594,58 @@ def test_a_coupling_by_numbers_that_are_not_finite_is_refused_in_one_line():
     ).replace('<tendon tendon1="t4" polycoef="0.2 0 0 0 0"/>', "")
     with pytest.raises(InputError, match="^tendons: equality joint"):
         parse_mjcf(chained, "tendons", ())
+
+
+def test_a_tendon_held_over_several_joints_is_a_coupling_with_linear_terms():
+    """A fixed tendon over three joints held at its length (dm_control's quadruped holds
+    pitch + knee + ankle so), and one tendon's length a linear function of another's, each
+    over two joints, are joint couplings with linear terms (both were left out): MuJoCo's
+    equality rows close at the assembled poses; tendon actuators drive the joints that no
+    coupling sets, so the mobility is the actuator count; the terms survive the dataset's
+    JSON."""
+    from robot_embed.kinematics.loops import random_poses, summary
+    from robot_embed.robots.tree import loops_from_json, loops_json
+
+    tree = parse_mjcf(TENDON_TERMS, "terms", ())
+    assert tree.source.left_out == ()
+    assert [len(lp.terms) for lp in tree.loops] == [1, 2]
+    info = summary(tree)
+    assert (info["mobility"], info["actuated"], info["passive"]) == (
+        3,
+        ["j1", "j2", "j3"],
+        ["j4", "j5"],
+    )
+    assert info["loops"][1]["between"] == ["j5", "j1", "j2", "j3"]
+    back = loops_from_json(loops_json(tree.loops), "terms")
+    assert all(a.same(b) for a, b in zip(back, tree.loops, strict=True))
+    assert not back[1].same(replace(back[1], weights=back[1].weights * 2))
+    q, _ = random_poses(tree, 16, 0)
+    residual = _equality_residuals(TENDON_TERMS, qpos_from_joint_positions(tree, q.numpy()))
+    assert residual.shape == (16, 2) and np.abs(residual).max() < 1e-12
+    assert float(q[:, 1:3].std(0).min()) > 0.1  # the tendon-driven inputs move
+    quadratic = TENDON_TERMS.replace('polycoef="0.1 0.8 0 0 0"', 'polycoef="0.1 0.8 0.3 0 0"')
+    (left,) = parse_mjcf(quadratic, "terms", ()).source.left_out  # a polynomial of a sum
+    assert left.startswith("equality tendon 'linear'")
+
+
+def test_dm_controls_quadruped_holds_its_legs_couplings_in_ik():
+    """dm_control's quadruped: four tendon couplings over three joints each, twelve
+    actuators (eight on tendons) and mobility 12; IK answers for its toes close every
+    coupling in MuJoCo's qpos."""
+    from robot_embed.kinematics.ik import solve_robots
+    from robot_embed.kinematics.loops import mobility, random_poses
+
+    found = [p for p in MODELS if mjcf_label(p) == "dm_control/suite/quadruped"]
+    if not found:
+        pytest.skip("dm_control's models are not installed (make test installs them)")
+    tree, model = read_mjcf(found[0]), load_mujoco(found[0])
+    assert len(tree.loops) == 4 and mobility(tree) == model.nu == 12
+    q, _ = random_poses(tree, 4, 1)
+    ees = forward_kinematics(tree, q)[tree.end_effectors.tolist()].position
+    result = solve_robots([tree] * 4, ees, None, IKConfig(restarts=4))
+    assert float(result.residual.max()) < 1e-6
+    qpos = qpos_from_joint_positions(tree, result.joint_positions.numpy())
+    assert np.abs(_equality_residuals(model, qpos)).max() < 1e-9
 
 
 def test_a_closed_chain_with_every_joint_actuated_is_refused_in_one_line():
@@ -602,12 +668,8 @@ def test_robosuites_robotiq_s_gripper_reads_its_tendon_couplings():
     tree = read_mjcf(found[0])
     assert tree.n_joints == 4 and tree.source.left_out == ()
     model = mujoco.MjModel.from_xml_path(str(found[0]))
-    data = mujoco.MjData(model)
     lower, upper = tree.joint_lower[tree.joint_nodes], tree.joint_upper[tree.joint_nodes]
     q = lower + (upper - lower) * np.random.default_rng(0).random((16, tree.n_joints))
-    for row in qpos_from_joint_positions(tree, q):
-        data.qpos[:] = row
-        mujoco.mj_forward(model, data)
-        equality = data.efc_type[: data.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY
-        assert int(equality.sum()) == 7  # six tendon couplings and the palm's joint one
-        assert np.abs(data.efc_pos[: data.nefc][equality]).max() < 1e-12
+    residual = _equality_residuals(model, qpos_from_joint_positions(tree, q))
+    assert residual.shape == (16, 7)  # six tendon couplings and the palm's joint one
+    assert np.abs(residual).max() < 1e-12

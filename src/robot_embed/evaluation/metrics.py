@@ -19,7 +19,7 @@ from robot_embed.kinematics.fk import quaternion_to_matrix, wrap_angle
 from robot_embed.kinematics.ik_setup import rotation_error
 from robot_embed.kinematics.loops import ASSEMBLY_TOLERANCE, residual_rows
 from robot_embed.kinematics.table import flat_forward_kinematics
-from robot_embed.runs import DESCENT_STEPS, LoadedRun, load_run
+from robot_embed.runs import DESCENT_STEPS, IKAnswers, LoadedRun, load_run
 from robot_embed.training.loop import Samples, evaluate_samples
 
 _log = logging.getLogger(__name__)
@@ -41,7 +41,12 @@ ERRORS = (
 )
 
 #: Shares of closed-chain IK answers whose loops close (a summary's mean), where present.
-SHARES = ("ik_decoder_loops_closed", "ik_loops_closed")
+SHARES = (
+    "ik_decoder_loops_closed",
+    "ik_loops_closed",
+    "ik_decoder_inputs_moved",
+    "ik_inputs_moved",
+)
 
 
 def summary(values: Tensor) -> dict[str, float | None]:
@@ -91,7 +96,9 @@ def kinematics_errors(run: LoadedRun, data: RobotDataset, index: Tensor) -> dict
     prismatic ones). Grouped overall, by family, by joint count and by robot. Where the
     poses hold closed chains, also whether each of their IK answers closes its loops (1 or
     0: a summary's mean is the share), from the decoder and after the descent
-    (``ik_decoder_loops_closed``, ``ik_loops_closed``).
+    (``ik_decoder_loops_closed``, ``ik_loops_closed``), and whether its inputs are not the
+    model's own, moved until the loops close (``ik_decoder_inputs_moved``,
+    ``ik_inputs_moved``: :class:`~robot_embed.runs.IKAnswers`).
 
     The paper's planar model predicts its primary EE's position only: its rotations,
     descent and orientation targets are absent (``None`` summaries).
@@ -113,27 +120,35 @@ def kinematics_errors(run: LoadedRun, data: RobotDataset, index: Tensor) -> dict
     )
     nan = torch.full_like(true_p[..., 0], torch.nan)
     values["ik_position_mm"], values["ik_rotation_deg"] = nan, nan.clone()
-    answers = [(structure, decoded, "ik_decoder_loops_closed")]
+    answers = [(structure, decoded, "ik_decoder")]
     if not run.paper:
         subset = torch.randperm(index.numel(), generator=torch.Generator().manual_seed(0))
         subset = subset[:DESCENT_POSES].sort().values
         moved, values["ik_position_mm"][subset], values["ik_rotation_deg"][subset] = _ik_errors(
             run, data, table, structure[subset], true_p[subset], true_r[subset], DESCENT_STEPS
         )
-        answers.append((structure[subset], moved, "ik_loops_closed"))
+        answers.append((structure[subset], moved, "ik"))
     out: dict = {"n_samples": int(index.numel()), "n_end_effectors": int(valid.sum())}
     closed = torch.as_tensor([bool(tree.loops) for tree in data.trees])
-    for robots_of, q, key in answers:
+    for robots_of, answer, key in answers:
         rows = closed[robots_of]
         if bool(rows.any()):
-            residual = residual_rows(data.trees, robots_of[rows], q[rows])
-            out[key] = _grouped(data, (residual <= ASSEMBLY_TOLERANCE).double(), robots_of[rows])
+            robots_of, q = robots_of[rows], answer.joint_positions[rows, 0]
+            residual = residual_rows(data.trees, robots_of, q)
+            shut = (residual <= ASSEMBLY_TOLERANCE).double()
+            out[f"{key}_loops_closed"] = _grouped(data, shut, robots_of)
+            moved = answer.moved[rows, 0].double()
+            out[f"{key}_inputs_moved"] = _grouped(data, moved, robots_of)
     robots = structure[:, None].expand_as(valid)
     for key, value in values.items():
         kept = valid & ~torch.isnan(value)
         out[key] = _grouped(data, value[kept], robots[kept])
     joint_error = _joint_error(
-        table, decoded, data.joint_positions[index], structure, data.n_joints[structure]
+        table,
+        decoded.joint_positions[:, 0],
+        data.joint_positions[index],
+        structure,
+        data.n_joints[structure],
     )
     out["ik_decoder_joint_error"] = _grouped(data, joint_error, structure)
     return out
@@ -176,15 +191,16 @@ def _ik_errors(
     true_p: Tensor,
     true_r: Tensor | None,
     descent_steps: int,
-) -> tuple[Tensor, Tensor, Tensor]:
-    """(joint positions (B, J_max), position (B, K) mm, orientation (B, K) degrees) of the
+) -> tuple[IKAnswers, Tensor, Tensor]:
+    """(the answers (B, 1, J_max), position (B, K) mm, orientation (B, K) degrees) of the
     run's IK for the EE poses ``true_p`` (B, K, 3), ``true_r`` (B, K, 3, 3) (``None``:
     positions only, orientation errors NaN), measured by exact FK (0 past a robot's EEs).
     A closed chain's answer is the pose its actuated joints command, its loops closed
-    (:meth:`~robot_embed.runs.LoadedRun.ik_table`)."""
+    (:meth:`~robot_embed.runs.LoadedRun.ik_answers`)."""
     rotation = None if true_r is None else true_r.float()
     width = data.max_joints
-    predicted = run.ik_table(table, structure, true_p.float(), rotation, width, descent_steps)[:, 0]
+    answers = run.ik_answers(table, structure, true_p.float(), rotation, width, descent_steps)
+    predicted = answers.joint_positions[:, 0]
     reached_p = true_p.clone()
     reached_r = None if true_r is None else true_r.clone()
     for start in range(0, structure.numel(), CHUNK):  # all nodes at once: gigabytes
@@ -199,8 +215,8 @@ def _ik_errors(
             reached_r[pose, slot] = frames.rotation[node]
     position = torch.linalg.vector_norm(reached_p - true_p, dim=-1) * 1e3
     if true_r is None or reached_r is None:
-        return predicted, position, torch.full_like(position, torch.nan)
-    return predicted, position, rotation_error(true_r, reached_r)[1] * 180.0 / torch.pi
+        return answers, position, torch.full_like(position, torch.nan)
+    return answers, position, rotation_error(true_r, reached_r)[1] * 180.0 / torch.pi
 
 
 def evaluate_run(

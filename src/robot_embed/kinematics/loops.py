@@ -17,10 +17,10 @@ time). Everything is batch last, as in :mod:`.fk`.
 
 The residual rows: ``connect`` the difference of the two anchor points (3), ``weld`` that
 and the skew part of ``R_a R_bᵀ`` (3 more, zero exactly when the frames align), ``joint``
-``q_a - p(q_b)`` (1). The Jacobian is analytic (``ω × (x − p_j)`` for a turning joint,
-``ω`` for a sliding one, mimic joints folded into their source), and the step solves the
-normal equations ``(GᵀG + λI) Δ = −Gᵀ r`` over the passive columns, so the rows that a
-planar loop leaves dependent (its out-of-plane row) cost nothing.
+``q_a - p(q_b) - Σ_j w_j q_j`` (1). The Jacobian is analytic (``ω × (x − p_j)`` for a
+turning joint, ``ω`` for a sliding one, mimic joints folded into their source), and the
+step solves the normal equations ``(GᵀG + λI) Δ = −Gᵀ r`` over the passive columns, so the
+rows that a planar loop leaves dependent (its out-of-plane row) cost nothing.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ from robot_embed.kinematics.levels import level_layout
 from robot_embed.kinematics.spatial_ik import SMALL_BATCH, SpatialSolver, _Samples, cholesky_solve
 from robot_embed.kinematics.table import TreeGroup, tree_groups
 from robot_embed.robots.mjcf import joint_positions_from_qpos
-from robot_embed.robots.tree import KinematicTree, printable
+from robot_embed.robots.tree import KinematicTree, coupling_terms, printable
 
 #: A loop closes when its residual (metres, and radians for a weld) is at most this.
 ASSEMBLY_TOLERANCE = 1e-9
@@ -85,13 +85,15 @@ def _apply(r: Tensor, v: Tensor) -> Tensor:
 class LoopArrays:
     """Each sample's loop data, batch last (gathered and shrunk with the batch).
 
-    Shapes (L frame closures, P joint couplings, B samples): rotation (3, 3, 2, L, B),
-    xyz (3, 2, L, B) of the anchor frames in their nodes' frames; polynomial (5, P, B).
+    Shapes (L frame closures, P joint couplings, T their most linear terms, B samples):
+    rotation (3, 3, 2, L, B), xyz (3, 2, L, B) of the anchor frames in their nodes' frames;
+    polynomial (5, P, B); weights (T, P, B) of the terms (0 where a coupling has fewer).
     """
 
     rotation: Tensor
     xyz: Tensor
     polynomial: Tensor
+    weights: Tensor
 
     def take(self, rows: Tensor) -> LoopArrays:
         """Rows of the trailing axis."""
@@ -107,11 +109,12 @@ class _Plan:
     """The sparse Jacobian of :meth:`LoopSolver.plan`: for each (anchor, node) pair, the
     anchor (loop · 2 + side), the node, its row in the solver's level order, its flat
     target (loop · width + column), its mimic index (-1: none), its sign (+1 side 0, -1
-    side 1), and for weld loops the same target among the weld rows; couplings: the (row,
-    column) pairs of the followers, then of the drivers, that have a column among the
-    plan's. Where every pair's joint axis is a coordinate axis ±e_k, ``column`` holds
-    each pair's k · rows + row (its world axis: column k of its frame) and the sign
-    includes the axis's; else ``None``."""
+    side 1), and for weld loops the same target among the weld rows; couplings: the
+    (row, column) pairs of the followers, then of the drivers, that have a column among
+    the plan's; terms: the (term, row, column) triples of the couplings' linear terms
+    so. Where every pair's joint axis is a coordinate axis ±e_k, ``column`` holds each
+    pair's k · rows + row (its world axis: column k of its frame) and the sign includes
+    the axis's; else ``None``."""
 
     width: int
     anchor: Tensor
@@ -124,6 +127,7 @@ class _Plan:
     weld: Tensor
     weld_target: Tensor
     couplings: tuple[Tensor, Tensor, Tensor, Tensor]
+    terms: tuple[Tensor, Tensor, Tensor]
 
 
 @dataclass
@@ -175,6 +179,7 @@ class LoopSolver:
         self.n_welds = int(self.weld.sum())
         self.followers = torch.as_tensor([lp.nodes[0] for lp in joints], dtype=torch.long)
         self.drivers = torch.as_tensor([lp.nodes[1] for lp in joints], dtype=torch.long)
+        self.terms = torch.as_tensor(coupling_terms(joints)[0]).T  # (T, P), -1 padded
         ancestors = torch.cat([group.ancestors, torch.zeros(n, 1, dtype=torch.bool)], 1)
         # (2, L, N, 1): which nodes move each anchor.
         self.moves = ancestors[:, self.owners].permute(1, 2, 0).to(group.dtype)[..., None]
@@ -219,10 +224,17 @@ class LoopSolver:
         rotation = stack("rotation", False, (2, 3, 3))  # (R, L, 2, 3, 3)
         xyz = stack("xyz", False, (2, 3))  # (R, L, 2, 3)
         polynomial = stack("polynomial", True, (5,))  # (R, P, 5)
+        weights = torch.as_tensor(  # (R, P, T)
+            np.stack(
+                [coupling_terms([lp for lp in t.loops if lp.kind == "joint"])[1] for t in trees]
+            ),
+            dtype=dtype,
+        )
         return LoopArrays(
             rotation.permute(3, 4, 2, 1, 0).contiguous(),
             xyz.permute(3, 2, 1, 0).contiguous(),
             polynomial.permute(2, 1, 0).contiguous(),
+            weights.permute(2, 1, 0).contiguous(),
         )
 
     def arrays(self, robot: Tensor) -> LoopArrays:
@@ -274,6 +286,12 @@ class LoopSolver:
                 return t(found, dtype=torch.long).reshape(-1, 2).unbind(1)  # type: ignore[return-value]
 
             couplings = (*coupled(self.followers), *coupled(self.drivers))
+            found = [
+                (k, *pair)
+                for k, nodes in enumerate(self.terms)
+                for pair in zip(*coupled(nodes), strict=True)
+            ]
+            terms = t(found, dtype=torch.long).reshape(-1, 3).unbind(1)
             nodes = t(node, dtype=torch.long)
             row = self._row[nodes]
             sign_t = t(sign, dtype=self.group.dtype)
@@ -296,6 +314,7 @@ class LoopSolver:
                 if pairs
                 else torch.zeros(0, dtype=torch.long),
                 couplings=couplings,
+                terms=terms,  # type: ignore[arg-type]
             )
         return self._plans[key]
 
@@ -339,6 +358,8 @@ class LoopSolver:
             qb = torch.where(self.drivers[:, None] >= 0, qb, torch.zeros_like(qb))
             p = loops.polynomial  # (5, P, B)
             value = p[0] + qb * (p[1] + qb * (p[2] + qb * (p[3] + qb * p[4])))
+            if self.terms.numel():  # a padded term's weight is 0
+                value = value + (loops.weights * nodes[self.terms.clamp(min=0)]).sum(0)
             rows.append(qa - value)
             if plan is not None:
                 slope = p[1] + qb * (2 * p[2] + qb * (3 * p[3] + qb * 4 * p[4]))
@@ -346,6 +367,10 @@ class LoopSolver:
                 jac = q.new_zeros(self.followers.numel(), plan.width, batch)
                 jac[row_a, column_a] = 1.0
                 jac.index_put_((row_b, column_b), -slope[row_b], accumulate=True)
+                term, row_t, column_t = plan.terms
+                if term.numel():
+                    weights = -loops.weights[term, row_t]
+                    jac.index_put_((row_t, column_t), weights, accumulate=True)
                 jac_rows.append(jac)
         residual = torch.cat(rows)
         return residual, None if plan is None else torch.cat(jac_rows)
@@ -1127,7 +1152,7 @@ def summary(tree: KinematicTree) -> dict:
                 "kind": lp.kind,
                 "between": [
                     tree.joint_names[n] if lp.kind == "joint" and n >= 0 else link(n)
-                    for n in lp.nodes
+                    for n in (*lp.nodes, *lp.terms)
                 ],
             }
             for lp in tree.loops

@@ -46,6 +46,7 @@ from robot_embed.robots.tree import (
     PRISMATIC,
     REVOLUTE,
     KinematicTree,
+    coupling_terms,
     printable,
 )
 
@@ -77,7 +78,8 @@ class FlatLoops:
 
     Shapes (E loops): nodes (E, 2) global nodes, -1 for the base frame; kind (E,) codes into
     :data:`LOOP_KINDS`; xyz (E, 2, 3) and rotation (E, 2, 3, 3) each anchor frame in its
-    node's frame; polynomial (E, 5) a joint coupling's.
+    node's frame; polynomial (E, 5) a joint coupling's; terms (E, T) the global nodes of
+    its linear terms (-1: none) and weights (E, T) theirs.
     """
 
     nodes: Tensor
@@ -85,6 +87,8 @@ class FlatLoops:
     xyz: Tensor
     rotation: Tensor
     polynomial: Tensor
+    terms: Tensor
+    weights: Tensor
 
 
 @dataclass
@@ -140,12 +144,16 @@ class FlatTrees:
         """The loops' anchors, kinds and couplings (the rows of :attr:`loop_edges`)."""
         t, rows, device = self.table, self.loop_rows.cpu(), self.root.device
         on_base = t.loop_on_base[rows].to(device)
+        start = self.loop_edges[:, :1] - t.loop_local[rows, :1].to(device)  # each tree's first
+        terms = t.loop_terms[rows].to(device)
         return FlatLoops(
             torch.where(on_base, -1, self.loop_edges),
             t.loop_kind[rows].to(device),
             t.loop_xyz[rows].to(device),
             t.loop_rotation[rows].to(device),
             t.loop_polynomial[rows].to(device),
+            torch.where(terms >= 0, terms + start, -1),
+            t.loop_weights[rows].to(device),
         )
 
     @cached_property
@@ -307,6 +315,7 @@ class RobotTable:
             else torch.zeros((0, *shape), dtype=torch.float64)
             for key, shape in (("xyz", (2, 3)), ("rotation", (2, 3, 3)), ("polynomial", (5,)))
         )
+        self.loop_terms, self.loop_weights = map(torch.from_numpy, coupling_terms(loops))
         self.constants = JointConstants.from_arrays(
             _cat(trees, "origin_rotation"),
             _cat(trees, "origin_xyz"),
@@ -439,7 +448,7 @@ def group_key(tree: KinematicTree) -> tuple:
     same DOF nodes and the same mimic sources (joint types and geometry may differ), and a
     closed chain's loops between the same nodes with the same actuated joints (the
     anchors may differ)."""
-    loops = tuple((lp.kind, lp.nodes) for lp in tree.loops)
+    loops = tuple((lp.kind, lp.nodes, lp.terms) for lp in tree.loops)
     actuated = () if tree.actuated is None else tuple(tree.actuated.tolist())
     return (
         tree.topology_key,

@@ -210,11 +210,15 @@ class _System:
             c = loops.polynomial[e].to(dtype)
             order = torch.arange(5, dtype=dtype, device=device)
             powers = q_b[:, None] ** order
-            miss = value[follower] - (c * powers).sum(-1)
+            terms, weights = loops.terms[e], loops.weights[e].to(dtype)  # (P, T)
+            linear = (weights * value[terms.clamp(min=0)]).sum(-1)  # a padded weight is 0
+            miss = value[follower] - (c * powers).sum(-1) - linear
             # the positions are read off sin and cos: a turning follower's miss, wrapped
             residual[tree, row] = torch.where(flat.rotates[follower], wrap_angle(miss), miss)
             slope = (c[:, 1:] * order[1:] * powers[:, :4]).sum(-1)
-            for node, d in ((follower, torch.ones_like(slope)), (driver, -slope)):
+            derivatives = [(follower, torch.ones_like(slope)), (driver, -slope)]
+            derivatives += [(terms[:, k], -weights[:, k]) for k in range(terms.shape[1])]
+            for node, d in derivatives:
                 at = node.clamp(min=0)
                 column = torch.where(node >= 0, self.node_column[at], -1)
                 k = torch.nonzero(column >= 0).squeeze(-1)

@@ -49,14 +49,18 @@ OPEN = "graph, loops open"
 SERIAL_ARMS = 60
 _HEADERS = [
     "FK pos (mm)", "FK rot (deg)", "IK pos (mm)", "rot (deg)", "IK+descent (mm)", "(deg)",
-    "loops closed (%)",
+    "loops closed (%)", "inputs moved (%)",
 ]  # fmt: skip
 
 
-def _closed_share(by_key: dict, *index: str) -> str:
-    """The share of IK answers (after the descent) whose loops close, as a percentage."""
-    mean = summary_entry(by_key, "ik_loops_closed", *index).get("mean")
-    return "n/a" if mean is None else f"{100 * mean:.1f}"
+def _shares(by_key: dict, *index: str) -> list[str]:
+    """The shares of IK answers (after the descent) whose loops close, and whose inputs were
+    moved to close them, as percentages."""
+    means = [
+        summary_entry(by_key, key, *index).get("mean")
+        for key in ("ik_loops_closed", "ik_inputs_moved")
+    ]
+    return ["n/a" if mean is None else f"{100 * mean:.1f}" for mean in means]
 
 
 def plan(preset: Preset, data: Path, seed: int, manifest: dict) -> dict[str, RunConfig]:
@@ -233,7 +237,7 @@ def blocks(report: dict) -> list[Block]:
     order = [*(name for name, _, _ in MODELS), OPEN]
     ev = {name: report["evaluation"][name] for name in order}
     overall = [
-        [n, robots, *error_medians(e[key]["overall"]), _closed_share(e[key]["overall"])]
+        [n, robots, *error_medians(e[key]["overall"]), *_shares(e[key]["overall"])]
         for key, robots in (
             ("heldout_robots", "held-out robots"),
             ("seen_robots", "seen robots, test poses"),
@@ -241,7 +245,7 @@ def blocks(report: dict) -> list[Block]:
         for n, e in ev.items()
     ]
     by_family = [
-        [family, name, *error_medians(held, family), _closed_share(held, family)]
+        [family, name, *error_medians(held, family), *_shares(held, family)]
         for family in ev["graph"]["heldout_robots"]["by_family"]["fk_position_mm"]
         for name, e in ev.items()
         for held in [e["heldout_robots"]["by_family"]]
@@ -275,8 +279,9 @@ def blocks(report: dict) -> list[Block]:
             "FK: the model's EE pose from the actuated joints alone against the exact one. "
             "IK: the exact FK of the model's joint positions against the target pose, its "
             "passive joints assembled exactly from its inputs; loops closed: the share of "
-            "those answers (after the descent) whose loops the exact Newton closes (the rest "
-            "keep its best try). graph: "
+            "those answers (after the descent) whose loops the exact Newton closes; inputs "
+            "moved: the share whose inputs no assembly reaches, moved (towards the decoder's "
+            "answer, or from the rest pose towards them) until the loops close. graph: "
             "tree message passing plus messages along the loops, and the passive joints "
             "closing the loops on the learned kinematics; graph, loops open: the same model "
             "with the passive joints its head's guess; tree: the spanning tree alone (loop "

@@ -28,13 +28,15 @@ The joint positions are MuJoCo's ``qpos``, so simulator data feeds in as it is:
 - ``equality joint`` couplings that are linear are mimic joints (URDF's), also in a chain
   (a joint following a mimic joint follows its source); ``equality tendon`` on fixed
   tendons that tie one joint to another are such couplings too; ``connect`` and ``weld``
-  (closed chains, between bodies or sites) and polynomial couplings are the tree's
-  :class:`~robot_embed.robots.tree.Loop` closures, and the joints that the actuators drive
-  (directly or through a fixed tendon) are its actuated joints (the passive ones follow
-  from the loops; a caller can name the actuated joints instead). A branch that only
-  closes a loop ends in a leaf at its anchor. Other couplings (spatial tendons, a tendon
-  over three joints) are left out, in one warning line (``inspect --json`` lists them
-  under ``left_out``).
+  (closed chains, between bodies or sites), polynomial couplings and tendon couplings over
+  three or more joints (linear terms: dm_control's quadruped holds ``pitch + knee +
+  ankle``) are the tree's :class:`~robot_embed.robots.tree.Loop` closures, and the joints
+  that the actuators drive (directly, or through a fixed tendon: its joints that no
+  coupling sets) are its actuated joints (the passive ones follow from the loops; a caller
+  can name the actuated joints instead). A branch that only closes a loop ends in a leaf
+  at its anchor. Other couplings (spatial tendons, a polynomial of a tendon over several
+  joints) are left out, in one warning line (``inspect --json`` lists them under
+  ``left_out``).
 
 End effectors are the leaf bodies (as URDF's leaf links), or any bodies and sites named by
 ``end_effectors`` (MJCF marks tool frames with sites). Geometry files (meshes, textures,
@@ -506,14 +508,17 @@ def model_tree(
     held = None if move_base else floating
     source_map = _source_map(model, name, where, joint_nodes, bodies, sites, held, left_out)
     title = model.names.split(b"\x00", 1)[0].decode("utf-8", "replace") or Path(source).stem
-    kept = [lp for lp in loops if all(n in where for n in lp.nodes)]
-    closures = tuple(replace(lp, nodes=(where[lp.nodes[0]], where[lp.nodes[1]])) for lp in kept)
+    kept = [lp for lp in loops if all(n in where for n in (*lp.nodes, *lp.terms))]
+    closures = tuple(
+        replace(lp, nodes=(where[lp.nodes[0]], where[lp.nodes[1]]),
+                terms=tuple(where[n] for n in lp.terms))
+        for lp in kept
+    )  # fmt: skip
     tree = build_tree(title, laid, source, source_map)
     if not closures:
         return tree
-    return replace(
-        tree, loops=closures, actuated=_actuated(model, source, joint_nodes, where, tree, actuated)
-    )
+    closed = replace(tree, loops=closures)
+    return replace(closed, actuated=_actuated(model, source, joint_nodes, where, closed, actuated))
 
 
 def _actuated(
@@ -539,16 +544,20 @@ def _actuated(
         out[[known[n] for n in names]] = True
         return _some_left(out, tree, f"{source}: --actuated names")
     out = np.zeros(tree.n_nodes, dtype=bool)
+    # a coupling's follower is set by its coupling, not through a tendon that pulls it too
+    # (dm_control's quadruped: its tendons over pitch, knee and ankle, whose sum is held)
+    followers = {lp.nodes[0] for lp in tree.loops if lp.kind == "joint"}
     for a in range(model.nu):
         target, kind = int(model.actuator_trnid[a, 0]), int(model.actuator_trntype[a])
         if kind in _BY_JOINT:
-            driven = [target]
+            nodes = [where[n] for n in joint_nodes.get(target, []) if n in where]
         elif kind == _BY_TENDON:  # a fixed tendon's joints (Menagerie's 2F-85: its drivers)
-            driven = [j for j, _ in _fixed_tendon(model, target) or ()]
+            joints = [j for j, _ in _fixed_tendon(model, target) or ()]
+            nodes = [where[n] for j in joints for n in joint_nodes.get(j, []) if n in where]
+            nodes = [n for n in nodes if n not in followers]
         else:
             continue
-        for j in driven:
-            out[[where[n] for n in joint_nodes.get(j, []) if n in where]] = True
+        out[nodes] = True
     return _some_left(out, tree, f"{source}: its actuators drive") if out.any() else None
 
 
@@ -617,29 +626,29 @@ def _couplings(
                 objects = tuple(name("site" if on_sites else "body", i) for i in (a, b))
                 loops.append(Loop(*closure, name=name("equality", e), anchors=objects))
             continue
-        c = data[:5]
+        c, terms = data[:5], []
         if kind == _EQ_TENDON:
             with np.errstate(all="ignore"):  # an overflow is refused below, in one line
                 coupling = _tendon_coupling(model, a, b, c)
             if coupling is None:
-                left.append(f"{label} (not a coupling of two of the robot's joints)")
+                left.append(f"{label} (not a linear coupling of the robot's joints)")
                 continue
-            a, b, c = coupling
-        if (
-            kind not in (_EQ_JOINT, _EQ_TENDON)
-            or a not in joint_nodes
-            or (b >= 0 and b not in joint_nodes)
-        ):
+            a, b, c, terms = coupling
+        coupled = [a, *([b] if b >= 0 else []), *(j for j, _ in terms)]
+        if kind not in (_EQ_JOINT, _EQ_TENDON) or not all(j in joint_nodes for j in coupled):
             left.append(f"{label} (not a coupling of the robot's joints)")
             continue
-        if len(joint_nodes[a]) > 1 or (b >= 0 and len(joint_nodes[b]) > 1):
+        if any(len(joint_nodes[j]) > 1 for j in coupled):
             left.append(f"{label} (couples a ball joint)")
             continue
-        ref_a = float(model.qpos0[model.jnt_qposadr[a]])
-        ref_b = float(model.qpos0[model.jnt_qposadr[b]]) if b >= 0 else 0.0
+        ref = {j: float(model.qpos0[model.jnt_qposadr[j]]) for j in coupled}
+        ref_a, ref_b = ref[a], ref.get(b, 0.0)
         follower = nodes[joint_nodes[a][0]].joint
         if follower.mimic:  # type: ignore[union-attr]
             left.append(f"{label} (its first joint follows another one already)")
+            continue
+        if any(nodes[joint_nodes[j][0]].joint.mimic for j, _ in terms):  # type: ignore[union-attr]
+            left.append(f"{label} (one of its joints follows another one)")
             continue
         # q_b - ref_b in the driver's position; a driver that follows another joint (q_b =
         # m q_s + o: couplings in a chain, robosuite's Robotiq S fingers) in that joint's
@@ -654,20 +663,25 @@ def _couplings(
             coef = np.polynomial.Polynomial(c)(inner).coef
             polynomial = np.zeros(5)
             polynomial[: coef.size] = coef[:5]
-            polynomial[0] += ref_a
-        if not np.isfinite(polynomial).all():
+            polynomial[0] += ref_a - sum(w * ref[j] for j, w in terms)
+            weights = np.array([w for _, w in terms])
+        if not (np.isfinite(polynomial).all() and np.isfinite(weights).all()):
             raise InputError(
                 f"{source}: {label} couples its joints by numbers that are not finite "
                 "(its polycoef, or its tendons' coef); give finite ones"
             )
         if driver < 0:
             polynomial[1:] = 0.0
-        elif not polynomial[2:].any():  # a linear coupling of two joints: URDF's mimic
+        elif not polynomial[2:].any() and not terms:  # linear, of two joints: URDF's mimic
             driver_name = nodes[driver].joint.name  # type: ignore[union-attr]
             follower.mimic = (driver_name, float(polynomial[1]), float(polynomial[0]))  # type: ignore[union-attr]
             continue
         pair = (joint_nodes[a][0], driver)
-        loops.append(Loop("joint", pair, polynomial=polynomial, name=name("equality", e)))
+        others = tuple(joint_nodes[j][0] for j, _ in terms)
+        loops.append(
+            Loop("joint", pair, polynomial=polynomial, name=name("equality", e), terms=others,
+                 weights=weights)
+        )  # fmt: skip
     return left, loops
 
 
@@ -683,26 +697,44 @@ def _fixed_tendon(model: Any, tendon: int) -> list[tuple[int, float]] | None:
 
 def _tendon_coupling(
     model: Any, first: int, second: int, c: np.ndarray
-) -> tuple[int, int, np.ndarray] | None:
-    """An ``equality tendon`` on fixed tendons as the ``equality joint`` coupling it is
-    (``q_a - q_a0 = Σ c_k (q_b - q_b0)^k``; ``b`` -1: ``q_a`` fixed): ``(a, b, c)``. MuJoCo
-    holds ``L1 - L1_0 = c_0 + Σ_k≥1 c_k (L2 - L2_0)^k`` for tendon lengths ``L = Σ coef_i
-    q_i``; that is one joint's coupling where tendon 1 wraps two joints and there is no
-    tendon 2 (the second joint follows the first: robosuite's Robotiq S fingers), or each
-    tendon wraps one. ``None`` for any other (a spatial tendon, three joints)."""
-
+) -> tuple[int, int, np.ndarray, list[tuple[int, float]]] | None:
+    """An ``equality tendon`` on fixed tendons as the joint coupling it is: ``(a, b, c,
+    terms)`` for ``q_a - q_a0 = Σ_k c_k (q_b - q_b0)^k + Σ_j w_j (q_j - q_j0)`` over the
+    ``(j, w_j)`` of ``terms`` (``b`` -1: no polynomial). MuJoCo holds ``L1 - L1_0 = c_0 +
+    Σ_k≥1 c_k (L2 - L2_0)^k`` for tendon lengths ``L = Σ coef_i q_i``: every joint of
+    tendon 1 (and of a tendon 2 the polynomial keeps linear) is a linear term, the last of
+    tendon 1 the follower, a tendon 2 of one joint the driver (else the first other joint:
+    robosuite's Robotiq S fingers, one tendon over two joints; dm_control's quadruped,
+    over three). ``None`` for any other (a spatial tendon, a polynomial of several joints,
+    a joint both in the polynomial and among the terms)."""
     one = _fixed_tendon(model, first)
     two = _fixed_tendon(model, second) if second >= 0 else []
     if one is None or two is None or not all(k for _, k in one + two):
         return None
-    if not two and len(one) == 2:  # k1 (q1 - q10) + k2 (q2 - q20) = c0
-        (driver, k1), (follower, k2) = one
-        return follower, driver, np.array([c[0] / k2, -k1 / k2, 0.0, 0.0, 0.0])
-    if len(one) == 1 and len(two) <= 1:
-        (follower, k1), (driver, k2) = one[0], (two[0] if two else (-1, 0.0))
-        scaled = c * k2 ** np.arange(5) if two else np.array([c[0], 0.0, 0.0, 0.0, 0.0])
-        return follower, driver, scaled / k1
-    return None
+    if len(two) > 1 and c[2:].any():
+        return None
+    linear: dict[int, float] = {}  # Σ linear_j (q_j - q_j0) = c_0 + the driver's part
+    for j, k in one:
+        linear[j] = linear.get(j, 0.0) + k
+    polynomial = np.array([c[0], 0.0, 0.0, 0.0, 0.0])
+    driver = -1
+    if len(two) == 1:
+        driver, k2 = two[0]
+        polynomial = c * k2 ** np.arange(5)
+    else:
+        for j, k in two:
+            linear[j] = linear.get(j, 0.0) - c[1] * k
+    linear = {j: k for j, k in linear.items() if k}
+    held = [j for j, _ in one if j in linear]
+    if not held or driver in linear:
+        return None
+    follower = held[-1]
+    scale = linear.pop(follower)
+    if driver < 0 and linear:  # the first other joint drives, linearly
+        driver = next(iter(linear))
+        polynomial[1] = -linear.pop(driver)
+    terms = [(j, -k / scale) for j, k in linear.items()]
+    return follower, driver, polynomial / scale, terms
 
 
 def _frame_closure(

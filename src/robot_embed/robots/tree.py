@@ -26,6 +26,7 @@ from __future__ import annotations
 import json
 import math
 import unicodedata
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -86,9 +87,11 @@ class Loop:
     ball joint between the two bodies) or their whole poses (weld).
     ``joint``: the position of node ``nodes[0]`` equals the polynomial
     ``Σ_k polynomial[k] · q_b^k`` of node ``nodes[1]``'s position ``q_b`` (MuJoCo's
-    ``equality joint``, its references folded in; ``nodes[1] = -1``: a constant).
+    ``equality joint``, its references folded in; ``nodes[1] = -1``: a constant), plus
+    ``Σ_j weights[j] · q_{terms[j]}``: the linear terms of further joints (a fixed tendon
+    over three or more joints held by an ``equality tendon``: dm_control's quadruped).
 
-    Shapes: rotation (2, 3, 3); xyz (2, 3) metres; polynomial (5,).
+    Shapes: rotation (2, 3, 3); xyz (2, 3) metres; polynomial (5,); weights (len(terms),).
     """
 
     kind: str
@@ -99,6 +102,8 @@ class Loop:
     name: str = "loop"
     #: What the file calls the two frames (MJCF bodies or sites), for display.
     anchors: tuple[str, str] = ("a", "b")
+    terms: tuple[int, ...] = ()
+    weights: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __post_init__(self) -> None:
         if self.kind not in LOOP_ROWS:
@@ -107,13 +112,20 @@ class Loop:
                 f"got {printable(str(self.kind))!r}"
             )
         object.__setattr__(self, "nodes", tuple(int(n) for n in self.nodes))
-        for key, shape in (("rotation", (2, 3, 3)), ("xyz", (2, 3)), ("polynomial", (5,))):
+        object.__setattr__(self, "terms", tuple(int(n) for n in self.terms))
+        if self.terms and self.kind != "joint":
+            raise InputError(
+                f"loop '{printable(self.name)}': only a joint coupling has linear terms"
+            )
+        shapes = (("rotation", (2, 3, 3)), ("xyz", (2, 3)), ("polynomial", (5,)))
+        for key, shape in (*shapes, ("weights", (len(self.terms),))):
             array = np.asarray(getattr(self, key), dtype=np.float64)
             if array.shape != shape or not np.all(np.isfinite(array)):
                 what, attribute = {
                     "xyz": ("anchor positions", "anchor"),
                     "rotation": ("anchor rotations", "relpose"),
                     "polynomial": ("coupling polynomial", "polycoef"),
+                    "weights": ("coupling weights", "tendons' coef"),
                 }[key]
                 raise InputError(
                     f"loop '{printable(self.name)}': its {what} must be finite numbers "
@@ -133,11 +145,23 @@ class Loop:
         return (
             self.kind == other.kind
             and self.nodes == other.nodes
+            and self.terms == other.terms
             and all(
                 np.array_equal(getattr(self, k), getattr(other, k))
-                for k in ("rotation", "xyz", "polynomial")
+                for k in ("rotation", "xyz", "polynomial", "weights")
             )
         )
+
+
+def coupling_terms(loops: Sequence[Loop]) -> tuple[np.ndarray, np.ndarray]:
+    """The linear terms of ``loops``, padded to T, the most any has: nodes (E, T), -1 past a
+    loop's own, and weights (E, T), 0 there."""
+    width = max((len(lp.terms) for lp in loops), default=0)
+    nodes = np.full((len(loops), width), -1, dtype=np.int64)
+    weights = np.zeros((len(loops), width))
+    for k, lp in enumerate(loops):
+        nodes[k, : len(lp.terms)], weights[k, : len(lp.terms)] = lp.terms, lp.weights
+    return nodes, weights
 
 
 def loops_json(loops: tuple[Loop, ...]) -> str:
@@ -155,6 +179,7 @@ def loops_json(loops: tuple[Loop, ...]) -> str:
                 "name": lp.name,
                 "anchors": list(lp.anchors),
             }
+            | ({"terms": list(lp.terms), "weights": lp.weights.tolist()} if lp.terms else {})
             for lp in loops
         ]
     )
@@ -175,6 +200,8 @@ def loops_from_json(text: str, where: str) -> tuple[Loop, ...]:
                 polynomial=np.asarray(r["polynomial"], dtype=np.float64),
                 name=str(r["name"]),
                 anchors=(str(r["anchors"][0]), str(r["anchors"][1])),
+                terms=tuple(int(n) for n in r.get("terms", ())),
+                weights=np.asarray(r.get("weights", ()), dtype=np.float64),
             )
             for r in records
         )
@@ -404,10 +431,10 @@ class KinematicTree:
             if not (-1 <= a < n and -1 <= b < n):
                 raise InputError(f"{where}: names a node outside the tree's {n}")
             if loop.kind == "joint":
-                if a < 0 or not movable[a] or (b >= 0 and not movable[b]) or a == b:
-                    raise InputError(
-                        f"{where}: a joint coupling needs two distinct independent joints"
-                    )
+                coupled = [a, *([b] if b >= 0 else []), *loop.terms]  # b -1: a constant
+                inside = all(0 <= k < n and movable[k] for k in coupled)
+                if not inside or len(set(coupled)) < len(coupled):
+                    raise InputError(f"{where}: a joint coupling needs distinct independent joints")
                 continue
             path_a = set(self.path_to(a).tolist()) if a >= 0 else set()
             path_b = set(self.path_to(b).tolist()) if b >= 0 else set()
