@@ -217,3 +217,12 @@ def test_an_answer_that_closes_from_no_start_of_its_own_closes_from_the_rest_pos
     moved = (pose[2, ~split] - rest) / (q[2, 0, ~split] - rest)
     assert 0 < float(moved[0]) < 1 and torch.allclose(moved[0], moved[1], atol=1e-12)
     assert not bool(assemble(five_bar, q[2:, 0, ~split]).assembled[0])
+    # a crank turned a whole turn further, or past its limit, is the same input as held:
+    # reached the short way from the rest pose, and not counted as moved
+    turned = q[:2].clone()
+    turned[0, 0, torch.nonzero(~split)[0, 0]] += 2 * np.pi
+    past = torch.as_tensor(five_bar.joint_upper[five_bar.joint_nodes])[~split] + 0.01
+    turned[1, 0, ~split] = torch.where(torch.isfinite(past), past, turned[1, 0, ~split])
+    again, moved = _assembled([five_bar], torch.tensor([0, 0]), turned, None)
+    assert float(loop_residual(five_bar, again[:, 0]).max()) < 1e-9
+    assert moved[:, 0].tolist() == [False, False]

@@ -423,7 +423,7 @@ def _assembled(
     descent) is driven from the rest pose towards its inputs as far as the loops stay
     closed (``assemble_rows(..., rest=True)``): every answer closes its loops. Also (B, H)
     bool: the answers whose inputs were moved so (one reached from the rest pose all the
-    way is not)."""
+    way is not; nor one whose inputs the assembly holds inside their limits, wrapped)."""
     h = q.shape[1]
     out = assemble_rows(trees, structure.repeat_interleave(h), q.flatten(0, 1))
     pose = out.joint_positions.view_as(q)
@@ -444,10 +444,12 @@ def _assembled(
     rows, hypothesis = torch.nonzero(lost, as_tuple=True)
     if rows.numel():  # as far from the rest pose towards the answer as the loops close
         answer = q[rows, hypothesis]
+        held = pose[rows, hypothesis].clone()  # the inputs as the assembly holds them
         reached = assemble_rows(trees, structure[rows], answer, rest=True).joint_positions
         pose[rows, hypothesis] = reached
-        inputs = torch.stack([_inputs(trees[int(r)], q.shape[-1]) for r in structure[rows]])
-        kept = ((reached - answer).abs() <= _SAME) | ~inputs  # NaN inputs: moved
+        robots, inverse = torch.unique(structure[rows], return_inverse=True)
+        inputs = torch.stack([_inputs(trees[int(r)], q.shape[-1]) for r in robots])[inverse]
+        kept = ((reached - held).abs() <= _SAME) | ~inputs  # NaN inputs: moved
         moved[rows, hypothesis] = ~kept.all(-1)
     return pose, moved
 

@@ -53,6 +53,33 @@ def test_linkage_poses_are_assembled_and_the_loops_stored(linkage_dataset):
                 assert torch.allclose(swept, pose, atol=1e-6)
 
 
+def test_each_closed_chain_is_written_as_mjcf_with_its_loops(linkage_dataset):
+    """URDF cannot say a loop: ``mjcf/<id>.xml`` reads back the stored robot, loops,
+    inputs and rest pose, and MuJoCo's equality rows close at its stored poses."""
+    import mujoco
+    import numpy as np
+
+    from robot_embed.kinematics.loops import summary
+    from robot_embed.robots.mjcf import qpos_from_joint_positions, read_mjcf
+
+    data = load_dataset(linkage_dataset, dtype=torch.float64)
+    for k, tree in enumerate(data.trees):
+        path = linkage_dataset / "mjcf" / f"{k}.xml"
+        back = read_mjcf(path)
+        assert (back.n_nodes, len(back.loops)) == (tree.n_nodes, len(tree.loops))
+        assert all(np.allclose(a.xyz, b.xyz) for a, b in zip(tree.loops, back.loops, strict=True))
+        assert summary(back) | {"loops": 0} == summary(tree) | {"loops": 0}  # by their names
+        assert np.allclose(rest_positions(back), rest_positions(tree), atol=1e-12)
+        q = data.joint_positions[data.pose_structure == k, : tree.n_joints]
+        model = mujoco.MjModel.from_xml_path(str(path))
+        mj = mujoco.MjData(model)
+        for row in qpos_from_joint_positions(back, q.numpy()):
+            mj.qpos[:] = row
+            mujoco.mj_forward(model, mj)
+            equality = mj.efc_type[: mj.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY
+            assert equality.any() and np.abs(mj.efc_pos[: mj.nefc][equality]).max() < 1e-9
+
+
 def test_linkage_is_refused_with_workspace_poses():
     with pytest.raises(InputError, match="--poses joint"):
         GenerateConfig(family="linkage", poses="workspace")

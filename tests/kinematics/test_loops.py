@@ -28,7 +28,7 @@ from robot_embed.kinematics.loops import (
 from robot_embed.kinematics.table import forward_kinematics, frame_poses
 from robot_embed.kinematics.targets import random_targets
 from robot_embed.robots import linkages
-from robot_embed.robots.mjcf import parse_mjcf, qpos_from_joint_positions
+from robot_embed.robots.mjcf import parse_mjcf, qpos_from_joint_positions, to_mjcf
 from tests.conftest import TENDON_TERMS
 
 FOUR_BAR = (0.06, 0.3, 0.25, 0.3)  # crank, coupler, rocker, ground
@@ -242,6 +242,7 @@ def test_weld_and_polynomial_coupling_close_in_mujoco():
     out = assemble(tree, torch.tensor([[0.01], [0.02], [0.04]], dtype=torch.float64))
     assert bool(out.assembled.all())
     _closes_in_mujoco(xml, tree, out.joint_positions)
+    _closes_written_back(tree, out.joint_positions)
     coupled = linkages.five_bar(0.2, 0.3, 0.15).replace(
         "</equality>",
         '<joint joint1="right_crank" joint2="left_crank" polycoef="0.1 0.5 0.3 0 0"/></equality>',
@@ -253,6 +254,19 @@ def test_weld_and_polynomial_coupling_close_in_mujoco():
     out = assemble(tree, torch.tensor([[2.0], [2.1], [1.9]], dtype=torch.float64))
     assert bool(out.assembled.all())
     _closes_in_mujoco(coupled, tree, out.joint_positions)
+    _closes_written_back(tree, out.joint_positions)
+
+
+def _closes_written_back(tree, joint_positions):
+    """``to_mjcf`` writes ``tree``'s loops (a weld to the world, a quadratic coupling):
+    read back, the same chain, closed in MuJoCo at the same joint positions."""
+    xml = to_mjcf(tree, rest=rest_positions(tree))
+    back = parse_mjcf(xml, tree.name, tree.ee_links)
+    assert [lp.kind for lp in back.loops] == [lp.kind for lp in tree.loops]
+    assert mobility(back) == mobility(tree) and torch.equal(
+        torch.as_tensor(passive(back)), torch.as_tensor(passive(tree))
+    )
+    _closes_in_mujoco(xml, back, joint_positions)
 
 
 def test_ik_keeps_the_loops_closed_and_its_qpos_closes_them_in_mujoco(families):

@@ -596,6 +596,34 @@ def test_a_coupling_by_numbers_that_are_not_finite_is_refused_in_one_line():
         parse_mjcf(chained, "tendons", ())
 
 
+def test_a_closed_chain_written_as_mjcf_reads_back_the_same():
+    """Every closed-chain family and a coupling with linear terms: ``to_mjcf`` writes the
+    loops (site ``connect`` and ``weld``, ``equality joint`` and ``tendon``), the inputs
+    (motors) and the rest pose (a keyframe); read back, the loops, inputs, rest pose and
+    FK are the tree's, and MuJoCo's equality rows close at its assembled poses."""
+    from robot_embed.config.robots import LINKAGES
+    from robot_embed.kinematics.loops import random_poses, rest_positions, summary
+
+    rng = np.random.default_rng(0)
+    trees = [linkages.sample(f, rng) for f in LINKAGES] + [parse_mjcf(TENDON_TERMS, "t", ())]
+    for tree in trees:
+        xml = to_mjcf(tree, rest=rest_positions(tree))
+        back = parse_mjcf(xml, tree.name, ())
+        assert back.n_nodes == tree.n_nodes and back.ee_links == tree.ee_links
+        for a, b in zip(tree.loops, back.loops, strict=True):
+            assert (a.kind, a.nodes, a.terms) == (b.kind, b.nodes, b.terms)
+            for key in ("xyz", "rotation", "polynomial", "weights"):
+                assert np.allclose(getattr(a, key), getattr(b, key), atol=1e-12), key
+        assert summary(back) == summary(tree)
+        assert np.allclose(rest_positions(back), rest_positions(tree), atol=1e-12)
+        q, _ = random_poses(tree, 8, 0)
+        ours = forward_kinematics(tree, q)[tree.end_effectors.tolist()].position
+        read = forward_kinematics(back, q)[back.end_effectors.tolist()].position
+        assert float((ours - read).abs().max()) < 1e-12
+        residual = _equality_residuals(xml, qpos_from_joint_positions(back, q.numpy()))
+        assert np.abs(residual).max() < 1e-10
+
+
 def test_a_tendon_held_over_several_joints_is_a_coupling_with_linear_terms():
     """A fixed tendon over three joints held at its length (dm_control's quadruped holds
     pitch + knee + ankle so), and one tendon's length a linear function of another's, each
@@ -626,6 +654,59 @@ def test_a_tendon_held_over_several_joints_is_a_coupling_with_linear_terms():
     quadratic = TENDON_TERMS.replace('polycoef="0.1 0.8 0 0 0"', 'polycoef="0.1 0.8 0.3 0 0"')
     (left,) = parse_mjcf(quadratic, "terms", ()).source.left_out  # a polynomial of a sum
     assert left.startswith("equality tendon 'linear'")
+
+
+def _fixed(name: str, *joints: tuple[str, float]) -> str:
+    wraps = "".join(f'<joint joint="{j}" coef="{k}"/>' for j, k in joints)
+    return f'<fixed name="{name}">{wraps}</fixed>'
+
+
+_SUM = _fixed("s", ("j2", 0.3), ("j3", 0.4), ("j4", 0.3))
+_HELD = '<tendon tendon1="s" polycoef="0.05 0 0 0 0"/>'
+_MIMIC = '<joint joint1="{}" joint2="{}" polycoef="0.05 0.7 0 0 0"/>'
+#: Couplings that meet mimic joints, each other or cancelling coefficients (all were left
+#: out, or failed to load, in the first release of linear terms).
+_COUPLED = {
+    "coefficients that cancel to rounding (0.3 - 3 * 0.1)": (
+        [_fixed("a", ("j2", 0.5), ("j4", 0.3)), _fixed("b", ("j4", 0.1), ("j3", 1.0))],
+        ['<tendon tendon1="a" tendon2="b" polycoef="0.02 3 0 0 0"/>'],
+    ),
+    "a term's joint made a mimic later": ([_SUM], [_HELD, _MIMIC.format("j3", "j1")]),
+    "the joint it sets a mimic, earlier": ([_SUM], [_MIMIC.format("j4", "j1"), _HELD]),
+    "the joint it sets made a mimic later": ([_SUM], [_HELD, _MIMIC.format("j4", "j1")]),
+    "its driver a mimic of the joint it sets": ([_SUM], [_MIMIC.format("j2", "j4"), _HELD]),
+    "a polynomial driver a mimic of a term": (
+        [_fixed("a", ("j3", 0.4), ("j4", 0.3)), _fixed("b", ("j1", 1.0))],
+        [
+            _MIMIC.format("j1", "j3"),
+            '<tendon tendon1="a" tendon2="b" polycoef="0.05 0.5 0.2 0 0"/>',
+        ],
+    ),
+    "a polynomial driver in tendon 1 too": (
+        [_fixed("a", ("j3", 0.7), ("j2", 0.4)), _fixed("b", ("j2", -1.5))],
+        ['<tendon tendon1="a" tendon2="b" polycoef="0.02 0.5 0.3 0 0"/>'],
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(_COUPLED))
+def test_couplings_through_mimic_joints_and_each_other_close_in_mujoco(case):
+    tendons, equalities = _COUPLED[case]
+    joints = {f"j{k}": f'range="-1 1" ref="{0.1 * k - 0.25}"' for k in range(1, 6)}
+    rest = f"<tendon>{''.join(tendons)}</tendon><equality>{''.join(equalities)}</equality>"
+    xml = hinge_chain(joints, rest, '<body name="toe" pos="0.1 0 0"/>')
+    from robot_embed.kinematics.loops import random_poses
+
+    tree = parse_mjcf(xml, "coupled", ())
+    assert tree.source.left_out == ()
+    rng = np.random.default_rng(0)
+    q = (
+        random_poses(tree, 16, 0)[0].numpy()
+        if tree.loops
+        else _random_joint_positions(tree, rng, 16)
+    )
+    residual = _equality_residuals(xml, qpos_from_joint_positions(tree, q))
+    assert residual.shape[1] == len(equalities) and np.abs(residual).max() < 1e-12
 
 
 def test_dm_controls_quadruped_holds_its_legs_couplings_in_ik():

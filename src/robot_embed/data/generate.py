@@ -6,6 +6,8 @@ Layout of a dataset directory (see :mod:`.schema`)::
     structures.parquet       one row per robot
     poses/part-NNNNN.parquet one row per pose; a shard holds whole robots of one size
     urdf/<structure_id>.urdf every robot, loadable by PyBullet and Pinocchio
+    mjcf/<structure_id>.xml  every closed chain with its loops, actuators and rest pose
+                             (URDF holds its spanning tree alone), loadable by MuJoCo
 
 Every shard depends only on the config and its own index (its own seeds, one torch
 thread), so the bytes are the same whatever ``workers`` is. The manifest is a journal:
@@ -47,9 +49,11 @@ from robot_embed.data.schema import (
 from robot_embed.data.workers import run_parallel
 from robot_embed.errors import InputError, check_same_settings
 from robot_embed.io import atomic_write_bytes, atomic_write_json, sha256_file
+from robot_embed.kinematics.loops import rest_positions
 from robot_embed.kinematics.table import tree_groups
 from robot_embed.robots.families import sample_family, sample_reachers
 from robot_embed.robots.files import read_robot
+from robot_embed.robots.mjcf import to_mjcf
 from robot_embed.robots.real import robot_label
 from robot_embed.robots.tree import JOINT_TYPES, PRISMATIC, KinematicTree, loops_json, printable
 from robot_embed.robots.urdf import read_urdf_bytes, to_urdf
@@ -469,6 +473,13 @@ def _generate(
     static = {"structures.parquet": _table_bytes(structures_table(trees, split, families))}
     static.update(
         {f"urdf/{i}.urdf": to_urdf(t, config.capsule_radius).encode() for i, t in enumerate(trees)}
+    )
+    static.update(  # URDF cannot say a loop: a closed chain's MJCF says all of it
+        {
+            f"mjcf/{i}.xml": to_mjcf(t, config.capsule_radius, rest_positions(t)).encode()
+            for i, t in enumerate(trees)
+            if t.loops
+        }
     )
     for name, data in static.items():
         path = out / name

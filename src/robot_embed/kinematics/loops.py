@@ -820,19 +820,23 @@ def assemble_rows(
     command, its loops closed. ``rest``: each pose driven from its robot's rest pose
     towards the inputs instead, as far as its loops stay closed (:func:`from_rest` with
     ``stop``): on the rest pose's branch whatever ``q``'s passive joints, the inputs
-    themselves where the path reaches them, else the last point of the path that closed.
-    A pose that cannot close keeps the solver's best try; a tree's row is as given
-    (residual 0); the poses keep ``q``'s dtype. One solver per loop
-    structure (:func:`~.table.tree_groups`), where :func:`assemble` builds one per robot."""
+    themselves where the path reaches them (a continuous one turned the short way), else
+    the last point of the path that closed. A pose that cannot close keeps the solver's
+    best try; a tree's row is as given (residual 0); the poses keep ``q``'s dtype. One
+    solver per loop structure (:func:`~.table.tree_groups`), where :func:`assemble`
+    builds one per robot."""
     out = q.clone()
     residual = torch.zeros(q.shape[0], dtype=torch.float64)
     iterations = torch.zeros(q.shape[0], dtype=torch.long)
     for rows, local, solver in _closed_rows(trees, robot):
         width = solver.group.n_joints
         start = q[rows, :width].double()
-        if rest:
+        if rest:  # a continuous input turns the short way from its rest value
             begin = _rest_poses(solver.group)[local]
-            pose = from_rest(solver, begin, start[:, solver.actuated], local, stop=True)
+            goal, at = start[:, solver.actuated], begin[:, solver.actuated]
+            wraps = bounds(solver.group, local).wraps[solver.actuated].T
+            goal = torch.where(wraps, at + wrap_angle(goal - at), goal)
+            pose = from_rest(solver, begin, goal, local, stop=True)
         else:
             pose = _assemble(solver, start, ASSEMBLY_TOLERANCE, 50, local)
         out[rows, :width] = pose.joint_positions.to(out.dtype)

@@ -53,7 +53,7 @@ import logging
 import math
 import os
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -642,29 +642,34 @@ def _couplings(
             left.append(f"{label} (couples a ball joint)")
             continue
         ref = {j: float(model.qpos0[model.jnt_qposadr[j]]) for j in coupled}
-        ref_a, ref_b = ref[a], ref.get(b, 0.0)
-        follower = nodes[joint_nodes[a][0]].joint
-        if follower.mimic:  # type: ignore[union-attr]
-            left.append(f"{label} (its first joint follows another one already)")
-            continue
-        if any(nodes[joint_nodes[j][0]].joint.mimic for j, _ in terms):  # type: ignore[union-attr]
-            left.append(f"{label} (one of its joints follows another one)")
-            continue
-        # q_b - ref_b in the driver's position; a driver that follows another joint (q_b =
-        # m q_s + o: couplings in a chain, robosuite's Robotiq S fingers) in that joint's
-        driver = joint_nodes[b][0] if b >= 0 else -1
-        inner = np.polynomial.Polynomial([-ref_b, 1.0])
-        if driver >= 0 and nodes[driver].joint.mimic:  # type: ignore[union-attr]
-            leader, m, o = nodes[driver].joint.mimic  # type: ignore[union-attr]
-            driver = next(i for i, n in enumerate(nodes) if n.joint and n.joint.name == leader)
-            inner = np.polynomial.Polynomial([o - ref_b, m])
-        # q_a = ref_a + Σ c_k (q_b - ref_b)^k, as a polynomial in the driver's position
+        # q_a - ref_a - Σ w_j (q_j - ref_j) = Σ c_k (q_b - ref_b)^k in independent joints: a
+        # mimic joint (q = m q_s + o: couplings in a chain, robosuite's Robotiq S fingers)
+        # in its source's position; the left side's constant moved to the right
+        driver, m, o = _leader(nodes, joint_nodes[b][0]) if b >= 0 else (-1, 1.0, 0.0)
+        side: dict[int, float] = {}
+        addend: dict[int, float] = {}  # each left coefficient's largest part
         with np.errstate(all="ignore"):
+            inner = np.polynomial.Polynomial([o - ref.get(b, 0.0), m])
             coef = np.polynomial.Polynomial(c)(inner).coef
             polynomial = np.zeros(5)
             polynomial[: coef.size] = coef[:5]
-            polynomial[0] += ref_a - sum(w * ref[j] for j, w in terms)
-            weights = np.array([w for _, w in terms])
+            for j, w in [(a, 1.0), *((j, -w) for j, w in terms)]:
+                leader, m, o = _leader(nodes, joint_nodes[j][0])
+                side[leader] = side.get(leader, 0.0) + w * m
+                addend[leader] = max(addend.get(leader, 0.0), abs(w * m))
+                polynomial[0] -= w * (o - ref[j])
+            if driver in side:  # the driver on the left too: into the polynomial
+                polynomial[1] -= side.pop(driver)
+        side = {n: k for n, k in side.items() if abs(k) > 1e-12 * addend[n]}  # cancelled: out
+        if not side:
+            left.append(f"{label} (its joints cancel, through the joints they follow)")
+            continue
+        # the joint it sets: its first joint's own (or source's), else the last one left
+        first = _leader(nodes, joint_nodes[a][0])[0]
+        follower = first if first in side else list(side)[-1]
+        scale = side.pop(follower)
+        with np.errstate(all="ignore"):
+            polynomial, weights = polynomial / scale, -np.array(list(side.values())) / scale
         if not (np.isfinite(polynomial).all() and np.isfinite(weights).all()):
             raise InputError(
                 f"{source}: {label} couples its joints by numbers that are not finite "
@@ -672,17 +677,34 @@ def _couplings(
             )
         if driver < 0:
             polynomial[1:] = 0.0
-        elif not polynomial[2:].any() and not terms:  # linear, of two joints: URDF's mimic
+        elif not (polynomial[2:].any() or side or _read_as_free(follower, nodes, loops)):
+            # linear, of two joints: URDF's mimic
             driver_name = nodes[driver].joint.name  # type: ignore[union-attr]
-            follower.mimic = (driver_name, float(polynomial[1]), float(polynomial[0]))  # type: ignore[union-attr]
+            nodes[follower].joint.mimic = (driver_name, float(polynomial[1]), float(polynomial[0]))  # type: ignore[union-attr]
             continue
-        pair = (joint_nodes[a][0], driver)
-        others = tuple(joint_nodes[j][0] for j, _ in terms)
         loops.append(
-            Loop("joint", pair, polynomial=polynomial, name=name("equality", e), terms=others,
-                 weights=weights)
+            Loop("joint", (follower, driver), polynomial=polynomial, name=name("equality", e),
+                 terms=tuple(side), weights=weights)
         )  # fmt: skip
     return left, loops
+
+
+def _leader(nodes: list[Node], node: int) -> tuple[int, float, float]:
+    """``(leader, m, o)``: the node whose position sets ``node``'s, ``q = m q_leader + o``
+    (itself, 1, 0 unless ``node`` is a mimic joint)."""
+    mimic = nodes[node].joint.mimic  # type: ignore[union-attr]
+    if not mimic:
+        return node, 1.0, 0.0
+    source, m, o = mimic
+    return next(i for i, n in enumerate(nodes) if n.joint and n.joint.name == source), m, o
+
+
+def _read_as_free(node: int, nodes: list[Node], loops: list[Loop]) -> bool:
+    """Whether a joint coupling of ``loops`` or a mimic joint reads ``node`` as an
+    independent joint (it cannot become a mimic joint itself)."""
+    name = nodes[node].joint.name  # type: ignore[union-attr]
+    followed = any(n.joint and n.joint.mimic and n.joint.mimic[0] == name for n in nodes)
+    return followed or any(node in (*lp.nodes, *lp.terms) for lp in loops if lp.kind == "joint")
 
 
 def _fixed_tendon(model: Any, tendon: int) -> list[tuple[int, float]] | None:
@@ -705,28 +727,31 @@ def _tendon_coupling(
     tendon 1 (and of a tendon 2 the polynomial keeps linear) is a linear term, the last of
     tendon 1 the follower, a tendon 2 of one joint the driver (else the first other joint:
     robosuite's Robotiq S fingers, one tendon over two joints; dm_control's quadruped,
-    over three). ``None`` for any other (a spatial tendon, a polynomial of several joints,
-    a joint both in the polynomial and among the terms)."""
+    over three). A joint's coefficients that cancel (to 1e-12) drop out. ``None`` for
+    any other (a spatial tendon, a polynomial of several joints, every joint cancelled)."""
     one = _fixed_tendon(model, first)
     two = _fixed_tendon(model, second) if second >= 0 else []
     if one is None or two is None or not all(k for _, k in one + two):
         return None
     if len(two) > 1 and c[2:].any():
         return None
-    linear: dict[int, float] = {}  # Σ linear_j (q_j - q_j0) = c_0 + the driver's part
-    for j, k in one:
-        linear[j] = linear.get(j, 0.0) + k
+    # Σ linear_j (q_j - q_j0) = c_0 + the driver's part; each sum's largest addend
+    linear: dict[int, float] = {}
+    addend: dict[int, float] = {}
     polynomial = np.array([c[0], 0.0, 0.0, 0.0, 0.0])
     driver = -1
     if len(two) == 1:
         driver, k2 = two[0]
         polynomial = c * k2 ** np.arange(5)
-    else:
-        for j, k in two:
-            linear[j] = linear.get(j, 0.0) - c[1] * k
-    linear = {j: k for j, k in linear.items() if k}
+    parts = [*one, *((j, -c[1] * k) for j, k in (two if driver < 0 else []))]
+    for j, k in parts:
+        linear[j] = linear.get(j, 0.0) + k
+        addend[j] = max(addend.get(j, 0.0), abs(k))
+    if driver in linear:  # the driver in tendon 1 too: its term joins the polynomial's
+        polynomial[1] -= linear.pop(driver)
+    linear = {j: k for j, k in linear.items() if abs(k) > 1e-12 * addend[j]}  # cancelled: out
     held = [j for j, _ in one if j in linear]
-    if not held or driver in linear:
+    if not held:
         return None
     follower = held[-1]
     scale = linear.pop(follower)
@@ -960,22 +985,46 @@ def _numbers(values: np.ndarray) -> str:
     return " ".join(repr(float(v) + 0.0) for v in np.ravel(values))
 
 
-def to_mjcf(tree: KinematicTree, capsule_radius: float = 0.01) -> str:
+def to_mjcf(
+    tree: KinematicTree, capsule_radius: float = 0.01, rest: np.ndarray | None = None
+) -> str:
     """The MJCF text of ``tree``: one body per node (its fixed transform as ``pos`` and
     ``quat``, its joint a hinge or slide at the body's origin, ``range`` where limited), a
     capsule per outgoing link (mass for the simulator), EE leaves as bare bodies with a
-    site of the same name, mimic joints as ``equality joint`` couplings. MuJoCo compiles it with the
-    library's FK, joint positions equal to its qpos (a test)."""
+    site of the same name, mimic joints as ``equality joint`` couplings; the other bodies
+    are named by their links where MuJoCo can take those names. MuJoCo compiles it with
+    the library's FK, joint positions equal to its qpos (a test).
+
+    A closed chain's loops are MuJoCo's: each ``connect`` or ``weld`` between two sites at
+    its anchor frames (``worldbody``'s for the base), each coupling an ``equality joint``
+    (with linear terms: an ``equality tendon`` on fixed tendons), its actuated joints
+    motors, and ``rest`` (J,), its rest pose (:func:`~robot_embed.kinematics.loops.
+    rest_positions`), the keyframe ``rest``: read back, it is the same closed chain."""
     from scipy.spatial.transform import Rotation
 
     quaternions = Rotation.from_matrix(tree.origin_rotation).as_quat(scalar_first=True)
+    sites: dict[int, list[str]] = {i: [] for i in range(-1, tree.n_nodes)}
+    for k, lp in enumerate(tree.loops):
+        if lp.kind != "joint":
+            frames = Rotation.from_matrix(lp.rotation).as_quat(scalar_first=True)
+            for side, node in enumerate(lp.nodes):
+                sites[node].append(
+                    f'<site name="loop{k}_{side}" pos="{_numbers(lp.xyz[side])}" '
+                    f'quat="{_numbers(frames[side])}"/>'
+                )
     children: dict[int, list[int]] = {i: [] for i in range(-1, tree.n_nodes)}
     for i in range(tree.n_nodes):
         children[int(tree.parents[i])].append(i)
     radius = repr(float(capsule_radius))
 
+    links = [printable(n) for n in tree.link_names]
+    # a body of several joints is a node each, the last its frame: that one takes the name
+    # (MuJoCo's names are unique, and "world" is its own)
+    last = {n: i for i, n in enumerate(links)}
+
     def body_name(i: int) -> str:
-        return printable(tree.link_names[i]) if tree.is_end_effector[i] else f"body_{i}"
+        keep = tree.is_end_effector[i] or (last[links[i]] == i and links[i] != "world")
+        return links[i] if keep else f"body_{i}"
 
     def joint_name(i: int) -> str:
         return printable(tree.joint_names[i])
@@ -1012,6 +1061,7 @@ def to_mjcf(tree: KinematicTree, capsule_radius: float = 0.01) -> str:
             lines.append(f"{indent}  <site name={quoteattr(body_name(i))}/>")
         else:
             lines += geoms(i, indent + "  ")
+        lines += [f"{indent}  {site}" for site in sites[i]]
         for c in children[i]:
             lines += body(c, depth + 1)
         return [*lines, f"{indent}</body>"]
@@ -1021,21 +1071,72 @@ def to_mjcf(tree: KinematicTree, capsule_radius: float = 0.01) -> str:
         '  <compiler angle="radian" autolimits="false"/>',
         '  <default><joint limited="false"/></default>',
         "  <worldbody>",
+        *(f"    {site}" for site in sites[-1]),
         *body(0, 2),
         "  </worldbody>",
     ]
-    mimic = np.flatnonzero(tree.mimic_source >= 0)
-    if mimic.size:
-        lines.append("  <equality>")
-        lines += [
-            f"    <joint joint1={quoteattr(joint_name(i))} "
-            f"joint2={quoteattr(joint_name(int(tree.mimic_source[i])))} "
-            f'polycoef="{_numbers([tree.mimic_offset[i], tree.mimic_multiplier[i], 0, 0, 0])}"/>'
-            for i in mimic
-        ]
-        lines.append("  </equality>")
+    equalities = [
+        f"<joint joint1={quoteattr(joint_name(i))} "
+        f"joint2={quoteattr(joint_name(int(tree.mimic_source[i])))} "
+        f'polycoef="{_numbers([tree.mimic_offset[i], tree.mimic_multiplier[i], 0, 0, 0])}"/>'
+        for i in np.flatnonzero(tree.mimic_source >= 0)
+    ]
+    tendons, names = [], _unique([lp.name for lp in tree.loops])
+    for k, (lp, label) in enumerate(zip(tree.loops, names, strict=True)):
+        named = f"name={quoteattr(printable(label))}"
+        if lp.kind != "joint":
+            equalities.append(f'<{lp.kind} {named} site1="loop{k}_0" site2="loop{k}_1"/>')
+            continue
+        a, b = lp.nodes
+        polycoef = f'polycoef="{_numbers(lp.polynomial)}"'
+        if not lp.terms:  # q_a = p(q_b), every qpos0 0
+            driver = f" joint2={quoteattr(joint_name(b))}" if b >= 0 else ""
+            equalities.append(
+                f"<joint {named} joint1={quoteattr(joint_name(a))}{driver} {polycoef}/>"
+            )
+            continue
+        # q_a - Σ w_j q_j (the follower last: the reader's) = p(q_b)
+        held = [(j, -w) for j, w in zip(lp.terms, lp.weights, strict=True)] + [(a, 1.0)]
+        tendons.append(_fixed_tendon_xml(f"coupling{k}", held, joint_name))
+        driver = ""
+        if b >= 0:
+            tendons.append(_fixed_tendon_xml(f"coupling{k}_driver", [(b, 1.0)], joint_name))
+            driver = f' tendon2="coupling{k}_driver"'
+        equalities.append(f'<tendon {named} tendon1="coupling{k}"{driver} {polycoef}/>')
+    for tag, items in (("tendon", tendons), ("equality", equalities)):
+        if items:
+            lines += [f"  <{tag}>", *(f"    {item}" for item in items), f"  </{tag}>"]
+    if tree.loops and tree.actuated is not None:
+        motors = np.flatnonzero(tree.actuated_nodes)
+        lines += ["  <actuator>"]
+        lines += [f"    <motor joint={quoteattr(joint_name(i))}/>" for i in motors]
+        lines += ["  </actuator>"]
+    if rest is not None:  # MuJoCo's qpos: every movable node's position, mimic ones too
+        values = np.zeros(tree.n_nodes)
+        values[tree.joint_nodes] = rest
+        mimic = np.flatnonzero(tree.mimic_source >= 0)
+        source = values[tree.mimic_source[mimic]]
+        values[mimic] = tree.mimic_multiplier[mimic] * source + tree.mimic_offset[mimic]
+        qpos = _numbers(values[tree.movable])
+        lines += ["  <keyframe>", f'    <key name="rest" qpos="{qpos}"/>', "  </keyframe>"]
     lines.append("</mujoco>")
     return "\n".join(lines) + "\n"
+
+
+def _unique(names: Sequence[str]) -> list[str]:
+    """``names`` with each repeated one numbered (MuJoCo's names are unique)."""
+    counts = {n: names.count(n) for n in names}
+    return [n if counts[n] == 1 else f"{n}_{k}" for k, n in enumerate(names)]
+
+
+def _fixed_tendon_xml(
+    name: str, joints: list[tuple[int, float]], joint_name: Callable[[int], str]
+) -> str:
+    """A fixed tendon's MJCF: its length ``Σ coef · q`` over ``joints`` (node, coef)."""
+    wraps = "".join(
+        f'<joint joint={quoteattr(joint_name(j))} coef="{_numbers([w])}"/>' for j, w in joints
+    )
+    return f'<fixed name="{name}">{wraps}</fixed>'
 
 
 def write_mjcf(tree: KinematicTree, path: str | Path, capsule_radius: float = 0.01) -> None:
