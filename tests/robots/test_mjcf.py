@@ -654,6 +654,12 @@ def test_a_tendon_held_over_several_joints_is_a_coupling_with_linear_terms():
     quadratic = TENDON_TERMS.replace('polycoef="0.1 0.8 0 0 0"', 'polycoef="0.1 0.8 0.3 0 0"')
     (left,) = parse_mjcf(quadratic, "terms", ()).source.left_out  # a polynomial of a sum
     assert left.startswith("equality tendon 'linear'")
+    cut = parse_mjcf(TENDON_TERMS, "terms", ["b2"])  # j4 and j5 lead to no EE: named
+    assert (
+        not cut.loops
+        and [x.split(" (")[1] for x in cut.source.left_out]
+        == ["couples joints on branches to no end effector)"] * 2
+    )
 
 
 def _fixed(name: str, *joints: tuple[str, float]) -> str:

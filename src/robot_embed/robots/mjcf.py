@@ -503,12 +503,17 @@ def model_tree(
     _anchor_leaves(nodes, first_ee, loops)
     base = name("body", floating) if floating is not None and not move_base else name("body", 0)
     laid, where = preorder(nodes, first_ee, base, first_anchor)
+    kept = [lp for lp in loops if all(n in where for n in (*lp.nodes, *lp.terms))]
+    left_out += [  # a coupling of joints on branches that lead to no EE
+        f"equality '{printable(lp.name)}' (couples joints on branches to no end effector)"
+        for lp in loops
+        if lp not in kept
+    ]
     if left_out:  # one line for all: the robot is the spanning tree of what it holds
         _log.warning(f"{source}: left out {len(left_out)}: " + "; ".join(left_out))
     held = None if move_base else floating
     source_map = _source_map(model, name, where, joint_nodes, bodies, sites, held, left_out)
     title = model.names.split(b"\x00", 1)[0].decode("utf-8", "replace") or Path(source).stem
-    kept = [lp for lp in loops if all(n in where for n in (*lp.nodes, *lp.terms))]
     closures = tuple(
         replace(lp, nodes=(where[lp.nodes[0]], where[lp.nodes[1]]),
                 terms=tuple(where[n] for n in lp.terms))
