@@ -624,6 +624,39 @@ def test_a_closed_chain_written_as_mjcf_reads_back_the_same():
         assert np.abs(residual).max() < 1e-10
 
 
+def test_written_mjcf_takes_unique_names_and_its_rest_keyframe():
+    """Names MuJoCo would refuse are numbered (a link literally ``body_1`` beside freed
+    nodes, an EE named like a loop site, a node named ``world``, repeated loop names); a
+    closed chain read without its rest keyframe and with it are two robots (the rest pose
+    is not taken from a cache of the other)."""
+    from dataclasses import replace
+
+    from robot_embed.kinematics.loops import rest_positions
+    from robot_embed.robots.families import sample_family
+
+    rng = np.random.default_rng(0)
+    arm = sample_family("arm", 5, 1, rng)[0]
+    bar = linkages.sample("delta", rng)
+
+    def renamed(tree, names):
+        return replace(
+            tree, link_names=tuple(names.get(i, n) for i, n in enumerate(tree.link_names))
+        )
+
+    for tree in (
+        renamed(arm, {1: "link_x", 2: "link_x", 3: "body_1"}),
+        renamed(bar, {1: "world", int(bar.end_effectors[0]): "loop0_0"}),
+        replace(bar, loops=tuple(replace(lp, name="a") for lp in bar.loops)),
+    ):
+        back = model_tree(mujoco.MjModel.from_xml_string(to_mjcf(tree)), tree.name)
+        assert back.n_nodes == tree.n_nodes and len(back.loops) == len(tree.loops)
+    tree = parse_mjcf(TENDON_TERMS, "t", ())
+    bare = parse_mjcf(to_mjcf(tree), "t", ())
+    kept = parse_mjcf(to_mjcf(tree, rest=rest_positions(tree)), "t", ())
+    assert bare != kept and not np.allclose(rest_positions(bare), rest_positions(kept))
+    assert np.allclose(rest_positions(kept), rest_positions(tree), atol=1e-12)
+
+
 def test_a_tendon_held_over_several_joints_is_a_coupling_with_linear_terms():
     """A fixed tendon over three joints held at its length (dm_control's quadruped holds
     pitch + knee + ankle so), and one tendon's length a linear function of another's, each
@@ -687,6 +720,10 @@ _COUPLED = {
             _MIMIC.format("j1", "j3"),
             '<tendon tendon1="a" tendon2="b" polycoef="0.05 0.5 0.2 0 0"/>',
         ],
+    ),
+    "a joint set from itself through a mimic (held there)": (
+        [],
+        [_MIMIC.format("j2", "j1"), '<joint joint1="j1" joint2="j2" polycoef="0.1 0.5 0 0 0"/>'],
     ),
     "a polynomial driver in tendon 1 too": (
         [_fixed("a", ("j3", 0.7), ("j2", 0.4)), _fixed("b", ("j2", -1.5))],

@@ -666,8 +666,16 @@ def _couplings(
             if driver in side:  # the driver on the left too: into the polynomial
                 polynomial[1] -= side.pop(driver)
         side = {n: k for n, k in side.items() if abs(k) > 1e-12 * addend[n]}  # cancelled: out
+        if not side and driver >= 0 and polynomial[1] and not polynomial[2:].any():
+            # 0 = p_0 + p_1 q_driver: the driver held (it set itself through a mimic joint)
+            side, driver = {driver: -polynomial[1]}, -1
         if not side:
-            left.append(f"{label} (its joints cancel, through the joints they follow)")
+            reason = (
+                "sets a joint by a polynomial of itself"
+                if driver >= 0 and polynomial[1:].any()
+                else "its joints cancel"
+            )
+            left.append(f"{label} ({reason}, through the joints they follow)")
             continue
         # the joint it sets: its first joint's own (or source's), else the last one left
         first = _leader(nodes, joint_nodes[a][0])[0]
@@ -1004,35 +1012,38 @@ def to_mjcf(
     its anchor frames (``worldbody``'s for the base), each coupling an ``equality joint``
     (with linear terms: an ``equality tendon`` on fixed tendons), its actuated joints
     motors, and ``rest`` (J,), its rest pose (:func:`~robot_embed.kinematics.loops.
-    rest_positions`), the keyframe ``rest``: read back, it is the same closed chain."""
+    rest_positions`), the keyframe ``rest``: read back, it is the same closed chain (without
+    ``rest``, its rest pose is assembled from every joint at 0). Names are made unique
+    (numbered) where the tree's are not."""
     from scipy.spatial.transform import Rotation
 
     quaternions = Rotation.from_matrix(tree.origin_rotation).as_quat(scalar_first=True)
+    bodies = _body_names(tree)
     sites: dict[int, list[str]] = {i: [] for i in range(-1, tree.n_nodes)}
-    for k, lp in enumerate(tree.loops):
+    taken = {bodies[i] for i in tree.end_effectors}  # the EEs' sites
+    anchors: list[list[str]] = []  # each frame loop's two site names
+    for lp in tree.loops:
         if lp.kind != "joint":
             frames = Rotation.from_matrix(lp.rotation).as_quat(scalar_first=True)
+            anchors.append([_free_name(f"loop{len(anchors)}_{side}", taken) for side in (0, 1)])
             for side, node in enumerate(lp.nodes):
                 sites[node].append(
-                    f'<site name="loop{k}_{side}" pos="{_numbers(lp.xyz[side])}" '
-                    f'quat="{_numbers(frames[side])}"/>'
+                    f"<site name={quoteattr(anchors[-1][side])} pos="
+                    f'"{_numbers(lp.xyz[side])}" quat="{_numbers(frames[side])}"/>'
                 )
     children: dict[int, list[int]] = {i: [] for i in range(-1, tree.n_nodes)}
     for i in range(tree.n_nodes):
         children[int(tree.parents[i])].append(i)
     radius = repr(float(capsule_radius))
 
-    links = [printable(n) for n in tree.link_names]
-    # a body of several joints is a node each, the last its frame: that one takes the name
-    # (MuJoCo's names are unique, and "world" is its own)
-    last = {n: i for i, n in enumerate(links)}
-
-    def body_name(i: int) -> str:
-        keep = tree.is_end_effector[i] or (last[links[i]] == i and links[i] != "world")
-        return links[i] if keep else f"body_{i}"
+    used_joints: set[str] = set()
+    joints = [
+        _free_name(printable(n), used_joints) if tree.movable[i] else ""
+        for i, n in enumerate(tree.joint_names)
+    ]
 
     def joint_name(i: int) -> str:
-        return printable(tree.joint_names[i])
+        return joints[i]
 
     def geoms(i: int, indent: str) -> list[str]:
         lines = []
@@ -1047,7 +1058,7 @@ def to_mjcf(
     def body(i: int, depth: int) -> list[str]:
         indent = "  " * depth
         head = (
-            f'{indent}<body name={quoteattr(body_name(i))} pos="{_numbers(tree.origin_xyz[i])}" '
+            f'{indent}<body name={quoteattr(bodies[i])} pos="{_numbers(tree.origin_xyz[i])}" '
             f'quat="{_numbers(quaternions[i])}">'
         )
         lines = [head]
@@ -1063,7 +1074,7 @@ def to_mjcf(
                 f'axis="{_numbers(tree.axis[i])}"{limits}/>'
             )
         if tree.is_end_effector[i]:  # a bare frame: a tool point, no geometry
-            lines.append(f"{indent}  <site name={quoteattr(body_name(i))}/>")
+            lines.append(f"{indent}  <site name={quoteattr(bodies[i])}/>")
         else:
             lines += geoms(i, indent + "  ")
         lines += [f"{indent}  {site}" for site in sites[i]]
@@ -1086,11 +1097,14 @@ def to_mjcf(
         f'polycoef="{_numbers([tree.mimic_offset[i], tree.mimic_multiplier[i], 0, 0, 0])}"/>'
         for i in np.flatnonzero(tree.mimic_source >= 0)
     ]
-    tendons, names = [], _unique([lp.name for lp in tree.loops])
-    for k, (lp, label) in enumerate(zip(tree.loops, names, strict=True)):
-        named = f"name={quoteattr(printable(label))}"
+    tendons: list[str] = []
+    used: set[str] = set()
+    frame_anchors = iter(anchors)
+    for k, lp in enumerate(tree.loops):
+        named = f"name={quoteattr(_free_name(printable(lp.name), used))}"
         if lp.kind != "joint":
-            equalities.append(f'<{lp.kind} {named} site1="loop{k}_0" site2="loop{k}_1"/>')
+            one, two = (quoteattr(n) for n in next(frame_anchors))
+            equalities.append(f"<{lp.kind} {named} site1={one} site2={two}/>")
             continue
         a, b = lp.nodes
         polycoef = f'polycoef="{_numbers(lp.polynomial)}"'
@@ -1128,10 +1142,30 @@ def to_mjcf(
     return "\n".join(lines) + "\n"
 
 
-def _unique(names: Sequence[str]) -> list[str]:
-    """``names`` with each repeated one numbered (MuJoCo's names are unique)."""
-    counts = {n: names.count(n) for n in names}
-    return [n if counts[n] == 1 else f"{n}_{k}" for k, n in enumerate(names)]
+def _free_name(wanted: str, used: set[str]) -> str:
+    """``wanted``, or it numbered (``_1``, ``_2``, ...) where ``used`` holds it (MuJoCo's
+    names are unique within their kind), now in ``used``."""
+    name, k = wanted, 0
+    while name in used:
+        k += 1
+        name = f"{wanted}_{k}"
+    used.add(name)
+    return name
+
+
+def _body_names(tree: KinematicTree) -> list[str]:
+    """Each node's body name in :func:`to_mjcf`: the EEs' links' first (their sites are
+    named so), then a link's last node (a body of several joints is a node each, the last
+    its frame), the other nodes ``body_<i>``; each unique, and none MuJoCo's ``world``."""
+    links = [printable(n) for n in tree.link_names]
+    last = {n: i for i, n in enumerate(links)}
+    used = {"world"}
+    out = [""] * tree.n_nodes
+    ees = [int(i) for i in tree.end_effectors]
+    for i in [*ees, *(i for i in range(tree.n_nodes) if i not in set(ees))]:
+        wanted = links[i] if i in ees or last[links[i]] == i else f"body_{i}"
+        out[i] = _free_name(wanted, used)
+    return out
 
 
 def _fixed_tendon_xml(
@@ -1144,8 +1178,13 @@ def _fixed_tendon_xml(
     return f'<fixed name="{name}">{wraps}</fixed>'
 
 
-def write_mjcf(tree: KinematicTree, path: str | Path, capsule_radius: float = 0.01) -> None:
-    """Write ``tree``'s MJCF atomically (temporary file + rename)."""
+def write_mjcf(
+    tree: KinematicTree,
+    path: str | Path,
+    capsule_radius: float = 0.01,
+    rest: np.ndarray | None = None,
+) -> None:
+    """Write ``tree``'s MJCF (:func:`to_mjcf`) atomically (temporary file + rename)."""
     from robot_embed.io import atomic_write_bytes
 
-    atomic_write_bytes(Path(path), to_mjcf(tree, capsule_radius).encode())
+    atomic_write_bytes(Path(path), to_mjcf(tree, capsule_radius, rest).encode())

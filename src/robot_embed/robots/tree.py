@@ -608,7 +608,16 @@ class KinematicTree:
             and len(self.loops) == len(other.loops)
             and all(a.same(b) for a, b in zip(self.loops, other.loops, strict=True))
             and np.array_equal(self.actuated_nodes, other.actuated_nodes)
+            and self._rest_source == other._rest_source
         )
+
+    @property
+    def _rest_source(self) -> tuple:
+        """What a closed chain's rest pose is found from besides its geometry: the file's
+        ``qpos0`` and keyframes (caches keyed by the tree keep one rest pose per robot)."""
+        if not self.loops or self.source is None:
+            return ()
+        return (self.source.qpos0, self.source.keyframes)
 
     @property
     def is_closed(self) -> bool:
