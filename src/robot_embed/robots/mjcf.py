@@ -1163,7 +1163,8 @@ def _body_names(tree: KinematicTree) -> list[str]:
     out = [""] * tree.n_nodes
     ees = [int(i) for i in tree.end_effectors]
     for i in [*ees, *(i for i in range(tree.n_nodes) if i not in set(ees))]:
-        wanted = links[i] if i in ees or last[links[i]] == i else f"body_{i}"
+        named = (i in ees or last[links[i]] == i) and links[i] != "world"
+        wanted = links[i] if named else f"body_{i}"
         out[i] = _free_name(wanted, used)
     return out
 
