@@ -4,6 +4,7 @@ synthetic model for each orientation spelling, compiler setting and joint case."
 
 import logging
 import math
+import re
 import warnings
 from dataclasses import replace
 
@@ -680,6 +681,11 @@ def test_a_tendon_held_over_several_joints_is_a_coupling_with_linear_terms():
     back = loops_from_json(loops_json(tree.loops), "terms")
     assert all(a.same(b) for a, b in zip(back, tree.loops, strict=True))
     assert not back[1].same(replace(back[1], weights=back[1].weights * 2))
+    for bad in ("2.5", "Infinity", "true", '"3"'):  # a stored term that is no node index
+        text = re.sub(r'"terms": \[\d+\]', f'"terms": [{bad}]', loops_json(tree.loops), count=1)
+        assert bad in text
+        with pytest.raises(InputError, match="malformed loops"):
+            loops_from_json(text, "structures.parquet")
     q, _ = random_poses(tree, 16, 0)
     residual = _equality_residuals(TENDON_TERMS, qpos_from_joint_positions(tree, q.numpy()))
     assert residual.shape == (16, 2) and np.abs(residual).max() < 1e-12

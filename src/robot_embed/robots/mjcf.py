@@ -53,7 +53,7 @@ import logging
 import math
 import os
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -631,15 +631,16 @@ def _couplings(
                 objects = tuple(name("site" if on_sites else "body", i) for i in (a, b))
                 loops.append(Loop(*closure, name=name("equality", e), anchors=objects))
             continue
-        c, terms = data[:5], []
+        # Σ_held k (q - q0) + Σ_other k (q - q0) = Σ_k c_k (q_b - q_b0)^k (b -1: c_0)
+        held, other, c = [(a, 1.0)], [], data[:5]
         if kind == _EQ_TENDON:
             with np.errstate(all="ignore"):  # an overflow is refused below, in one line
                 coupling = _tendon_coupling(model, a, b, c)
             if coupling is None:
                 left.append(f"{label} (not a linear coupling of the robot's joints)")
                 continue
-            a, b, c, terms = coupling
-        coupled = [a, *([b] if b >= 0 else []), *(j for j, _ in terms)]
+            held, other, b, c = coupling
+        coupled = [*(j for j, _ in (*held, *other)), *([b] if b >= 0 else [])]
         if kind not in (_EQ_JOINT, _EQ_TENDON) or not all(j in joint_nodes for j in coupled):
             left.append(f"{label} (not a coupling of the robot's joints)")
             continue
@@ -647,22 +648,22 @@ def _couplings(
             left.append(f"{label} (couples a ball joint)")
             continue
         ref = {j: float(model.qpos0[model.jnt_qposadr[j]]) for j in coupled}
-        # q_a - ref_a - Σ w_j (q_j - ref_j) = Σ c_k (q_b - ref_b)^k in independent joints: a
-        # mimic joint (q = m q_s + o: couplings in a chain, robosuite's Robotiq S fingers)
-        # in its source's position; the left side's constant moved to the right
+        # in independent joints: a mimic joint (q = m q_s + o: couplings in a chain,
+        # robosuite's Robotiq S fingers) in its source's position, a joint's parts summed,
+        # the left side's constant moved to the right
         driver, m, o = _leader(nodes, joint_nodes[b][0]) if b >= 0 else (-1, 1.0, 0.0)
         side: dict[int, float] = {}
         addend: dict[int, float] = {}  # each left coefficient's largest part
         with np.errstate(all="ignore"):
             inner = np.polynomial.Polynomial([o - ref.get(b, 0.0), m])
-            coef = np.polynomial.Polynomial(c)(inner).coef
+            coef = np.polynomial.Polynomial(c if b >= 0 else c[:1])(inner).coef
             polynomial = np.zeros(5)
             polynomial[: coef.size] = coef[:5]
-            for j, w in [(a, 1.0), *((j, -w) for j, w in terms)]:
+            for j, k in (*held, *other):
                 leader, m, o = _leader(nodes, joint_nodes[j][0])
-                side[leader] = side.get(leader, 0.0) + w * m
-                addend[leader] = max(addend.get(leader, 0.0), abs(w * m))
-                polynomial[0] -= w * (o - ref[j])
+                side[leader] = side.get(leader, 0.0) + k * m
+                addend[leader] = max(addend.get(leader, 0.0), abs(k * m))
+                polynomial[0] -= k * (o - ref[j])
             if driver in side:  # the driver on the left too: into the polynomial
                 polynomial[1] -= side.pop(driver)
         side = {n: k for n, k in side.items() if abs(k) > 1e-12 * addend[n]}  # cancelled: out
@@ -677,10 +678,14 @@ def _couplings(
             )
             left.append(f"{label} ({reason}, through the joints they follow)")
             continue
-        # the joint it sets: its first joint's own (or source's), else the last one left
-        first = _leader(nodes, joint_nodes[a][0])[0]
-        follower = first if first in side else list(side)[-1]
+        # the joint it sets: the last held one left (an equality joint's first, the last of
+        # tendon 1), else the last one left; without a driver, the first other one drives
+        own = [n for j, _ in held if (n := _leader(nodes, joint_nodes[j][0])[0]) in side]
+        follower = own[-1] if own else list(side)[-1]
         scale = side.pop(follower)
+        if driver < 0 and side:
+            driver = next(iter(side))
+            polynomial[1] -= side.pop(driver)
         with np.errstate(all="ignore"):
             polynomial, weights = polynomial / scale, -np.array(list(side.values())) / scale
         if not (np.isfinite(polynomial).all() and np.isfinite(weights).all()):
@@ -732,47 +737,25 @@ def _fixed_tendon(model: Any, tendon: int) -> list[tuple[int, float]] | None:
 
 def _tendon_coupling(
     model: Any, first: int, second: int, c: np.ndarray
-) -> tuple[int, int, np.ndarray, list[tuple[int, float]]] | None:
-    """An ``equality tendon`` on fixed tendons as the joint coupling it is: ``(a, b, c,
-    terms)`` for ``q_a - q_a0 = Σ_k c_k (q_b - q_b0)^k + Σ_j w_j (q_j - q_j0)`` over the
-    ``(j, w_j)`` of ``terms`` (``b`` -1: no polynomial). MuJoCo holds ``L1 - L1_0 = c_0 +
-    Σ_k≥1 c_k (L2 - L2_0)^k`` for tendon lengths ``L = Σ coef_i q_i``: every joint of
-    tendon 1 (and of a tendon 2 the polynomial keeps linear) is a linear term, the last of
-    tendon 1 the follower, a tendon 2 of one joint the driver (else the first other joint:
-    robosuite's Robotiq S fingers, one tendon over two joints; dm_control's quadruped,
-    over three). A joint's coefficients that cancel (to 1e-12) drop out. ``None`` for
-    any other (a spatial tendon, a polynomial of several joints, every joint cancelled)."""
+) -> tuple[list[tuple[int, float]], list[tuple[int, float]], int, np.ndarray] | None:
+    """An ``equality tendon`` on fixed tendons as the joint equation it is, ``(held, other,
+    b, c)``: ``Σ_held k (q - q0) + Σ_other k (q - q0) = Σ_k c_k (q_b - q_b0)^k`` over
+    (joint id, coef) pairs (``b`` -1: ``c_0`` alone), for :func:`_couplings` to solve for
+    one of its joints. MuJoCo holds ``L1 - L1_0 = c_0 + Σ_k≥1 c_k (L2 - L2_0)^k`` for
+    tendon lengths ``L = Σ coef_i q_i``: tendon 1's joints are ``held``; a tendon 2 of one
+    joint is ``b``, one of several (where the polynomial is linear) joins the left side as
+    ``other``. ``None`` for any other (a spatial tendon, a polynomial of several joints, a
+    zero coefficient)."""
     one = _fixed_tendon(model, first)
     two = _fixed_tendon(model, second) if second >= 0 else []
     if one is None or two is None or not all(k for _, k in one + two):
         return None
     if len(two) > 1 and c[2:].any():
         return None
-    # Σ linear_j (q_j - q_j0) = c_0 + the driver's part; each sum's largest addend
-    linear: dict[int, float] = {}
-    addend: dict[int, float] = {}
-    polynomial = np.array([c[0], 0.0, 0.0, 0.0, 0.0])
-    driver = -1
     if len(two) == 1:
         driver, k2 = two[0]
-        polynomial = c * k2 ** np.arange(5)
-    parts = [*one, *((j, -c[1] * k) for j, k in (two if driver < 0 else []))]
-    for j, k in parts:
-        linear[j] = linear.get(j, 0.0) + k
-        addend[j] = max(addend.get(j, 0.0), abs(k))
-    if driver in linear:  # the driver in tendon 1 too: its term joins the polynomial's
-        polynomial[1] -= linear.pop(driver)
-    linear = {j: k for j, k in linear.items() if abs(k) > 1e-12 * addend[j]}  # cancelled: out
-    held = [j for j, _ in one if j in linear]
-    if not held:
-        return None
-    follower = held[-1]
-    scale = linear.pop(follower)
-    if driver < 0 and linear:  # the first other joint drives, linearly
-        driver = next(iter(linear))
-        polynomial[1] = -linear.pop(driver)
-    terms = [(j, -k / scale) for j, k in linear.items()]
-    return follower, driver, polynomial / scale, terms
+        return one, [], driver, c * k2 ** np.arange(5)
+    return one, [(j, -c[1] * k) for j, k in two], -1, c
 
 
 def _frame_closure(
@@ -1037,13 +1020,10 @@ def to_mjcf(
     radius = repr(float(capsule_radius))
 
     used_joints: set[str] = set()
-    joints = [
+    joint_names = [
         _free_name(printable(n), used_joints) if tree.movable[i] else ""
         for i, n in enumerate(tree.joint_names)
     ]
-
-    def joint_name(i: int) -> str:
-        return joints[i]
 
     def geoms(i: int, indent: str) -> list[str]:
         lines = []
@@ -1070,7 +1050,7 @@ def to_mjcf(
             limits = f' limited="true" range="{_numbers([low, high])}"' if limited else ""
             joint_type = "slide" if kind == PRISMATIC else "hinge"
             lines.append(
-                f'{indent}  <joint name={quoteattr(joint_name(i))} type="{joint_type}" '
+                f'{indent}  <joint name={quoteattr(joint_names[i])} type="{joint_type}" '
                 f'axis="{_numbers(tree.axis[i])}"{limits}/>'
             )
         if tree.is_end_effector[i]:  # a bare frame: a tool point, no geometry
@@ -1092,8 +1072,8 @@ def to_mjcf(
         "  </worldbody>",
     ]
     equalities = [
-        f"<joint joint1={quoteattr(joint_name(i))} "
-        f"joint2={quoteattr(joint_name(int(tree.mimic_source[i])))} "
+        f"<joint joint1={quoteattr(joint_names[i])} "
+        f"joint2={quoteattr(joint_names[tree.mimic_source[i]])} "
         f'polycoef="{_numbers([tree.mimic_offset[i], tree.mimic_multiplier[i], 0, 0, 0])}"/>'
         for i in np.flatnonzero(tree.mimic_source >= 0)
     ]
@@ -1109,17 +1089,17 @@ def to_mjcf(
         a, b = lp.nodes
         polycoef = f'polycoef="{_numbers(lp.polynomial)}"'
         if not lp.terms:  # q_a = p(q_b), every qpos0 0
-            driver = f" joint2={quoteattr(joint_name(b))}" if b >= 0 else ""
+            driver = f" joint2={quoteattr(joint_names[b])}" if b >= 0 else ""
             equalities.append(
-                f"<joint {named} joint1={quoteattr(joint_name(a))}{driver} {polycoef}/>"
+                f"<joint {named} joint1={quoteattr(joint_names[a])}{driver} {polycoef}/>"
             )
             continue
         # q_a - Σ w_j q_j (the follower last: the reader's) = p(q_b)
         held = [(j, -w) for j, w in zip(lp.terms, lp.weights, strict=True)] + [(a, 1.0)]
-        tendons.append(_fixed_tendon_xml(f"coupling{k}", held, joint_name))
+        tendons.append(_fixed_tendon_xml(f"coupling{k}", held, joint_names))
         driver = ""
         if b >= 0:
-            tendons.append(_fixed_tendon_xml(f"coupling{k}_driver", [(b, 1.0)], joint_name))
+            tendons.append(_fixed_tendon_xml(f"coupling{k}_driver", [(b, 1.0)], joint_names))
             driver = f' tendon2="coupling{k}_driver"'
         equalities.append(f'<tendon {named} tendon1="coupling{k}"{driver} {polycoef}/>')
     for tag, items in (("tendon", tendons), ("equality", equalities)):
@@ -1128,15 +1108,10 @@ def to_mjcf(
     if tree.loops and tree.actuated is not None:
         motors = np.flatnonzero(tree.actuated_nodes)
         lines += ["  <actuator>"]
-        lines += [f"    <motor joint={quoteattr(joint_name(i))}/>" for i in motors]
+        lines += [f"    <motor joint={quoteattr(joint_names[i])}/>" for i in motors]
         lines += ["  </actuator>"]
     if rest is not None:  # MuJoCo's qpos: every movable node's position, mimic ones too
-        values = np.zeros(tree.n_nodes)
-        values[tree.joint_nodes] = rest
-        mimic = np.flatnonzero(tree.mimic_source >= 0)
-        source = values[tree.mimic_source[mimic]]
-        values[mimic] = tree.mimic_multiplier[mimic] * source + tree.mimic_offset[mimic]
-        qpos = _numbers(values[tree.movable])
+        qpos = _numbers(node_positions(tree, np.asarray(rest)[None])[0][tree.movable])
         lines += ["  <keyframe>", f'    <key name="rest" qpos="{qpos}"/>', "  </keyframe>"]
     lines.append("</mujoco>")
     return "\n".join(lines) + "\n"
@@ -1162,19 +1137,18 @@ def _body_names(tree: KinematicTree) -> list[str]:
     used = {"world"}
     out = [""] * tree.n_nodes
     ees = [int(i) for i in tree.end_effectors]
-    for i in [*ees, *(i for i in range(tree.n_nodes) if i not in set(ees))]:
+    for i in [*ees, *np.flatnonzero(~tree.is_end_effector).tolist()]:
         named = (i in ees or last[links[i]] == i) and links[i] != "world"
         wanted = links[i] if named else f"body_{i}"
         out[i] = _free_name(wanted, used)
     return out
 
 
-def _fixed_tendon_xml(
-    name: str, joints: list[tuple[int, float]], joint_name: Callable[[int], str]
-) -> str:
-    """A fixed tendon's MJCF: its length ``Σ coef · q`` over ``joints`` (node, coef)."""
+def _fixed_tendon_xml(name: str, joints: list[tuple[int, float]], names: list[str]) -> str:
+    """A fixed tendon's MJCF: its length ``Σ coef · q`` over ``joints`` (node, coef), the
+    nodes' joints named by ``names``."""
     wraps = "".join(
-        f'<joint joint={quoteattr(joint_name(j))} coef="{_numbers([w])}"/>' for j, w in joints
+        f'<joint joint={quoteattr(names[j])} coef="{_numbers([w])}"/>' for j, w in joints
     )
     return f'<fixed name="{name}">{wraps}</fixed>'
 

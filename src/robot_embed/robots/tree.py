@@ -185,6 +185,14 @@ def loops_json(loops: tuple[Loop, ...]) -> str:
     )
 
 
+def _index(value: object) -> int:
+    """A node index read from JSON: an integer (2.5 or true is no node)."""
+    number = isinstance(value, int | float) and not isinstance(value, bool)
+    if not (number and math.isfinite(value) and value == int(value)):  # type: ignore[arg-type]
+        raise ValueError(f"node index {value!r} is not an integer")
+    return int(value)
+
+
 def loops_from_json(text: str, where: str) -> tuple[Loop, ...]:
     """The closures :func:`loops_json` wrote (none for ""); ``where`` names the source."""
     if not text:
@@ -194,13 +202,13 @@ def loops_from_json(text: str, where: str) -> tuple[Loop, ...]:
         return tuple(
             Loop(
                 kind=str(r["kind"]),
-                nodes=(int(r["nodes"][0]), int(r["nodes"][1])),
+                nodes=(_index(r["nodes"][0]), _index(r["nodes"][1])),
                 rotation=np.asarray(r["rotation"], dtype=np.float64).reshape(2, 3, 3),
                 xyz=np.asarray(r["xyz"], dtype=np.float64).reshape(2, 3),
                 polynomial=np.asarray(r["polynomial"], dtype=np.float64),
                 name=str(r["name"]),
                 anchors=(str(r["anchors"][0]), str(r["anchors"][1])),
-                terms=tuple(int(n) for n in r.get("terms", ())),
+                terms=tuple(_index(n) for n in r.get("terms", ())),
                 weights=np.asarray(r.get("weights", ()), dtype=np.float64),
             )
             for r in records
