@@ -55,7 +55,8 @@ def test_linkage_poses_are_assembled_and_the_loops_stored(linkage_dataset):
 
 def test_each_closed_chain_is_written_as_mjcf_with_its_loops(linkage_dataset):
     """URDF cannot say a loop: ``mjcf/<id>.xml`` reads back the stored robot, loops,
-    inputs and rest pose, and MuJoCo's equality rows close at its stored poses."""
+    inputs and rest pose, and MuJoCo's equality rows close at its stored poses, where it
+    finds no contact (the poses are collision-free, and its links collide as the filter's)."""
     import mujoco
     import numpy as np
 
@@ -78,6 +79,7 @@ def test_each_closed_chain_is_written_as_mjcf_with_its_loops(linkage_dataset):
             mujoco.mj_forward(model, mj)
             equality = mj.efc_type[: mj.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY
             assert equality.any() and np.abs(mj.efc_pos[: mj.nefc][equality]).max() < 1e-9
+            assert mj.ncon == 0
 
 
 def test_linkage_is_refused_with_workspace_poses():
@@ -88,6 +90,9 @@ def test_linkage_is_refused_with_workspace_poses():
 
 
 def test_a_dataset_from_before_closed_chains_reads_as_trees(spatial_dataset, tmp_path):
+    """A schema 3 dataset from before closed chains (no loop columns) reads, as trees; it
+    is not extended in place, since this version writes schema 4 (coupling terms that a
+    schema 3 reader would drop)."""
     import json
     import shutil
 
@@ -101,7 +106,11 @@ def test_a_dataset_from_before_closed_chains_reads_as_trees(spatial_dataset, tmp
     )
     manifest = json.loads((old / "manifest.json").read_text())
     manifest["files"]["structures.parquet"] = sha256_file(old / "structures.parquet")
+    manifest["schema_version"] = manifest["config"]["schema_version"] = 3
     (old / "manifest.json").write_text(json.dumps(manifest))
     data = load_dataset(old)
     assert len(data.trees) == len(load_dataset(spatial_dataset).trees)
     assert not any(t.loops for t in data.trees)
+    config = GenerateConfig.from_json(load_dataset(spatial_dataset).manifest["config"])
+    with pytest.raises(InputError, match="schema-3 dataset: it reads as it is"):
+        generate_dataset(old, config, workers=1)

@@ -160,3 +160,66 @@ def test_spatial_capsules_match_pybullet(tmp_path):
                     assert abs((ours - 2 * radius) - theirs) < 1e-5, (ours, theirs)
     finally:
         pybullet.disconnect(client)
+
+
+def test_a_floating_platform_is_held_by_its_loops_not_by_a_link():
+    """A delta's platform is translated by three slides from the base: that offset is no
+    link (it was a bar from the base to the platform, which 8 % of a sampled delta's random
+    poses hit);
+    a single slide's offset is."""
+    from robot_embed.kinematics.loops import random_assembled
+    from robot_embed.kinematics.table import TreeGroup
+    from robot_embed.robots import linkages
+    from robot_embed.robots.mjcf import parse_mjcf
+
+    delta = parse_mjcf(linkages.delta(0.2, 0.05, 0.3, 0.8), "delta", ["ee"])
+    platform = delta.link_names.index("platform")
+    assert delta.link_lengths[platform] > 0 and not delta.has_link[platform]
+    assert not any(platform in pair for pair in _pairs(delta))
+    slider = parse_mjcf(
+        '<mujoco><worldbody><body name="a" pos="0 0 0.3"><joint type="slide" axis="1 0 0"/>'
+        '<geom size="0.01"/><body name="b" pos="0.2 0 0"/></body></worldbody></mujoco>',
+        "slider",
+    )
+    assert slider.has_link.tolist() == [True, True]
+    group = TreeGroup.from_trees([delta])
+    robot = torch.zeros(256, dtype=torch.long)
+    q, _ = random_assembled(group, robot, torch.Generator().manual_seed(0))
+    collides = self_collides(
+        group.positions(robot, q), CollisionPairs.from_trees([delta], 0.01), robot, 0.01
+    )
+    assert collides.double().mean() < 0.03
+
+
+def test_mujoco_collides_the_link_pairs_the_filter_checks():
+    """``to_mjcf(..., self_collisions=checked_links(...))``: at random assembled poses of
+    every closed-chain family, MuJoCo finds contacts exactly where the self-collision filter
+    does (its default contacts collided links that always touch: a loop's joined links, a
+    fixed base's children)."""
+    import mujoco
+
+    from robot_embed.kinematics.collision import checked_links
+    from robot_embed.kinematics.loops import random_assembled
+    from robot_embed.kinematics.table import TreeGroup
+    from robot_embed.robots import linkages
+    from robot_embed.robots.mjcf import node_positions, to_mjcf
+
+    rng = np.random.default_rng(0)
+    trees = [linkages.sample(family, rng) for family in linkages.RANGES]
+    for tree, pairs in zip(trees, checked_links(trees, 0.01), strict=True):
+        model = mujoco.MjModel.from_xml_string(to_mjcf(tree, 0.01, self_collisions=pairs))
+        data = mujoco.MjData(model)
+        group = TreeGroup.from_trees([tree])
+        robot = torch.zeros(48, dtype=torch.long)
+        q, _ = random_assembled(group, robot, torch.Generator().manual_seed(1))
+        ours = self_collides(
+            group.positions(robot, q), CollisionPairs.from_trees([tree], 0.01), robot, 0.01
+        )
+        theirs = []
+        for row in node_positions(tree, q.numpy())[:, tree.movable]:
+            data.qpos[:] = row
+            mujoco.mj_forward(model, data)
+            theirs.append(data.ncon > 0)
+        assert ours.tolist() == theirs, tree.name
+        default = mujoco.MjModel.from_xml_string(to_mjcf(tree, 0.01))
+        assert default.npair == 0 and model.npair == len(pairs)

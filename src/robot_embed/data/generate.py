@@ -49,6 +49,7 @@ from robot_embed.data.schema import (
 from robot_embed.data.workers import run_parallel
 from robot_embed.errors import InputError, check_same_settings
 from robot_embed.io import atomic_write_bytes, atomic_write_json, sha256_file
+from robot_embed.kinematics.collision import checked_links
 from robot_embed.kinematics.loops import rest_positions
 from robot_embed.kinematics.table import tree_groups
 from robot_embed.robots.families import sample_family, sample_reachers
@@ -474,11 +475,14 @@ def _generate(
     static.update(
         {f"urdf/{i}.urdf": to_urdf(t, config.capsule_radius).encode() for i, t in enumerate(trees)}
     )
-    static.update(  # URDF cannot say a loop: a closed chain's MJCF says all of it
+    closed = [i for i, t in enumerate(trees) if t.loops]  # URDF cannot say a loop: MJCF can
+    links = checked_links([trees[i] for i in closed], config.capsule_radius)
+    static.update(
         {
-            f"mjcf/{i}.xml": to_mjcf(t, config.capsule_radius, rest_positions(t)).encode()
-            for i, t in enumerate(trees)
-            if t.loops
+            f"mjcf/{i}.xml": to_mjcf(
+                trees[i], config.capsule_radius, rest_positions(trees[i]), pairs
+            ).encode()
+            for i, pairs in zip(closed, links, strict=True)
         }
     )
     for name, data in static.items():

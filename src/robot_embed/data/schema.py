@@ -6,8 +6,10 @@ reacher is a spatial tree whose joints turn about z; DESIGN.md, "Dataset on disk
 and ``ee_quat_wxyz`` (4·K) for the K end effectors in ``ee_links`` order. A closed chain's
 structure row holds its loops (``loops``: JSON, "" for a tree) and actuated joints
 (``actuated``: one flag per node, empty when every joint is); its poses hold every joint,
-passive ones assembled. Schema 2 datasets of reachers, in the planar layout of their own
-(``joint_angles``, ``ee_x``, ``ee_y``: manifest ``layout`` ``planar``), still read.
+passive ones assembled. Schema 4 is schema 3 whose joint couplings may name linear terms of
+further joints (``terms``, ``weights``); a schema 3 dataset reads as it is. Schema 2
+datasets of reachers, in the planar layout of their own (``joint_angles``, ``ee_x``,
+``ee_y``: manifest ``layout`` ``planar``), still read.
 
 Every shard carries the identity of the generation that made it (the sha256 of the
 resolved config and of the user's URDF files) in its Parquet metadata, so a shard left by
@@ -26,9 +28,11 @@ from robot_embed.config.data import DATA_SCHEMA_VERSION
 from robot_embed.errors import InputError
 
 SCHEMA_VERSION = DATA_SCHEMA_VERSION
-#: The schemas this version reads: 3 stores every robot alike; 2 stored the paper's
-#: reachers in a planar layout of their own (read as they are).
-READS = (2, SCHEMA_VERSION)
+#: The schemas this version reads: 4 is 3 whose joint couplings may hold linear terms of
+#: further joints (a release that reads 3 alone would drop them without a word); 3 stores
+#: every robot alike; 2 stored the paper's reachers in a planar layout of their own (read
+#: as they are).
+READS = (2, 3, SCHEMA_VERSION)
 MANIFEST = "manifest.json"
 GENERATION_KEY = b"robot_embed.generation"
 REGENERATE = "repair it with `robot-embed generate --out {path}` (it keeps the dataset's settings)"

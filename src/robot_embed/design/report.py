@@ -25,9 +25,10 @@ from robot_embed.errors import InputError
 from robot_embed.evaluation.report import to_html, to_markdown
 from robot_embed.io import atomic_write, atomic_write_bytes, atomic_write_json
 from robot_embed.kinematics import forward_kinematics
+from robot_embed.kinematics.collision import checked_links
 from robot_embed.kinematics.targets import read_targets, target_tensors, write_targets
 from robot_embed.robots.mjcf import to_mjcf
-from robot_embed.robots.urdf import to_urdf
+from robot_embed.robots.urdf import DEFAULT_CAPSULE_RADIUS, to_urdf
 
 
 def designs_table(history: list[Evaluated]) -> pa.Table:
@@ -167,7 +168,8 @@ def write_outputs(result: SearchResult, task: Task, config: DesignConfig, out: P
 
 def _write(result: SearchResult, task: Task, config: DesignConfig, out: Path) -> None:
     atomic_write_bytes(out / "best.urdf", to_urdf(result.best, portable=True).encode())
-    atomic_write_bytes(out / "best.xml", to_mjcf(result.best).encode())  # the same, for MuJoCo
+    (pairs,) = checked_links([result.best], DEFAULT_CAPSULE_RADIUS)  # the same, for MuJoCo
+    atomic_write_bytes(out / "best.xml", to_mjcf(result.best, self_collisions=pairs).encode())
     # The task and the settings, so the designs can be rebuilt and shown among their targets
     rotation = None if task.rotation is None else task.rotation[:, None]
     write_targets(out / "targets.csv", task.position[:, None].double(), rotation)

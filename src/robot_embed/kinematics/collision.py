@@ -1,6 +1,8 @@
 """Self-collision of kinematic trees: links as 3-D capsules, checked between non-adjacent links.
 
-Link ``i`` (for each node ``i`` whose incoming offset is not zero) is the segment from its
+Link ``i`` (for each node ``i`` whose incoming offset is a link,
+:attr:`~robot_embed.robots.tree.KinematicTree.has_link`: not zero, not the offset to a
+floating platform) is the segment from its
 parent's position to its own (the root's from the base origin), swept by a ball of radius
 ``r``. Two links collide when their segments come closer than ``2r``. Links that share a
 node are adjacent and never checked, as in PyBullet's default self-collision filter; a
@@ -94,7 +96,8 @@ class CollisionPairs:
             | (start[:, first] == second)
             | (start[:, second] == first)
         )
-        valid = (lengths[:, first] > 0) & (lengths[:, second] > 0) & ~share
+        links = np.stack([t.has_link for t in trees])  # (R, N)
+        valid = links[:, first] & links[:, second] & ~share
         used = valid.any(0)
         first, second = first[used], second[used]
         row = parents + 1  # row 0 is the base origin
@@ -158,3 +161,26 @@ def self_collides(positions: Tensor, pairs: CollisionPairs, robot: Tensor, radiu
     if radius <= 0:
         return torch.zeros(positions.shape[0], dtype=torch.bool)
     return min_link_distance(positions, pairs, robot) < 2.0 * radius
+
+
+def checked_links(trees: Sequence[KinematicTree], radius: float) -> list[list[tuple[int, int]]]:
+    """Each tree's link pairs that the self-collision filter checks (links by their end
+    nodes; pairs always in collision dropped for ``radius`` > 0, as
+    :meth:`CollisionPairs.from_trees`, robots of one group at a time), those held by a
+    body of :func:`~robot_embed.robots.mjcf.to_mjcf` (every link but the root's): its
+    ``self_collisions``, so MuJoCo collides the robot's links as the data's filter does."""
+    from robot_embed.kinematics.table import group_trees
+
+    out: list[list[tuple[int, int]]] = [[] for _ in trees]
+    for members in group_trees(trees):
+        pairs = CollisionPairs.from_trees([trees[k] for k in members], radius)
+        first = (pairs.first_end - 1).tolist()
+        second = (pairs.second_end - 1).tolist()
+        for k, valid in zip(members, pairs.valid.tolist(), strict=True):
+            parents = trees[k].parents
+            out[k] = [
+                (a, b)
+                for a, b, checked in zip(first, second, valid, strict=True)
+                if checked and parents[a] >= 0 <= parents[b]
+            ]
+    return out

@@ -73,6 +73,7 @@ from robot_embed.robots.tree import (
     SourceMap,
     printable,
 )
+from robot_embed.robots.urdf import DEFAULT_CAPSULE_RADIUS
 from robot_embed.robots.xml import read_capped, xml_root
 
 #: A model file and its includes larger than this together are refused (a Menagerie robot
@@ -982,14 +983,23 @@ def _numbers(values: np.ndarray) -> str:
 
 
 def to_mjcf(
-    tree: KinematicTree, capsule_radius: float = 0.01, rest: np.ndarray | None = None
+    tree: KinematicTree,
+    capsule_radius: float = DEFAULT_CAPSULE_RADIUS,
+    rest: np.ndarray | None = None,
+    self_collisions: Sequence[tuple[int, int]] | None = None,
 ) -> str:
-    """The MJCF text of ``tree``: one body per node (its fixed transform as ``pos`` and
+    r"""The MJCF text of ``tree``: one body per node (its fixed transform as ``pos`` and
     ``quat``, its joint a hinge or slide at the body's origin, ``range`` where limited), a
-    capsule per outgoing link (mass for the simulator), EE leaves as bare bodies with a
-    site of the same name, mimic joints as ``equality joint`` couplings; the other bodies
-    are named by their links where MuJoCo can take those names. MuJoCo compiles it with
-    the library's FK, joint positions equal to its qpos (a test).
+    capsule per outgoing link (a body without one: a sphere for its mass, which collides
+    with nothing), EE leaves as bare bodies with a site of the same name, mimic joints as
+    ``equality joint`` couplings; the other bodies are named by their links where MuJoCo
+    can take those names. MuJoCo compiles it with the library's FK, joint positions equal
+    to its qpos (a test). Link ``c``'s capsule (in its parent's body) is the geom
+    ``link_c``. ``self_collisions``: the link pairs (by their end nodes) that collide with
+    each other, as MuJoCo's explicit contact ``pair``\s, every other pair of the robot's
+    own links never (:func:`~robot_embed.kinematics.collision.checked_links` gives the
+    library's self-collision filter's); they still collide with the world around them.
+    ``None``: MuJoCo's default contacts.
 
     A closed chain's loops are MuJoCo's: each ``connect`` or ``weld`` between two sites at
     its anchor frames (``worldbody``'s for the base), each coupling an ``equality joint``
@@ -1025,15 +1035,20 @@ def to_mjcf(
         for i, n in enumerate(tree.joint_names)
     ]
 
+    # listed pairs alone collide: geoms that collide with the world, never with each other
+    filtered = "" if self_collisions is None else ' contype="0" conaffinity="1"'
+
     def geoms(i: int, indent: str) -> list[str]:
         lines = []
         for c in children[i]:
-            if tree.link_lengths[c] > 0:
+            if tree.has_link[c]:
                 lines.append(
-                    f'{indent}<geom type="capsule" size="{radius}" '
-                    f'fromto="0 0 0 {_numbers(tree.origin_xyz[c])}"/>'
+                    f'{indent}<geom name="link_{c}" type="capsule" size="{radius}" '
+                    f'fromto="0 0 0 {_numbers(tree.origin_xyz[c])}"{filtered}/>'
                 )
-        return lines or [f'{indent}<geom type="sphere" size="{radius}"/>']
+        return lines or [
+            f'{indent}<geom type="sphere" size="{radius}" contype="0" conaffinity="0"/>'
+        ]
 
     def body(i: int, depth: int) -> list[str]:
         indent = "  " * depth
@@ -1102,7 +1117,8 @@ def to_mjcf(
             tendons.append(_fixed_tendon_xml(f"coupling{k}_driver", [(b, 1.0)], joint_names))
             driver = f' tendon2="coupling{k}_driver"'
         equalities.append(f'<tendon {named} tendon1="coupling{k}"{driver} {polycoef}/>')
-    for tag, items in (("tendon", tendons), ("equality", equalities)):
+    contacts = [f'<pair geom1="link_{a}" geom2="link_{b}"/>' for a, b in self_collisions or ()]
+    for tag, items in (("contact", contacts), ("tendon", tendons), ("equality", equalities)):
         if items:
             lines += [f"  <{tag}>", *(f"    {item}" for item in items), f"  </{tag}>"]
     if tree.loops and tree.actuated is not None:
@@ -1156,10 +1172,12 @@ def _fixed_tendon_xml(name: str, joints: list[tuple[int, float]], names: list[st
 def write_mjcf(
     tree: KinematicTree,
     path: str | Path,
-    capsule_radius: float = 0.01,
+    capsule_radius: float = DEFAULT_CAPSULE_RADIUS,
     rest: np.ndarray | None = None,
+    self_collisions: Sequence[tuple[int, int]] | None = None,
 ) -> None:
     """Write ``tree``'s MJCF (:func:`to_mjcf`) atomically (temporary file + rename)."""
     from robot_embed.io import atomic_write_bytes
 
-    atomic_write_bytes(Path(path), to_mjcf(tree, capsule_radius, rest).encode())
+    text = to_mjcf(tree, capsule_radius, rest, self_collisions)
+    atomic_write_bytes(Path(path), text.encode())

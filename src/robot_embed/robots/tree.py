@@ -537,6 +537,28 @@ class KinematicTree:
         return _frozen(np.hypot(np.hypot(x, y), z))
 
     @cached_property
+    def has_link(self) -> np.ndarray:
+        """(N,) bool: node ``i``'s incoming offset is a link of the robot (its capsule in
+        the self-collision check, :func:`~robot_embed.robots.mjcf.to_mjcf` and the URDF):
+        not zero, and not the offset to a body that three slides translate (the joints of
+        one body are a chain of nodes at zero offsets). Such a body floats: a closed
+        chain's platform (the delta's, the Stewart platform's) is held by its loops, not
+        by a bar from the base to it."""
+        out = self.link_lengths > 0
+        children = [np.flatnonzero(self.parents == i) for i in range(self.n_nodes)]
+        for i in np.flatnonzero(out):
+            axes, rotation, j = [], np.eye(3), int(i)
+            while True:  # the nodes of the body that the offset reaches
+                if self.joint_types[j] == PRISMATIC:
+                    axes.append(rotation @ self.axis[j])
+                if len(children[j]) != 1 or self.link_lengths[children[j][0]] > 0:
+                    break
+                j = int(children[j][0])
+                rotation = rotation @ self.origin_rotation[j]
+            out[i] = len(axes) < 3 or np.linalg.matrix_rank(np.stack(axes), tol=1e-9) < 3
+        return _frozen(out)
+
+    @cached_property
     def is_planar(self) -> bool:
         """Every joint turns about z and every offset lies in the xy-plane: the tree moves
         in the plane, and :mod:`robot_embed.kinematics` takes its planar fast path."""

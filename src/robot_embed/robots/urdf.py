@@ -145,7 +145,7 @@ def to_urdf(
         for c in children[i]:
             offset = tree.origin_xyz[c]
             length = tree.link_lengths[c]
-            if length == 0.0:
+            if not tree.has_link[c]:
                 continue
             yaw = math.atan2(offset[1], offset[0])
             pitch = math.atan2(math.hypot(offset[0], offset[1]), offset[2])  # z onto the link
