@@ -44,8 +44,15 @@ from robot_embed.kinematics.table import TreeGroup, tree_groups
 from robot_embed.robots.mjcf import joint_positions_from_qpos
 from robot_embed.robots.tree import KinematicTree, coupling_terms, printable
 
-#: A loop closes when its residual (metres, and radians for a weld) is at most this.
-ASSEMBLY_TOLERANCE = 1e-9
+#: A loop closes when its residual (metres, and radians for a weld) is at most this: a
+#: micron, what the numbers of a file written to six or eight digits let a loop that
+#: closes more than once over (a parallelogram of site connects) close to. The Newton goes
+#: on to ``_STOP`` wherever it can.
+ASSEMBLY_TOLERANCE = 1e-6
+#: A joint direction that moves the loops by less than this per unit (a singular value of
+#: the loop Jacobian) raises no rank (nor one below 100 times the loops' residual there:
+#: :func:`_rank`).
+_RANK_TOLERANCE = 1e-9
 #: Newton stops once every residual row is below this (well past the tolerance).
 _STOP = 1e-13
 _MAX_DAMPING = 1e4
@@ -431,19 +438,20 @@ class LoopSolver:
         cost = (r * r).sum(0)
         damping = torch.full_like(cost, 1e-9)
         iterations = torch.zeros(q.shape[1], dtype=torch.long)
+        stalled = torch.zeros(q.shape[1], dtype=torch.bool)  # closed, and no step gains
         large = q.shape[1] >= SMALL_BATCH
         done: tuple[Tensor, Tensor, Tensor, Tensor] | None = None  # (rows, q, r, iterations)
         for _ in range(max_iterations):
             error = r.abs().amax(0)
-            alive = (error > _STOP) & (damping < _MAX_DAMPING)
+            alive = (error > _STOP) & (damping < _MAX_DAMPING) & ~stalled
             if not bool(alive.any()):
                 break
             if 4 * int(alive.sum()) <= alive.numel() and alive.numel() >= _COMPACT:
                 done = _written(done, q, r, iterations)
                 keep = torch.nonzero(alive)[:, 0]
                 done = (done[0][keep], *done[1:])
-                q, r, cost, damping, iterations, alive, error = (
-                    t[..., keep] for t in (q, r, cost, damping, iterations, alive, error)
+                q, r, cost, damping, iterations, alive, error, stalled = (
+                    t[..., keep] for t in (q, r, cost, damping, iterations, alive, error, stalled)
                 )
                 jac = None if jac is None else jac[..., keep]
                 constants, loops = constants.keep(keep), loops.keep(keep)
@@ -461,6 +469,10 @@ class LoopSolver:
             r_new, jac_new = self.residual(constants, loops, trial, multiplier, offset, columns)
             cost_new = (r_new * r_new).sum(0)
             better = alive & (cost_new < cost)  # NaN compares false: never taken
+            # A loop that closes more than once over, by a file's rounded numbers, has a
+            # floor above the stop: there, within the tolerance, a step that gains less
+            # than a thousandth of the cost ends the sample.
+            stalled |= alive & (error <= ASSEMBLY_TOLERANCE) & ~(cost_new < 0.999 * cost)
             if bool(better.all()):  # the common Newton step: every sample moves
                 q, r, jac, cost = trial, r_new, jac_new, cost_new
             else:
@@ -561,34 +573,48 @@ def passive(tree: KinematicTree) -> np.ndarray:
         return np.zeros(tree.n_joints, dtype=bool)
     if tree.actuated is None:
         every = np.ones(tree.n_joints, dtype=bool)
-        return _independent(_rest_jacobian(tree, every), every)
+        return _independent(*_rest_jacobian(tree, every), every)
     candidates = _undriven(tree)
-    jac = loop_jacobian(tree, rest_positions(tree)[None])[0]  # (C, J)
-    if np.linalg.matrix_rank(jac[:, candidates], tol=1e-9) == int(candidates.sum()):
+    rest = torch.as_tensor(rest_positions(tree))[None]
+    jac = loop_jacobian(tree, rest.numpy())[0]  # (C, J)
+    if _rank(jac[:, candidates], loop_residual(tree, rest)[0]) == int(candidates.sum()):
         return candidates  # the loops fix every joint no actuator drives
-    return _independent(_rest_jacobian(tree, candidates), candidates)
+    return _independent(*_rest_jacobian(tree, candidates), candidates)
+
+
+def _rank(jac: np.ndarray, residual: float) -> int:
+    """The rank of a loop Jacobian (C, J) at a pose whose loops have ``residual``. A loop
+    that closes more than once over (a parallelogram of site connects, as ToddlerBot's
+    neck) has singular values of 0 where the file's numbers are exact; rounded to eight
+    digits, of the order of its residual where it closes (1e-8), which are none either."""
+    closed = float(residual) <= ASSEMBLY_TOLERANCE
+    return int(np.linalg.matrix_rank(jac, tol=max(_RANK_TOLERANCE, 100.0 * closed * residual)))
 
 
 @lru_cache(maxsize=256)
-def _near_rest(tree: KinematicTree) -> np.ndarray:
-    """(P, C, J) the loop Jacobian at the rest pose, then at up to 8 poses assembled from
-    the rest pose with every joint moved up to 0.1 rad (the actuated ones held there): a
-    rest pose with links in line (a singular one) has a rank below the loops'."""
+def _near_rest(tree: KinematicTree) -> tuple[np.ndarray, np.ndarray]:
+    """(P, C, J) the loop Jacobian, and (P,) the loop residual, at the rest pose, then at up
+    to 8 poses assembled from the rest pose with every joint moved up to 0.1 rad (the
+    actuated ones held there): a rest pose with links in line (a singular one) has a rank
+    below the loops'."""
     rest = rest_positions(tree)
     rng = np.random.default_rng(0)
     moved = rest + rng.uniform(-0.1, 0.1, (8, rest.size))
     solver = _undriven_solver(tree)
     out = _assemble(solver, torch.as_tensor(moved), ASSEMBLY_TOLERANCE, 50)
     poses = np.concatenate([rest[None], out.joint_positions[out.assembled].numpy()])
-    return loop_jacobian(tree, poses)
+    residuals = loop_residual(tree, torch.as_tensor(poses)).numpy()
+    return loop_jacobian(tree, poses), residuals
 
 
-def _rest_jacobian(tree: KinematicTree, columns: np.ndarray) -> np.ndarray:
-    """(C, J) the loop Jacobian at the rest pose, or near it where its ``columns`` there
-    have a lower rank than at an assembled pose nearby (:func:`_near_rest`)."""
-    jacs = _near_rest(tree)
-    ranks = [np.linalg.matrix_rank(jac[:, columns], tol=1e-9) for jac in jacs]
-    return jacs[int(np.argmax(ranks))]  # the rest pose's where none is larger
+def _rest_jacobian(tree: KinematicTree, columns: np.ndarray) -> tuple[np.ndarray, float]:
+    """(C, J) the loop Jacobian at the rest pose, and its loop residual there, or near it
+    where its ``columns`` there have a lower rank than at an assembled pose nearby
+    (:func:`_near_rest`)."""
+    jacs, residuals = _near_rest(tree)
+    ranks = [_rank(jac[:, columns], r) for jac, r in zip(jacs, residuals, strict=True)]
+    best = int(np.argmax(ranks))  # the rest pose's where none is larger
+    return jacs[best], float(residuals[best])
 
 
 @lru_cache(maxsize=64)
@@ -602,8 +628,9 @@ def _undriven(tree: KinematicTree) -> np.ndarray:
     """(J,) bool: the joints no actuator drives; where the tree names none, the passive
     joints by rank at ``qpos0``, where the loops close."""
     if tree.actuated is None:
-        jac = loop_jacobian(tree, _qpos0(tree)[None])[0]
-        return _independent(jac, np.ones(tree.n_joints, dtype=bool))
+        q0 = _qpos0(tree)[None]
+        residual = float(loop_residual(tree, torch.as_tensor(q0))[0])
+        return _independent(loop_jacobian(tree, q0)[0], residual, np.ones(tree.n_joints, bool))
     return ~tree.actuated_nodes[tree.joint_nodes]
 
 
@@ -616,13 +643,14 @@ def free_joints(tree: KinematicTree) -> np.ndarray:
     return _undriven(tree) & ~passive(tree)
 
 
-def _independent(jac: np.ndarray, candidates: np.ndarray) -> np.ndarray:
+def _independent(jac: np.ndarray, residual: float, candidates: np.ndarray) -> np.ndarray:
     """(J,) bool: of the ``candidates`` columns, from the last one back, those that raise
-    the rank of the loop Jacobian ``jac`` (C, J)."""
+    the rank of the loop Jacobian ``jac`` (C, J) at a pose whose loops close to
+    ``residual``."""
     chosen: list[int] = []
     rank = 0
     for column in np.flatnonzero(candidates)[::-1]:
-        trial = np.linalg.matrix_rank(jac[:, [*chosen, column]], tol=1e-9)
+        trial = _rank(jac[:, [*chosen, column]], residual)
         if trial > rank:
             chosen.append(int(column))
             rank = trial
@@ -741,8 +769,7 @@ def loop_jacobian(tree: KinematicTree, joint_positions: np.ndarray) -> np.ndarra
 def _rest_rank(tree: KinematicTree) -> int:
     """The rank of the loop Jacobian at the rest pose (or near it, where the rest pose is
     singular: :func:`_rest_jacobian`): the independent loop equations."""
-    jac = _rest_jacobian(tree, np.ones(tree.n_joints, dtype=bool))
-    return int(np.linalg.matrix_rank(jac, tol=1e-9))
+    return _rank(*_rest_jacobian(tree, np.ones(tree.n_joints, dtype=bool)))
 
 
 def mobility(tree: KinematicTree) -> int:
