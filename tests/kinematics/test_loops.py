@@ -13,6 +13,7 @@ from robot_embed.config.ik import IKConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics.ik import solve_robots
 from robot_embed.kinematics.loops import (
+    PATH_STEPS,
     assemble,
     assemble_rows,
     check_loops,
@@ -487,6 +488,44 @@ def test_an_underactuated_chain_moves_its_free_joints_too():
     assert bool((result.residual <= 1e-6).all())
     assert float(loop_residual(tree, result.joint_positions).max()) <= 1e-10
     _closes_in_mujoco(xml, tree, result.joint_positions)
+
+
+#: A parallelogram closed twice (ToddlerBot's neck class: three parallel cranks), its third
+#: crank's site 1e-8 m long, as a file's numbers rounded to eight digits leave one.
+_TWICE_CLOSED = """<mujoco><compiler angle="radian"/><default><geom type="capsule" size="0.004"/>
+  </default><worldbody>
+  <body name="a"><joint name="a" axis="0 1 0" range="-1 1"/><geom fromto="0 0 0 0 0 0.05"/>
+    <body name="coupler" pos="0 0 0.05"><joint name="c" axis="0 1 0"/>
+      <geom fromto="0 0 0 0.1 0 0"/><site name="cb" pos="0.1 0 0"/><site name="cm" pos="0.05 0 0"/>
+      <site name="tool" pos="0.05 0 0.02"/></body></body>
+  <body name="b" pos="0.1 0 0"><joint name="b" axis="0 1 0"/><geom fromto="0 0 0 0 0 0.05"/>
+    <site name="bt" pos="0 0 0.05"/></body>
+  <body name="m" pos="0.05 0 0"><joint name="m" axis="0 1 0"/><geom fromto="0 0 0 0 0 0.05"/>
+    <site name="mt" pos="0 0 0.05000001"/></body>
+  </worldbody><equality><connect site1="bt" site2="cb"/><connect site1="mt" site2="cm"/>
+  </equality><actuator><motor joint="a"/></actuator></mujoco>"""
+
+
+def test_a_loop_closed_twice_by_rounded_numbers_assembles_to_its_floor():
+    """No pose closes both connects better than 8e-9 m, and the loop Jacobian there has a
+    singular value of that order where exact numbers give 0: the chain was refused ("its
+    loops close at no input tried"), and its rank said it could not move. Loops close
+    within a micron now, the rank ignores such a singular value, and the Newton stops at
+    the floor instead of creeping to its last iteration."""
+    tree = parse_mjcf(_TWICE_CLOSED, "twice", ["tool"])
+    cc = summary(tree)
+    assert (cc["rank"], cc["mobility"], cc["actuated"], cc["free"]) == (3, 1, ["a"], [])
+    turn = torch.linspace(-0.8, 0.8, 33, dtype=torch.float64)[:, None]
+    out = assemble(tree, turn)
+    assert bool(out.assembled.all()) and 1e-9 < float(out.residual.max()) < 1e-7
+    assert int(out.iterations.max()) <= 4 * PATH_STEPS  # a few a step (it took every one)
+    coupler = forward_kinematics(tree, out.joint_positions).position[:, tree.end_effectors[0]]
+    expected = torch.cat([0.05 * turn.sin() + 0.05, 0 * turn, 0.05 * turn.cos() + 0.02], 1)
+    torch.testing.assert_close(coupler, expected, atol=1e-7, rtol=0)  # the tool translates
+    position, _ = random_targets(tree, 4, seed=0)
+    result = solve_robots([tree] * 4, position[:, :1], None, IKConfig(restarts=8))
+    assert bool((result.residual <= 1e-6).all())
+    assert float(loop_residual(tree, result.joint_positions).max()) < 1e-7
 
 
 #: A leg whose heel a ball-jointed rod holds (Cassie's class): one motor, and more joints

@@ -803,3 +803,90 @@ def test_robosuites_robotiq_s_gripper_reads_its_tendon_couplings():
     residual = _equality_residuals(model, qpos_from_joint_positions(tree, q))
     assert residual.shape == (16, 7)  # six tendon couplings and the palm's joint one
     assert np.abs(residual).max() < 1e-12
+
+
+def test_a_chain_of_equality_joints_is_mimic_joints_in_either_order():
+    """``j0 = j1`` then ``j1 = j2`` (Stretch's telescope, source first) made ``j0`` a mimic
+    joint and ``j1 = j2`` a closed chain's loop, since ``j1`` already had a follower; in
+    the other order both were mimic joints. Either order is now a chain of two mimic
+    joints of ``j2``."""
+    joints = {"j2": 'range="-1 1"', "j1": 'range="-1 1"', "j0": 'range="-1 1"', "w": ""}
+    first = '<joint joint1="j0" joint2="j1" polycoef="0.1 2 0 0 0"/>'
+    second = '<joint joint1="j1" joint2="j2" polycoef="0 0.5 0 0 0"/>'
+    trees = [
+        parse_mjcf(hinge_chain(joints, f"<equality>{a}{b}</equality>"), "telescope", ())
+        for a, b in ((first, second), (second, first))
+    ]
+    for tree in trees:
+        assert not tree.loops and tree.n_joints == 2
+        j0, j1, j2 = (tree.joint_names.index(n) for n in ("j0", "j1", "j2"))
+        assert tree.mimic_source[j0] == tree.mimic_source[j1] == j2
+        assert (tree.mimic_multiplier[j0], tree.mimic_offset[j0]) == (1.0, 0.1)  # 2 (0.5 j2) + 0.1
+        assert (tree.mimic_multiplier[j1], tree.mimic_offset[j1]) == (0.5, 0.0)
+
+
+def test_ee_keeps_the_side_branch_of_a_mimic_joints_driver():
+    """A hip turned by a motor on a gear body beside the leg (ToddlerBot's): ``--ee foot``
+    kept the driven joint and left out its driver, and the robot was refused ("not a
+    movable joint on a path to an end effector"). The driver's branch is kept, ending in a
+    leaf of its own, and MuJoCo's equality row closes at its poses."""
+    xml = """<mujoco><compiler angle="radian"/><worldbody><body name="hip">
+      <body name="gear" pos="-0.02 0 0"><joint name="drive" axis="0 0 1" range="-1.8 1.8"/>
+        <geom size="0.01"/></body>
+      <body name="leg" pos="0 0 -0.03"><joint name="driven" axis="0 0 -1" range="-1.5 1.5"/>
+        <geom size="0.01"/><body name="shin" pos="0 0 -0.1"><joint name="knee" axis="0 1 0"
+          range="-2 0"/><geom size="0.01"/><site name="foot" pos="0.03 0 -0.1"/></body></body>
+      </body></worldbody>
+      <equality><joint joint1="driven" joint2="drive" polycoef="0 -0.8571428571 0 0 0"/></equality>
+      <actuator><motor joint="drive"/><motor joint="knee"/></actuator></mujoco>"""
+    tree = parse_mjcf(xml, "gear", ["foot"])
+    assert tree.ee_links == ("foot", "gear") and tree.dof_names == ("knee", "drive")
+    q = torch.tensor([[-0.4, 0.7], [-1.0, -1.2]], dtype=torch.float64)
+    residual = _equality_residuals(xml, qpos_from_joint_positions(tree, q.numpy()))
+    assert np.abs(residual).max() < 1e-12
+
+
+def test_a_tendon_range_is_named_among_what_is_left_out():
+    """ToddlerBot's waist ties its motors to its joints by fixed tendons held within a
+    range (±0.001), not by an equality: the tree cannot hold an inequality, and it said
+    nothing (its IK answers broke the ranges by up to 3 rad). A range is named now, unless
+    an equality holds the tendon."""
+    tendon = (
+        '<tendon><fixed name="waist" limited="true" range="-0.001 0.001">'
+        '<joint joint="motor" coef="-0.2"/><joint joint="driven" coef="1"/></fixed></tendon>'
+    )
+    joints = {"driven": 'range="-1.5 1.5"', "motor": 'range="-4 4"'}
+    tree = parse_mjcf(hinge_chain(joints, tendon), "waist", ())
+    assert tree.source.left_out == (
+        "tendon 'waist' (its range, a limit on its length, is not held)",
+    )
+    held = tendon.replace("</tendon>", '</tendon><equality><tendon tendon1="waist"/></equality>')
+    assert parse_mjcf(hinge_chain(joints, held), "waist", ()).source.left_out == ()
+
+
+def test_a_body_connects_anchor_leaf_is_named_apart_from_the_body():
+    """With ``--ee`` elsewhere, a rod's branch that only closes a loop ends in a leaf at the
+    connect's anchor, a point of the rod 0.25 m from its frame. It was named as the rod
+    body, which without ``--ee`` is the leaf at the rod's frame: one EE name for two
+    points. The anchor's leaf is ``rod:pin`` now; a site's keeps the site's name."""
+    xml = """<mujoco><compiler angle="radian"/><worldbody>
+      <body name="crank"><joint name="crank" axis="0 0 1"/><geom size="0.01"/>
+        <body name="coupler" pos="0.06 0 0"><joint name="coupler" axis="0 0 1"/>
+          <geom size="0.01"/><site name="point" pos="0.1 0.05 0"/></body></body>
+      <body name="rod" pos="0.3 0 0"><joint name="rocker" axis="0 0 1"/><geom size="0.01"/>
+      </body></worldbody>
+      <equality><connect name="pin" body1="coupler" body2="rod" anchor="0.25 0 0"/></equality>
+      <actuator><motor joint="crank"/></actuator></mujoco>"""
+    tree = parse_mjcf(xml, "four_bar", ["point"])
+    assert tree.ee_links == ("point", "rod:pin")
+    assert parse_mjcf(xml, "four_bar").ee_links == ("coupler", "rod")
+    sited = (
+        xml.replace('anchor="0.25 0 0"', "")
+        .replace("body1=", "site1=")
+        .replace('body2="rod"', 'site2="end"')
+        .replace('site1="coupler"', 'site1="point"')
+        .replace(
+            '<geom size="0.01"/>\n      </body>', '<geom size="0.01"/><site name="end"/></body>'
+        )
+    )
+    assert parse_mjcf(sited, "four_bar", ["point"]).ee_links[-1] == "end"

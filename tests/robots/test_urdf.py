@@ -407,3 +407,20 @@ def test_a_missing_file_named_like_a_shipped_robot_says_where_it_is(tmp_path, mo
         read_urdf("panda.urdf")
     with pytest.raises(InputError, match="cannot read the URDF"):
         read_urdf("no_robot_of_this_name.urdf")
+
+
+def test_a_mimic_joint_whose_driver_is_on_a_side_branch_keeps_it_with_ee():
+    """A joint that follows a motor on a body beside the chain (a gear drive): picking the
+    chain's tip with ``--ee`` kept the joint and left out its driver, and the tree refused
+    a mimic joint without one. The driver's branch is kept, ending in a leaf of its own."""
+    text = _robot(
+        _joint("drive", "base", "gear")
+        + _joint("driven", "base", "a", extra='<mimic joint="drive" multiplier="-0.5"/>')
+        + _joint("j1", "a", "tip", extra='<origin xyz="0.3 0 0"/>')
+        + '<joint name="t" type="fixed"><parent link="tip"/><child link="tool"/>'
+        '<origin xyz="0.1 0 0"/></joint>'
+    )
+    tree = parse_urdf(text, end_effectors=["tool"])
+    assert tree.ee_links == ("tool", "gear") and tree.n_joints == 2
+    driven = tree.joint_names.index("driven")
+    assert tree.joint_names[tree.mimic_source[driven]] == "drive"

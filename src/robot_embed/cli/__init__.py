@@ -185,7 +185,8 @@ def inspect(
     Fixed joints are merged; each movable joint is listed with its type, the joint above
     it, its axis and its limits (degrees for revolute joints, metres for prismatic ones).
     An MJCF model's ball joints are three Euler-angle joints, its floating base is the
-    root body, and what the tree leaves out (tendons, loose objects) is listed. A closed
+    root body, and what the tree leaves out (couplings it cannot hold, tendon ranges, loose
+    objects) is listed. A closed
     chain (MJCF connect, weld and joint equalities) also shows its loops, its actuated
     joints, its free ones (inputs no actuator drives, where the loops leave more joints
     than they fix), its passive ones and its mobility (joints minus the rank of the loop

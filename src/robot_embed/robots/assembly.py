@@ -50,6 +50,32 @@ class Node:
         self.parent, self.r, self.t, self.joint, self.link = parent, r, t, joint, link
 
 
+def keep_drivers(nodes: list[Node], first_leaf: int) -> None:
+    """A bare leaf at the driving joint of each mimic joint on a path to a leaf (from
+    ``first_leaf`` on: the EEs, a loop's anchors) where no such path passes the driver, so
+    that :func:`preorder` keeps the driver's branch (ToddlerBot's hip yaw follows a motor
+    on a gear body beside the leg: ``--ee`` on the feet left it out, and the tree refused
+    a mimic joint without its driver). The leaves go last, as anchors do."""
+    kept: set[int] = set()
+    on_paths = range(first_leaf, len(nodes))
+    while True:
+        for leaf in on_paths:
+            node = nodes[leaf].parent
+            while node >= 0 and node not in kept:
+                kept.add(node)
+                node = nodes[node].parent
+        joints = {n.joint.name: i for i, n in enumerate(nodes) if n.joint is not None}
+        drivers = {
+            joints[n.joint.mimic[0]]
+            for i, n in enumerate(nodes)
+            if i in kept and n.joint is not None and n.joint.mimic and n.joint.mimic[0] in joints
+        } - kept
+        if not drivers:
+            return
+        on_paths = range(len(nodes), len(nodes) + len(drivers))
+        nodes += [Node(d, np.eye(3), np.zeros(3), None, nodes[d].link) for d in sorted(drivers)]
+
+
 def preorder(
     nodes: list[Node], first_ee: int, base: str, first_anchor: int | None = None
 ) -> tuple[list[Node], dict[int, int]]:

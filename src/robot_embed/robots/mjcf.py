@@ -35,8 +35,9 @@ The joint positions are MuJoCo's ``qpos``, so simulator data feeds in as it is:
   coupling sets) are its actuated joints (the passive ones follow from the loops; a caller
   can name the actuated joints instead). A branch that only closes a loop ends in a leaf
   at its anchor. Other couplings (spatial tendons, a polynomial of a tendon over several
-  joints) are left out, in one warning line (``inspect --json`` lists them under
-  ``left_out``).
+  joints) and the ranges of limited tendons (ToddlerBot's waist ties its motors to its
+  joints by tendons held within ±0.001) are left out, in one warning line (``inspect
+  --json`` lists them under ``left_out``).
 
 End effectors are the leaf bodies (as URDF's leaf links), or any bodies and sites named by
 ``end_effectors`` (MJCF marks tool frames with sites). Geometry files (meshes, textures,
@@ -62,7 +63,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from robot_embed.errors import InputError
-from robot_embed.robots.assembly import MovableJoint, Node, build_tree, preorder
+from robot_embed.robots.assembly import MovableJoint, Node, build_tree, keep_drivers, preorder
 from robot_embed.robots.tree import (
     CONTINUOUS,
     NONE,
@@ -493,15 +494,25 @@ def model_tree(
         for s in range(model.nsite)
         if (b := int(model.site_bodyid[s])) in frame and (b != 0 or floating is None)
     }  # fmt: skip
-    left, loops = _couplings(model, source, name, nodes, joint_nodes, frame, sites)
+    left, loops, leaves = _couplings(model, source, name, nodes, joint_nodes, frame, sites)
     left_out += left
+    coupled = {  # tendons an equality holds: the coupling sets their lengths
+        int(i) for e in range(model.neq) if model.eq_type[e] == _EQ_TENDON
+        for i in (model.eq_obj1id[e], model.eq_obj2id[e]) if i >= 0
+    }  # fmt: skip
+    left_out += [  # a range on a sum of joints: an inequality, which the tree cannot hold
+        f"tendon '{printable(name('tendon', t))}' (its range, a limit on its length, is not held)"
+        for t in range(model.ntendon)
+        if model.tendon_limited[t] and t not in coupled
+    ]
     bodies = {b: f for b, f in frame.items() if b != 0}
     chosen = _end_effectors(model, source, name, bodies, sites, end_effectors, nodes)
     first_ee = len(nodes)
     for _, (owner, r, t), link in chosen:
         nodes.append(Node(owner, r, t, None, link))
     first_anchor = len(nodes)
-    _anchor_leaves(nodes, first_ee, loops)
+    _anchor_leaves(nodes, first_ee, loops, leaves)
+    keep_drivers(nodes, first_ee)
     base = name("body", floating) if floating is not None and not move_base else name("body", 0)
     laid, where = preorder(nodes, first_ee, base, first_anchor)
     kept = [lp for lp in loops if all(n in where for n in (*lp.nodes, *lp.terms))]
@@ -579,9 +590,12 @@ def _some_left(actuated: np.ndarray, tree: KinematicTree, who: str) -> np.ndarra
     return actuated
 
 
-def _anchor_leaves(nodes: list[Node], first_ee: int, loops: list[Loop]) -> None:
+def _anchor_leaves(
+    nodes: list[Node], first_ee: int, loops: list[Loop], names: list[tuple[str, str]]
+) -> None:
     """A leaf at the anchor of each loop frame whose node no EE's path passes (the branch
-    of a rod or rocker that only closes a loop), so that the branch is kept."""
+    of a rod or rocker that only closes a loop), so that the branch is kept; named by
+    ``names`` (each loop's two, in order)."""
     kept: set[int] = set()
 
     def keep_path(node: int) -> None:  # ``node`` and its ancestors are on a kept path
@@ -591,12 +605,12 @@ def _anchor_leaves(nodes: list[Node], first_ee: int, loops: list[Loop]) -> None:
 
     for ee in range(first_ee, len(nodes)):
         keep_path(nodes[ee].parent)
-    for lp in loops:
+    for lp, leaf_names in zip(loops, names, strict=True):
         if lp.kind == "joint":
             continue
         for k, owner in enumerate(lp.nodes):
             if owner >= 0 and owner not in kept:
-                nodes.append(Node(owner, lp.rotation[k], lp.xyz[k], None, lp.anchors[k]))
+                nodes.append(Node(owner, lp.rotation[k], lp.xyz[k], None, leaf_names[k]))
                 keep_path(owner)
 
 
@@ -608,13 +622,17 @@ def _couplings(
     joint_nodes: dict[int, list[int]],
     bodies: dict[int, tuple[int, np.ndarray, np.ndarray]],
     sites: dict[int, tuple[int, np.ndarray, np.ndarray]],
-) -> tuple[list[str], list[Loop]]:
+) -> tuple[list[str], list[Loop], list[tuple[str, str]]]:
     """The model's active equality constraints: linear ``joint`` couplings of two joints
     become mimic joints (``q1 = m · q2 + offset``); ``connect``, ``weld`` and polynomial
     ``joint`` couplings become loop closures (nodes before the layout); the phrases naming
-    what is left out."""
+    what is left out; the names of each loop's anchor leaves (in order; a coupling's
+    empty): a
+    site's own, a body's with the equality's (``left-foot:equality0``), since the anchor
+    is a point of the body, not its frame, which a leaf of that name is."""
     left: list[str] = []
     loops: list[Loop] = []
+    leaves: list[tuple[str, str]] = []
     for e in range(model.neq):
         kind = int(model.eq_type[e])
         label = f"equality {_EQ_KINDS.get(kind, str(kind))} '{printable(name('equality', e))}'"
@@ -631,6 +649,8 @@ def _couplings(
             else:
                 objects = tuple(name("site" if on_sites else "body", i) for i in (a, b))
                 loops.append(Loop(*closure, name=name("equality", e), anchors=objects))
+                own = [f"{o}:{loops[-1].name}" for o in objects]
+                leaves.append(objects if on_sites else (own[0], own[1]))
             continue
         # Σ_held k (q - q0) + Σ_other k (q - q0) = Σ_k c_k (q_b - q_b0)^k (b -1: c_0)
         held, other, c = [(a, 1.0)], [], data[:5]
@@ -696,16 +716,24 @@ def _couplings(
             )
         if driver < 0:
             polynomial[1:] = 0.0
-        elif not (polynomial[2:].any() or side or _read_as_free(follower, nodes, loops)):
-            # linear, of two joints: URDF's mimic
+        elif not (polynomial[2:].any() or side or _read_as_free(follower, loops)):
+            # linear, of two joints: URDF's mimic; the joints that followed it follow its
+            # driver (a chain of them written source first: Stretch's telescope)
             driver_name = nodes[driver].joint.name  # type: ignore[union-attr]
-            nodes[follower].joint.mimic = (driver_name, float(polynomial[1]), float(polynomial[0]))  # type: ignore[union-attr]
+            own_name = nodes[follower].joint.name  # type: ignore[union-attr]
+            m, o = float(polynomial[1]), float(polynomial[0])
+            nodes[follower].joint.mimic = (driver_name, m, o)  # type: ignore[union-attr]
+            for n in nodes:
+                if n.joint is not None and n.joint.mimic and n.joint.mimic[0] == own_name:
+                    _, m_n, o_n = n.joint.mimic
+                    n.joint.mimic = (driver_name, m_n * m, m_n * o + o_n)
             continue
+        leaves.append(("", ""))
         loops.append(
             Loop("joint", (follower, driver), polynomial=polynomial, name=name("equality", e),
                  terms=tuple(side), weights=weights)
         )  # fmt: skip
-    return left, loops
+    return left, loops, leaves
 
 
 def _leader(nodes: list[Node], node: int) -> tuple[int, float, float]:
@@ -718,12 +746,11 @@ def _leader(nodes: list[Node], node: int) -> tuple[int, float, float]:
     return next(i for i, n in enumerate(nodes) if n.joint and n.joint.name == source), m, o
 
 
-def _read_as_free(node: int, nodes: list[Node], loops: list[Loop]) -> bool:
-    """Whether a joint coupling of ``loops`` or a mimic joint reads ``node`` as an
-    independent joint (it cannot become a mimic joint itself)."""
-    name = nodes[node].joint.name  # type: ignore[union-attr]
-    followed = any(n.joint and n.joint.mimic and n.joint.mimic[0] == name for n in nodes)
-    return followed or any(node in (*lp.nodes, *lp.terms) for lp in loops if lp.kind == "joint")
+def _read_as_free(node: int, loops: list[Loop]) -> bool:
+    """Whether a joint coupling of ``loops`` reads ``node`` as an independent joint (it
+    cannot become a mimic joint itself: the coupling was solved for the joints as they
+    were)."""
+    return any(node in (*lp.nodes, *lp.terms) for lp in loops if lp.kind == "joint")
 
 
 def _fixed_tendon(model: Any, tendon: int) -> list[tuple[int, float]] | None:

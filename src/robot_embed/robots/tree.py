@@ -834,12 +834,15 @@ def describe_lines(summary: dict) -> list[str]:
     ]
     for joint, mimic in rows:
         axis = " ".join(f"{v:+.3f}" for v in joint["axis"])
-        scale, unit = (1.0, "m") if joint["type"] == "prismatic" else (180 / math.pi, "deg")
+        # millimetres' digits for a slide (a gripper finger's 0..0.04 m read +0.0..+0.0)
+        scale, unit, digits = (
+            (1.0, "m", 3) if joint["type"] == "prismatic" else (180 / math.pi, "deg", 1)
+        )
         if joint["lower"] is None and joint["upper"] is None:
             limits = "unlimited"
         else:
-            low = "-inf" if joint["lower"] is None else f"{joint['lower'] * scale:+.1f}"
-            high = "inf" if joint["upper"] is None else f"{joint['upper'] * scale:+.1f}"
+            low = "-inf" if joint["lower"] is None else f"{joint['lower'] * scale:+.{digits}f}"
+            high = "inf" if joint["upper"] is None else f"{joint['upper'] * scale:+.{digits}f}"
             limits = f"{low}..{high} {unit}"
         parent = printable(joint["parent"]) if joint["parent"] is not None else "-"
         lines.append(

@@ -40,7 +40,7 @@ import numpy as np
 
 from robot_embed.errors import InputError
 from robot_embed.io import atomic_write_bytes
-from robot_embed.robots.assembly import Node, build_tree, preorder
+from robot_embed.robots.assembly import Node, build_tree, keep_drivers, preorder
 from robot_embed.robots.real import pybullet_data_path
 from robot_embed.robots.tree import (
     CONTINUOUS,
@@ -483,7 +483,9 @@ def _assemble(
                 f"effector there, '{printable(same[0])}' (--ee LINK picks another)"
             )
     nodes += [Node(frame[link][0], frame[link][1], frame[link][2], None, link) for link in chosen]
-    laid, _ = preorder(nodes, len(nodes) - len(chosen), base)
+    first_ee, first_driver = len(nodes) - len(chosen), len(nodes)
+    keep_drivers(nodes, first_ee)
+    laid, _ = preorder(nodes, first_ee, base, first_driver)
     return build_tree(name, laid, source)
 
 
