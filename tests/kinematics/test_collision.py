@@ -163,8 +163,8 @@ def test_spatial_capsules_match_pybullet(tmp_path):
 
 
 def test_a_floating_platform_is_held_by_its_loops_not_by_a_link():
-    """A delta's platform is translated by three slides from the base: that offset is no
-    link (it was a bar from the base to the platform, which 8 % of a sampled delta's random
+    """A delta's platform is translated by three passive slides from the base: that offset
+    is no link (it was a bar from the base to the platform, which 8 % of a sampled delta's random
     poses hit);
     a single slide's offset is."""
     from robot_embed.kinematics.loops import random_assembled
@@ -182,6 +182,16 @@ def test_a_floating_platform_is_held_by_its_loops_not_by_a_link():
         "slider",
     )
     assert slider.has_link.tolist() == [True, True]
+    gantry = parse_mjcf(  # three driven axes in one body: its offset is the gantry's column
+        '<mujoco><worldbody><body name="carriage" pos="0 0 0.5">'
+        + "".join(
+            f'<joint name="{a}" type="slide" axis="{v}"/>'
+            for a, v in (("x", "1 0 0"), ("y", "0 1 0"), ("z", "0 0 1"))
+        )
+        + '<geom size="0.01"/><body name="tool" pos="0 0 -0.1"/></body></worldbody></mujoco>',
+        "gantry",
+    )
+    assert gantry.has_link[0] and gantry.link_lengths[0] > 0
     group = TreeGroup.from_trees([delta])
     robot = torch.zeros(256, dtype=torch.long)
     q, _ = random_assembled(group, robot, torch.Generator().manual_seed(0))

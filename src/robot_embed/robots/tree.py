@@ -540,16 +540,19 @@ class KinematicTree:
     def has_link(self) -> np.ndarray:
         """(N,) bool: node ``i``'s incoming offset is a link of the robot (its capsule in
         the self-collision check, :func:`~robot_embed.robots.mjcf.to_mjcf` and the URDF):
-        not zero, and not the offset to a body that three slides translate (the joints of
-        one body are a chain of nodes at zero offsets). Such a body floats: a closed
-        chain's platform (the delta's, the Stewart platform's) is held by its loops, not
-        by a bar from the base to it."""
+        not zero, and not the offset to a body that three passive slides of a closed chain
+        translate (the joints of one body are a chain of nodes at zero offsets). Such a
+        body floats: a closed chain's platform (the delta's, the Stewart platform's) is
+        held by its loops, not by a bar from the base to it. A gantry's driven axes keep
+        their offsets."""
         out = self.link_lengths > 0
+        if not self.loops or self.actuated is None:
+            return _frozen(out)
         children = [np.flatnonzero(self.parents == i) for i in range(self.n_nodes)]
         for i in np.flatnonzero(out):
             axes, rotation, j = [], np.eye(3), int(i)
             while True:  # the nodes of the body that the offset reaches
-                if self.joint_types[j] == PRISMATIC:
+                if self.joint_types[j] == PRISMATIC and not self.actuated[j]:
                     axes.append(rotation @ self.axis[j])
                 if len(children[j]) != 1 or self.link_lengths[children[j][0]] > 0:
                     break
