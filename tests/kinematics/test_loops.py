@@ -528,6 +528,18 @@ def test_a_loop_closed_twice_by_rounded_numbers_assembles_to_its_floor():
     assert float(loop_residual(tree, result.joint_positions).max()) < 1e-7
 
 
+def test_a_step_that_overshoots_near_a_toggle_is_damped_not_the_end():
+    """A four-bar 1e-6 rad short of its toggle, warm-started: its first undamped step from
+    within the tolerance overshoots. The stop at a loop's floor ended the sample there, at
+    2e-7 m; a step whose linear model foresees a gain is damped and tried again."""
+    a, b, c, d = 0.3, 0.15, 0.2, 0.3
+    tree = parse_mjcf(linkages.four_bar(a, b, c, d, rest_angle=0.8), "fb", ("coupler_point",))
+    crank = math.acos((a * a + d * d - (b + c) ** 2) / (2 * a * d)) - 0.8 - 1e-6
+    start = torch.tensor([[0.0, -1.235646758875029, 0.9129961351247309]], dtype=torch.float64)
+    out = assemble(tree, torch.tensor([[crank]], dtype=torch.float64), start=start)
+    assert bool(out.assembled[0]) and float(out.residual[0]) < 1e-12
+
+
 #: A leg whose heel a ball-jointed rod holds (Cassie's class): one motor, and more joints
 #: that no actuator drives than the loop sets, so the knee and the rod's spin are free.
 _ROD_LEG = """<mujoco><compiler angle="radian" autolimits="true"/>

@@ -841,6 +841,14 @@ def test_ee_keeps_the_side_branch_of_a_mimic_joints_driver():
       <actuator><motor joint="drive"/><motor joint="knee"/></actuator></mujoco>"""
     tree = parse_mjcf(xml, "gear", ["foot"])
     assert tree.ee_links == ("foot", "gear") and tree.dof_names == ("knee", "drive")
+    # two drivers on one gear body: one leaf keeps both (it was a leaf each, one name twice)
+    twice = xml.replace(
+        '<joint name="drive" axis="0 0 1" range="-1.8 1.8"/>',
+        '<joint name="drive" axis="0 0 1" range="-1.8 1.8"/><joint name="tilt" axis="1 0 0"/>',
+    ).replace(
+        "</equality>", '<joint joint1="knee" joint2="tilt" polycoef="0 0.5 0 0 0"/></equality>'
+    )
+    assert parse_mjcf(twice, "gear", ["foot"]).ee_links == ("foot", "gear")
     q = torch.tensor([[-0.4, 0.7], [-1.0, -1.2]], dtype=torch.float64)
     residual = _equality_residuals(xml, qpos_from_joint_positions(tree, q.numpy()))
     assert np.abs(residual).max() < 1e-12
@@ -862,6 +870,15 @@ def test_a_tendon_range_is_named_among_what_is_left_out():
     )
     held = tendon.replace("</tendon>", '</tendon><equality><tendon tendon1="waist"/></equality>')
     assert parse_mjcf(hinge_chain(joints, held), "waist", ()).source.left_out == ()
+    # one tendon a function of another sets neither length: the range still limits
+    joints["third"] = 'range="-1 1"'
+    related = tendon.replace(
+        "</tendon>",
+        '<fixed name="other"><joint joint="third" coef="1"/></fixed></tendon>'
+        '<equality><tendon tendon1="waist" tendon2="other" polycoef="0 0.5 0 0 0"/></equality>',
+    )
+    left = parse_mjcf(hinge_chain(joints, related), "waist", ()).source.left_out
+    assert left == ("tendon 'waist' (its range, a limit on its length, is not held)",)
 
 
 def test_a_body_connects_anchor_leaf_is_named_apart_from_the_body():

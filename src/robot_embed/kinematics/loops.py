@@ -471,8 +471,15 @@ class LoopSolver:
             better = alive & (cost_new < cost)  # NaN compares false: never taken
             # A loop that closes more than once over, by a file's rounded numbers, has a
             # floor above the stop: there, within the tolerance, a step that gains less
-            # than a thousandth of the cost ends the sample.
-            stalled |= alive & (error <= ASSEMBLY_TOLERANCE) & ~(cost_new < 0.999 * cost)
+            # than a thousandth of the cost, as its linear model foresaw (a step that
+            # overshoots near a singularity is damped and tried again), ends the sample.
+            foreseen = (r + (jac * delta[None]).sum(1)).pow(2).sum(0)
+            stalled |= (
+                alive
+                & (error <= ASSEMBLY_TOLERANCE)
+                & ~(cost_new < 0.999 * cost)
+                & ~(foreseen < 0.999 * cost)
+            )
             if bool(better.all()):  # the common Newton step: every sample moves
                 q, r, jac, cost = trial, r_new, jac_new, cost_new
             else:

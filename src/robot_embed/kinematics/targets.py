@@ -192,7 +192,8 @@ def robot_targets(
     them (``--targets``), as :func:`target_tensors`, and the EEs they are for (indices into
     ``robot.end_effectors``; ``None``: every EE). Refused unless every row has one target per
     EE, or one per EE ``named`` with ``--ee`` (in that order) where the robot has more EEs
-    than those: a closed chain's loop anchors are EEs too."""
+    than those: a closed chain's loop anchors and the drivers of mimic joints off the named
+    EEs' paths end in leaves, which are EEs too."""
     count = len(robot.end_effectors)
     if bool(target) == (targets is not None):
         raise InputError("pass one --target per end effector, or --targets FILE")
@@ -201,10 +202,10 @@ def robot_targets(
     if not 0 < len(subset) < count:
         subset = []
     if subset:
-        anchors = ", ".join(printable(robot.ee_links[k]) for k in range(count) if k not in subset)
+        others = ", ".join(printable(robot.ee_links[k]) for k in range(count) if k not in subset)
         pick = (
-            f"or one per EE named with --ee ({len(subset)}; the loops' anchors {anchors} "
-            "are EEs too)"
+            f"or one per EE named with --ee ({len(subset)}; the leaves of loop anchors and "
+            f"mimic drivers, {others}, are EEs too)"
         )
     else:
         pick = "or pick the end effectors to solve for with --ee LINK"

@@ -72,8 +72,19 @@ def keep_drivers(nodes: list[Node], first_leaf: int) -> None:
         } - kept
         if not drivers:
             return
-        on_paths = range(len(nodes), len(nodes) + len(drivers))
-        nodes += [Node(d, np.eye(3), np.zeros(3), None, nodes[d].link) for d in sorted(drivers)]
+        # one at a time, the deepest first: its path may pass the others (two joints of one
+        # gear body), which then need no leaf of their own
+        driver = max(drivers, key=lambda d: (_depth(nodes, d), -d))
+        on_paths = range(len(nodes), len(nodes) + 1)
+        nodes.append(Node(driver, np.eye(3), np.zeros(3), None, nodes[driver].link))
+
+
+def _depth(nodes: list[Node], node: int) -> int:
+    """How many ancestors ``node`` has."""
+    depth = 0
+    while nodes[node].parent >= 0:
+        node, depth = nodes[node].parent, depth + 1
+    return depth
 
 
 def preorder(

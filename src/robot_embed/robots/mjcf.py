@@ -496,14 +496,14 @@ def model_tree(
     }  # fmt: skip
     left, loops, leaves = _couplings(model, source, name, nodes, joint_nodes, frame, sites)
     left_out += left
-    coupled = {  # tendons an equality holds: the coupling sets their lengths
-        int(i) for e in range(model.neq) if model.eq_type[e] == _EQ_TENDON
-        for i in (model.eq_obj1id[e], model.eq_obj2id[e]) if i >= 0
+    held = {  # tendons an active equality holds at a length (`tendon1` alone): no range
+        int(model.eq_obj1id[e]) for e in range(model.neq)
+        if model.eq_type[e] == _EQ_TENDON and model.eq_active0[e] and model.eq_obj2id[e] < 0
     }  # fmt: skip
     left_out += [  # a range on a sum of joints: an inequality, which the tree cannot hold
         f"tendon '{printable(name('tendon', t))}' (its range, a limit on its length, is not held)"
         for t in range(model.ntendon)
-        if model.tendon_limited[t] and t not in coupled
+        if model.tendon_limited[t] and t not in held
     ]
     bodies = {b: f for b, f in frame.items() if b != 0}
     chosen = _end_effectors(model, source, name, bodies, sites, end_effectors, nodes)
