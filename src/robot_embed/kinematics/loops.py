@@ -473,13 +473,10 @@ class LoopSolver:
             # floor above the stop: there, within the tolerance, a step that gains less
             # than a thousandth of the cost, as its linear model foresaw (a step that
             # overshoots near a singularity is damped and tried again), ends the sample.
-            foreseen = (r + (jac * delta[None]).sum(1)).pow(2).sum(0)
-            stalled |= (
-                alive
-                & (error <= ASSEMBLY_TOLERANCE)
-                & ~(cost_new < 0.999 * cost)
-                & ~(foreseen < 0.999 * cost)
-            )
+            flat = alive & (error <= ASSEMBLY_TOLERANCE) & ~(cost_new < 0.999 * cost)
+            if bool(flat.any()):  # rare: most samples gain all in the step (a consistent loop)
+                foreseen = (r + (jac * delta[None]).sum(1)).pow(2).sum(0)
+                stalled |= flat & ~(foreseen < 0.999 * cost)
             if bool(better.all()):  # the common Newton step: every sample moves
                 q, r, jac, cost = trial, r_new, jac_new, cost_new
             else:
@@ -594,8 +591,8 @@ def _rank(jac: np.ndarray, residual: float) -> int:
     that closes more than once over (a parallelogram of site connects, as ToddlerBot's
     neck) has singular values of 0 where the file's numbers are exact; rounded to eight
     digits, of the order of its residual where it closes (1e-8), which are none either."""
-    closed = float(residual) <= ASSEMBLY_TOLERANCE
-    return int(np.linalg.matrix_rank(jac, tol=max(_RANK_TOLERANCE, 100.0 * closed * residual)))
+    floor = 100.0 * float(residual) if residual <= ASSEMBLY_TOLERANCE else 0.0
+    return int(np.linalg.matrix_rank(jac, tol=max(_RANK_TOLERANCE, floor)))
 
 
 @lru_cache(maxsize=256)

@@ -50,21 +50,27 @@ class Node:
         self.parent, self.r, self.t, self.joint, self.link = parent, r, t, joint, link
 
 
+def keep_path(nodes: list[Node], node: int, kept: set[int]) -> None:
+    """Add ``node`` and its ancestors to ``kept`` (the nodes on a kept path; ``-1``, the
+    base, is none), stopping at the first already there."""
+    while node >= 0 and node not in kept:
+        kept.add(node)
+        node = nodes[node].parent
+
+
 def keep_drivers(nodes: list[Node], first_leaf: int) -> None:
     """A bare leaf at the driving joint of each mimic joint on a path to a leaf (from
     ``first_leaf`` on: the EEs, a loop's anchors) where no such path passes the driver, so
     that :func:`preorder` keeps the driver's branch (ToddlerBot's hip yaw follows a motor
     on a gear body beside the leg: ``--ee`` on the feet left it out, and the tree refused
-    a mimic joint without its driver). The leaves go last, as anchors do."""
+    a mimic joint without its driver). The leaves go last, as anchors do; one at a time,
+    the deepest driver first, since its path may pass the others (two joints of one gear
+    body), which then need no leaf of their own."""
     kept: set[int] = set()
-    on_paths = range(first_leaf, len(nodes))
+    for leaf in range(first_leaf, len(nodes)):
+        keep_path(nodes, nodes[leaf].parent, kept)
+    joints = {n.joint.name: i for i, n in enumerate(nodes) if n.joint is not None}
     while True:
-        for leaf in on_paths:
-            node = nodes[leaf].parent
-            while node >= 0 and node not in kept:
-                kept.add(node)
-                node = nodes[node].parent
-        joints = {n.joint.name: i for i, n in enumerate(nodes) if n.joint is not None}
         drivers = {
             joints[n.joint.mimic[0]]
             for i, n in enumerate(nodes)
@@ -72,11 +78,9 @@ def keep_drivers(nodes: list[Node], first_leaf: int) -> None:
         } - kept
         if not drivers:
             return
-        # one at a time, the deepest first: its path may pass the others (two joints of one
-        # gear body), which then need no leaf of their own
         driver = max(drivers, key=lambda d: (_depth(nodes, d), -d))
-        on_paths = range(len(nodes), len(nodes) + 1)
         nodes.append(Node(driver, np.eye(3), np.zeros(3), None, nodes[driver].link))
+        keep_path(nodes, driver, kept)
 
 
 def _depth(nodes: list[Node], node: int) -> int:

@@ -63,7 +63,14 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from robot_embed.errors import InputError
-from robot_embed.robots.assembly import MovableJoint, Node, build_tree, keep_drivers, preorder
+from robot_embed.robots.assembly import (
+    MovableJoint,
+    Node,
+    build_tree,
+    keep_drivers,
+    keep_path,
+    preorder,
+)
 from robot_embed.robots.tree import (
     CONTINUOUS,
     NONE,
@@ -496,14 +503,14 @@ def model_tree(
     }  # fmt: skip
     left, loops, leaves = _couplings(model, source, name, nodes, joint_nodes, frame, sites)
     left_out += left
-    held = {  # tendons an active equality holds at a length (`tendon1` alone): no range
+    fixed_length = {  # tendons an active equality holds at a length (`tendon1` alone)
         int(model.eq_obj1id[e]) for e in range(model.neq)
         if model.eq_type[e] == _EQ_TENDON and model.eq_active0[e] and model.eq_obj2id[e] < 0
     }  # fmt: skip
     left_out += [  # a range on a sum of joints: an inequality, which the tree cannot hold
         f"tendon '{printable(name('tendon', t))}' (its range, a limit on its length, is not held)"
         for t in range(model.ntendon)
-        if model.tendon_limited[t] and t not in held
+        if model.tendon_limited[t] and t not in fixed_length
     ]
     bodies = {b: f for b, f in frame.items() if b != 0}
     chosen = _end_effectors(model, source, name, bodies, sites, end_effectors, nodes)
@@ -597,21 +604,15 @@ def _anchor_leaves(
     of a rod or rocker that only closes a loop), so that the branch is kept; named by
     ``names`` (each loop's two, in order)."""
     kept: set[int] = set()
-
-    def keep_path(node: int) -> None:  # ``node`` and its ancestors are on a kept path
-        while node >= 0 and node not in kept:
-            kept.add(node)
-            node = nodes[node].parent
-
     for ee in range(first_ee, len(nodes)):
-        keep_path(nodes[ee].parent)
+        keep_path(nodes, nodes[ee].parent, kept)
     for lp, leaf_names in zip(loops, names, strict=True):
         if lp.kind == "joint":
             continue
         for k, owner in enumerate(lp.nodes):
             if owner >= 0 and owner not in kept:
                 nodes.append(Node(owner, lp.rotation[k], lp.xyz[k], None, leaf_names[k]))
-                keep_path(owner)
+                keep_path(nodes, owner, kept)
 
 
 def _couplings(
@@ -627,9 +628,8 @@ def _couplings(
     become mimic joints (``q1 = m · q2 + offset``); ``connect``, ``weld`` and polynomial
     ``joint`` couplings become loop closures (nodes before the layout); the phrases naming
     what is left out; the names of each loop's anchor leaves (in order; a coupling's
-    empty): a
-    site's own, a body's with the equality's (``left-foot:equality0``), since the anchor
-    is a point of the body, not its frame, which a leaf of that name is."""
+    empty): a site's own, a body's with the equality's (``left-foot:equality0``), since
+    the anchor is a point of the body, not its frame, which a leaf of that name is."""
     left: list[str] = []
     loops: list[Loop] = []
     leaves: list[tuple[str, str]] = []
