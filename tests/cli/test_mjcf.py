@@ -2,14 +2,17 @@
 qpos), embed, generate, and their one-line refusals."""
 
 import json
+import math
 import re
 
 import mujoco
 import numpy as np
 import pytest
+import torch
 
 from robot_embed.data import load_dataset
-from robot_embed.robots import reacher, to_urdf
+from robot_embed.kinematics import forward_kinematics
+from robot_embed.robots import parse_mjcf, reacher, to_urdf
 from tests.cli.test_commands import assert_one_line_error, run
 
 #: A floating torso with a ball shoulder, a hinge elbow, a tool site and a loose box the
@@ -146,7 +149,8 @@ def test_a_closed_chain_in_inspect_and_ik(tmp_path):
     leg.write_text(linkages.biped_leg(0.5, 0.5, 0.1, 0.15))
     shown = run("inspect", leg, "--ee", "ee")
     assert shown.returncode == 0, shown.stderr
-    assert shown.stdout.startswith("biped_leg: 7 joints, 3 end effector(s), closed chain\n")
+    assert shown.stdout.startswith("biped_leg: 7 joints, 1 end effector(s), closed chain\n")
+    assert "not targets): plantar_end, rod_end\n" in shown.stdout  # the loops' anchor leaves
     assert "closed chain: 2 loop(s), 6 equations of rank 4; mobility 3" in shown.stdout
     assert "actuated: hip, knee, toe_motor" in shown.stdout
     info = json.loads(run("inspect", leg, "--ee", "ee", "--json").stdout)["closed_chain"]
@@ -196,31 +200,69 @@ def test_a_closed_chain_in_inspect_and_ik(tmp_path):
     assert "actuated: crank" in shown.stdout and "passive: coupler, rocker" in shown.stdout
 
 
+def test_targets_follow_the_order_of_ee(tmp_path):
+    """``--ee right --ee left`` with targets in that order: they were read in the tree's
+    pre-order (left first), so each arm was aimed at the other's target and `ik` failed
+    (residual 0.5 m). Targets, and `inspect --poses`' columns, follow ``--ee``'s order."""
+    arm = '<body name="{0}" pos="0 {1} 0"><joint name="j{0}" axis="0 0 1"/><geom size="0.02"/>'
+    xml = tmp_path / "two.xml"
+    xml.write_text(
+        "<mujoco><worldbody>"
+        + arm.format("l", 0) + '<site name="lt" pos="0.3 0 0"/></body>'
+        + arm.format("r", 0.5) + '<site name="rt" pos="0.3 0 0"/></body>'
+        + "</worldbody></mujoco>"
+    )  # fmt: skip
+    ee = ("--ee", "rt", "--ee", "lt")
+    solved = run("ik", xml, *ee, "--target", "0 0.8 0", "--target", "0.3 0 0", "--json")
+    assert solved.returncode == 0, solved.stderr
+    assert json.loads(solved.stdout)["joint_positions"]["jr"] == pytest.approx(math.pi / 2)
+    path = tmp_path / "poses.csv"
+    written = run("inspect", xml, *ee, "--poses", "2", "--out", path)
+    assert "(of rt, lt)" in written.stderr, written.stderr
+    assert run("ik", xml, *ee, "--targets", path).returncode == 0
+    assert run("ik", xml, "--ee", "lt", "--ee", "rt", "--targets", path).returncode == 1
+
+
 def test_ik_solves_for_the_named_end_effectors_of_a_closed_chain(tmp_path):
-    """A branch that only closes a loop ends in an EE at its anchor: `--ee coupler_point`
-    gives a four-bar two EEs. `ik` takes targets for the named one alone (or for both)."""
+    """A branch that only closes a loop ends in a leaf at its anchor: `--ee coupler_point`
+    gives a four-bar two EEs, one of them aimed. `inspect --poses` writes targets for the
+    aimed one; `ik` takes targets for it alone, or for both."""
+    import pyarrow as pa
     import pyarrow.csv as pacsv
 
     from robot_embed.robots import linkages
 
     xml = tmp_path / "four_bar.xml"
     xml.write_text(linkages.four_bar(0.06, 0.3, 0.25, 0.3))
-    both = tmp_path / "both.csv"
-    made = run("inspect", xml, "--ee", "coupler_point", "--poses", "3", "--out", both)
-    assert made.returncode == 0, made.stderr
-    table = pacsv.read_csv(both)
-    assert "ee1_x" in table.column_names  # the rocker's anchor is an EE too
     named = tmp_path / "named.csv"
-    pacsv.write_csv(table.select([c for c in table.column_names if c.startswith("ee0_")]), named)
-    for path in (both, named):
-        solved = run("ik", xml, "--ee", "coupler_point", "--targets", path, "--json")
-        assert solved.returncode == 0, solved.stderr
-        assert all(r["solved"] for r in json.loads(solved.stdout))
+    made = run("inspect", xml, "--ee", "coupler_point", "--poses", "3", "--out", named)
+    assert made.returncode == 0 and "mimic drivers need none" in made.stderr, made.stderr
+    table = pacsv.read_csv(named)
+    assert "ee0_x" in table.column_names and "ee1_x" not in table.column_names
+    solved = run("ik", xml, "--ee", "coupler_point", "--targets", named, "--json")
+    assert solved.returncode == 0, solved.stderr
+    records = json.loads(solved.stdout)
+    assert all(r["solved"] for r in records)
+    # both EEs: the rocker's anchor where the answers put it (the tree's pre-order)
+    tree = parse_mjcf(xml.read_text(), end_effectors=["coupler_point"])
+    q = torch.tensor([list(r["joint_positions"].values()) for r in records], dtype=torch.float64)
+    frames = forward_kinematics(tree, q)
+    anchor = frames.position[:, tree.end_effectors[1]].numpy()
+    both = tmp_path / "both.csv"
+    columns = {f"ee0_{a}": table[f"ee0_{a}"] for a in "xyz"}  # positions alone
+    columns.update({f"ee1_{a}": pa.array(anchor[:, i]) for i, a in enumerate("xyz")})
+    pacsv.write_csv(pa.table(columns), both)
+    assert run("ik", xml, "--ee", "coupler_point", "--targets", both).returncode == 0
     point = [
         str(v)
         for v in table.slice(0, 1).select(["ee0_x", "ee0_y", "ee0_z"]).to_pylist()[0].values()
     ]
     assert run("ik", xml, "--ee", "coupler_point", "--target", " ".join(point)).returncode == 0
+    assert_one_line_error(
+        run("ik", xml, "--ee", "coupler_point", "--target", " ".join(point), "--target", "0 0 0",
+            "--target", "0 0 0"),
+        "need 1 target(s), got 3 (or 2: the leaves of loop anchors",
+    )  # fmt: skip
     assert_one_line_error(run("ik", xml, "--targets", named), "pick the end effectors")
     assert_one_line_error(
         run("ik", xml, "--ee", "coupler_point", "--targets", named, "--init", "model"),

@@ -2,6 +2,7 @@
 
 import csv
 import json
+import re
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -108,7 +109,8 @@ def test_inspect_writes_full_pose_targets_that_ik_solves(spatial_runs, tmp_path)
     path = tmp_path / "feet.csv"
     written = run("inspect", A1, "--poses", "3", "--seed", "5", "--out", str(path))
     assert written.returncode == 0, written.stderr
-    assert "wrote 3 targets (4 EE(s))" in written.stderr
+    feet = re.search(r"wrote 3 targets \(of ([^)]*)\)", written.stderr)
+    assert feet is not None and len(feet[1].split(", ")) == 4, written.stderr
     args = ["ik", A1, "--json", "--targets", str(path)]
     result = run(*args)
     assert result.returncode == 0, result.stderr

@@ -1,13 +1,11 @@
 """Closed-chain datasets: `--family linkage` writes assembled poses and the loops; older
 datasets (no loop columns) still read, as trees."""
 
-import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 import torch
 
 from robot_embed.data import GenerateConfig, generate_dataset, load_dataset
-from robot_embed.data.schema import SPATIAL_STRUCTURES_V1
 from robot_embed.errors import InputError
 from robot_embed.io import sha256_file
 from robot_embed.kinematics.loops import loop_residual, passive, rest_positions, sweep
@@ -38,6 +36,9 @@ def test_linkage_poses_are_assembled_and_the_loops_stored(linkage_dataset):
     assert sorted(set(data.families)) == ["four_bar", "parallel_gripper", "stewart"]
     for k, tree in enumerate(data.trees):
         assert tree.loops and tree.actuated is not None and passive(tree).any()
+        # the loops' anchor leaves stored: one aimed EE, two for a gripper's two fingers
+        assert tree.auxiliary is not None
+        assert len(tree.aimed) == (2 if data.families[k] == "parallel_gripper" else 1)
         rows = torch.nonzero(data.pose_structure == k).squeeze(-1)
         q = data.joint_positions[rows, : tree.n_joints]
         assert float(loop_residual(tree, q).max()) < 1e-9  # closed, to the stored precision
@@ -89,28 +90,29 @@ def test_linkage_is_refused_with_workspace_poses():
         GenerateConfig(family="linkage", linkages=("four_bar", "crane"))
 
 
-def test_a_dataset_from_before_closed_chains_reads_as_trees(spatial_dataset, tmp_path):
-    """A schema 3 dataset from before closed chains (no loop columns) reads, as trees; it
-    is not extended in place, since this version writes schema 4 (coupling terms that a
-    schema 3 reader would drop)."""
+@pytest.mark.parametrize("schema", [3, 4])
+def test_a_dataset_of_an_older_schema_reads(spatial_dataset, linkage_dataset, schema, tmp_path):
+    """A schema 3 dataset from before closed chains (no loop columns) reads, as trees, and
+    a schema 4 one without auxiliary leaves (every leaf an aimed EE); neither is extended in
+    place, since this version writes schema 5 (a schema 3 reader would drop coupling terms,
+    a schema 4 one the auxiliary flags)."""
     import json
     import shutil
 
+    made = spatial_dataset if schema == 3 else linkage_dataset
     old = tmp_path / "old"
-    shutil.copytree(spatial_dataset, old)
+    shutil.copytree(made, old)
     table = pq.read_table(old / "structures.parquet")
-    kept = [f.name for f in SPATIAL_STRUCTURES_V1]
-    pq.write_table(
-        pa.Table.from_arrays([table.column(n) for n in kept], names=kept),
-        old / "structures.parquet",
-    )
+    kept = table.column_names[: -(3 if schema == 3 else 1)]
+    pq.write_table(table.select(kept), old / "structures.parquet")
     manifest = json.loads((old / "manifest.json").read_text())
     manifest["files"]["structures.parquet"] = sha256_file(old / "structures.parquet")
-    manifest["schema_version"] = manifest["config"]["schema_version"] = 3
+    manifest["schema_version"] = manifest["config"]["schema_version"] = schema
     (old / "manifest.json").write_text(json.dumps(manifest))
-    data = load_dataset(old)
-    assert len(data.trees) == len(load_dataset(spatial_dataset).trees)
-    assert not any(t.loops for t in data.trees)
-    config = GenerateConfig.from_json(load_dataset(spatial_dataset).manifest["config"])
-    with pytest.raises(InputError, match="schema-3 dataset: it reads as it is"):
+    data, new = load_dataset(old), load_dataset(made)
+    assert len(data.trees) == len(new.trees)
+    assert [bool(t.loops) for t in data.trees] == [schema == 4 and bool(t.loops) for t in new.trees]
+    assert all(t.auxiliary is None for t in data.trees)
+    config = GenerateConfig.from_json(new.manifest["config"])
+    with pytest.raises(InputError, match=f"schema-{schema} dataset: it reads as it is"):
         generate_dataset(old, config, workers=1)

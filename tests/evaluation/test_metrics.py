@@ -3,7 +3,7 @@ import math
 import pytest
 import torch
 
-from robot_embed.evaluation.metrics import _by, evaluate_run, summary
+from robot_embed.evaluation.metrics import _by, aimed_slots, evaluate_run, summary
 from robot_embed.models import EncoderConfig
 from robot_embed.training import RunConfig, train
 
@@ -93,3 +93,20 @@ def test_a_second_evaluate_says_it_replaces_the_first(planar_run, tiny_dataset, 
     with caplog.at_level("WARNING", logger="robot_embed"):
         evaluate_run(planar_run, tiny_dataset, out=target)
     assert any(f"replacing {target}" in r.getMessage() for r in caplog.records)
+
+
+def test_aimed_slots_leave_out_the_leaves_of_loop_anchors():
+    import numpy as np
+
+    from robot_embed.robots import linkages, reacher
+
+    rng = np.random.default_rng(0)
+    trees = [linkages.sample(f, rng) for f in ("four_bar", "parallel_gripper")]
+    trees.append(reacher([0.2, 0.1]))  # a tree: its one EE aimed
+    assert trees[0].ee_links == ("coupler_point", "rocker_end")
+    assert aimed_slots(trees, 3).tolist() == [
+        [True, False, False],
+        [True, True, False],  # the fingertips, not the followers' anchors
+        [True, False, False],
+    ]
+    assert aimed_slots(trees, 1).tolist() == [[True], [True], [True]]

@@ -202,6 +202,8 @@ def test_closed_chain_pipeline_compares_graph_tree_and_mlp(tmp_path, monkeypatch
     markdown = (out / "report.md").read_text()
     assert "A four-bar's coupler curve" in markdown and "Held-out robots by family" in markdown
     assert "loops closed (%)" in markdown and "inputs moved (%)" in markdown
+    assert "aimed EEs (mm)" in markdown
+    assert graph["heldout_robots"]["overall"]["fk_aimed_position_mm"]["median"] > 0
     # the learned IK answers a closed chain with its loops closed: the top answer after
     # the descent, and every sample of the pass alone
     run = load_run(out / "runs" / "train-tree", "cpu")

@@ -89,10 +89,12 @@ def assert_matches_mujoco(model, tree, seed=0, tolerance=1e-9):
 
 
 def _expected_bodies(model, tree):
-    """Bodies the robot's frames must cover: all but the world, the loose objects and,
-    for a floating robot, what lies outside its subtree."""
+    """Bodies the robot's frames must cover: all but the world, the loose objects, the
+    mocap bodies (targets the simulation moves) and, for a floating robot, what lies
+    outside its subtree."""
     roots = model.body_rootid
     loose = {int(model.jnt_bodyid[j]) for j in range(model.njnt) if model.jnt_type[j] == FREE}
+    loose |= set(np.flatnonzero(model.body_mocapid >= 0).tolist())
     if tree.source.base is not None:
         base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, tree.source.base)
         return {b for b in range(1, model.nbody) if roots[b] == base}
@@ -315,6 +317,23 @@ def test_an_inactive_equality_is_no_loop_and_is_named():
     tree = parse_mjcf(text, "four_bar")
     assert not tree.loops and len(tree.source.left_out) == 1
     assert "inactive" in tree.source.left_out[0]
+
+
+@pytest.mark.parametrize("on", ["body", "site"])
+def test_an_equality_to_a_mocap_body_is_a_target_not_a_loop(on):
+    # a weld (or site connect) to a mocap body drags the robot to a target the simulation
+    # moves (robosuite's and Menagerie's teleoperation scenes); read as a loop to a fixed
+    # body it froze the arm (every joint driven: "name its inputs alone with --actuated")
+    mocap = '<body name="target" mocap="true" pos="0.3 0 0.2"><site name="goal"/></body>'
+    body = mocap + _CHAIN.format(orient="")
+    weld, connect = '<weld body1="target" body2="b"/>', '<connect site1="tip" site2="goal"/>'
+    equality = weld if on == "body" else connect
+    actuators = '<actuator><motor joint="j1"/><motor joint="j2"/></actuator>'
+    tree, _ = _check(_model(body, extra=f"<equality>{equality}</equality>{actuators}"))
+    assert not tree.loops and tree.dof_names == ("j1", "j2")
+    assert "target" not in tree.source.frame_names
+    (phrase,) = tree.source.left_out
+    assert "mocap body 'target'" in phrase
 
 
 def test_site_and_body_end_effectors_by_name():
@@ -841,6 +860,7 @@ def test_ee_keeps_the_side_branch_of_a_mimic_joints_driver():
       <actuator><motor joint="drive"/><motor joint="knee"/></actuator></mujoco>"""
     tree = parse_mjcf(xml, "gear", ["foot"])
     assert tree.ee_links == ("foot", "gear") and tree.dof_names == ("knee", "drive")
+    assert tree.aimed.tolist() == [0]  # the gear's leaf is no target of `ik`
     # two drivers on one gear body: one leaf keeps both (it was a leaf each, one name twice)
     twice = xml.replace(
         '<joint name="drive" axis="0 0 1" range="-1.8 1.8"/>',

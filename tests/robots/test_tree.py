@@ -79,6 +79,8 @@ def test_reach_is_the_longest_path_not_a_search():
         ({"origin_rotation": np.zeros((3, 3, 3))}, "rotation matrix"),
         ({"mimic_source": np.array([-1, 1, -1])}, "mimic node 1"),
         ({"joint_lower": np.array([-1.0, 0.0])}, "shape"),
+        ({"auxiliary": np.array([False, True, False])}, "auxiliary flags on leaves"),
+        ({"auxiliary": np.array([False, True])}, "one auxiliary flag per node"),
     ],
 )
 def test_validation_names_the_bad_value(change, message):

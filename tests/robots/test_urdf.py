@@ -422,5 +422,6 @@ def test_a_mimic_joint_whose_driver_is_on_a_side_branch_keeps_it_with_ee():
     )
     tree = parse_urdf(text, end_effectors=["tool"])
     assert tree.ee_links == ("tool", "gear") and tree.n_joints == 2
+    assert tree.aimed.tolist() == [0] and tree.auxiliary.tolist()[-1]  # the gear's leaf
     driven = tree.joint_names.index("driven")
     assert tree.joint_names[tree.mimic_source[driven]] == "drive"

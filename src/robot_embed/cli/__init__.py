@@ -200,7 +200,7 @@ def inspect(
     if any(v not in (None, 0) for v in poses.values()):  # torch only for the targets
         from robot_embed.kinematics.targets import write_random_targets
 
-        click.echo(write_random_targets(robot, **poses), err=True)
+        click.echo(write_random_targets(robot, named=ee, **poses), err=True)
     if graph:
         from robot_embed.morphology import morphology
         from robot_embed.runs import load_run
@@ -243,7 +243,9 @@ def ik_command(
     one array in MuJoCo's order (--json's qpos_array), ready for MjData.qpos; targets are
     in the base frame (a floating base: the root body's, which holds still; with
     --move-base the world's, and the base moves too). A closed chain's answers keep its
-    loops closed, and name every joint, actuated and passive.
+    loops closed, and name every joint, actuated and passive. Give one target per end
+    effector that inspect lists (the leaves of loop anchors and mimic drivers need none;
+    with --ee, in the order named), or one per EE, those leaves too.
 
     --json prints one document: the record of a --target, or a list of records for
     --targets FILE. A run of many targets ends with how many were solved. Exit codes: 0
@@ -269,8 +271,9 @@ def ik_command(
 
         if subset is not None:
             raise InputError(
-                "--init model needs a target for every end effector "
-                f"({', '.join(printable(n) for n in robot.ee_links)}); or use --init random"
+                "--init model needs a target for every end effector, the leaves of loop "
+                f"anchors and mimic drivers too ({', '.join(map(printable, robot.ee_links))}); "
+                "or use --init random"
             )
         seeds = load_shipped(run).ik_seeds(robots, position, rotation, config.descent_steps)
     result = solve_robots(robots, position, rotation, config, seeds, end_effectors=subset)

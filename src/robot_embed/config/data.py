@@ -20,7 +20,7 @@ from robot_embed.errors import InputError
 #: Poses by IK from targets spread over the workspace (the paper), or uniform in joint space.
 POSE_SAMPLING = ("workspace", "joint")
 #: The dataset layout version this config writes (``manifest.json``'s ``schema_version``).
-DATA_SCHEMA_VERSION = 4
+DATA_SCHEMA_VERSION = 5
 DEFAULT_POSES = {"reacher": "workspace"}  # the paper; the spatial families: "joint"
 
 

@@ -20,10 +20,10 @@ import torch
 from torch import Tensor
 
 from robot_embed.data.schema import (
+    ADDED_COLUMNS,
     GENERATION_KEY,
     SCHEMAS,
     SPATIAL_STRUCTURES,
-    SPATIAL_STRUCTURES_V1,
     read_manifest,
     regenerate,
     robots_kind,
@@ -104,13 +104,11 @@ def _read_table(path: Path, schema: pa.Schema, root: Path, generation: str | Non
         table = pq.read_table(path)
     except (pa.ArrowException, OSError) as error:
         raise InputError(f"{path} cannot be read ({error}); {regenerate(root)}") from None
-    if schema.equals(SPATIAL_STRUCTURES) and table.schema.equals(
-        SPATIAL_STRUCTURES_V1, check_metadata=False
-    ):  # a dataset from before closed chains: every robot a tree
-        table = table.append_column("loops", pa.array([""] * table.num_rows))
-        table = table.append_column(
-            "actuated", pa.array([[]] * table.num_rows, type=pa.list_(pa.bool_()))
-        )
+    if schema.equals(SPATIAL_STRUCTURES):  # a column a dataset made before it lacks: empty
+        for name, kind in ADDED_COLUMNS.items():
+            if name not in table.schema.names:
+                empty = "" if kind == pa.string() else []
+                table = table.append_column(name, pa.array([empty] * table.num_rows, kind))
     if not table.schema.equals(schema, check_metadata=False):
         raise InputError(f"{path} has an unexpected schema; {regenerate(root)}")
     if generation is not None:
@@ -120,6 +118,11 @@ def _read_table(path: Path, schema: pa.Schema, root: Path, generation: str | Non
     if table.num_rows == 0:
         raise InputError(f"{path} is empty; {regenerate(root)}")
     return table
+
+
+def _flags(values: list[bool]) -> np.ndarray | None:
+    """A structure row's per-node flags (``actuated``, ``auxiliary``); ``None`` where empty."""
+    return np.asarray(values, dtype=bool) if values else None
 
 
 def _list_column(table: pa.Table, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -189,9 +192,8 @@ def _trees(table: pa.Table, layout: str, where: Path) -> list[KinematicTree]:
                 link_names=tuple(columns["node_link_names"][i]),
                 name=columns["name"][i],
                 loops=loops_from_json(columns["loops"][i], str(where)),
-                actuated=np.asarray(columns["actuated"][i], dtype=bool)
-                if columns["actuated"][i]
-                else None,
+                actuated=_flags(columns["actuated"][i]),
+                auxiliary=_flags(columns["auxiliary"][i]),
             )
         if tree.n_joints != columns["n_joints"][i]:
             raise InputError(f"{where}: robot {sid} has {tree.n_joints} joints, not n_joints")

@@ -215,6 +215,7 @@ def structures_table(
         "mimic_offset": [t.mimic_offset.tolist() for t in trees],
         "loops": [loops_json(t.loops) for t in trees],
         "actuated": [[] if t.actuated is None else t.actuated.tolist() for t in trees],
+        "auxiliary": [[] if t.auxiliary is None else t.auxiliary.tolist() for t in trees],
     }
     return pa.table(columns, schema=SCHEMAS["spatial"][0])
 

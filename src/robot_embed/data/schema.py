@@ -7,7 +7,10 @@ and ``ee_quat_wxyz`` (4·K) for the K end effectors in ``ee_links`` order. A clo
 structure row holds its loops (``loops``: JSON, "" for a tree) and actuated joints
 (``actuated``: one flag per node, empty when every joint is); its poses hold every joint,
 passive ones assembled. Schema 4 is schema 3 whose joint couplings may name linear terms of
-further joints (``terms``, ``weights``); a schema 3 dataset reads as it is. Schema 2
+further joints (``terms``, ``weights``); schema 5 adds ``auxiliary``, one flag per node
+(empty when none is), the leaves that only close a loop or keep a mimic driver
+(:attr:`~robot_embed.robots.tree.KinematicTree.auxiliary`). Schema 3 and 4 datasets read
+as they are (no auxiliary leaves). Schema 2
 datasets of reachers, in the planar layout of their own (``joint_angles``, ``ee_x``,
 ``ee_y``: manifest ``layout`` ``planar``), still read.
 
@@ -28,11 +31,11 @@ from robot_embed.config.data import DATA_SCHEMA_VERSION
 from robot_embed.errors import InputError
 
 SCHEMA_VERSION = DATA_SCHEMA_VERSION
-#: The schemas this version reads: 4 is 3 whose joint couplings may hold linear terms of
-#: further joints (a release that reads 3 alone would drop them without a word); 3 stores
-#: every robot alike; 2 stored the paper's reachers in a planar layout of their own (read
-#: as they are).
-READS = (2, 3, SCHEMA_VERSION)
+#: The schemas this version reads: 5 is 4 with the auxiliary leaves; 4 is 3 whose joint
+#: couplings may hold linear terms of further joints (a release that reads 3 alone would
+#: drop them without a word); 3 stores every robot alike; 2 stored the paper's reachers in
+#: a planar layout of their own (read as they are).
+READS = (2, 3, 4, SCHEMA_VERSION)
 MANIFEST = "manifest.json"
 GENERATION_KEY = b"robot_embed.generation"
 REGENERATE = "repair it with `robot-embed generate --out {path}` (it keeps the dataset's settings)"
@@ -85,11 +88,14 @@ SPATIAL_STRUCTURES = pa.schema(
         ("split_structure", pa.string()),
         ("loops", pa.string()),
         ("actuated", pa.list_(pa.bool_())),
+        ("auxiliary", pa.list_(pa.bool_())),
     ]
 )
-#: The spatial structures of datasets made before closed chains (no ``loops``,
-#: ``actuated``): read as trees.
-SPATIAL_STRUCTURES_V1 = pa.schema(list(SPATIAL_STRUCTURES)[:-2])
+#: The columns of datasets made before them that this version adds (empty: none), in
+#: order: ``loops`` and ``actuated`` (before closed chains: read as trees), ``auxiliary``
+#: (schema 4: no auxiliary leaves).
+ADDED_COLUMNS = {"loops": pa.string(), "actuated": pa.list_(pa.bool_()),
+                 "auxiliary": pa.list_(pa.bool_())}  # fmt: skip
 SPATIAL_POSES = pa.schema(
     [
         ("structure_id", pa.int64()),

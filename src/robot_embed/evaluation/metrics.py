@@ -19,6 +19,7 @@ from robot_embed.kinematics.fk import quaternion_to_matrix, wrap_angle
 from robot_embed.kinematics.ik_setup import rotation_error
 from robot_embed.kinematics.loops import ASSEMBLY_TOLERANCE, residual_rows
 from robot_embed.kinematics.table import flat_forward_kinematics
+from robot_embed.robots.tree import KinematicTree
 from robot_embed.runs import DESCENT_STEPS, IKAnswers, LoadedRun, load_run
 from robot_embed.training.loop import Samples, evaluate_samples
 
@@ -39,6 +40,10 @@ ERRORS = (
     ("ik_position_mm", "IK position", "mm"),
     ("ik_rotation_deg", "IK rotation", "deg"),
 )
+
+#: FK position (mm) of the aimed EEs alone (not the leaves of loop anchors and mimic
+#: drivers), where a dataset's robots have such leaves.
+AIMED = "fk_aimed_position_mm"
 
 #: Shares of closed-chain IK answers whose loops close (a summary's mean), where present.
 SHARES = (
@@ -93,7 +98,9 @@ def kinematics_errors(run: LoadedRun, data: RobotDataset, index: Tensor) -> dict
     through the learned FK (``ik_*``, on a fixed random subset of :data:`DESCENT_POSES`
     poses: it costs 100 passes); the decoder's mean joint error per pose
     (``ik_decoder_joint_error``: radians, wrapped, for revolute joints, metres for
-    prismatic ones). Grouped overall, by family, by joint count and by robot. Where the
+    prismatic ones). Where robots have auxiliary leaves (loop anchors, mimic drivers), also
+    the FK position of the aimed EEs alone (:data:`AIMED`). Grouped overall, by family, by
+    joint count and by robot. Where the
     poses hold closed chains, also whether each of their IK answers closes its loops (1 or
     0: a summary's mean is the share), from the decoder and after the descent
     (``ik_decoder_loops_closed``, ``ik_loops_closed``), and whether its inputs are not the
@@ -114,6 +121,9 @@ def kinematics_errors(run: LoadedRun, data: RobotDataset, index: Tensor) -> dict
         "fk_position_mm": torch.linalg.vector_norm(fk_p.double() - true_p, dim=-1) * 1e3,
         "fk_rotation_deg": rotation_error(true_r, fk_r.double())[1] * degrees,
     }
+    if any(tree.auxiliary is not None for tree in data.trees):
+        aimed = aimed_slots(data.trees, slots)[structure]
+        values[AIMED] = values["fk_position_mm"].masked_fill(~aimed, torch.nan)
     rotation = None if run.paper else true_r  # the paper's IK is given positions only
     decoded, values["ik_decoder_position_mm"], values["ik_decoder_rotation_deg"] = _ik_errors(
         run, data, table, structure, true_p, rotation, 0
@@ -152,6 +162,15 @@ def kinematics_errors(run: LoadedRun, data: RobotDataset, index: Tensor) -> dict
     )
     out["ik_decoder_joint_error"] = _grouped(data, joint_error, structure)
     return out
+
+
+def aimed_slots(trees: list[KinematicTree], slots: int) -> Tensor:
+    """(R, slots) bool: which of each robot's first ``slots`` EE slots hold an aimed EE
+    (:attr:`~robot_embed.robots.tree.KinematicTree.aimed`)."""
+    aimed = torch.zeros(len(trees), slots, dtype=torch.bool)
+    for k, tree in enumerate(trees):
+        aimed[k, tree.aimed[tree.aimed < slots]] = True
+    return aimed
 
 
 def _grouped(data: RobotDataset, values: Tensor, robots: Tensor) -> dict:
@@ -296,7 +315,7 @@ def summaries(metrics: dict, groups: tuple[str, ...]) -> dict:
     it is."""
     if "not_applicable" in metrics:
         return metrics
-    keys = [key for key, _, _ in ERRORS] + [key for key in SHARES if key in metrics]
+    keys = [key for key, _, _ in ERRORS] + [key for key in (AIMED, *SHARES) if key in metrics]
     return {group: {key: metrics[key][group] for key in keys} for group in groups}
 
 

@@ -164,9 +164,14 @@ def write_targets(path: Path, position: Tensor, rotation: Tensor | None) -> None
 
 
 def write_random_targets(
-    robot: KinematicTree, out_file: Path | None, poses: int | None, poses_seed: int
+    robot: KinematicTree,
+    out_file: Path | None,
+    poses: int | None,
+    poses_seed: int,
+    named: tuple[str, ...] = (),
 ) -> str:
-    """`inspect --poses N --seed S --out FILE`: :func:`random_targets` written by
+    """`inspect --poses N --seed S --out FILE`: :func:`random_targets` of the EEs of
+    :func:`aimed_order` (those ``named`` with ``--ee``, in that order), written by
     :func:`write_targets`; what was written (nothing where neither is given)."""
     if (poses is None) != (out_file is None) or (poses is None and poses_seed):
         raise InputError(
@@ -175,11 +180,23 @@ def write_random_targets(
     if out_file is None or poses is None:
         return ""
     q, dropped = _random_poses(robot, poses, poses_seed)
-    write_targets(out_file, *_ee_poses(robot, q))
-    line = f"wrote {poses:,} targets ({len(robot.end_effectors)} EE(s)) to {out_file}"
+    aimed = aimed_order(robot, named)
+    write_targets(out_file, *(part[:, aimed] for part in _ee_poses(robot, q)))
+    fewer = len(aimed) < len(robot.end_effectors)
+    aids = "; the leaves of loop anchors and mimic drivers need none" if fewer else ""
+    names = ", ".join(printable(robot.ee_links[k]) for k in aimed)
+    line = f"wrote {poses:,} targets (of {names}{aids}) to {out_file}"
     if robot.loops:
         line += f" (assembled poses; {dropped:,} random inputs did not assemble and were dropped)"
     return line
+
+
+def aimed_order(robot: KinematicTree, named: tuple[str, ...] = ()) -> list[int]:
+    """The EEs a user gives targets for, as indices into ``robot.end_effectors``: those
+    ``named`` with ``--ee``, in that order, else the aimed ones in pre-order
+    (:attr:`~robot_embed.robots.tree.KinematicTree.aimed`: not the leaves of loop anchors
+    and mimic drivers)."""
+    return [robot.ee_links.index(n) for n in dict.fromkeys(named)] or robot.aimed.tolist()
 
 
 def robot_targets(
@@ -190,36 +207,38 @@ def robot_targets(
 ) -> tuple[Tensor, Tensor | None, list[int] | None]:
     """The targets of `robot-embed ik`: one ``--target`` per EE of ``robot``, or a file of
     them (``--targets``), as :func:`target_tensors`, and the EEs they are for (indices into
-    ``robot.end_effectors``; ``None``: every EE). Refused unless every row has one target per
-    EE, or one per EE ``named`` with ``--ee`` (in that order) where the robot has more EEs
-    than those: a closed chain's loop anchors and the drivers of mimic joints off the named
-    EEs' paths end in leaves, which are EEs too."""
+    ``robot.end_effectors``; ``None``: every EE, in pre-order). Refused unless every row has
+    one target per EE of :func:`aimed_order` (the EEs named with ``--ee``, in that order) or
+    one per EE, the auxiliary leaves too (a closed chain's loop anchors, the drivers of
+    mimic joints beside the chain), in pre-order; targets for every EE in another order
+    are put in pre-order."""
     count = len(robot.end_effectors)
     if bool(target) == (targets is not None):
         raise InputError("pass one --target per end effector, or --targets FILE")
-    links = ", ".join(printable(link) for link in robot.ee_links)
-    subset = [robot.ee_links.index(n) for n in dict.fromkeys(named)]
-    if not 0 < len(subset) < count:
-        subset = []
-    if subset:
-        others = ", ".join(printable(robot.ee_links[k]) for k in range(count) if k not in subset)
-        pick = (
-            f"or one per EE named with --ee ({len(subset)}; the leaves of loop anchors and "
-            f"mimic drivers, {others}, are EEs too)"
-        )
+    aimed = aimed_order(robot, named)
+    need = (
+        f"{len(aimed)} end effector(s) "
+        f"({', '.join(printable(robot.ee_links[k]) for k in aimed)}) need {len(aimed)} target(s)"
+    )
+    if len(aimed) < count:
+        others = ", ".join(printable(robot.ee_links[k]) for k in range(count) if k not in aimed)
+        pick = f"(or {count}: the leaves of loop anchors and mimic drivers, {others}, too)"
     else:
-        pick = "or pick the end effectors to solve for with --ee LINK"
+        pick = "(or pick the end effectors to solve for with --ee LINK)"
     if targets is None:
         rows = [[parse_target(t) for t in target]]
     else:
-        rows = read_targets(targets, _file_ees(targets, count, len(subset)), fewer=f"; {pick}")
+        rows = read_targets(targets, _file_ees(targets, count, len(aimed)), fewer=f" {pick}")
     given = len(rows[0])
-    if any(len(row) != given for row in rows) or given not in (count, len(subset) or count):
-        raise InputError(
-            f"{count} end effector(s) ({links}) need {count} target(s), got {given}; {pick}"
-        )
+    if any(len(row) != given for row in rows) or given not in (count, len(aimed)):
+        raise InputError(f"{need}, got {given} {pick}")
     position, rotation = target_tensors(rows)
-    return position, rotation, subset if given != count else None
+    if given == count and len(aimed) < count:  # every EE's, in pre-order
+        return position, rotation, None
+    if len(aimed) == count:  # every EE's, in the order named: into pre-order
+        order = torch.as_tensor(aimed).argsort()
+        return position[:, order], None if rotation is None else rotation[:, order], None
+    return position, rotation, aimed
 
 
 def _file_ees(path: Path, count: int, named: int) -> int:

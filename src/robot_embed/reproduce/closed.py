@@ -32,7 +32,7 @@ from robot_embed.data.dataset import load_dataset, read_manifest
 from robot_embed.data.generate import generate_dataset
 from robot_embed.evaluation import figures
 from robot_embed.evaluation.embeddings import tsne
-from robot_embed.evaluation.metrics import evaluate_runs
+from robot_embed.evaluation.metrics import AIMED, evaluate_runs
 from robot_embed.evaluation.report import Block
 from robot_embed.kinematics.loops import assemble, passive, sweep
 from robot_embed.kinematics.table import forward_kinematics
@@ -48,9 +48,18 @@ OPEN = "graph, loops open"
 #: Serial arms embedded beside the closed chains on the t-SNE map.
 SERIAL_ARMS = 60
 _HEADERS = [
-    "FK pos (mm)", "FK rot (deg)", "IK pos (mm)", "rot (deg)", "IK+descent (mm)", "(deg)",
-    "loops closed (%)", "inputs moved (%)",
+    "FK pos (mm)", "aimed EEs (mm)", "FK rot (deg)", "IK pos (mm)", "rot (deg)",
+    "IK+descent (mm)", "(deg)", "loops closed (%)", "inputs moved (%)",
 ]  # fmt: skip
+
+
+def _columns(by_key: dict, *index: str) -> list[str]:
+    """A report row's numbers (:data:`_HEADERS`): the error medians, with the FK position
+    of the aimed EEs alone (the leaves of loop anchors left out) beside every leaf's, and
+    the shares."""
+    errors = error_medians(by_key, *index)
+    aimed = millimetres(summary_entry(by_key, AIMED, *index).get("median"))
+    return [errors[0], aimed, *errors[1:], *_shares(by_key, *index)]
 
 
 def _shares(by_key: dict, *index: str) -> list[str]:
@@ -237,7 +246,7 @@ def blocks(report: dict) -> list[Block]:
     order = [*(name for name, _, _ in MODELS), OPEN]
     ev = {name: report["evaluation"][name] for name in order}
     overall = [
-        [n, robots, *error_medians(e[key]["overall"]), *_shares(e[key]["overall"])]
+        [n, robots, *_columns(e[key]["overall"])]
         for key, robots in (
             ("heldout_robots", "held-out robots"),
             ("seen_robots", "seen robots, test poses"),
@@ -245,7 +254,7 @@ def blocks(report: dict) -> list[Block]:
         for n, e in ev.items()
     ]
     by_family = [
-        [family, name, *error_medians(held, family), *_shares(held, family)]
+        [family, name, *_columns(held, family)]
         for family in ev["graph"]["heldout_robots"]["by_family"]["fk_position_mm"]
         for name, e in ev.items()
         for held in [e["heldout_robots"]["by_family"]]
@@ -276,7 +285,9 @@ def blocks(report: dict) -> list[Block]:
         ("h2", "FK and IK of every end effector (medians)"),
         (
             "p",
-            "FK: the model's EE pose from the actuated joints alone against the exact one. "
+            "FK: the model's EE pose from the actuated joints alone against the exact one, "
+            "over every leaf of the tree (a loop's anchor on a rod or rocker is one) and over "
+            "the aimed EEs alone (a four-bar's coupler point, a platform's centre, a foot). "
             "IK: the exact FK of the model's joint positions against the target pose, its "
             "passive joints assembled exactly from its inputs; loops closed: the share of "
             "those answers (after the descent) whose loops the exact Newton closes; inputs "

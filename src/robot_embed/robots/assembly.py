@@ -42,12 +42,21 @@ class MovableJoint:
 
 
 class Node:
-    """A node under construction: its parent node, origin (R, t), joint and link."""
+    """A node under construction: its parent node, origin (R, t), joint and link; ``aid``:
+    a leaf that only keeps a branch (a loop's anchor, a mimic joint's driver), no EE asked
+    for (:attr:`~robot_embed.robots.tree.KinematicTree.auxiliary`)."""
 
     def __init__(
-        self, parent: int, r: np.ndarray, t: np.ndarray, joint: Joint | None, link: str
+        self,
+        parent: int,
+        r: np.ndarray,
+        t: np.ndarray,
+        joint: Joint | None,
+        link: str,
+        aid: bool = False,
     ) -> None:
         self.parent, self.r, self.t, self.joint, self.link = parent, r, t, joint, link
+        self.aid = aid
 
 
 def keep_path(nodes: list[Node], node: int, kept: set[int]) -> None:
@@ -79,7 +88,7 @@ def keep_drivers(nodes: list[Node], first_leaf: int) -> None:
         if not drivers:
             return
         driver = max(drivers, key=lambda d: (_depth(nodes, d), -d))
-        nodes.append(Node(driver, np.eye(3), np.zeros(3), None, nodes[driver].link))
+        nodes.append(Node(driver, np.eye(3), np.zeros(3), None, nodes[driver].link, aid=True))
         keep_path(nodes, driver, kept)
 
 
@@ -91,22 +100,19 @@ def _depth(nodes: list[Node], node: int) -> int:
     return depth
 
 
-def preorder(
-    nodes: list[Node], first_ee: int, base: str, first_anchor: int | None = None
-) -> tuple[list[Node], dict[int, int]]:
+def preorder(nodes: list[Node], first_ee: int, base: str) -> tuple[list[Node], dict[int, int]]:
     """The nodes on a path to an EE, in pre-order (siblings in file order, EEs last), with
     ``parent`` rewritten as an index into the result; a branching base gets a root node.
-    Leaves from ``first_anchor`` on only close loops: branches that lead to nothing else
-    come after their siblings, so the EEs asked for come first (the first is the primary).
-    Also returns where each kept node went (``-1`` stays ``-1``: the base frame)."""
+    Branches that lead to aid leaves alone (loop anchors, mimic drivers) come after their
+    siblings, so the EEs asked for come first (the first is the primary). Also returns
+    where each kept node went (``-1`` stays ``-1``: the base frame)."""
     keep = [False] * len(nodes)
-    wanted = [False] * len(nodes)  # on a path to an EE asked for (not a loop's anchor)
-    last = len(nodes) if first_anchor is None else first_anchor
+    wanted = [False] * len(nodes)  # on a path to an EE asked for (not an aid leaf)
     for ee in range(first_ee, len(nodes)):
-        node = ee
-        while node >= 0 and not (keep[node] and (wanted[node] or ee >= last)):
+        node, aid = ee, nodes[ee].aid
+        while node >= 0 and not (keep[node] and (wanted[node] or aid)):
             keep[node] = True
-            wanted[node] = wanted[node] or ee < last
+            wanted[node] = wanted[node] or not aid
             node = nodes[node].parent
     children: dict[int, list[int]] = {-1: []}
     for i, n in enumerate(nodes):
@@ -125,7 +131,7 @@ def preorder(
         i = stack.pop()
         n = nodes[i]
         new_index[i] = len(laid)
-        laid.append(Node(new_index[n.parent], n.r, n.t, n.joint, n.link))
+        laid.append(Node(new_index[n.parent], n.r, n.t, n.joint, n.link, n.aid))
         stack.extend(reversed(children[i]))
     new_index[-1] = -1  # the base frame itself (a branching root node sits at its origin)
     return laid, new_index
@@ -134,7 +140,8 @@ def preorder(
 def build_tree(
     name: str, laid: list[Node], source: str, source_map: SourceMap | None = None
 ) -> KinematicTree:
-    """Arrays of the laid-out nodes; mimic joints resolved to their master's node."""
+    """Arrays of the laid-out nodes; mimic joints resolved to their master's node, aid
+    leaves marked :attr:`~robot_embed.robots.tree.KinematicTree.auxiliary`."""
     joint_index = {n.joint.name: k for k, n in enumerate(laid) if n.joint is not None}
     mimic_source = np.full(len(laid), -1)
     multiplier, offset = np.ones(len(laid)), np.zeros(len(laid))
@@ -171,4 +178,5 @@ def build_tree(
         link_names=tuple(n.link for n in laid),
         name=name,
         source=source_map,
+        auxiliary=np.asarray([n.aid for n in laid]) if any(n.aid for n in laid) else None,
     )

@@ -430,8 +430,10 @@ def model_tree(
     for b in range(1, model.nbody):
         root = int(model.body_rootid[b])
         # outside the robot: a subtree without joints is part of the world (a fixed
-        # robot's base frame); any other is left out
-        if root not in roots and (floating is not None or root in with_joints):
+        # robot's base frame); any other is left out, and a mocap body (the simulation
+        # moves it: a target, which an equality drags the robot to, not a loop's link)
+        mocap = model.body_mocapid[root] >= 0
+        if mocap or (root not in roots and (floating is not None or root in with_joints)):
             continue
         parent = int(model.body_parentid[b])
         if b == floating and not move_base:
@@ -517,11 +519,10 @@ def model_tree(
     first_ee = len(nodes)
     for _, (owner, r, t), link in chosen:
         nodes.append(Node(owner, r, t, None, link))
-    first_anchor = len(nodes)
     _anchor_leaves(nodes, first_ee, loops, leaves)
     keep_drivers(nodes, first_ee)
     base = name("body", floating) if floating is not None and not move_base else name("body", 0)
-    laid, where = preorder(nodes, first_ee, base, first_anchor)
+    laid, where = preorder(nodes, first_ee, base)
     kept = [lp for lp in loops if all(n in where for n in (*lp.nodes, *lp.terms))]
     left_out += [  # a coupling of joints on branches that lead to no EE
         f"equality '{printable(lp.name)}' (couples joints on branches to no end effector)"
@@ -611,7 +612,8 @@ def _anchor_leaves(
             continue
         for k, owner in enumerate(lp.nodes):
             if owner >= 0 and owner not in kept:
-                nodes.append(Node(owner, lp.rotation[k], lp.xyz[k], None, leaf_names[k]))
+                leaf = Node(owner, lp.rotation[k], lp.xyz[k], None, leaf_names[k], aid=True)
+                nodes.append(leaf)
                 keep_path(nodes, owner, kept)
 
 
@@ -644,7 +646,11 @@ def _couplings(
         if kind in (_EQ_CONNECT, _EQ_WELD):
             on_sites = int(model.eq_objtype[e]) == _SITE
             closure = _frame_closure(kind, on_sites, a, b, data, bodies, sites)
-            if closure is None:
+            mocap = [i for i in (a, b) if model.body_mocapid[_body_of(model, on_sites, i)] >= 0]
+            if mocap:
+                where = printable(name("body", _body_of(model, on_sites, mocap[0])))
+                left.append(f"{label} (to the mocap body '{where}': a target, not a loop)")
+            elif closure is None:
                 left.append(f"{label} (on a body outside the robot)")
             else:
                 objects = tuple(name("site" if on_sites else "body", i) for i in (a, b))
@@ -734,6 +740,13 @@ def _couplings(
                  terms=tuple(side), weights=weights)
         )  # fmt: skip
     return left, loops, leaves
+
+
+def _body_of(model: Any, on_site: bool, i: int) -> int:
+    """The root body of an equality's object ``i`` (a site's body; -1: the world, 0)."""
+    if i < 0:
+        return 0
+    return int(model.body_rootid[int(model.site_bodyid[i]) if on_site else i])
 
 
 def _leader(nodes: list[Node], node: int) -> tuple[int, float, float]:

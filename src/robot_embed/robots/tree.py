@@ -295,6 +295,10 @@ class KinematicTree:
         actuated: (N,) bool, the joints that are inputs; ``None``: every joint of a tree,
             and for a closed chain the ones :func:`~robot_embed.kinematics.loops.passive`
             does not pick as passive.
+        auxiliary: (N,) bool, the leaves a reader adds only to keep a branch (a loop's
+            anchor on a rod or rocker, the driver of a mimic joint beside the chain): EEs
+            of the tree, which the models predict, but none that a user aims
+            (:attr:`aimed`); ``None``: none.
     """
 
     parents: np.ndarray
@@ -313,6 +317,7 @@ class KinematicTree:
     source: SourceMap | None = None
     loops: tuple[Loop, ...] = ()
     actuated: np.ndarray | None = None
+    auxiliary: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         parents = np.asarray(self.parents, dtype=np.int64).reshape(-1)
@@ -371,11 +376,14 @@ class KinematicTree:
                 raise InputError(f"expected one of {key} per node ({n}), got {len(names)}")
             object.__setattr__(self, key, names)
         object.__setattr__(self, "loops", tuple(self.loops))
-        if self.actuated is not None:
-            actuated = np.asarray(self.actuated, dtype=bool).reshape(-1)
-            if actuated.shape[0] != n:
-                raise InputError(f"expected one actuated flag per node ({n})")
-            object.__setattr__(self, "actuated", _frozen(actuated))
+        for key in ("actuated", "auxiliary"):
+            if getattr(self, key) is not None:
+                flags = np.asarray(getattr(self, key), dtype=bool).reshape(-1)
+                if flags.shape[0] != n:
+                    raise InputError(f"expected one {key} flag per node ({n})")
+                object.__setattr__(self, key, _frozen(flags))
+        if self.auxiliary is not None and np.any(self.auxiliary & ~self.is_end_effector):
+            raise InputError("expected auxiliary flags on leaves (end effectors) alone")
         self._validate()
         self._validate_loops()
 
@@ -486,6 +494,14 @@ class KinematicTree:
     def end_effectors(self) -> np.ndarray:
         """Indices of the EE leaves, in pre-order; the first is the primary EE."""
         return _frozen(np.flatnonzero(self.is_end_effector))
+
+    @cached_property
+    def aimed(self) -> np.ndarray:
+        """Indices into :attr:`end_effectors` of the EEs a user aims: all but the
+        :attr:`auxiliary` leaves."""
+        if self.auxiliary is None:
+            return _frozen(np.arange(len(self.end_effectors)))
+        return _frozen(np.flatnonzero(~self.auxiliary[self.end_effectors]))
 
     @property
     def primary_end_effector(self) -> int:
@@ -758,7 +774,9 @@ def describe(tree: KinematicTree) -> dict:
     ``joints`` are the DOF in the order of joint positions, each with ``name``, ``type``,
     ``parent`` (the nearest movable ancestor's joint, ``None`` at the base), ``axis`` and
     ``lower``/``upper`` (``None`` where unlimited); ``mimic_joints`` follow one of them;
-    ``end_effectors`` are link names in pre-order; ``reach_m`` is :attr:`KinematicTree.reach`
+    ``end_effectors`` are the link names of the EEs a user aims (:attr:`KinematicTree.aimed`),
+    in pre-order, and ``aid_leaves`` those of the auxiliary leaves (loop anchors and mimic
+    drivers, which the tree keeps as EEs too); ``reach_m`` is :attr:`KinematicTree.reach`
     (``None`` if unbounded); ``shape`` is ``chain``, ``tree`` or ``closed chain`` (a tree
     with loops, whose ``dof`` count its joints). A robot read from MJCF adds ``mujoco``: its
     ``njnt`` and ``nq``, the ``floating_base`` body (or ``None``) and ``left_out``, what the
@@ -813,7 +831,8 @@ def describe(tree: KinematicTree) -> dict:
         "dof": tree.n_joints,
         "joints": [joint(int(i)) for i in tree.joint_nodes],
         "mimic_joints": mimic,
-        "end_effectors": list(tree.ee_links),
+        "end_effectors": [tree.ee_links[k] for k in tree.aimed],
+        "aid_leaves": [e for k, e in enumerate(tree.ee_links) if k not in tree.aimed],
         "shape": "closed chain" if tree.loops else "chain" if tree.is_chain else "tree",
         "planar": tree.is_planar,
         "reach_m": reach if math.isfinite(reach) else None,
@@ -853,6 +872,11 @@ def describe_lines(summary: dict) -> list[str]:
             f"{limits:>22}{mimic}"
         )
     lines.append("end effectors: " + ", ".join(printable(e) for e in summary["end_effectors"]))
+    if summary["aid_leaves"]:
+        lines.append(
+            "leaves that close loops or keep mimic drivers (EEs of the learned models, not "
+            "targets): " + ", ".join(printable(e) for e in summary["aid_leaves"])
+        )
     reach = summary["reach_m"]
     shown = "unbounded (a prismatic joint without limits)" if reach is None else f"{reach:.4f} m"
     lines.append(f"reach: {shown} (longest root-to-EE path)")

@@ -483,9 +483,9 @@ def _assemble(
                 f"effector there, '{printable(same[0])}' (--ee LINK picks another)"
             )
     nodes += [Node(frame[link][0], frame[link][1], frame[link][2], None, link) for link in chosen]
-    first_ee, first_driver = len(nodes) - len(chosen), len(nodes)
+    first_ee = len(nodes) - len(chosen)
     keep_drivers(nodes, first_ee)
-    laid, _ = preorder(nodes, first_ee, base, first_driver)
+    laid, _ = preorder(nodes, first_ee, base)
     return build_tree(name, laid, source)
 
 
