@@ -186,15 +186,18 @@ def test_a_closed_chains_passive_joints_follow_its_sliders():
     from robot_embed.kinematics.fk import matrix_to_quaternion
     from robot_embed.kinematics.loops import loop_residual
     from robot_embed.kinematics.table import forward_kinematics
+    from robot_embed.pretrained import load_shipped
     from robot_embed.robots import linkages
     from robot_embed.robots.mjcf import parse_mjcf
 
     leg = parse_mjcf(linkages.biped_leg(0.5, 0.5, 0.1, 0.15), "leg", ["ee"])
-    shown = Viewer(leg, port=8360)
+    shown = Viewer(leg, load_shipped(None), port=8360, samples=2)
     try:
         passive = [j for j, s in enumerate(shown.sliders) if s.disabled]
         assert len(passive) == 4  # the loops set them
-        assert shown._title() == "**biped_leg**: 7 joints, mobility 3, 3 end effector(s)"
+        # one aimed EE, the foot: its loops' two anchor leaves get no target
+        assert shown._title() == "**biped_leg**: 7 joints, mobility 3, 1 end effector(s)"
+        assert len(shown.targets) == 1
         knee = leg.dof_names.index("knee")
         q = shown.state()["joint_positions"]
         q[knee] = -0.6
@@ -207,7 +210,8 @@ def test_a_closed_chains_passive_joints_follow_its_sliders():
         ee = leg.end_effectors[0]
         wxyz = matrix_to_quaternion(forward_kinematics(leg, q).rotation[0, ee]).tolist()
         shown.set_target(0, np.asarray(state["ee_positions"][0]) - [0, 0, 0.01], wxyz)
-        assert shown.state()["ik_residual_m"] <= 1e-6
+        # the model's samples take every leaf's target: the anchors' where the IK put them
+        assert shown.state()["ik_residual_m"] <= 1e-6 and shown.state()["samples"] == 2
         q = torch.tensor([shown.state()["joint_positions"]], dtype=torch.float64)
         assert float(loop_residual(leg, q)[0]) < 1e-9
     finally:

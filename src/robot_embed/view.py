@@ -22,7 +22,6 @@ spheres, every EE as a frame, and the file's visual meshes where they are presen
 
 from __future__ import annotations
 
-import itertools
 import logging
 import math
 import socket
@@ -368,13 +367,10 @@ class Viewer:
         self._close()
         frames = self._draw()
         self.targets: list[_Target] = []
-        # a closed chain's loop anchors (the leaves that only close a loop, laid out after
-        # the EEs asked for) get no target: the loops place them; IK takes the targets of
-        # the leading EEs
-        anchors = {name for lp in robot.loops for name in lp.anchors}
-        ees = list(itertools.takewhile(lambda e: robot.link_names[e] not in anchors,
-                                       robot.end_effectors.tolist()))  # fmt: skip
-        for k, ee in enumerate(ees or robot.end_effectors):
+        # the aimed EEs get targets; the leaves of loop anchors and mimic drivers none (the
+        # loops and couplings place them)
+        self.aimed = robot.aimed.tolist()
+        for k, ee in enumerate(robot.end_effectors[self.aimed].tolist()):
             position, wxyz = frames.position[0, ee].numpy(), _wxyz(frames.rotation[0, ee])
             handle = self.server.scene.add_transform_controls(
                 f"/targets/ee{k}", scale=6 * self.drawing.radius, position=position, wxyz=wxyz
@@ -388,7 +384,7 @@ class Viewer:
         size = f"{robot.n_joints} DOF"
         if robot.loops:
             size = f"{robot.n_joints} joints, mobility {mobility(robot)}"
-        return f"**{printable(robot.name)}**: {size}, {len(robot.end_effectors)} end effector(s)"
+        return f"**{printable(robot.name)}**: {size}, {len(robot.aimed)} end effector(s)"
 
     def _neighbours(self) -> str:
         from robot_embed.pretrained import REFERENCES, References
@@ -488,7 +484,9 @@ class Viewer:
         position = torch.as_tensor(np.stack([t.position for t in self.targets]))[None]
         rotation = quaternion_to_matrix(torch.as_tensor(np.stack([t.wxyz for t in self.targets])))
         seed = torch.as_tensor(self.q[None, None])
-        result = solve_robots([self.robot], position, rotation[None], seed=seed)
+        result = solve_robots(
+            [self.robot], position, rotation[None], seed=seed, end_effectors=self.aimed
+        )
         self.residual = float(result.residual[0])
         self.set_joint_positions(result.joint_positions[0, : self.robot.n_joints].numpy())
         solved = "solved" if self.residual <= 1e-6 else "not reached"
@@ -497,9 +495,16 @@ class Viewer:
             self._sample(position, rotation[None])
 
     def _sample(self, position: torch.Tensor, rotation: torch.Tensor) -> None:
+        """The model's IK samples for the aimed EEs' targets (``position`` (1, A, 3),
+        ``rotation`` (1, A, 3, 3)); it takes every leaf's, so the leaves of loop anchors
+        and mimic drivers are aimed where the exact IK put them."""
         assert self.run is not None and self.ghost_menu is not None
+        frames = forward_kinematics(self.robot, torch.as_tensor(self.q[None]))
+        ees = self.robot.end_effectors.tolist()
+        every_p, every_r = frames.position[:, ees].clone(), frames.rotation[:, ees].clone()
+        every_p[:, self.aimed], every_r[:, self.aimed] = position.double(), rotation.double()
         k = min(self.samples, self.run.hypotheses)
-        samples = self.run.sample_ik([self.robot], position.float(), rotation.float(), k)
+        samples = self.run.sample_ik([self.robot], every_p.float(), every_r.float(), k)
         self.ghosts = samples[0, :, : self.robot.n_joints].double().numpy()
         self.ghost_menu.options = ["none", *(f"sample {i + 1}" for i in range(len(self.ghosts)))]
         self._show_ghost()

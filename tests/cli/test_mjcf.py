@@ -261,7 +261,7 @@ def test_ik_solves_for_the_named_end_effectors_of_a_closed_chain(tmp_path):
     assert_one_line_error(
         run("ik", xml, "--ee", "coupler_point", "--target", " ".join(point), "--target", "0 0 0",
             "--target", "0 0 0"),
-        "need 1 target(s), got 3 (or 2: the leaves of loop anchors",
+        "need 1 target(s), got 3 (or 2, one per leaf in the tree's order: the leaves of",
     )  # fmt: skip
     assert_one_line_error(run("ik", xml, "--targets", named), "pick the end effectors")
     assert_one_line_error(

@@ -334,6 +334,9 @@ def test_an_equality_to_a_mocap_body_is_a_target_not_a_loop(on):
     assert "target" not in tree.source.frame_names
     (phrase,) = tree.source.left_out
     assert "mocap body 'target'" in phrase
+    # a robot mounted on a mocap base is a robot still: its base is its own
+    mounted = _model(f'<body name="base" mocap="true">{_CHAIN.format(orient="")}</body>')
+    assert _check(mounted)[0].dof_names == ("j1", "j2")
 
 
 def test_site_and_body_end_effectors_by_name():
@@ -642,6 +645,11 @@ def test_a_closed_chain_written_as_mjcf_reads_back_the_same():
         assert float((ours - read).abs().max()) < 1e-12
         residual = _equality_residuals(xml, qpos_from_joint_positions(back, q.numpy()))
         assert np.abs(residual).max() < 1e-10
+        # read with the aimed EEs named, the loops' anchors are auxiliary leaves again
+        aimed = [tree.ee_links[k] for k in tree.aimed]
+        again = parse_mjcf(xml, tree.name, aimed)
+        assert [again.ee_links[k] for k in again.aimed] == aimed
+        assert len(again.end_effectors) == len(tree.end_effectors)
 
 
 def test_written_mjcf_takes_unique_names_and_its_rest_keyframe():

@@ -244,8 +244,8 @@ def ik_command(
     in the base frame (a floating base: the root body's, which holds still; with
     --move-base the world's, and the base moves too). A closed chain's answers keep its
     loops closed, and name every joint, actuated and passive. Give one target per end
-    effector that inspect lists (the leaves of loop anchors and mimic drivers need none;
-    with --ee, in the order named), or one per EE, those leaves too.
+    effector that inspect lists (with --ee, in the order named; the leaves of loop anchors
+    and mimic drivers need none), or one per leaf of the tree, those too, in its order.
 
     --json prints one document: the record of a --target, or a list of records for
     --targets FILE. A run of many targets ends with how many were solved. Exit codes: 0

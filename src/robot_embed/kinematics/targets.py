@@ -222,7 +222,12 @@ def robot_targets(
     )
     if len(aimed) < count:
         others = ", ".join(printable(robot.ee_links[k]) for k in range(count) if k not in aimed)
-        pick = f"(or {count}: the leaves of loop anchors and mimic drivers, {others}, too)"
+        pick = (
+            f"(or {count}, one per leaf in the tree's order: the leaves of loop anchors and "
+            f"mimic drivers, {others}, too)"
+        )
+    elif named:
+        pick = "(in the order of --ee)"
     else:
         pick = "(or pick the end effectors to solve for with --ee LINK)"
     if targets is None:

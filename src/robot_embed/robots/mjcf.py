@@ -430,10 +430,11 @@ def model_tree(
     for b in range(1, model.nbody):
         root = int(model.body_rootid[b])
         # outside the robot: a subtree without joints is part of the world (a fixed
-        # robot's base frame); any other is left out, and a mocap body (the simulation
-        # moves it: a target, which an equality drags the robot to, not a loop's link)
-        mocap = model.body_mocapid[root] >= 0
-        if mocap or (root not in roots and (floating is not None or root in with_joints)):
+        # robot's base frame), unless it hangs from a mocap body (a target the simulation
+        # moves, which an equality drags the robot to: no loop's link); any other is left out
+        if _mocap_target(model, b) or (
+            root not in roots and (floating is not None or root in with_joints)
+        ):
             continue
         parent = int(model.body_parentid[b])
         if b == floating and not move_base:
@@ -646,9 +647,10 @@ def _couplings(
         if kind in (_EQ_CONNECT, _EQ_WELD):
             on_sites = int(model.eq_objtype[e]) == _SITE
             closure = _frame_closure(kind, on_sites, a, b, data, bodies, sites)
-            mocap = [i for i in (a, b) if model.body_mocapid[_body_of(model, on_sites, i)] >= 0]
+            mocap = [_body_of(model, on_sites, i) for i in (a, b)]
+            mocap = [body for body in mocap if _mocap_target(model, body)]
             if mocap:
-                where = printable(name("body", _body_of(model, on_sites, mocap[0])))
+                where = printable(name("body", int(model.body_rootid[mocap[0]])))
                 left.append(f"{label} (to the mocap body '{where}': a target, not a loop)")
             elif closure is None:
                 left.append(f"{label} (on a body outside the robot)")
@@ -743,10 +745,18 @@ def _couplings(
 
 
 def _body_of(model: Any, on_site: bool, i: int) -> int:
-    """The root body of an equality's object ``i`` (a site's body; -1: the world, 0)."""
+    """The body of an equality's object ``i`` (a site's body; -1: the world, 0)."""
     if i < 0:
         return 0
-    return int(model.body_rootid[int(model.site_bodyid[i]) if on_site else i])
+    return int(model.site_bodyid[i]) if on_site else i
+
+
+def _mocap_target(model: Any, body: int) -> bool:
+    """Whether ``body`` hangs from a mocap body with no joint in its subtree: a target the
+    simulation moves, not part of the robot (a robot mounted on a mocap base has joints
+    there, and that base is its own)."""
+    root = int(model.body_rootid[body])
+    return bool(model.body_mocapid[root] >= 0) and root not in model.body_rootid[model.jnt_bodyid]
 
 
 def _leader(nodes: list[Node], node: int) -> tuple[int, float, float]:
@@ -1047,7 +1057,10 @@ def to_mjcf(
     motors, and ``rest`` (J,), its rest pose (:func:`~robot_embed.kinematics.loops.
     rest_positions`), the keyframe ``rest``: read back, it is the same closed chain (without
     ``rest``, its rest pose is assembled from every joint at 0). Names are made unique
-    (numbered) where the tree's are not."""
+    (numbered) where the tree's are not. MJCF has no word for the
+    :attr:`~KinematicTree.auxiliary` leaves: they are sites as every EE leaf is, and the
+    file read back aims them too; read with ``end_effectors=`` the aimed EEs' names, the
+    loops' anchors are auxiliary leaves again."""
     from scipy.spatial.transform import Rotation
 
     quaternions = Rotation.from_matrix(tree.origin_rotation).as_quat(scalar_first=True)
