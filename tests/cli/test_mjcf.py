@@ -190,6 +190,16 @@ def test_a_closed_chain_in_inspect_and_ik(tmp_path):
         )
     )
     assert_one_line_error(run("inspect", nan), "check the equality's anchor")
+    # an infinite anchor: refused without numpy's warning lines; a polycoef that overflows
+    # at the rest pose: one line, not a traceback from the rank's SVD
+    for bad, needle in (
+        ('<connect body1="left_distal" body2="right_distal" anchor="inf 0 0"/>', "anchor"),
+        ('<joint joint1="left_elbow" joint2="right_crank" polycoef="0 1e308 1e308 0 0"/>',
+         "not finite at the rest pose"),
+    ):  # fmt: skip
+        five_bar = linkages.five_bar(0.2, 0.3, 0.15)
+        nan.write_text(five_bar.replace('<connect site1="right_end" site2="ee"/>', bad))
+        assert_one_line_error(run("inspect", nan), needle)
     # No actuator names the inputs: the loop Jacobian's rank picks the passive joints.
     free = tmp_path / "free.xml"
     free.write_text(

@@ -314,7 +314,7 @@ def _four_bar_with(extra: str, rocker: float = 0.25) -> str:
 def test_bad_closed_chains_are_refused_in_one_line():
     with pytest.raises(InputError, match="over-constrained"):
         check_loops(parse_mjcf(_four_bar_with('<weld body1="coupler" body2="rocker"/>'), "x"))
-    with pytest.raises(InputError, match="repeated"):  # MuJoCo's own refusal, one line
+    with pytest.raises(InputError, match="repeated .*; fix that element"):  # MuJoCo's own
         parse_mjcf(_four_bar_with('<connect body1="coupler" body2="coupler" anchor="0 0 0"/>'), "x")
     rigid = _four_bar_with('<connect body1="coupler" body2="cap" anchor="0 0 0"/>').replace(
         '<site name="coupler_end"',

@@ -608,7 +608,20 @@ def _near_rest(tree: KinematicTree) -> tuple[np.ndarray, np.ndarray]:
     out = _assemble(solver, torch.as_tensor(moved), ASSEMBLY_TOLERANCE, 50)
     poses = np.concatenate([rest[None], out.joint_positions[out.assembled].numpy()])
     residuals = loop_residual(tree, torch.as_tensor(poses)).numpy()
-    return loop_jacobian(tree, poses), residuals
+    jacs = loop_jacobian(tree, poses)
+    rows = np.cumsum([0, *(lp.rows for lp in tree.loops)])
+    bad = [
+        lp.name
+        for lp, start, end in zip(tree.loops, rows[:-1], rows[1:], strict=True)
+        if not np.isfinite(jacs[0, start:end]).all()
+    ]
+    if bad or not np.isfinite(residuals[0]):  # a coupling's polycoef that overflows there
+        names = ", ".join(printable(n) for n in bad or [lp.name for lp in tree.loops])
+        raise InputError(
+            f"{printable(tree.name)}: its loop equations ({names}) are not finite at the rest "
+            "pose; check the numbers of those equalities (a polycoef or anchor too large)"
+        )
+    return jacs, residuals
 
 
 def _rest_jacobian(tree: KinematicTree, columns: np.ndarray) -> tuple[np.ndarray, float]:

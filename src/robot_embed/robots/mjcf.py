@@ -291,18 +291,22 @@ def compile_spec(spec: Any, source: str) -> Any:
             return spec.compile()
     except ValueError as error:
         if "mass and inertia of moving bodies" not in str(error):
-            raise InputError(
-                f"{source}: MuJoCo cannot compile the model ({_mujoco_message(error)})"
-            ) from None
+            raise _not_compiled(source, error) from None
     spec.compiler.boundmass, spec.compiler.boundinertia = 1e-9, 1e-12
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             return spec.compile()
     except ValueError as error:
-        raise InputError(
-            f"{source}: MuJoCo cannot compile the model ({_mujoco_message(error)})"
-        ) from None
+        raise _not_compiled(source, error) from None
+
+
+def _not_compiled(source: str, error: ValueError) -> InputError:
+    """MuJoCo's refusal of a model, in one line that names the element to fix."""
+    return InputError(
+        f"{source}: MuJoCo cannot compile the model ({_mujoco_message(error)}); fix that "
+        "element of the file"
+    )
 
 
 def load_mujoco(path: str | Path) -> Any:
@@ -834,8 +838,9 @@ def _frame_closure(
         local = [(np.eye(3), data[0:3]), (np.eye(3), data[3:6])]
     else:
         local = [(quaternion_matrix(data[6:10]), data[3:6]), (np.eye(3), data[0:3])]
-    rotation = np.stack([f[1] @ r for f, (r, _) in zip(frames, local, strict=True)])
-    xyz = np.stack([f[2] + f[1] @ t for f, (_, t) in zip(frames, local, strict=True)])
+    with np.errstate(all="ignore"):  # an infinite anchor: the Loop refuses it in one line
+        rotation = np.stack([f[1] @ r for f, (r, _) in zip(frames, local, strict=True)])
+        xyz = np.stack([f[2] + f[1] @ t for f, (_, t) in zip(frames, local, strict=True)])
     return (
         "connect" if kind == _EQ_CONNECT else "weld",
         (frames[0][0], frames[1][0]),
