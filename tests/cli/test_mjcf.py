@@ -11,7 +11,9 @@ import pytest
 import torch
 
 from robot_embed.data import load_dataset
+from robot_embed.errors import InputError
 from robot_embed.kinematics import forward_kinematics
+from robot_embed.kinematics.targets import write_random_targets
 from robot_embed.robots import parse_mjcf, reacher, to_urdf
 from tests.cli.test_commands import assert_one_line_error, run
 
@@ -226,9 +228,12 @@ def test_targets_follow_the_order_of_ee(tmp_path):
     solved = run("ik", xml, *ee, "--target", "0 0.8 0", "--target", "0.3 0 0", "--json")
     assert solved.returncode == 0, solved.stderr
     assert json.loads(solved.stdout)["joint_positions"]["jr"] == pytest.approx(math.pi / 2)
+    # the targets file of `inspect --poses` (tests/kinematics/test_targets.py) in --ee's order
     path = tmp_path / "poses.csv"
-    written = run("inspect", xml, *ee, "--poses", "2", "--out", path)
-    assert "(of rt, lt)" in written.stderr, written.stderr
+    robot = parse_mjcf(xml.read_text(), "two", ee[1::2])
+    with pytest.raises(InputError, match="--ee tool is no end effector of .* \\(lt, rt\\)"):
+        write_random_targets(robot, path, 2, 0, ("tool",))
+    assert "(of rt, lt)" in write_random_targets(robot, path, 2, 0, ee[1::2])
     assert run("ik", xml, *ee, "--targets", path).returncode == 0
     assert run("ik", xml, "--ee", "lt", "--ee", "rt", "--targets", path).returncode == 1
 

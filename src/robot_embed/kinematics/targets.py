@@ -196,6 +196,12 @@ def aimed_order(robot: KinematicTree, named: tuple[str, ...] = ()) -> list[int]:
     ``named`` with ``--ee``, in that order, else the aimed ones in pre-order
     (:attr:`~robot_embed.robots.tree.KinematicTree.aimed`: not the leaves of loop anchors
     and mimic drivers)."""
+    unknown = [n for n in named if n not in robot.ee_links]
+    if unknown:
+        raise InputError(
+            f"--ee {printable(unknown[0])} is no end effector of {printable(robot.name)} "
+            f"({', '.join(map(printable, robot.ee_links))}); read the robot with that --ee"
+        )
     return [robot.ee_links.index(n) for n in dict.fromkeys(named)] or robot.aimed.tolist()
 
 
