@@ -279,7 +279,6 @@ def test_ik_solves_for_the_named_end_effectors_of_a_closed_chain(tmp_path):
         "need 1 target(s), got 3 (or 2, one per leaf in the tree's order: the leaves of",
     )  # fmt: skip
     assert_one_line_error(run("ik", xml, "--targets", named), "pick the end effectors")
-    assert_one_line_error(
-        run("ik", xml, "--ee", "coupler_point", "--targets", named, "--init", "model"),
-        "needs a target for every end effector",
-    )
+    # the learned IK reads every leaf's target: the anchor's is where its own answer puts it
+    seeded = run("ik", xml, "--ee", "coupler_point", "--targets", named, "--init", "model")
+    assert seeded.returncode == 0 and seeded.stdout.endswith("3/3 solved\n"), seeded.stderr

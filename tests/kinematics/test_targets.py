@@ -44,3 +44,20 @@ def test_write_targets_refuses_an_unknown_suffix(tmp_path):
     with pytest.raises(InputError, match="expected a .csv or .parquet"):
         write_targets(tmp_path / "targets.txt", *random_targets(kuka, 2, seed=0))
     assert not list(tmp_path.iterdir())
+
+
+def test_every_leaf_keeps_the_aimed_targets_and_puts_the_others_at_the_pose():
+    import numpy as np
+
+    from robot_embed.kinematics import forward_kinematics
+    from robot_embed.kinematics.loops import rest_positions
+    from robot_embed.kinematics.targets import every_leaf
+    from robot_embed.robots import linkages
+
+    gripper = linkages.sample("parallel_gripper", np.random.default_rng(0))  # aimed: 0, 1
+    q = torch.as_tensor(rest_positions(gripper))[None].expand(2, -1)
+    position, rotation = torch.rand(2, 2, 3, dtype=torch.float64), None
+    full, none = every_leaf(gripper, position, rotation, gripper.aimed.tolist(), q)
+    at_rest = forward_kinematics(gripper, q).position[:, gripper.end_effectors[2:].tolist()]
+    assert none is None and torch.equal(full[:, :2], position)
+    assert torch.allclose(full[:, 2:], at_rest)

@@ -269,13 +269,20 @@ def ik_command(
     if config.init == "model":
         from robot_embed.pretrained import load_shipped
 
-        if subset is not None:
-            raise InputError(
-                "--init model needs a target for every end effector, the leaves of loop "
-                f"anchors and mimic drivers too ({', '.join(map(printable, robot.ee_links))}); "
-                "or use --init random"
-            )
-        seeds = load_shipped(run).ik_seeds(robots, position, rotation, config.descent_steps)
+        loaded, steps = load_shipped(run), config.descent_steps
+        if subset is None:
+            seeds = loaded.ik_seeds(robots, position, rotation, steps)
+        else:  # the model reads every leaf's target: the others' where its answer puts them
+            import torch
+
+            from robot_embed.kinematics.loops import rest_positions
+            from robot_embed.kinematics.targets import every_leaf
+
+            q = torch.as_tensor(rest_positions(robot)).expand(len(position), -1)
+            for _ in range(2):  # from the rest pose, then from the model's first answer
+                targets_all = every_leaf(robot, position, rotation, subset, q)
+                seeds = loaded.ik_seeds(robots, *targets_all, steps)
+                q = seeds[:, 0, : robot.n_joints]
     result = solve_robots(robots, position, rotation, config, seeds, end_effectors=subset)
     records = solution_records(robot, result)
     if json:

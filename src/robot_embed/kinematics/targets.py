@@ -252,6 +252,22 @@ def robot_targets(
     return position, rotation, aimed
 
 
+def every_leaf(
+    robot: KinematicTree, position: Tensor, rotation: Tensor | None, aimed: list[int], q: Tensor
+) -> tuple[Tensor, Tensor | None]:
+    """Targets (T, K, 3) and (T, K, 3, 3) or ``None`` for every EE of ``robot``, from those
+    of its EEs ``aimed`` (indices into ``robot.end_effectors``; ``position`` (T, A, 3),
+    ``rotation`` (T, A, 3, 3) or ``None``): the others (the leaves of loop anchors and
+    mimic drivers) where the joint positions ``q`` (T, J) put them. What a learned IK,
+    which reads every leaf's target, is given for the aimed EEs alone."""
+    all_position, all_rotation = _ee_poses(robot, q.double())
+    all_position[:, aimed] = position.double()
+    if rotation is None:
+        return all_position, None
+    all_rotation[:, aimed] = rotation.double()
+    return all_position, all_rotation
+
+
 def _file_ees(path: Path, count: int, named: int) -> int:
     """How many EEs a targets file holds targets for: ``named`` where it has no column of
     EE ``named`` (a file for the EEs named with ``--ee``), else ``count``."""
