@@ -39,6 +39,7 @@ from robot_embed.kinematics.ik import solve_robots
 from robot_embed.kinematics.ik_setup import UNBOUNDED_STROKE
 from robot_embed.kinematics.loops import assemble, mobility, passive, rest_positions
 from robot_embed.kinematics.table import forward_kinematics
+from robot_embed.kinematics.targets import every_leaf
 from robot_embed.robots.tree import KinematicTree, printable
 
 if TYPE_CHECKING:
@@ -499,12 +500,10 @@ class Viewer:
         ``rotation`` (1, A, 3, 3)); it takes every leaf's, so the leaves of loop anchors
         and mimic drivers are aimed where the exact IK put them."""
         assert self.run is not None and self.ghost_menu is not None
-        frames = forward_kinematics(self.robot, torch.as_tensor(self.q[None]))
-        ees = self.robot.end_effectors.tolist()
-        every_p, every_r = frames.position[:, ees].clone(), frames.rotation[:, ees].clone()
-        every_p[:, self.aimed], every_r[:, self.aimed] = position.double(), rotation.double()
+        q = torch.as_tensor(self.q[None])
+        targets = every_leaf(self.robot, position, rotation, self.aimed, q)
         k = min(self.samples, self.run.hypotheses)
-        samples = self.run.sample_ik([self.robot], every_p.float(), every_r.float(), k)
+        samples = self.run.sample_ik([self.robot], *targets, k)
         self.ghosts = samples[0, :, : self.robot.n_joints].double().numpy()
         self.ghost_menu.options = ["none", *(f"sample {i + 1}" for i in range(len(self.ghosts)))]
         self._show_ghost()

@@ -579,11 +579,16 @@ def passive(tree: KinematicTree) -> np.ndarray:
         every = np.ones(tree.n_joints, dtype=bool)
         return _independent(*_rest_jacobian(tree, every), every)
     candidates = _undriven(tree)
-    rest = torch.as_tensor(rest_positions(tree))[None]
-    jac = loop_jacobian(tree, rest.numpy())[0]  # (C, J)
-    if _rank(jac[:, candidates], loop_residual(tree, rest)[0]) == int(candidates.sum()):
+    jac, residual = _loop_rows_at(tree, rest_positions(tree)[None])  # (1, C, J), (1,)
+    if _rank(jac[0][:, candidates], residual[0]) == int(candidates.sum()):
         return candidates  # the loops fix every joint no actuator drives
     return _independent(*_rest_jacobian(tree, candidates), candidates)
+
+
+def _loop_rows_at(tree: KinematicTree, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(P, C, J) the loop Jacobian and (P,) the loop residual at the joint positions
+    ``poses`` (P, J): what the rank of the loops at a pose reads (:func:`_rank`)."""
+    return loop_jacobian(tree, poses), loop_residual(tree, torch.as_tensor(poses)).numpy()
 
 
 def _rank(jac: np.ndarray, residual: float) -> int:
@@ -607,8 +612,7 @@ def _near_rest(tree: KinematicTree) -> tuple[np.ndarray, np.ndarray]:
     solver = _undriven_solver(tree)
     out = _assemble(solver, torch.as_tensor(moved), ASSEMBLY_TOLERANCE, 50)
     poses = np.concatenate([rest[None], out.joint_positions[out.assembled].numpy()])
-    residuals = loop_residual(tree, torch.as_tensor(poses)).numpy()
-    jacs = loop_jacobian(tree, poses)
+    jacs, residuals = _loop_rows_at(tree, poses)
     rows = np.cumsum([0, *(lp.rows for lp in tree.loops)])
     bad = [
         lp.name
@@ -645,9 +649,8 @@ def _undriven(tree: KinematicTree) -> np.ndarray:
     """(J,) bool: the joints no actuator drives; where the tree names none, the passive
     joints by rank at ``qpos0``, where the loops close."""
     if tree.actuated is None:
-        q0 = _qpos0(tree)[None]
-        residual = float(loop_residual(tree, torch.as_tensor(q0))[0])
-        return _independent(loop_jacobian(tree, q0)[0], residual, np.ones(tree.n_joints, bool))
+        jac, residual = _loop_rows_at(tree, _qpos0(tree)[None])
+        return _independent(jac[0], float(residual[0]), np.ones(tree.n_joints, dtype=bool))
     return ~tree.actuated_nodes[tree.joint_nodes]
 
 

@@ -59,6 +59,14 @@ class Node:
         self.aid = aid
 
 
+def kept_paths(nodes: list[Node], first_leaf: int) -> set[int]:
+    """The nodes on the paths to the leaves from ``first_leaf`` on (:func:`keep_path`)."""
+    kept: set[int] = set()
+    for leaf in range(first_leaf, len(nodes)):
+        keep_path(nodes, nodes[leaf].parent, kept)
+    return kept
+
+
 def keep_path(nodes: list[Node], node: int, kept: set[int]) -> None:
     """Add ``node`` and its ancestors to ``kept`` (the nodes on a kept path; ``-1``, the
     base, is none), stopping at the first already there."""
@@ -75,9 +83,7 @@ def keep_drivers(nodes: list[Node], first_leaf: int) -> None:
     a mimic joint without its driver). The leaves go last, as anchors do; one at a time,
     the deepest driver first, since its path may pass the others (two joints of one gear
     body), which then need no leaf of their own."""
-    kept: set[int] = set()
-    for leaf in range(first_leaf, len(nodes)):
-        keep_path(nodes, nodes[leaf].parent, kept)
+    kept = kept_paths(nodes, first_leaf)
     joints = {n.joint.name: i for i, n in enumerate(nodes) if n.joint is not None}
     while True:
         drivers = {

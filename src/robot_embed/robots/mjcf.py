@@ -69,6 +69,7 @@ from robot_embed.robots.assembly import (
     build_tree,
     keep_drivers,
     keep_path,
+    kept_paths,
     preorder,
 )
 from robot_embed.robots.tree import (
@@ -436,9 +437,8 @@ def model_tree(
         # outside the robot: a subtree without joints is part of the world (a fixed
         # robot's base frame), unless it hangs from a mocap body (a target the simulation
         # moves, which an equality drags the robot to: no loop's link); any other is left out
-        if _mocap_target(model, b) or (
-            root not in roots and (floating is not None or root in with_joints)
-        ):
+        mocap = model.body_mocapid[root] >= 0 and root not in with_joints
+        if mocap or (root not in roots and (floating is not None or root in with_joints)):
             continue
         parent = int(model.body_parentid[b])
         if b == floating and not move_base:
@@ -609,9 +609,7 @@ def _anchor_leaves(
     """A leaf at the anchor of each loop frame whose node no EE's path passes (the branch
     of a rod or rocker that only closes a loop), so that the branch is kept; named by
     ``names`` (each loop's two, in order)."""
-    kept: set[int] = set()
-    for ee in range(first_ee, len(nodes)):
-        keep_path(nodes, nodes[ee].parent, kept)
+    kept = kept_paths(nodes, first_ee)
     for lp, leaf_names in zip(loops, names, strict=True):
         if lp.kind == "joint":
             continue
@@ -651,13 +649,11 @@ def _couplings(
         if kind in (_EQ_CONNECT, _EQ_WELD):
             on_sites = int(model.eq_objtype[e]) == _SITE
             closure = _frame_closure(kind, on_sites, a, b, data, bodies, sites)
-            mocap = [_body_of(model, on_sites, i) for i in (a, b)]
-            mocap = [body for body in mocap if _mocap_target(model, body)]
-            if mocap:
-                where = printable(name("body", int(model.body_rootid[mocap[0]])))
-                left.append(f"{label} (to the mocap body '{where}': a target, not a loop)")
-            elif closure is None:
-                left.append(f"{label} (on a body outside the robot)")
+            if closure is None:  # outside the robot: a mocap body's frame, or another's
+                roots = [int(model.body_rootid[_body_of(model, on_sites, i)]) for i in (a, b)]
+                mocap = [printable(name("body", r)) for r in roots if model.body_mocapid[r] >= 0]
+                why = f"to the mocap body '{mocap[0]}': a target, not a loop" if mocap else ""
+                left.append(f"{label} ({why or 'on a body outside the robot'})")
             else:
                 objects = tuple(name("site" if on_sites else "body", i) for i in (a, b))
                 loops.append(Loop(*closure, name=name("equality", e), anchors=objects))
@@ -753,14 +749,6 @@ def _body_of(model: Any, on_site: bool, i: int) -> int:
     if i < 0:
         return 0
     return int(model.site_bodyid[i]) if on_site else i
-
-
-def _mocap_target(model: Any, body: int) -> bool:
-    """Whether ``body`` hangs from a mocap body with no joint in its subtree: a target the
-    simulation moves, not part of the robot (a robot mounted on a mocap base has joints
-    there, and that base is its own)."""
-    root = int(model.body_rootid[body])
-    return bool(model.body_mocapid[root] >= 0) and root not in model.body_rootid[model.jnt_bodyid]
 
 
 def _leader(nodes: list[Node], node: int) -> tuple[int, float, float]:
