@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pybullet
 import torch
@@ -176,6 +178,8 @@ def test_a_floating_platform_is_held_by_its_loops_not_by_a_link():
     platform = delta.link_names.index("platform")
     assert delta.link_lengths[platform] > 0 and not delta.has_link[platform]
     assert not any(platform in pair for pair in _pairs(delta))
+    unnamed = dataclasses.replace(delta, actuated=None)  # a file without actuators
+    assert not unnamed.has_link[platform] and unnamed.has_link.sum() == delta.has_link.sum()
     slider = parse_mjcf(
         '<mujoco><worldbody><body name="a" pos="0 0 0.3"><joint type="slide" axis="1 0 0"/>'
         '<geom size="0.01"/><body name="b" pos="0.2 0 0"/></body></worldbody></mujoco>',

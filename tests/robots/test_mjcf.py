@@ -882,25 +882,36 @@ def test_ee_keeps_the_side_branch_of_a_mimic_joints_driver():
     assert np.abs(residual).max() < 1e-12
 
 
-def test_a_tendon_range_is_named_among_what_is_left_out():
+def test_a_narrow_tendon_range_is_a_coupling_a_wider_one_is_named():
     """ToddlerBot's waist ties its motors to its joints by fixed tendons held within a
-    range (±0.001), not by an equality: the tree cannot hold an inequality, and it said
-    nothing (its IK answers broke the ranges by up to 3 rad). A range is named now, unless
-    an equality holds the tendon."""
+    range (±0.03, ±0.001), not by an equality: read as an inequality it was left out, and
+    the waist's IK answers broke the ranges by up to 3 rad. A range at most
+    TENDON_HOLD_WIDTH wide is the coupling it stands for now, held at its middle (here
+    off the rest length: MuJoCo's tendon length lies inside the range at every input); a
+    wider one is still named among what is left out, unless an equality holds the tendon."""
     tendon = (
-        '<tendon><fixed name="waist" limited="true" range="-0.001 0.001">'
+        '<tendon><fixed name="waist" limited="true" range="0.019 0.021">'
         '<joint joint="motor" coef="-0.2"/><joint joint="driven" coef="1"/></fixed></tendon>'
     )
     joints = {"driven": 'range="-1.5 1.5"', "motor": 'range="-4 4"'}
-    tree = parse_mjcf(hinge_chain(joints, tendon), "waist", ())
-    assert tree.source.left_out == (
+    xml = hinge_chain(joints, tendon)
+    tree = parse_mjcf(xml, "waist", ())
+    assert tree.source.left_out == () and tree.dof_names == ("motor",)
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    for motor in np.linspace(-4, 4, 9):
+        data.qpos[:] = qpos_from_joint_positions(tree, np.array([[motor]]))[0]
+        mujoco.mj_forward(model, data)
+        assert abs(data.ten_length[0] - 0.02) < 1e-12
+    wide = tendon.replace('range="0.019 0.021"', 'range="-0.2 0.2"')
+    assert parse_mjcf(hinge_chain(joints, wide), "waist", ()).source.left_out == (
         "tendon 'waist' (its range, a limit on its length, is not held)",
     )
-    held = tendon.replace("</tendon>", '</tendon><equality><tendon tendon1="waist"/></equality>')
+    held = wide.replace("</tendon>", '</tendon><equality><tendon tendon1="waist"/></equality>')
     assert parse_mjcf(hinge_chain(joints, held), "waist", ()).source.left_out == ()
     # one tendon a function of another sets neither length: the range still limits
     joints["third"] = 'range="-1 1"'
-    related = tendon.replace(
+    related = wide.replace(
         "</tendon>",
         '<fixed name="other"><joint joint="third" coef="1"/></fixed></tendon>'
         '<equality><tendon tendon1="waist" tendon2="other" polycoef="0 0.5 0 0 0"/></equality>',
@@ -935,3 +946,50 @@ def test_a_body_connects_anchor_leaf_is_named_apart_from_the_body():
         )
     )
     assert parse_mjcf(sited, "four_bar", ["point"]).ee_links[-1] == "end"
+
+
+#: ToddlerBot's waist (Menagerie's ``toddlerbot_2xc``, its meshes and legs left out): two
+#: motors on gear bodies beside the pelvis turn its roll and yaw through fixed tendons
+#: held within ±0.03 and ±0.001.
+TODDLERBOT_WAIST = """<mujoco><compiler angle="radian" autolimits="true"/><worldbody>
+  <body name="torso" pos="0 0 0.3"><geom size="0.04"/>
+    <body name="waist_gears" pos="-0.0165 0 -0.0025"><joint name="waist_yaw" range="-1.57 1.57"/>
+      <geom size="0.01"/>
+      <body name="pelvis" pos="0.023 0 -0.014">
+        <joint name="waist_roll" axis="1 0 0" range="-0.5236 0.5236"/><geom size="0.02"/>
+        <body name="drive_1" pos="-0.01275 0 -0.0196"><joint name="act_1" range="-4.68 4.68"/>
+          <geom size="0.005"/></body>
+        <body name="drive_2" pos="-0.03275 0 -0.0196"><joint name="act_2" range="-4.70 4.66"/>
+          <geom size="0.005"/></body>
+        <body name="hip" pos="-0.02275 0.018 -0.0481"><geom size="0.01"/></body>
+  </body></body></body></worldbody>
+  <actuator><motor joint="act_1"/><motor joint="act_2"/></actuator>
+  <tendon>
+    <fixed name="roll" limited="true" range="-0.03 0.03"><joint joint="act_1" coef="0.29166667"/>
+      <joint joint="act_2" coef="-0.29166667"/><joint joint="waist_roll" coef="1"/></fixed>
+    <fixed name="yaw" limited="true" range="-0.001 0.001"><joint joint="act_1" coef="-0.20833333"/>
+      <joint joint="act_2" coef="-0.20833333"/><joint joint="waist_yaw" coef="1"/></fixed>
+  </tendon></mujoco>"""
+
+
+def test_toddlerbots_waist_follows_its_motors_through_its_tendons():
+    """The waist's roll and yaw are set by the two motors (mobility 2, the actuator count;
+    it was 2 free joints, the motors' gear bodies pruned as branches to no EE), the gear
+    bodies kept by aid leaves; at every input that assembles, MuJoCo's tendon lengths are
+    the ranges' middles."""
+    from robot_embed.kinematics.loops import assemble, summary
+
+    tree = parse_mjcf(TODDLERBOT_WAIST, "waist", ["hip"])
+    assert tree.source.left_out == ()
+    closed = summary(tree)
+    assert closed["mobility"] == 2 and closed["actuated"] == ["act_1", "act_2"]
+    assert [tree.ee_links[k] for k in tree.aimed] == ["hip"]
+    inputs = torch.as_tensor(np.random.default_rng(0).uniform(-2, 2, (32, 2)))
+    out = assemble(tree, inputs)
+    assert int(out.assembled.sum()) >= 8
+    model = mujoco.MjModel.from_xml_string(TODDLERBOT_WAIST)
+    data = mujoco.MjData(model)
+    for q in out.joint_positions[out.assembled].numpy():
+        data.qpos[:] = qpos_from_joint_positions(tree, q[None])[0]
+        mujoco.mj_forward(model, data)
+        assert np.abs(data.ten_length).max() < 1e-9

@@ -1,9 +1,11 @@
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 from robot_embed.robots import KinematicTree, describe, planar_tree, reacher, sample_reachers
+from robot_embed.robots.families import sample_family
 from robot_embed.robots.tree import CONTINUOUS, NONE, PRISMATIC, REVOLUTE, printable
 
 
@@ -81,6 +83,7 @@ def test_reach_is_the_longest_path_not_a_search():
         ({"joint_lower": np.array([-1.0, 0.0])}, "shape"),
         ({"auxiliary": np.array([False, True, False])}, "auxiliary flags on leaves"),
         ({"auxiliary": np.array([False, True])}, "one auxiliary flag per node"),
+        ({"auxiliary": np.array([False, False, True])}, "not auxiliary"),
     ],
 )
 def test_validation_names_the_bad_value(change, message):
@@ -122,3 +125,15 @@ def test_names_are_printed_safely():
     assert printable("arm\nfake line") == "arm\\nfake line"
     assert printable("plain_name") == "plain_name"
     assert "\x1b" not in printable("red\x1b[31m")
+
+
+def test_the_primary_ee_is_the_first_aimed_one():
+    # A reader that puts a loop's anchor leaf first in pre-order: the primary EE (planar
+    # datasets, planar IK, the embeddings' reach) is the first leaf a user aims.
+    gripper = sample_family("parallel_gripper", 0, 1, np.random.default_rng(0))[0]
+    first, second = gripper.end_effectors[:2]
+    auxiliary = np.zeros(gripper.n_nodes, dtype=bool)
+    auxiliary[first] = True
+    flipped = dataclasses.replace(gripper, auxiliary=auxiliary)
+    assert gripper.primary_end_effector == first
+    assert flipped.primary_end_effector == second and flipped.aimed[0] == 1

@@ -514,7 +514,7 @@ class TreeGroup:
     @property
     def ee(self) -> int:
         """The primary EE (planar datasets and planar IK)."""
-        return int(self.end_effectors[0])
+        return self.trees[0].primary_end_effector
 
     @property
     def bounded(self) -> bool:

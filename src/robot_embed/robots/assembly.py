@@ -9,6 +9,7 @@ pre-order, mimic joints resolved to the node that drives them.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -75,14 +76,18 @@ def keep_path(nodes: list[Node], node: int, kept: set[int]) -> None:
         node = nodes[node].parent
 
 
-def keep_drivers(nodes: list[Node], first_leaf: int) -> None:
+def keep_drivers(
+    nodes: list[Node], first_leaf: int, couplings: Sequence[tuple[int, Sequence[int]]] = ()
+) -> None:
     """A bare leaf at the driving joint of each mimic joint on a path to a leaf (from
     ``first_leaf`` on: the EEs, a loop's anchors) where no such path passes the driver, so
     that :func:`preorder` keeps the driver's branch (ToddlerBot's hip yaw follows a motor
     on a gear body beside the leg: ``--ee`` on the feet left it out, and the tree refused
-    a mimic joint without its driver). The leaves go last, as anchors do; one at a time,
-    the deepest driver first, since its path may pass the others (two joints of one gear
-    body), which then need no leaf of their own."""
+    a mimic joint without its driver); so too at the joints that set each of
+    ``couplings``' followers (follower node, the nodes it reads; -1: none), as its waist's
+    roll and yaw follow two motors by tendons. The leaves go last, as anchors do; one at a
+    time, the deepest driver first, since its path may pass the others (two joints of one
+    gear body), which then need no leaf of their own."""
     kept = kept_paths(nodes, first_leaf)
     joints = {n.joint.name: i for i, n in enumerate(nodes) if n.joint is not None}
     while True:
@@ -90,7 +95,9 @@ def keep_drivers(nodes: list[Node], first_leaf: int) -> None:
             joints[n.joint.mimic[0]]
             for i, n in enumerate(nodes)
             if i in kept and n.joint is not None and n.joint.mimic and n.joint.mimic[0] in joints
-        } - kept
+        }
+        drivers |= {d for follower, read in couplings if follower in kept for d in read}
+        drivers -= kept | {-1}
         if not drivers:
             return
         driver = max(drivers, key=lambda d: (_depth(nodes, d), -d))

@@ -34,10 +34,12 @@ The joint positions are MuJoCo's ``qpos``, so simulator data feeds in as it is:
   that the actuators drive (directly, or through a fixed tendon: its joints that no
   coupling sets) are its actuated joints (the passive ones follow from the loops; a caller
   can name the actuated joints instead). A branch that only closes a loop ends in a leaf
-  at its anchor. Other couplings (spatial tendons, a polynomial of a tendon over several
-  joints) and the ranges of limited tendons (ToddlerBot's waist ties its motors to its
-  joints by tendons held within ±0.001) are left out, in one warning line (``inspect
-  --json`` lists them under ``left_out``).
+  at its anchor. A limited fixed tendon of a narrow range (:data:`TENDON_HOLD_WIDTH`:
+  ToddlerBot's waist ties its motors to its joints by tendons held within ±0.03 and
+  ±0.001) is such a coupling, held at its range's middle. Other couplings (spatial
+  tendons, a polynomial of a tendon over several joints) and wider tendon ranges (an
+  inequality) are left out, in one warning line (``inspect --json`` lists them under
+  ``left_out``).
 
 End effectors are the leaf bodies (as URDF's leaf links), or any bodies and sites named by
 ``end_effectors`` (MJCF marks tool frames with sites). Geometry files (meshes, textures,
@@ -54,10 +56,10 @@ import logging
 import math
 import os
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -101,6 +103,12 @@ _BY_JOINT = (0, 1)
 #: Through a tendon (``mjTRN_TENDON``); a tendon's wrap around a joint (``mjWRAP_JOINT``).
 _BY_TENDON, _WRAP_JOINT = 3, 1
 _BALL_AXES = np.eye(3)
+#: A limited fixed tendon whose range is at most this wide (in its length's units: its
+#: joints' radians or metres, times their coef) is read as a coupling held at the range's
+#: middle: a gear train's ratio that the file keeps within a slack, as ToddlerBot's waist
+#: ties its two motors to its roll and yaw (±0.03, ±0.001). A wider range limits the
+#: joints (an inequality) and is left out, named.
+TENDON_HOLD_WIDTH = 0.1
 
 _log = logging.getLogger(__name__)
 
@@ -510,22 +518,14 @@ def model_tree(
     }  # fmt: skip
     left, loops, leaves = _couplings(model, source, name, nodes, joint_nodes, frame, sites)
     left_out += left
-    fixed_length = {  # tendons an active equality holds at a length (`tendon1` alone)
-        int(model.eq_obj1id[e]) for e in range(model.neq)
-        if model.eq_type[e] == _EQ_TENDON and model.eq_active0[e] and model.eq_obj2id[e] < 0
-    }  # fmt: skip
-    left_out += [  # a range on a sum of joints: an inequality, which the tree cannot hold
-        f"tendon '{printable(name('tendon', t))}' (its range, a limit on its length, is not held)"
-        for t in range(model.ntendon)
-        if model.tendon_limited[t] and t not in fixed_length
-    ]
     bodies = {b: f for b, f in frame.items() if b != 0}
     chosen = _end_effectors(model, source, name, bodies, sites, end_effectors, nodes)
     first_ee = len(nodes)
     for _, (owner, r, t), link in chosen:
         nodes.append(Node(owner, r, t, None, link))
     _anchor_leaves(nodes, first_ee, loops, leaves)
-    keep_drivers(nodes, first_ee)
+    couplings = [(lp.nodes[0], (lp.nodes[1], *lp.terms)) for lp in loops if lp.kind == "joint"]
+    keep_drivers(nodes, first_ee, couplings)
     base = name("body", floating) if floating is not None and not move_base else name("body", 0)
     laid, where = preorder(nodes, first_ee, base)
     kept = [lp for lp in loops if all(n in where for n in (*lp.nodes, *lp.terms))]
@@ -638,16 +638,8 @@ def _couplings(
     left: list[str] = []
     loops: list[Loop] = []
     leaves: list[tuple[str, str]] = []
-    for e in range(model.neq):
-        kind = int(model.eq_type[e])
-        label = f"equality {_EQ_KINDS.get(kind, str(kind))} '{printable(name('equality', e))}'"
-        if not model.eq_active0[e]:  # off in MuJoCo's simulation until switched on
-            left.append(f'{label} (inactive: active="false")')
-            continue
-        a, b = int(model.eq_obj1id[e]), int(model.eq_obj2id[e])
-        data = model.eq_data[e].astype(np.float64)
+    for kind, label, own_name, on_sites, a, b, data in _constraints(model, name, left):
         if kind in (_EQ_CONNECT, _EQ_WELD):
-            on_sites = int(model.eq_objtype[e]) == _SITE
             closure = _frame_closure(kind, on_sites, a, b, data, bodies, sites)
             if closure is None:  # outside the robot: a mocap body's frame, or another's
                 roots = [int(model.body_rootid[_body_of(model, on_sites, i)]) for i in (a, b)]
@@ -656,7 +648,7 @@ def _couplings(
                 left.append(f"{label} ({why or 'on a body outside the robot'})")
             else:
                 objects = tuple(name("site" if on_sites else "body", i) for i in (a, b))
-                loops.append(Loop(*closure, name=name("equality", e), anchors=objects))
+                loops.append(Loop(*closure, name=own_name, anchors=objects))
                 own = [f"{o}:{loops[-1].name}" for o in objects]
                 leaves.append(objects if on_sites else (own[0], own[1]))
             continue
@@ -738,10 +730,60 @@ def _couplings(
             continue
         leaves.append(("", ""))
         loops.append(
-            Loop("joint", (follower, driver), polynomial=polynomial, name=name("equality", e),
+            Loop("joint", (follower, driver), polynomial=polynomial, name=own_name,
                  terms=tuple(side), weights=weights)
         )  # fmt: skip
     return left, loops, leaves
+
+
+class _Constraint(NamedTuple):
+    """An equality of the model (:func:`_constraints`): its ``mjtEq`` kind, the phrase
+    that names it, its name, whether its objects are sites, the objects' ids (``b`` -1:
+    none) and its ``eq_data``."""
+
+    kind: int
+    label: str
+    name: str
+    on_sites: bool
+    a: int
+    b: int
+    data: np.ndarray
+
+
+def _constraints(model: Any, name: _Names, left: list[str]) -> Iterator[_Constraint]:
+    """Each active equality as MuJoCo stores it; then each limited fixed tendon that no
+    equality holds at a length and whose range is at most :data:`TENDON_HOLD_WIDTH` wide,
+    as the equality that would hold it at its range's middle (``tendon1`` alone). Appends
+    to ``left`` the phrases of what is left out: an inactive equality, and a wider tendon
+    range (an inequality on a sum of joints, which the tree cannot hold)."""
+    held: set[int] = set()  # tendons an active equality holds at a length (`tendon1` alone)
+    for e in range(model.neq):
+        kind, own = int(model.eq_type[e]), name("equality", e)
+        label = f"equality {_EQ_KINDS.get(kind, str(kind))} '{printable(own)}'"
+        if not model.eq_active0[e]:  # off in MuJoCo's simulation until switched on
+            left.append(f'{label} (inactive: active="false")')
+            continue
+        a, b = int(model.eq_obj1id[e]), int(model.eq_obj2id[e])
+        held |= {a} if kind == _EQ_TENDON and b < 0 else set()
+        on_sites = int(model.eq_objtype[e]) == _SITE
+        yield _Constraint(kind, label, own, on_sites, a, b, model.eq_data[e].astype(np.float64))
+    for t in range(model.ntendon):
+        if not model.tendon_limited[t] or t in held:
+            continue
+        own = name("tendon", t)
+        low, high = (float(v) for v in model.tendon_range[t])
+        joints = _fixed_tendon(model, t)
+        if joints is None or not high - low <= TENDON_HOLD_WIDTH:
+            left.append(
+                f"tendon '{printable(own)}' (its range, a limit on its length, is not held)"
+            )
+            continue
+        # MuJoCo's `equality tendon` holds L - L0 = c_0, L0 the length at qpos0
+        length0 = sum(k * float(model.qpos0[model.jnt_qposadr[j]]) for j, k in joints)
+        data = np.zeros(5)
+        data[0] = 0.5 * (low + high) - length0
+        label = f"the range of tendon '{printable(own)}'"
+        yield _Constraint(_EQ_TENDON, label, own, False, t, -1, data)
 
 
 def _body_of(model: Any, on_site: bool, i: int) -> int:

@@ -384,6 +384,8 @@ class KinematicTree:
                 object.__setattr__(self, key, _frozen(flags))
         if self.auxiliary is not None and np.any(self.auxiliary & ~self.is_end_effector):
             raise InputError("expected auxiliary flags on leaves (end effectors) alone")
+        if self.auxiliary is not None and np.all(self.auxiliary[self.is_end_effector]):
+            raise InputError("expected an end effector that is not auxiliary")
         self._validate()
         self._validate_loops()
 
@@ -492,7 +494,7 @@ class KinematicTree:
 
     @cached_property
     def end_effectors(self) -> np.ndarray:
-        """Indices of the EE leaves, in pre-order; the first is the primary EE."""
+        """Indices of the EE leaves, in pre-order (the first aimed one is the primary EE)."""
         return _frozen(np.flatnonzero(self.is_end_effector))
 
     @cached_property
@@ -505,8 +507,9 @@ class KinematicTree:
 
     @property
     def primary_end_effector(self) -> int:
-        """The EE that planar datasets store and planar IK targets."""
-        return int(self.end_effectors[0])
+        """The EE that planar datasets store and planar IK targets: the first aimed one in
+        pre-order (a loop's anchor leaf before it is none)."""
+        return int(self.end_effectors[self.aimed[0]])
 
     @cached_property
     def depth(self) -> np.ndarray:
@@ -560,15 +563,17 @@ class KinematicTree:
         translate (the joints of one body are a chain of nodes at zero offsets). Such a
         body floats: a closed chain's platform (the delta's, the Stewart platform's) is
         held by its loops, not by a bar from the base to it. A gantry's driven axes keep
-        their offsets."""
+        their offsets; where no actuator names the inputs, every slide counts as passive
+        (three at one body are a platform's far more often than a gantry's)."""
         out = self.link_lengths > 0
-        if not self.loops or self.actuated is None:
+        if not self.loops:
             return _frozen(out)
+        undriven = ~self.actuated if self.actuated is not None else np.ones(self.n_nodes, bool)
         children = [np.flatnonzero(self.parents == i) for i in range(self.n_nodes)]
         for i in np.flatnonzero(out):
             axes, rotation, j = [], np.eye(3), int(i)
             while True:  # the nodes of the body that the offset reaches
-                if self.joint_types[j] == PRISMATIC and not self.actuated[j]:
+                if self.joint_types[j] == PRISMATIC and undriven[j]:
                     axes.append(rotation @ self.axis[j])
                 if len(children[j]) != 1 or self.link_lengths[children[j][0]] > 0:
                     break
