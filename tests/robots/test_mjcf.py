@@ -622,8 +622,9 @@ def test_a_coupling_by_numbers_that_are_not_finite_is_refused_in_one_line():
 def test_a_closed_chain_written_as_mjcf_reads_back_the_same():
     """Every closed-chain family and a coupling with linear terms: ``to_mjcf`` writes the
     loops (site ``connect`` and ``weld``, ``equality joint`` and ``tendon``), the inputs
-    (motors) and the rest pose (a keyframe); read back, the loops, inputs, rest pose and
-    FK are the tree's, and MuJoCo's equality rows close at its assembled poses."""
+    (motors), the rest pose (a keyframe) and the aimed EEs (a custom text); read back, the
+    loops, inputs, rest pose, aimed EEs and FK are the tree's, and MuJoCo's equality rows
+    close at its assembled poses."""
     from robot_embed.config.robots import LINKAGES
     from robot_embed.kinematics.loops import random_poses, rest_positions, summary
 
@@ -645,11 +646,27 @@ def test_a_closed_chain_written_as_mjcf_reads_back_the_same():
         assert float((ours - read).abs().max()) < 1e-12
         residual = _equality_residuals(xml, qpos_from_joint_positions(back, q.numpy()))
         assert np.abs(residual).max() < 1e-10
-        # read with the aimed EEs named, the loops' anchors are auxiliary leaves again
+        # the custom text names the aimed EEs: the loops' anchors are auxiliary leaves
+        # again, read without --ee as with it
         aimed = [tree.ee_links[k] for k in tree.aimed]
+        assert [back.ee_links[k] for k in back.aimed] == aimed
+        assert np.array_equal(back.auxiliary, tree.auxiliary)
         again = parse_mjcf(xml, tree.name, aimed)
-        assert [again.ee_links[k] for k in again.aimed] == aimed
-        assert len(again.end_effectors) == len(tree.end_effectors)
+        assert again.ee_links == back.ee_links
+        assert np.array_equal(again.auxiliary, back.auxiliary)
+
+
+def test_the_aimed_text_names_bodies_of_the_robot():
+    """A file's custom text robot_embed:aimed (to_mjcf's) that names no body or site of the
+    robot is refused in one line naming the text; --ee overrides it."""
+    xml = hinge_chain(
+        {"j": ""},
+        '<custom><text name="robot_embed:aimed" data="nope"/></custom>',
+        "<site name='tip'/>",
+    )
+    with pytest.raises(InputError, match="custom text robot_embed:aimed's EE 'nope' is no body"):
+        parse_mjcf(xml, "chain", ())
+    assert parse_mjcf(xml, "chain", ["tip"]).ee_links == ("tip",)
 
 
 def test_written_mjcf_takes_unique_names_and_its_rest_keyframe():

@@ -109,6 +109,10 @@ _BALL_AXES = np.eye(3)
 #: ties its two motors to its roll and yaw (±0.03, ±0.001). A wider range limits the
 #: joints (an inequality) and is left out, named.
 TENDON_HOLD_WIDTH = 0.1
+#: The custom ``<text>`` in which :func:`to_mjcf` names a closed chain's aimed EEs (one per
+#: line; MJCF has no word for the leaves that only close a loop): a file read without
+#: ``end_effectors`` (``--ee``) aims those.
+AIMED_TEXT = "robot_embed:aimed"
 
 _log = logging.getLogger(__name__)
 
@@ -519,7 +523,9 @@ def model_tree(
     left, loops, leaves = _couplings(model, source, name, nodes, joint_nodes, frame, sites)
     left_out += left
     bodies = {b: f for b, f in frame.items() if b != 0}
-    chosen = _end_effectors(model, source, name, bodies, sites, end_effectors, nodes)
+    named = end_effectors or _aimed_text(model)
+    by = "--ee" if end_effectors or not named else f"the custom text {AIMED_TEXT}'s EE"
+    chosen = _end_effectors(model, source, name, bodies, sites, named, nodes, by)
     first_ee = len(nodes)
     for _, (owner, r, t), link in chosen:
         nodes.append(Node(owner, r, t, None, link))
@@ -879,6 +885,19 @@ def _frame_closure(
     )
 
 
+def _aimed_text(model: Any) -> list[str]:
+    """The EE names of the model's custom text :data:`AIMED_TEXT` (one per line; none
+    where it has no such text)."""
+    import mujoco
+
+    text = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXT, AIMED_TEXT)
+    if text < 0:
+        return []
+    start, size = int(model.text_adr[text]), int(model.text_size[text])
+    data = bytes(model.text_data[start : start + size]).decode("utf-8", "replace")
+    return [line for line in data.rstrip("\x00").split("\n") if line]
+
+
 def _end_effectors(
     model: Any,
     source: str,
@@ -887,10 +906,12 @@ def _end_effectors(
     sites: dict[int, tuple[int, np.ndarray, np.ndarray]],
     chosen: Sequence[str],
     nodes: list[Node],
+    origin: str = "--ee",
 ) -> list[tuple[int, tuple[int, np.ndarray, np.ndarray], str]]:
-    """(id, frame, name) of each EE: the bodies and sites named by ``chosen``, or the leaf
-    bodies that a joint moves (several fixed to one node: the first; a leaf with geometry
-    fixed to a node that moves further joints is part of that body, as in URDF)."""
+    """(id, frame, name) of each EE: the bodies and sites named by ``chosen`` (by
+    ``origin``, for the messages), or the leaf bodies that a joint moves (several fixed to
+    one node: the first; a leaf with geometry fixed to a node that moves further joints is
+    part of that body, as in URDF)."""
     if chosen:
         frames = {name("body", b): f for b, f in bodies.items()}
         frames.update({name("site", s): f for s, f in sites.items()})
@@ -899,12 +920,12 @@ def _end_effectors(
             if label not in frames:
                 known = ", ".join(printable(n) for n in list(frames)[:8])
                 raise InputError(
-                    f"{source}: --ee '{printable(label)}' is no body or site of the robot "
+                    f"{source}: {origin} '{printable(label)}' is no body or site of the robot "
                     f"(some are: {known})"
                 )
             if frames[label][0] < 0:
                 raise InputError(
-                    f"{source}: --ee '{printable(label)}' is part of the fixed base; "
+                    f"{source}: {origin} '{printable(label)}' is part of the fixed base; "
                     "no joint moves it"
                 )
             out.append((0, frames[label], label))
@@ -1093,20 +1114,27 @@ def to_mjcf(
     rest_positions`), the keyframe ``rest``: read back, it is the same closed chain (without
     ``rest``, its rest pose is assembled from every joint at 0). Names are made unique
     (numbered) where the tree's are not. MJCF has no word for the
-    :attr:`~KinematicTree.auxiliary` leaves: they are sites as every EE leaf is, and the
-    file read back aims them too; read with ``end_effectors=`` the aimed EEs' names, the
-    loops' anchors are auxiliary leaves again."""
+    :attr:`~KinematicTree.auxiliary` leaves: they are bare bodies, a loop's anchor site
+    takes the name of the one at it, and the custom text :data:`AIMED_TEXT` names the aimed
+    EEs, which the file read back without ``end_effectors`` takes as them (the loops'
+    anchors auxiliary leaves again, of the same names)."""
     from scipy.spatial.transform import Rotation
 
     quaternions = Rotation.from_matrix(tree.origin_rotation).as_quat(scalar_first=True)
     bodies = _body_names(tree)
     sites: dict[int, list[str]] = {i: [] for i in range(-1, tree.n_nodes)}
-    taken = {bodies[i] for i in tree.end_effectors}  # the EEs' sites
+    aid = np.zeros(tree.n_nodes, bool) if tree.auxiliary is None else tree.auxiliary
+    taken = {bodies[i] for i in tree.end_effectors if not aid[i]}  # the aimed EEs' sites
     anchors: list[list[str]] = []  # each frame loop's two site names
     for lp in tree.loops:
         if lp.kind != "joint":
             frames = Rotation.from_matrix(lp.rotation).as_quat(scalar_first=True)
-            anchors.append([_free_name(f"loop{len(anchors)}_{side}", taken) for side in (0, 1)])
+            anchors.append(
+                [
+                    _free_name(_anchor_name(tree, aid, bodies, lp, side, len(anchors)), taken)
+                    for side in (0, 1)
+                ]
+            )
             for side, node in enumerate(lp.nodes):
                 sites[node].append(
                     f"<site name={quoteattr(anchors[-1][side])} pos="
@@ -1156,8 +1184,8 @@ def to_mjcf(
                 f'{indent}  <joint name={quoteattr(joint_names[i])} type="{joint_type}" '
                 f'axis="{_numbers(tree.axis[i])}"{limits}/>'
             )
-        if tree.is_end_effector[i]:  # a bare frame: a tool point, no geometry
-            lines.append(f"{indent}  <site name={quoteattr(bodies[i])}/>")
+        if tree.is_end_effector[i]:  # a bare frame: a tool point (a site), no geometry
+            lines += [] if aid[i] else [f"{indent}  <site name={quoteattr(bodies[i])}/>"]
         else:
             lines += geoms(i, indent + "  ")
         lines += [f"{indent}  {site}" for site in sites[i]]
@@ -1214,11 +1242,30 @@ def to_mjcf(
         lines += ["  <actuator>"]
         lines += [f"    <motor joint={quoteattr(joint_names[i])}/>" for i in motors]
         lines += ["  </actuator>"]
+    if tree.auxiliary is not None and tree.auxiliary.any():  # MJCF's word for them: ours
+        aimed = "\n".join(bodies[tree.end_effectors[k]] for k in tree.aimed)
+        lines += ["  <custom>", f"    <text name={quoteattr(AIMED_TEXT)} data={quoteattr(aimed)}/>"]
+        lines += ["  </custom>"]
     if rest is not None:  # MuJoCo's qpos: every movable node's position, mimic ones too
         qpos = _numbers(node_positions(tree, np.asarray(rest)[None])[0][tree.movable])
         lines += ["  <keyframe>", f'    <key name="rest" qpos="{qpos}"/>', "  </keyframe>"]
     lines.append("</mujoco>")
     return "\n".join(lines) + "\n"
+
+
+def _anchor_name(
+    tree: KinematicTree, aid: np.ndarray, bodies: list[str], lp: Loop, side: int, k: int
+) -> str:
+    """The site name of frame loop ``k``'s anchor on ``side``: the auxiliary leaf's that
+    sits at it (the reader names an anchor's leaf by its site: the same name read back),
+    else ``loop{k}_{side}``."""
+    node = lp.nodes[side]
+    for c in np.flatnonzero(aid & (tree.parents == node)) if node >= 0 else ():
+        if np.allclose(tree.origin_xyz[c], lp.xyz[side], rtol=0.0, atol=1e-12) and np.allclose(
+            tree.origin_rotation[c], lp.rotation[side], rtol=0.0, atol=1e-12
+        ):
+            return bodies[c]
+    return f"loop{k}_{side}"
 
 
 def _free_name(wanted: str, used: set[str]) -> str:
