@@ -737,12 +737,12 @@ def test_a_tendon_held_over_several_joints_is_a_coupling_with_linear_terms():
     quadratic = TENDON_TERMS.replace('polycoef="0.1 0.8 0 0 0"', 'polycoef="0.1 0.8 0.3 0 0"')
     (left,) = parse_mjcf(quadratic, "terms", ()).source.left_out  # a polynomial of a sum
     assert left.startswith("equality tendon 'linear'")
-    cut = parse_mjcf(TENDON_TERMS, "terms", ["b2"])  # j4 and j5 lead to no EE: named
-    assert (
-        not cut.loops
-        and [x.split(" (")[1] for x in cut.source.left_out]
-        == ["couples joints on branches to no end effector)"] * 2
-    )
+    # j4 and j5 lead to no EE, but the couplings read them: kept, behind an aid leaf (the
+    # inputs are the whole leg's, and an answer's qpos closes MuJoCo's rows)
+    cut = parse_mjcf(TENDON_TERMS, "terms", ["b2"])
+    assert cut.source.left_out == () and len(cut.loops) == 2
+    assert summary(cut) == summary(parse_mjcf(TENDON_TERMS, "terms", ()))
+    assert [cut.ee_links[k] for k in cut.aimed] == ["b2"]
 
 
 def _fixed(name: str, *joints: tuple[str, float]) -> str:
@@ -903,9 +903,10 @@ def test_a_narrow_tendon_range_is_a_coupling_a_wider_one_is_named():
     """ToddlerBot's waist ties its motors to its joints by fixed tendons held within a
     range (±0.03, ±0.001), not by an equality: read as an inequality it was left out, and
     the waist's IK answers broke the ranges by up to 3 rad. A range at most
-    TENDON_HOLD_WIDTH wide is the coupling it stands for now, held at its middle (here
-    off the rest length: MuJoCo's tendon length lies inside the range at every input); a
-    wider one is still named among what is left out, unless an equality holds the tendon."""
+    TENDON_HOLD_WIDTH wide, and a small share of its joints' span, over joints no actuator
+    pulls through it, is the coupling it stands for now, held at its middle (here off the
+    rest length: MuJoCo's tendon length lies inside the range at every input); any other
+    is still named among what is left out, unless an equality holds the tendon."""
     tendon = (
         '<tendon><fixed name="waist" limited="true" range="0.019 0.021">'
         '<joint joint="motor" coef="-0.2"/><joint joint="driven" coef="1"/></fixed></tendon>'
@@ -920,6 +921,15 @@ def test_a_narrow_tendon_range_is_a_coupling_a_wider_one_is_named():
         data.qpos[:] = qpos_from_joint_positions(tree, np.array([[motor]]))[0]
         mujoco.mj_forward(model, data)
         assert abs(data.ten_length[0] - 0.02) < 1e-12
+    # a narrow range is a limit still where the joints span little more (a gripper's two
+    # fingers of 0.04 m each, their opening within 0.08) or an actuator pulls the tendon
+    fingers = {"a": 'range="0 0.04"', "b": 'range="0 0.04"'}
+    split = '<tendon><fixed name="split" limited="true" range="0 0.08"><joint joint="a" coef="1"/>'
+    split += '<joint joint="b" coef="1"/></fixed></tendon>'
+    pulled = tendon + '<actuator><position tendon="waist"/></actuator>'
+    for chain, rest in ((fingers, split), (joints, pulled)):
+        (left,) = parse_mjcf(hinge_chain(chain, rest), "limit", ()).source.left_out
+        assert left.endswith("(its range, a limit on its length, is not held)")
     wide = tendon.replace('range="0.019 0.021"', 'range="-0.2 0.2"')
     assert parse_mjcf(hinge_chain(joints, wide), "waist", ()).source.left_out == (
         "tendon 'waist' (its range, a limit on its length, is not held)",
@@ -992,14 +1002,27 @@ TODDLERBOT_WAIST = """<mujoco><compiler angle="radian" autolimits="true"/><world
 def test_toddlerbots_waist_follows_its_motors_through_its_tendons():
     """The waist's roll and yaw are set by the two motors (mobility 2, the actuator count;
     it was 2 free joints, the motors' gear bodies pruned as branches to no EE), the gear
-    bodies kept by aid leaves; at every input that assembles, MuJoCo's tendon lengths are
-    the ranges' middles."""
+    bodies kept by aid leaves, whichever joint the file lists first; at every input that
+    assembles, MuJoCo's tendon lengths are the ranges' middles."""
     from robot_embed.kinematics.loops import assemble, summary
 
     tree = parse_mjcf(TODDLERBOT_WAIST, "waist", ["hip"])
     assert tree.source.left_out == ()
     closed = summary(tree)
     assert closed["mobility"] == 2 and closed["actuated"] == ["act_1", "act_2"]
+    # each tendon's waist joint listed first: the coupling is solved for a motor, on a
+    # gear body's branch, which is kept as the waist's is
+    first = TODDLERBOT_WAIST
+    for joint, tendon_range in (("waist_roll", "-0.03 0.03"), ("waist_yaw", "-0.001 0.001")):
+        wrap, opening = f'<joint joint="{joint}" coef="1"/>', f'range="{tendon_range}">'
+        first = first.replace(wrap, "").replace(opening, opening + wrap)
+    reordered = parse_mjcf(first, "waist", ["hip"])
+    assert reordered.source.left_out == () and summary(reordered)["mobility"] == 2
+    # written and read back (no --ee: the custom text), the gears' aid leaves keep their
+    # names, the gears' bodies theirs
+    back = parse_mjcf(to_mjcf(tree), "waist", ())
+    assert back.ee_links == tree.ee_links == ("hip", "drive_1", "drive_2")
+    assert np.array_equal(back.auxiliary, tree.auxiliary) and summary(back) == closed
     assert [tree.ee_links[k] for k in tree.aimed] == ["hip"]
     inputs = torch.as_tensor(np.random.default_rng(0).uniform(-2, 2, (32, 2)))
     out = assemble(tree, inputs)

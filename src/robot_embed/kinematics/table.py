@@ -445,9 +445,9 @@ def tree_layout(tree: KinematicTree) -> LevelLayout:
 
 def group_key(tree: KinematicTree) -> tuple:
     """Trees with equal keys batch densely in one :class:`TreeGroup`: the same parents, the
-    same DOF nodes and the same mimic sources (joint types and geometry may differ), and a
-    closed chain's loops between the same nodes with the same actuated joints (the
-    anchors may differ)."""
+    same DOF nodes, the same mimic sources and the same primary EE (joint types and
+    geometry may differ), and a closed chain's loops between the same nodes with the same
+    actuated joints (the anchors may differ)."""
     loops = tuple((lp.kind, lp.nodes, lp.terms) for lp in tree.loops)
     actuated = () if tree.actuated is None else tuple(tree.actuated.tolist())
     return (
@@ -456,6 +456,7 @@ def group_key(tree: KinematicTree) -> tuple:
         tuple(tree.mimic_source.tolist()),
         loops,
         actuated,
+        tree.primary_end_effector,
     )
 
 

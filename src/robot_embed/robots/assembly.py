@@ -77,15 +77,16 @@ def keep_path(nodes: list[Node], node: int, kept: set[int]) -> None:
 
 
 def keep_drivers(
-    nodes: list[Node], first_leaf: int, couplings: Sequence[tuple[int, Sequence[int]]] = ()
+    nodes: list[Node], first_leaf: int, couplings: Sequence[Sequence[int]] = ()
 ) -> None:
     """A bare leaf at the driving joint of each mimic joint on a path to a leaf (from
     ``first_leaf`` on: the EEs, a loop's anchors) where no such path passes the driver, so
     that :func:`preorder` keeps the driver's branch (ToddlerBot's hip yaw follows a motor
     on a gear body beside the leg: ``--ee`` on the feet left it out, and the tree refused
-    a mimic joint without its driver); so too at the joints that set each of
-    ``couplings``' followers (follower node, the nodes it reads; -1: none), as its waist's
-    roll and yaw follow two motors by tendons. The leaves go last, as anchors do; one at a
+    a mimic joint without its driver); so too at every joint of each of ``couplings`` (its
+    nodes; -1: none) of which one is on such a path, as its waist's roll and yaw follow
+    two motors by tendons (which of a coupling's joints it is solved for is the file's
+    order, not the mechanism's). The leaves go last, as anchors do; one at a
     time, the deepest driver first, since its path may pass the others (two joints of one
     gear body), which then need no leaf of their own."""
     kept = kept_paths(nodes, first_leaf)
@@ -96,7 +97,7 @@ def keep_drivers(
             for i, n in enumerate(nodes)
             if i in kept and n.joint is not None and n.joint.mimic and n.joint.mimic[0] in joints
         }
-        drivers |= {d for follower, read in couplings if follower in kept for d in read}
+        drivers |= {n for joints in couplings if kept.intersection(joints) for n in joints}
         drivers -= kept | {-1}
         if not drivers:
             return

@@ -34,9 +34,10 @@ The joint positions are MuJoCo's ``qpos``, so simulator data feeds in as it is:
   that the actuators drive (directly, or through a fixed tendon: its joints that no
   coupling sets) are its actuated joints (the passive ones follow from the loops; a caller
   can name the actuated joints instead). A branch that only closes a loop ends in a leaf
-  at its anchor. A limited fixed tendon of a narrow range (:data:`TENDON_HOLD_WIDTH`:
-  ToddlerBot's waist ties its motors to its joints by tendons held within ±0.03 and
-  ±0.001) is such a coupling, held at its range's middle. Other couplings (spatial
+  at its anchor. A limited fixed tendon of a narrow range that no actuator pulls
+  (:data:`TENDON_HOLD_WIDTH`: ToddlerBot's waist ties its motors to its joints by tendons
+  held within ±0.03 and ±0.001) is such a coupling, held at its range's middle; with
+  ``--ee``, every joint of a coupling one of whose joints is kept is kept. Other couplings (spatial
   tendons, a polynomial of a tendon over several joints) and wider tendon ranges (an
   inequality) are left out, in one warning line (``inspect --json`` lists them under
   ``left_out``).
@@ -103,12 +104,14 @@ _BY_JOINT = (0, 1)
 #: Through a tendon (``mjTRN_TENDON``); a tendon's wrap around a joint (``mjWRAP_JOINT``).
 _BY_TENDON, _WRAP_JOINT = 3, 1
 _BALL_AXES = np.eye(3)
-#: A limited fixed tendon whose range is at most this wide (in its length's units: its
-#: joints' radians or metres, times their coef) is read as a coupling held at the range's
-#: middle: a gear train's ratio that the file keeps within a slack, as ToddlerBot's waist
-#: ties its two motors to its roll and yaw (±0.03, ±0.001). A wider range limits the
-#: joints (an inequality) and is left out, named.
+#: A limited fixed tendon over two joints or more, which no actuator pulls, whose range is
+#: at most this wide (in its length's units: its joints' radians or metres, times their
+#: coef) and at most :data:`TENDON_HOLD_SHARE` of what its joints' ranges span, is read as
+#: a coupling held at the range's middle: a gear train's ratio that the file keeps within
+#: a slack, as ToddlerBot's waist ties its two motors to its roll and yaw (±0.03 of 6.5,
+#: ±0.001 of 7.0). Any other range limits the joints (an inequality) and is left out, named.
 TENDON_HOLD_WIDTH = 0.1
+TENDON_HOLD_SHARE = 0.02
 #: The custom ``<text>`` in which :func:`to_mjcf` names a closed chain's aimed EEs (one per
 #: line; MJCF has no word for the leaves that only close a loop): a file read without
 #: ``end_effectors`` (``--ee``) aims those.
@@ -520,7 +523,7 @@ def model_tree(
         for s in range(model.nsite)
         if (b := int(model.site_bodyid[s])) in frame and (b != 0 or floating is None)
     }  # fmt: skip
-    left, loops, leaves = _couplings(model, source, name, nodes, joint_nodes, frame, sites)
+    left, loops, leaves, labels = _couplings(model, source, name, nodes, joint_nodes, frame, sites)
     left_out += left
     bodies = {b: f for b, f in frame.items() if b != 0}
     named = end_effectors or _aimed_text(model)
@@ -530,14 +533,14 @@ def model_tree(
     for _, (owner, r, t), link in chosen:
         nodes.append(Node(owner, r, t, None, link))
     _anchor_leaves(nodes, first_ee, loops, leaves)
-    couplings = [(lp.nodes[0], (lp.nodes[1], *lp.terms)) for lp in loops if lp.kind == "joint"]
+    couplings = [(*lp.nodes, *lp.terms) for lp in loops if lp.kind == "joint"]
     keep_drivers(nodes, first_ee, couplings)
     base = name("body", floating) if floating is not None and not move_base else name("body", 0)
     laid, where = preorder(nodes, first_ee, base)
     kept = [lp for lp in loops if all(n in where for n in (*lp.nodes, *lp.terms))]
     left_out += [  # a coupling of joints on branches that lead to no EE
-        f"equality '{printable(lp.name)}' (couples joints on branches to no end effector)"
-        for lp in loops
+        f"{label} (couples joints on branches to no end effector)"
+        for lp, label in zip(loops, labels, strict=True)
         if lp not in kept
     ]
     if left_out:  # one line for all: the robot is the spanning tree of what it holds
@@ -634,17 +637,19 @@ def _couplings(
     joint_nodes: dict[int, list[int]],
     bodies: dict[int, tuple[int, np.ndarray, np.ndarray]],
     sites: dict[int, tuple[int, np.ndarray, np.ndarray]],
-) -> tuple[list[str], list[Loop], list[tuple[str, str]]]:
-    """The model's active equality constraints: linear ``joint`` couplings of two joints
-    become mimic joints (``q1 = m · q2 + offset``); ``connect``, ``weld`` and polynomial
-    ``joint`` couplings become loop closures (nodes before the layout); the phrases naming
-    what is left out; the names of each loop's anchor leaves (in order; a coupling's
-    empty): a site's own, a body's with the equality's (``left-foot:equality0``), since
-    the anchor is a point of the body, not its frame, which a leaf of that name is."""
+) -> tuple[list[str], list[Loop], list[tuple[str, str]], list[str]]:
+    """The model's active equality constraints (and tendon holds, :func:`_constraints`):
+    linear ``joint`` couplings of two joints become mimic joints (``q1 = m · q2 +
+    offset``); ``connect``, ``weld`` and polynomial ``joint`` couplings become loop
+    closures (nodes before the layout); the phrases naming what is left out; the names of
+    each loop's anchor leaves (in order; a coupling's empty): a site's own, a body's with
+    the equality's (``left-foot:equality0``), since the anchor is a point of the body, not
+    its frame, which a leaf of that name is; and the phrase naming each loop's constraint."""
     left: list[str] = []
     loops: list[Loop] = []
     leaves: list[tuple[str, str]] = []
-    for kind, label, own_name, on_sites, a, b, data in _constraints(model, name, left):
+    labels: list[str] = []
+    for kind, label, constraint, on_sites, a, b, data in _constraints(model, name, left):
         if kind in (_EQ_CONNECT, _EQ_WELD):
             closure = _frame_closure(kind, on_sites, a, b, data, bodies, sites)
             if closure is None:  # outside the robot: a mocap body's frame, or another's
@@ -654,9 +659,10 @@ def _couplings(
                 left.append(f"{label} ({why or 'on a body outside the robot'})")
             else:
                 objects = tuple(name("site" if on_sites else "body", i) for i in (a, b))
-                loops.append(Loop(*closure, name=own_name, anchors=objects))
+                loops.append(Loop(*closure, name=constraint, anchors=objects))
                 own = [f"{o}:{loops[-1].name}" for o in objects]
                 leaves.append(objects if on_sites else (own[0], own[1]))
+                labels.append(label)
             continue
         # Σ_held k (q - q0) + Σ_other k (q - q0) = Σ_k c_k (q_b - q_b0)^k (b -1: c_0)
         held, other, c = [(a, 1.0)], [], data[:5]
@@ -726,26 +732,27 @@ def _couplings(
             # linear, of two joints: URDF's mimic; the joints that followed it follow its
             # driver (a chain of them written source first: Stretch's telescope)
             driver_name = nodes[driver].joint.name  # type: ignore[union-attr]
-            own_name = nodes[follower].joint.name  # type: ignore[union-attr]
+            follower_name = nodes[follower].joint.name  # type: ignore[union-attr]
             m, o = float(polynomial[1]), float(polynomial[0])
             nodes[follower].joint.mimic = (driver_name, m, o)  # type: ignore[union-attr]
             for n in nodes:
-                if n.joint is not None and n.joint.mimic and n.joint.mimic[0] == own_name:
+                if n.joint is not None and n.joint.mimic and n.joint.mimic[0] == follower_name:
                     _, m_n, o_n = n.joint.mimic
                     n.joint.mimic = (driver_name, m_n * m, m_n * o + o_n)
             continue
         leaves.append(("", ""))
+        labels.append(label)
         loops.append(
-            Loop("joint", (follower, driver), polynomial=polynomial, name=own_name,
+            Loop("joint", (follower, driver), polynomial=polynomial, name=constraint,
                  terms=tuple(side), weights=weights)
         )  # fmt: skip
-    return left, loops, leaves
+    return left, loops, leaves, labels
 
 
 class _Constraint(NamedTuple):
-    """An equality of the model (:func:`_constraints`): its ``mjtEq`` kind, the phrase
-    that names it, its name, whether its objects are sites, the objects' ids (``b`` -1:
-    none) and its ``eq_data``."""
+    """An equality of the model, or a tendon hold read as one (:func:`_constraints`): its
+    ``mjtEq`` kind, the phrase that names it, its name, whether its objects are sites, the
+    objects' ids (``b`` -1: none) and its ``eq_data``."""
 
     kind: int
     label: str
@@ -760,8 +767,9 @@ def _constraints(model: Any, name: _Names, left: list[str]) -> Iterator[_Constra
     """Each active equality as MuJoCo stores it; then each limited fixed tendon that no
     equality holds at a length and whose range is at most :data:`TENDON_HOLD_WIDTH` wide,
     as the equality that would hold it at its range's middle (``tendon1`` alone). Appends
-    to ``left`` the phrases of what is left out: an inactive equality, and a wider tendon
-    range (an inequality on a sum of joints, which the tree cannot hold)."""
+    to ``left`` the phrases of what is left out: an inactive equality, and any other
+    limited tendon's range (an inequality on a sum of joints, which the tree cannot hold;
+    a spatial tendon's, an actuator's stroke)."""
     held: set[int] = set()  # tendons an active equality holds at a length (`tendon1` alone)
     for e in range(model.neq):
         kind, own = int(model.eq_type[e]), name("equality", e)
@@ -773,13 +781,18 @@ def _constraints(model: Any, name: _Names, left: list[str]) -> Iterator[_Constra
         held |= {a} if kind == _EQ_TENDON and b < 0 else set()
         on_sites = int(model.eq_objtype[e]) == _SITE
         yield _Constraint(kind, label, own, on_sites, a, b, model.eq_data[e].astype(np.float64))
+    driven = {  # tendons an actuator pulls: a range there is the actuator's stroke
+        int(model.actuator_trnid[a, 0])
+        for a in range(model.nu)
+        if int(model.actuator_trntype[a]) == _BY_TENDON
+    }
     for t in range(model.ntendon):
         if not model.tendon_limited[t] or t in held:
             continue
         own = name("tendon", t)
         low, high = (float(v) for v in model.tendon_range[t])
         joints = _fixed_tendon(model, t)
-        if joints is None or not high - low <= TENDON_HOLD_WIDTH:
+        if joints is None or t in driven or not _a_hold(model, joints, high - low):
             left.append(
                 f"tendon '{printable(own)}' (its range, a limit on its length, is not held)"
             )
@@ -790,6 +803,19 @@ def _constraints(model: Any, name: _Names, left: list[str]) -> Iterator[_Constra
         data[0] = 0.5 * (low + high) - length0
         label = f"the range of tendon '{printable(own)}'"
         yield _Constraint(_EQ_TENDON, label, own, False, t, -1, data)
+
+
+def _a_hold(model: Any, joints: list[tuple[int, float]], width: float) -> bool:
+    """Whether a limited fixed tendon over ``joints`` (joint id, coef) with a range
+    ``width`` wide holds them in a coupling (a gear train's slack) rather than limits them:
+    over two joints or more, at most :data:`TENDON_HOLD_WIDTH` wide and at most
+    :data:`TENDON_HOLD_SHARE` of the lengths its joints' ranges span (a robosuite
+    gripper's ``[0, 1]`` over two fingers that span 0.14 limits them)."""
+    span = sum(
+        abs(k) * (float(np.diff(model.jnt_range[j])[0]) if model.jnt_limited[j] else math.inf)
+        for j, k in joints
+    )
+    return len(joints) >= 2 and width <= min(TENDON_HOLD_WIDTH, TENDON_HOLD_SHARE * span)
 
 
 def _body_of(model: Any, on_site: bool, i: int) -> int:
@@ -1097,7 +1123,8 @@ def to_mjcf(
     r"""The MJCF text of ``tree``: one body per node (its fixed transform as ``pos`` and
     ``quat``, its joint a hinge or slide at the body's origin, ``range`` where limited), a
     capsule per outgoing link (a body without one: a sphere for its mass, which collides
-    with nothing), EE leaves as bare bodies with a site of the same name, mimic joints as
+    with nothing), EE leaves as bare bodies (an aimed one's with a site of its name: a tool
+    frame), mimic joints as
     ``equality joint`` couplings; the other bodies are named by their links where MuJoCo
     can take those names. MuJoCo compiles it with the library's FK, joint positions equal
     to its qpos (a test). Link ``c``'s capsule (in its parent's body) is the geom
@@ -1280,16 +1307,21 @@ def _free_name(wanted: str, used: set[str]) -> str:
 
 
 def _body_names(tree: KinematicTree) -> list[str]:
-    """Each node's body name in :func:`to_mjcf`: the EEs' links' first (their sites are
-    named so), then a link's last node (a body of several joints is a node each, the last
-    its frame), the other nodes ``body_<i>``; each unique, and none MuJoCo's ``world``."""
+    """Each node's body name in :func:`to_mjcf`: the aimed EEs' links' first (their sites
+    are named so), then a link's last node (a body of several joints is a node each, the
+    last its frame), then the auxiliary leaves' links (a mimic driver's leaf is named as
+    its driver's link, which the driver keeps: read back, the leaf is named so again), the
+    other nodes (and the unnamed) ``body_<i>``; each unique, and none MuJoCo's
+    ``world``."""
     links = [printable(n) for n in tree.link_names]
-    last = {n: i for i, n in enumerate(links)}
+    ees = [int(i) for i in tree.end_effectors]
+    aimed = [ees[k] for k in tree.aimed]
+    aid = sorted(set(ees) - set(aimed))
+    last = {n: i for i, n in enumerate(links) if i not in aid}
     used = {"world"}
     out = [""] * tree.n_nodes
-    ees = [int(i) for i in tree.end_effectors]
-    for i in [*ees, *np.flatnonzero(~tree.is_end_effector).tolist()]:
-        named = (i in ees or last[links[i]] == i) and links[i] != "world"
+    for i in [*aimed, *np.flatnonzero(~tree.is_end_effector).tolist(), *aid]:
+        named = (i in ees or last[links[i]] == i) and links[i] not in ("", "world")
         wanted = links[i] if named else f"body_{i}"
         out[i] = _free_name(wanted, used)
     return out
