@@ -1033,3 +1033,27 @@ def test_toddlerbots_waist_follows_its_motors_through_its_tendons():
         data.qpos[:] = qpos_from_joint_positions(tree, q[None])[0]
         mujoco.mj_forward(model, data)
         assert np.abs(data.ten_length).max() < 1e-9
+
+
+def test_a_loop_of_branches_to_no_ee_is_left_out_named():
+    """With ``--ee`` on an arm beside a four-bar, the four-bar's loop sets no joint on the
+    arm's path: it is left out, named (ToddlerBot's neck with ``--ee`` on its feet kept 3
+    passive joints and its loops' 1e-8 floor in every IK solve: 52 s for 6 targets, 3.4 s
+    now); without ``--ee`` every leaf is an EE, and the loop is kept."""
+    xml = """<mujoco><compiler angle="radian"/><worldbody>
+      <body name="arm"><joint name="shoulder" axis="0 0 1"/><geom size="0.01"/>
+        <body name="tip" pos="0.3 0 0"><site name="tip"/></body></body>
+      <body name="crank" pos="0 0.5 0"><joint name="crank" axis="0 0 1"/><geom size="0.01"/>
+        <body name="coupler" pos="0.06 0 0"><joint name="coupler" axis="0 0 1"/>
+          <geom size="0.01"/></body></body>
+      <body name="rod" pos="0.3 0.5 0"><joint name="rocker" axis="0 0 1"/><geom size="0.01"/>
+      </body></worldbody>
+      <equality><connect name="pin" body1="coupler" body2="rod" anchor="0.25 0 0"/></equality>
+      <actuator><motor joint="crank"/><motor joint="shoulder"/></actuator></mujoco>"""
+    arm = parse_mjcf(xml, "beside", ["tip"])
+    assert not arm.loops and arm.dof_names == ("shoulder",)
+    assert arm.source.left_out == (
+        "equality connect 'pin' (closes a loop on branches to no end effector)",
+    )
+    whole = parse_mjcf(xml, "beside", ())
+    assert len(whole.loops) == 1 and whole.source.left_out == ()

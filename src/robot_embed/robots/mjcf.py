@@ -533,13 +533,12 @@ def model_tree(
     for _, (owner, r, t), link in chosen:
         nodes.append(Node(owner, r, t, None, link))
     _anchor_leaves(nodes, first_ee, loops, leaves)
-    couplings = [(*lp.nodes, *lp.terms) for lp in loops if lp.kind == "joint"]
-    keep_drivers(nodes, first_ee, couplings)
     base = name("body", floating) if floating is not None and not move_base else name("body", 0)
     laid, where = preorder(nodes, first_ee, base)
     kept = [lp for lp in loops if all(n in where for n in (*lp.nodes, *lp.terms))]
-    left_out += [  # a coupling of joints on branches that lead to no EE
-        f"{label} (couples joints on branches to no end effector)"
+    left_out += [  # a loop or coupling of joints on branches that lead to no EE
+        f"{label} ({'couples joints' if lp.kind == 'joint' else 'closes a loop'} "
+        "on branches to no end effector)"
         for lp, label in zip(loops, labels, strict=True)
         if lp not in kept
     ]
@@ -617,16 +616,38 @@ def _anchor_leaves(
 ) -> None:
     """A leaf at the anchor of each loop frame whose node no EE's path passes (the branch
     of a rod or rocker that only closes a loop), so that the branch is kept; named by
-    ``names`` (each loop's two, in order)."""
-    kept = kept_paths(nodes, first_ee)
-    for lp, leaf_names in zip(loops, names, strict=True):
-        if lp.kind == "joint":
-            continue
-        for k, owner in enumerate(lp.nodes):
-            if owner >= 0 and owner not in kept:
-                leaf = Node(owner, lp.rotation[k], lp.xyz[k], None, leaf_names[k], aid=True)
-                nodes.append(leaf)
-                keep_path(nodes, owner, kept)
+    ``names`` (each loop's two, in order); and the branches of mimic drivers and couplings
+    (:func:`~robot_embed.robots.assembly.keep_drivers`). Only loops that hold a joint on a
+    kept path get leaves, until none is left that does: a loop of branches to no EE
+    (ToddlerBot's neck, with ``--ee`` on its feet) moves no EE, and is left out."""
+    couplings = [(*lp.nodes, *lp.terms) for lp in loops if lp.kind == "joint"]
+    frames = [(lp, pair) for lp, pair in zip(loops, names, strict=True) if lp.kind != "joint"]
+    while True:
+        keep_drivers(nodes, first_ee, couplings)
+        kept = kept_paths(nodes, first_ee)
+        moving = [(lp, pair) for lp, pair in frames if kept & _cycle_joints(nodes, lp.nodes)]
+        if not moving:
+            return
+        frames = [entry for entry in frames if all(entry[0] is not lp for lp, _ in moving)]
+        for lp, leaf_names in moving:
+            for k, owner in enumerate(lp.nodes):
+                if owner >= 0 and owner not in kept:
+                    leaf = Node(owner, lp.rotation[k], lp.xyz[k], None, leaf_names[k], aid=True)
+                    nodes.append(leaf)
+                    keep_path(nodes, owner, kept)
+
+
+def _cycle_joints(nodes: list[Node], ends: tuple[int, int]) -> set[int]:
+    """The nodes with a joint on the cycle a loop between nodes ``ends`` closes (each end's
+    path up to their last common ancestor; -1, the base, has none): the joints it sets."""
+    paths = []
+    for node in ends:
+        path = set()
+        while node >= 0:
+            path.add(node)
+            node = nodes[node].parent
+        paths.append(path)
+    return {n for n in paths[0] ^ paths[1] if nodes[n].joint is not None}
 
 
 def _couplings(
