@@ -1035,13 +1035,12 @@ def test_toddlerbots_waist_follows_its_motors_through_its_tendons():
         assert np.abs(data.ten_length).max() < 1e-9
 
 
-def test_a_loop_of_branches_to_no_ee_is_left_out_named():
-    """With ``--ee`` on an arm beside a four-bar, the four-bar's loop sets no joint on the
-    arm's path: it is left out, named (ToddlerBot's neck with ``--ee`` on its feet kept 3
-    passive joints and its loops' 1e-8 floor in every IK solve: 52 s for 6 targets, 3.4 s
-    now); without ``--ee`` every leaf is an EE, and the loop is kept."""
-    xml = """<mujoco><compiler angle="radian"/><worldbody>
-      <body name="arm"><joint name="shoulder" axis="0 0 1"/><geom size="0.01"/>
+def _arm_beside_a_four_bar(more: str) -> str:
+    """MJCF of a one-joint arm (``shoulder``, site ``tip``) beside a four-bar (``crank``,
+    ``coupler``, ``rocker``; the connect ``pin``), the shoulder driven; ``more``: more
+    equalities or actuators."""
+    return f"""<mujoco><compiler angle="radian"/><worldbody>
+      <body name="arm"><joint name="shoulder" axis="0 0 1" range="-3 3"/><geom size="0.01"/>
         <body name="tip" pos="0.3 0 0"><site name="tip"/></body></body>
       <body name="crank" pos="0 0.5 0"><joint name="crank" axis="0 0 1"/><geom size="0.01"/>
         <body name="coupler" pos="0.06 0 0"><joint name="coupler" axis="0 0 1"/>
@@ -1049,11 +1048,38 @@ def test_a_loop_of_branches_to_no_ee_is_left_out_named():
       <body name="rod" pos="0.3 0.5 0"><joint name="rocker" axis="0 0 1"/><geom size="0.01"/>
       </body></worldbody>
       <equality><connect name="pin" body1="coupler" body2="rod" anchor="0.25 0 0"/></equality>
-      <actuator><motor joint="crank"/><motor joint="shoulder"/></actuator></mujoco>"""
+      <actuator><motor joint="shoulder"/></actuator>{more}</mujoco>"""
+
+
+def test_a_loop_of_branches_to_no_ee_is_left_out_named():
+    """With ``--ee`` on an arm beside a four-bar, the four-bar's loop sets no joint on the
+    arm's path: it is left out, named (ToddlerBot's neck with ``--ee`` on its feet kept 3
+    passive joints and its loops' 1e-8 floor in every IK solve: 52 s for 6 targets, 3.4 s
+    now); without ``--ee`` every leaf is an EE, and the loop is kept."""
+    xml = _arm_beside_a_four_bar('<actuator><motor joint="crank"/></actuator>')
     arm = parse_mjcf(xml, "beside", ["tip"])
     assert not arm.loops and arm.dof_names == ("shoulder",)
     assert arm.source.left_out == (
-        "equality connect 'pin' (closes a loop on branches to no end effector)",
+        "equality connect 'pin' (closes a loop that sets no joint on a path to an end effector)",
     )
     whole = parse_mjcf(xml, "beside", ())
     assert len(whole.loops) == 1 and whole.source.left_out == ()
+
+
+def test_a_loop_that_a_mimic_joint_of_the_ees_path_closes_is_kept():
+    """A four-bar beside an arm whose crank follows the arm's shoulder (an equality joint):
+    the loop's cycle holds no joint of the tip's path, but a joint that one sets, so it
+    limits the tip (it was dropped, the shoulder free); and with --ee on one finger of the
+    parallel gripper the other finger's driver keeps no leaf of its own, as before the
+    loops were chosen (its anchors keep its branch)."""
+    follows = '<equality><joint joint1="crank" joint2="shoulder" polycoef="0 1 0 0 0"/></equality>'
+    xml = _arm_beside_a_four_bar(follows)
+    from robot_embed.kinematics.loops import summary
+
+    arm = parse_mjcf(xml, "mimic", ["tip"])
+    assert len(arm.loops) == 1 and arm.source.left_out == ()
+    assert summary(arm)["passive"] == ["coupler", "rocker"]
+    gripper = linkages.parallel_gripper(0.04, 0.03, 0.02)
+    left = parse_mjcf(gripper, "gripper", ["left_tip"])
+    aid = [left.ee_links[k] for k in np.flatnonzero(left.auxiliary[left.end_effectors])]
+    assert aid == ["right_pad_low", "right_follower_end", "left_follower_end"]

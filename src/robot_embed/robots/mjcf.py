@@ -536,9 +536,12 @@ def model_tree(
     base = name("body", floating) if floating is not None and not move_base else name("body", 0)
     laid, where = preorder(nodes, first_ee, base)
     kept = [lp for lp in loops if all(n in where for n in (*lp.nodes, *lp.terms))]
-    left_out += [  # a loop or coupling of joints on branches that lead to no EE
-        f"{label} ({'couples joints' if lp.kind == 'joint' else 'closes a loop'} "
-        "on branches to no end effector)"
+    why = {  # a coupling of joints on branches that lead to no EE; a loop that sets none
+        True: "couples joints on branches to no end effector",
+        False: "closes a loop that sets no joint on a path to an end effector",
+    }
+    left_out += [
+        f"{label} ({why[lp.kind == 'joint']})"
         for lp, label in zip(loops, labels, strict=True)
         if lp not in kept
     ]
@@ -616,25 +619,50 @@ def _anchor_leaves(
 ) -> None:
     """A leaf at the anchor of each loop frame whose node no EE's path passes (the branch
     of a rod or rocker that only closes a loop), so that the branch is kept; named by
-    ``names`` (each loop's two, in order); and the branches of mimic drivers and couplings
-    (:func:`~robot_embed.robots.assembly.keep_drivers`). Only loops that hold a joint on a
-    kept path get leaves, until none is left that does: a loop of branches to no EE
-    (ToddlerBot's neck, with ``--ee`` on its feet) moves no EE, and is left out."""
+    ``names`` (each loop's two, in order); then the branches of mimic drivers and couplings
+    (:func:`~robot_embed.robots.assembly.keep_drivers`). Only the loops that set a joint on
+    a kept path (or one that a kept joint sets as a mimic joint) get leaves, found on a
+    scratch copy until none is left that does, since a loop's leaves or a coupling's can
+    make another loop's joints kept: a loop that sets none (ToddlerBot's neck, with ``--ee``
+    on its feet) moves no EE, and is left out."""
     couplings = [(*lp.nodes, *lp.terms) for lp in loops if lp.kind == "joint"]
-    frames = [(lp, pair) for lp, pair in zip(loops, names, strict=True) if lp.kind != "joint"]
-    while True:
-        keep_drivers(nodes, first_ee, couplings)
-        kept = kept_paths(nodes, first_ee)
-        moving = [(lp, pair) for lp, pair in frames if kept & _cycle_joints(nodes, lp.nodes)]
+    waiting = [(lp, pair) for lp, pair in zip(loops, names, strict=True) if lp.kind != "joint"]
+    scratch, setting = list(nodes), []
+    while waiting:
+        keep_drivers(scratch, first_ee, couplings)
+        kept = {_lead(scratch, n) for n in kept_paths(scratch, first_ee)}
+        moving = [
+            (lp, pair)
+            for lp, pair in waiting
+            if kept & {_lead(scratch, n) for n in _cycle_joints(scratch, lp.nodes)}
+        ]
         if not moving:
-            return
-        frames = [entry for entry in frames if all(entry[0] is not lp for lp, _ in moving)]
-        for lp, leaf_names in moving:
-            for k, owner in enumerate(lp.nodes):
-                if owner >= 0 and owner not in kept:
-                    leaf = Node(owner, lp.rotation[k], lp.xyz[k], None, leaf_names[k], aid=True)
-                    nodes.append(leaf)
-                    keep_path(nodes, owner, kept)
+            break
+        setting += [lp for lp, _ in moving]
+        waiting = [entry for entry in waiting if all(entry[0] is not lp for lp in setting)]
+        _add_anchors(scratch, first_ee, moving)
+    chosen = [(lp, pair) for lp, pair in zip(loops, names, strict=True)
+              if any(lp is other for other in setting)]  # fmt: skip
+    _add_anchors(nodes, first_ee, chosen)  # in file order, as if every loop were kept
+    keep_drivers(nodes, first_ee, couplings)
+
+
+def _add_anchors(
+    nodes: list[Node], first_ee: int, frames: list[tuple[Loop, tuple[str, str]]]
+) -> None:
+    """An aid leaf at each anchor of ``frames`` (loop, its two leaf names) whose node no
+    path to a leaf (from ``first_ee`` on) passes yet."""
+    kept = kept_paths(nodes, first_ee)
+    for lp, leaf_names in frames:
+        for k, owner in enumerate(lp.nodes):
+            if owner >= 0 and owner not in kept:
+                nodes.append(Node(owner, lp.rotation[k], lp.xyz[k], None, leaf_names[k], aid=True))
+                keep_path(nodes, owner, kept)
+
+
+def _lead(nodes: list[Node], node: int) -> int:
+    """The node whose position sets ``node``'s (a mimic joint's source; else itself)."""
+    return _leader(nodes, node)[0] if nodes[node].joint is not None else node
 
 
 def _cycle_joints(nodes: list[Node], ends: tuple[int, int]) -> set[int]:
