@@ -36,11 +36,11 @@ The joint positions are MuJoCo's ``qpos``, so simulator data feeds in as it is:
   can name the actuated joints instead). A branch that only closes a loop ends in a leaf
   at its anchor. A limited fixed tendon of a narrow range that no actuator pulls
   (:data:`TENDON_HOLD_WIDTH`: ToddlerBot's waist ties its motors to its joints by tendons
-  held within ±0.03 and ±0.001) is such a coupling, held at its range's middle; with
-  ``--ee``, every joint of a coupling one of whose joints is kept is kept. Other couplings (spatial
-  tendons, a polynomial of a tendon over several joints) and wider tendon ranges (an
-  inequality) are left out, in one warning line (``inspect --json`` lists them under
-  ``left_out``).
+  held within ±0.03 and ±0.001) is such a coupling, held at its range's middle. With
+  ``--ee``, a coupling one of whose joints is kept keeps them all, and a loop that sets no
+  joint on a path to an EE is left out. Other couplings (spatial tendons, a polynomial of
+  a tendon over several joints) and wider tendon ranges (an inequality) are left out, in
+  one warning line (``inspect --json`` lists them under ``left_out``).
 
 End effectors are the leaf bodies (as URDF's leaf links), or any bodies and sites named by
 ``end_effectors`` (MJCF marks tool frames with sites). Geometry files (meshes, textures,
@@ -626,8 +626,8 @@ def _anchor_leaves(
     make another loop's joints kept: a loop that sets none (ToddlerBot's neck, with ``--ee``
     on its feet) moves no EE, and is left out."""
     couplings = [(*lp.nodes, *lp.terms) for lp in loops if lp.kind == "joint"]
-    waiting = [(lp, pair) for lp, pair in zip(loops, names, strict=True) if lp.kind != "joint"]
-    scratch, setting = list(nodes), []
+    frames = [(lp, pair) for lp, pair in zip(loops, names, strict=True) if lp.kind != "joint"]
+    waiting, setting, scratch = frames, [], list(nodes)
     while waiting:
         keep_drivers(scratch, first_ee, couplings)
         kept = {_lead(scratch, n) for n in kept_paths(scratch, first_ee)}
@@ -638,12 +638,11 @@ def _anchor_leaves(
         ]
         if not moving:
             break
-        setting += [lp for lp, _ in moving]
-        waiting = [entry for entry in waiting if all(entry[0] is not lp for lp in setting)]
+        setting += moving  # (a Loop compares by identity)
+        waiting = [entry for entry in waiting if entry not in moving]
         _add_anchors(scratch, first_ee, moving)
-    chosen = [(lp, pair) for lp, pair in zip(loops, names, strict=True)
-              if any(lp is other for other in setting)]  # fmt: skip
-    _add_anchors(nodes, first_ee, chosen)  # in file order, as if every loop were kept
+    # in file order, as if every loop were kept
+    _add_anchors(nodes, first_ee, [entry for entry in frames if entry in setting])
     keep_drivers(nodes, first_ee, couplings)
 
 
@@ -814,8 +813,8 @@ class _Constraint(NamedTuple):
 
 def _constraints(model: Any, name: _Names, left: list[str]) -> Iterator[_Constraint]:
     """Each active equality as MuJoCo stores it; then each limited fixed tendon that no
-    equality holds at a length and whose range is at most :data:`TENDON_HOLD_WIDTH` wide,
-    as the equality that would hold it at its range's middle (``tendon1`` alone). Appends
+    equality holds at a length and whose range holds its joints (:func:`_a_hold`), as the
+    equality that would hold it at its range's middle (``tendon1`` alone). Appends
     to ``left`` the phrases of what is left out: an inactive equality, and any other
     limited tendon's range (an inequality on a sum of joints, which the tree cannot hold;
     a spatial tendon's, an actuator's stroke)."""
@@ -847,9 +846,8 @@ def _constraints(model: Any, name: _Names, left: list[str]) -> Iterator[_Constra
             )
             continue
         # MuJoCo's `equality tendon` holds L - L0 = c_0, L0 the length at qpos0
-        length0 = sum(k * float(model.qpos0[model.jnt_qposadr[j]]) for j, k in joints)
         data = np.zeros(5)
-        data[0] = 0.5 * (low + high) - length0
+        data[0] = 0.5 * (low + high) - float(model.tendon_length0[t])
         label = f"the range of tendon '{printable(own)}'"
         yield _Constraint(_EQ_TENDON, label, own, False, t, -1, data)
 
@@ -861,7 +859,7 @@ def _a_hold(model: Any, joints: list[tuple[int, float]], width: float) -> bool:
     :data:`TENDON_HOLD_SHARE` of the lengths its joints' ranges span (a robosuite
     gripper's ``[0, 1]`` over two fingers that span 0.14 limits them)."""
     span = sum(
-        abs(k) * (float(np.diff(model.jnt_range[j])[0]) if model.jnt_limited[j] else math.inf)
+        abs(k) * (float(np.ptp(model.jnt_range[j])) if model.jnt_limited[j] else math.inf)
         for j, k in joints
     )
     return len(joints) >= 2 and width <= min(TENDON_HOLD_WIDTH, TENDON_HOLD_SHARE * span)
@@ -981,10 +979,10 @@ def _end_effectors(
     sites: dict[int, tuple[int, np.ndarray, np.ndarray]],
     chosen: Sequence[str],
     nodes: list[Node],
-    origin: str = "--ee",
+    by: str = "--ee",
 ) -> list[tuple[int, tuple[int, np.ndarray, np.ndarray], str]]:
-    """(id, frame, name) of each EE: the bodies and sites named by ``chosen`` (by
-    ``origin``, for the messages), or the leaf bodies that a joint moves (several fixed to
+    """(id, frame, name) of each EE: the bodies and sites named by ``chosen`` (named
+    ``by``, for the messages), or the leaf bodies that a joint moves (several fixed to
     one node: the first; a leaf with geometry fixed to a node that moves further joints is
     part of that body, as in URDF)."""
     if chosen:
@@ -995,12 +993,12 @@ def _end_effectors(
             if label not in frames:
                 known = ", ".join(printable(n) for n in list(frames)[:8])
                 raise InputError(
-                    f"{source}: {origin} '{printable(label)}' is no body or site of the robot "
+                    f"{source}: {by} '{printable(label)}' is no body or site of the robot "
                     f"(some are: {known})"
                 )
             if frames[label][0] < 0:
                 raise InputError(
-                    f"{source}: {origin} '{printable(label)}' is part of the fixed base; "
+                    f"{source}: {by} '{printable(label)}' is part of the fixed base; "
                     "no joint moves it"
                 )
             out.append((0, frames[label], label))

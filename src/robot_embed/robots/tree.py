@@ -382,10 +382,11 @@ class KinematicTree:
                 if flags.shape[0] != n:
                     raise InputError(f"expected one {key} flag per node ({n})")
                 object.__setattr__(self, key, _frozen(flags))
-        if self.auxiliary is not None and np.any(self.auxiliary & ~self.is_end_effector):
-            raise InputError("expected auxiliary flags on leaves (end effectors) alone")
-        if self.auxiliary is not None and np.all(self.auxiliary[self.is_end_effector]):
-            raise InputError("expected an end effector that is not auxiliary")
+        if self.auxiliary is not None:
+            if np.any(self.auxiliary & ~self.is_end_effector):
+                raise InputError("expected auxiliary flags on leaves (end effectors) alone")
+            if np.all(self.auxiliary[self.is_end_effector]):
+                raise InputError("expected an end effector that is not auxiliary")
         self._validate()
         self._validate_loops()
 
