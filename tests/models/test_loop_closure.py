@@ -9,9 +9,11 @@ from robot_embed.batching import StructureTable
 from robot_embed.batching.tree_batch import spatial_pose_features
 from robot_embed.config.robots import LINKAGES
 from robot_embed.kinematics.loops import random_poses
-from robot_embed.models.heads import IDENTITY6, columns6
-from robot_embed.models.loop_closure import close_loops, loop_residual
+from robot_embed.kinematics.table import LOOP_KINDS
+from robot_embed.models.heads import IDENTITY6, columns6, compose_links, joint_transforms
+from robot_embed.models.loop_closure import close_loops, loop_residual, loop_rows
 from robot_embed.robots import linkages, parse_mjcf, reacher
+from robot_embed.robots.tree import LOOP_ROWS
 from tests.conftest import TENDON_TERMS
 
 POSES = 12
@@ -46,10 +48,7 @@ def chains():
 def test_on_the_exact_parameters_the_loops_close_at_the_true_passive_joints(chains):
     flat, exact, true = chains
     assert float(loop_residual(exact, true, flat).max()) < 1e-12
-    noise = torch.randn(flat.num_nodes, generator=torch.Generator().manual_seed(0))
-    positions = torch.where(flat.slides, true[:, 2], torch.atan2(true[:, 0], true[:, 1]))
-    off = torch.where(flat.passive, 0.05 * noise.double(), 0.0)  # about 3 degrees
-    guess = spatial_pose_features(positions + off, flat.rotates, flat.slides)
+    guess = _guess(flat, true)  # about 3 degrees off
     assert float(loop_residual(exact, guess, flat).max()) > 1e-2
     closed = close_loops(exact, guess, flat)
     assert float(loop_residual(exact, closed, flat).max()) < 1e-9
@@ -71,3 +70,48 @@ def test_closing_is_differentiable_and_a_tree_passes_through(chains):
     arm = StructureTable([reacher([0.3, 0.2])]).batch(torch.zeros(3, dtype=torch.long)).flat
     joints = torch.randn(arm.num_nodes, 3)
     assert close_loops(torch.zeros(arm.num_nodes, 12), joints, arm) is joints
+
+
+def _guess(flat, true, spread: float = 0.05):
+    """The true pose features with every passive joint about ``spread`` rad off."""
+    noise = torch.randn(flat.num_nodes, generator=torch.Generator().manual_seed(0))
+    positions = torch.where(flat.slides, true[:, 2], torch.atan2(true[:, 0], true[:, 1]))
+    off = torch.where(flat.passive, spread * noise.double(), 0.0)
+    return spatial_pose_features(positions + off, flat.rotates, flat.slides)
+
+
+def test_a_prior_holds_the_guess_by_its_weight(chains):
+    """No weight is the closure as it was, bit for bit; a weight far above the loops'
+    stiffness leaves the guess where it was; one between closes part of the way."""
+    flat, exact, true = chains
+    guess = _guess(flat, true)
+    free = close_loops(exact, guess, flat)
+    assert torch.equal(close_loops(exact, guess, flat, prior=torch.zeros(flat.num_nodes)), free)
+    held = close_loops(exact, guess, flat, prior=torch.full((flat.num_nodes,), 1e6))
+    own = flat.mimic_source < 0  # (a passive mimic joint follows its source's guess)
+    assert float((held - guess)[own].abs().max()) < 1e-4
+    some = close_loops(exact, guess, flat, prior=torch.full((flat.num_nodes,), 1e-3))
+    open_, shut = loop_residual(exact, guess, flat), loop_residual(exact, free, flat)
+    part = loop_residual(exact, some, flat)
+    loops = open_ > 1e-6
+    assert bool((part[loops] < open_[loops]).all()) and bool((part[loops] > shut[loops]).any())
+
+
+def test_loop_rows_mark_the_frame_loops_rows(chains):
+    """The frame loops' rows: 3 per connect, 6 per weld, none for a coupling or the
+    padding; zero on the exact parameters at the true pose, not at a guess."""
+    flat, exact, true = chains
+    frames, _, _ = compose_links(*joint_transforms(exact, true), flat)
+    rows, frame = loop_rows(frames, exact, true, flat)
+    kinds = [LOOP_KINDS[k] for k in flat.loops.kind.tolist()]
+    expected = sum(LOOP_ROWS[k] for k in kinds if k != "joint")
+    assert int(frame.sum()) == expected > 0
+    assert float(rows.abs().max()) < 1e-12
+    guess = _guess(flat, true)
+    frames, _, _ = compose_links(*joint_transforms(exact, guess), flat)
+    rows, _ = loop_rows(frames, exact, guess, flat)
+    assert float(rows[frame].abs().max()) > 1e-3
+    arm = StructureTable([reacher([0.3, 0.2])]).batch(torch.zeros(3, dtype=torch.long)).flat
+    zeros = torch.zeros(arm.num_nodes, 12)
+    frames, _, _ = compose_links(*joint_transforms(zeros, torch.zeros(arm.num_nodes, 3)), arm)
+    assert loop_rows(frames, zeros, torch.zeros(arm.num_nodes, 3), arm)[0].shape == (3, 0)

@@ -35,7 +35,8 @@ def test_passive_joints_are_predicted_and_every_other_joint_kept():
     poses = table.batch(index, "pose_spatial", q)
     structure = table.batch(index, "structure_spatial")
     _, nodes = model.structure_encoder.encode(structure)
-    joints = model._passive_joints(nodes, poses)
+    joints, states = model._passive_joints(nodes, poses)
+    assert states is not None and len(states) == len(joints)
     passive = poses.flat.passive
     assert int(passive.sum()) == 4  # the leg's ankle, toe and two rod joints
     assert torch.equal(joints[~passive], poses.x[~passive])
@@ -43,7 +44,7 @@ def test_passive_joints_are_predicted_and_every_other_joint_kept():
     assert torch.allclose(joints[passive, :2].norm(dim=-1), torch.ones(4), atol=1e-5)
     # a batch of trees alone is passed through untouched
     trees = StructureTable([arm]).batch(torch.zeros(1, dtype=torch.long), "pose_spatial", q[:1, :2])
-    assert torch.equal(model._passive_joints(nodes[:3], trees), trees.x)
+    assert torch.equal(model._passive_joints(nodes[:3], trees)[0], trees.x)
 
 
 def test_a_closed_chain_without_actuators_masks_the_joints_its_solver_solves():
@@ -121,15 +122,24 @@ def test_a_closed_chain_trains_on_its_true_passive_joints_and_every_axis(xml):
     structure, index, poses, true, targets = _leg_batch(model, xml)
     _, metrics = model(structure, index, poses, true, targets)
     assert metrics["passive_mae"] > 0 and metrics["axis_mae"] > 0
-    # a passive head that guessed the truth changes the loss by its own term alone
+    # a passive head that guessed the truth changes the loss by its own terms alone: its
+    # error and the likelihood of its error scale; the loops' scale (at the true pose) is
+    # the same
     flat = poses.flat
     from robot_embed.batching.tree_batch import spatial_pose_features
 
     exact = spatial_pose_features(true, flat.rotates, flat.slides)
-    model._passive_joints = lambda nodes, batch: torch.where(flat.passive[:, None], exact, batch.x)
+    guess = model._passive_joints
+    model._passive_joints = lambda nodes, batch: (
+        torch.where(flat.passive[:, None], exact, batch.x),
+        guess(nodes, batch)[1],
+    )
     _, perfect = model(structure, index, poses, true, targets)
     assert perfect["passive_mae"] < 1e-6
-    assert perfect["loss"] == pytest.approx(metrics["loss"] - metrics["passive_mae"], rel=1e-5)
+    assert perfect["loop_spread"] == pytest.approx(metrics["loop_spread"], rel=1e-6)
+    own = metrics["passive_mae"] + metrics["passive_spread"] - perfect["passive_spread"]
+    assert perfect["passive_spread"] < metrics["passive_spread"]
+    assert perfect["loss"] == pytest.approx(metrics["loss"] - own, rel=1e-5)
 
 
 def test_a_model_that_knows_the_loops_closes_them_when_it_predicts():
@@ -148,7 +158,17 @@ def test_a_model_that_knows_the_loops_closes_them_when_it_predicts():
         def forward(self, states: torch.Tensor) -> torch.Tensor:
             return exact
 
+    class Scale(torch.nn.Module):  # a log error scale, the same for every row
+        def __init__(self, value: float) -> None:
+            super().__init__()
+            self.value = value
+
+        def forward(self, states: torch.Tensor) -> torch.Tensor:
+            return torch.full((len(states), 1), self.value)
+
     model.fk_head = Exact()
+    model.passive_spread = Scale(-3.0)  # the head's guess about 0.05 rad off
+    model.loop_spread = Scale(-12.0)  # the loops to 6 micrometres
     z, nodes = model.embed_structures(structure)
     node_map = poses.rows_in(structure, index)
     model.train()
@@ -160,6 +180,11 @@ def test_a_model_that_knows_the_loops_closes_them_when_it_predicts():
     assert float(loop_residual(closed.parameters, closed.joints, poses.flat)[:2].max()) < 1e-5
     arm = poses.flat.graph >= 2  # the serial arm is the same either way
     assert torch.equal(closed.frames.position[arm], guessed.frames.position[arm])
+    # loops as uncertain as the guess is sure leave the guess nearly as it was
+    model.loop_spread = Scale(3.0)
+    held = model.node_frames(z[index], nodes, node_map, poses)
+    moved = (closed.joints - guessed.joints)[flat.passive].abs().max()
+    assert (held.joints - guessed.joints)[flat.passive].abs().max() < 1e-3 * moved
     model.closes_loops = False  # as load_run(close_loops=False) leaves it
     assert torch.equal(model.node_frames(z[index], nodes, node_map, poses).joints, guessed.joints)
 
@@ -182,7 +207,10 @@ def test_the_fk_head_reads_each_joints_own_features_through_a_linear_path():
     structure, index, poses, true, targets = _leg_batch(model)
     flat = poses.flat
     truth = spatial_pose_features(true, flat.rotates, flat.slides)
-    model._passive_joints = lambda nodes, batch: torch.where(flat.passive[:, None], truth, batch.x)
+    model._passive_joints = lambda nodes, batch: (
+        torch.where(flat.passive[:, None], truth, batch.x),
+        None,
+    )
     model.closes_loops = False
     own = spatial_structure_features(flat, torch.float64)
     exact = torch.cat(

@@ -6,7 +6,12 @@ nothing makes that guess close the loops. :func:`close_loops` does: a few damped
 Gauss–Newton steps on the loop residual of the *learned* transforms (the anchors, kinds
 and couplings are the robot's own, from its structure), started from the head's guess, so
 that the branch is the head's and the closure the learned geometry's. The FK the model
-answers is then a closed chain of its own joints, as the exact one is.
+answers is then a closed chain of its own joints, as the exact one is. The learned
+geometry misses by millimetres, and a loop whose passive joints sit on short levers (a
+leg's ankle 6 cm behind its rod) turns each millimetre into degrees: a ``prior`` holds each
+joint toward the head's guess by the ratio of the model's own error scales (its loops' and
+the guess's, :class:`~robot_embed.models.multitask.Spread`), the most likely pose where
+both miss.
 
 Hand-written like :mod:`robot_embed.kinematics.loops` (whose rows and Jacobian it follows:
 ``ω × (x − p)`` for a turning joint, ``ω`` for a sliding one, both read off the learned
@@ -37,28 +42,42 @@ _WELD, _JOINT = LOOP_KINDS.index("weld"), LOOP_KINDS.index("joint")
 
 
 def close_loops(
-    parameters: Tensor, joints: Tensor, flat: FlatTrees, steps: int = CLOSING_STEPS
+    parameters: Tensor,
+    joints: Tensor,
+    flat: FlatTrees,
+    steps: int = CLOSING_STEPS,
+    prior: Tensor | None = None,
 ) -> Tensor:
     """The pose features (N, 3: sin, cos, stroke) of ``joints`` with every passive joint
     moved so that the loops of ``flat`` close on the transforms of the learned joint
     ``parameters`` (N, 12, :func:`~robot_embed.models.heads.joint_transforms`'), mimic
     joints following their sources, in ``steps`` Gauss–Newton steps (at least one is
-    taken). Differentiable; the other joints are returned as given."""
+    taken). Differentiable; the other joints are returned as given.
+
+    ``prior`` (N,): a weight per node (m² per rad² or per m²) that holds each passive joint
+    toward its value in ``joints``: the steps then minimise ``|loop residual|² + Σ prior ·
+    (q − q_given)²``, the most likely pose where the loop rows miss by σ_r and the given
+    joints by σ_q, with ``prior = (σ_r / σ_q)²``."""
     system = _System(flat)
     if system.variables.numel() == 0 or flat.loop_rows.numel() == 0:
         return joints
-    start = _node_values(joints, flat)
-    value = start[system.variables]
+    start = node_values(joints, flat)
+    given = start[system.variables]
+    value = given
+    held = None if prior is None else system.pad(prior[system.variables].to(torch.float64))
 
     def step(value: Tensor) -> Tensor:
         current = system.features(joints, start, value)
         frames, _, _ = compose_links(*joint_transforms(parameters, current), flat)
         residual, jacobian = system.linearise(frames, parameters, current)
         normal = jacobian.transpose(1, 2) @ jacobian
-        normal = normal + DAMPING * torch.eye(
-            normal.shape[-1], dtype=normal.dtype, device=normal.device
-        )
-        delta = torch.linalg.solve(normal, -(jacobian.transpose(1, 2) @ residual[..., None]))
+        damping = torch.full(normal.shape[:2], DAMPING, dtype=normal.dtype, device=normal.device)
+        gradient = jacobian.transpose(1, 2) @ residual[..., None]
+        if held is not None:
+            weight = held.to(normal.dtype)
+            damping = damping + weight
+            gradient = gradient + (weight * system.pad(value - given))[..., None]
+        delta = torch.linalg.solve(normal + torch.diag_embed(damping), -gradient)
         return value + delta[..., 0][system.tree, system.column].clamp(-MAX_STEP, MAX_STEP)
 
     # Every step but the last without a graph: at the solution one Newton step's derivative
@@ -78,6 +97,21 @@ def loop_residual(parameters: Tensor, joints: Tensor, flat: FlatTrees) -> Tensor
     frames, _, _ = compose_links(*joint_transforms(parameters, joints), flat)
     residual, _ = _System(flat).linearise(frames, parameters, joints)
     return residual.abs().amax(-1) if residual.shape[-1] else residual.new_zeros(len(residual))
+
+
+def loop_rows(
+    frames: Frames, parameters: Tensor, joints: Tensor, flat: FlatTrees
+) -> tuple[Tensor, Tensor]:
+    """Each tree's loop rows on the learned ``frames`` (composed from ``parameters`` at the
+    pose features ``joints``): residuals (B, R), padded with zeros, and which (B, R) are
+    rows of frame loops (``connect``, ``weld``; not the padding, nor a coupling's)."""
+    b = flat.num_graphs
+    if flat.loop_rows.numel() == 0:
+        empty = frames.position.new_zeros((b, 0))
+        return empty, empty.bool()
+    system = _System(flat)
+    residual, _ = system.linearise(frames, parameters, joints)
+    return residual, system.frame_row_mask()
 
 
 def _vee(r: Tensor) -> Tensor:
@@ -125,6 +159,25 @@ class _System:
         self.frame_loops = torch.nonzero(loops.kind != _JOINT).squeeze(-1)
         self.joint_loops = torch.nonzero(loops.kind == _JOINT).squeeze(-1)
         self.pairs = self._moving_ancestors()
+
+    def frame_row_mask(self) -> Tensor:
+        """(B, R) which rows belong to frame loops."""
+        mask = torch.zeros(
+            (self.flat.num_graphs, self.height), dtype=torch.bool, device=self.tree.device
+        )
+        e = self.frame_loops
+        sizes = torch.as_tensor([LOOP_ROWS[k] for k in LOOP_KINDS], device=mask.device)
+        sizes = sizes[self.loops.kind[e]]
+        offsets = torch.arange(int(sizes.max()) if e.numel() else 0, device=mask.device)
+        rows = self.first_row[e, None] + offsets
+        inside = offsets < sizes[:, None]
+        mask[self.loop_tree[e, None].expand_as(rows)[inside], rows[inside]] = True
+        return mask
+
+    def pad(self, values: Tensor) -> Tensor:
+        """(B, P) the unknowns' ``values`` (V,) in their trees' columns, 0 elsewhere."""
+        out = values.new_zeros((self.flat.num_graphs, max(self.width, 1)))
+        return out.index_put((self.tree, self.column), values)[:, : self.width]
 
     def _moving_ancestors(self) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Every (frame loop, anchor side, unknown joint that moves the anchor), walked up
@@ -204,7 +257,7 @@ class _System:
         if self.joint_loops.numel():
             e = self.joint_loops
             tree, row = self.loop_tree[e], self.first_row[e]
-            value = _node_values(joints, flat)
+            value = node_values(joints, flat)
             follower, driver = loops.nodes[e, 0], loops.nodes[e, 1]
             q_b = torch.where(driver >= 0, value[driver.clamp(min=0)], 0.0)
             c = loops.polynomial[e].to(dtype)
@@ -227,7 +280,7 @@ class _System:
         return residual, jacobian[..., : self.width]
 
 
-def _node_values(joints: Tensor, flat: FlatTrees) -> Tensor:
+def node_values(joints: Tensor, flat: FlatTrees) -> Tensor:
     """(N,) each node's joint position from its pose features (angle or stroke)."""
     angle = torch.atan2(joints[:, 0], joints[:, 1])
     return torch.where(flat.slides, joints[:, 2], angle)

@@ -57,7 +57,7 @@ from robot_embed.batching.tree_batch import (
 from robot_embed.config.models import EncoderConfig
 from robot_embed.errors import InputError
 from robot_embed.kinematics.fk import Frames, wrap_angle
-from robot_embed.kinematics.table import flat_forward_kinematics
+from robot_embed.kinematics.table import FlatTrees, flat_forward_kinematics
 from robot_embed.models.encoders import TreeEncoder, build_decoder, build_encoder
 from robot_embed.models.heads import (
     IDENTITY6,
@@ -75,9 +75,13 @@ from robot_embed.models.heads import (
     rotation_from_6d,
     winners,
 )
-from robot_embed.models.loop_closure import close_loops
+from robot_embed.models.loop_closure import close_loops, loop_rows, node_values
 from robot_embed.models.message_passing import mlp
 from robot_embed.models.objectives import features_to_angles
+
+#: The smallest log error scale of a closed chain's :class:`Spread` (1e-7 m or rad): a
+#: scale learns no further where its errors vanish.
+SPREAD_FLOOR = -16.0
 
 
 class MultiTaskModel(nn.Module, ABC):
@@ -317,6 +321,18 @@ class TreeMultiTask(MultiTaskModel):
         if passive_head:
             self.passive_encoder = TreeEncoder(pose, pose.n_features + n_struct)
             self.passive_head = mlp([pose.hidden_dim + structure.hidden_dim, width, 3])
+        #: How far the passive head's guess of each joint is off (log of its mean absolute
+        #: error, from the head's states) and how far each tree's learned loops miss at the
+        #: true pose (from its structure embedding): the closure holds a joint toward its
+        #: guess by their ratio (:func:`~robot_embed.models.loop_closure.close_loops`'
+        #: ``prior``), so a well-guessed joint on short levers (a leg's ankle behind its
+        #: rod) is not moved by the learned geometry's millimetres. Both read detached
+        #: inputs and learn by their own likelihood alone.
+        self.passive_spread: nn.Module | None = None
+        self.loop_spread: nn.Module | None = None
+        if self.closes_loops:
+            self.passive_spread = mlp([pose.hidden_dim + structure.hidden_dim, width, 1])
+            self.loop_spread = mlp([d_s, width, 1])
         # The target encoder embeds into the structure embedding's width.
         self.ik_head = mlp([2 * d_s, width, width, d_p])
 
@@ -353,25 +369,35 @@ class TreeMultiTask(MultiTaskModel):
         else:
             own = spatial_structure_features(flat, states.dtype)
             parameters = self.fk_head(torch.cat([own, states], -1)) + self.fk_linear(own)
-        joints = self._passive_joints(structure_nodes[node_map], pose_batch)
+        joints, read = self._passive_joints(structure_nodes[node_map], pose_batch)
+        spread = None
+        if self.passive_spread is not None and self.loop_spread is not None and read is not None:
+            spread = Spread(
+                self.passive_spread(read.detach())[:, 0],
+                self.loop_spread(z_structure.detach())[:, 0],
+            )
         if self.closes_loops and not self.training:
-            joints = close_loops(parameters, joints, flat)
+            prior = None if spread is None else spread.prior(flat.graph).detach()
+            joints = close_loops(parameters, joints, flat, prior=prior)
         frames, rotation, translation = compose_links(*joint_transforms(parameters, joints), flat)
         guessed = self.passive_head is not None
-        return Links(frames, rotation, translation, parameters, joints, guessed)
+        return Links(frames, rotation, translation, parameters, joints, guessed, spread)
 
-    def _passive_joints(self, structure_nodes: Tensor, pose_batch: TreeBatch) -> Tensor:
+    def _passive_joints(
+        self, structure_nodes: Tensor, pose_batch: TreeBatch
+    ) -> tuple[Tensor, Tensor | None]:
         """The pose features (N, 3) that FK composes: a closed chain's passive joints, which
         its pose leaves out (the inputs set them through the loops), predicted by message
         passing over the inputs and the structure (along the loops too, with loop edges);
-        every other joint's as given."""
+        every other joint's as given. And the states the head read (``None`` without)."""
         x, flat = pose_batch.x, pose_batch.flat
         if self.passive_encoder is None or not bool(flat.passive.any()):
-            return x
+            return x, None
         assert self.passive_head is not None
         inputs = torch.cat([x, spatial_structure_features(flat, x.dtype)], -1)
         _, states = self.passive_encoder.encode(pose_batch.with_x(inputs))
-        raw = self.passive_head(torch.cat([states, structure_nodes], -1))
+        states = torch.cat([states, structure_nodes], -1)
+        raw = self.passive_head(states)
         turn = raw[:, :2] / raw[:, :2].norm(dim=-1, keepdim=True).clamp(min=1e-6)
         rotates, slides = flat.rotates[:, None], flat.slides[:, None]
         predicted = torch.cat(
@@ -381,7 +407,7 @@ class TreeMultiTask(MultiTaskModel):
             ],
             -1,
         )
-        return torch.where(flat.passive[:, None], predicted, x)
+        return torch.where(flat.passive[:, None], predicted, x), states
 
     def _inverse(
         self, z_structure: Tensor, targets: EETargets, pose_batch: TreeBatch
@@ -500,6 +526,22 @@ class Links:
     parameters: Tensor
     joints: Tensor
     guessed: bool
+    spread: Spread | None = None
+
+
+@dataclass
+class Spread:
+    """A closed-chain model's own error scales (logs of mean absolute errors): of the
+    passive head's guess of each node's joint (N,: radians or metres) and of each tree's
+    learned loop rows at the true pose (B,: metres)."""
+
+    passive: Tensor
+    loops: Tensor
+
+    def prior(self, graph: Tensor) -> Tensor:
+        """(N,) the closure's weight of each node's guess: (loop scale / its scale)²."""
+        loops, passive = (t.clamp(min=SPREAD_FLOOR) for t in (self.loops, self.passive))
+        return torch.exp(2.0 * (loops[graph] - passive))
 
 
 @dataclass
@@ -523,6 +565,33 @@ class Predictions:
     scores: Tensor | None
     z_ik: Tensor | None
     z_pose: Tensor | None
+
+
+def spread_terms(links: Links, frames: Frames, true: Tensor, q: Tensor, flat: FlatTrees) -> dict:
+    """The Laplace likelihoods (``|x| / b + log b``, means) that teach a closed-chain
+    model's error scales (:class:`Spread`): of its passive head's guess against the true
+    passive joints ``q`` (node positions), and of its learned loop rows (the frame loops')
+    at the true pose (``frames`` of the pose features ``true``). The errors are detached:
+    the scales learn how far off the rest is, and teach it nothing."""
+    assert links.spread is not None
+    passive = flat.passive
+    guessed = node_values(links.joints, flat)
+    miss = torch.where(flat.rotates, wrap_angle(guessed - q), guessed - q)[passive]
+    rows, frame_rows = loop_rows(frames, links.parameters, true, flat)
+    tree = torch.arange(flat.num_graphs, device=rows.device)[:, None].expand_as(rows)
+    return {
+        "passive_spread": _laplace(miss.detach(), links.spread.passive[passive]),
+        "loop_spread": _laplace(rows[frame_rows].detach(), links.spread.loops[tree[frame_rows]]),
+    }
+
+
+def _laplace(error: Tensor, log_scale: Tensor) -> Tensor:
+    """Mean negative log likelihood of ``error`` under Laplace scales ``exp(log_scale)``
+    (clamped to :data:`SPREAD_FLOOR`)."""
+    if error.numel() == 0:
+        return log_scale.sum() * 0.0
+    log_scale = log_scale.clamp(min=SPREAD_FLOOR)
+    return (error.abs().to(log_scale.dtype) * torch.exp(-log_scale) + log_scale).mean()
 
 
 def multitask_objective(
@@ -569,6 +638,9 @@ def multitask_objective(
             frames, rotation, translation = compose_links(
                 *joint_transforms(p.links.parameters, teacher), flat
             )
+            if p.links.spread is not None:  # the scales the closure weighs the guess by
+                metrics |= spread_terms(p.links, frames, teacher, q, flat)
+                fk_loss = fk_loss + metrics["passive_spread"] + metrics["loop_spread"]
         fk_loss = fk_loss + pose_mae(
             frames.position, frames.rotation, exact.position, exact.rotation
         )

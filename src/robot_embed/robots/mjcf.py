@@ -627,22 +627,21 @@ def _anchor_leaves(
     on its feet) moves no EE, and is left out."""
     couplings = [(*lp.nodes, *lp.terms) for lp in loops if lp.kind == "joint"]
     frames = [(lp, pair) for lp, pair in zip(loops, names, strict=True) if lp.kind != "joint"]
-    waiting, setting, scratch = frames, [], list(nodes)
+    # a cycle's joints and their leaders do not change as leaves are added: found once
+    cycles = [{_lead(nodes, n) for n in _cycle_joints(nodes, lp.nodes)} for lp, _ in frames]
+    waiting, scratch = list(zip(frames, cycles, strict=True)), list(nodes)
+    setting: set[int] = set()  # the ids of the loops that set a kept joint
     while waiting:
         keep_drivers(scratch, first_ee, couplings)
         kept = {_lead(scratch, n) for n in kept_paths(scratch, first_ee)}
-        moving = [
-            (lp, pair)
-            for lp, pair in waiting
-            if kept & {_lead(scratch, n) for n in _cycle_joints(scratch, lp.nodes)}
-        ]
+        moving = [entry for entry, cycle in waiting if kept & cycle]
         if not moving:
             break
-        setting += moving  # (a Loop compares by identity)
-        waiting = [entry for entry in waiting if entry not in moving]
+        setting |= {id(lp) for lp, _ in moving}
+        waiting = [(entry, cycle) for entry, cycle in waiting if id(entry[0]) not in setting]
         _add_anchors(scratch, first_ee, moving)
     # in file order, as if every loop were kept
-    _add_anchors(nodes, first_ee, [entry for entry in frames if entry in setting])
+    _add_anchors(nodes, first_ee, [entry for entry in frames if id(entry[0]) in setting])
     keep_drivers(nodes, first_ee, couplings)
 
 
