@@ -81,12 +81,14 @@ def _guess(flat, true, spread: float = 0.05):
 
 
 def test_a_prior_holds_the_guess_by_its_weight(chains):
-    """No weight is the closure as it was, bit for bit; a weight far above the loops'
-    stiffness leaves the guess where it was; one between closes part of the way."""
+    """No weight is the closure as it was; a weight far above the loops' stiffness leaves
+    the guess where it was; one between closes part of the way, the couplings (exact, the
+    structure's own) all the way."""
     flat, exact, true = chains
     guess = _guess(flat, true)
     free = close_loops(exact, guess, flat)
-    assert torch.equal(close_loops(exact, guess, flat, prior=torch.zeros(flat.num_nodes)), free)
+    zero = close_loops(exact, guess, flat, prior=torch.zeros(flat.num_nodes))
+    assert torch.allclose(zero, free, atol=1e-9)
     held = close_loops(exact, guess, flat, prior=torch.full((flat.num_nodes,), 1e6))
     own = flat.mimic_source < 0  # (a passive mimic joint follows its source's guess)
     assert float((held - guess)[own].abs().max()) < 1e-4
@@ -95,6 +97,10 @@ def test_a_prior_holds_the_guess_by_its_weight(chains):
     part = loop_residual(exact, some, flat)
     loops = open_ > 1e-6
     assert bool((part[loops] < open_[loops]).all()) and bool((part[loops] > shut[loops]).any())
+    frames, _, _ = compose_links(*joint_transforms(exact, some), flat)
+    rows, frame = loop_rows(frames, exact, some, flat)
+    coupled = (rows != 0) & ~frame  # the couplings' rows (the padding is 0)
+    assert bool(coupled.any()) and float(rows[coupled].abs().max()) < 1e-4
 
 
 def test_loop_rows_mark_the_frame_loops_rows(chains):
@@ -107,6 +113,13 @@ def test_loop_rows_mark_the_frame_loops_rows(chains):
     expected = sum(LOOP_ROWS[k] for k in kinds if k != "joint")
     assert int(frame.sum()) == expected > 0
     assert float(rows.abs().max()) < 1e-12
+    # other link geometry at the true pose: every frame loop's row misses (generically),
+    # the couplings' (no geometry in them) and the padding stay 0
+    bent = exact.clone()
+    bent[:, 9:] += 0.01 * torch.randn(flat.num_nodes, 3, generator=torch.Generator().manual_seed(1))
+    frames, _, _ = compose_links(*joint_transforms(bent, true), flat)
+    rows, _ = loop_rows(frames, bent, true, flat)
+    assert torch.equal(rows.abs() > 1e-9, frame)
     guess = _guess(flat, true)
     frames, _, _ = compose_links(*joint_transforms(exact, guess), flat)
     rows, _ = loop_rows(frames, exact, guess, flat)

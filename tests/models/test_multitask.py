@@ -122,9 +122,9 @@ def test_a_closed_chain_trains_on_its_true_passive_joints_and_every_axis(xml):
     structure, index, poses, true, targets = _leg_batch(model, xml)
     _, metrics = model(structure, index, poses, true, targets)
     assert metrics["passive_mae"] > 0 and metrics["axis_mae"] > 0
-    # a passive head that guessed the truth changes the loss by its own terms alone: its
-    # error and the likelihood of its error scale; the loops' scale (at the true pose) is
-    # the same
+    # a passive head that guessed the truth changes the loss by its own term alone; the
+    # likelihood of its error scale falls, the loops' scale's (at the true pose) stays, and
+    # neither is in the loss logged
     flat = poses.flat
     from robot_embed.batching.tree_batch import spatial_pose_features
 
@@ -137,9 +137,8 @@ def test_a_closed_chain_trains_on_its_true_passive_joints_and_every_axis(xml):
     _, perfect = model(structure, index, poses, true, targets)
     assert perfect["passive_mae"] < 1e-6
     assert perfect["loop_spread"] == pytest.approx(metrics["loop_spread"], rel=1e-6)
-    own = metrics["passive_mae"] + metrics["passive_spread"] - perfect["passive_spread"]
     assert perfect["passive_spread"] < metrics["passive_spread"]
-    assert perfect["loss"] == pytest.approx(metrics["loss"] - own, rel=1e-5)
+    assert perfect["loss"] == pytest.approx(metrics["loss"] - metrics["passive_mae"], rel=1e-5)
 
 
 def test_a_model_that_knows_the_loops_closes_them_when_it_predicts():

@@ -37,6 +37,10 @@ CLOSING_STEPS = 8
 DAMPING = 1e-6
 #: The largest change of a passive joint in one step (rad, or m): the branch is the guess's.
 MAX_STEP = 0.5
+#: Under a ``prior`` the weight of a coupling's row (rad) against a frame loop's (m): a
+#: coupling is exact (the structure's own polynomial, no learned geometry), so it is held
+#: to a hundredth of a prior's pull on its joints (a prior of 1e-2 leaves it 1e-5 rad off).
+COUPLING_WEIGHT = 10.0
 
 _WELD, _JOINT = LOOP_KINDS.index("weld"), LOOP_KINDS.index("joint")
 
@@ -57,7 +61,8 @@ def close_loops(
     ``prior`` (N,): a weight per node (m² per rad² or per m²) that holds each passive joint
     toward its value in ``joints``: the steps then minimise ``|loop residual|² + Σ prior ·
     (q − q_given)²``, the most likely pose where the loop rows miss by σ_r and the given
-    joints by σ_q, with ``prior = (σ_r / σ_q)²``."""
+    joints by σ_q, with ``prior = (σ_r / σ_q)²``; a coupling's rows weigh
+    :data:`COUPLING_WEIGHT` there."""
     system = _System(flat)
     if system.variables.numel() == 0 or flat.loop_rows.numel() == 0:
         return joints
@@ -65,11 +70,17 @@ def close_loops(
     given = start[system.variables]
     value = given
     held = None if prior is None else system.pad(prior[system.variables].to(torch.float64))
+    rows = None
+    if prior is not None:
+        rows = torch.where(system.coupling_row_mask(), COUPLING_WEIGHT, 1.0).to(torch.float64)
 
     def step(value: Tensor) -> Tensor:
         current = system.features(joints, start, value)
         frames, _, _ = compose_links(*joint_transforms(parameters, current), flat)
         residual, jacobian = system.linearise(frames, parameters, current)
+        if rows is not None:
+            residual = residual * rows.to(residual.dtype)
+            jacobian = jacobian * rows.to(jacobian.dtype)[..., None]
         normal = jacobian.transpose(1, 2) @ jacobian
         damping = torch.full(normal.shape[:2], DAMPING, dtype=normal.dtype, device=normal.device)
         gradient = jacobian.transpose(1, 2) @ residual[..., None]
@@ -162,10 +173,17 @@ class _System:
 
     def frame_row_mask(self) -> Tensor:
         """(B, R) which rows belong to frame loops."""
+        return self._rows_of(self.frame_loops)
+
+    def coupling_row_mask(self) -> Tensor:
+        """(B, R) which rows belong to couplings (``joint`` loops)."""
+        return self._rows_of(self.joint_loops)
+
+    def _rows_of(self, e: Tensor) -> Tensor:
+        """(B, R) the rows of the loops ``e``."""
         mask = torch.zeros(
             (self.flat.num_graphs, self.height), dtype=torch.bool, device=self.tree.device
         )
-        e = self.frame_loops
         sizes = torch.as_tensor([LOOP_ROWS[k] for k in LOOP_KINDS], device=mask.device)
         sizes = sizes[self.loops.kind[e]]
         offsets = torch.arange(int(sizes.max()) if e.numel() else 0, device=mask.device)

@@ -79,9 +79,9 @@ from robot_embed.models.loop_closure import close_loops, loop_rows, node_values
 from robot_embed.models.message_passing import mlp
 from robot_embed.models.objectives import features_to_angles
 
-#: The smallest log error scale of a closed chain's :class:`Spread` (1e-7 m or rad): a
-#: scale learns no further where its errors vanish.
-SPREAD_FLOOR = -16.0
+#: The range of a closed chain's log error scales (:class:`Spread`): 1e-7 to 55 m or rad (a
+#: scale learns no further where its errors vanish; the closure's weights stay finite).
+SPREAD_RANGE = (-16.0, 4.0)
 
 
 class MultiTaskModel(nn.Module, ABC):
@@ -540,7 +540,7 @@ class Spread:
 
     def prior(self, graph: Tensor) -> Tensor:
         """(N,) the closure's weight of each node's guess: (loop scale / its scale)²."""
-        loops, passive = (t.clamp(min=SPREAD_FLOOR) for t in (self.loops, self.passive))
+        loops, passive = (t.clamp(*SPREAD_RANGE) for t in (self.loops, self.passive))
         return torch.exp(2.0 * (loops[graph] - passive))
 
 
@@ -587,10 +587,10 @@ def spread_terms(links: Links, frames: Frames, true: Tensor, q: Tensor, flat: Fl
 
 def _laplace(error: Tensor, log_scale: Tensor) -> Tensor:
     """Mean negative log likelihood of ``error`` under Laplace scales ``exp(log_scale)``
-    (clamped to :data:`SPREAD_FLOOR`)."""
+    (clamped to :data:`SPREAD_RANGE`)."""
     if error.numel() == 0:
         return log_scale.sum() * 0.0
-    log_scale = log_scale.clamp(min=SPREAD_FLOOR)
+    log_scale = log_scale.clamp(*SPREAD_RANGE)
     return (error.abs().to(log_scale.dtype) * torch.exp(-log_scale) + log_scale).mean()
 
 
@@ -612,10 +612,13 @@ def multitask_objective(
     exact FK of the true pose gives both). IK: on the joint positions of the hypothesis
     nearest the true pose (relaxed winner-take-all over H > 1, with a cross-entropy
     teaching the scores which one won), on the EE poses it reaches by exact FK, or both
-    (``ik_loss``); the EE terms are metrics otherwise.
+    (``ik_loss``); the EE terms are metrics otherwise. A closed chain's error scales learn
+    beside them (:func:`spread_terms`): their likelihoods are in the tensor returned, not in
+    the ``loss`` metric.
     """
     p, flat = predictions, pose_batch.flat
     joints = flat.joint_column >= 0
+    scales: Tensor | float = 0.0  # a closed chain's error scales' likelihoods
     dims = 2 if p.paper else 3  # the paper's EE lies in the plane
     fk_pos = (p.fk_position[:, :dims] - targets.position[:, :dims]).abs().mean()
     metrics: dict[str, Tensor] = {}
@@ -640,7 +643,7 @@ def multitask_objective(
             )
             if p.links.spread is not None:  # the scales the closure weighs the guess by
                 metrics |= spread_terms(p.links, frames, teacher, q, flat)
-                fk_loss = fk_loss + metrics["passive_spread"] + metrics["loop_spread"]
+                scales = metrics["passive_spread"] + metrics["loop_spread"]
         fk_loss = fk_loss + pose_mae(
             frames.position, frames.rotation, exact.position, exact.rotation
         )
@@ -694,4 +697,7 @@ def multitask_objective(
     w_fk, w_ik = weights
     loss = w_fk * fk_loss + w_ik * ik
     metrics |= {"fk_mae_m": fk_pos, "ik_angle_mae_rad": ik_angles, "ik_ee_mae_m": ik_ee}
-    return loss, {"loss": loss.item(), **{k: v.item() for k, v in sorted(metrics.items())}}
+    # the scales' likelihoods (negative logs, below 0) join the step but not the "loss"
+    # logged, which stays the FK and IK objective that the curves compare across models
+    metrics = {k: v.item() for k, v in sorted(metrics.items())}
+    return loss + scales, {"loss": loss.item(), **metrics}
