@@ -69,25 +69,23 @@ def close_loops(
     start = node_values(joints, flat)
     given = start[system.variables]
     value = given
-    held = None if prior is None else system.pad(prior[system.variables].to(torch.float64))
-    rows = None
-    if prior is not None:
-        rows = torch.where(system.coupling_row_mask(), COUPLING_WEIGHT, 1.0).to(torch.float64)
+    held = rows = None
+    if prior is not None:  # each unknown's weight, and each row's
+        held = system.pad(prior[system.variables].to(parameters.dtype))
+        rows = torch.where(system.coupling_row_mask(), COUPLING_WEIGHT, 1.0).to(parameters.dtype)
 
     def step(value: Tensor) -> Tensor:
         current = system.features(joints, start, value)
         frames, _, _ = compose_links(*joint_transforms(parameters, current), flat)
         residual, jacobian = system.linearise(frames, parameters, current)
         if rows is not None:
-            residual = residual * rows.to(residual.dtype)
-            jacobian = jacobian * rows.to(jacobian.dtype)[..., None]
+            residual, jacobian = residual * rows, jacobian * rows[..., None]
         normal = jacobian.transpose(1, 2) @ jacobian
         damping = torch.full(normal.shape[:2], DAMPING, dtype=normal.dtype, device=normal.device)
         gradient = jacobian.transpose(1, 2) @ residual[..., None]
         if held is not None:
-            weight = held.to(normal.dtype)
-            damping = damping + weight
-            gradient = gradient + (weight * system.pad(value - given))[..., None]
+            damping = damping + held
+            gradient = gradient + (held * system.pad(value - given))[..., None]
         delta = torch.linalg.solve(normal + torch.diag_embed(damping), -gradient)
         return value + delta[..., 0][system.tree, system.column].clamp(-MAX_STEP, MAX_STEP)
 
@@ -161,6 +159,7 @@ class _System:
         self.loops = loops
         self.loop_tree = graph[torch.where(nodes[:, 0] >= 0, nodes[:, 0], nodes[:, 1]).clamp(min=0)]
         sizes = torch.as_tensor([LOOP_ROWS[k] for k in LOOP_KINDS], device=device)[loops.kind]
+        self.sizes = sizes  # each loop's rows
         rows = torch.zeros(b, dtype=torch.long, device=device).index_add(0, self.loop_tree, sizes)
         order = torch.argsort(self.loop_tree, stable=True)
         ends = torch.zeros_like(sizes)
@@ -184,8 +183,7 @@ class _System:
         mask = torch.zeros(
             (self.flat.num_graphs, self.height), dtype=torch.bool, device=self.tree.device
         )
-        sizes = torch.as_tensor([LOOP_ROWS[k] for k in LOOP_KINDS], device=mask.device)
-        sizes = sizes[self.loops.kind[e]]
+        sizes = self.sizes[e]
         offsets = torch.arange(int(sizes.max()) if e.numel() else 0, device=mask.device)
         rows = self.first_row[e, None] + offsets
         inside = offsets < sizes[:, None]
