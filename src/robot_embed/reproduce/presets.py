@@ -192,13 +192,13 @@ PRESETS: dict[str, Preset] = {
 PRESETS["closed-toy"] = replace(  # a one-minute check that every stage runs (not a result)
     PRESETS["spatial-toy"], name="closed-toy", pipeline="closed", robots_per_size=5, mtl_steps=30
 )
-PRESETS["closed"] = replace(  # about 45 min on 2 cores
+PRESETS["closed"] = replace(  # about 67 min on 2 cores
     PRESETS["spatial"],
     name="closed",
     pipeline="closed",
     robots_per_size=40,
     poses_per_robot=400,
-    mtl_steps=6000,
+    mtl_steps=9000,
 )
 # The shipped run: the spatial preset with twice the robots and its tree model trained 6x
 # longer (about 75 min in all on 2 cores).
@@ -218,7 +218,9 @@ class ReproduceConfig:
             "toy: a one-minute check; quick: minutes on a laptop; paper: the paper's scale; "
             "spatial: arms, hands and legged robots judged on the real robots of pybullet_data "
             "(spatial-toy: its two-minute check; spatial-long: 2x the robots, its tree model "
-            "trained 6x longer, the run that ships in the package).",
+            "trained 6x longer, the run that ships in the package); closed: closed-chain "
+            "linkages, parallel robots and legs, graph vs tree vs MLP (about 67 min; "
+            "closed-toy: its one-minute check).",
             choices=tuple(PRESETS),
         ),
     )
