@@ -21,11 +21,17 @@ POSES = 12
 
 @pytest.fixture(scope="module")
 def chains():
-    """Two robots of every closed-chain family, a leg whose couplings have linear terms
+    """Two robots of every closed-chain family, a five-bar whose cranks a quadratic couples
+    (a frame loop and a coupling), a leg whose loops are all couplings with linear terms
     (:data:`~tests.conftest.TENDON_TERMS`) and a serial arm, POSES assembled poses each,
     as a flat float64 batch: (flat, the exact joint parameters, the true pose features)."""
     rng = np.random.default_rng(3)
     trees = [linkages.sample(f, rng) for f in LINKAGES for _ in range(2)]
+    coupled = linkages.five_bar(0.2, 0.3, 0.15).replace(
+        "</equality>",
+        '<joint joint1="right_crank" joint2="left_crank" polycoef="0.1 0.5 0.3 0 0"/></equality>',
+    )
+    trees.append(parse_mjcf(coupled, "coupled", ["ee"], actuated=["left_crank"]))
     trees += [parse_mjcf(TENDON_TERMS, "terms", ()), reacher([0.3, 0.2])]
     width = max(t.n_joints for t in trees)
     q = torch.zeros(len(trees) * POSES, width, dtype=torch.float64)
@@ -83,15 +89,21 @@ def _guess(flat, true, spread: float = 0.05):
 def test_a_prior_holds_the_guess_by_its_weight(chains):
     """No weight is the closure as it was; a weight far above the loops' stiffness leaves
     the guess where it was; one between closes part of the way, the couplings (exact, the
-    structure's own) all the way."""
+    structure's own) all the way. A tree whose loops are all couplings (no learned rows to
+    weigh a guess against) closes them under any weight."""
     flat, exact, true = chains
     guess = _guess(flat, true)
     free = close_loops(exact, guess, flat)
     zero = close_loops(exact, guess, flat, prior=torch.zeros(flat.num_nodes))
     assert torch.allclose(zero, free, atol=1e-9)
     held = close_loops(exact, guess, flat, prior=torch.full((flat.num_nodes,), 1e6))
-    own = flat.mimic_source < 0  # (a passive mimic joint follows its source's guess)
+    frames, _, _ = compose_links(*joint_transforms(exact, guess), flat)
+    learned = loop_rows(frames, exact, guess, flat)[1].any(1)  # trees with a frame loop
+    own = (flat.mimic_source < 0) & learned[flat.graph]  # (a mimic follows its source)
     assert float((held - guess)[own].abs().max()) < 1e-4
+    couplings_only = ~learned & (loop_residual(exact, guess, flat) > 1e-6)  # TENDON_TERMS
+    assert bool(couplings_only.any())
+    assert float(loop_residual(exact, held, flat)[couplings_only].max()) < 1e-9
     some = close_loops(exact, guess, flat, prior=torch.full((flat.num_nodes,), 1e-3))
     open_, shut = loop_residual(exact, guess, flat), loop_residual(exact, free, flat)
     part = loop_residual(exact, some, flat)
@@ -99,7 +111,7 @@ def test_a_prior_holds_the_guess_by_its_weight(chains):
     assert bool((part[loops] < open_[loops]).all()) and bool((part[loops] > shut[loops]).any())
     frames, _, _ = compose_links(*joint_transforms(exact, some), flat)
     rows, frame = loop_rows(frames, exact, some, flat)
-    coupled = (rows != 0) & ~frame  # the couplings' rows (the padding is 0)
+    coupled = (rows != 0) & ~frame & learned[:, None]  # couplings beside frame loops
     assert bool(coupled.any()) and float(rows[coupled].abs().max()) < 1e-4
 
 

@@ -62,7 +62,7 @@ def close_loops(
     toward its value in ``joints``: the steps then minimise ``|loop residual|² + Σ prior ·
     (q − q_given)²``, the most likely pose where the loop rows miss by σ_r and the given
     joints by σ_q, with ``prior = (σ_r / σ_q)²``; a coupling's rows weigh
-    :data:`COUPLING_WEIGHT` there."""
+    :data:`COUPLING_WEIGHT` there, and a tree with no frame loop takes no prior."""
     system = _System(flat)
     if system.variables.numel() == 0 or flat.loop_rows.numel() == 0:
         return joints
@@ -71,7 +71,10 @@ def close_loops(
     value = given
     held = rows = None
     if prior is not None:  # each unknown's weight, and each row's
-        held = system.pad(prior[system.variables].to(parameters.dtype))
+        # a tree whose loops are all couplings has no learned rows to weigh its guess
+        # against (nor data for its loop scale): its exact rows close as without a prior
+        learned = system.frame_row_mask().any(1, keepdim=True)
+        held = system.pad(prior[system.variables].to(parameters.dtype)) * learned
         rows = torch.where(system.coupling_row_mask(), COUPLING_WEIGHT, 1.0).to(parameters.dtype)
 
     def step(value: Tensor) -> Tensor:
