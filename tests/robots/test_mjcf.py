@@ -407,6 +407,31 @@ def test_bad_models_are_one_line_errors(xml, message):
     assert "\n" not in str(error.value)
 
 
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ('<body name="b" pos="0.3 0 0"', '<body name="b" pos="1e300 0 0"', "offset beyond 1000 m"),
+        (
+            '<joint name="j2" axis="1 1 0"/>',
+            '<joint name="j2" type="slide" range="0 1e300"/>',
+            "prismatic limit beyond 1000 m",
+        ),
+        (
+            "</worldbody>",
+            '</worldbody><equality><connect body1="b" anchor="2e3 0 0"/></equality>',
+            "anchor beyond 1000 m",
+        ),
+    ],
+)
+def test_sizes_no_robot_has_are_refused_naming_the_file(old, new, message):
+    """A 1e300 m link or stroke read as is gave a reach of 300 digits and IK residuals of inf;
+    a far anchor, a meaningless mobility."""
+    xml = _model(_CHAIN.format(orient="")).replace(old, new, 1)
+    with pytest.raises(InputError, match=f"^far: .*{message}|^loop .*{message}") as error:
+        parse_mjcf(xml, "far")
+    assert "\n" not in str(error.value) and "check" in str(error.value)
+
+
 def test_an_ee_that_names_no_body_or_site_lists_some():
     with pytest.raises(InputError, match=r"--ee 'hand' is no body or site.*some are: .*tip"):
         parse_mjcf(_model(_CHAIN.format(orient="")), end_effectors=["hand"])

@@ -172,6 +172,10 @@ def test_offsets_off_the_x_axis_are_kept_exactly():
         (_replace('xyz="0.3 0.0 0.0"', 'xyz="0.3 0.0"'), "expected 3 numbers"),
         (_replace('xyz="0.3 0.0 0.0"', 'xyz="0.3 inf 0.0"'), "finite"),
         (_replace('xyz="0.3 0.0 0.0"', 'xyz="3e9 0.0 0.0"'), "not a robot"),
+        (
+            _robot(_joint("j0", "base", "a", "prismatic").replace('upper="1"', 'upper="1e300"')),
+            "prismatic limit beyond 1000 m",
+        ),
         (_replace('xyz="0.3 0.0 0.0"', 'xyz="$(arg x) 0 0"'), "xacro"),
         (_replace('<link name="body_1">', '<link name="body_0">'), "two <link> elements"),
         (_replace('name="joint_1"', 'name="joint_0"'), "two <joint> elements"),

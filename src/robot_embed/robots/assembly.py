@@ -175,22 +175,25 @@ def build_tree(
                 f"{where} follows another mimic joint; point it at the joint that drives both"
             )
         mimic_source[k] = joint_index[master]
-    return KinematicTree(
-        parents=np.asarray([n.parent for n in laid]),
-        joint_types=np.asarray(
-            [NONE if n.joint is None else JOINT_TYPES.index(n.joint.kind) for n in laid]
-        ),
-        origin_xyz=np.stack([n.t for n in laid]),
-        origin_rotation=np.stack([n.r for n in laid]),
-        axis=np.stack([np.zeros(3) if n.joint is None else n.joint.axis for n in laid]),
-        joint_lower=np.asarray([0.0 if n.joint is None else n.joint.limits[0] for n in laid]),
-        joint_upper=np.asarray([0.0 if n.joint is None else n.joint.limits[1] for n in laid]),
-        mimic_source=mimic_source,
-        mimic_multiplier=multiplier,
-        mimic_offset=offset,
-        joint_names=tuple(n.link if n.joint is None else n.joint.name for n in laid),
-        link_names=tuple(n.link for n in laid),
-        name=name,
-        source=source_map,
-        auxiliary=np.asarray([n.aid for n in laid]) if any(n.aid for n in laid) else None,
-    )
+    try:  # a number no robot has (a 1e300 m link) is the file's: name it
+        return KinematicTree(
+            parents=np.asarray([n.parent for n in laid]),
+            joint_types=np.asarray(
+                [NONE if n.joint is None else JOINT_TYPES.index(n.joint.kind) for n in laid]
+            ),
+            origin_xyz=np.stack([n.t for n in laid]),
+            origin_rotation=np.stack([n.r for n in laid]),
+            axis=np.stack([np.zeros(3) if n.joint is None else n.joint.axis for n in laid]),
+            joint_lower=np.asarray([0.0 if n.joint is None else n.joint.limits[0] for n in laid]),
+            joint_upper=np.asarray([0.0 if n.joint is None else n.joint.limits[1] for n in laid]),
+            mimic_source=mimic_source,
+            mimic_multiplier=multiplier,
+            mimic_offset=offset,
+            joint_names=tuple(n.link if n.joint is None else n.joint.name for n in laid),
+            link_names=tuple(n.link for n in laid),
+            name=name,
+            source=source_map,
+            auxiliary=np.asarray([n.aid for n in laid]) if any(n.aid for n in laid) else None,
+        )
+    except InputError as error:
+        raise InputError(f"{source}: {error}") from None

@@ -76,6 +76,9 @@ def _frozen(array: np.ndarray) -> np.ndarray:
 
 #: Loop closures by kind, and the equations each one adds.
 LOOP_ROWS = {"connect": 3, "weld": 6, "joint": 1}
+#: The largest origin offset, prismatic limit or loop anchor a robot may have (m): a file's
+#: number beyond it is no robot's (its square is near float64's range, or its reach useless).
+MAX_OFFSET = 1e3
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,6 +135,11 @@ class Loop:
                     f"(shape {shape}); check the equality's {attribute} in the file"
                 )
             object.__setattr__(self, key, _frozen(array))
+        if np.abs(self.xyz).max() > MAX_OFFSET:
+            raise InputError(
+                f"loop '{printable(self.name)}': an anchor beyond {MAX_OFFSET:g} m of its "
+                "frame's origin, which no robot has; check the equality's anchor in the file"
+            )
 
     @property
     def rows(self) -> int:
@@ -417,6 +425,11 @@ class KinematicTree:
             if not leaf[i] and types[i] == NONE and i != 0:
                 raise InputError(f"expected a joint at inner {where}; merge fixed joints first")
             lower, upper = self.joint_lower[i], self.joint_upper[i]
+            if np.abs(self.origin_xyz[i]).max() > MAX_OFFSET:
+                raise InputError(
+                    f"{where}: origin offset beyond {MAX_OFFSET:g} m, which no robot has; "
+                    "check that offset in the file"
+                )
             if types[i] == NONE:
                 if lower != 0.0 or upper != 0.0:
                     raise InputError(f"expected limits 0..0 at {where} (got {lower}..{upper})")
@@ -428,6 +441,12 @@ class KinematicTree:
             if not lower <= upper:
                 raise InputError(
                     f"expected joint limits lower <= upper at {where} ({lower}..{upper})"
+                )
+            stroke = [abs(v) for v in (lower, upper) if math.isfinite(v)]
+            if types[i] == PRISMATIC and max(stroke, default=0.0) > MAX_OFFSET:
+                raise InputError(
+                    f"{where}: a prismatic limit beyond {MAX_OFFSET:g} m, which no robot has; "
+                    "check that joint's limits in the file"
                 )
         rotation = self.origin_rotation
         orthonormal = np.abs(rotation @ rotation.transpose(0, 2, 1) - np.eye(3)).max(axis=(1, 2))

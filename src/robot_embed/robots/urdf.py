@@ -45,6 +45,7 @@ from robot_embed.robots.real import pybullet_data_path
 from robot_embed.robots.tree import (
     CONTINUOUS,
     JOINT_TYPES,
+    MAX_OFFSET,
     PRISMATIC,
     REVOLUTE,
     UNLIMITED,
@@ -55,8 +56,6 @@ from robot_embed.robots.xml import read_capped, xml_root
 
 #: URDF files larger than this are refused; at most this many bytes + 1 are ever read.
 MAX_URDF_BYTES = 4 << 20
-#: Offsets farther than this (metres) are not a robot.
-MAX_OFFSET = 1e3
 MAX_NODES = 4096
 DEFAULT_CAPSULE_RADIUS = 0.01
 
