@@ -425,11 +425,6 @@ class KinematicTree:
             if not leaf[i] and types[i] == NONE and i != 0:
                 raise InputError(f"expected a joint at inner {where}; merge fixed joints first")
             lower, upper = self.joint_lower[i], self.joint_upper[i]
-            if np.abs(self.origin_xyz[i]).max() > MAX_OFFSET:
-                raise InputError(
-                    f"{where}: origin offset beyond {MAX_OFFSET:g} m, which no robot has; "
-                    "check that offset in the file"
-                )
             if types[i] == NONE:
                 if lower != 0.0 or upper != 0.0:
                     raise InputError(f"expected limits 0..0 at {where} (got {lower}..{upper})")
@@ -442,11 +437,17 @@ class KinematicTree:
                 raise InputError(
                     f"expected joint limits lower <= upper at {where} ({lower}..{upper})"
                 )
-            stroke = [abs(v) for v in (lower, upper) if math.isfinite(v)]
-            if types[i] == PRISMATIC and max(stroke, default=0.0) > MAX_OFFSET:
+        limits = np.abs(np.stack([self.joint_lower, self.joint_upper], 1))
+        stroke = np.where(np.isfinite(limits), limits, 0.0).max(1)  # (an unbounded slide: inf)
+        for bad, what in (
+            (np.abs(self.origin_xyz).max(1) > MAX_OFFSET, "origin offset"),
+            ((types == PRISMATIC) & (stroke > MAX_OFFSET), "prismatic limit"),
+        ):
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
                 raise InputError(
-                    f"{where}: a prismatic limit beyond {MAX_OFFSET:g} m, which no robot has; "
-                    "check that joint's limits in the file"
+                    f"node {i} ({printable(self.joint_names[i])}): {what} beyond "
+                    f"{MAX_OFFSET:g} m, which no robot has; check it in the file"
                 )
         rotation = self.origin_rotation
         orthonormal = np.abs(rotation @ rotation.transpose(0, 2, 1) - np.eye(3)).max(axis=(1, 2))
